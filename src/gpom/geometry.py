@@ -44,13 +44,13 @@ def beam_points(
 
     This is ``f(z)`` of DESIGN.md with the mounting offset:
     ``p + R(theta) m_xy + r (cos(theta + m_theta + phi), sin(theta + m_theta + phi))``.
-    ``pose [..., 3]``, ``mount [3]``, ``ranges``/``bearings`` broadcastable to ``[...]``;
-    returns ``[..., 2]``.
+    ``pose [..., 3]`` and ``mount [..., 3]`` broadcast against each other, and so do ``ranges``
+    and ``bearings`` against ``[...]``; returns ``[..., 2]``.
     """
     pose = np.asarray(pose, dtype=float)
     mount = np.asarray(mount, dtype=float)
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    sx = pose[..., 0] + c * mount[0] - s * mount[1]
-    sy = pose[..., 1] + s * mount[0] + c * mount[1]
-    angle = pose[..., 2] + mount[2] + bearings
+    sx = pose[..., 0] + c * mount[..., 0] - s * mount[..., 1]
+    sy = pose[..., 1] + s * mount[..., 0] + c * mount[..., 1]
+    angle = pose[..., 2] + mount[..., 2] + bearings
     return np.stack([sx + ranges * np.cos(angle), sy + ranges * np.sin(angle)], axis=-1)

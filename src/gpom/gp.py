@@ -1,0 +1,178 @@
+"""Exact GP regression on uncertain inputs for one tile (paper steps 2, 3, 6).
+
+The training covariance is Girard's expected Gram matrix ``Kt`` (see
+:meth:`gpom.kernels.Kernel.expected`) plus the noise variance on the diagonal,
+``K = Kt + diag(noise^2 + extra_i)``; test points are deterministic. Algorithm 2.1 and eq. 5.9 of
+Rasmussen & Williams (2006) give the predictions and the log marginal likelihood; eq. 5.12 the
+closed-form leave-one-out predictions.
+
+Shapes: training means ``[N, 2]``, covariances ``[N, 2, 2]``, targets ``[N]``; queries ``[M, 2]``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.optimize import minimize
+
+from gpom.errors import GpomError
+from gpom.kernels import GaussHermite, Kernel
+
+__all__ = ["LocalGP", "log_marginal_likelihood", "optimize_hyperparameters"]
+
+log = logging.getLogger(__name__)
+
+Bounds = tuple[float, float] | str
+
+
+def _cholesky(K: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor, with a little jitter added if rounding made ``K`` indefinite."""
+    jitter = 0.0
+    scale = float(np.mean(np.diag(K)))
+    for _ in range(6):
+        try:
+            return cholesky(K + jitter * np.eye(len(K)), lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            jitter = scale * 1e-10 if jitter == 0.0 else jitter * 100.0
+    raise GpomError("covariance matrix is not positive definite, even with jitter")
+
+
+def _noise_vector(noise: float, n: int, extra_noise: np.ndarray | None) -> np.ndarray:
+    v = np.full(n, noise**2)
+    return v if extra_noise is None else v + extra_noise
+
+
+def log_marginal_likelihood(
+    kernel: Kernel,
+    noise: float,
+    mu: np.ndarray,
+    S: np.ndarray,
+    y: np.ndarray,
+    *,
+    quadrature: GaussHermite | None = None,
+    extra_noise: np.ndarray | None = None,
+    eval_gradient: bool = False,
+    noise_fixed: bool = False,
+):
+    """``log p(y | X, theta)`` (R&W eq. 5.8) and its gradient w.r.t. ``[kernel.theta, log noise]``.
+
+    The gradient (R&W eq. 5.9) has ``len(kernel.theta) + 1`` entries, or one fewer when
+    ``noise_fixed``.
+    """
+    out = kernel.expected(mu, S, eval_gradient=eval_gradient, quadrature=quadrature)
+    Kt, dK = out if eval_gradient else (out, None)
+    K = Kt + np.diag(_noise_vector(noise, len(y), extra_noise))
+    L = _cholesky(K)
+    alpha = cho_solve((L, True), y, check_finite=False)
+    lml = -0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * len(y) * np.log(2.0 * np.pi)
+    if not eval_gradient:
+        return lml
+    inner = np.outer(alpha, alpha) - cho_solve((L, True), np.eye(len(y)), check_finite=False)
+    grad = 0.5 * np.einsum("ij,jip->p", inner, dK)
+    if not noise_fixed:  # dK / dlog(noise) = 2 noise^2 I
+        grad = np.append(grad, noise**2 * np.trace(inner))
+    return lml, grad
+
+
+def optimize_hyperparameters(
+    kernel: Kernel,
+    noise: float,
+    noise_bounds: Bounds,
+    mu: np.ndarray,
+    S: np.ndarray,
+    y: np.ndarray,
+    *,
+    quadrature: GaussHermite | None = None,
+    n_restarts: int = 2,
+    rng: np.random.Generator | None = None,
+) -> tuple[Kernel, float, float]:
+    """Maximise the log marginal likelihood over the free hyperparameters, in log space.
+
+    L-BFGS-B with analytic gradients from the given values, then from ``n_restarts`` points
+    drawn log-uniformly within the bounds; the best optimum wins. Returns
+    ``(kernel, noise, lml)``.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    noise_fixed = isinstance(noise_bounds, str)
+    theta0 = kernel.theta if noise_fixed else np.append(kernel.theta, np.log(noise))
+    bounds = kernel.bounds
+    if not noise_fixed:
+        bounds = np.vstack([bounds, np.log(np.asarray(noise_bounds, dtype=float))])
+    n_k = len(kernel.theta)
+    if len(theta0) == 0:
+        lml = log_marginal_likelihood(kernel, noise, mu, S, y, quadrature=quadrature)
+        return kernel, noise, float(lml)
+
+    def split(theta):
+        return kernel.with_theta(theta[:n_k]), noise if noise_fixed else float(np.exp(theta[n_k]))
+
+    def objective(theta):
+        k, s = split(theta)
+        try:
+            lml, grad = log_marginal_likelihood(
+                k, s, mu, S, y, quadrature=quadrature, eval_gradient=True, noise_fixed=noise_fixed
+            )
+        except GpomError:
+            return np.inf, np.zeros_like(theta)
+        return -lml, -grad
+
+    starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]
+    starts += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
+    best = None
+    for start in starts:
+        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+        log.debug("hyperparameter start %s -> lml %.3f", np.exp(start), -res.fun)
+        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+            best = res
+    if best is None:
+        raise GpomError("hyperparameter optimisation failed from every start")
+    k, s = split(best.x)
+    return k, s, float(-best.fun)
+
+
+class LocalGP:
+    """Exact GP on uncertain inputs: factorise once, then predict anywhere near the data.
+
+    Parameters
+    ----------
+    kernel : the covariance function (its hyperparameters are used as given).
+    noise : observation noise standard deviation.
+    quadrature : the rule for expected kernels without a closed form.
+    """
+
+    def __init__(self, kernel: Kernel, noise: float, quadrature: GaussHermite | None = None):
+        self.kernel = kernel
+        self.noise = noise
+        self.quadrature = quadrature
+
+    def fit(
+        self,
+        mu: np.ndarray,
+        S: np.ndarray,
+        y: np.ndarray,
+        extra_noise: np.ndarray | None = None,
+    ) -> LocalGP:
+        """Factorise ``K = Kt + diag(noise^2 + extra)`` (R&W Algorithm 2.1, lines 2-3)."""
+        self.mu_, self.S_ = mu, S
+        Kt = self.kernel.expected(mu, S, quadrature=self.quadrature)
+        K = Kt + np.diag(_noise_vector(self.noise, len(y), extra_noise))
+        self.L_ = _cholesky(K)
+        self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
+        self.y_ = y
+        return self
+
+    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latent mean and variance ``[M]`` at deterministic points ``X [M, 2]`` (lines 4-6)."""
+        Ks = self.kernel.expected(self.mu_, self.S_, X, quadrature=self.quadrature)  # [N, M]
+        mean = Ks.T @ self.alpha_
+        v = solve_triangular(self.L_, Ks, lower=True, check_finite=False)
+        var = self.kernel.diag(X) - np.einsum("nm,nm->m", v, v)
+        return mean, np.clip(var, 0.0, None)
+
+    def loo(self) -> tuple[np.ndarray, np.ndarray]:
+        """Leave-one-out predictive means and variances ``[N]`` in closed form (R&W eq. 5.12)."""
+        K_inv = cho_solve((self.L_, True), np.eye(len(self.y_)), check_finite=False)
+        d = np.diag(K_inv)
+        return self.y_ - self.alpha_ / d, 1.0 / d

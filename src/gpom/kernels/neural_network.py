@@ -1,0 +1,101 @@
+"""The neural-network covariance function (Williams 1998; Rasmussen & Williams eq. 4.29).
+
+``k(x, x') = variance * (2/pi) * asin(2 xt^T P xt' / sqrt((1 + 2 xt^T P xt)(1 + 2 xt'^T P xt')))``
+with ``xt = (1, x)`` and ``P = diag(bias^2, 1/l_1^2, 1/l_2^2)``. It is not translation
+invariant: gpom evaluates it in coordinates local to each tile's centre. It has no closed-form
+expectation over Gaussian inputs, so :meth:`expected` uses Gauss-Hermite quadrature.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpom.kernels.base import Bounds, Kernel
+
+__all__ = ["NeuralNetworkKernel"]
+
+
+class NeuralNetworkKernel(Kernel):
+    """Non-stationary neural-network (arcsine) kernel on 2D inputs.
+
+    Parameters
+    ----------
+    variance : signal variance ``sf^2``.
+    bias : standard deviation ``s0`` of the bias weight (``P[0, 0] = bias^2``).
+    lengthscale : length scale ``l`` (a float, or one per axis ``[2]``) [m].
+    *_bounds : ``(low, high)`` for the optimiser, or ``"fixed"``.
+    """
+
+    hyperparameter_names = ("variance", "bias", "lengthscale")
+
+    def __init__(
+        self,
+        variance: float = 1.0,
+        bias: float = 1.0,
+        lengthscale: float | np.ndarray = 1.0,
+        variance_bounds: Bounds = (0.1, 10.0),
+        bias_bounds: Bounds = (0.01, 10.0),
+        lengthscale_bounds: Bounds = (0.05, 10.0),
+    ) -> None:
+        self.variance = variance
+        self.bias = bias
+        self.lengthscale = lengthscale
+        self.variance_bounds = variance_bounds
+        self.bias_bounds = bias_bounds
+        self.lengthscale_bounds = lengthscale_bounds
+
+    def _p(self) -> np.ndarray:
+        inv_l2 = np.broadcast_to(1.0 / np.asarray(self.lengthscale, dtype=float) ** 2, (2,))
+        return np.concatenate([[self.bias**2], inv_l2])
+
+    def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
+        p = self._p()
+        Xs, Ys = X * np.sqrt(p[1:]), Y * np.sqrt(p[1:])
+        qx = np.einsum("nd,nd->n", Xs, Xs)  # x^T P_x x, without the bias term
+        qy = np.einsum("nd,nd->n", Ys, Ys)
+        bx = 1.0 + 2.0 * (p[0] + qx)  # 1 + 2 xt^T P xt
+        by = 1.0 + 2.0 * (p[0] + qy)
+        inv_sqrt_d = np.outer(1.0 / np.sqrt(bx), 1.0 / np.sqrt(by))
+        cross = Xs @ Ys.T  # xt^T P yt - bias^2
+        u = (2.0 * (p[0] + cross)) * inv_sqrt_d
+        np.clip(u, -1.0, 1.0, out=u)
+        K = (self.variance * 2.0 / np.pi) * np.arcsin(u)
+        if not eval_gradient:
+            return K
+        dk_du = (self.variance * 2.0 / np.pi) / np.sqrt(np.clip(1.0 - u * u, 1e-300, None))
+        # du/dp_d = 2 xt_d yt_d / sqrt(D) - u (xt_d^2 / bx + yt_d^2 / by); times p_d = d/dlog p_d
+        ix, iy = 1.0 / bx, 1.0 / by
+        dlog_p0 = p[0] * (2.0 * inv_sqrt_d - u * np.add.outer(ix, iy))
+        if np.ndim(self.lengthscale) == 0:  # the two axes summed in closed form
+            dlog_pl = 2.0 * cross * inv_sqrt_d - u * np.add.outer(qx * ix, qy * iy)
+            grads = [K, 2.0 * dk_du * dlog_p0, -2.0 * dk_du * dlog_pl]
+        else:
+            grads = [K, 2.0 * dk_du * dlog_p0]
+            for d in range(2):
+                du = 2.0 * np.outer(Xs[:, d], Ys[:, d]) * inv_sqrt_d - u * np.add.outer(
+                    Xs[:, d] ** 2 * ix, Ys[:, d] ** 2 * iy
+                )
+                grads.append(-2.0 * dk_du * du)
+        return K, np.stack(grads, axis=-1)
+
+    def _diag(self, X: np.ndarray, eval_gradient: bool):
+        p = self._p()
+        Xt = np.column_stack([np.ones(len(X)), X])
+        b = np.einsum("nd,d,nd->n", Xt, p, Xt)
+        u = 2.0 * b / (1.0 + 2.0 * b)
+        d = self.variance * (2.0 / np.pi) * np.arcsin(u)
+        if not eval_gradient:
+            return d
+        # u = 2b / (1 + 2b): du/db = 2 / (1 + 2b)^2, db/dlog p_d = xt_d^2 p_d
+        dk_du = self.variance * (2.0 / np.pi) / np.sqrt(1.0 - u**2)
+        dlogp = (dk_du * 2.0 / (1.0 + 2.0 * b) ** 2)[:, None] * Xt**2 * p
+        return d, self._chain(d, dlogp)
+
+    def _chain(self, K: np.ndarray, dlogp: np.ndarray) -> np.ndarray:
+        """Gradients w.r.t. (log variance, log bias, log lengthscale[s]) from d/dlog p."""
+        grads = [K[..., None], 2.0 * dlogp[..., :1]]  # p0 = bias^2
+        if np.ndim(self.lengthscale) == 0:
+            grads.append(-2.0 * dlogp[..., 1:].sum(axis=-1, keepdims=True))  # p_d = l^-2
+        else:
+            grads.append(-2.0 * dlogp[..., 1:])
+        return np.concatenate(grads, axis=-1)

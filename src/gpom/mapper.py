@@ -1,0 +1,266 @@
+"""The Bayesian occupancy map estimator: ``GPOccupancyMap().fit(scans)``, then predict anywhere.
+
+The pipeline of DESIGN.md section 1, from :mod:`gpom.training` (labelled Gaussian inputs) through
+hyperparameter learning on a dense sub-region (:func:`gpom.gp.optimize_hyperparameters`), the
+PLSC fitted on that region's leave-one-out predictions (:mod:`gpom.classifier`), to tiled local
+inference (:mod:`gpom.tiling`, :class:`gpom.gp.LocalGP`) at any set of query points.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from gpom.classifier import PLSC, classify
+from gpom.errors import InputError, NotFittedError
+from gpom.gp import LocalGP, optimize_hyperparameters
+from gpom.grid import OccupancyGrid, grid_points
+from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
+from gpom.scan import Scan
+from gpom.tiling import Tiling, stratified_subsample, tile_rng
+from gpom.training import TrainingSet, training_points
+
+__all__ = ["GPOccupancyMap"]
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+
+
+class GPOccupancyMap:
+    """Gaussian-process occupancy map from scans with uncertain poses and ranges.
+
+    Parameters
+    ----------
+    kernel : covariance function; default :class:`NeuralNetworkKernel`. Its values are the
+        starting point of the hyperparameter search (or are used as they are if ``optimize`` is
+        False); its bounds say what may change.
+    noise, noise_bounds : observation noise std of the targets ``y = +-1``; bounds or "fixed".
+    quadrature_points : Gauss-Hermite nodes per axis for expected kernels without a closed form.
+    free_spacing, free_offset, near_hit_offsets : how free samples are laid along each beam
+        (see :func:`gpom.training.training_points`).
+    tile_size, margin : side of a square inference tile and the margin of training data around
+        it [m].
+    max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
+        class with at most this share of hits.
+    optimize : learn the hyperparameters by maximising the marginal likelihood.
+    fit_region : ``(x0, y0, x1, y1)`` of the sub-region for hyperparameters and the PLSC;
+        default: the tile-sized window (tile plus margins) with the most points of its rarer class.
+    n_restarts : extra random starts of the hyperparameter optimiser.
+    free_threshold, occupied_threshold : probabilities at or below / at or above which
+        :meth:`classify` says free / occupied.
+    random_state : seed of every random choice (subsamples, restarts).
+    """
+
+    def __init__(
+        self,
+        kernel: Kernel | None = None,
+        noise: float = 0.3,
+        noise_bounds: tuple[float, float] | str = (0.05, 1.0),
+        *,
+        quadrature_points: int = 3,
+        free_spacing: float = 0.5,
+        free_offset: float = 0.05,
+        near_hit_offsets: Sequence[float] = (0.15, 0.3),
+        tile_size: float = 2.0,
+        margin: float = 1.0,
+        max_points: int = 500,
+        max_hit_fraction: float = 0.5,
+        optimize: bool = True,
+        fit_region: tuple[float, float, float, float] | None = None,
+        n_restarts: int = 1,
+        free_threshold: float = 0.3,
+        occupied_threshold: float = 0.7,
+        random_state: int = 0,
+    ) -> None:
+        self.kernel = kernel
+        self.noise = noise
+        self.noise_bounds = noise_bounds
+        self.quadrature_points = quadrature_points
+        self.free_spacing = free_spacing
+        self.free_offset = free_offset
+        self.near_hit_offsets = near_hit_offsets
+        self.tile_size = tile_size
+        self.margin = margin
+        self.max_points = max_points
+        self.max_hit_fraction = max_hit_fraction
+        self.optimize = optimize
+        self.fit_region = fit_region
+        self.n_restarts = n_restarts
+        self.free_threshold = free_threshold
+        self.occupied_threshold = occupied_threshold
+        self.random_state = random_state
+
+    # -- fitting --------------------------------------------------------------------------
+    def fit(self, scans: Sequence[Scan]) -> GPOccupancyMap:
+        """Build training points from ``scans`` (any mix of platforms), learn hyperparameters on
+        a dense sub-region and fit the PLSC on its leave-one-out predictions."""
+        self._check_params()
+        training = training_points(
+            scans,
+            free_spacing=self.free_spacing,
+            free_offset=self.free_offset,
+            near_hit_offsets=self.near_hit_offsets,
+        )
+        return self.fit_training(training)
+
+    def fit_training(self, training: TrainingSet) -> GPOccupancyMap:
+        """Fit on an already built :class:`~gpom.training.TrainingSet`."""
+        self._check_params()
+        if len(training) == 0:
+            raise InputError("training set is empty")
+        if np.unique(training.y).size < 2:
+            raise InputError("training set has one class only: need hits and free space")
+        self.training_ = training
+        self.tree_ = cKDTree(training.mean)
+        self.tiling_ = Tiling(training.mean.min(axis=0), float(self.tile_size))
+        self.quadrature_ = GaussHermite(self.quadrature_points)
+        rng = np.random.default_rng(self.random_state)
+
+        self.fit_region_ = self._choose_region()
+        x0, y0, x1, y1 = self.fit_region_
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
+        idx = np.sort(np.asarray(found, dtype=np.int64))
+        if idx.size == 0 or np.unique(training.y[idx]).size < 2:
+            raise InputError(f"fit_region {self.fit_region_}: needs training points of both classes")
+        idx = idx[stratified_subsample(training.y[idx], self.max_points, self.max_hit_fraction, rng)]
+        region = training.subset(idx).shifted(centre)
+
+        kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
+        if self.optimize:
+            kernel, noise, lml = optimize_hyperparameters(
+                kernel, self.noise, self.noise_bounds, region.mean, region.cov, region.y,
+                quadrature=self.quadrature_, n_restarts=self.n_restarts, rng=rng,
+            )
+        else:
+            noise, lml = float(self.noise), None
+        self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
+        log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
+
+        gp = LocalGP(kernel, noise, self.quadrature_).fit(region.mean, region.cov, region.y)
+        loo_mean, loo_var = gp.loo()
+        self.classifier_ = PLSC().fit(loo_mean, loo_var, region.y)
+        log.info("PLSC a=%.4g b=%.4g", self.classifier_.a_, self.classifier_.b_)
+        return self
+
+    def _check_params(self) -> None:
+        for name in ("tile_size", "free_spacing"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.margin < 0:
+            raise InputError(f"margin: must be >= 0, got {self.margin}")
+        if int(self.max_points) < 2:
+            raise InputError(f"max_points: must be >= 2, got {self.max_points}")
+        if not 0 < self.max_hit_fraction <= 1:
+            raise InputError(f"max_hit_fraction: must be in (0, 1], got {self.max_hit_fraction}")
+        classify(np.zeros(0), self.free_threshold, self.occupied_threshold)  # validates
+
+    def _choose_region(self) -> tuple[float, float, float, float]:
+        """The user's ``fit_region``, or the window of one tile plus margins, on the tile
+        lattice, holding the most points of its rarer class (walls and free space together)."""
+        if self.fit_region is not None:
+            x0, y0, x1, y1 = (float(v) for v in self.fit_region)
+            if not (x1 > x0 and y1 > y0):
+                raise InputError(f"fit_region: need x0 < x1 and y0 < y1, got {self.fit_region}")
+            return (x0, y0, x1, y1)
+        side = self.tile_size + 2 * self.margin
+        cell = np.floor((self.training_.mean - self.tiling_.origin) / side).astype(np.int64)
+        keys, inverse = np.unique(cell, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        hits = np.bincount(inverse, weights=self.training_.y > 0, minlength=len(keys))
+        free = np.bincount(inverse, minlength=len(keys)) - hits
+        best = keys[np.argmax(np.minimum(hits, free))]
+        x0, y0 = self.tiling_.origin + best * side
+        return (float(x0), float(y0), float(x0 + side), float(y0 + side))
+
+    # -- prediction -----------------------------------------------------------------------
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "classifier_"):
+            raise NotFittedError("GPOccupancyMap is not fitted yet: call fit(scans) first")
+
+    def _predict(self, X: np.ndarray, progress: Progress | None = None):
+        self._check_fitted()
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != 2:
+            raise InputError(f"points: expected shape [M, 2], got {X.shape}")
+        if not np.all(np.isfinite(X)):
+            raise InputError("points: contain NaN or inf")
+        mean, var = np.empty(len(X)), np.empty(len(X))
+        stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
+        groups = list(self.tiling_.group(X))
+        for t, (tile, rows) in enumerate(groups):
+            mean[rows], var[rows], kind = self._predict_tile(tile, X[rows])
+            stats["tiles"] += 1
+            if kind:
+                stats[kind] += 1
+            if progress is not None:
+                progress(t + 1, len(groups))
+        if stats["empty_tiles"]:
+            log.info("%d of %d tiles had no training data: prior predictions there",
+                     stats["empty_tiles"], stats["tiles"])
+        return mean, var, stats
+
+    def _predict_tile(self, tile: np.ndarray, X: np.ndarray):
+        """Latent mean and variance of the query points ``X`` of one tile, in its local frame."""
+        centre = self.tiling_.centre(tile)
+        local = X - centre
+        idx = self.tiling_.neighbours(self.tree_, tile, self.margin)
+        if idx.size == 0:  # no data: the GP prior
+            return np.zeros(len(X)), self.kernel_.diag(local), "empty_tiles"
+        y = self.training_.y[idx]
+        rng = tile_rng(self.random_state, tile)
+        idx = idx[stratified_subsample(y, int(self.max_points), self.max_hit_fraction, rng)]
+        data = self.training_.subset(idx).shifted(centre)
+        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
+        m, v = gp.predict(local)
+        return m, v, ("single_class_tiles" if np.unique(data.y).size < 2 else None)
+
+    def predict(self, X: np.ndarray, progress: Progress | None = None):
+        """Latent GP mean and variance ``[M]`` at points ``X [M, 2]``."""
+        mean, var, _ = self._predict(X, progress)
+        return mean, var
+
+    def _proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        # the PLSC was fitted on LOO predictive variances of y, so add the noise variance
+        return self.classifier_.predict_proba(mean, var + self.noise_**2)
+
+    def predict_proba(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
+        """Probability of occupancy ``[M]`` at points ``X [M, 2]``."""
+        return self._proba(*self.predict(X, progress))
+
+    def classify(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
+        """:class:`~gpom.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
+        return classify(self.predict_proba(X, progress), self.free_threshold,
+                        self.occupied_threshold)
+
+    def grid(
+        self,
+        bounds: tuple[float, float, float, float] | None = None,
+        resolution: float = 0.1,
+        progress: Progress | None = None,
+    ) -> OccupancyGrid:
+        """Sample the map on a regular grid over ``bounds`` (default: the training data's extent)
+        at any ``resolution``."""
+        self._check_fitted()
+        if bounds is None:
+            lo, hi = self.training_.mean.min(axis=0), self.training_.mean.max(axis=0)
+            bounds = (lo[0], lo[1], hi[0], hi[1])
+        points, shape, origin = grid_points(bounds, resolution)
+        mean, var, stats = self._predict(points, progress)
+        proba = self._proba(mean, var)
+        thresholds = (self.free_threshold, self.occupied_threshold)
+        return OccupancyGrid(
+            probability=proba.reshape(shape),
+            variance=var.reshape(shape),
+            mean=mean.reshape(shape),
+            classes=classify(proba, *thresholds).reshape(shape),
+            origin=origin,
+            resolution=float(resolution),
+            thresholds=thresholds,
+            info=stats,
+        )

@@ -1,0 +1,72 @@
+"""Local inference (paper step 7): query points grouped in square tiles, each tile served by the
+training points inside the tile plus a margin, gathered with scipy's KD-tree.
+
+The tile lattice is anchored at a fixed ``origin`` (the fitted model's), so the same query point
+always falls in the same tile whatever else is queried with it, and shifting the whole scene
+shifts the lattice with it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["Tiling", "stratified_subsample", "tile_rng"]
+
+
+@dataclass(frozen=True)
+class Tiling:
+    """A square lattice of tiles of side ``size`` with a corner at ``origin [2]``."""
+
+    origin: np.ndarray
+    size: float
+
+    def index_of(self, points: np.ndarray) -> np.ndarray:
+        """Integer tile indices ``[M, 2]`` of ``points [M, 2]``."""
+        return np.floor((points - self.origin) / self.size).astype(np.int64)
+
+    def centre(self, index: np.ndarray) -> np.ndarray:
+        """Centre ``[2]`` of the tile with integer ``index [2]``."""
+        return self.origin + (np.asarray(index) + 0.5) * self.size
+
+    def group(self, points: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Yield ``(tile index [2], indices of the points in that tile)``, tiles in raster order."""
+        idx = self.index_of(points)
+        tiles, inverse = np.unique(idx, axis=0, return_inverse=True)
+        order = np.argsort(inverse.ravel(), kind="stable")
+        bounds = np.searchsorted(inverse.ravel()[order], np.arange(len(tiles) + 1))
+        for t, tile in enumerate(tiles):
+            yield tile, order[bounds[t] : bounds[t + 1]]
+
+    def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
+        """Indices of the tree's points inside the tile ``index`` grown by ``margin`` on each side."""
+        found = tree.query_ball_point(self.centre(index), 0.5 * self.size + margin, p=np.inf)
+        return np.sort(np.asarray(found, dtype=np.int64))
+
+
+def tile_rng(seed: int, index: np.ndarray) -> np.random.Generator:
+    """A generator fixed by ``seed`` and the tile ``index``: the same tile always draws the same
+    subsample, whichever process computes it and in whichever order."""
+    zigzag = [int(2 * i) if i >= 0 else int(-2 * i - 1) for i in np.asarray(index)]
+    return np.random.default_rng([int(seed), *zigzag])
+
+
+def stratified_subsample(
+    y: np.ndarray, max_points: int, max_hit_fraction: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Positions (sorted) of at most ``max_points`` entries of labels ``y``, drawn uniformly within
+    each class: up to ``max_hit_fraction`` of them hits (``y > 0``), the rest free; a class short
+    of its share leaves the room to the other."""
+    if len(y) <= max_points:
+        return np.arange(len(y))
+    hits, free = np.flatnonzero(y > 0), np.flatnonzero(y <= 0)
+    n_hit = min(len(hits), int(round(max_hit_fraction * max_points)))
+    n_free = min(len(free), max_points - n_hit)
+    n_hit = min(len(hits), max_points - n_free)
+    chosen = np.concatenate(
+        [rng.choice(hits, n_hit, replace=False), rng.choice(free, n_free, replace=False)]
+    )
+    return np.sort(chosen)

@@ -1,0 +1,141 @@
+"""Scans -> labelled training points with uncertain inputs (paper step 1).
+
+Every valid beam that hits something gives a hit (``y = +1``) at its range. Free samples
+(``y = -1``) are laid along the beam from the hit back towards the sensor: the first
+``free_offset`` short of the hit, then every ``free_spacing``; ``near_hit_offsets`` adds a few
+more just short of the hit, where the wall's edge is decided. A max-range return (``inf`` or at
+least the sensor's ``max_range``) gives free samples up to ``max_range`` and no hit. Invalid
+beams (NaN, negative or below ``min_range``) are dropped and counted.
+
+Each point then goes through the unscented transform of its beam (pose, range and bearing
+noise; :mod:`gpom.uncertainty`) and becomes a Gaussian ``N(mean_i, cov_i)``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gpom.errors import InputError
+from gpom.scan import Scan
+from gpom.uncertainty import UnscentedTransform
+
+__all__ = ["TrainingSet", "training_points"]
+
+log = logging.getLogger(__name__)
+
+_CHUNK = 100_000  # points per unscented-transform batch (bounds the memory of sigma points)
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """Labelled training points with Gaussian inputs.
+
+    ``mean [N, 2]`` and ``cov [N, 2, 2]`` of each point, ``y [N]`` (+1 hit, -1 free),
+    ``scan [N]`` the index of the scan it came from, and ``counts`` of what was kept and dropped.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    y: np.ndarray
+    scan: np.ndarray
+    counts: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.y.size)
+
+    def subset(self, idx: np.ndarray) -> TrainingSet:
+        """The points at ``idx`` (indices or a boolean mask)."""
+        return TrainingSet(self.mean[idx], self.cov[idx], self.y[idx], self.scan[idx], self.counts)
+
+    def shifted(self, offset: np.ndarray) -> TrainingSet:
+        """The same points with means expressed relative to ``offset [2]`` (covariances kept)."""
+        return TrainingSet(self.mean - offset, self.cov, self.y, self.scan, self.counts)
+
+
+def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
+    """For beams ending at ``end [B]``: free-sample distances ``first, first + spacing, ...`` short
+    of the end while still in front of the sensor. Returns ``(beam index [K], distance [K])``."""
+    n = np.where(end - first > 0, np.floor((end - first) / spacing).astype(int) + 1, 0)
+    n = np.where(end - first - (n - 1) * spacing <= 0, n - 1, n)  # keep distances > 0
+    beam = np.repeat(np.arange(end.size), n)
+    k = np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n)
+    return beam, end[beam] - first[beam] - k * spacing
+
+
+def training_points(
+    scans: Sequence[Scan],
+    *,
+    free_spacing: float = 0.5,
+    free_offset: float = 0.05,
+    near_hit_offsets: Sequence[float] = (0.15, 0.3),
+    unscented: UnscentedTransform | None = None,
+) -> TrainingSet:
+    """Build the training set of ``scans`` (see the module notes for the sampling rule)."""
+    if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
+        raise InputError(
+            "training points: free_spacing must be > 0, free_offset >= 0, near_hit_offsets > 0"
+        )
+    if len(scans) == 0:
+        raise InputError("scans: no scans given")
+    ut = unscented or UnscentedTransform()
+    counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
+    cols: dict[str, list] = {k: [] for k in ("scan", "range", "bearing", "hit")}
+    for i, scan in enumerate(scans):
+        if not isinstance(scan, Scan):
+            raise InputError(f"scans[{i}]: expected a gpom.Scan, got {type(scan).__name__}")
+        valid = scan.valid_mask()
+        if scan.n_beams == 0:
+            counts["empty_scans"] += 1
+        counts["invalid_beams"] += int((~valid).sum())
+        hit = scan.hit_mask()[valid]
+        counts["max_range_beams"] += int((~hit).sum())
+        r = np.where(hit, scan.ranges[valid], scan.sensor.max_range)
+        cols["scan"].append(np.full(r.size, i))
+        cols["range"].append(r)
+        cols["bearing"].append(scan.bearings[valid])
+        cols["hit"].append(hit)
+    beam_scan, r, phi, hit = (np.concatenate(cols[k]) for k in ("scan", "range", "bearing", "hit"))
+    if counts["invalid_beams"]:
+        log.info("dropped %d invalid beams (NaN, negative or below min_range)",
+                 counts["invalid_beams"])
+
+    # points along beams: (beam, distance from the sensor, label)
+    hb = np.flatnonzero(hit)
+    fb, fd = _free_distances(r, np.where(hit, free_offset, 0.0), free_spacing)
+    nb = [hb] * len(near_hit_offsets)
+    nd = [r[hb] - d for d in near_hit_offsets]
+    beam = np.concatenate([hb, fb, *nb])
+    dist = np.concatenate([r[hb], fd, *nd])
+    y = np.concatenate([np.ones(hb.size), -np.ones(fb.size + sum(b.size for b in nb))])
+    keep = dist > 0
+    beam, dist, y = beam[keep], dist[keep], y[keep]
+    if beam.size == 0:
+        raise InputError("scans: no usable beams (all empty, invalid or max-range-free of length 0)")
+
+    sensors = [s.sensor for s in scans]
+    pose = np.stack([s.pose for s in scans])
+    pose_cov = np.stack([s.pose_cov for s in scans])
+    sr = np.array([s.range_std for s in sensors])
+    sphi = np.array([s.bearing_std for s in sensors])
+    mount = np.array([s.mount for s in sensors])
+    si = beam_scan[beam]
+    # range noise only where a range was measured: not on max-range beams
+    range_std = np.where(hit[beam], sr[si], 0.0)
+
+    means, covs = [], []
+    for lo in range(0, beam.size, _CHUNK):
+        sl = slice(lo, lo + _CHUNK)
+        b, s = beam[sl], si[sl]
+        m, c = ut.transform_beam_points(
+            pose[s], pose_cov[s], r[b], phi[b], range_std[sl], sphi[s], dist[sl] / r[b], mount[s]
+        )
+        means.append(m)
+        covs.append(c)
+    counts.update(hits=int((y > 0).sum()), free=int((y < 0).sum()))
+    log.info("training points: %d hits, %d free from %d scans", counts["hits"], counts["free"],
+             len(scans))
+    return TrainingSet(np.concatenate(means), np.concatenate(covs), y, si, counts)

@@ -1,0 +1,87 @@
+"""Uncertain inputs (paper step 1): the unscented transform of beam points.
+
+Each training point is a point at distance ``t * r`` along a beam, where ``r`` is the measured
+range and ``0 < t <= 1`` (``t = 1`` for the hit itself). Its input is the 5-vector
+``z = (px, py, theta, r, phi)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2)``; the
+world point is ``f(z) = p + R(theta) m_xy + t r (cos(theta + m_theta + phi), sin(...))``
+(DESIGN.md, "Uncertain inputs"). The unscented transform of ``f`` gives the point's mean
+``[2]`` and covariance ``[2, 2]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpom.geometry import beam_points
+
+__all__ = ["UnscentedTransform", "psd_sqrt"]
+
+
+def psd_sqrt(cov: np.ndarray) -> np.ndarray:
+    """A square root ``A`` with ``A @ A.T == cov`` of PSD matrices ``[..., d, d]``.
+
+    Works for singular matrices (a zero covariance gives a zero root), unlike Cholesky.
+    """
+    w, v = np.linalg.eigh(cov)
+    return v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
+
+
+@dataclass(frozen=True)
+class UnscentedTransform:
+    """Scaled unscented transform (Julier; van der Merwe) with non-negative weights by default.
+
+    ``alpha = 1, kappa = 0`` puts the ``2n`` sigma points at ``+-sqrt(n)`` standard deviations
+    and gives the central point zero mean weight; ``beta = 2`` is optimal for Gaussian inputs.
+    """
+
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+
+    def weights(self, n: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """Mean weights ``[2n+1]``, covariance weights ``[2n+1]`` and the spread ``sqrt(n+lam)``."""
+        lam = self.alpha**2 * (n + self.kappa) - n
+        wm = np.full(2 * n + 1, 1.0 / (2.0 * (n + lam)))
+        wc = wm.copy()
+        wm[0] = lam / (n + lam)
+        wc[0] = wm[0] + 1.0 - self.alpha**2 + self.beta
+        return wm, wc, float(np.sqrt(n + lam))
+
+    def sigma_points(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """Sigma points ``[N, 2n+1, n]`` of Gaussians ``mean [N, n]``, ``cov [N, n, n]``."""
+        n = mean.shape[-1]
+        _, _, spread = self.weights(n)
+        root = spread * psd_sqrt(cov)  # [N, n, n], columns are the offsets
+        offsets = np.concatenate([root, -root], axis=-1).swapaxes(-1, -2)  # [N, 2n, n]
+        return np.concatenate([mean[:, None, :], mean[:, None, :] + offsets], axis=1)
+
+    def transform_beam_points(
+        self,
+        pose: np.ndarray,
+        pose_cov: np.ndarray,
+        ranges: np.ndarray,
+        bearings: np.ndarray,
+        range_std: np.ndarray,
+        bearing_std: np.ndarray,
+        fraction: np.ndarray,
+        mount: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Mean ``[N, 2]`` and covariance ``[N, 2, 2]`` of points at ``fraction * range`` on beams.
+
+        ``pose [N, 3]``, ``pose_cov [N, 3, 3]``, ``mount [N, 3]`` and the other arguments ``[N]``.
+        """
+        n_pts = ranges.shape[0]
+        mean = np.column_stack([pose, ranges, bearings])  # [N, 5]
+        cov = np.zeros((n_pts, 5, 5))
+        cov[:, :3, :3] = pose_cov
+        cov[:, 3, 3] = range_std**2
+        cov[:, 4, 4] = bearing_std**2
+        sig = self.sigma_points(mean, cov)  # [N, 11, 5]
+        pts = beam_points(sig[..., :3], mount[:, None, :], fraction[:, None] * sig[..., 3], sig[..., 4])
+        wm, wc, _ = self.weights(5)
+        mu = np.einsum("k,nkd->nd", wm, pts)
+        dev = pts - mu[:, None, :]
+        s = np.einsum("k,nkd,nke->nde", wc, dev, dev)
+        return mu, 0.5 * (s + s.swapaxes(-1, -2))

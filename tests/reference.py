@@ -1,0 +1,57 @@
+"""Slow, obvious implementations used as test oracles (loops, explicit inverses, Monte Carlo)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def nn_kernel_naive(x, y, variance, bias, lengthscale):
+    """Rasmussen & Williams eq. 4.29 for one pair, with Sigma = diag(bias^2, l1^-2, l2^-2)."""
+    ls = np.broadcast_to(np.asarray(lengthscale, dtype=float), (2,))
+    sigma = np.diag([bias**2, 1 / ls[0] ** 2, 1 / ls[1] ** 2])
+    xt, yt = np.array([1.0, *x]), np.array([1.0, *y])
+    num = 2 * xt @ sigma @ yt
+    den = math.sqrt((1 + 2 * xt @ sigma @ xt) * (1 + 2 * yt @ sigma @ yt))
+    return variance * 2 / math.pi * math.asin(num / den)
+
+
+def gram_naive(kernel_fn, X, Y):
+    return np.array([[kernel_fn(x, y) for y in Y] for x in X])
+
+
+def dense_gp(K, Ks, kss, y, noise):
+    """Plain GP regression with an explicit inverse: mean and latent variance at test points."""
+    Ki = np.linalg.inv(K + noise**2 * np.eye(len(y)))
+    mean = Ks.T @ Ki @ y
+    var = kss - np.einsum("nm,nk,km->m", Ks, Ki, Ks)
+    return mean, var
+
+
+def loo_by_refits(K, y, noise):
+    """Leave-one-out predictive mean and variance of y_i, refitting without point i each time."""
+    n = len(y)
+    Kn = K + noise**2 * np.eye(n)
+    mean, var = np.empty(n), np.empty(n)
+    for i in range(n):
+        keep = np.arange(n) != i
+        Ki = np.linalg.inv(Kn[np.ix_(keep, keep)])
+        k = Kn[keep, i]
+        mean[i] = k @ Ki @ y[keep]
+        var[i] = Kn[i, i] - k @ Ki @ k
+    return mean, var
+
+
+def monte_carlo_beam_point(pose, pose_cov, r, phi, sr, sphi, mount, fraction, n, seed=0):
+    """Mean and covariance of a beam point by sampling the 5-D input ``n`` times."""
+    rng = np.random.default_rng(seed)
+    p = rng.multivariate_normal(pose, pose_cov, size=n)
+    rr = fraction * (r + sr * rng.standard_normal(n))
+    ph = phi + sphi * rng.standard_normal(n)
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    sx = p[:, 0] + c * mount[0] - s * mount[1]
+    sy = p[:, 1] + s * mount[0] + c * mount[1]
+    ang = p[:, 2] + mount[2] + ph
+    pts = np.column_stack([sx + rr * np.cos(ang), sy + rr * np.sin(ang)])
+    return pts.mean(axis=0), np.cov(pts.T)

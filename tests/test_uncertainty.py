@@ -1,0 +1,49 @@
+import numpy as np
+import pytest
+from reference import monte_carlo_beam_point
+
+from gpom.uncertainty import UnscentedTransform, psd_sqrt
+
+CASES = [
+    # pose, pose_cov diag, r, phi, range std, bearing std, mount, fraction
+    ((1.0, -2.0, 0.3), (0.04, 0.02, 0.003), 10.0, 0.4, 0.05, 0.01, (0.2, 0.0, 0.0), 1.0),
+    ((0.0, 0.0, -1.2), (0.01, 0.01, 0.0004), 25.0, -1.0, 0.1, 0.005, (0.0, 0.1, 0.1), 1.0),
+    ((5.0, 5.0, 2.0), (0.09, 0.01, 0.01), 8.0, 1.2, 0.5, 0.0, (0.0, 0.0, 0.0), 0.5),
+]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_unscented_transform_matches_monte_carlo(case):
+    pose, cov_diag, r, phi, sr, sphi, mount, frac = case
+    pose_cov = np.diag(cov_diag)
+    pose_cov[0, 1] = pose_cov[1, 0] = 0.3 * np.sqrt(cov_diag[0] * cov_diag[1])
+    n = 100_000
+    mc_mean, mc_cov = monte_carlo_beam_point(
+        np.array(pose), pose_cov, r, phi, sr, sphi, np.array(mount), frac, n
+    )
+    mu, S = UnscentedTransform().transform_beam_points(
+        np.array([pose]), pose_cov[None], np.array([r]), np.array([phi]), np.array([sr]),
+        np.array([sphi]), np.array([frac]), np.array([mount]),
+    )
+    # mean: within 5 Monte Carlo standard errors (plus a small absolute slack for UT bias)
+    se = np.sqrt(np.diag(mc_cov) / n)
+    np.testing.assert_array_less(np.abs(mu[0] - mc_mean), 5 * se + 1e-3)
+    # covariance: within 3% of its scale (MC relative error ~ sqrt(2/n) = 0.45%)
+    scale = np.sqrt(np.outer(np.diag(mc_cov), np.diag(mc_cov)))
+    np.testing.assert_array_less(np.abs(S[0] - mc_cov) / scale, 0.03)
+
+
+def test_zero_covariance_gives_the_exact_point():
+    mu, S = UnscentedTransform().transform_beam_points(
+        np.array([[1.0, 2.0, 0.5]]), np.zeros((1, 3, 3)), np.array([3.0]), np.array([0.1]),
+        np.zeros(1), np.zeros(1), np.array([0.5]), np.zeros((1, 3)),
+    )
+    expected = np.array([1 + 1.5 * np.cos(0.6), 2 + 1.5 * np.sin(0.6)])
+    np.testing.assert_allclose(mu[0], expected, atol=1e-12)
+    np.testing.assert_allclose(S[0], 0.0, atol=1e-15)
+
+
+def test_psd_sqrt_handles_singular_matrices():
+    A = np.array([[[4.0, 2.0], [2.0, 1.0]], [[0.0, 0.0], [0.0, 0.0]]])
+    R = psd_sqrt(A)
+    np.testing.assert_allclose(R @ R.swapaxes(-1, -2), A, atol=1e-12)
