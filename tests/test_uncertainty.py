@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
-from reference import monte_carlo_beam_point
 
 from gpom.uncertainty import UnscentedTransform, psd_sqrt
+from reference import monte_carlo_beam_point
 
 CASES = [
     # pose, pose_cov diag, r, phi, range std, bearing std, mount, fraction
@@ -22,8 +22,14 @@ def test_unscented_transform_matches_monte_carlo(case):
         np.array(pose), pose_cov, r, phi, sr, sphi, np.array(mount), frac, n
     )
     mu, S = UnscentedTransform().transform_beam_points(
-        np.array([pose]), pose_cov[None], np.array([r]), np.array([phi]), np.array([sr]),
-        np.array([sphi]), np.array([frac]), np.array([mount]),
+        np.array([pose]),
+        pose_cov[None],
+        np.array([r]),
+        np.array([phi]),
+        np.array([sr]),
+        np.array([sphi]),
+        np.array([frac]),
+        np.array([mount]),
     )
     # mean: within 5 Monte Carlo standard errors (plus a small absolute slack for UT bias)
     se = np.sqrt(np.diag(mc_cov) / n)
@@ -35,8 +41,14 @@ def test_unscented_transform_matches_monte_carlo(case):
 
 def test_zero_covariance_gives_the_exact_point():
     mu, S = UnscentedTransform().transform_beam_points(
-        np.array([[1.0, 2.0, 0.5]]), np.zeros((1, 3, 3)), np.array([3.0]), np.array([0.1]),
-        np.zeros(1), np.zeros(1), np.array([0.5]), np.zeros((1, 3)),
+        np.array([[1.0, 2.0, 0.5]]),
+        np.zeros((1, 3, 3)),
+        np.array([3.0]),
+        np.array([0.1]),
+        np.zeros(1),
+        np.zeros(1),
+        np.array([0.5]),
+        np.zeros((1, 3)),
     )
     expected = np.array([1 + 1.5 * np.cos(0.6), 2 + 1.5 * np.sin(0.6)])
     np.testing.assert_allclose(mu[0], expected, atol=1e-12)

@@ -2,7 +2,8 @@
 
 The GP's mean ``mu`` and variance ``s^2`` become a probability of occupancy
 ``p = Phi((a mu + b) / sqrt(1 + a^2 s^2))``, with ``a, b`` fitted by maximising the
-leave-one-out log predictive probability ``sum_i log Phi(y_i (a mu_-i + b) / sqrt(1 + a^2 s_-i^2))``.
+leave-one-out log predictive probability
+``sum_i log Phi(y_i (a mu_-i + b) / sqrt(1 + a^2 s_-i^2))``.
 Two thresholds then label space free, occupied or unsure.
 """
 
@@ -16,7 +17,7 @@ from scipy.special import log_ndtr, ndtr
 
 from gpom.errors import InputError, NotFittedError
 
-__all__ = ["Occupancy", "PLSC", "classify"]
+__all__ = ["PLSC", "Occupancy", "classify"]
 
 
 class Occupancy(IntEnum):
@@ -36,9 +37,7 @@ class PLSC:
         separable LOO predictions) from running away.
     """
 
-    def __init__(
-        self, a_bounds: tuple[float, float] = (1e-2, 50.0), b_bounds=(-5.0, 5.0)
-    ) -> None:
+    def __init__(self, a_bounds: tuple[float, float] = (1e-2, 50.0), b_bounds=(-5.0, 5.0)) -> None:
         self.a_bounds = a_bounds
         self.b_bounds = b_bounds
 
@@ -66,7 +65,10 @@ class PLSC:
             return -lp.sum(), -np.array([(ratio * dz_da).sum(), (ratio * dz_db).sum()])
 
         res = minimize(
-            objective, np.array([1.0, 0.0]), jac=True, method="L-BFGS-B",
+            objective,
+            np.array([1.0, 0.0]),
+            jac=True,
+            method="L-BFGS-B",
             bounds=[self.a_bounds, self.b_bounds],
         )
         self.a_, self.b_ = (float(v) for v in res.x)

@@ -40,7 +40,7 @@ def beam_points(
     ranges: np.ndarray,
     bearings: np.ndarray,
 ) -> np.ndarray:
-    """World points at ``ranges`` along beams of a sensor mounted at ``mount`` on a robot at ``pose``.
+    """World points at ``ranges`` along beams of a sensor at ``mount`` on a robot at ``pose``.
 
     This is ``f(z)`` of DESIGN.md with the mounting offset:
     ``p + R(theta) m_xy + r (cos(theta + m_theta + phi), sin(theta + m_theta + phi))``.

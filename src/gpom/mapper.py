@@ -127,15 +127,26 @@ class GPOccupancyMap:
         found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
         idx = np.sort(np.asarray(found, dtype=np.int64))
         if idx.size == 0 or np.unique(training.y[idx]).size < 2:
-            raise InputError(f"fit_region {self.fit_region_}: needs training points of both classes")
-        idx = idx[stratified_subsample(training.y[idx], self.max_points, self.max_hit_fraction, rng)]
+            raise InputError(
+                f"fit_region {self.fit_region_}: needs training points of both classes"
+            )
+        idx = idx[
+            stratified_subsample(training.y[idx], self.max_points, self.max_hit_fraction, rng)
+        ]
         region = training.subset(idx).shifted(centre)
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
         if self.optimize:
             kernel, noise, lml = optimize_hyperparameters(
-                kernel, self.noise, self.noise_bounds, region.mean, region.cov, region.y,
-                quadrature=self.quadrature_, n_restarts=self.n_restarts, rng=rng,
+                kernel,
+                self.noise,
+                self.noise_bounds,
+                region.mean,
+                region.cov,
+                region.y,
+                quadrature=self.quadrature_,
+                n_restarts=self.n_restarts,
+                rng=rng,
             )
         else:
             noise, lml = float(self.noise), None
@@ -201,8 +212,11 @@ class GPOccupancyMap:
             if progress is not None:
                 progress(t + 1, len(groups))
         if stats["empty_tiles"]:
-            log.info("%d of %d tiles had no training data: prior predictions there",
-                     stats["empty_tiles"], stats["tiles"])
+            log.info(
+                "%d of %d tiles had no training data: prior predictions there",
+                stats["empty_tiles"],
+                stats["tiles"],
+            )
         return mean, var, stats
 
     def _predict_tile(self, tile: np.ndarray, X: np.ndarray):
@@ -235,8 +249,9 @@ class GPOccupancyMap:
 
     def classify(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         """:class:`~gpom.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
-        return classify(self.predict_proba(X, progress), self.free_threshold,
-                        self.occupied_threshold)
+        return classify(
+            self.predict_proba(X, progress), self.free_threshold, self.occupied_threshold
+        )
 
     def grid(
         self,

@@ -42,7 +42,7 @@ class Tiling:
             yield tile, order[bounds[t] : bounds[t + 1]]
 
     def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
-        """Indices of the tree's points inside the tile ``index`` grown by ``margin`` on each side."""
+        """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""
         found = tree.query_ball_point(self.centre(index), 0.5 * self.size + margin, p=np.inf)
         return np.sort(np.asarray(found, dtype=np.int64))
 
@@ -63,7 +63,7 @@ def stratified_subsample(
     if len(y) <= max_points:
         return np.arange(len(y))
     hits, free = np.flatnonzero(y > 0), np.flatnonzero(y <= 0)
-    n_hit = min(len(hits), int(round(max_hit_fraction * max_points)))
+    n_hit = min(len(hits), round(max_hit_fraction * max_points))
     n_free = min(len(free), max_points - n_hit)
     n_hit = min(len(hits), max_points - n_free)
     chosen = np.concatenate(

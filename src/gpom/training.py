@@ -100,8 +100,9 @@ def training_points(
         cols["hit"].append(hit)
     beam_scan, r, phi, hit = (np.concatenate(cols[k]) for k in ("scan", "range", "bearing", "hit"))
     if counts["invalid_beams"]:
-        log.info("dropped %d invalid beams (NaN, negative or below min_range)",
-                 counts["invalid_beams"])
+        log.info(
+            "dropped %d invalid beams (NaN, negative or below min_range)", counts["invalid_beams"]
+        )
 
     # points along beams: (beam, distance from the sensor, label)
     hb = np.flatnonzero(hit)
@@ -114,7 +115,9 @@ def training_points(
     keep = dist > 0
     beam, dist, y = beam[keep], dist[keep], y[keep]
     if beam.size == 0:
-        raise InputError("scans: no usable beams (all empty, invalid or max-range-free of length 0)")
+        raise InputError(
+            "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
+        )
 
     sensors = [s.sensor for s in scans]
     pose = np.stack([s.pose for s in scans])
@@ -136,6 +139,10 @@ def training_points(
         means.append(m)
         covs.append(c)
     counts.update(hits=int((y > 0).sum()), free=int((y < 0).sum()))
-    log.info("training points: %d hits, %d free from %d scans", counts["hits"], counts["free"],
-             len(scans))
+    log.info(
+        "training points: %d hits, %d free from %d scans",
+        counts["hits"],
+        counts["free"],
+        len(scans),
+    )
     return TrainingSet(np.concatenate(means), np.concatenate(covs), y, si, counts)

@@ -79,7 +79,9 @@ class UnscentedTransform:
         cov[:, 3, 3] = range_std**2
         cov[:, 4, 4] = bearing_std**2
         sig = self.sigma_points(mean, cov)  # [N, 11, 5]
-        pts = beam_points(sig[..., :3], mount[:, None, :], fraction[:, None] * sig[..., 3], sig[..., 4])
+        pts = beam_points(
+            sig[..., :3], mount[:, None, :], fraction[:, None] * sig[..., 3], sig[..., 4]
+        )
         wm, wc, _ = self.weights(5)
         mu = np.einsum("k,nkd->nd", wm, pts)
         dev = pts - mu[:, None, :]

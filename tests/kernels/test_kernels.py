@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from reference import gram_naive, nn_kernel_naive
 
 from gpom.errors import InputError
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
+from reference import gram_naive, nn_kernel_naive
 
 rng = np.random.default_rng(3)
 X = rng.normal(size=(9, 2)) * 2
@@ -37,8 +37,8 @@ KERNELS = [
 
 @pytest.mark.parametrize("kernel", KERNELS, ids=repr)
 def test_gradients_match_finite_differences(kernel):
-    K, dK = kernel(X, Y, eval_gradient=True)
-    d, dd = kernel.diag(X, eval_gradient=True)
+    _, dK = kernel(X, Y, eval_gradient=True)
+    _, dd = kernel.diag(X, eval_gradient=True)
     eps = 1e-6
     for i in range(len(kernel.theta)):
         step = np.zeros_like(kernel.theta)
@@ -57,7 +57,9 @@ def test_closed_form_expected_se_gradient_matches_finite_differences():
     for i in range(3):
         step = np.zeros(3)
         step[i] = eps
-        fd = (k.with_theta(k.theta + step).expected(X, S) - k.with_theta(k.theta - step).expected(X, S))
+        fd = k.with_theta(k.theta + step).expected(X, S) - k.with_theta(k.theta - step).expected(
+            X, S
+        )
         np.testing.assert_allclose(dK[..., i], fd / (2 * eps), atol=1e-7)
 
 

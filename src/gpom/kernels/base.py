@@ -105,7 +105,9 @@ class Kernel:
         return params
 
     def __repr__(self) -> str:
-        args = ", ".join(f"{n}={np.round(getattr(self, n), 4)!r}" for n in self.hyperparameter_names)
+        args = ", ".join(
+            f"{n}={np.round(getattr(self, n), 4)!r}" for n in self.hyperparameter_names
+        )
         return f"{type(self).__name__}({args})"
 
     # -- point evaluations -------------------------------------------------------------------

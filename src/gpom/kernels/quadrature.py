@@ -35,7 +35,7 @@ def chol2(S: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class GaussHermite:
-    """Tensor-product Gauss-Hermite rule with ``n_points`` nodes per axis (``n_points**2`` in 2D)."""
+    """Tensor-product Gauss-Hermite rule, ``n_points`` nodes per axis (``n_points**2`` in 2D)."""
 
     n_points: int = 3
 
@@ -48,7 +48,7 @@ class GaussHermite:
         return nodes, np.outer(w, w).ravel()
 
     def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Quadrature nodes ``[Q, N, 2]`` of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``, and weights."""
+        """Nodes ``[Q, N, 2]`` of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``, and their weights."""
         xi, w = self.rule()
         L = chol2(S)  # [N, 2, 2]
         return mu[None, :, :] + np.einsum("nij,qj->qni", L, xi), w

@@ -1,0 +1,94 @@
+"""Local GP: against a dense brute-force GP, closed-form LOO, marginal likelihood and its fit."""
+
+import numpy as np
+import pytest
+
+from gpom.gp import LocalGP, log_marginal_likelihood, optimize_hyperparameters
+from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
+from reference import dense_gp, loo_by_refits
+
+rng = np.random.default_rng(7)
+MU = rng.uniform(-1.5, 1.5, size=(40, 2))
+Y = np.where(np.hypot(*MU.T) > 1.0, 1.0, -1.0)
+A = rng.normal(size=(40, 2, 2)) * 0.1
+S = A @ A.swapaxes(-1, -2)
+XQ = rng.uniform(-2, 2, size=(15, 2))
+
+
+@pytest.mark.parametrize("kernel", [NeuralNetworkKernel(1.3, 0.8, 0.6), SquaredExponentialKernel()])
+def test_zero_input_covariance_is_a_standard_gp(kernel):
+    gp = LocalGP(kernel, 0.2).fit(MU, np.zeros_like(S), Y)
+    mean, var = gp.predict(XQ)
+    ref_mean, ref_var = dense_gp(kernel(MU), kernel(MU, XQ), kernel.diag(XQ), Y, 0.2)
+    np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
+    np.testing.assert_allclose(var, ref_var, atol=1e-9)
+
+
+def test_uncertain_inputs_use_the_expected_gram():
+    kernel = SquaredExponentialKernel(1.0, 0.5)
+    gp = LocalGP(kernel, 0.2).fit(MU, S, Y)
+    mean, var = gp.predict(XQ)
+    ref_mean, ref_var = dense_gp(
+        kernel.expected(MU, S), kernel.expected(MU, S, XQ), kernel.diag(XQ), Y, 0.2
+    )
+    np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
+    np.testing.assert_allclose(var, ref_var, atol=1e-9)
+
+
+def test_loo_closed_form_equals_explicit_refits():
+    kernel = NeuralNetworkKernel(1.0, 1.0, 0.5)
+    quad = GaussHermite(3)
+    gp = LocalGP(kernel, 0.3, quad).fit(MU, S, Y)
+    mean, var = gp.loo()
+    ref_mean, ref_var = loo_by_refits(kernel.expected(MU, S, quadrature=quad), Y, 0.3)
+    np.testing.assert_allclose(mean, ref_mean, atol=1e-8)
+    np.testing.assert_allclose(var, ref_var, atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "kernel",
+    [NeuralNetworkKernel(1.3, 0.8, np.array([0.6, 0.9])), SquaredExponentialKernel(1.0, 0.5)],
+    ids=["nn", "se"],
+)
+def test_marginal_likelihood_gradient_matches_finite_differences(kernel):
+    quad = GaussHermite(3)
+    noise = 0.25
+    lml, grad = log_marginal_likelihood(
+        kernel, noise, MU, S, Y, quadrature=quad, eval_gradient=True
+    )
+    theta = np.append(kernel.theta, np.log(noise))
+    eps = 1e-6
+    for i in range(len(theta)):
+        step = np.zeros_like(theta)
+        step[i] = eps
+        vals = []
+        for t in (theta + step, theta - step):
+            k = kernel.with_theta(t[:-1])
+            vals.append(log_marginal_likelihood(k, np.exp(t[-1]), MU, S, Y, quadrature=quad))
+        assert grad[i] == pytest.approx((vals[0] - vals[1]) / (2 * eps), rel=1e-5, abs=1e-6)
+    assert lml == pytest.approx(
+        log_marginal_likelihood(kernel, noise, MU, S, Y, quadrature=quad), rel=1e-12
+    )
+
+
+def test_fitting_raises_the_likelihood_and_stays_in_bounds():
+    kernel = NeuralNetworkKernel(1.0, 1.0, 3.0)
+    quad = GaussHermite(2)
+    before = log_marginal_likelihood(kernel, 0.8, MU, S, Y, quadrature=quad)
+    fitted, noise, after = optimize_hyperparameters(
+        kernel, 0.8, (0.05, 1.0), MU, S, Y, quadrature=quad, n_restarts=1
+    )
+    assert after > before + 1.0
+    assert after == pytest.approx(log_marginal_likelihood(fitted, noise, MU, S, Y, quadrature=quad))
+    lo, hi = np.exp(fitted.bounds.T)
+    values = np.exp(fitted.theta)
+    assert np.all(values >= lo * (1 - 1e-9)) and np.all(values <= hi * (1 + 1e-9))
+    assert 0.05 <= noise <= 1.0
+
+
+def test_fixed_noise_is_not_optimised():
+    kernel = SquaredExponentialKernel(1.0, 1.0, variance_bounds="fixed")
+    fitted, noise, _ = optimize_hyperparameters(kernel, 0.3, "fixed", MU, S, Y, n_restarts=0)
+    assert noise == 0.3
+    assert fitted.variance == 1.0
+    assert fitted.lengthscale != 1.0

@@ -1,0 +1,143 @@
+"""GPOccupancyMap end to end on tiny analytic scenes."""
+
+import numpy as np
+import pytest
+
+from gpom import Scan, SensorModel
+from gpom.classifier import Occupancy
+from gpom.errors import InputError, NotFittedError
+from gpom.gp import LocalGP
+from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
+from gpom.mapper import GPOccupancyMap
+from scenes import room_scans
+
+FAST = dict(quadrature_points=2, max_points=150, n_restarts=0, free_spacing=0.6)
+
+
+@pytest.fixture(scope="module")
+def room():
+    return room_scans(pose_std=(0.05, 0.05, 0.01), range_std=0.02)
+
+
+@pytest.fixture(scope="module")
+def fitted(room):
+    return GPOccupancyMap(**FAST).fit(room)
+
+
+def test_map_of_a_room(fitted):
+    # the room's inside free, its walls (at |x|, |y| = 3) and what lies behind them occupied
+    assert fitted.predict_proba(np.array([[0.0, 0.0], [2.0, 1.0], [-1.0, -2.2]])).max() < 0.2
+    assert fitted.predict_proba(np.array([[3.3, 0.5], [-0.5, -3.3]])).min() > 0.8
+    g = fitted.grid((-4, -4, 4, 4), 0.5)
+    assert g.shape == (16, 16)
+    np.testing.assert_allclose(g.origin, [-4, -4])
+    assert g.classes[8, 8] == Occupancy.FREE
+    assert np.all(np.isfinite(g.probability)) and np.all(g.variance >= 0)
+    # the same point gets the same answer whatever it is queried with (multi-resolution)
+    fine = fitted.grid((-1, -1, 1, 1), 0.25)
+    np.testing.assert_allclose(
+        fine.probability.ravel(), fitted.predict_proba(fine.cell_centres()), atol=1e-12
+    )
+
+
+def test_hyperparameters_and_plsc_stay_in_sensible_ranges(fitted):
+    lo, hi = np.exp(fitted.kernel_.bounds.T)
+    values = np.exp(fitted.kernel_.theta)
+    assert np.all((values >= lo * (1 - 1e-9)) & (values <= hi * (1 + 1e-9)))
+    assert 0.05 <= fitted.noise_ <= 1.0
+    assert 0 < fitted.classifier_.a_ <= 50 and abs(fitted.classifier_.b_) <= 5
+
+
+def test_tiled_prediction_equals_one_global_gp(room):
+    kernel = SquaredExponentialKernel(1.0, 0.7)
+    m = GPOccupancyMap(
+        kernel,
+        noise=0.3,
+        optimize=False,
+        margin=50.0,
+        max_points=100_000,
+        free_spacing=0.8,
+        tile_size=1.5,
+    ).fit(room)
+    X = np.random.default_rng(0).uniform(-3.5, 3.5, size=(200, 2))
+    mean, var = m.predict(X)
+    t = m.training_
+    gp = LocalGP(kernel, 0.3).fit(t.mean, t.cov, t.y)
+    ref_mean, ref_var = gp.predict(X)
+    np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
+    np.testing.assert_allclose(var, ref_var, atol=1e-9)
+
+
+def test_shifting_the_scene_leaves_probabilities_unchanged(room):
+    far = room_scans(pose_std=(0.05, 0.05, 0.01), range_std=0.02, shift=(1000.0, -500.0))
+    X = np.random.default_rng(1).uniform(-3.5, 3.5, size=(100, 2))
+    p0 = GPOccupancyMap(**FAST).fit(room).predict_proba(X)
+    p1 = GPOccupancyMap(**FAST).fit(far).predict_proba(X + [1000.0, -500.0])
+    np.testing.assert_allclose(p1, p0, atol=1e-6)
+    assert np.ptp(p0) > 0.5  # the test means something: the map is not flat
+
+
+def test_inflated_input_noise_gives_larger_variance_near_the_noisy_points():
+    kw = dict(optimize=False, kernel=NeuralNetworkKernel(1.0, 1.0, 0.5), noise=0.3, **FAST)
+    quiet = GPOccupancyMap(**kw).fit(room_scans(pose_std=(0.01, 0.01, 0.001)))
+    noisy = GPOccupancyMap(**kw).fit(room_scans(pose_std=(0.3, 0.3, 0.05)))
+    wall = np.column_stack([np.full(20, 3.0), np.linspace(-2, 2, 20)])
+    _, v_quiet = quiet.predict(wall)
+    _, v_noisy = noisy.predict(wall)
+    assert np.median(v_noisy / v_quiet) > 1.5
+
+
+def test_grid_over_unscanned_space_uses_the_prior_and_counts_it(fitted):
+    g = fitted.grid((20, 20, 24, 24), 0.5)
+    assert g.info["empty_tiles"] == g.info["tiles"] > 0
+    assert np.all(np.isfinite(g.probability)) and np.all(g.mean == 0)
+    # prior variance k(x, x) in the tiles' local frames: tiles are 2 m, so centres are on a
+    # 2 m lattice and local coordinates stay within a tile
+    assert np.all(g.variance <= fitted.kernel_.variance + 1e-12)
+    assert np.all(g.variance > 0.5 * fitted.kernel_.variance)
+
+
+def test_bad_input_gives_clear_errors(room):
+    with pytest.raises(NotFittedError):
+        GPOccupancyMap().predict(np.zeros((1, 2)))
+    with pytest.raises(InputError, match="no scans"):
+        GPOccupancyMap().fit([])
+    empty = Scan(np.zeros(3), np.zeros(0), np.zeros(0))
+    with pytest.raises(InputError, match="no usable beams"):
+        GPOccupancyMap().fit([empty])
+    only_max_range = Scan(np.zeros(3), np.full(5, np.inf), np.linspace(-1, 1, 5))
+    with pytest.raises(InputError, match="one class"):
+        GPOccupancyMap().fit([only_max_range])
+    with pytest.raises(InputError, match="points"):
+        GPOccupancyMap(**FAST).fit(room).predict(np.array([[np.nan, 0.0]]))
+    with pytest.raises(InputError, match="thresholds"):
+        GPOccupancyMap(free_threshold=0.8, occupied_threshold=0.2).fit(room)
+    with pytest.raises(InputError, match="tile_size"):
+        GPOccupancyMap(tile_size=0).fit(room)
+
+
+def test_nan_inf_and_negative_ranges_are_dropped_or_free_and_counted(room):
+    s = room[0]
+    r = s.ranges.copy()
+    r[:3] = np.nan
+    r[3:5] = -1.0
+    r[5:7] = np.inf
+    bad = Scan(s.pose, r, s.bearings, s.pose_cov, s.sensor)
+    m = GPOccupancyMap(**FAST).fit([bad, *room[1:]])
+    assert m.training_.counts["invalid_beams"] == 5
+    assert m.training_.counts["max_range_beams"] == 2
+    g = m.grid((-4, -4, 4, 4), 0.5)
+    assert np.all(np.isfinite(g.probability))
+
+
+def test_several_platforms_in_one_fit(room):
+    noisy = SensorModel(range_std=0.3, bearing_std=0.01, name="noisy")
+    other = [Scan(s.pose, s.ranges, s.bearings, s.pose_cov, noisy) for s in room]
+    m = GPOccupancyMap(**FAST).fit([*room, *other])
+    t = m.training_
+    hits = t.y > 0
+    first = hits & (t.scan < len(room))
+    second = hits & (t.scan >= len(room))
+    # the noisy platform's hits carry more input variance than the accurate one's
+    tr = np.trace(t.cov, axis1=1, axis2=2)
+    assert np.median(tr[second]) > 10 * np.median(tr[first])

@@ -1,0 +1,44 @@
+import numpy as np
+import pytest
+
+from gpom import InputError, Scan, SensorModel
+from gpom.training import training_points
+
+
+def test_hits_and_free_samples_along_a_beam():
+    # one beam along +x from the origin hitting at 2 m, exact pose
+    s = Scan([0, 0, 0], [2.0], [0.0], sensor=SensorModel(range_std=0.0, max_range=10))
+    t = training_points([s], free_spacing=0.5, free_offset=0.05, near_hit_offsets=(0.2,))
+    hits = t.mean[t.y > 0]
+    free = t.mean[t.y < 0]
+    np.testing.assert_allclose(hits, [[2.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(np.sort(free[:, 0]), [0.45, 0.95, 1.45, 1.8, 1.95], atol=1e-12)
+    np.testing.assert_allclose(free[:, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(t.cov, 0.0, atol=1e-15)
+    assert t.counts["hits"] == 1 and t.counts["free"] == 5
+
+
+def test_max_range_gives_free_samples_only_and_mount_is_applied():
+    sensor = SensorModel(range_std=0.1, max_range=2.0, mount=(0.5, 0.0, np.pi / 2))
+    s = Scan([1, 1, 0], [np.inf, 5.0], [0.0, 0.0], sensor=sensor)
+    t = training_points([s], free_spacing=1.0)
+    assert t.counts["max_range_beams"] == 2 and t.counts["hits"] == 0
+    # the sensor sits at (1.5, 1) looking along +y: free samples at y = 1 + 2, 1 + 1
+    np.testing.assert_allclose(np.unique(np.round(t.mean, 9), axis=0), [[1.5, 2.0], [1.5, 3.0]])
+    np.testing.assert_allclose(t.cov, 0.0, atol=1e-15)  # no range noise on max-range samples
+
+
+def test_input_covariance_grows_with_range_under_heading_noise():
+    s = Scan([0, 0, 0], [2.0, 8.0], [0.0, 0.0], pose_cov=np.diag([0, 0, 0.01]))
+    t = training_points([s], near_hit_offsets=())
+    hits = t.y > 0
+    lateral = t.cov[hits, 1, 1]
+    np.testing.assert_allclose(lateral, np.array([2.0, 8.0]) ** 2 * 0.01, rtol=0.05)
+
+
+def test_bad_settings():
+    s = Scan([0, 0, 0], [2.0], [0.0])
+    with pytest.raises(InputError, match="free_spacing"):
+        training_points([s], free_spacing=0.0)
+    with pytest.raises(InputError, match=r"scans\[0\]"):
+        training_points(["not a scan"])
