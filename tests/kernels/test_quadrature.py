@@ -40,8 +40,8 @@ def test_diagonal_is_the_single_expectation(data):
     nn = NeuralNetworkKernel(1.0, 0.8, 0.6)
     gh = GaussHermite(8)
     K = gh.expectation(nn, mu, S)
-    X, w = gh.nodes_of(mu, S)
-    single = sum(wq * nn.diag(X[q]) for q, wq in enumerate(w))
+    nodes = gh.nodes_of(mu, S)
+    single = np.bincount(nodes.owner, nodes.w * nn.diag(nodes.X))
     double = np.diag(gh.expectation(nn, mu, S, mu, S))
     np.testing.assert_allclose(np.diag(K), single, rtol=1e-12)
     assert np.all(single > double + 1e-4)  # the double expectation is the classic bug
@@ -72,3 +72,19 @@ def test_expected_gram_is_psd(data):
     for kernel in (NeuralNetworkKernel(1.0, 2.0, 0.4), SquaredExponentialKernel(1.0, 0.4)):
         K = kernel.expected(mu, S, quadrature=GaussHermite(3))
         assert np.linalg.eigvalsh(K).min() > -1e-10
+
+
+def test_near_point_inputs_take_one_node_with_bounded_error(data):
+    (mu, S), _, Xq = data
+    tiny = S * (0.9e-3**2 / np.linalg.eigvalsh(S).max(axis=1))[:, None, None]  # std < 1 mm
+    mixed = S.copy()
+    mixed[::2] = tiny[::2]
+    nn = NeuralNetworkKernel(1.0, 0.8, 0.5)
+    fast, full = GaussHermite(3), GaussHermite(3, point_std=0.0)
+    assert len(fast.nodes_of(mu, mixed).w) == 4 * 1 + 3 * 9
+    assert len(full.nodes_of(mu, mixed).w) == 7 * 9
+    # treating a 1 mm input as a point errs by O((1 mm / l)^2) of the kernel's scale
+    for args in [(mu, mixed), (mu, mixed, Xq)]:
+        np.testing.assert_allclose(
+            fast.expectation(nn, *args), full.expectation(nn, *args), atol=4 * (1e-3 / 0.5) ** 2
+        )

@@ -3,6 +3,15 @@
 For ``x ~ N(mu, S)`` in 2D, ``E[g(x)] ~= sum_q w_q g(mu + chol(S) xi_q)`` with the tensor
 product of probabilists' Hermite nodes ``xi_q`` and weights normalised to sum to one. The
 expected kernel between two independent Gaussian inputs is the double sum over both node sets.
+
+Inputs whose standard deviation is at most ``point_std`` along every axis are treated as points
+(one node, weight 1): the rule's error for them is ``O(point_std^2 / l^2)`` relative, and exactly
+zero for a zero covariance. Accurate sensors with well-known poses give many such inputs, and each
+costs one node instead of ``n_points^2``.
+
+All nodes of a set are laid out flat, ``X [T, 2]`` with weights ``w [T]`` and the index of the
+input each belongs to, ``owner [T]``; with the sparse ``W[t, owner_t] = w_t``, the expected Gram
+matrix is ``W1^T k(X1, X2) W2``, evaluated in row blocks to bound memory.
 """
 
 from __future__ import annotations
@@ -12,11 +21,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
+from scipy import sparse
 
 if TYPE_CHECKING:
     from gpom.kernels.base import Kernel
 
-__all__ = ["GaussHermite", "chol2"]
+__all__ = ["GaussHermite", "NodeSet", "chol2"]
+
+_BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at once
 
 
 def chol2(S: np.ndarray) -> np.ndarray:
@@ -34,10 +46,35 @@ def chol2(S: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class NodeSet:
+    """Quadrature nodes of a set of ``n`` Gaussian inputs, laid out flat."""
+
+    X: np.ndarray  # [T, 2]
+    w: np.ndarray  # [T]
+    owner: np.ndarray  # [T], input index of each node
+    n: int
+
+    def weights_matrix(self) -> sparse.csr_matrix:
+        """``W [T, n]`` with ``W[t, owner_t] = w_t``."""
+        T = len(self.w)
+        return sparse.csr_matrix((self.w, (np.arange(T), self.owner)), shape=(T, self.n))
+
+    @classmethod
+    def points(cls, X: np.ndarray) -> NodeSet:
+        """Deterministic inputs: one node each."""
+        return cls(X, np.ones(len(X)), np.arange(len(X)), len(X))
+
+
+@dataclass(frozen=True)
 class GaussHermite:
-    """Tensor-product Gauss-Hermite rule, ``n_points`` nodes per axis (``n_points**2`` in 2D)."""
+    """Tensor-product Gauss-Hermite rule, ``n_points`` nodes per axis (``n_points**2`` in 2D).
+
+    ``point_std``: inputs with a standard deviation at most this along every axis [m] are
+    treated as points (one node).
+    """
 
     n_points: int = 3
+    point_std: float = 1e-3
 
     def rule(self) -> tuple[np.ndarray, np.ndarray]:
         """Nodes ``[Q, 2]`` and weights ``[Q]`` (summing to 1) for a standard 2D normal."""
@@ -47,11 +84,22 @@ class GaussHermite:
         nodes = np.column_stack([gx.ravel(), gy.ravel()])
         return nodes, np.outer(w, w).ravel()
 
-    def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Nodes ``[Q, N, 2]`` of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``, and their weights."""
+    def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> NodeSet:
+        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``."""
+        mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
+        n = len(mu)
+        # largest eigenvalue of each 2x2 covariance
+        tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+        lam_max = 0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None))
+        spread = np.flatnonzero(lam_max > self.point_std**2)
+        point = np.flatnonzero(lam_max <= self.point_std**2)
         xi, w = self.rule()
-        L = chol2(S)  # [N, 2, 2]
-        return mu[None, :, :] + np.einsum("nij,qj->qni", L, xi), w
+        L = chol2(S[spread])  # [K, 2, 2]
+        Xs = mu[spread][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
+        X = np.concatenate([mu[point], Xs.reshape(-1, 2)])
+        weights = np.concatenate([np.ones(len(point)), np.tile(w, len(spread))])
+        owner = np.concatenate([point, np.repeat(spread, len(w))])
+        return NodeSet(X, weights, owner, n)
 
     def expectation(
         self,
@@ -64,57 +112,60 @@ class GaussHermite:
         eval_gradient: bool = False,
     ):
         """See :meth:`gpom.kernels.base.Kernel.expected`."""
-        mu1 = np.asarray(mu1, dtype=float)
-        X, w = self.nodes_of(mu1, np.asarray(S1, dtype=float))
+        a = self.nodes_of(mu1, S1)
         if mu2 is None:
-            return self._gram_symmetric(kernel, X, w, eval_gradient)
-        mu2 = np.asarray(mu2, dtype=float)
-        if S2 is None:
-            Y, v = mu2[None], np.ones(1)
+            b = a
+        elif S2 is None:
+            b = NodeSet.points(np.asarray(mu2, dtype=float))
         else:
-            Y, v = self.nodes_of(mu2, np.asarray(S2, dtype=float))
-        m = mu2.shape[0]
-        Yf = Y.reshape(-1, 2)  # all nodes of the second set, [R * M, 2]
-        K, dK = 0.0, 0.0
-        for q, wq in enumerate(w):  # one kernel call per node of the first set
-            out = kernel(X[q], Yf, eval_gradient=eval_gradient)
-            k = out[0] if eval_gradient else out
-            K = K + wq * np.einsum("r,nrm->nm", v, k.reshape(len(k), len(v), m))
+            b = self.nodes_of(mu2, S2)
+        K, dK = self._reduce(kernel, a, b, eval_gradient)
+        if mu2 is None:
+            # The diagonal is the single expectation E[k(x_i, x_i)] of one variable (DESIGN.md).
+            idx = np.arange(a.n)
             if eval_gradient:
-                dk = out[1].reshape(len(k), len(v), m, -1)
-                dK = dK + wq * np.einsum("r,nrmp->nmp", v, dk)
+                K[idx, idx], dK[idx, idx, :] = self.expectation_diag(kernel, a, True)
+            else:
+                K[idx, idx] = self.expectation_diag(kernel, a)
         return (K, dK) if eval_gradient else K
 
-    def _gram_symmetric(self, kernel: Kernel, X: np.ndarray, w: np.ndarray, eval_gradient: bool):
-        n = X.shape[1]
-        K, dK = np.zeros((n, n)), 0.0
-        for q in range(len(w)):
-            # nodes r >= q only: the (r, q) term is the transpose of the (q, r) term
-            out = kernel(X[q], X[q:].reshape(-1, 2), eval_gradient=eval_gradient)
-            k = (out[0] if eval_gradient else out).reshape(n, len(w) - q, n)
-            off = w[q] * np.einsum("r,nrm->nm", w[q + 1 :], k[:, 1:])
-            K += w[q] ** 2 * k[:, 0] + off + off.T
-            if eval_gradient:
-                dk = out[1].reshape(n, len(w) - q, n, -1)
-                doff = w[q] * np.einsum("r,nrmp->nmp", w[q + 1 :], dk[:, 1:])
-                dK = dK + w[q] ** 2 * dk[:, 0] + doff + doff.transpose(1, 0, 2)
-        # The diagonal is the single expectation E[k(x_i, x_i)] of one variable (DESIGN.md).
-        idx = np.arange(n)
-        if eval_gradient:
-            d, dd = self.expectation_diag(kernel, X, w, eval_gradient=True)
-            K[idx, idx] = d
-            dK[idx, idx, :] = dd
-            return K, dK
-        K[idx, idx] = self.expectation_diag(kernel, X, w)
-        return K
+    @staticmethod
+    def _reduce(kernel: Kernel, a: NodeSet, b: NodeSet, eval_gradient: bool):
+        """``W_a^T k(X_a, X_b) W_b`` (and the same for each gradient component).
+
+        When ``a is b`` only the blocks on and above the diagonal are evaluated: the rest is
+        their transpose.
+        """
+        Wa, Wb = a.weights_matrix(), b.weights_matrix()
+        symmetric = a is b
+        n_par = len(kernel.theta) if eval_gradient else 0
+        K = np.zeros((a.n, b.n))
+        dK = np.zeros((a.n, b.n, n_par)) if eval_gradient else None
+        rows = max(1, _BLOCK // (len(b.w) * (1 + n_par)))
+        for lo in range(0, len(a.w), rows):
+            hi = lo + rows
+            start = lo if symmetric else 0
+            out = kernel(a.X[lo:hi], b.X[start:], eval_gradient=eval_gradient)
+            parts = [out[0] if eval_gradient else out]
+            parts += [out[1][..., p] for p in range(n_par)]
+            left, right = Wa[lo:hi].T, Wb[start:].T  # [n_a, rows], [n_b, T_b - start]
+            for target, k in zip([K] + [dK[..., p] for p in range(n_par)], parts, strict=True):
+                block = left @ (right @ k.T).T
+                if symmetric:  # the block's own square counts once, the rest twice
+                    off = block - left @ (Wb[lo:hi].T @ k[:, : hi - lo].T).T
+                    block = block + off.T
+                target += block
+        return K, dK
 
     @staticmethod
-    def expectation_diag(kernel: Kernel, X: np.ndarray, w: np.ndarray, eval_gradient: bool = False):
-        """``E[k(x_i, x_i)]`` ``[N]`` from nodes ``X [Q, N, 2]`` and weights ``w [Q]``."""
+    def expectation_diag(kernel: Kernel, nodes: NodeSet, eval_gradient: bool = False):
+        """``E[k(x_i, x_i)]`` ``[n]`` of each input, from its own nodes."""
         if not eval_gradient:
-            return sum(wq * kernel.diag(X[q]) for q, wq in enumerate(w))
-        d, dd = 0.0, 0.0
-        for q, wq in enumerate(w):
-            dq, ddq = kernel.diag(X[q], eval_gradient=True)
-            d, dd = d + wq * dq, dd + wq * ddq
-        return d, dd
+            return np.bincount(nodes.owner, nodes.w * kernel.diag(nodes.X), minlength=nodes.n)
+        d, dd = kernel.diag(nodes.X, eval_gradient=True)
+        out = np.bincount(nodes.owner, nodes.w * d, minlength=nodes.n)
+        grads = [
+            np.bincount(nodes.owner, nodes.w * dd[:, p], minlength=nodes.n)
+            for p in range(dd.shape[1])
+        ]
+        return out, np.column_stack(grads) if grads else np.zeros((nodes.n, 0))

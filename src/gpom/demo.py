@@ -1,0 +1,126 @@
+"""The paper's simulated experiments as runnable demos (``gpom demo``).
+
+``street``: the town block of :func:`gpom.sim.worlds.street`, mapped by the GP and by the
+log-odds grid from the same scans in the two sensing regimes (dense and sparse), each scored by
+ROC against the ground truth over every cell (DESIGN.md section 3).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from gpom.baseline import OccupancyGridMap
+from gpom.errors import InputError
+from gpom.evaluation import auc, fpr_at_tpr, roc_curve
+from gpom.mapper import GPOccupancyMap
+from gpom.sim import laser, worlds
+
+__all__ = ["SCENES", "run_demo"]
+
+log = logging.getLogger(__name__)
+
+ProgressFactory = Callable[[str], Callable[[int, int], None] | None]
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _score(truth: np.ndarray, probability: np.ndarray) -> tuple[dict, tuple]:
+    t, p = truth.ravel(), probability.ravel()
+    fpr, tpr, _ = roc_curve(t, p)
+    return {"auc": auc(fpr, tpr), "fpr_at_tpr95": fpr_at_tpr(t, p, 0.95)}, (fpr, tpr)
+
+
+def run_street(
+    out: Path,
+    seed: int = 0,
+    resolution: float = 0.2,
+    progress: ProgressFactory | None = None,
+    figures: bool = True,
+) -> dict:
+    """Map the street world in the dense and the sparse regime; write metrics and figures."""
+    start = time.perf_counter()
+    world = worlds.street(seed)
+    extent = world.extent
+    metrics: dict = {"scene": "street", "seed": seed, "resolution": resolution}
+    rows = []
+    truth_figure_done = False
+    for name in ("dense", "sparse"):
+        regime = laser.REGIMES[name]
+        scans = regime.simulate(world, "vehicle", rng=seed)
+        gp = GPOccupancyMap(random_state=seed).fit(scans)
+        g = gp.grid(extent, resolution, progress=progress(f"{name}: tiles") if progress else None)
+        grid = OccupancyGridMap(resolution=resolution).fit(scans, bounds=extent)
+        truth = world.truth_at(g.origin, resolution, g.shape)
+        grid_p = grid.predict_proba(g.cell_centres()).reshape(g.shape)
+        gp_score, gp_roc = _score(truth, g.probability)
+        grid_score, grid_roc = _score(truth, grid_p)
+        metrics[name] = {
+            "gp": gp_score,
+            "grid": grid_score,
+            "n_scans": len(scans),
+            "n_training_points": len(gp.training_),
+        }
+        rows.append((name, gp_score, grid_score))
+        if figures:
+            from gpom import plotting
+
+            paths = {"vehicle": world.paths["vehicle"]}
+            if not truth_figure_done:
+                plotting.save_raster(
+                    out,
+                    "truth.png",
+                    truth.astype(float),
+                    g.extent,
+                    "ground truth and vehicle path",
+                    paths,
+                    cmap="Greys",
+                )
+                truth_figure_done = True
+            plotting.save_raster(
+                out,
+                f"{name}_grid.png",
+                grid_p,
+                g.extent,
+                f"occupancy grid ({name})",
+                paths,
+                cmap="coolwarm",
+                vmin=0,
+                vmax=1,
+            )
+            plotting.save_map_figures(
+                out, f"{name}_gp_", g.probability, g.variance, g.classes, g.extent, paths
+            )
+            plotting.save_roc(
+                out / f"{name}_roc.png",
+                {
+                    f"GP (AUC {gp_score['auc']:.3f})": gp_roc,
+                    f"grid (AUC {grid_score['auc']:.3f})": grid_roc,
+                },
+                f"street, {name} scans",
+            )
+    metrics["seconds"] = round(time.perf_counter() - start, 1)
+    _write_json(out / "metrics.json", metrics)
+    metrics["_rows"] = rows
+    return metrics
+
+
+SCENES: dict[str, Callable[..., dict]] = {"street": run_street}
+
+
+def run_demo(scene: str, out: Path, **kwargs) -> dict:
+    """Run the demo ``scene`` writing into ``out`` (created if needed)."""
+    if scene not in SCENES:
+        raise InputError(f"scene: unknown {scene!r}; choose one of {', '.join(SCENES)}")
+    out.mkdir(parents=True, exist_ok=True)
+    return SCENES[scene](out, **kwargs)

@@ -1,0 +1,266 @@
+"""Scoring maps: ROC, AUC, false-positive rate at a given true-positive rate, class accuracy.
+
+See DESIGN.md §3.
+
+All functions are pure. Labels ``y_true`` are booleans (``True`` = occupied) or numbers coded
+``{0, 1}`` or ``{-1, +1}`` (positive = occupied); ``scores`` are any finite numbers, larger meaning
+more likely occupied (probabilities, log-odds, GP means).
+
+Ties: cells with equal scores are never split by their order. The ROC curve has one point per
+distinct score (plus the origin), and a tie group holding both classes gives a diagonal segment,
+which is what a classifier choosing at random within the tie achieves; :func:`auc` integrates it
+as a trapezoid (so a tie counts as half a correct ranking) and :func:`fpr_at_tpr` interpolates
+along it. This matches scikit-learn's ``roc_curve(..., drop_intermediate=False)`` and
+``roc_auc_score``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from gpom.errors import InputError
+from gpom.sim.worlds import World
+
+__all__ = [
+    "FREE",
+    "OCCUPIED",
+    "UNSURE",
+    "auc",
+    "classification_accuracy",
+    "fpr_at_tpr",
+    "roc_auc_score",
+    "roc_curve",
+    "score_against_truth",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Class codes of a classified map (as :class:`gpom.classifier.Occupancy`).
+FREE, OCCUPIED, UNSURE = 0, 1, 2
+
+
+def _labels(y_true: np.ndarray, name: str = "y_true") -> np.ndarray:
+    y = np.asarray(y_true)
+    if y.dtype == bool:
+        return y.ravel()
+    if not np.issubdtype(y.dtype, np.number):
+        raise InputError(f"{name}: expected booleans or numbers, got dtype {y.dtype}")
+    y = y.ravel()
+    values = np.unique(y)
+    if np.all(np.isin(values, (0, 1))):
+        return y == 1
+    if np.all(np.isin(values, (-1, 1))):
+        return y == 1
+    raise InputError(f"{name}: labels must be booleans, {{0, 1}} or {{-1, +1}}, got {values[:5]}")
+
+
+def _checked(y_true: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    y = _labels(y_true)
+    s = np.asarray(scores, dtype=float).ravel()
+    if s.shape != y.shape:
+        raise InputError(f"scores: expected {y.size} values like y_true, got {s.size}")
+    if not np.all(np.isfinite(s)):
+        raise InputError("scores: contains NaN or inf")
+    n_pos = int(y.sum())
+    if n_pos == 0 or n_pos == y.size:
+        raise InputError(
+            f"y_true: ROC needs both classes, got {n_pos} positive and {y.size - n_pos} negative"
+        )
+    return y, s
+
+
+def roc_curve(y_true: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Receiver operating characteristic.
+
+    Parameters
+    ----------
+    y_true : labels ``[N]`` (any shape; flattened), both classes present.
+    scores : ``[N]``, finite.
+
+    Returns
+    -------
+    fpr, tpr : ``[T + 1]``, non-decreasing, from ``(0, 0)`` to ``(1, 1)``.
+    thresholds : ``[T + 1]``, decreasing: ``inf``, then the ``T`` distinct scores; point ``i``
+        classifies ``scores >= thresholds[i]`` as positive.
+
+    Raises
+    ------
+    InputError : shapes differ, non-finite scores, or only one class in ``y_true``.
+    """
+    y, s = _checked(y_true, scores)
+    order = np.argsort(-s, kind="mergesort")
+    s, y = s[order], y[order]
+    ends = np.concatenate([np.flatnonzero(np.diff(s)), [s.size - 1]])  # last index of each tie
+    tps = np.cumsum(y)[ends]
+    fps = ends + 1 - tps
+    tpr = np.concatenate([[0.0], tps / tps[-1]])
+    fpr = np.concatenate([[0.0], fps / fps[-1]])
+    thresholds = np.concatenate([[np.inf], s[ends]])
+    return fpr, tpr, thresholds
+
+
+def auc(fpr: np.ndarray, tpr: np.ndarray) -> float:
+    """Area under a curve by the trapezoidal rule; ``fpr`` must be non-decreasing."""
+    x = np.asarray(fpr, dtype=float).ravel()
+    y = np.asarray(tpr, dtype=float).ravel()
+    if x.shape != y.shape or x.size < 2:
+        raise InputError(
+            f"fpr/tpr: need two equal-length arrays of >= 2 points, got {x.size}, {y.size}"
+        )
+    if np.any(np.diff(x) < 0):
+        raise InputError("fpr: must be non-decreasing")
+    return float(np.sum(np.diff(x) * 0.5 * (y[1:] + y[:-1])))
+
+
+def roc_auc_score(y_true: np.ndarray, scores: np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); see :func:`roc_curve` for the inputs."""
+    fpr, tpr, _ = roc_curve(y_true, scores)
+    return auc(fpr, tpr)
+
+
+def _fpr_at(fpr: np.ndarray, tpr: np.ndarray, target: float) -> float:
+    i = int(np.searchsorted(tpr, target, side="left"))  # first point with tpr >= target
+    if i == 0:
+        return float(fpr[0])
+    t0, t1 = tpr[i - 1], tpr[i]
+    return float(fpr[i - 1] + (target - t0) * (fpr[i] - fpr[i - 1]) / (t1 - t0))
+
+
+def fpr_at_tpr(y_true: np.ndarray, scores: np.ndarray, tpr: float = 0.95) -> float:
+    """Lowest false-positive rate reaching true-positive rate ``tpr`` on the ROC curve.
+
+    Linear interpolation between the ROC points on either side of ``tpr``: where the curve reaches
+    ``tpr`` exactly at a point, that point's FPR (the first one, if several share it); inside a
+    tie group's diagonal segment, the FPR on the segment (a randomised threshold). ``tpr = 0``
+    gives 0 and ``tpr = 1`` the FPR of the first point with every positive found.
+
+    Raises
+    ------
+    InputError : ``tpr`` outside ``[0, 1]``, or bad ``y_true``/``scores`` (see :func:`roc_curve`).
+    """
+    target = float(tpr)
+    if not 0.0 <= target <= 1.0:
+        raise InputError(f"tpr: must be in [0, 1], got {tpr}")
+    fpr_c, tpr_c, _ = roc_curve(y_true, scores)
+    return _fpr_at(fpr_c, tpr_c, target)
+
+
+def classification_accuracy(classes: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Accuracy of a classified map against the truth.
+
+    Parameters
+    ----------
+    classes : codes ``FREE = 0``, ``OCCUPIED = 1``, ``UNSURE = 2``, any shape.
+    truth : occupied (``True``) or free, same shape (booleans, ``{0, 1}`` or ``{-1, +1}``).
+
+    Returns
+    -------
+    dict with ``"accuracy"`` (share of the confident cells, FREE or OCCUPIED, whose class is right;
+    NaN when no cell is confident), ``"unsure_fraction"`` (share of all cells that are UNSURE),
+    ``"false_occupied"`` / ``"false_free"`` (shares of the confident cells called occupied while
+    free / free while occupied), ``"n_cells"``, ``"n_confident"``.
+    """
+    c = np.asarray(classes)
+    if not np.issubdtype(c.dtype, np.integer):
+        if np.issubdtype(c.dtype, np.floating) and np.all(np.mod(c, 1) == 0):
+            c = c.astype(np.int64)
+        else:
+            raise InputError(f"classes: expected integer codes, got dtype {c.dtype}")
+    t = np.asarray(truth)
+    if t.shape != c.shape:
+        raise InputError(f"truth: expected shape {c.shape} like classes, got {t.shape}")
+    c = c.ravel()
+    occ = _labels(t, "truth") if t.size else np.zeros(0, bool)
+    bad = ~np.isin(c, (FREE, OCCUPIED, UNSURE))
+    if bad.any():
+        raise InputError(f"classes: codes must be 0, 1 or 2, got {np.unique(c[bad])[:5]}")
+    n = c.size
+    confident = c != UNSURE
+    n_conf = int(confident.sum())
+    said_occ = c == OCCUPIED
+    said_free = c == FREE
+    correct = int(np.sum(said_occ & occ) + np.sum(said_free & ~occ))
+    denom = n_conf if n_conf else np.nan
+    return {
+        "accuracy": correct / denom,
+        "unsure_fraction": (n - n_conf) / n if n else np.nan,
+        "false_occupied": float(np.sum(said_occ & ~occ)) / denom,
+        "false_free": float(np.sum(said_free & occ)) / denom,
+        "n_cells": n,
+        "n_confident": n_conf,
+    }
+
+
+def score_against_truth(
+    world: World,
+    probability: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    extent: tuple[float, float, float, float] | None = None,
+) -> dict[str, float]:
+    """Score a probability raster on every cell of the ground truth (DESIGN.md §3).
+
+    The evaluation grid is the map's own lattice (same origin phase and resolution) restricted to
+    the cells whose centres lie in ``extent`` (default: the whole world). Truth per cell follows
+    :meth:`World.truth_at` (occupied if any fine occupied cell has its centre in it). Cells the map
+    does not cover, and NaN values, count as p = 0.5 (never observed).
+
+    Parameters
+    ----------
+    world : the simulated world with the ground truth.
+    probability : ``[ny, nx]`` map, row 0 at the lowest y.
+    origin : ``(x0, y0)`` of the map's cell ``[0, 0]`` lower-left corner.
+    resolution : the map's cell size [m].
+    extent : ``(x0, y0, x1, y1)`` to score over; default ``world.extent``.
+
+    Returns
+    -------
+    dict with ``"auc"``, ``"fpr_at_tpr95"``, ``"n_cells"``, ``"n_occupied"`` and
+    ``"unknown_fraction"`` (share of the scored cells at p = 0.5 exactly).
+    """
+    p = np.asarray(probability, dtype=float)
+    if p.ndim != 2 or p.size == 0:
+        raise InputError(f"probability: expected a non-empty 2-D raster, got shape {p.shape}")
+    o = np.asarray(origin, dtype=float).ravel()
+    if o.shape != (2,) or not np.all(np.isfinite(o)):
+        raise InputError(f"origin: expected 2 finite numbers, got {origin}")
+    res = float(resolution)
+    if not (np.isfinite(res) and res > 0):
+        raise InputError(f"resolution: must be finite and > 0, got {resolution}")
+    ex = world.extent if extent is None else tuple(float(v) for v in extent)
+    if len(ex) != 4 or not (ex[2] > ex[0] and ex[3] > ex[1]):
+        raise InputError(f"extent: need x0 < x1 and y0 < y1, got {extent}")
+
+    def span(lo: float, hi: float, o0: float) -> tuple[int, int]:
+        # map-lattice indices whose cell centres lie in [lo, hi)
+        return (
+            int(np.ceil((lo - o0) / res - 0.5 - 1e-9)),
+            int(np.ceil((hi - o0) / res - 0.5 - 1e-9)),
+        )
+
+    j0, j1 = span(ex[0], ex[2], o[0])
+    i0, i1 = span(ex[1], ex[3], o[1])
+    if j1 <= j0 or i1 <= i0:
+        raise InputError(f"extent: holds no cell centre at resolution {res}, got {ex}")
+    truth = world.truth_at((o[0] + j0 * res, o[1] + i0 * res), res, (i1 - i0, j1 - j0))
+    scores = np.full(truth.shape, 0.5)
+    ny, nx = p.shape
+    a0, a1 = max(i0, 0), min(i1, ny)
+    b0, b1 = max(j0, 0), min(j1, nx)
+    if a1 > a0 and b1 > b0:
+        scores[a0 - i0 : a1 - i0, b0 - j0 : b1 - j0] = p[a0:a1, b0:b1]
+    scores[np.isnan(scores)] = 0.5
+    if np.any(np.isinf(scores)):
+        raise InputError("probability: contains inf")
+    fpr, tpr, _ = roc_curve(truth, scores)
+    result = {
+        "auc": auc(fpr, tpr),
+        "fpr_at_tpr95": _fpr_at(fpr, tpr, 0.95),
+        "n_cells": int(truth.size),
+        "n_occupied": int(truth.sum()),
+        "unknown_fraction": float(np.mean(scores == 0.5)),
+    }
+    logger.debug("score against %s: %s", world.name, result)
+    return result

@@ -1,0 +1,176 @@
+"""Line-oriented text logs: open plain, gzip or zip files as a stream of lines; parse fields.
+
+Every parse error names the file, the line number, the message type and the field, e.g.
+``killian.g2o:1234: ROBOTLASER1 field 'num_readings': expected an integer, got 'abc'``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import math
+import zipfile
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from gpom.errors import InputError
+
+__all__ = ["Line", "open_text", "text_lines"]
+
+ZIP_MAGIC = b"PK\x03\x04"
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def _zip_member(zf: zipfile.ZipFile, path: Path, suffixes: tuple[str, ...]) -> str:
+    """The one data file in a zip archive (macOS resource forks and folders ignored)."""
+    names = [
+        n
+        for n in zf.namelist()
+        if not n.endswith("/") and not n.startswith("__MACOSX/") and "/._" not in f"/{n}"
+    ]
+    if suffixes:
+        matching = [n for n in names if n.lower().endswith(suffixes)]
+        names = matching or names
+    if len(names) != 1:
+        raise InputError(f"{path}: expected one data file in the zip archive, found {names}")
+    return names[0]
+
+
+@contextmanager
+def open_text(
+    path: str | Path, suffixes: tuple[str, ...] = ()
+) -> Iterator[tuple[str, io.TextIOBase]]:
+    """Open a text log, streaming: plain, gzip, or a zip archive holding one data file.
+
+    Parameters
+    ----------
+    path : the file.
+    suffixes : inside a zip archive, prefer the member whose name ends with one of these.
+
+    Yields
+    ------
+    (name, stream) : the name used in error messages (``archive.zip[member]`` for a zip) and a
+        text stream to iterate line by line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    with path.open("rb") as fh:
+        magic = fh.read(4)
+    if magic.startswith(ZIP_MAGIC):
+        try:
+            zf = zipfile.ZipFile(path)
+        except (zipfile.BadZipFile, OSError) as exc:
+            raise InputError(f"{path}: corrupt or truncated zip archive ({exc})") from None
+        with zf:
+            member = _zip_member(zf, path, suffixes)
+            with zf.open(member) as raw:
+                yield f"{path}[{member}]", io.TextIOWrapper(raw, encoding="utf-8", errors="replace")
+    elif magic.startswith(GZIP_MAGIC):
+        with gzip.open(path, "rt", encoding="utf-8", errors="replace") as fh:
+            yield str(path), fh
+    else:
+        with path.open("r", encoding="utf-8", errors="replace") as fh:
+            yield str(path), fh
+
+
+def text_lines(name: str, stream: io.TextIOBase) -> Iterator[tuple[int, str]]:
+    """``(line number, line)`` pairs from ``stream``, 1-based; decompression errors named."""
+    lineno = 0
+    try:
+        for lineno, text in enumerate(stream, start=1):
+            yield lineno, text
+    except (EOFError, zipfile.BadZipFile, zlib.error, gzip.BadGzipFile, OSError) as exc:
+        raise InputError(
+            f"{name}: file is truncated or corrupt after line {lineno} "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+
+
+class Line:
+    """The whitespace-separated fields of one log line, with precise parse errors.
+
+    Parameters
+    ----------
+    source : file name for messages.
+    lineno : 1-based line number.
+    tokens : the fields; ``tokens[0]`` is the message type.
+    """
+
+    __slots__ = ("lineno", "source", "tag", "tokens")
+
+    def __init__(self, source: str, lineno: int, tokens: list[str]) -> None:
+        self.source = source
+        self.lineno = lineno
+        self.tokens = tokens
+        self.tag = tokens[0]
+
+    def error(self, message: str) -> InputError:
+        """An :class:`InputError` located at this line."""
+        return InputError(f"{self.source}:{self.lineno}: {self.tag} {message}")
+
+    def need(self, count: int, what: str) -> None:
+        """Raise unless the line has at least ``count`` fields (the tag included)."""
+        if len(self.tokens) < count:
+            raise self.error(
+                f"line is truncated: expected at least {count} fields ({what}), "
+                f"got {len(self.tokens)}"
+            )
+
+    def _token(self, index: int, field: str) -> str:
+        if index >= len(self.tokens):
+            raise self.error(f"line is truncated: field '{field}' is missing")
+        return self.tokens[index]
+
+    def int(self, index: int, field: str, minimum: int | None = None) -> int:
+        """Field ``index`` as an integer (at least ``minimum``)."""
+        token = self._token(index, field)
+        try:
+            value = int(token)
+        except ValueError:
+            raise self.error(f"field '{field}': expected an integer, got {token!r}") from None
+        if minimum is not None and value < minimum:
+            raise self.error(f"field '{field}': expected an integer >= {minimum}, got {value}")
+        return value
+
+    def float(self, index: int, field: str, finite: bool = True) -> float:
+        """Field ``index`` as a float (finite unless ``finite=False``)."""
+        token = self._token(index, field)
+        try:
+            value = float(token)
+        except ValueError:
+            raise self.error(f"field '{field}': expected a number, got {token!r}") from None
+        if finite and not math.isfinite(value):
+            raise self.error(f"field '{field}': expected a finite number, got {token!r}")
+        return value
+
+    def floats(self, start: int, count: int, field: str, finite: bool = True) -> np.ndarray:
+        """Fields ``start .. start+count-1`` as a float array ``[count]``."""
+        tokens = self.tokens[start : start + count]
+        if len(tokens) < count:
+            raise self.error(
+                f"line is truncated: field '{field}' expects {count} values, got {len(tokens)}"
+            )
+        try:
+            values = np.array(tokens, dtype=float)
+        except ValueError:
+            for k, token in enumerate(tokens):
+                try:
+                    float(token)
+                except ValueError:
+                    raise self.error(
+                        f"field '{field}[{k}]': expected a number, got {token!r}"
+                    ) from None
+            raise  # pragma: no cover (np.array and float disagree)
+        if finite and not np.isfinite(values).all():
+            k = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise self.error(f"field '{field}[{k}]': expected a finite number, got {tokens[k]!r}")
+        return values
+
+    def pose(self, start: int, field: str) -> np.ndarray:
+        """Fields ``start .. start+2`` as a finite pose ``(x, y, theta)``, shape ``[3]``."""
+        return np.array([self.float(start + k, f"{field}[{k}]") for k in range(3)])

@@ -1,0 +1,434 @@
+"""ROS 1 and ROS 2 bags: ``sensor_msgs/LaserScan`` with poses from ``nav_msgs/Odometry`` or ``/tf``.
+
+Read with the pure-Python ``rosbags`` package (``pip install gpom[ros]``); no ROS install needed.
+A ROS 1 bag is a ``.bag`` file; a ROS 2 bag is its directory (or its ``.db3``/``.mcap`` file).
+
+Each scan is stamped with its header time (the bag's receive time when the header stamp is 0) and
+gets the robot pose at that time: the Odometry pose, or the ``/tf`` chain ``frames[0] ->
+frames[1]`` (default ``odom -> base_link``, through any intermediate frames), linearly
+interpolated between the two samples around the scan (or the nearest sample). A scan whose nearest
+pose sample is more than ``tolerance`` seconds away is dropped and counted in ``Log.skipped``. The
+laser's mount on the robot is the tf chain from the robot frame to the scan's ``frame_id`` (from
+``/tf_static`` or ``/tf``) when the bag has it, zero otherwise. Ranges keep ``inf`` and NaN (gpom
+reads ``inf`` or ``>= range_max`` as a max-range return, NaN as invalid). A nonzero Odometry pose
+covariance (its x, y, yaw entries; world frame) becomes the scan's ``pose_cov``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter, defaultdict, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from gpom.errors import GpomError, InputError
+from gpom.geometry import compose, inverse, wrap_angle
+from gpom.io.log import Log, most_common_sensor
+from gpom.scan import Scan, SensorModel
+
+__all__ = ["read_rosbag"]
+
+logger = logging.getLogger(__name__)
+
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+_COV_INDEX = np.ix_([0, 1, 5], [0, 1, 5])  # x, y, yaw of ROS's (x, y, z, roll, pitch, yaw)
+
+
+def _import_rosbags() -> tuple[Any, Any, Any, Any]:
+    try:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise GpomError(
+            "reading ROS bags needs the 'rosbags' package: pip install gpom[ros]"
+        ) from None
+    return AnyReader, AnyReaderError, Stores, get_typestore
+
+
+def _stamp(msg: Any, bag_ns: int) -> float:
+    stamp = msg.header.stamp
+    t = stamp.sec + 1e-9 * stamp.nanosec
+    return t if t > 0 else 1e-9 * bag_ns
+
+
+def _frame(name: str) -> str:
+    return name.lstrip("/")
+
+
+def _yaw(q: Any) -> float:
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def match_times(
+    times: np.ndarray, query: np.ndarray, tolerance: float, interpolate: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Match query times to sorted sample times.
+
+    Returns ``(left [N], right [N], w [N], ok [N])``: the value at ``query[n]`` is
+    ``(1 - w) v[left] + w v[right]`` (``w`` in {0, 1} picks the nearest sample unless
+    ``interpolate`` and the query lies between two samples); ``ok`` where the nearest sample is
+    within ``tolerance`` seconds.
+    """
+    k = times.size
+    right = np.searchsorted(times, query)
+    left = right - 1
+    r = np.clip(right, 0, k - 1)
+    l = np.clip(left, 0, k - 1)
+    d_right = np.where(right < k, times[r] - query, np.inf)
+    d_left = np.where(left >= 0, query - times[l], np.inf)
+    ok = np.minimum(d_left, d_right) <= tolerance
+    nearest = np.where(d_right < d_left, 1.0, 0.0)
+    if interpolate:
+        gap = times[r] - times[l]
+        between = (left >= 0) & (right < k) & (gap > 0)
+        w = np.where(between, d_left / np.where(between, gap, 1.0), nearest)
+    else:
+        w = nearest
+    return l, r, w, ok
+
+
+def interpolate_poses(poses: np.ndarray, l: np.ndarray, r: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Poses ``[N, 3]`` between ``poses[l]`` and ``poses[r]`` at fractions ``w``, angles wrapped."""
+    a, b = poses[l], poses[r]
+    out = a + w[:, None] * (b - a)
+    out[:, 2] = wrap_angle(a[:, 2] + w * wrap_angle(b[:, 2] - a[:, 2]))
+    return out
+
+
+class TfTree:
+    """2D transforms from ``/tf`` (time series) and ``/tf_static`` (constant), by frame pair."""
+
+    def __init__(self) -> None:
+        self.samples: dict[tuple[str, str], list[tuple[float, np.ndarray]]] = defaultdict(list)
+        self.static: dict[tuple[str, str], np.ndarray] = {}
+
+    def add(self, parent: str, child: str, t: float, pose: np.ndarray, static: bool) -> None:
+        if static:
+            self.static[(parent, child)] = pose
+        else:
+            self.samples[(parent, child)].append((t, pose))
+
+    def frames(self) -> set[str]:
+        return {f for pair in (*self.samples, *self.static) for f in pair}
+
+    def path(self, source: str, target: str) -> list[tuple[str, str, bool]] | None:
+        """Hops ``(parent, child, forward)`` from ``source`` to ``target``; None if unconnected."""
+        neighbours: dict[str, list[tuple[str, tuple[str, str, bool]]]] = defaultdict(list)
+        for parent, child in {*self.samples, *self.static}:
+            neighbours[parent].append((child, (parent, child, True)))
+            neighbours[child].append((parent, (parent, child, False)))
+        previous: dict[str, tuple[str, tuple[str, str, bool]] | None] = {source: None}
+        queue = deque([source])
+        while queue:
+            frame = queue.popleft()
+            if frame == target:
+                hops = []
+                while previous[frame] is not None:
+                    frame, hop = previous[frame]
+                    hops.append(hop)
+                return hops[::-1]
+            for nxt, hop in neighbours[frame]:
+                if nxt not in previous:
+                    previous[nxt] = (frame, hop)
+                    queue.append(nxt)
+        return None
+
+    def lookup(
+        self, source: str, target: str, query: np.ndarray, tolerance: float, interpolate: bool
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Pose of ``target`` in ``source`` at each query time: ``(poses [N, 3], ok [N])``."""
+        hops = self.path(source, target)
+        if hops is None:
+            return None
+        poses = np.zeros((query.size, 3))
+        ok = np.ones(query.size, dtype=bool)
+        for parent, child, forward in hops:
+            if (parent, child) in self.static:
+                hop = np.broadcast_to(self.static[(parent, child)], (query.size, 3))
+            else:
+                series = sorted(self.samples[(parent, child)], key=lambda s: s[0])
+                times = np.array([s[0] for s in series])
+                values = np.array([s[1] for s in series])
+                l, r, w, hop_ok = match_times(times, query, tolerance, interpolate)
+                hop = interpolate_poses(values, l, r, w)
+                ok &= hop_ok
+            poses = compose(poses, hop if forward else inverse(hop))
+        return poses, ok
+
+    def sample_times(self, source: str, target: str) -> np.ndarray:
+        """The times of every dynamic sample on the chain ``source -> target``, sorted."""
+        hops = self.path(source, target) or []
+        times = [
+            t for p, c, _ in hops if (p, c) not in self.static for t, _ in self.samples[(p, c)]
+        ]
+        return np.unique(np.array(times, dtype=float))
+
+
+def _pick_topic(
+    topics: dict[str, str], msgtype: str, wanted: str | None, path: Path, what: str
+) -> str | None:
+    """The topic of type ``msgtype`` to read: ``wanted`` if given, else the only one."""
+    names = sorted(t for t, typ in topics.items() if typ == msgtype)
+    if wanted is not None:
+        if topics.get(wanted) != msgtype:
+            raise InputError(
+                f"{path}: {what} topic {wanted!r} with type {msgtype} not in the bag; "
+                f"topics of that type: {names}"
+            )
+        return wanted
+    if len(names) > 1:
+        raise InputError(f"{path}: several {msgtype} topics {names}; choose one with {what}_topic=")
+    return names[0] if names else None
+
+
+@dataclass
+class _BagMessages:
+    """What :func:`read_rosbag` keeps of a bag's messages."""
+
+    laser_topic: str
+    source: str  # "odom" or "tf"
+    scans: list[dict[str, Any]] = field(default_factory=list)
+    odom_t: list[float] = field(default_factory=list)
+    odom_pose: list[np.ndarray] = field(default_factory=list)
+    odom_cov: list[np.ndarray] = field(default_factory=list)
+    odom_child: set[str] = field(default_factory=set)
+    tf: TfTree = field(default_factory=TfTree)
+
+
+def read_rosbag(
+    path: str | Path,
+    *,
+    scan_topic: str | None = None,
+    odom_topic: str | None = None,
+    pose_source: Literal["auto", "odom", "tf"] = "auto",
+    frames: tuple[str, str] = ("odom", "base_link"),
+    tolerance: float = 0.1,
+    interpolate: bool = True,
+    odom_covariance: bool = True,
+) -> Log:
+    """Read laser scans and their poses from a ROS 1 or ROS 2 bag.
+
+    Parameters
+    ----------
+    path : a ROS 1 ``.bag`` file, or a ROS 2 bag directory (or its ``.db3``/``.mcap`` file).
+    scan_topic : the ``LaserScan`` topic; None takes the only one.
+    odom_topic : the ``Odometry`` topic; None takes the only one.
+    pose_source : ``"odom"`` (Odometry messages), ``"tf"`` (the ``frames`` chain on ``/tf``), or
+        ``"auto"``: Odometry if the bag has it, else tf.
+    frames : ``(parent, child)`` frames of the tf chain giving the robot pose.
+    tolerance : largest time [s] between a scan and its nearest pose sample.
+    interpolate : interpolate between the pose samples around each scan (else the nearest).
+    odom_covariance : carry a nonzero Odometry pose covariance into ``Scan.pose_cov``.
+
+    Returns
+    -------
+    Log : scans at the robot pose, ``odometry``/``odometry_times`` the pose samples used;
+        ``skipped["no_pose"]`` counts scans dropped for want of a pose within ``tolerance``.
+    """
+    path = Path(path)
+    if pose_source not in ("auto", "odom", "tf"):
+        raise InputError(
+            f"read_rosbag: pose_source must be 'auto', 'odom' or 'tf', got {pose_source!r}"
+        )
+    bag = _read_messages(path, scan_topic, odom_topic, pose_source, odom_covariance)
+    raw = sorted(bag.scans, key=lambda s: s["t"])
+    t_scan = np.array([s["t"] for s in raw])
+
+    covs = None
+    if bag.source == "odom":
+        o = np.argsort(bag.odom_t, kind="stable")
+        times = np.array(bag.odom_t)[o]
+        samples = np.array(bag.odom_pose)[o]
+        l, r, w, ok = match_times(times, t_scan, tolerance, interpolate)
+        poses = interpolate_poses(samples, l, r, w)
+        cov_samples = np.array(bag.odom_cov)[o]
+        if np.any(cov_samples):
+            covs = (1.0 - w)[:, None, None] * cov_samples[l] + w[:, None, None] * cov_samples[r]
+        robot_frame = bag.odom_child.pop() if len(bag.odom_child) == 1 else frames[1]
+    else:
+        found = bag.tf.lookup(frames[0], frames[1], t_scan, tolerance, interpolate)
+        if found is None:
+            raise InputError(
+                f"{path}: no tf chain from {frames[0]!r} to {frames[1]!r}; frames in the bag: "
+                f"{sorted(bag.tf.frames())}; choose them with frames=(parent, child)"
+            )
+        poses, ok = found
+        times = bag.tf.sample_times(*frames)
+        chain_poses, chain_ok = bag.tf.lookup(frames[0], frames[1], times, tolerance, interpolate)
+        samples, times = chain_poses[chain_ok], times[chain_ok]
+        robot_frame = frames[1]
+
+    skipped = {"no_pose": int((~ok).sum())} if not ok.all() else {}
+    if not ok.any():
+        raise InputError(
+            f"{path}: no scan has a {bag.source} pose within {tolerance} s (raise tolerance=?)"
+        )
+    if skipped:
+        logger.warning(
+            "%s: %d of %d scans dropped: no %s pose within %.3g s",
+            path,
+            skipped["no_pose"],
+            len(raw),
+            bag.source,
+            tolerance,
+        )
+    models: dict[tuple, SensorModel] = {}
+    mounts: dict[str, np.ndarray] = {}
+    scans: list[Scan] = []
+    for k in np.flatnonzero(ok):
+        s = raw[k]
+        if s["frame"] not in mounts:  # a mount is static: taken at the frame's first scan
+            mounts[s["frame"]] = _mount(bag.tf, robot_frame, s["frame"], t_scan[k])
+        mount = mounts[s["frame"]]
+        key = (s["frame"], s["range_min"], s["range_max"], *mount.tolist())
+        if key not in models:
+            try:
+                models[key] = SensorModel(
+                    max_range=s["range_max"],
+                    min_range=s["range_min"],
+                    mount=tuple(mount),
+                    name=s["frame"] or bag.laser_topic,
+                )
+            except InputError as exc:
+                raise InputError(f"{s['where']}: LaserScan range_min/range_max: {exc}") from None
+        cov = np.zeros((3, 3)) if covs is None else covs[k]
+        scans.append(
+            Scan(poses[k], s["ranges"], s["bearings"], cov, models[key], timestamp=t_scan[k])
+        )
+    return Log(
+        scans=scans,
+        source=str(path),
+        format="rosbag",
+        sensor=most_common_sensor(scans),
+        odometry=samples,
+        odometry_times=times,
+        skipped=skipped,
+    )
+
+
+def _read_messages(
+    path: Path,
+    scan_topic: str | None,
+    odom_topic: str | None,
+    pose_source: str,
+    odom_covariance: bool,
+) -> _BagMessages:
+    """Stream the bag's scan, pose and tf messages, keeping what the scans need."""
+    any_reader, any_reader_error, stores, get_typestore = _import_rosbags()
+    if not path.exists():
+        raise InputError(f"{path}: no such file or directory")
+    default_store = get_typestore(stores.ROS1_NOETIC if path.suffix == ".bag" else stores.LATEST)
+    try:
+        with any_reader([path], default_typestore=default_store) as reader:
+            topics = {name: info.msgtype for name, info in reader.topics.items()}
+            laser_topic = _pick_topic(topics, LASER_SCAN, scan_topic, path, "scan")
+            if laser_topic is None:
+                raise InputError(f"{path}: no {LASER_SCAN} topic in the bag; topics: {topics}")
+            tf_topics = sorted(t for t, typ in topics.items() if typ == TF_MESSAGE)
+            odom_name = None
+            if pose_source in ("auto", "odom"):
+                odom_name = _pick_topic(topics, ODOMETRY, odom_topic, path, "odom")
+                if odom_name is None and pose_source == "odom":
+                    raise InputError(f"{path}: no {ODOMETRY} topic in the bag; topics: {topics}")
+            bag = _BagMessages(laser_topic, "odom" if odom_name is not None else "tf")
+            if bag.source == "tf" and not tf_topics:
+                raise InputError(
+                    f"{path}: no pose source: neither {ODOMETRY} nor {TF_MESSAGE} topics; "
+                    f"topics: {topics}"
+                )
+            wanted = {laser_topic, odom_name, *tf_topics}
+            connections = [c for c in reader.connections if c.topic in wanted]
+            index: Counter[str] = Counter()
+            for conn, bag_ns, rawdata in reader.messages(connections=connections):
+                where = f"{path}: message {index[conn.topic]} on {conn.topic}"
+                index[conn.topic] += 1
+                try:
+                    msg = reader.deserialize(rawdata, conn.msgtype)
+                except any_reader_error as exc:
+                    raise InputError(f"{where}: cannot deserialize {conn.msgtype}: {exc}") from None
+                if conn.topic == laser_topic:
+                    bag.scans.append(_laser_fields(msg, bag_ns, where))
+                elif conn.topic == odom_name:
+                    pose, cov = _odom_fields(msg, where, odom_covariance)
+                    bag.odom_t.append(_stamp(msg, bag_ns))
+                    bag.odom_pose.append(pose)
+                    bag.odom_cov.append(cov)
+                    if msg.child_frame_id:
+                        bag.odom_child.add(_frame(msg.child_frame_id))
+                else:
+                    static = conn.topic.endswith("tf_static")
+                    for tr in msg.transforms:
+                        p = tr.transform.translation
+                        bag.tf.add(
+                            _frame(tr.header.frame_id),
+                            _frame(tr.child_frame_id),
+                            _stamp(tr, bag_ns),
+                            np.array([p.x, p.y, _yaw(tr.transform.rotation)]),
+                            static,
+                        )
+    except any_reader_error as exc:
+        raise InputError(f"{path}: cannot read the bag: {exc}") from None
+    if not bag.scans:
+        raise InputError(f"{path}: no messages on the scan topic {laser_topic!r}")
+    if bag.source == "odom" and not bag.odom_t:
+        raise InputError(f"{path}: no messages on the odometry topic {odom_name!r}")
+    return bag
+
+
+def _laser_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
+    """What a scan needs from a ``LaserScan`` message."""
+    ranges = np.asarray(msg.ranges, dtype=float)
+    step = float(msg.angle_increment)
+    if not np.isfinite(msg.angle_min) or not np.isfinite(step):
+        raise InputError(f"{where}: LaserScan field 'angle_min'/'angle_increment': not finite")
+    return {
+        "t": _stamp(msg, bag_ns),
+        "ranges": ranges,
+        "bearings": float(msg.angle_min) + step * np.arange(ranges.size),
+        "range_min": float(msg.range_min),
+        "range_max": float(msg.range_max),
+        "frame": _frame(msg.header.frame_id),
+        "where": where,
+    }
+
+
+def _odom_fields(msg: Any, where: str, use_cov: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Pose ``[3]`` and x, y, yaw covariance ``[3, 3]`` (zeros if absent) of an Odometry message."""
+    p = msg.pose.pose.position
+    pose = np.array([p.x, p.y, _yaw(msg.pose.pose.orientation)])
+    if not np.all(np.isfinite(pose)):
+        raise InputError(f"{where}: Odometry field 'pose.pose': not finite: {pose}")
+    cov = np.zeros((3, 3))
+    if use_cov:
+        full = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
+        cov = full[_COV_INDEX]
+        if np.any(cov):
+            scale = max(1.0, float(np.abs(cov).max()))
+            if (
+                not np.all(np.isfinite(cov))
+                or not np.allclose(cov, cov.T, atol=1e-12 * scale)
+                or np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() < -1e-10 * scale
+            ):
+                raise InputError(
+                    f"{where}: Odometry field 'pose.covariance': its x, y, yaw block is not a "
+                    f"covariance (symmetric, positive semi-definite): {cov.tolist()}; "
+                    "pass odom_covariance=False to ignore it"
+                )
+            cov = 0.5 * (cov + cov.T)
+    return pose, cov
+
+
+def _mount(tf: TfTree, robot_frame: str, laser_frame: str, t: float) -> np.ndarray:
+    """The laser frame's pose in the robot frame (zero when the bag does not connect them)."""
+    if not laser_frame or laser_frame == robot_frame:
+        return np.zeros(3)
+    found = tf.lookup(robot_frame, laser_frame, np.array([t]), np.inf, True)
+    if found is None:
+        logger.info("no tf from %r to %r: laser mount taken as zero", robot_frame, laser_frame)
+        return np.zeros(3)
+    return np.round(found[0][0], 9) + 0.0

@@ -1,0 +1,355 @@
+"""Pose uncertainty: dead reckoning with covariance propagation, and pose-graph optimisation.
+
+Conventions. A pose is ``(x, y, theta)`` in the world frame; its covariance ``[3, 3]`` is of the
+world-frame vector ``(x, y, theta)`` (what ``Scan.pose_cov`` holds). An odometry increment ``u``
+from pose ``a`` to pose ``b = a (+) u`` is ``(dx, dy, dtheta)`` in ``a``'s frame; its covariance
+is of that vector (additive noise on ``u``).
+
+A g2o/GTSAM edge's information matrix is of the error ``e = t2v(z^-1 (x_i^-1 x_j))``, a
+perturbation on the *right* of the measurement ``z``: ``x_i^-1 x_j = z (+) e``. To first order
+``u = z + blockdiag(R(z_theta), 1) e``, so the increment covariance is
+``J inv(information) J^T`` with ``J = blockdiag(R(z_theta), 1)`` (:func:`edge_covariance`); for
+the isotropic x-y information of most data sets (Killian's included) the rotation changes nothing.
+
+GTSAM returns a ``Pose2`` marginal covariance in the pose's tangent space: ``(x, y, theta)`` in the
+pose's own (body) frame, since ``retract(xi) = pose * Exp(xi)``. :func:`body_to_world_cov` rotates
+it into the world frame: ``C_world = J C_body J^T``, ``J = blockdiag(R(theta), 1)``.
+
+Default odometry noise of a g2o graph: the file's own edge information. That is what the data
+set's authors give, and what the optimiser uses, so the covariances before and after loop closure
+are comparable. Killian's is the same for every step (sigma 0.045 m in x and y, 0.014 rad in
+theta per ~0.5 m step), whether the robot moved or not; :func:`proportional_covs` gives a noise
+that grows with the motion instead, to pass as ``increment_covs`` / ``odometry_covs``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Literal
+
+import numpy as np
+
+from gpom.errors import GpomError, InputError
+from gpom.geometry import compose, inverse, wrap_angle
+from gpom.io.log import Edge, Log, PoseGraph
+
+__all__ = [
+    "body_to_world_cov",
+    "compose_jacobians",
+    "dead_reckoning",
+    "edge_covariance",
+    "graph_dead_reckoning",
+    "optimize_pose_graph",
+    "proportional_covs",
+    "relative_increments",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def _rotation_jacobian(theta: np.ndarray) -> np.ndarray:
+    """``blockdiag(R(theta), 1)``, shape ``[..., 3, 3]``."""
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.zeros((*theta.shape, 3, 3))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def compose_jacobians(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of ``compose(a, b)`` with respect to ``a`` and to ``b``.
+
+    Parameters
+    ----------
+    a, b : poses ``[..., 3]``.
+
+    Returns
+    -------
+    (J_a, J_b) : each ``[..., 3, 3]``.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a, b = np.broadcast_arrays(a, b)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    j_a = np.zeros((*a.shape[:-1], 3, 3))
+    j_a[..., 0, 0] = j_a[..., 1, 1] = j_a[..., 2, 2] = 1.0
+    j_a[..., 0, 2] = -s * b[..., 0] - c * b[..., 1]
+    j_a[..., 1, 2] = c * b[..., 0] - s * b[..., 1]
+    return j_a, _rotation_jacobian(a[..., 2])
+
+
+def relative_increments(poses: np.ndarray) -> np.ndarray:
+    """Increments ``u_k`` with ``poses[k+1] = poses[k] (+) u_k``: ``[K+1, 3] -> [K, 3]``."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise InputError(f"relative_increments: expected poses [K+1, 3], got {poses.shape}")
+    return compose(inverse(poses[:-1]), poses[1:])
+
+
+def _as_cov(cov: float | np.ndarray, name: str) -> np.ndarray:
+    cov = np.asarray(cov, dtype=float)
+    if cov.ndim == 0:
+        return float(cov) * np.eye(3)
+    if cov.shape != (3, 3):
+        raise InputError(f"{name}: expected a scalar or shape (3, 3), got {cov.shape}")
+    return cov
+
+
+def dead_reckoning(
+    increments: np.ndarray,
+    increment_covs: np.ndarray | None = None,
+    start: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
+    start_cov: float | np.ndarray = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Compose odometry increments, propagating covariance to first order.
+
+    ``x_{k+1} = x_k (+) u_k`` and ``C_{k+1} = J_a C_k J_a^T + J_b U_k J_b^T``, with the Jacobians
+    of the composition with respect to the pose and to the increment (:func:`compose_jacobians`).
+
+    Parameters
+    ----------
+    increments : ``[K, 3]`` increments ``(dx, dy, dtheta)``, each in the frame of the pose before.
+    increment_covs : ``[K, 3, 3]`` their covariances; None for exact increments.
+    start : the first pose ``[3]``.
+    start_cov : its covariance, ``[3, 3]`` or a scalar times the identity.
+
+    Returns
+    -------
+    (poses, covs) : ``[K+1, 3]`` and ``[K+1, 3, 3]``, world frame.
+    """
+    u = np.asarray(increments, dtype=float)
+    if u.ndim != 2 or u.shape[1] != 3:
+        raise InputError(f"dead_reckoning: expected increments [K, 3], got {u.shape}")
+    k = u.shape[0]
+    if increment_covs is None:
+        q = np.zeros((k, 3, 3))
+    else:
+        q = np.asarray(increment_covs, dtype=float)
+        if q.shape != (k, 3, 3):
+            raise InputError(f"dead_reckoning: expected increment_covs [{k}, 3, 3], got {q.shape}")
+    start = np.asarray(start, dtype=float)
+    if start.shape != (3,):
+        raise InputError(f"dead_reckoning: expected start [3], got {start.shape}")
+    # The means in closed form: headings are cumulative sums, positions sums of rotated steps.
+    theta = start[2] + np.concatenate([[0.0], np.cumsum(u[:, 2])])
+    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
+    steps = np.stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]], axis=-1)
+    poses = np.empty((k + 1, 3))
+    poses[:, :2] = start[:2] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+    poses[:, 2] = wrap_angle(theta)
+    # The covariances by the recursion, with every step's Jacobians computed at once.
+    j_a, j_b = compose_jacobians(poses[:-1], u)
+    added = j_b @ q @ np.swapaxes(j_b, -1, -2)
+    covs = np.empty((k + 1, 3, 3))
+    covs[0] = _as_cov(start_cov, "dead_reckoning: start_cov")
+    for n in range(k):
+        covs[n + 1] = j_a[n] @ covs[n] @ j_a[n].T + added[n]
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    return poses, covs
+
+
+def proportional_covs(
+    increments: np.ndarray,
+    trans: float = 0.05,
+    rot: float = 0.05,
+    rot_per_m: float = 0.01,
+    min_std: tuple[float, float] = (0.005, 0.002),
+) -> np.ndarray:
+    """An odometry noise that grows with the motion: diagonal covariances ``[K, 3, 3]``.
+
+    ``sigma_x = sigma_y = trans * d + min_std[0]`` and
+    ``sigma_theta = rot * |dtheta| + rot_per_m * d + min_std[1]``, ``d = hypot(dx, dy)``.
+
+    Parameters
+    ----------
+    increments : ``[K, 3]`` odometry increments.
+    trans : translation std per metre travelled [m/m].
+    rot : rotation std per radian turned [rad/rad].
+    rot_per_m : rotation std per metre travelled [rad/m].
+    min_std : floors ``(translation [m], rotation [rad])`` per increment.
+    """
+    u = np.asarray(increments, dtype=float)
+    if u.ndim != 2 or u.shape[1] != 3:
+        raise InputError(f"proportional_covs: expected increments [K, 3], got {u.shape}")
+    d = np.hypot(u[:, 0], u[:, 1])
+    s_xy = trans * d + min_std[0]
+    s_th = rot * np.abs(wrap_angle(u[:, 2])) + rot_per_m * d + min_std[1]
+    covs = np.zeros((u.shape[0], 3, 3))
+    covs[:, 0, 0] = covs[:, 1, 1] = s_xy**2
+    covs[:, 2, 2] = s_th**2
+    return covs
+
+
+def edge_covariance(edge: Edge) -> np.ndarray:
+    """Covariance ``[3, 3]`` of an edge's increment vector, from its information matrix.
+
+    ``J inv(information) J^T`` with ``J = blockdiag(R(z_theta), 1)`` (see the module notes).
+    """
+    j = _rotation_jacobian(edge.measurement[2])
+    return j @ np.linalg.inv(edge.information) @ j.T
+
+
+def _graph(source: Log | PoseGraph) -> PoseGraph:
+    graph = source.graph if isinstance(source, Log) else source
+    if graph is None:
+        raise InputError(f"{getattr(source, 'source', 'log')}: has no pose graph")
+    return graph
+
+
+def _check_chain(graph: PoseGraph) -> None:
+    chain = [(e.i, e.j) for e in graph.sequential]
+    expected = [(k, k + 1) for k in range(graph.n_vertices - 1)]
+    if chain != expected:
+        missing = sorted(set(expected) - set(chain))[:5]
+        raise InputError(
+            "pose graph: the sequential edges do not chain every vertex to the next "
+            f"({len(chain)} edges for {graph.n_vertices} vertices; missing e.g. {missing})"
+        )
+
+
+def graph_dead_reckoning(
+    source: Log | PoseGraph,
+    increment_covs: np.ndarray | None = None,
+    start_cov: float | np.ndarray = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dead reckoning along a pose graph's sequential (odometry) edges, from its first vertex.
+
+    Parameters
+    ----------
+    source : a :class:`~gpom.io.Log` with a graph (g2o) or the :class:`~gpom.io.PoseGraph`.
+    increment_covs : ``[V-1, 3, 3]`` odometry noise to use instead of the edges' information
+        (e.g. :func:`proportional_covs` of the increments).
+    start_cov : covariance of the first vertex.
+
+    Returns
+    -------
+    (poses, covs) : ``[V, 3]`` and ``[V, 3, 3]``, by vertex (index scans with ``log.scan_vertex``).
+    """
+    graph = _graph(source)
+    _check_chain(graph)
+    increments = np.array([e.measurement for e in graph.sequential]).reshape(-1, 3)
+    if increment_covs is None:
+        increment_covs = np.array([edge_covariance(e) for e in graph.sequential]).reshape(-1, 3, 3)
+    return dead_reckoning(increments, increment_covs, graph.vertices[0], start_cov)
+
+
+def body_to_world_cov(poses: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Rotate tangent-space (body-frame) pose covariances into the world frame.
+
+    Parameters
+    ----------
+    poses : ``[..., 3]`` the poses.
+    covs : ``[..., 3, 3]`` covariances of ``xi`` in ``pose * Exp(xi)`` (GTSAM's ``Pose2``).
+
+    Returns
+    -------
+    ``[..., 3, 3]`` covariances of the world-frame ``(x, y, theta)``.
+    """
+    j = _rotation_jacobian(np.asarray(poses, dtype=float)[..., 2])
+    out = j @ np.asarray(covs, dtype=float) @ np.swapaxes(j, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def optimize_pose_graph(
+    source: Log | PoseGraph,
+    *,
+    odometry_covs: np.ndarray | None = None,
+    initial: Literal["odometry", "vertices"] | np.ndarray = "odometry",
+    prior_cov: float | np.ndarray = 1e-6,
+    max_iterations: int = 100,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimise a 2D pose graph with GTSAM and return each pose with its marginal covariance.
+
+    Factors: a prior on the first vertex (at its pose in the file), a ``BetweenFactorPose2`` per
+    edge with the edge's information (``noiseModel.Gaussian.Information``); Levenberg-Marquardt
+    from dead reckoning; marginals from ``gtsam.Marginals``, rotated into the world frame.
+
+    Parameters
+    ----------
+    source : a :class:`~gpom.io.Log` with a graph, or the :class:`~gpom.io.PoseGraph`.
+    odometry_covs : ``[V-1, 3, 3]`` increment covariances replacing the sequential edges'
+        information (same convention as :func:`dead_reckoning`).
+    initial : ``"odometry"`` (dead reckoning along the sequential edges), ``"vertices"`` (the
+        file's vertex poses) or an array ``[V, 3]``.
+    prior_cov : covariance of the prior on the first vertex (scalar times identity, or [3, 3]).
+    max_iterations : Levenberg-Marquardt iteration limit.
+
+    Returns
+    -------
+    (poses, covs) : ``[V, 3]`` optimised poses and ``[V, 3, 3]`` world-frame marginal
+        covariances, by vertex.
+    """
+    try:
+        import gtsam
+    except ImportError:
+        raise GpomError("pose-graph optimisation needs GTSAM: pip install gpom[slam]") from None
+    graph = _graph(source)
+    n = graph.n_vertices
+    if isinstance(initial, str):
+        if initial == "odometry":
+            init = graph_dead_reckoning(graph)[0]
+        elif initial == "vertices":
+            init = graph.vertices
+        else:
+            raise InputError(f"optimize_pose_graph: unknown initial {initial!r}")
+    else:
+        init = np.asarray(initial, dtype=float)
+    if init.shape != (n, 3):
+        raise InputError(f"optimize_pose_graph: expected initial poses [{n}, 3], got {init.shape}")
+    if odometry_covs is not None:
+        odometry_covs = np.asarray(odometry_covs, dtype=float)
+        if odometry_covs.shape != (len(graph.sequential), 3, 3):
+            raise InputError(
+                f"optimize_pose_graph: expected odometry_covs [{len(graph.sequential)}, 3, 3], "
+                f"got {odometry_covs.shape}"
+            )
+
+    t0 = time.perf_counter()
+    factors = gtsam.NonlinearFactorGraph()
+    factors.add(
+        gtsam.PriorFactorPose2(
+            0,
+            gtsam.Pose2(*graph.vertices[0]),
+            gtsam.noiseModel.Gaussian.Covariance(_as_cov(prior_cov, "prior_cov")),
+        )
+    )
+    for k, e in enumerate(graph.sequential):
+        if odometry_covs is None:
+            noise = gtsam.noiseModel.Gaussian.Information(e.information)
+        else:  # increment covariance -> covariance of the right perturbation of z
+            j = _rotation_jacobian(-e.measurement[2])
+            noise = gtsam.noiseModel.Gaussian.Covariance(j @ odometry_covs[k] @ j.T)
+        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+    for e in graph.loops:
+        noise = gtsam.noiseModel.Gaussian.Information(e.information)
+        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+    values = gtsam.Values()
+    for k in range(n):
+        values.insert(k, gtsam.Pose2(*init[k]))
+
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(factors, values, params)
+    result = optimizer.optimize()
+    t1 = time.perf_counter()
+    poses = np.array([[p.x(), p.y(), p.theta()] for p in (result.atPose2(k) for k in range(n))])
+    marginals = gtsam.Marginals(factors, result)
+    body = np.array([marginals.marginalCovariance(k) for k in range(n)])
+    covs = body_to_world_cov(poses, body)
+    logger.info(
+        "pose graph: %d vertices, %d edges; error %.4g -> %.4g in %d iterations (%.2f s), "
+        "marginals %.2f s",
+        n,
+        len(graph.sequential) + len(graph.loops),
+        factors.error(values),
+        factors.error(result),
+        optimizer.iterations(),
+        t1 - t0,
+        time.perf_counter() - t1,
+    )
+    return poses, covs

@@ -1,0 +1,27 @@
+"""Simulated worlds and a simulated 2D laser range finder (DESIGN.md §2)."""
+
+from gpom.sim.laser import (
+    DENSE,
+    REGIMES,
+    SPARSE,
+    TWO_PLATFORM_REGIMES,
+    SensingRegime,
+    cast_rays,
+    poses_along,
+    simulate_scans,
+)
+from gpom.sim.worlds import World, street, two_platform
+
+__all__ = [
+    "DENSE",
+    "REGIMES",
+    "SPARSE",
+    "TWO_PLATFORM_REGIMES",
+    "SensingRegime",
+    "World",
+    "cast_rays",
+    "poses_along",
+    "simulate_scans",
+    "street",
+    "two_platform",
+]

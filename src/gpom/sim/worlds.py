@@ -1,0 +1,566 @@
+"""Simulated worlds with a ground-truth occupancy raster and the vehicles' paths (DESIGN.md §2).
+
+A :class:`World` is a fine boolean raster (``True`` = occupied) plus named polylines the vehicles
+drive along. Shapes are rasterised by the *cell-centre rule*: a fine cell is occupied when its
+centre lies inside the shape (a shape thinner than one cell still marks the cell under its middle).
+Everything outside the raster is free.
+
+Two scenes are generated in code from a seed (deterministic, no files):
+
+- :func:`street`: a town block, 110 m x 110 m: buildings (rectangles and L-shapes, solid), main
+  roads, side streets (some dead ends), parked cars along the kerbs, and a vehicle path that loops
+  around the central block and leaves the southern streets and many building backs unscanned.
+- :func:`two_platform`: a walled yard, 72 m x 48 m, with boxes, wall segments and pillars; a slow
+  platform sweeping the left part and a fast one covering the top and the middle; the lower-right
+  corner is beyond both platforms' reach (see :data:`gpom.sim.laser.TWO_PLATFORM_REGIMES`).
+
+Coordinates are metres; ``origin`` is the world position of the lower-left corner of cell
+``[0, 0]``; row 0 is the lowest y. Rectangles are ``(x0, y0, x1, y1)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gpom.errors import InputError
+
+__all__ = ["World", "street", "two_platform"]
+
+logger = logging.getLogger(__name__)
+
+Rect = tuple[float, float, float, float]
+
+_EPS = 1e-9
+
+
+def _centre_range(lo: float, hi: float, origin: float, resolution: float, n: int) -> slice:
+    """Cells whose centres lie in ``[lo, hi)`` (at least the cell under the middle)."""
+    i0 = int(np.ceil((lo - origin) / resolution - 0.5 - _EPS))
+    i1 = int(np.ceil((hi - origin) / resolution - 0.5 - _EPS))
+    if i1 <= i0:
+        i0 = int(np.floor((0.5 * (lo + hi) - origin) / resolution))
+        i1 = i0 + 1
+    return slice(min(max(i0, 0), n), min(max(i1, 0), n))
+
+
+@dataclass(eq=False)
+class World:
+    """A ground-truth occupancy raster and the paths driven through it.
+
+    Parameters
+    ----------
+    occupied : ground truth, ``bool [ny, nx]``, row 0 at the lowest y.
+    origin : world position ``(x0, y0)`` of the lower-left corner of cell ``[0, 0]`` [m].
+    resolution : cell size [m].
+    paths : vehicle paths, name -> polyline ``[K, 2]``.
+    regions : named rectangles ``(x0, y0, x1, y1)`` of parts of the world.
+    features : named arrays of rectangles ``[K, 4]`` (``x0, y0, x1, y1``), e.g. the bounding boxes
+        of buildings or parked cars, for tests and figures.
+    name : a label.
+    """
+
+    occupied: np.ndarray
+    origin: tuple[float, float] = (0.0, 0.0)
+    resolution: float = 0.05
+    paths: dict[str, np.ndarray] = field(default_factory=dict)
+    regions: dict[str, Rect] = field(default_factory=dict)
+    features: dict[str, np.ndarray] = field(default_factory=dict)
+    name: str = "world"
+
+    def __post_init__(self) -> None:
+        occ = np.asarray(self.occupied)
+        if occ.ndim != 2 or occ.size == 0:
+            raise InputError(f"World.occupied: expected a non-empty 2-D array, got {occ.shape}")
+        self.occupied = occ.astype(bool, copy=False)
+        origin = tuple(float(v) for v in np.asarray(self.origin, dtype=float).ravel())
+        if len(origin) != 2 or not np.all(np.isfinite(origin)):
+            raise InputError(f"World.origin: expected 2 finite numbers, got {self.origin}")
+        self.origin = origin
+        if not (np.isfinite(self.resolution) and self.resolution > 0):
+            raise InputError(f"World.resolution: must be finite and > 0, got {self.resolution}")
+        self.resolution = float(self.resolution)
+        paths = {}
+        for key, path in self.paths.items():
+            p = np.asarray(path, dtype=float)
+            if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2 or not np.all(np.isfinite(p)):
+                raise InputError(f"World.paths[{key!r}]: expected finite [K>=2, 2], got {p.shape}")
+            paths[key] = p
+        self.paths = paths
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)`` of the raster."""
+        return self.occupied.shape
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(x0, y0, x1, y1)`` of the raster's outer edges [m]."""
+        ny, nx = self.shape
+        x0, y0 = self.origin
+        return (x0, y0, x0 + nx * self.resolution, y0 + ny * self.resolution)
+
+    @classmethod
+    def empty(
+        cls, extent: tuple[float, float, float, float], resolution: float = 0.05, **kwargs
+    ) -> World:
+        """An all-free world covering ``extent = (x0, y0, x1, y1)``; ``kwargs`` go to ``World``."""
+        x0, y0, x1, y1 = (float(v) for v in extent)
+        if not (np.isfinite([x0, y0, x1, y1]).all() and x1 > x0 and y1 > y0):
+            raise InputError(f"extent: need finite x0 < x1 and y0 < y1, got {extent}")
+        if not (np.isfinite(resolution) and resolution > 0):
+            raise InputError(f"resolution: must be finite and > 0, got {resolution}")
+        nx = max(1, int(np.ceil((x1 - x0) / resolution - _EPS)))
+        ny = max(1, int(np.ceil((y1 - y0) / resolution - _EPS)))
+        return cls(np.zeros((ny, nx), dtype=bool), (x0, y0), resolution, **kwargs)
+
+    def fill_rectangle(
+        self, x0: float, y0: float, x1: float, y1: float, value: bool = True
+    ) -> World:
+        """Set the cells whose centres lie in the axis-aligned rectangle; returns ``self``."""
+        if not (x1 > x0 and y1 > y0):
+            raise InputError(f"rectangle: need x0 < x1 and y0 < y1, got {(x0, y0, x1, y1)}")
+        ny, nx = self.shape
+        sx = _centre_range(x0, x1, self.origin[0], self.resolution, nx)
+        sy = _centre_range(y0, y1, self.origin[1], self.resolution, ny)
+        self.occupied[sy, sx] = value
+        return self
+
+    def fill_circle(self, cx: float, cy: float, radius: float, value: bool = True) -> World:
+        """Set the cells whose centres lie within ``radius`` of ``(cx, cy)``; returns ``self``."""
+        if not radius > 0:
+            raise InputError(f"radius: must be > 0, got {radius}")
+        ny, nx = self.shape
+        sx = _centre_range(cx - radius, cx + radius, self.origin[0], self.resolution, nx)
+        sy = _centre_range(cy - radius, cy + radius, self.origin[1], self.resolution, ny)
+        xs = self.origin[0] + (np.arange(sx.start, sx.stop) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(sy.start, sy.stop) + 0.5) * self.resolution
+        inside = (xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2 <= radius**2
+        self.occupied[sy, sx][inside] = value
+        return self
+
+    def cell_index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row, column and inside-mask of the fine cells holding ``points [..., 2]``."""
+        pts = np.asarray(points, dtype=float)
+        if pts.shape[-1:] != (2,):
+            raise InputError(f"points: expected shape [..., 2], got {pts.shape}")
+        ny, nx = self.shape
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((pts[..., 0] - self.origin[0]) / self.resolution)
+            iy = np.floor((pts[..., 1] - self.origin[1]) / self.resolution)
+            inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        ix = np.where(inside, ix, 0).astype(np.intp)
+        iy = np.where(inside, iy, 0).astype(np.intp)
+        return iy, ix, inside
+
+    def is_occupied(self, points: np.ndarray) -> np.ndarray:
+        """Ground truth at ``points [..., 2]`` -> ``bool [...]``; outside the raster is free."""
+        iy, ix, inside = self.cell_index(points)
+        return inside & self.occupied[iy, ix]
+
+    def truth_at(
+        self,
+        grid_origin: tuple[float, float],
+        grid_resolution: float,
+        shape: tuple[int, int],
+    ) -> np.ndarray:
+        """Ground truth on another (usually coarser) grid -> ``bool [ny, nx]``.
+
+        Rule: every fine cell belongs to the grid cell that contains its centre; a grid cell is
+        occupied if any fine cell belonging to it is occupied. A grid cell to which no fine cell
+        belongs (the grid is finer than the raster, or the cell lies outside the world) takes the
+        truth at its own centre (outside the world: free).
+
+        Parameters
+        ----------
+        grid_origin : lower-left corner ``(x0, y0)`` of the grid's cell ``[0, 0]``.
+        grid_resolution : the grid's cell size [m].
+        shape : ``(ny, nx)`` of the grid.
+        """
+        gx0, gy0 = (float(v) for v in np.asarray(grid_origin, dtype=float).ravel()[:2])
+        g = float(grid_resolution)
+        if not (np.isfinite(g) and g > 0):
+            raise InputError(f"grid_resolution: must be finite and > 0, got {grid_resolution}")
+        gny, gnx = (int(v) for v in shape)
+        if gny < 1 or gnx < 1:
+            raise InputError(f"shape: expected two positive sizes, got {shape}")
+        ny, nx = self.shape
+        r = self.resolution
+        ox, oy = self.origin
+        # grid column/row of every fine column/row centre (separable)
+        col = np.floor((ox + (np.arange(nx) + 0.5) * r - gx0) / g).astype(np.intp)
+        row = np.floor((oy + (np.arange(ny) + 0.5) * r - gy0) / g).astype(np.intp)
+        out = np.zeros((gny, gnx), dtype=bool)
+        fy, fx = np.nonzero(self.occupied)
+        gi, gj = row[fy], col[fx]
+        keep = (gi >= 0) & (gi < gny) & (gj >= 0) & (gj < gnx)
+        out[gi[keep], gj[keep]] = True
+        n_col = np.bincount(col[(col >= 0) & (col < gnx)], minlength=gnx)
+        n_row = np.bincount(row[(row >= 0) & (row < gny)], minlength=gny)
+        empty = (n_row[:, None] == 0) | (n_col[None, :] == 0)
+        if empty.any():
+            ei, ej = np.nonzero(empty)
+            centres = np.column_stack([gx0 + (ej + 0.5) * g, gy0 + (ei + 0.5) * g])
+            out[ei, ej] = self.is_occupied(centres)
+        return out
+
+
+# ---------------------------------------------------------------------------- helpers
+def _path_samples(paths: list[np.ndarray], step: float = 0.25) -> np.ndarray:
+    """Points every ``step`` metres along each polyline, stacked ``[M, 2]``."""
+    out = []
+    for path in paths:
+        for a, b in itertools.pairwise(path):
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
+            t = np.linspace(0.0, 1.0, n)[:, None]
+            out.append(a + t * (b - a))
+    return np.concatenate(out)
+
+
+def _overlaps(a: Rect, b: Rect, margin: float = 0.0) -> bool:
+    return (
+        a[0] < b[2] + margin
+        and b[0] < a[2] + margin
+        and a[1] < b[3] + margin
+        and b[1] < a[3] + margin
+    )
+
+
+def _any_inside(points: np.ndarray, rect: Rect, margin: float) -> bool:
+    x, y = points[:, 0], points[:, 1]
+    return bool(
+        np.any(
+            (x > rect[0] - margin)
+            & (x < rect[2] + margin)
+            & (y > rect[1] - margin)
+            & (y < rect[3] + margin)
+        )
+    )
+
+
+# ---------------------------------------------------------------------------- street
+_STREET_SIZE = 110.0
+
+
+def _split_lots(rect: Rect, rng: np.random.Generator, depth: int = 0) -> list[Rect]:
+    """Recursively split a block into building lots separated by alleys (or party walls)."""
+    x0, y0, x1, y1 = rect
+    w, h = x1 - x0, y1 - y0
+    longest = max(w, h)
+    if depth >= 4 or longest < 12.0 or (depth >= 1 and longest < 24.0 and rng.random() < 0.3):
+        return [rect]
+    gap = 0.0 if rng.random() < 0.35 else rng.uniform(1.5, 3.5)
+    frac = rng.uniform(0.35, 0.65)
+    if w >= h:
+        cut = x0 + frac * (w - gap)
+        parts: list[Rect] = [(x0, y0, cut, y1), (cut + gap, y0, x1, y1)]
+    else:
+        cut = y0 + frac * (h - gap)
+        parts = [(x0, y0, x1, cut), (x0, cut + gap, x1, y1)]
+    return [lot for part in parts for lot in _split_lots(part, rng, depth + 1)]
+
+
+def _building(lot: Rect, rng: np.random.Generator) -> list[Rect]:
+    """One building on a lot: a rectangle set back a little, or an L-shape; [] for an empty lot."""
+    x0, y0, x1, y1 = lot
+    if (x1 - x0) < 3.0 or (y1 - y0) < 3.0 or rng.random() < 0.06:
+        return []
+    ins = rng.uniform(0.0, 0.8, size=4)
+    bx0, by0, bx1, by1 = x0 + ins[0], y0 + ins[1], x1 - ins[2], y1 - ins[3]
+    w, h = bx1 - bx0, by1 - by0
+    if w < 2.5 or h < 2.5:
+        return []
+    if w >= 8.0 and h >= 8.0 and rng.random() < 0.3:
+        # L-shape: drop one corner quadrant of random size
+        cw, ch = rng.uniform(0.35, 0.6) * w, rng.uniform(0.35, 0.6) * h
+        corner = rng.integers(4)
+        right, top = corner % 2 == 1, corner // 2 == 1
+        xs = bx1 - cw if right else bx0 + cw
+        ys = by1 - ch if top else by0 + ch
+        # full-height part beside the notch, plus the remaining part under/over it
+        if right:
+            a: Rect = (bx0, by0, xs, by1)
+            b: Rect = (xs, by0, bx1, ys) if top else (xs, ys, bx1, by1)
+        else:
+            a = (xs, by0, bx1, by1)
+            b = (bx0, by0, xs, ys) if top else (bx0, ys, xs, by1)
+        return [a, b]
+    return [(bx0, by0, bx1, by1)]
+
+
+def _cars_along(
+    kerb: Rect,
+    horizontal: bool,
+    side: int,
+    keep_out: list[Rect],
+    rng: np.random.Generator,
+) -> list[Rect]:
+    """Parked cars (~4.5 m x 1.8 m) along one kerb of a road rectangle.
+
+    ``side`` = -1 parks against the low edge (bottom/left kerb), +1 against the high edge.
+    """
+    x0, y0, x1, y1 = kerb
+    start, stop = (x0, x1) if horizontal else (y0, y1)
+    cars: list[Rect] = []
+    s = start + rng.uniform(0.5, 4.0)
+    while True:
+        length, width = rng.uniform(4.2, 4.8), rng.uniform(1.7, 1.9)
+        if s + length > stop - 0.5:
+            break
+        if rng.random() < 0.55:
+            off = rng.uniform(0.15, 0.4)
+            if horizontal:
+                cy0 = y0 + off if side < 0 else y1 - off - width
+                car: Rect = (s, cy0, s + length, cy0 + width)
+            else:
+                cx0 = x0 + off if side < 0 else x1 - off - width
+                car = (cx0, s, cx0 + width, s + length)
+            if not any(_overlaps(car, k, margin=1.0) for k in keep_out):
+                cars.append(car)
+                s += length + rng.uniform(0.8, 2.5)
+                continue
+        s += rng.uniform(1.0, 6.0)
+    return cars
+
+
+def street(seed: int = 0, resolution: float = 0.05) -> World:
+    """A simulated town block, 110 m x 110 m (the paper's Fig. 1 scene).
+
+    Three horizontal roads (the main one in the middle) and two vertical ones, 8-12 m wide, with
+    2 m sidewalks; each block is split into lots (alleys or party walls between them) holding solid
+    buildings, rectangles or L-shapes. The six blocks beside the main road each get a side street
+    (5.5-7 m, through or dead end) opening onto it, except the south-western one, whose side street
+    opens sideways onto the west vertical road, out of sight of the main road.
+    Cars (4.2-4.8 m x 1.7-1.9 m) park along the kerbs, away from junctions.
+
+    The vehicle path (``paths["vehicle"]``, ~200 m) runs along the main road from the west edge to
+    the east vertical road, then round the central-north block back to the first junction; the
+    southern road and the backs of many buildings stay out of a 30 m sensor's reach or sight.
+
+    ``features`` holds rectangles ``[K, 4]``: ``"roads"`` (main roads), ``"side_streets"``,
+    ``"blocks"`` (inside the sidewalks), ``"buildings"`` (bounding boxes) and ``"parked_cars"``.
+    ``regions``: ``"town"`` (everything), ``"south"`` (up to the southern road's centre line,
+    more than 30 m from the path), ``"centre_north"`` (the block the path goes round).
+
+    Parameters
+    ----------
+    seed : seeds the layout jitter, lots, building shapes and cars.
+    resolution : cell size of the ground-truth raster [m].
+    """
+    rng = np.random.default_rng(seed)
+    size = _STREET_SIZE
+    world = World.empty((0.0, 0.0, size, size), resolution, name=f"street(seed={seed})")
+    # main roads: vertical at x ~ 35, 80; horizontal at y ~ 18, 55 (main), 92
+    vc = [35.0 + rng.uniform(-3, 3), 80.0 + rng.uniform(-3, 3)]
+    vw = [rng.uniform(9, 11), rng.uniform(8, 10)]
+    hc = [18.0 + rng.uniform(-2, 2), 55.0 + rng.uniform(-3, 3), 92.0 + rng.uniform(-2, 2)]
+    hw = [rng.uniform(8, 9), rng.uniform(10, 12), rng.uniform(8, 9)]
+    v_roads: list[Rect] = [(c - w / 2, 0.0, c + w / 2, size) for c, w in zip(vc, vw, strict=True)]
+    h_roads: list[Rect] = [(0.0, c - w / 2, size, c + w / 2) for c, w in zip(hc, hw, strict=True)]
+    roads = v_roads + h_roads
+
+    sidewalk, edge_inset = 2.0, 0.5
+    xs = [(0.0, v_roads[0][0]), (v_roads[0][2], v_roads[1][0]), (v_roads[1][2], size)]
+    ys = [
+        (0.0, h_roads[0][1]),
+        (h_roads[0][3], h_roads[1][1]),
+        (h_roads[1][3], h_roads[2][1]),
+        (h_roads[2][3], size),
+    ]
+
+    def inset(lo: float, hi: float) -> tuple[float, float]:
+        return (
+            lo + (edge_inset if lo <= 0.0 else sidewalk),
+            hi - (edge_inset if hi >= size else sidewalk),
+        )
+
+    blocks: list[Rect] = []
+    side_streets: list[Rect] = []
+    keep_out: list[Rect] = []  # junction zones where nobody parks
+    lots: list[Rect] = []
+    for j, (bx0, bx1) in enumerate(xs):
+        for i, (by0, by1) in enumerate(ys):
+            bx0i, bx1i = inset(bx0, bx1)
+            by0i, by1i = inset(by0, by1)
+            blocks.append((bx0i, by0i, bx1i, by1i))
+            central = i in (1, 2)
+            if not central:
+                lots += _split_lots((bx0i, by0i, bx1i, by1i), rng)
+                continue
+            sw = rng.uniform(5.5, 7.0)
+            sideways = (i, j) == (
+                1,
+                0,
+            )  # opens onto the west vertical road, hidden from the main one
+            through = rng.random() < 0.5
+            if sideways:
+                # horizontal side street from the vertical road (x = bx1) westwards
+                cy = rng.uniform(by0i + 0.35 * (by1i - by0i), by0i + 0.65 * (by1i - by0i))
+                s0, s1 = cy - sw / 2, cy + sw / 2
+                end = bx0 if through else bx1 - rng.uniform(0.5, 0.75) * (bx1 - bx0)
+                street_rect: Rect = (end, s0, bx1, s1)
+                lots += _split_lots((bx0i, by0i, bx1i, s0 - 1.0), rng)
+                lots += _split_lots((bx0i, s1 + 1.0, bx1i, by1i), rng)
+                if not through:
+                    lots += _split_lots((bx0i, s0 - 1.0, end - 1.0, s1 + 1.0), rng)
+                keep_out.append((end, s0, bx1 + vw[0] / 2, s1))
+            else:
+                # vertical side street opening onto the main road (row 1: at its top; row 2: bottom)
+                cx = rng.uniform(bx0i + 0.35 * (bx1i - bx0i), bx0i + 0.65 * (bx1i - bx0i))
+                s0, s1 = cx - sw / 2, cx + sw / 2
+                depth = (by1 - by0) * (1.0 if through else rng.uniform(0.5, 0.75))
+                if i == 1:
+                    street_rect = (s0, by1 - depth, s1, by1)
+                    keep_out.append((s0, by1 - depth, s1, by1 + hw[1] / 2))
+                else:
+                    street_rect = (s0, by0, s1, by0 + depth)
+                    keep_out.append((s0, by0 - hw[1] / 2, s1, by0 + depth))
+                lots += _split_lots((bx0i, by0i, s0 - 1.0, by1i), rng)
+                lots += _split_lots((s1 + 1.0, by0i, bx1i, by1i), rng)
+                if not through:
+                    if i == 1:
+                        lots += _split_lots((s0 - 1.0, by0i, s1 + 1.0, by1 - depth - 1.0), rng)
+                    else:
+                        lots += _split_lots((s0 - 1.0, by0 + depth + 1.0, s1 + 1.0, by1i), rng)
+            side_streets.append(street_rect)
+
+    buildings: list[Rect] = []
+    for lot in lots:
+        parts = _building(lot, rng)
+        for part in parts:
+            world.fill_rectangle(*part)
+        if parts:
+            bb = np.array(parts)
+            buildings.append((bb[:, 0].min(), bb[:, 1].min(), bb[:, 2].max(), bb[:, 3].max()))
+
+    # parked cars: along both kerbs of every main road, one kerb of every side street
+    cars: list[Rect] = []
+    for k, road in enumerate(roads):
+        horizontal = k >= len(v_roads)
+        others = [r for m, r in enumerate(roads) if m != k]
+        for side in (-1, 1):
+            cars += _cars_along(road, horizontal, side, others + keep_out, rng)
+    for rect in side_streets:
+        horizontal = (rect[2] - rect[0]) > (rect[3] - rect[1])
+        cars += _cars_along(rect, horizontal, int(rng.choice([-1, 1])), roads, rng)
+    for car in cars:
+        world.fill_rectangle(*car)
+
+    path = np.array(
+        [
+            (2.0, hc[1]),
+            (vc[1], hc[1]),
+            (vc[1], hc[2]),
+            (vc[0], hc[2]),
+            (vc[0], hc[1]),
+        ]
+    )
+    world.paths = {"vehicle": path}
+    world.regions = {
+        "town": (0.0, 0.0, size, size),
+        "south": (0.0, 0.0, size, hc[0]),
+        "centre_north": (v_roads[0][2], h_roads[1][3], v_roads[1][0], h_roads[2][1]),
+    }
+    world.features = {
+        "roads": np.array(roads),
+        "side_streets": np.array(side_streets),
+        "blocks": np.array(blocks),
+        "buildings": np.array(buildings),
+        "parked_cars": np.array(cars),
+    }
+    logger.debug(
+        "street(seed=%d): %d buildings, %d side streets, %d parked cars, %.1f%% occupied",
+        seed,
+        len(buildings),
+        len(side_streets),
+        len(cars),
+        100.0 * world.occupied.mean(),
+    )
+    return world
+
+
+# ---------------------------------------------------------------------------- two platforms
+def two_platform(seed: int = 0, resolution: float = 0.05) -> World:
+    """A walled yard, 72 m x 48 m, mapped by two platforms (the paper's Figs. 2-3 scene).
+
+    Boxes (1-5 m), wall segments (0.4 m x 3-10 m), pillars and large blocks (4-9 m) are scattered at
+    random, at least 1.5 m clear of both paths. ``paths["platform_1"]`` (slow, accurate) sweeps the
+    left part (x <= 24 m) in three lanes; ``paths["platform_2"]`` (fast, noisy) drives up the first
+    lane,
+    along the top to the right and back through the middle. With the 15 m range of
+    :data:`gpom.sim.laser.TWO_PLATFORM_REGIMES`, ``regions["unscanned"]`` (lower right) is out of
+    reach of both; ``regions["platform_1"]`` is the part the slow platform sees,
+    ``regions["platform_2_only"]`` the right part only the fast one reaches.
+
+    Parameters
+    ----------
+    seed : seeds the obstacles.
+    resolution : cell size of the ground-truth raster [m].
+    """
+    rng = np.random.default_rng(seed)
+    width, height, wall = 72.0, 48.0, 0.4
+    world = World.empty((0.0, 0.0, width, height), resolution, name=f"two_platform(seed={seed})")
+    for rect in (
+        (0.0, 0.0, width, wall),
+        (0.0, height - wall, width, height),
+        (0.0, 0.0, wall, height),
+        (width - wall, 0.0, width, height),
+    ):
+        world.fill_rectangle(*rect)
+    p1 = np.array([(4, 4), (4, 44), (14, 44), (14, 4), (24, 4), (24, 44)], dtype=float)
+    p2 = np.array([(4, 4), (4, 44), (66, 44), (66, 34), (34, 34), (34, 10)], dtype=float)
+    samples = _path_samples([p1, p2])
+    regions: dict[str, Rect] = {
+        "platform_1": (0.0, 0.0, 30.0, height),
+        "platform_2_only": (40.0, 16.0, width, height),
+        "unscanned": (50.0, 0.0, width, 16.0),
+    }
+    # obstacles per area: (area rect, how many)
+    areas = [
+        ((1.0, 1.0, 30.0, 47.0), 14),
+        ((30.0, 16.0, 71.0, 47.0), 12),
+        ((30.0, 1.0, 50.0, 16.0), 3),
+        ((50.0, 1.0, 71.0, 16.0), 5),
+    ]
+    placed: list[Rect] = []
+    kinds: list[str] = []
+    for (ax0, ay0, ax1, ay1), count in areas:
+        n_ok, tries = 0, 0
+        while n_ok < count and tries < 400:
+            tries += 1
+            kind = rng.choice(["box", "wall", "pillar", "block"], p=[0.35, 0.25, 0.15, 0.25])
+            if kind == "box":
+                w, h = rng.uniform(1.0, 5.0, size=2)
+            elif kind == "wall":
+                length, t = rng.uniform(3.0, 10.0), 0.4
+                w, h = (length, t) if rng.random() < 0.5 else (t, length)
+            elif kind == "pillar":
+                w = h = 2.0 * rng.uniform(0.25, 0.6)
+            else:
+                w, h = rng.uniform(4.0, 9.0, size=2)
+            if w > ax1 - ax0 - 1.0 or h > ay1 - ay0 - 1.0:
+                continue
+            x0 = rng.uniform(ax0 + 0.5, ax1 - 0.5 - w)
+            y0 = rng.uniform(ay0 + 0.5, ay1 - 0.5 - h)
+            rect = (x0, y0, x0 + w, y0 + h)
+            if _any_inside(samples, rect, 1.5) or any(_overlaps(rect, o, 1.0) for o in placed):
+                continue
+            placed.append(rect)
+            kinds.append(str(kind))
+            n_ok += 1
+    for rect, kind in zip(placed, kinds, strict=True):
+        if kind == "pillar":
+            world.fill_circle(
+                0.5 * (rect[0] + rect[2]), 0.5 * (rect[1] + rect[3]), 0.5 * (rect[2] - rect[0])
+            )
+        else:
+            world.fill_rectangle(*rect)
+    world.paths = {"platform_1": p1, "platform_2": p2}
+    world.regions = regions
+    world.features = {"obstacles": np.array(placed)}
+    logger.debug("two_platform(seed=%d): %d obstacles", seed, len(placed))
+    return world

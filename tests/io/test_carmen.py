@@ -1,0 +1,218 @@
+"""CARMEN reader and writer: each message type, mounts, bearings, round trip, precise errors."""
+
+from __future__ import annotations
+
+import gzip
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.geometry import compose, wrap_angle
+from gpom.io import guess_format, read_carmen, read_log, write_carmen
+
+
+def assert_pose_close(a, b, atol=1e-9):
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d[2] = wrap_angle(d[2])
+    np.testing.assert_allclose(d, 0.0, atol=atol)
+
+
+def fmt(*values):
+    return " ".join(str(v) for v in values)
+
+
+ROBOT = (1.0, 2.0, 0.5)
+FRONT = tuple(compose(np.array(ROBOT), np.array([0.2, 0.0, 0.0])))
+REAR = tuple(compose(np.array(ROBOT), np.array([-0.2, 0.0, np.pi])))
+RL_LASER = tuple(compose(np.array(ROBOT), np.array([0.1, 0.05, 0.0])))
+
+LOG = "\n".join(
+    [
+        "# CARMEN Logfile",
+        "# file format is one message per line",
+        "PARAM robot_front_laser_max 50.0 nohost 0.0",
+        fmt("ODOM", 0.9, 2.0, 0.5, 0.3, 0.0, 0.0, 99.5, "host", 0.1),
+        fmt("FLASER", 181, *([2.0] * 180), 81.9, *FRONT, *ROBOT, 100.0, "host", 0.2),
+        fmt("RLASER", 180, *([1.0] * 180), *REAR, *ROBOT, 100.1, "host", 0.3),
+        fmt(
+            "ROBOTLASER1",
+            0,
+            -1.0,
+            2.0,
+            1.0,
+            30.0,
+            0.02,
+            0,
+            3,
+            1.0,
+            "inf",
+            31.0,
+            2,
+            5,
+            6,
+            *RL_LASER,
+            *ROBOT,
+            0.3,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            100.2,
+            "host",
+            0.4,
+        ),
+        fmt("ODOM", 1.0, 2.0, 0.5, 0.3, 0.0, 0.0, 100.5, "host", 0.5),
+        fmt("RAWLASER1", 0, -1.0, 2.0, 1.0, 30.0, 0.02, 0, 1, 1.0, 0, 100.3, "host", 0.6),
+        "",
+    ]
+)
+
+
+@pytest.fixture
+def carmen(tmp_path):
+    path = tmp_path / "tiny.log"
+    path.write_text(LOG)
+    return path
+
+
+def test_read_each_message(carmen):
+    log = read_carmen(carmen)
+    assert log.format == "carmen" and len(log) == 3
+    assert log.skipped == {"PARAM": 1, "RAWLASER1": 1}
+    np.testing.assert_allclose(log.odometry, [[0.9, 2.0, 0.5], [1.0, 2.0, 0.5]])
+    np.testing.assert_allclose(log.odometry_times, [99.5, 100.5])
+    front, rear, robot = log.scans
+    for s in log.scans:
+        np.testing.assert_allclose(s.pose, ROBOT)
+    assert [s.timestamp for s in log.scans] == [100.0, 100.1, 100.2]
+    # FLASER: CARMEN's guess: 181 beams 1 degree apart from -90 to +90 degrees, 80 m max range
+    np.testing.assert_allclose(front.bearings, np.deg2rad(np.arange(-90, 91)), atol=1e-12)
+    assert front.sensor.max_range == 80.0 and front.sensor.name == "FLASER"
+    assert_pose_close(front.sensor.mount, (0.2, 0.0, 0.0))
+    assert not front.hit_mask()[-1]  # 81.9 m: no return
+    # 180 beams: 1 degree apart from -90, the last at +89
+    np.testing.assert_allclose(rear.bearings[[0, -1]], np.deg2rad([-90, 89]), atol=1e-12)
+    assert_pose_close(rear.sensor.mount, (-0.2, 0.0, np.pi))
+    # ROBOTLASER1 gives its own geometry
+    np.testing.assert_allclose(robot.bearings, [-1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(robot.ranges, [1.0, np.inf, 31.0])
+    assert robot.sensor.max_range == 30.0 and robot.sensor.range_std == 0.02
+    assert_pose_close(robot.sensor.mount, (0.1, 0.05, 0.0))
+    assert robot.hit_mask().tolist() == [True, False, False]
+    assert guess_format(carmen) == "carmen"
+
+
+def test_laser_selection(carmen):
+    log = read_carmen(carmen, lasers={"flaser"})
+    assert len(log) == 1 and log.scans[0].sensor.name == "FLASER"
+    assert log.skipped["RLASER"] == 1 and log.skipped["ROBOTLASER1"] == 1
+    assert read_carmen(carmen, default_max_range=40.0).scans[0].sensor.max_range == 40.0
+
+
+def test_round_trip(carmen, tmp_path):
+    log = read_carmen(carmen)
+    out = tmp_path / "out.log"
+    write_carmen(log, out)
+    back = read_log(out)
+    assert back.format == "carmen"
+    np.testing.assert_array_equal(back.odometry, log.odometry)
+    np.testing.assert_array_equal(back.odometry_times, log.odometry_times)
+    for a, b in zip(back.scans, log.scans, strict=True):
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-12)
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+        np.testing.assert_allclose(a.bearings, b.bearings, atol=1e-12)
+        assert_pose_close(a.sensor.mount, b.sensor.mount, atol=1e-9)
+        assert a.sensor.max_range == b.sensor.max_range
+        assert a.sensor.range_std == b.sensor.range_std
+        assert a.timestamp == b.timestamp
+
+
+def test_gzip(carmen, tmp_path):
+    path = tmp_path / "tiny.log.gz"
+    path.write_bytes(gzip.compress(LOG.encode()))
+    assert guess_format(path) == "carmen"
+    assert len(read_log(path)) == 3
+
+
+def _with_line(tmp_path, lineno, text):
+    lines = LOG.split("\n")
+    lines[lineno - 1] = text
+    path = tmp_path / "bad.log"
+    path.write_text("\n".join(lines))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("lineno", "text", "message"),
+    [
+        (
+            4,
+            "ODOM 0.9 abc 0.5 0.3 0.0 0.0 99.5 host 0.1",
+            r"bad\.log:4: ODOM field 'pose\[1\]': expected a number, got 'abc'",
+        ),
+        (4, "ODOM 0.9 2.0 0.5 0.3", r":4: ODOM line is truncated: expected at least 8 fields"),
+        (
+            5,
+            fmt("FLASER", "x", 1.0),
+            r":5: FLASER field 'num_readings': expected an integer, got 'x'",
+        ),
+        (5, fmt("FLASER", 181, *([2.0] * 100)), r":5: FLASER line is truncated"),
+        (5, fmt("FLASER", -3, 1.0), r":5: FLASER field 'num_readings': expected an integer >= 0"),
+        (
+            6,
+            fmt("RLASER", 2, 1.0, 2.0, *REAR, *ROBOT, "t"),
+            r":6: RLASER field 'timestamp': expected a number, got 't'",
+        ),
+        (
+            7,
+            fmt("ROBOTLASER1", 0, -1.0, 2.0, 1.0, 30.0, 0.02, 0, 3, 1.0, 2.0, 3.0, "two"),
+            r":7: ROBOTLASER1 field 'num_remissions': expected an integer, got 'two'",
+        ),
+        (
+            7,
+            fmt(
+                "ROBOTLASER1",
+                0,
+                -1.0,
+                2.0,
+                1.0,
+                -30.0,
+                0.02,
+                0,
+                1,
+                1.0,
+                0,
+                *RL_LASER,
+                *ROBOT,
+                0,
+                0,
+                0,
+                0,
+                0,
+                1.0,
+            ),
+            r":7: ROBOTLASER1 field 'maximum_range': expected a positive number",
+        ),
+    ],
+)
+def test_malformed_lines(tmp_path, lineno, text, message):
+    with pytest.raises(InputError, match=message):
+        read_carmen(_with_line(tmp_path, lineno, text))
+
+
+def test_no_scans(tmp_path):
+    path = tmp_path / "empty.log"
+    path.write_text("# only comments\nODOM 0 0 0 0 0 0 1.0 host 1.0\n")
+    with pytest.raises(InputError, match="no laser scans"):
+        read_carmen(path)
+
+
+def test_truncated_gzip(tmp_path):
+    data = gzip.compress((LOG * 20).encode())
+    path = tmp_path / "cut.log.gz"
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(
+        InputError, match=r"cut\.log\.gz: file is truncated or corrupt after line \d+"
+    ):
+        read_carmen(path)

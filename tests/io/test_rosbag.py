@@ -1,0 +1,229 @@
+"""ROS bag reader: ROS 2 and ROS 1 bags written with rosbags, poses from Odometry and /tf."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.geometry import wrap_angle
+from gpom.io import guess_format, read_log, read_rosbag
+
+rosbags = pytest.importorskip("rosbags")
+from rosbags.rosbag1 import Writer as Writer1  # noqa: E402
+from rosbags.rosbag2 import Writer as Writer2  # noqa: E402
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
+
+LASER = "sensor_msgs/msg/LaserScan"
+ODOM = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+MOUNT = (0.25, -0.05, 0.1)  # base_link -> laser
+
+
+def robot_pose(t):
+    """The robot drives a circle: pose at time t [s]."""
+    return np.array([np.cos(0.5 * t), np.sin(0.5 * t), wrap_angle(0.5 * t + np.pi / 2)])
+
+
+class Messages:
+    def __init__(self, ts, ros1):
+        self.ts, self.ros1 = ts, ros1
+        self.T = ts.types
+
+    def header(self, t, frame):
+        stamp = self.T["builtin_interfaces/msg/Time"](sec=int(t), nanosec=round((t % 1) * 1e9))
+        extra = {"seq": 0} if self.ros1 else {}
+        return self.T["std_msgs/msg/Header"](**extra, stamp=stamp, frame_id=frame)
+
+    def quat(self, yaw):
+        return self.T["geometry_msgs/msg/Quaternion"](
+            x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2)
+        )
+
+    def scan(self, t, ranges):
+        return self.T[LASER](
+            header=self.header(t, "laser"),
+            angle_min=-1.0,
+            angle_max=1.0,
+            angle_increment=1.0,
+            time_increment=0.0,
+            scan_time=0.1,
+            range_min=0.1,
+            range_max=20.0,
+            ranges=np.asarray(ranges, dtype=np.float32),
+            intensities=np.zeros(0, np.float32),
+        )
+
+    def odom(self, t, cov=None):
+        T, p = self.T, robot_pose(t)
+        full = np.zeros(36)
+        if cov is not None:
+            full.reshape(6, 6)[np.ix_([0, 1, 5], [0, 1, 5])] = cov
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=0.0),
+            orientation=self.quat(p[2]),
+        )
+        zero = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        return T[ODOM](
+            header=self.header(t, "odom"),
+            child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=full),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                covariance=np.zeros(36),
+            ),
+        )
+
+    def tf(self, t, parent, child, p):
+        T = self.T
+        tr = T["geometry_msgs/msg/TransformStamped"](
+            header=self.header(t, parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=0.0),
+                rotation=self.quat(p[2]),
+            ),
+        )
+        return T[TF](transforms=[tr])
+
+
+SCAN_TIMES = [1.04, 1.57, 2.03, 9.0]  # the last has no pose within 0.1 s
+POSE_TIMES = np.arange(1.0, 3.01, 0.1)
+RANGES = [1.0, np.inf, np.nan]
+
+
+def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True):
+    if ros1:
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
+        writer = Writer1(path)
+        ser = ts.serialize_ros1
+    else:
+        ts = get_typestore(Stores.ROS2_HUMBLE)
+        writer = Writer2(path, version=9)
+        ser = ts.serialize_cdr
+    m = Messages(ts, ros1)
+    events = [(t, "/scan", LASER, m.scan(t, RANGES)) for t in SCAN_TIMES]
+    if second_scan_topic:
+        events += [(t, "/scan2", LASER, m.scan(t, RANGES)) for t in SCAN_TIMES]
+    if odom:
+        events += [(t, "/odom", ODOM, m.odom(t, cov)) for t in POSE_TIMES]
+    events += [(t, "/tf", TF, m.tf(t, "odom", "base_link", robot_pose(t))) for t in POSE_TIMES]
+    events += [(0.5, "/tf_static", TF, m.tf(0.5, "base_link", "laser", MOUNT))]
+    events.sort(key=lambda e: e[0])
+    with writer:
+        conns = {}
+        for t, topic, typ, msg in events:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, typ, typestore=ts)
+            writer.write(conns[topic], int(t * 1e9), ser(msg, typ))
+    return path
+
+
+@pytest.fixture(params=["ros2", "ros1"])
+def bag(request, tmp_path):
+    ros1 = request.param == "ros1"
+    return write_bag(tmp_path / ("test.bag" if ros1 else "test_bag"), ros1)
+
+
+def check_poses(log, atol):
+    assert len(log) == 3 and log.skipped == {"no_pose": 1}
+    for s, t in zip(log.scans, SCAN_TIMES, strict=False):
+        assert s.timestamp == pytest.approx(t)
+        d = s.pose - robot_pose(t)
+        d[2] = wrap_angle(d[2])
+        np.testing.assert_allclose(d, 0.0, atol=atol)  # linear interpolation on a circle
+
+
+@pytest.mark.parametrize("source", ["odom", "tf"])
+def test_read_bag(bag, source):
+    assert guess_format(bag) == "rosbag"
+    log = read_log(bag, pose_source=source)
+    assert log.format == "rosbag"
+    check_poses(log, atol=2e-3)
+    s = log.scans[0]
+    np.testing.assert_array_equal(s.ranges[:2], [1.0, np.inf])
+    assert np.isnan(s.ranges[2])
+    assert s.valid_mask().tolist() == [True, True, False]
+    assert s.hit_mask().tolist() == [True, False, False]
+    np.testing.assert_allclose(s.bearings, [-1.0, 0.0, 1.0])
+    sensor = log.sensor
+    assert (sensor.max_range, sensor.min_range, sensor.name) == (20.0, pytest.approx(0.1), "laser")
+    np.testing.assert_allclose(sensor.mount, MOUNT, atol=1e-6)
+    assert log.odometry.shape == (POSE_TIMES.size, 3)
+    np.testing.assert_allclose(log.odometry_times, POSE_TIMES, atol=1e-6)
+    assert np.all(log.pose_covs == 0)
+
+
+def test_nearest_and_tolerance(bag):
+    log = read_rosbag(bag, interpolate=False)
+    check_poses(log, atol=0.03)  # the nearest sample is up to 0.04 s away
+    np.testing.assert_allclose(log.scans[0].pose, robot_pose(1.0), atol=1e-6)
+    assert len(read_rosbag(bag, tolerance=10.0)) == 4
+    with pytest.raises(InputError, match=r"no scan has a tf pose within 0\.01"):
+        read_rosbag(bag, pose_source="tf", tolerance=0.01, interpolate=False)
+
+
+def test_odometry_covariance(tmp_path):
+    cov = np.array([[0.04, 0.01, 0.0], [0.01, 0.09, 0.002], [0.0, 0.002, 0.01]])
+    path = write_bag(tmp_path / "cov_bag", ros1=False, cov=cov)
+    log = read_rosbag(path)
+    np.testing.assert_allclose(log.scans[0].pose_cov, cov, atol=1e-12)
+    assert np.all(read_rosbag(path, odom_covariance=False).pose_covs == 0)
+    bad = write_bag(tmp_path / "bad_bag", ros1=False, cov=-cov)
+    with pytest.raises(InputError, match=r"message 0 on /odom: Odometry field 'pose.covariance'"):
+        read_rosbag(bad)
+
+
+def test_topic_choice(tmp_path):
+    path = write_bag(tmp_path / "two_bag", ros1=False, second_scan_topic=True)
+    with pytest.raises(
+        InputError, match=r"several sensor_msgs/msg/LaserScan topics \['/scan', '/scan2'\]"
+    ):
+        read_rosbag(path)
+    assert len(read_rosbag(path, scan_topic="/scan2")) == 3
+    with pytest.raises(InputError, match="scan topic '/nope'"):
+        read_rosbag(path, scan_topic="/nope")
+    with pytest.raises(InputError, match="no tf chain from 'map' to 'base_link'"):
+        read_rosbag(path, scan_topic="/scan", pose_source="tf", frames=("map", "base_link"))
+
+
+def test_tf_only_bag(tmp_path):
+    path = write_bag(tmp_path / "tf_bag", ros1=False, odom=False)
+    log = read_rosbag(path)  # auto: no Odometry topic, so /tf
+    check_poses(log, atol=2e-3)
+    with pytest.raises(InputError, match="no nav_msgs/msg/Odometry topic"):
+        read_rosbag(path, pose_source="odom")
+
+
+def test_not_a_bag(tmp_path):
+    path = tmp_path / "broken.bag"
+    path.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 64)
+    with pytest.raises(InputError, match=r"broken\.bag"):
+        read_rosbag(path)
+    with pytest.raises(InputError, match="no such file"):
+        read_rosbag(tmp_path / "missing.bag")
+
+
+def test_tf_chain_through_frames_and_inverse_hops():
+    from gpom.geometry import compose, inverse
+    from gpom.io.rosbag import TfTree
+
+    tf = TfTree()
+    for t in (0.0, 1.0):
+        tf.add("odom", "base_footprint", t, np.array([t, 0.0, 0.0]), static=False)
+    tf.add("base_link", "base_footprint", 0.0, np.array([0.1, 0.0, 0.5]), static=True)
+    poses, ok = tf.lookup("odom", "base_link", np.array([0.5, 5.0]), 0.6, interpolate=True)
+    np.testing.assert_allclose(poses[0], compose([0.5, 0.0, 0.0], inverse([0.1, 0.0, 0.5])))
+    assert ok.tolist() == [True, False]
+    assert tf.lookup("odom", "map", np.array([0.5]), 1.0, True) is None
+
+
+def test_missing_rosbags(monkeypatch, tmp_path):
+    import sys
+
+    from gpom.errors import GpomError
+
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)
+    with pytest.raises(GpomError, match=r"pip install gpom\[ros\]"):
+        read_rosbag(tmp_path)

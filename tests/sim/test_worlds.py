@@ -1,0 +1,184 @@
+"""Simulated worlds: raster rules, determinism, and the features the experiments rely on."""
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.sim import DENSE, TWO_PLATFORM_REGIMES, World, poses_along, street, two_platform
+
+
+def _distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    ap = points[:, None, :] - a[None]
+    u = np.clip(np.sum(ap * ab, axis=-1) / np.sum(ab * ab, axis=-1), 0.0, 1.0)
+    closest = a[None] + u[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=-1).min(axis=1)
+
+
+def _cells_in(world: World, rect, step: float = 0.5) -> np.ndarray:
+    xs = np.arange(rect[0] + step / 2, rect[2], step)
+    ys = np.arange(rect[1] + step / 2, rect[3], step)
+    gx, gy = np.meshgrid(xs, ys)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+@pytest.fixture(scope="module", params=[0, 5])
+def seed(request) -> int:
+    return request.param
+
+
+@pytest.fixture(scope="module")
+def town(seed) -> World:
+    return street(seed)
+
+
+@pytest.fixture(scope="module")
+def yard(seed) -> World:
+    return two_platform(seed)
+
+
+# ------------------------------------------------------------------ World basics
+def test_fill_rectangle_uses_cell_centres():
+    w = World.empty((0.0, 0.0, 1.0, 1.0), resolution=0.1)
+    assert w.shape == (10, 10)
+    w.fill_rectangle(0.2, 0.3, 0.5, 0.4)  # columns 2..4, row 3
+    rows, cols = np.nonzero(w.occupied)
+    assert set(rows) == {3}
+    assert set(cols) == {2, 3, 4}
+    # thinner than a cell: the cell under its middle
+    w2 = World.empty((0.0, 0.0, 1.0, 1.0), resolution=0.1).fill_rectangle(0.52, 0.0, 0.54, 1.0)
+    assert np.array_equal(np.unique(np.nonzero(w2.occupied)[1]), [5])
+
+
+def test_is_occupied_and_outside_is_free():
+    w = World.empty((-1.0, -1.0, 1.0, 1.0), resolution=0.05).fill_circle(0.0, 0.0, 0.5)
+    pts = np.array([[0.0, 0.0], [0.45, 0.0], [0.6, 0.0], [5.0, 0.0], [-1.01, 0.0], [0.0, 0.99]])
+    assert w.is_occupied(pts).tolist() == [True, True, False, False, False, False]
+    assert w.extent == pytest.approx((-1.0, -1.0, 1.0, 1.0))
+    # area of the rasterised disc within a few cells of pi r^2
+    area = w.occupied.sum() * w.resolution**2
+    assert area == pytest.approx(np.pi * 0.25, abs=0.02)
+
+
+def test_truth_at_any_fine_cell_rule():
+    w = World.empty((0.0, 0.0, 2.0, 2.0), resolution=0.05)
+    w.occupied[13, 27] = True  # one fine cell: centre (1.375, 0.675)
+    coarse = w.truth_at((0.0, 0.0), 0.5, (4, 4))
+    assert coarse.sum() == 1 and coarse[1, 2]
+    # a grid shifted by a quarter cell and reaching outside the world
+    shifted = w.truth_at((-0.25, -0.25), 0.5, (6, 6))
+    assert shifted.sum() == 1 and shifted[1, 3]
+    # finer than the raster: sampled at the cell centres
+    fine = w.truth_at((1.35, 0.65), 0.01, (5, 5))
+    assert fine.all()
+    # same resolution and origin: identity
+    assert np.array_equal(w.truth_at(w.origin, w.resolution, w.shape), w.occupied)
+
+
+def test_world_rejects_bad_input():
+    with pytest.raises(InputError, match="occupied"):
+        World(np.zeros(5, dtype=bool))
+    with pytest.raises(InputError, match="resolution"):
+        World(np.zeros((2, 2), dtype=bool), resolution=0.0)
+    with pytest.raises(InputError, match="paths"):
+        World(np.zeros((2, 2), dtype=bool), paths={"p": np.zeros((1, 2))})
+    with pytest.raises(InputError, match="extent"):
+        World.empty((0.0, 0.0, -1.0, 1.0))
+    with pytest.raises(InputError, match="points"):
+        World.empty((0.0, 0.0, 1.0, 1.0)).is_occupied(np.zeros((3, 3)))
+
+
+# ------------------------------------------------------------------ street
+def test_street_is_deterministic_and_seed_dependent(town, seed):
+    again = street(seed)
+    assert np.array_equal(town.occupied, again.occupied)
+    assert np.array_equal(town.paths["vehicle"], again.paths["vehicle"])
+    other = street(11)
+    assert not np.array_equal(town.occupied, other.occupied)
+    assert np.mean(town.occupied != other.occupied) > 0.05
+
+
+def test_street_size_and_content(town):
+    x0, y0, x1, y1 = town.extent
+    assert x1 - x0 >= 100 and y1 - y0 >= 100
+    assert 0.15 < town.occupied.mean() < 0.6
+    assert len(town.features["buildings"]) >= 20
+    assert len(town.features["side_streets"]) >= 2
+    for b in town.features["buildings"]:  # solid buildings: interiors are occupied
+        inside = town.is_occupied(_cells_in(town, b, 0.25))
+        assert inside.mean() > 0.6
+
+
+def test_street_has_parked_cars_on_roads(town):
+    cars = town.features["parked_cars"]
+    assert len(cars) >= 20
+    lanes = np.concatenate([town.features["roads"], town.features["side_streets"]])
+    for car in cars:
+        dims = sorted([car[2] - car[0], car[3] - car[1]])
+        assert 1.6 < dims[0] < 2.0 and 4.1 < dims[1] < 4.9
+        inner = (car[0] + 0.05, car[1] + 0.05, car[2] - 0.05, car[3] - 0.05)  # one fine cell in
+        assert town.is_occupied(_cells_in(town, inner, 0.2)).all()
+        on_road = (
+            (lanes[:, 0] <= car[0])
+            & (lanes[:, 1] <= car[1])
+            & (lanes[:, 2] >= car[2])
+            & (lanes[:, 3] >= car[3])
+        )
+        assert on_road.any()
+
+
+def test_street_path_runs_in_free_space(town):
+    path = town.paths["vehicle"]
+    poses = poses_along(path, 0.5)
+    assert not town.is_occupied(poses[:, :2]).any()
+    # at least 1 m of clearance all along
+    ring = 1.0 * np.stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 16)), np.sin(np.linspace(0, 2 * np.pi, 16))], 1
+    )
+    around = (poses[:, None, :2] + ring[None]).reshape(-1, 2)
+    assert not town.is_occupied(around).any()
+
+
+def test_street_leaves_free_road_cells_out_of_sensor_range(town):
+    path = town.paths["vehicle"]
+    road_pts = np.concatenate([_cells_in(town, r, 1.0) for r in town.features["roads"]])
+    road_pts = road_pts[~town.is_occupied(road_pts)]
+    dist = _distance_to_polyline(road_pts, path)
+    far = dist > DENSE.max_range
+    assert far.sum() > 100  # many free road cells are never within 30 m of the path
+    assert (dist < 10).sum() > 100  # ... and many are close to it
+    south = _cells_in(town, town.regions["south"], 2.0)
+    assert _distance_to_polyline(south, path).min() > DENSE.max_range
+
+
+# ------------------------------------------------------------------ two platforms
+def test_two_platform_is_deterministic_and_seed_dependent(yard, seed):
+    assert np.array_equal(yard.occupied, two_platform(seed).occupied)
+    assert not np.array_equal(yard.occupied, two_platform(11).occupied)
+
+
+def test_two_platform_layout(yard):
+    x0, y0, x1, y1 = yard.extent
+    assert 60 <= x1 - x0 <= 80 and 40 <= y1 - y0 <= 60
+    assert set(yard.paths) == {"platform_1", "platform_2"}
+    assert set(TWO_PLATFORM_REGIMES) == set(yard.paths)
+    for name, path in yard.paths.items():
+        poses = poses_along(path, 0.25)
+        assert not yard.is_occupied(poses[:, :2]).any(), name
+    # platform 1 stays on the left; platform 2 goes further right
+    assert yard.paths["platform_1"][:, 0].max() < 30
+    assert yard.paths["platform_2"][:, 0].max() > 60
+    # the lower-right region is beyond both platforms' sensor range
+    pts = _cells_in(yard, yard.regions["unscanned"], 0.5)
+    for name, path in yard.paths.items():
+        reach = TWO_PLATFORM_REGIMES[name].max_range
+        assert _distance_to_polyline(pts, path).min() > reach, name
+    # the right part is beyond platform 1's range
+    right = _cells_in(yard, yard.regions["platform_2_only"], 0.5)
+    assert _distance_to_polyline(right, yard.paths["platform_1"]).min() > 15.0
+    # obstacles in every region
+    for region in ("platform_1", "platform_2_only", "unscanned"):
+        rx0, ry0, rx1, ry1 = yard.regions[region]
+        inner = (rx0 + 1, ry0 + 1, rx1 - 1, ry1 - 1)
+        assert yard.is_occupied(_cells_in(yard, inner, 0.1)).mean() > 0.01, region
