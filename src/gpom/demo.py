@@ -47,10 +47,14 @@ def run_street(
     resolution: float = 0.2,
     progress: ProgressFactory | None = None,
     figures: bool = True,
+    world: worlds.World | None = None,
+    mapper_params: dict | None = None,
 ) -> dict:
-    """Map the street world in the dense and the sparse regime; write metrics and figures."""
+    """Map the street world (or ``world``, which needs a ``"vehicle"`` path) in the dense and the
+    sparse regime; write ``metrics.json`` and figures into ``out``. ``mapper_params`` go to
+    :class:`~gpom.mapper.GPOccupancyMap`."""
     start = time.perf_counter()
-    world = worlds.street(seed)
+    world = worlds.street(seed) if world is None else world
     extent = world.extent
     metrics: dict = {"scene": "street", "seed": seed, "resolution": resolution}
     rows = []
@@ -58,7 +62,7 @@ def run_street(
     for name in ("dense", "sparse"):
         regime = laser.REGIMES[name]
         scans = regime.simulate(world, "vehicle", rng=seed)
-        gp = GPOccupancyMap(random_state=seed).fit(scans)
+        gp = GPOccupancyMap(**{"random_state": seed, **(mapper_params or {})}).fit(scans)
         g = gp.grid(extent, resolution, progress=progress(f"{name}: tiles") if progress else None)
         grid = OccupancyGridMap(resolution=resolution).fit(scans, bounds=extent)
         truth = world.truth_at(g.origin, resolution, g.shape)

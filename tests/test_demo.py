@@ -1,0 +1,57 @@
+"""The street demo end to end on a small world, and the command line around it."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gpom.cli import main
+from gpom.demo import run_demo, run_street
+from gpom.sim.worlds import World
+
+
+@pytest.fixture(scope="module")
+def small_world():
+    path = np.array([[2.0, 10.0], [28.0, 10.0]])
+    w = World.empty((0, 0, 30, 20), 0.05, paths={"vehicle": path}, name="small")
+    w.fill_rectangle(4, 13, 12, 18).fill_rectangle(15, 2, 24, 6).fill_rectangle(17, 12.5, 19, 14)
+    return w
+
+
+def test_street_demo_on_a_small_world(small_world, tmp_path):
+    fast = dict(max_points=200, quadrature_points=2, n_restarts=0)
+    m = run_street(tmp_path, seed=0, resolution=0.25, world=small_world, mapper_params=fast)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    for regime in ("dense", "sparse"):
+        r = saved[regime]
+        assert set(r) == {"gp", "grid", "n_scans", "n_training_points"}
+        for method in ("gp", "grid"):
+            assert 0.5 < r[method]["auc"] <= 1.0
+            assert 0.0 <= r[method]["fpr_at_tpr95"] <= 1.0
+        # sparse scans leave holes that the grid scores at 0.5 and the GP fills in
+        assert saved["sparse"]["gp"]["auc"] > saved["sparse"]["grid"]["auc"]
+    assert saved["scene"] == "street" and saved["resolution"] == 0.25 and saved["seconds"] > 0
+    assert m["dense"]["n_scans"] > m["sparse"]["n_scans"]
+    for name in (
+        "truth",
+        "dense_grid",
+        "dense_gp_probability",
+        "dense_gp_classes",
+        "dense_gp_variance",
+        "dense_roc",
+        "sparse_roc",
+    ):
+        assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_cli_version_and_errors(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert "gpom" in capsys.readouterr().out
+    assert main(["demo", "nowhere", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gpom: error: scene: unknown 'nowhere'") and "Traceback" not in err
+    with pytest.raises(Exception, match="unknown"):
+        run_demo("nowhere", tmp_path)
