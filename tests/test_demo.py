@@ -50,8 +50,11 @@ def test_cli_version_and_errors(capsys, tmp_path):
         main(["--version"])
     assert exc.value.code == 0
     assert "gpom" in capsys.readouterr().out
-    assert main(["demo", "nowhere", "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "nowhere", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith("gpom: error: scene: unknown 'nowhere'") and "Traceback" not in err
+    assert "invalid choice: 'nowhere'" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
     with pytest.raises(Exception, match="unknown"):
         run_demo("nowhere", tmp_path)

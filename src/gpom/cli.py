@@ -49,12 +49,9 @@ def _demo(args: argparse.Namespace) -> int:
     )
     if not args.quiet:
         print(f"\n{args.scene}, seed {args.seed}, {args.resolution} m, {metrics['seconds']} s")
-        print(f"{'regime':8s} {'GP AUC':>8s} {'grid AUC':>9s} {'GP FPR95':>9s} {'grid FPR95':>11s}")
-        for name, gp, grid in metrics["_rows"]:
-            print(
-                f"{name:8s} {gp['auc']:8.3f} {grid['auc']:9.3f} {gp['fpr_at_tpr95']:9.3f} "
-                f"{grid['fpr_at_tpr95']:11.3f}"
-            )
+        print(f"{'map':22s} {'AUC':>6s} {'FPR at TPR 0.95':>16s}")
+        for label, score in metrics["_rows"]:
+            print(f"{label:22s} {score['auc']:6.3f} {score['fpr_at_tpr95']:16.3f}")
         print(f"outputs in {out}/ (metrics.json, figures)")
     return 0
 
@@ -74,7 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Map a simulated world with the GP and an occupancy grid, "
         "score both against the ground truth, write metrics.json and figures.",
     )
-    demo.add_argument("scene", nargs="?", default="street", help="street (default)")
+    demo.add_argument(
+        "scene",
+        nargs="?",
+        default="street",
+        choices=["street", "two-platform"],
+        help="street (default) or two-platform",
+    )
     demo.add_argument("--out", help="output folder (default ./gpom-demo-<scene>)")
     demo.add_argument("--seed", type=int, default=0, help="world and sensing seed (default 0)")
     demo.add_argument("--resolution", type=float, default=0.2, help="map cell size in m (0.2)")

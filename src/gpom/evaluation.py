@@ -20,6 +20,7 @@ import logging
 
 import numpy as np
 
+from gpom.classifier import Occupancy
 from gpom.errors import InputError
 from gpom.sim.worlds import World
 
@@ -38,7 +39,8 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 #: Class codes of a classified map (as :class:`gpom.classifier.Occupancy`).
-FREE, OCCUPIED, UNSURE = 0, 1, 2
+# the class codes of gpom.classifier.Occupancy, as plain names for this module
+FREE, OCCUPIED, UNSURE = Occupancy.FREE, Occupancy.OCCUPIED, Occupancy.UNSURE
 
 
 def _labels(y_true: np.ndarray, name: str = "y_true") -> np.ndarray:
