@@ -127,6 +127,12 @@ def run_street(
 TWO_PLATFORM_POSE_STD = {"platform_1": (0.02, 0.02, 0.002), "platform_2": (0.15, 0.15, 0.01)}
 
 
+#: Mapper settings of the two-platform demo: Platform II's noisy inputs take the full
+#: quadrature, so 2 x 2 nodes and 300 points per tile keep the four runs to ~4 minutes on two
+#: cores (the library defaults, 3 x 3 nodes and 500 points, took ~0.5 s a tile, ~30 minutes).
+TWO_PLATFORM_MAPPER = {"quadrature_points": 2, "max_points": 300}
+
+
 def _region_mean(g, values: np.ndarray, rect) -> float:
     c = g.cell_centres()
     x0, y0, x1, y1 = rect
@@ -168,8 +174,9 @@ def run_two_platform(
     metrics: dict = {"scene": "two-platform", "seed": seed, "resolution": resolution}
     grids, rows, curves = {}, [], {}
     truth = None
+    params = {"random_state": seed, **TWO_PLATFORM_MAPPER, **(mapper_params or {})}
     for name, run_scans in runs.items():
-        gp = GPOccupancyMap(**{"random_state": seed, **(mapper_params or {})}).fit(run_scans)
+        gp = GPOccupancyMap(**params).fit(run_scans)
         g = gp.grid(extent, resolution, progress=progress(f"{name}: tiles") if progress else None)
         truth = world.truth_at(g.origin, resolution, g.shape) if truth is None else truth
         score, curves[name] = _score(truth, g.probability)
