@@ -141,3 +141,15 @@ def test_several_platforms_in_one_fit(room):
     # the noisy platform's hits carry more input variance than the accurate one's
     tr = np.trace(t.cov, axis1=1, axis2=2)
     assert np.median(tr[second]) > 10 * np.median(tr[first])
+
+
+def test_tiles_are_independent_units_of_work(fitted):
+    X = np.random.default_rng(5).uniform(-3.5, 3.5, size=(300, 2))
+    mean, var = fitted.predict(X)
+    tiles = fitted.tiles(X)
+    assert sum(len(rows) for _, rows in tiles) == len(X) and len(tiles) > 4
+    for tile, rows in reversed(tiles):  # any order gives the same numbers
+        m, v = fitted.predict_tile(tile, X[rows])
+        np.testing.assert_array_equal(m, mean[rows])
+        np.testing.assert_array_equal(v, var[rows])
+    np.testing.assert_array_equal(fitted.proba_from_latent(mean, var), fitted.predict_proba(X))

@@ -37,7 +37,7 @@ class _Bar:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from gpom.demo import run_demo
+    from gpom.demos import run_demo
 
     out = Path(args.out or f"gpom-demo-{args.scene}")
     metrics = run_demo(

@@ -194,13 +194,28 @@ class GPOccupancyMap:
         if not hasattr(self, "classifier_"):
             raise NotFittedError("GPOccupancyMap is not fitted yet: call fit(scans) first")
 
-    def _predict(self, X: np.ndarray, progress: Progress | None = None):
+    def _check_points(self, X: np.ndarray) -> np.ndarray:
         self._check_fitted()
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != 2:
             raise InputError(f"points: expected shape [M, 2], got {X.shape}")
         if not np.all(np.isfinite(X)):
             raise InputError("points: contain NaN or inf")
+        return X
+
+    def tiles(self, X: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The inference tiles that points ``X [M, 2]`` fall in, in raster order: a list of
+        ``(tile index [2], rows of X in it)``. Tiles are independent units of work: each can be
+        computed by :meth:`predict_tile` in any process, in any order, with the same result."""
+        return list(self.tiling_.group(self._check_points(X)))
+
+    def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latent mean and variance ``[M]`` of points ``X`` that all lie in ``tile``."""
+        mean, var, _ = self._predict_tile(np.asarray(tile), self._check_points(X))
+        return mean, var
+
+    def _predict(self, X: np.ndarray, progress: Progress | None = None):
+        X = self._check_points(X)
         mean, var = np.empty(len(X)), np.empty(len(X))
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
         groups = list(self.tiling_.group(X))
@@ -239,13 +254,18 @@ class GPOccupancyMap:
         mean, var, _ = self._predict(X, progress)
         return mean, var
 
-    def _proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
-        # the PLSC was fitted on LOO predictive variances of y, so add the noise variance
+    def proba_from_latent(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        """Probability of occupancy from the latent mean and variance of :meth:`predict`.
+
+        The PLSC was fitted on leave-one-out predictive variances of ``y``, which include the
+        noise, so the noise variance is added to the latent variance here.
+        """
+        self._check_fitted()
         return self.classifier_.predict_proba(mean, var + self.noise_**2)
 
     def predict_proba(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         """Probability of occupancy ``[M]`` at points ``X [M, 2]``."""
-        return self._proba(*self.predict(X, progress))
+        return self.proba_from_latent(*self.predict(X, progress))
 
     def classify(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         """:class:`~gpom.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
@@ -267,7 +287,7 @@ class GPOccupancyMap:
             bounds = (lo[0], lo[1], hi[0], hi[1])
         points, shape, origin = grid_points(bounds, resolution)
         mean, var, stats = self._predict(points, progress)
-        proba = self._proba(mean, var)
+        proba = self.proba_from_latent(mean, var)
         thresholds = (self.free_threshold, self.occupied_threshold)
         return OccupancyGrid(
             probability=proba.reshape(shape),

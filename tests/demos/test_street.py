@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpom.cli import main
-from gpom.demo import run_demo, run_street
+from gpom.demos import run_demo, run_street
 from gpom.sim.worlds import World
 
 
