@@ -42,3 +42,21 @@ def test_bad_settings():
         training_points([s], free_spacing=0.0)
     with pytest.raises(InputError, match=r"scans\[0\]"):
         training_points(["not a scan"])
+
+
+def test_thinning_keeps_the_most_certain_point_per_cell_and_class():
+    # two scans of the same wall, one with a noisy pose: thinned, one point per cell and class
+    wall = np.full(40, 3.0)
+    bearings = np.zeros(40)
+    a = Scan([0, 0, 0], wall, bearings, pose_cov=np.diag([1e-4, 1e-4, 0.0]))
+    b = Scan([0, 0, 0], wall, bearings, pose_cov=np.diag([0.04, 0.04, 0.0]))
+    full = training_points([a, b], free_spacing=0.5)
+    thinned = training_points([a, b], free_spacing=0.5, thin_resolution=0.2, scans_per_chunk=1)
+    assert len(thinned) < len(full) / 10
+    cells = np.floor(thinned.mean / 0.2).astype(int)
+    keys = {(cx, cy, y) for (cx, cy), y in zip(cells, thinned.y, strict=True)}
+    assert len(keys) == len(thinned)  # one per cell and class
+    assert np.all(thinned.scan == 0)  # the certain scan's points win
+    assert thinned.counts["hits"] == (thinned.y > 0).sum() >= 1
+    with pytest.raises(InputError, match="thin_resolution"):
+        training_points([a], thin_resolution=0.0)

@@ -71,12 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Map a simulated world with the GP and an occupancy grid, "
         "score both against the ground truth, write metrics.json and figures.",
     )
+    from gpom.demos import SCENES
+
     demo.add_argument(
-        "scene",
-        nargs="?",
-        default="street",
-        choices=["street", "two-platform"],
-        help="street (default) or two-platform",
+        "scene", nargs="?", default="street", choices=list(SCENES), help="default: street"
     )
     demo.add_argument("--out", help="output folder (default ./gpom-demo-<scene>)")
     demo.add_argument("--seed", type=int, default=0, help="world and sensing seed (default 0)")

@@ -43,6 +43,8 @@ class GPOccupancyMap:
     quadrature_points : Gauss-Hermite nodes per axis for expected kernels without a closed form.
     free_spacing, free_offset, near_hit_offsets : how free samples are laid along each beam
         (see :func:`gpom.training.training_points`).
+    thin_resolution : keep one point per class in each cell of this size [m] (the most certain
+        one), for logs where many scans see the same places; None keeps every point.
     tile_size, margin : side of a square inference tile and the margin of training data around
         it [m].
     max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
@@ -66,6 +68,7 @@ class GPOccupancyMap:
         free_spacing: float = 0.5,
         free_offset: float = 0.05,
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
+        thin_resolution: float | None = None,
         tile_size: float = 2.0,
         margin: float = 1.0,
         max_points: int = 500,
@@ -84,6 +87,7 @@ class GPOccupancyMap:
         self.free_spacing = free_spacing
         self.free_offset = free_offset
         self.near_hit_offsets = near_hit_offsets
+        self.thin_resolution = thin_resolution
         self.tile_size = tile_size
         self.margin = margin
         self.max_points = max_points
@@ -105,6 +109,7 @@ class GPOccupancyMap:
             free_spacing=self.free_spacing,
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
+            thin_resolution=self.thin_resolution,
         )
         return self.fit_training(training)
 

@@ -23,7 +23,7 @@ from gpom.errors import InputError
 from gpom.scan import Scan
 from gpom.uncertainty import UnscentedTransform
 
-__all__ = ["TrainingSet", "training_points"]
+__all__ = ["TrainingSet", "thin", "training_points"]
 
 log = logging.getLogger(__name__)
 
@@ -66,27 +66,105 @@ def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple
     return beam, end[beam] - first[beam] - k * spacing
 
 
+def thin(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
+    """Keep, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``)
+    and for each class, only the point with the smallest input covariance (trace); ties go to
+    the earlier point. Many scans of the same wall or free space collapse to one point each."""
+    if len(training) == 0:
+        return training
+    cell = np.floor((training.mean - anchor) / resolution).astype(np.int64)
+    trace = training.cov[:, 0, 0] + training.cov[:, 1, 1]
+    order = np.lexsort((np.arange(len(training)), trace, training.y, cell[:, 1], cell[:, 0]))
+    key = np.column_stack([cell, training.y])[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(key[1:] != key[:-1], axis=1)
+    return training.subset(np.sort(order[first]))
+
+
 def training_points(
     scans: Sequence[Scan],
     *,
     free_spacing: float = 0.5,
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
+    thin_resolution: float | None = None,
     unscented: UnscentedTransform | None = None,
+    scans_per_chunk: int = 200,
 ) -> TrainingSet:
-    """Build the training set of ``scans`` (see the module notes for the sampling rule)."""
+    """Build the training set of ``scans`` (see the module notes for the sampling rule).
+
+    With ``thin_resolution`` the points are thinned by :func:`thin` on a lattice anchored at the
+    first scan's position, chunk by chunk as they are made (so a long log never holds all its
+    unthinned points at once) and once more at the end.
+    """
     if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
         raise InputError(
             "training points: free_spacing must be > 0, free_offset >= 0, near_hit_offsets > 0"
         )
+    if thin_resolution is not None and not thin_resolution > 0:
+        raise InputError(f"thin_resolution: must be > 0 or None, got {thin_resolution}")
     if len(scans) == 0:
         raise InputError("scans: no scans given")
     ut = unscented or UnscentedTransform()
+    anchor = None
+    parts, counts = [], dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
+    for lo in range(0, len(scans), scans_per_chunk):
+        part = _chunk_points(
+            scans[lo : lo + scans_per_chunk],
+            free_spacing=free_spacing,
+            free_offset=free_offset,
+            near_hit_offsets=near_hit_offsets,
+            unscented=ut,
+            first=lo,
+        )
+        for key in ("empty_scans", "invalid_beams", "max_range_beams"):
+            counts[key] += part.counts[key]
+        if thin_resolution is not None:
+            anchor = scans[0].pose[:2] if anchor is None else anchor
+            part = thin(part, thin_resolution, anchor)
+        parts.append(part)
+    training = TrainingSet(
+        np.concatenate([p.mean for p in parts]),
+        np.concatenate([p.cov for p in parts]),
+        np.concatenate([p.y for p in parts]),
+        np.concatenate([p.scan for p in parts]),
+    )
+    if thin_resolution is not None and len(parts) > 1:
+        training = thin(training, thin_resolution, anchor)
+    if len(training) == 0:
+        raise InputError(
+            "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
+        )
+    if counts["invalid_beams"]:
+        log.info(
+            "dropped %d invalid beams (NaN, negative or below min_range)", counts["invalid_beams"]
+        )
+    counts.update(hits=int((training.y > 0).sum()), free=int((training.y < 0).sum()))
+    log.info(
+        "training points: %d hits, %d free from %d scans",
+        counts["hits"],
+        counts["free"],
+        len(scans),
+    )
+    return TrainingSet(training.mean, training.cov, training.y, training.scan, counts)
+
+
+def _chunk_points(
+    scans: Sequence[Scan],
+    *,
+    free_spacing: float,
+    free_offset: float,
+    near_hit_offsets: Sequence[float],
+    unscented: UnscentedTransform,
+    first: int,
+) -> TrainingSet:
+    """The training set of ``scans``, whose first scan has index ``first`` in the whole list."""
+    ut = unscented
     counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
     cols: dict[str, list] = {k: [] for k in ("scan", "range", "bearing", "hit")}
     for i, scan in enumerate(scans):
         if not isinstance(scan, Scan):
-            raise InputError(f"scans[{i}]: expected a gpom.Scan, got {type(scan).__name__}")
+            raise InputError(f"scans[{first + i}]: expected a gpom.Scan, got {type(scan).__name__}")
         valid = scan.valid_mask()
         if scan.n_beams == 0:
             counts["empty_scans"] += 1
@@ -99,10 +177,6 @@ def training_points(
         cols["bearing"].append(scan.bearings[valid])
         cols["hit"].append(hit)
     beam_scan, r, phi, hit = (np.concatenate(cols[k]) for k in ("scan", "range", "bearing", "hit"))
-    if counts["invalid_beams"]:
-        log.info(
-            "dropped %d invalid beams (NaN, negative or below min_range)", counts["invalid_beams"]
-        )
 
     # points along beams: (beam, distance from the sensor, label)
     hb = np.flatnonzero(hit)
@@ -114,10 +188,6 @@ def training_points(
     y = np.concatenate([np.ones(hb.size), -np.ones(fb.size + sum(b.size for b in nb))])
     keep = dist > 0
     beam, dist, y = beam[keep], dist[keep], y[keep]
-    if beam.size == 0:
-        raise InputError(
-            "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
-        )
 
     sensors = [s.sensor for s in scans]
     pose = np.stack([s.pose for s in scans])
@@ -138,11 +208,6 @@ def training_points(
         )
         means.append(m)
         covs.append(c)
-    counts.update(hits=int((y > 0).sum()), free=int((y < 0).sum()))
-    log.info(
-        "training points: %d hits, %d free from %d scans",
-        counts["hits"],
-        counts["free"],
-        len(scans),
-    )
-    return TrainingSet(np.concatenate(means), np.concatenate(covs), y, si, counts)
+    if not means:
+        return TrainingSet(np.zeros((0, 2)), np.zeros((0, 2, 2)), y, si + first, counts)
+    return TrainingSet(np.concatenate(means), np.concatenate(covs), y, si + first, counts)
