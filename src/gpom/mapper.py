@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 from gpom.classifier import PLSC, classify
 from gpom.errors import InputError, NotFittedError
@@ -29,6 +30,19 @@ __all__ = ["GPOccupancyMap"]
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
+
+
+def _one_blas_thread():
+    """Tile-sized linear algebra runs fastest on one BLAS thread: several threads on matrices
+    of a few hundred rows spend their time competing (a 150-point Cholesky took 0.14 s instead
+    of a millisecond while another process was busy)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:  # inspecting the loaded libraries is the slow part: do it once
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+_CONTROLLER: ThreadpoolController | None = None
 
 
 class GPOccupancyMap:
@@ -141,6 +155,12 @@ class GPOccupancyMap:
         region = training.subset(idx).shifted(centre)
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
+        with _one_blas_thread():
+            self._fit_region(kernel, region, rng)
+        return self
+
+    def _fit_region(self, kernel: Kernel, region: TrainingSet, rng: np.random.Generator) -> None:
+        """Hyperparameters on the fit region, then the PLSC on its leave-one-out predictions."""
         if self.optimize:
             kernel, noise, lml = optimize_hyperparameters(
                 kernel,
@@ -162,7 +182,6 @@ class GPOccupancyMap:
         loo_mean, loo_var = gp.loo()
         self.classifier_ = PLSC().fit(loo_mean, loo_var, region.y)
         log.info("PLSC a=%.4g b=%.4g", self.classifier_.a_, self.classifier_.b_)
-        return self
 
     def _check_params(self) -> None:
         for name in ("tile_size", "free_spacing"):
@@ -216,7 +235,8 @@ class GPOccupancyMap:
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of points ``X`` that all lie in ``tile``."""
-        mean, var, _ = self._predict_tile(np.asarray(tile), self._check_points(X))
+        with _one_blas_thread():
+            mean, var, _ = self._predict_tile(np.asarray(tile), self._check_points(X))
         return mean, var
 
     def _predict(self, X: np.ndarray, progress: Progress | None = None):
@@ -224,13 +244,14 @@ class GPOccupancyMap:
         mean, var = np.empty(len(X)), np.empty(len(X))
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
         groups = list(self.tiling_.group(X))
-        for t, (tile, rows) in enumerate(groups):
-            mean[rows], var[rows], kind = self._predict_tile(tile, X[rows])
-            stats["tiles"] += 1
-            if kind:
-                stats[kind] += 1
-            if progress is not None:
-                progress(t + 1, len(groups))
+        with _one_blas_thread():
+            for t, (tile, rows) in enumerate(groups):
+                mean[rows], var[rows], kind = self._predict_tile(tile, X[rows])
+                stats["tiles"] += 1
+                if kind:
+                    stats[kind] += 1
+                if progress is not None:
+                    progress(t + 1, len(groups))
         if stats["empty_tiles"]:
             log.info(
                 "%d of %d tiles had no training data: prior predictions there",

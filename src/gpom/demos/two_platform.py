@@ -44,11 +44,16 @@ def run_two_platform(
     progress: ProgressFactory | None = None,
     figures: bool = True,
     mapper_params: dict | None = None,
+    world: worlds.World | None = None,
 ) -> dict:
     """Fuse an accurate slow platform and a noisy fast one (paper Figs. 2-3); compare the fused
-    map with each platform alone and with Platform II's noise ignored."""
+    map with each platform alone and with Platform II's noise ignored.
+
+    ``world`` (default :func:`gpom.sim.worlds.two_platform`) needs the paths ``platform_1`` and
+    ``platform_2`` and the regions ``platform_1``, ``platform_2_only`` and ``unscanned``.
+    """
     start = time.perf_counter()
-    world = worlds.two_platform(seed)
+    world = worlds.two_platform(seed) if world is None else world
     extent = world.extent
     scans = {}
     for i, name in enumerate(("platform_1", "platform_2")):
