@@ -1,7 +1,7 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.tiling import Tiling, stratified_subsample, tile_rng
+from gpom.tiling import Tiling, stratified_subsample
 
 
 def test_group_partitions_points_by_tile():
@@ -19,15 +19,31 @@ def test_neighbours_cover_tile_plus_margin():
     assert found.tolist() == [0, 1, 3]
 
 
-def test_stratified_subsample_balances_classes_and_is_reproducible():
+def test_stratified_subsample_balances_classes_by_priority():
+    rng = np.random.default_rng(0)
     y = np.r_[np.ones(50), -np.ones(950)]
-    idx = stratified_subsample(y, 200, 0.5, tile_rng(0, np.array([3, -2])))
+    priority = rng.random(1000)
+    idx = stratified_subsample(y, priority, 200, 0.5)
     assert len(idx) == 200 and len(np.unique(idx)) == 200
     assert (y[idx] > 0).sum() == 50  # all hits, the free fill the rest
-    again = stratified_subsample(y, 200, 0.5, tile_rng(0, np.array([3, -2])))
-    np.testing.assert_array_equal(idx, again)
-    other = stratified_subsample(y, 200, 0.5, tile_rng(0, np.array([-3, 2])))
-    assert not np.array_equal(idx, other)
+    free = np.flatnonzero(y < 0)
+    expected_free = np.sort(free[np.argsort(priority[free])[:150]])
+    np.testing.assert_array_equal(idx[50:], expected_free)  # lowest priorities win
     y2 = np.r_[np.ones(500), -np.ones(500)]
-    assert (y2[stratified_subsample(y2, 100, 0.3, np.random.default_rng(0))] > 0).sum() == 30
-    np.testing.assert_array_equal(stratified_subsample(y[:100], 200, 0.5, None), np.arange(100))
+    assert (y2[stratified_subsample(y2, rng.random(1000), 100, 0.3)] > 0).sum() == 30
+    np.testing.assert_array_equal(stratified_subsample(y[:100], priority, 200, 0.5), np.arange(100))
+
+
+def test_overlapping_tiles_keep_the_same_points_where_they_overlap():
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 4, size=(4000, 2))
+    y = np.where(rng.random(4000) < 0.2, 1.0, -1.0)
+    priority = rng.random(4000)
+    tiling, tree = Tiling(np.zeros(2), 1.0), cKDTree(pts)
+    chosen = []
+    for tile in ([1, 1], [2, 1]):
+        idx = tiling.neighbours(tree, np.array(tile), 1.0)
+        chosen.append(set(idx[stratified_subsample(y[idx], priority[idx], 300, 0.5)]))
+    overlap = {i for i in range(4000) if 1.0 <= pts[i, 0] < 3.0 and 0.0 <= pts[i, 1] < 3.0}
+    a, b = (c & overlap for c in chosen)
+    assert len(a & b) > 0.8 * min(len(a), len(b))

@@ -22,7 +22,7 @@ from gpom.gp import LocalGP, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.scan import Scan
-from gpom.tiling import Tiling, stratified_subsample, tile_rng
+from gpom.tiling import Tiling, stratified_subsample
 from gpom.training import TrainingSet, training_points
 
 __all__ = ["GPOccupancyMap"]
@@ -139,6 +139,9 @@ class GPOccupancyMap:
         self.tiling_ = Tiling(training.mean.min(axis=0), float(self.tile_size))
         self.quadrature_ = GaussHermite(self.quadrature_points)
         rng = np.random.default_rng(self.random_state)
+        # one random priority per training point: every tile caps its points by it (see
+        # stratified_subsample), so overlapping tiles share the points they overlap on
+        self.priority_ = rng.random(len(training))
 
         self.fit_region_ = self._choose_region()
         x0, y0, x1, y1 = self.fit_region_
@@ -150,7 +153,9 @@ class GPOccupancyMap:
                 f"fit_region {self.fit_region_}: needs training points of both classes"
             )
         idx = idx[
-            stratified_subsample(training.y[idx], self.max_points, self.max_hit_fraction, rng)
+            stratified_subsample(
+                training.y[idx], self.priority_[idx], self.max_points, self.max_hit_fraction
+            )
         ]
         region = training.subset(idx).shifted(centre)
 
@@ -268,8 +273,10 @@ class GPOccupancyMap:
         if idx.size == 0:  # no data: the GP prior
             return np.zeros(len(X)), self.kernel_.diag(local), "empty_tiles"
         y = self.training_.y[idx]
-        rng = tile_rng(self.random_state, tile)
-        idx = idx[stratified_subsample(y, int(self.max_points), self.max_hit_fraction, rng)]
+        keep = stratified_subsample(
+            y, self.priority_[idx], int(self.max_points), self.max_hit_fraction
+        )
+        idx = idx[keep]
         data = self.training_.subset(idx).shifted(centre)
         gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
         m, v = gp.predict(local)

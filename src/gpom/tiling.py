@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["Tiling", "stratified_subsample", "tile_rng"]
+__all__ = ["Tiling", "stratified_subsample"]
 
 
 @dataclass(frozen=True)
@@ -47,19 +47,17 @@ class Tiling:
         return np.sort(np.asarray(found, dtype=np.int64))
 
 
-def tile_rng(seed: int, index: np.ndarray) -> np.random.Generator:
-    """A generator fixed by ``seed`` and the tile ``index``: the same tile always draws the same
-    subsample, whichever process computes it and in whichever order."""
-    zigzag = [int(2 * i) if i >= 0 else int(-2 * i - 1) for i in np.asarray(index)]
-    return np.random.default_rng([int(seed), *zigzag])
-
-
 def stratified_subsample(
-    y: np.ndarray, max_points: int, max_hit_fraction: float, rng: np.random.Generator
+    y: np.ndarray, priority: np.ndarray, max_points: int, max_hit_fraction: float
 ) -> np.ndarray:
-    """Positions (sorted) of at most ``max_points`` entries of labels ``y``, drawn uniformly within
-    each class: up to ``max_hit_fraction`` of them hits (``y > 0``), the rest free; a class short
-    of its share leaves the room to the other."""
+    """Positions (sorted) of at most ``max_points`` entries of labels ``y``: within each class the
+    entries of lowest ``priority``, up to ``max_hit_fraction`` of them hits (``y > 0``) and the
+    rest free; a class short of its share leaves the room to the other.
+
+    With one random priority per training point, fixed at fit time, this is a uniform subsample
+    of each class in every tile, and overlapping tiles keep the same points where they overlap,
+    so that neighbouring tiles' GPs agree at their common border (no seams).
+    """
     if len(y) <= max_points:
         return np.arange(len(y))
     hits, free = np.flatnonzero(y > 0), np.flatnonzero(y <= 0)
@@ -67,6 +65,9 @@ def stratified_subsample(
     n_free = min(len(free), max_points - n_hit)
     n_hit = min(len(hits), max_points - n_free)
     chosen = np.concatenate(
-        [rng.choice(hits, n_hit, replace=False), rng.choice(free, n_free, replace=False)]
+        [
+            hits[np.argsort(priority[hits], kind="stable")[:n_hit]],
+            free[np.argsort(priority[free], kind="stable")[:n_free]],
+        ]
     )
     return np.sort(chosen)
