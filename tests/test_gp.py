@@ -76,7 +76,7 @@ def test_fitting_raises_the_likelihood_and_stays_in_bounds():
     quad = GaussHermite(2)
     before = log_marginal_likelihood(kernel, 0.8, MU, S, Y, quadrature=quad)
     fitted, noise, after = optimize_hyperparameters(
-        kernel, 0.8, (0.05, 1.0), MU, S, Y, quadrature=quad, n_restarts=1
+        kernel, 0.8, (0.05, 1.0), [(MU, S, Y)], quadrature=quad, n_restarts=1
     )
     assert after > before + 1.0
     assert after == pytest.approx(log_marginal_likelihood(fitted, noise, MU, S, Y, quadrature=quad))
@@ -88,7 +88,19 @@ def test_fitting_raises_the_likelihood_and_stays_in_bounds():
 
 def test_fixed_noise_is_not_optimised():
     kernel = SquaredExponentialKernel(1.0, 1.0, variance_bounds="fixed")
-    fitted, noise, _ = optimize_hyperparameters(kernel, 0.3, "fixed", MU, S, Y, n_restarts=0)
+    fitted, noise, _ = optimize_hyperparameters(kernel, 0.3, "fixed", [(MU, S, Y)], n_restarts=0)
     assert noise == 0.3
     assert fitted.variance == 1.0
     assert fitted.lengthscale != 1.0
+
+
+def test_several_datasets_add_their_likelihoods():
+    kernel = SquaredExponentialKernel(1.0, 1.0)
+    half = len(Y) // 2
+    parts = [(MU[:half], S[:half], Y[:half]), (MU[half:] + 50.0, S[half:], Y[half:])]
+    fitted, noise, lml = optimize_hyperparameters(kernel, 0.3, (0.05, 1.0), parts, n_restarts=0)
+    total = sum(log_marginal_likelihood(fitted, noise, *p) for p in parts)
+    assert lml == pytest.approx(total, rel=1e-10)
+    # far-apart parts are independent: the sum equals one joint GP on both (SE kernel)
+    joint = log_marginal_likelihood(fitted, noise, np.r_[parts[0][0], parts[1][0]], S, Y)
+    assert joint == pytest.approx(total, rel=1e-8)

@@ -12,6 +12,7 @@ Shapes: training means ``[N, 2]``, covariances ``[N, 2, 2]``, targets ``[N]``; q
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -80,9 +81,7 @@ def optimize_hyperparameters(
     kernel: Kernel,
     noise: float,
     noise_bounds: Bounds,
-    mu: np.ndarray,
-    S: np.ndarray,
-    y: np.ndarray,
+    datasets: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     *,
     quadrature: GaussHermite | None = None,
     n_restarts: int = 2,
@@ -90,9 +89,11 @@ def optimize_hyperparameters(
 ) -> tuple[Kernel, float, float]:
     """Maximise the log marginal likelihood over the free hyperparameters, in log space.
 
-    L-BFGS-B with analytic gradients from the given values, then from ``n_restarts`` points
-    drawn log-uniformly within the bounds; the best optimum wins. Returns
-    ``(kernel, noise, lml)``.
+    ``datasets`` are independent training sets ``(mu [N, 2], S [N, 2, 2], y [N])`` (for example
+    a few sub-regions of a map, each in its own local frame) that share the hyperparameters:
+    their log marginal likelihoods add up. L-BFGS-B with analytic gradients from the given
+    values, then from ``n_restarts`` points drawn log-uniformly within the bounds; the best
+    optimum wins. Returns ``(kernel, noise, lml)``.
     """
     rng = np.random.default_rng(0) if rng is None else rng
     noise_fixed = isinstance(noise_bounds, str)
@@ -102,7 +103,9 @@ def optimize_hyperparameters(
         bounds = np.vstack([bounds, np.log(np.asarray(noise_bounds, dtype=float))])
     n_k = len(kernel.theta)
     if len(theta0) == 0:
-        lml = log_marginal_likelihood(kernel, noise, mu, S, y, quadrature=quadrature)
+        lml = sum(
+            log_marginal_likelihood(kernel, noise, *d, quadrature=quadrature) for d in datasets
+        )
         return kernel, noise, float(lml)
 
     def split(theta):
@@ -110,12 +113,15 @@ def optimize_hyperparameters(
 
     def objective(theta):
         k, s = split(theta)
-        try:
-            lml, grad = log_marginal_likelihood(
-                k, s, mu, S, y, quadrature=quadrature, eval_gradient=True, noise_fixed=noise_fixed
-            )
-        except GpomError:
-            return np.inf, np.zeros_like(theta)
+        lml, grad = 0.0, np.zeros_like(theta)
+        for d in datasets:
+            try:
+                part, part_grad = log_marginal_likelihood(
+                    k, s, *d, quadrature=quadrature, eval_gradient=True, noise_fixed=noise_fixed
+                )
+            except GpomError:
+                return np.inf, np.zeros_like(theta)
+            lml, grad = lml + part, grad + part_grad
         return -lml, -grad
 
     starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]

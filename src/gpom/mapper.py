@@ -89,6 +89,7 @@ class GPOccupancyMap:
         max_hit_fraction: float = 0.5,
         optimize: bool = True,
         fit_region: tuple[float, float, float, float] | None = None,
+        n_fit_regions: int = 4,
         n_restarts: int = 1,
         free_threshold: float = 0.3,
         occupied_threshold: float = 0.7,
@@ -108,6 +109,7 @@ class GPOccupancyMap:
         self.max_hit_fraction = max_hit_fraction
         self.optimize = optimize
         self.fit_region = fit_region
+        self.n_fit_regions = n_fit_regions
         self.n_restarts = n_restarts
         self.free_threshold = free_threshold
         self.occupied_threshold = occupied_threshold
@@ -143,37 +145,35 @@ class GPOccupancyMap:
         # stratified_subsample), so overlapping tiles share the points they overlap on
         self.priority_ = rng.random(len(training))
 
-        self.fit_region_ = self._choose_region()
-        x0, y0, x1, y1 = self.fit_region_
-        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-        found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
-        idx = np.sort(np.asarray(found, dtype=np.int64))
-        if idx.size == 0 or np.unique(training.y[idx]).size < 2:
-            raise InputError(
-                f"fit_region {self.fit_region_}: needs training points of both classes"
-            )
-        idx = idx[
-            stratified_subsample(
+        self.fit_regions_ = self._choose_regions()
+        regions = []
+        for x0, y0, x1, y1 in self.fit_regions_:
+            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+            found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
+            idx = np.sort(np.asarray(found, dtype=np.int64))
+            if idx.size == 0 or np.unique(training.y[idx]).size < 2:
+                raise InputError(
+                    f"fit_region {(x0, y0, x1, y1)}: needs training points of both classes"
+                )
+            keep = stratified_subsample(
                 training.y[idx], self.priority_[idx], self.max_points, self.max_hit_fraction
             )
-        ]
-        region = training.subset(idx).shifted(centre)
+            regions.append(training.subset(idx[keep]).shifted(centre))
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
         with _one_blas_thread():
-            self._fit_region(kernel, region, rng)
+            self._fit_regions(kernel, regions, rng)
         return self
 
-    def _fit_region(self, kernel: Kernel, region: TrainingSet, rng: np.random.Generator) -> None:
-        """Hyperparameters on the fit region, then the PLSC on its leave-one-out predictions."""
+    def _fit_regions(self, kernel: Kernel, regions: list[TrainingSet], rng) -> None:
+        """Hyperparameters shared by the fit regions (their marginal likelihoods add up), then
+        the PLSC on their pooled leave-one-out predictions."""
         if self.optimize:
             kernel, noise, lml = optimize_hyperparameters(
                 kernel,
                 self.noise,
                 self.noise_bounds,
-                region.mean,
-                region.cov,
-                region.y,
+                [(r.mean, r.cov, r.y) for r in regions],
                 quadrature=self.quadrature_,
                 n_restarts=self.n_restarts,
                 rng=rng,
@@ -183,9 +183,12 @@ class GPOccupancyMap:
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
 
-        gp = LocalGP(kernel, noise, self.quadrature_).fit(region.mean, region.cov, region.y)
-        loo_mean, loo_var = gp.loo()
-        self.classifier_ = PLSC().fit(loo_mean, loo_var, region.y)
+        loo = []
+        for r in regions:
+            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y)
+            loo.append((*gp.loo(), r.y))
+        loo_mean, loo_var, loo_y = (np.concatenate(v) for v in zip(*loo, strict=True))
+        self.classifier_ = PLSC().fit(loo_mean, loo_var, loo_y)
         log.info("PLSC a=%.4g b=%.4g", self.classifier_.a_, self.classifier_.b_)
 
     def _check_params(self) -> None:
@@ -194,29 +197,34 @@ class GPOccupancyMap:
                 raise InputError(f"{name}: must be > 0, got {getattr(self, name)}")
         if self.margin < 0:
             raise InputError(f"margin: must be >= 0, got {self.margin}")
+        if int(self.n_fit_regions) < 1:
+            raise InputError(f"n_fit_regions: must be >= 1, got {self.n_fit_regions}")
         if int(self.max_points) < 2:
             raise InputError(f"max_points: must be >= 2, got {self.max_points}")
         if not 0 < self.max_hit_fraction <= 1:
             raise InputError(f"max_hit_fraction: must be in (0, 1], got {self.max_hit_fraction}")
         classify(np.zeros(0), self.free_threshold, self.occupied_threshold)  # validates
 
-    def _choose_region(self) -> tuple[float, float, float, float]:
-        """The user's ``fit_region``, or the window of one tile plus margins, on the tile
-        lattice, holding the most points of its rarer class (walls and free space together)."""
+    def _choose_regions(self) -> list[tuple[float, float, float, float]]:
+        """The user's ``fit_region``, or the ``n_fit_regions`` windows of one tile plus margins,
+        on the tile lattice, holding the most points of their rarer class (walls and free space
+        together)."""
         if self.fit_region is not None:
             x0, y0, x1, y1 = (float(v) for v in self.fit_region)
             if not (x1 > x0 and y1 > y0):
                 raise InputError(f"fit_region: need x0 < x1 and y0 < y1, got {self.fit_region}")
-            return (x0, y0, x1, y1)
+            return [(x0, y0, x1, y1)]
         side = self.tile_size + 2 * self.margin
         cell = np.floor((self.training_.mean - self.tiling_.origin) / side).astype(np.int64)
         keys, inverse = np.unique(cell, axis=0, return_inverse=True)
         inverse = inverse.ravel()
         hits = np.bincount(inverse, weights=self.training_.y > 0, minlength=len(keys))
         free = np.bincount(inverse, minlength=len(keys)) - hits
-        best = keys[np.argmax(np.minimum(hits, free))]
-        x0, y0 = self.tiling_.origin + best * side
-        return (float(x0), float(y0), float(x0 + side), float(y0 + side))
+        score = np.minimum(hits, free)
+        best = np.argsort(-score, kind="stable")[: int(self.n_fit_regions)]
+        best = best[score[best] > 0] if np.any(score[best] > 0) else best[:1]
+        corners = self.tiling_.origin + keys[best] * side
+        return [(float(x), float(y), float(x + side), float(y + side)) for x, y in corners]
 
     # -- prediction -----------------------------------------------------------------------
     def _check_fitted(self) -> None:
