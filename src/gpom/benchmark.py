@@ -1,0 +1,203 @@
+"""Speed benchmark: gpom against the occupancy-grid baseline and a naive per-cell GP, in one run.
+
+Each named scene is mapped at a named resolution three ways:
+
+* ``gpom``: :class:`~gpom.mapper.GPOccupancyMap` fit, then :meth:`~gpom.mapper.GPOccupancyMap.grid`;
+* ``grid``: :class:`~gpom.baseline.OccupancyGridMap` from the same scans, probabilities at the
+  same cells;
+* ``naive``: the paper's wording taken literally, one local GP per query cell (KD-tree
+  neighbourhood of the cell's own tile-sized window, same cap and hyperparameters as gpom). It is
+  timed on a random sample of the cells with data, and cells without data are timed apart; the
+  total is extrapolated from the sample when it is not run on every cell (``"extrapolated"``).
+
+Reported for each: wall seconds, query cells per second, training points and peak traced
+memory (``tracemalloc``: Python and numpy allocations), and the ratios ``gpom / grid`` (wall
+time) and ``naive / gpom``. Speed belongs here, never in a timed test.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gpom.baseline import OccupancyGridMap
+from gpom.errors import InputError
+from gpom.gp import LocalGP
+from gpom.grid import grid_points
+from gpom.mapper import GPOccupancyMap
+from gpom.scan import Scan
+from gpom.tiling import stratified_subsample
+
+__all__ = ["SCENES", "Scene", "naive_per_cell", "run_benchmark"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A named benchmark scene: how to get its scans and the region to map."""
+
+    name: str
+    resolution: float
+    load: Callable[[], tuple[list[Scan], tuple[float, float, float, float]]]
+
+
+def _street() -> tuple[list[Scan], tuple[float, float, float, float]]:
+    from gpom.sim import laser, worlds
+
+    world = worlds.street(0)
+    return laser.DENSE.simulate(world, "vehicle", rng=0), world.extent
+
+
+SCENES: dict[str, Scene] = {
+    "street": Scene("street", 0.1, _street),
+}
+
+
+def _measure(fn: Callable[[], object]) -> tuple[object, float, float]:
+    """``fn()``, its wall seconds and its peak traced memory [MB]."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        out = fn()
+        seconds = time.perf_counter() - t0
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return out, seconds, peak / 2**20
+
+
+def naive_per_cell(model: GPOccupancyMap, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One local GP per query point: the point's own tile-sized window plus margin, capped like
+    gpom's tiles, in coordinates centred on the point. Returns latent mean and variance."""
+    model._check_fitted()
+    mean, var = np.empty(len(points)), np.empty(len(points))
+    half = 0.5 * model.tile_size + model.margin
+    for i, x in enumerate(points):
+        idx = np.sort(np.asarray(model.tree_.query_ball_point(x, half, p=np.inf), dtype=np.int64))
+        if idx.size == 0:
+            mean[i], var[i] = 0.0, model.kernel_.diag(np.zeros((1, 2)))[0]
+            continue
+        keep = stratified_subsample(
+            model.training_.y[idx], model.priority_[idx], model.max_points, model.max_hit_fraction
+        )
+        data = model.training_.subset(idx[keep]).shifted(x)
+        gp = LocalGP(model.kernel_, model.noise_, model.quadrature_)
+        m, v = gp.fit(data.mean, data.cov, data.y).predict(np.zeros((1, 2)))
+        mean[i], var[i] = m[0], v[0]
+    return mean, var
+
+
+def _naive(model: GPOccupancyMap, cells: np.ndarray, sample: int, seed: int) -> dict:
+    """Time the naive per-cell GP on a sample of cells (with and without data) and extrapolate."""
+    half = 0.5 * model.tile_size + model.margin
+    d, _ = model.tree_.query(cells, p=np.inf, distance_upper_bound=half)
+    with_data = np.isfinite(d)
+    rng = np.random.default_rng(seed)
+    seconds, peak = 0.0, 0.0
+    for mask in (with_data, ~with_data):
+        rows = np.flatnonzero(mask)
+        if rows.size == 0:
+            continue
+        take = rng.choice(rows, min(sample, rows.size), replace=False)
+        _, s, p = _measure(lambda take=take: naive_per_cell(model, cells[take]))
+        seconds += s * rows.size / take.size
+        peak = max(peak, p)
+    extrapolated = bool(with_data.sum() > sample or (~with_data).sum() > sample)
+    return {
+        "seconds": seconds,
+        "peak_mb": peak,
+        "extrapolated": extrapolated,
+        "sampled_cells": int(min(sample, with_data.sum()) + min(sample, (~with_data).sum())),
+    }
+
+
+def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0) -> dict:
+    """Benchmark one scene; see the module notes."""
+    scans, bounds = scene.load()
+    cells, _, _ = grid_points(bounds, scene.resolution)
+    n = len(cells)
+    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(random_state=seed).fit(scans))
+    _, grid_s, grid_mb = _measure(lambda: model.grid(bounds, scene.resolution))
+    gpom = {"seconds": fit_s + grid_s, "fit_seconds": fit_s, "peak_mb": max(fit_mb, grid_mb)}
+
+    def baseline():
+        g = OccupancyGridMap(resolution=scene.resolution).fit(scans, bounds=bounds)
+        return g.predict_proba(cells)
+
+    _, b_s, b_mb = _measure(baseline)
+    grid = {"seconds": b_s, "peak_mb": b_mb}
+    naive = _naive(model, cells, naive_sample, seed)
+    naive["seconds"] += fit_s  # the naive method needs the same hyperparameters
+    for r in (gpom, grid, naive):
+        r["cells_per_second"] = n / r["seconds"]
+        r["training_points"] = len(model.training_)
+    return {
+        "scene": scene.name,
+        "resolution": scene.resolution,
+        "cells": n,
+        "n_scans": len(scans),
+        "gpom": gpom,
+        "grid": grid,
+        "naive": naive,
+        "gpom_over_grid": gpom["seconds"] / grid["seconds"],
+        "naive_over_gpom": naive["seconds"] / gpom["seconds"],
+    }
+
+
+def machine() -> str:
+    """A one-line description of this machine."""
+    return (
+        f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} "
+        f"{platform.python_version()}, {platform.system()} {platform.release()}"
+    )
+
+
+def run_benchmark(
+    scenes: list[str] | None = None, json_path: Path | None = None, naive_sample: int = 200
+) -> dict:
+    """Run the named scenes (default: all) and optionally write the result as JSON."""
+    names = list(SCENES) if scenes is None else scenes
+    unknown = [s for s in names if s not in SCENES]
+    if unknown:
+        raise InputError(f"scene: unknown {unknown}; choose from {', '.join(SCENES)}")
+    result = {"machine": machine(), "scenes": []}
+    for name in names:
+        log.info("benchmark %s", name)
+        result["scenes"].append(run_scene(SCENES[name], naive_sample=naive_sample))
+    if json_path is not None:
+        tmp = Path(json_path).with_name(Path(json_path).name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        os.replace(tmp, json_path)
+    return result
+
+
+def format_table(result: dict) -> str:
+    """The benchmark as a text table."""
+    lines = [
+        result["machine"],
+        f"{'scene':10s} {'res':>5s} {'cells':>9s} {'method':6s} {'seconds':>9s} "
+        f"{'cells/s':>10s} {'peak MB':>8s}",
+    ]
+    for s in result["scenes"]:
+        for method in ("gpom", "grid", "naive"):
+            r = s[method]
+            flag = " (extrapolated)" if r.get("extrapolated") else ""
+            lines.append(
+                f"{s['scene']:10s} {s['resolution']:5.2f} {s['cells']:9d} {method:6s} "
+                f"{r['seconds']:9.1f} {r['cells_per_second']:10.0f} "
+                f"{r['peak_mb']:8.0f}{flag}"
+            )
+        lines.append(
+            f"{'':10s} gpom/grid {s['gpom_over_grid']:.2f}   naive/gpom {s['naive_over_gpom']:.1f}"
+        )
+    return "\n".join(lines)
