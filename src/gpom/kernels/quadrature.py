@@ -59,6 +59,11 @@ class NodeSet:
         T = len(self.w)
         return sparse.csr_matrix((self.w, (np.arange(T), self.owner)), shape=(T, self.n))
 
+    @property
+    def is_points(self) -> bool:
+        """True when every input is its own single node, in order (``W`` is the identity)."""
+        return len(self.w) == self.n and bool(np.all(self.owner == np.arange(self.n)))
+
     @classmethod
     def points(cls, X: np.ndarray) -> NodeSet:
         """Deterministic inputs: one node each."""
@@ -136,6 +141,9 @@ class GaussHermite:
         When ``a is b`` only the blocks on and above the diagonal are evaluated: the rest is
         their transpose.
         """
+        if a.is_points and b.is_points:  # deterministic inputs: the plain kernel
+            out = kernel(a.X, b.X, eval_gradient=eval_gradient)
+            return out if eval_gradient else (out, None)
         Wa, Wb = a.weights_matrix(), b.weights_matrix()
         symmetric = a is b
         n_par = len(kernel.theta) if eval_gradient else 0
