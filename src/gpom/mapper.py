@@ -216,10 +216,11 @@ class GPOccupancyMap:
             return [(x0, y0, x1, y1)]
         side = self.tile_size + 2 * self.margin
         cell = np.floor((self.training_.mean - self.tiling_.origin) / side).astype(np.int64)
-        keys, inverse = np.unique(cell, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
+        ny = int(cell[:, 1].max()) + 1
+        keys, inverse = np.unique(cell[:, 0] * ny + cell[:, 1], return_inverse=True)
         hits = np.bincount(inverse, weights=self.training_.y > 0, minlength=len(keys))
         free = np.bincount(inverse, minlength=len(keys)) - hits
+        keys = np.column_stack([keys // ny, keys % ny])
         score = np.minimum(hits, free)
         best = np.argsort(-score, kind="stable")[: int(self.n_fit_regions)]
         best = best[score[best] > 0] if np.any(score[best] > 0) else best[:1]

@@ -204,7 +204,7 @@ def _chunk_points(
         sl = slice(lo, lo + _CHUNK)
         b, s = beam[sl], si[sl]
         m, c = ut.transform_beam_points(
-            pose[s], pose_cov[s], r[b], phi[b], range_std[sl], sphi[s], dist[sl] / r[b], mount[s]
+            pose, pose_cov, r[b], phi[b], range_std[sl], sphi[s], dist[sl] / r[b], mount, scan=s
         )
         means.append(m)
         covs.append(c)

@@ -49,13 +49,15 @@ class UnscentedTransform:
         wc[0] = wm[0] + 1.0 - self.alpha**2 + self.beta
         return wm, wc, float(np.sqrt(n + lam))
 
-    def sigma_points(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
-        """Sigma points ``[N, 2n+1, n]`` of Gaussians ``mean [N, n]``, ``cov [N, n, n]``."""
+    def sigma_points(self, mean: np.ndarray, root: np.ndarray) -> np.ndarray:
+        """Sigma points ``[N, 2n+1, n]`` of Gaussians ``mean [N, n]`` whose covariances are
+        ``root @ root.T`` (``root [N, n, n]``, any square root, e.g. :func:`psd_sqrt`)."""
         n = mean.shape[-1]
         _, _, spread = self.weights(n)
-        root = spread * psd_sqrt(cov)  # [N, n, n], columns are the offsets
-        offsets = np.concatenate([root, -root], axis=-1).swapaxes(-1, -2)  # [N, 2n, n]
-        return np.concatenate([mean[:, None, :], mean[:, None, :] + offsets], axis=1)
+        offsets = spread * root.swapaxes(-1, -2)  # [N, n, n], rows are the offsets
+        return np.concatenate(
+            [mean[:, None, :], mean[:, None] + offsets, mean[:, None] - offsets], axis=1
+        )
 
     def transform_beam_points(
         self,
@@ -67,23 +69,38 @@ class UnscentedTransform:
         bearing_std: np.ndarray,
         fraction: np.ndarray,
         mount: np.ndarray,
+        scan: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Mean ``[N, 2]`` and covariance ``[N, 2, 2]`` of points at ``fraction * range`` on beams.
 
-        ``pose [N, 3]``, ``pose_cov [N, 3, 3]``, ``mount [N, 3]`` and the other arguments ``[N]``.
+        ``pose [S, 3]``, ``pose_cov [S, 3, 3]`` and ``mount [S, 3]`` are per scan and ``scan [N]``
+        says which scan each point is from (default: one scan per point); the other arguments
+        are ``[N]``. Points with no noise at all skip the transform: they are exact.
         """
         n_pts = ranges.shape[0]
-        mean = np.column_stack([pose, ranges, bearings])  # [N, 5]
-        cov = np.zeros((n_pts, 5, 5))
-        cov[:, :3, :3] = pose_cov
-        cov[:, 3, 3] = range_std**2
-        cov[:, 4, 4] = bearing_std**2
-        sig = self.sigma_points(mean, cov)  # [N, 11, 5]
+        scan = np.arange(n_pts) if scan is None else scan
+        pose_root = psd_sqrt(pose_cov)  # once per scan, not per point
+        exact_scan = ~np.any(pose_cov != 0, axis=(1, 2))
+        exact = exact_scan[scan] & (range_std == 0) & (bearing_std == 0)
+        mu = beam_points(pose[scan], mount[scan], fraction * ranges, bearings)
+        cov = np.zeros((n_pts, 2, 2))
+        noisy = np.flatnonzero(~exact)
+        if noisy.size == 0:
+            return mu, cov
+        sc = scan[noisy]
+        mean = np.column_stack([pose[sc], ranges[noisy], bearings[noisy]])  # [K, 5]
+        root = np.zeros((noisy.size, 5, 5))
+        root[:, :3, :3] = pose_root[sc]
+        root[:, 3, 3] = range_std[noisy]
+        root[:, 4, 4] = bearing_std[noisy]
+        sig = self.sigma_points(mean, root)  # [K, 11, 5]
         pts = beam_points(
-            sig[..., :3], mount[:, None, :], fraction[:, None] * sig[..., 3], sig[..., 4]
+            sig[..., :3], mount[sc][:, None, :], fraction[noisy, None] * sig[..., 3], sig[..., 4]
         )
         wm, wc, _ = self.weights(5)
-        mu = np.einsum("k,nkd->nd", wm, pts)
-        dev = pts - mu[:, None, :]
-        s = np.einsum("k,nkd,nke->nde", wc, dev, dev)
-        return mu, 0.5 * (s + s.swapaxes(-1, -2))
+        m = np.einsum("k,nkd->nd", wm, pts)
+        dev = pts - m[:, None, :]
+        c = np.einsum("k,nkd,nke->nde", wc, dev, dev)
+        mu[noisy] = m
+        cov[noisy] = 0.5 * (c + c.swapaxes(-1, -2))
+        return mu, cov
