@@ -85,7 +85,7 @@ class GPOccupancyMap:
         thin_resolution: float | None = None,
         tile_size: float = 2.0,
         margin: float = 1.0,
-        max_points: int = 500,
+        max_points: int = 300,
         max_hit_fraction: float = 0.5,
         optimize: bool = True,
         fit_region: tuple[float, float, float, float] | None = None,
