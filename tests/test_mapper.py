@@ -147,9 +147,34 @@ def test_tiles_are_independent_units_of_work(fitted):
     X = np.random.default_rng(5).uniform(-3.5, 3.5, size=(300, 2))
     mean, var = fitted.predict(X)
     tiles = fitted.tiles(X)
-    assert sum(len(rows) for _, rows in tiles) == len(X) and len(tiles) > 4
-    for tile, rows in reversed(tiles):  # any order gives the same numbers
-        m, v = fitted.predict_tile(tile, X[rows])
-        np.testing.assert_array_equal(m, mean[rows])
-        np.testing.assert_array_equal(v, var[rows])
+    counts = np.bincount(np.concatenate([rows for _, rows in tiles]), minlength=len(X))
+    assert counts.min() >= 1 and counts.max() <= 4  # each point blends at most four tiles
+    results = [None] * len(tiles)
+    for k in reversed(range(len(tiles))):  # any order gives the same numbers
+        tile, rows = tiles[k]
+        results[k] = fitted.predict_tile(tile, X[rows])
+    m, v = fitted.combine(X, tiles, results)
+    np.testing.assert_array_equal(m, mean)
+    np.testing.assert_array_equal(v, var)
     np.testing.assert_array_equal(fitted.proba_from_latent(mean, var), fitted.predict_proba(X))
+
+
+def test_blend_weights_are_a_partition_of_unity(fitted):
+    X = np.random.default_rng(6).uniform(-10, 10, size=(500, 2))
+    total = np.zeros(len(X))
+    for tile, rows in fitted.tiles(X):
+        w = fitted.tiling_.blend_weights(X[rows], tile)
+        assert np.all((w > 0) & (w <= 1))
+        total[rows] += w
+    np.testing.assert_allclose(total, 1.0, atol=1e-12)
+
+
+def test_no_seams_at_tile_borders(fitted):
+    # the map is continuous across a tile border: predictions just either side agree
+    origin, size = fitted.tiling_.origin, fitted.tiling_.size
+    border_x = origin[0] + 2 * size
+    ys = np.linspace(-2.5, 2.5, 40)
+    eps = 1e-6
+    left = fitted.predict_proba(np.column_stack([np.full(40, border_x - eps), ys]))
+    right = fitted.predict_proba(np.column_stack([np.full(40, border_x + eps), ys]))
+    np.testing.assert_allclose(left, right, atol=1e-4)

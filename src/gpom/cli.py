@@ -1,15 +1,25 @@
-"""The ``gpom`` command line: parses options, calls the library, prints."""
+"""The ``gpom`` command line: parses options, calls the library, prints.
+
+``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`)
+and ``gpom demo`` (:func:`gpom.demos.run_demo`). Errors are one line on stderr, no traceback
+(``-v`` shows it for internal errors), and a non-zero exit: 2 for bad input, 1 for a failure of
+the system (a full disk...), 130 for an interruption.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
+import re
 import sys
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from gpom import __version__
-from gpom.errors import GpomError
+from gpom.errors import GpomError, InputError
 
 
 class _Bar:
@@ -36,18 +46,308 @@ class _Bar:
         )
 
 
+# -- progress of gpom map / query ------------------------------------------------------------------
+_LABELS = {
+    "read": "reading",
+    "poses": "poses",
+    "fit": "fitting",
+    "tiles": "tiles",
+    "write": "writing",
+}
+
+
+class _Display:
+    """Shows a run's progress on stderr: tqdm bars on a terminal (a plain bar without tqdm),
+    a line per step otherwise, nothing when quiet."""
+
+    def __init__(self, quiet: bool, read_label: str = "reading log") -> None:
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.labels = dict(_LABELS, read=read_label)
+        self.bar: Any = None
+        self.stage: str | None = None
+        self.ticker: tuple[threading.Event, threading.Thread] | None = None
+        self.start = 0.0
+        self.last_line = -1.0
+        try:
+            from tqdm import tqdm
+
+            self.tqdm = tqdm
+        except ImportError:
+            self.tqdm = None
+
+    def __call__(self, stage: str, done: int, total: int | None) -> None:
+        if self.quiet:
+            return
+        label = self.labels.get(stage, stage)
+        if stage != self.stage:
+            self.close()
+            self.stage, self.start = stage, time.perf_counter()
+            self._open(label, stage, done, total)
+        if stage == "tiles":
+            self._tiles(label, done, total or 0)
+        elif total is not None and done >= total:
+            self.close()
+
+    def _open(self, label: str, stage: str, done: int, total: int | None) -> None:
+        if not self.tty:
+            if stage != "tiles":
+                print(f"gpom: {label}...", file=sys.stderr, flush=True)
+            return
+        if self.tqdm is None:
+            self.bar = _Bar(label) if stage == "tiles" else None
+            if stage != "tiles":
+                print(f"{label}...", file=sys.stderr, flush=True)
+            return
+        if stage == "tiles":
+            self.bar = self.tqdm(
+                total=total, initial=done, desc=f"{label:11s}", unit="tile", dynamic_ncols=True
+            )
+            return
+        self.bar = self.tqdm(total=None, desc=f"{label:11s}", bar_format="{desc}: {elapsed}")
+        stop = threading.Event()
+        bar = self.bar
+
+        def tick() -> None:
+            while not stop.wait(0.2):
+                bar.refresh()
+
+        thread = threading.Thread(target=tick, daemon=True)
+        thread.start()
+        self.ticker = (stop, thread)
+
+    def _tiles(self, label: str, done: int, total: int) -> None:
+        if not self.tty:
+            now = time.perf_counter()
+            if done >= total or now - self.last_line > 10 or self.last_line < 0:
+                self.last_line = now
+                print(f"gpom: {label} {done}/{total}", file=sys.stderr, flush=True)
+            return
+        if self.tqdm is None:
+            if self.bar is not None:
+                self.bar(done, total)
+            return
+        self.bar.n = done
+        self.bar.refresh()
+
+    def close(self) -> None:
+        if self.ticker is not None:
+            stop, thread = self.ticker
+            stop.set()
+            thread.join()
+            self.ticker = None
+        if self.bar is not None and self.tqdm is not None:
+            self.bar.close()
+        self.bar, self.stage = None, None
+
+    def write(self, text: str) -> None:
+        """A log line that does not break a bar."""
+        if self.tqdm is not None and self.bar is not None:
+            self.tqdm.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr)
+
+
+class _LogHandler(logging.Handler):
+    def __init__(self, display: _Display) -> None:
+        super().__init__()
+        self.display = display
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.display.write(self.format(record))
+        except Exception:  # pragma: no cover - logging must not fail a run
+            self.handleError(record)
+
+
+def _setup_logging(args: argparse.Namespace, display: _Display | None = None) -> None:
+    level = logging.INFO if _flag(args, "verbose") else logging.WARNING
+    if _flag(args, "quiet"):
+        level = logging.ERROR
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    handler: logging.Handler = (
+        _LogHandler(display) if display is not None else logging.StreamHandler(sys.stderr)
+    )
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root.addHandler(handler)
+    root.setLevel(level)
+
+
+def _flag(args: argparse.Namespace, name: str) -> bool:
+    return bool(getattr(args, name, False))
+
+
+# -- from flags to settings ------------------------------------------------------------------------
+_MAP_FLAGS = {
+    "out": "out",
+    "format": "format",
+    "resolution": "resolution",
+    "region": "region",
+    "poses": "poses",
+    "thresholds": "thresholds",
+    "workers": "workers",
+    "executor": "executor",
+    "save_model": "save_model",
+    "stride": "stride",
+    "max_scans": "max_scans",
+    "tile_size": "model.tile_size",
+    "max_points": "model.max_points",
+    "seed": "model.seed",
+    "outputs": "outputs",
+    "keep_tiles": "keep_tiles",
+}
+_QUERY_FLAGS = {
+    k: k for k in ("out", "resolution", "region", "thresholds", "workers", "executor", "outputs")
+} | {"keep_tiles": "keep_tiles"}
+
+
+def _pairs(text: str, flag: str) -> list[tuple[str, str]]:
+    out = []
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"{flag}: expected KEY=VALUE[,KEY=VALUE], got {text!r}")
+        out.append((key.strip(), value.strip()))
+    return out
+
+
+def _flag_layer(args: argparse.Namespace, flags: dict[str, str], positional: str) -> dict:
+    layer: dict[str, tuple[Any, str]] = {}
+    given = getattr(args, positional, None)
+    if given is not None:
+        key = "log" if positional == "log" else "model_file"
+        layer[key] = (given, positional.upper())
+    for dest, key in flags.items():
+        value = getattr(args, dest, None)
+        if value is not None:
+            layer[key] = (value, "--" + dest.replace("_", "-"))
+    sensor = getattr(args, "sensor", None)
+    for key, value in _pairs(sensor, "--sensor") if sensor else []:
+        layer[f"sensor.{key}"] = (value, "--sensor")
+    for item in getattr(args, "set", None) or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set: expected KEY=VALUE, got {item!r}")
+        layer[key.strip()] = (_yaml_value(value), f"--set {key.strip()}")
+    return layer
+
+
+def _yaml_value(text: str) -> Any:
+    try:
+        import yaml
+
+        return yaml.safe_load(text)
+    except ImportError:
+        return text
+    except Exception:  # not YAML: keep the text, the setting's check speaks
+        return text
+
+
+def _settings(args: argparse.Namespace, cls: type, flags: dict[str, str], positional: str):
+    from gpom.config import load_yaml, resolve
+
+    layers = []
+    if getattr(args, "config", None):
+        layers.append(load_yaml(args.config, cls))
+    layers.append(_flag_layer(args, flags, positional))
+    return resolve(cls, *layers)
+
+
+# -- printing --------------------------------------------------------------------------------------
+def _show_path(path: Path) -> str:
+    try:
+        return os.path.relpath(path)
+    except ValueError:  # pragma: no cover - another drive on Windows
+        return str(path)
+
+
+def _print_summary(result, command: str) -> None:
+    s = result.summary()
+    g = s["grid"]
+    ny, nx = g["shape"]
+    tiles = s["tiles"]
+    head = f"gpom {command}: "
+    if command == "map":
+        head += f"{s['scans']:,} scans, {s['training_points']:,} training points -> "
+    head += (
+        f"{nx} x {ny} cells at {g['resolution']:g} m ({g['cells']:,} cells), "
+        f"{tiles['tiles']:,} tiles in {s['seconds']['total']:.1f} s"
+    )
+    print(head)
+    if command == "map" and s["model_reused"]:
+        print(
+            f"  resumed: model of the interrupted run reused, {tiles['reused']:,} of "
+            f"{tiles['tiles']:,} tiles were on disk"
+        )
+    elif tiles.get("reused"):
+        print(f"  resumed: {tiles['reused']:,} of {tiles['tiles']:,} tiles were on disk")
+    c = s["classes"]
+    free, occ = g["thresholds"]
+    print(
+        f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
+        f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
+    )
+    x0, y0, x1, y1 = g["extent"]
+    print(f"  extent x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
+    for kind, paths in result.files.items():
+        print(f"  {kind:11s} {' '.join(_show_path(p) for p in paths)}")
+
+
+# -- commands --------------------------------------------------------------------------------------
+def _run(args: argparse.Namespace, command: str) -> int:
+    from gpom.config import MapConfig, QueryConfig
+
+    if command == "map":
+        config = _settings(args, MapConfig, _MAP_FLAGS, "log")
+    else:
+        config = _settings(args, QueryConfig, _QUERY_FLAGS, "model")
+    display = _Display(_flag(args, "quiet"), "reading log" if command == "map" else "loading")
+    _setup_logging(args, display)
+    try:
+        from gpom.mapping import map_log, query_model
+
+        run = map_log if command == "map" else query_model
+        result = run(config, progress=display)
+    except KeyboardInterrupt:
+        display.close()
+        from gpom.mapping import output_folder
+
+        print(
+            f"gpom: interrupted; finished work is kept in {_show_path(output_folder(config))}"
+            "/tiles: run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        display.close()
+    if not _flag(args, "quiet"):
+        _print_summary(result, command)
+    return 0
+
+
+def _map(args: argparse.Namespace) -> int:
+    return _run(args, "map")
+
+
+def _query(args: argparse.Namespace) -> int:
+    return _run(args, "query")
+
+
 def _demo(args: argparse.Namespace) -> int:
     from gpom.demos import run_demo
 
+    quiet = _flag(args, "quiet")
     out = Path(args.out or f"gpom-demo-{args.scene}")
     metrics = run_demo(
         args.scene,
         out,
         seed=args.seed,
         resolution=args.resolution,
-        progress=None if args.quiet else (lambda label: _Bar(label)),
+        progress=None if quiet else (lambda label: _Bar(label)),
     )
-    if not args.quiet:
+    if not quiet:
         print(f"\n{args.scene}, seed {args.seed}, {args.resolution} m, {metrics['seconds']} s")
         print(f"{'map':22s} {'AUC':>6s} {'FPR at TPR 0.95':>16s}")
         for label, score in metrics["_rows"]:
@@ -56,20 +356,164 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- the parser ------------------------------------------------------------------------------------
+MAIN_EXAMPLES = """\
+examples:
+  gpom map killian.g2o.zip --out killian --poses corrected --resolution 0.2
+  gpom map run.bag --out run --set reader.scan_topic=/scan --workers 4
+  gpom query killian/model.pkl --region 10,-5,30,10 --resolution 0.05 --out detail
+  gpom demo street --out street-demo
+
+'gpom COMMAND --help' tells each command's options."""
+
+MAP_EXAMPLES = """\
+examples:
+  gpom map killian.g2o.zip --out killian --poses corrected --resolution 0.2 --save-model
+  gpom map robot.log --out lab --poses odometry --sensor range_std=0.03,bearing_std=0.002
+  gpom map run.bag --out run --set reader.scan_topic=/scan --workers 4
+  gpom map robot.log --config mapping.yaml --region 0,0,20,15 --resolution 0.05
+  gpom map --config killian/config.yaml        # repeat a run exactly
+
+outputs (in --out): map.yaml + map.pgm (ROS map_server / Nav2, trinary), map.npz
+(probability, variance, mean, classes, origin, resolution), probability/variance/classes .tif
+(GeoTIFF) and .png (figures with the trajectory), config.yaml (the resolved settings),
+summary.json, model.pkl (--save-model). A run that was stopped (Ctrl-C, kill -9) resumes when
+the same command is started again: finished tiles are kept in OUT/tiles/.
+
+every setting has a key in the --config YAML file (flags override it); 'gpom map --set
+KEY=VALUE' sets any of them, e.g. --set model.margin=1.5 --set odometry_noise.trans=0.1."""
+
+QUERY_EXAMPLES = """\
+examples:
+  gpom query killian/model.pkl --out killian-fine --resolution 0.05
+  gpom query killian/model.pkl --out detail --region 10,-5,30,10 --resolution 0.02
+
+The model comes from 'gpom map ... --save-model'. Model files are pickles: load only your own.
+"""
+
+
+def _help(cls: type, key: str) -> str:
+    from dataclasses import fields
+
+    from gpom.config.layers import _show
+
+    obj, parts = cls(), key.split(".")
+    for part in parts[:-1]:
+        obj = getattr(obj, part)
+    f = {f.name: f for f in fields(obj)}[parts[-1]]
+    default = getattr(obj, parts[-1])
+    text = f.metadata.get("help", "")
+    if f.metadata.get("choices"):
+        text += f" ({', '.join(f.metadata['choices'])})"
+    if "default" in text or isinstance(default, bool):
+        return text
+    return f"{text} (default: {'none' if default is None else _show(default)})"
+
+
+def _common() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="no progress, no summary",
+    )
+    common.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="log what happens (and show tracebacks of internal errors)",
+    )
+    return common
+
+
+def _add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
+    """Flags that map and query share."""
+    p.add_argument("--config", metavar="FILE", help="YAML settings (flags override them)")
+    p.add_argument("--out", metavar="DIR", help=_help(cls, "out"))
+    p.add_argument("--resolution", metavar="M", help=_help(cls, "resolution"))
+    p.add_argument("--region", metavar="X0,Y0,X1,Y1", help=_help(cls, "region"))
+    p.add_argument("--thresholds", metavar="FREE,OCC", help=_help(cls, "thresholds"))
+    p.add_argument("--workers", metavar="N", help=_help(cls, "workers"))
+    p.add_argument("--executor", metavar="NAME", help=_help(cls, "executor"))
+    p.add_argument("--outputs", metavar="LIST", help=_help(cls, "outputs"))
+    p.add_argument(
+        "--keep-tiles", action="store_const", const="true", help=_help(cls, "keep_tiles")
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="any setting by its config key (repeatable), e.g. --set model.margin=1.5",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from gpom.config import MapConfig, QueryConfig
+
+    common = _common()
     parser = argparse.ArgumentParser(
         prog="gpom",
         description="Bayesian occupancy maps from range scans with uncertain inputs.",
-        epilog="example: gpom demo street --out street-demo --resolution 0.2",
+        epilog=MAIN_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"gpom {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what happens")
-    sub = parser.add_subparsers(dest="command")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress, no summary")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    m = sub.add_parser(
+        "map",
+        parents=[common],
+        help="map a log: map_server files, arrays, GeoTIFFs, figures",
+        description="Read a log (g2o, CARMEN, ROS 1/2 bag; format guessed), fit the GP "
+        "occupancy map and write its outputs.",
+        epilog=MAP_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    m.add_argument("log", nargs="?", metavar="LOG", help="the log file or ROS 2 bag folder")
+    m.add_argument("--format", metavar="NAME", help=_help(MapConfig, "format"))
+    m.add_argument("--poses", metavar="SOURCE", help=_help(MapConfig, "poses"))
+    m.add_argument(
+        "--sensor",
+        metavar="KEY=V,...",
+        help="sensor noise and limits, of range_std, bearing_std, max_range, min_range "
+        "(default: what the log says)",
+    )
+    m.add_argument("--stride", metavar="N", help=_help(MapConfig, "stride"))
+    m.add_argument("--max-scans", metavar="N", help=_help(MapConfig, "max_scans"))
+    m.add_argument("--tile-size", metavar="M", help=_help(MapConfig, "model.tile_size"))
+    m.add_argument("--max-points", metavar="N", help=_help(MapConfig, "model.max_points"))
+    m.add_argument("--seed", metavar="N", help=_help(MapConfig, "model.seed"))
+    m.add_argument(
+        "--save-model", action="store_const", const="true", help=_help(MapConfig, "save_model")
+    )
+    _add_run_flags(m, MapConfig)
+    m.set_defaults(func=_map)
+
+    q = sub.add_parser(
+        "query",
+        parents=[common],
+        help="re-sample a saved model at another resolution or region",
+        description="Sample a model saved by 'gpom map --save-model' at another resolution or "
+        "region, without refitting, and write the same outputs.",
+        epilog=QUERY_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    q.add_argument("model", nargs="?", metavar="MODEL", help="the model file (model.pkl)")
+    _add_run_flags(q, QueryConfig)
+    q.set_defaults(func=_query)
+
     demo = sub.add_parser(
         "demo",
+        parents=[common],
         help="run a built-in simulated experiment",
         description="Map a simulated world with the GP and an occupancy grid, "
         "score both against the ground truth, write metrics.json and figures.",
+        epilog="example: gpom demo street --out street-demo --resolution 0.2",
     )
     from gpom.demos import SCENES
 
@@ -79,18 +523,27 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", help="output folder (default ./gpom-demo-<scene>)")
     demo.add_argument("--seed", type=int, default=0, help="world and sensing seed (default 0)")
     demo.add_argument("--resolution", type=float, default=0.2, help="map cell size in m (0.2)")
-    demo.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     demo.set_defaults(func=_demo)
     return parser
 
 
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--region -2,-1,2,1`` as ``--region=-2,-1,2,1``: argparse takes a value that starts
+    with a dash (and is not a plain number) for an option."""
+    out: list[str] = []
+    for token in argv:
+        prev = out[-1] if out else ""
+        if re.match(r"^-[\d.]", token) and prev.startswith("--") and "=" not in prev:
+            out[-1] = f"{prev}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    _setup_logging(args)
     if args.command is None:
         parser.print_help()
         return 0
@@ -102,6 +555,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gpom: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"gpom: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:
+        if _flag(args, "verbose"):
+            raise
+        print(
+            f"gpom: internal error: {type(exc).__name__}: {exc} (run with -v for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -242,25 +242,53 @@ class GPOccupancyMap:
         return X
 
     def tiles(self, X: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The inference tiles that points ``X [M, 2]`` fall in, in raster order: a list of
-        ``(tile index [2], rows of X in it)``. Tiles are independent units of work: each can be
-        computed by :meth:`predict_tile` in any process, in any order, with the same result."""
-        return list(self.tiling_.group(self._check_points(X)))
+        """The work units of a query at points ``X [M, 2]``: a list, in raster order, of
+        ``(tile index [2], rows of X)`` for every tile whose GP contributes to some points.
+
+        Each point is blended from the GPs of the (up to) four tiles whose centres surround it
+        (:meth:`combine`), so a tile's rows are the points within one tile width of its centre.
+        Tiles are independent: each can be computed by :meth:`predict_tile` in any process, in
+        any order, with the same result.
+        """
+        X = self._check_points(X)
+        return [(t, rows) for t, rows, _ in self.tiling_.blend_groups(X)]
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent mean and variance ``[M]`` of points ``X`` that all lie in ``tile``."""
+        """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""
         with _one_blas_thread():
             mean, var, _ = self._predict_tile(np.asarray(tile), self._check_points(X))
         return mean, var
 
+    def combine(
+        self,
+        X: np.ndarray,
+        tiles: list[tuple[np.ndarray, np.ndarray]],
+        results: list[tuple[np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Blend the tiles' predictions (``results[k]`` for ``tiles[k]``, as from :meth:`tiles`)
+        into the latent mean and variance ``[M]`` at ``X``.
+
+        Bilinear weights on the tile centres make the blend continuous across tile borders; the
+        blend is a mixture, so its variance includes the tiles' disagreement. The sum runs in
+        the order of ``tiles``, so the bits do not depend on where or when tiles were computed.
+        """
+        X = self._check_points(X)
+        mean, second = np.zeros(len(X)), np.zeros(len(X))
+        for (tile, rows), (m, v) in zip(tiles, results, strict=True):
+            w = self.tiling_.blend_weights(X[rows], tile)
+            mean[rows] += w * m
+            second[rows] += w * (v + m * m)
+        return mean, np.clip(second - mean * mean, 0.0, None)
+
     def _predict(self, X: np.ndarray, progress: Progress | None = None):
         X = self._check_points(X)
-        mean, var = np.empty(len(X)), np.empty(len(X))
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
-        groups = list(self.tiling_.group(X))
+        groups = self.tiles(X)
+        results = []
         with _one_blas_thread():
             for t, (tile, rows) in enumerate(groups):
-                mean[rows], var[rows], kind = self._predict_tile(tile, X[rows])
+                m, v, kind = self._predict_tile(tile, X[rows])
+                results.append((m, v))
                 stats["tiles"] += 1
                 if kind:
                     stats[kind] += 1
@@ -272,6 +300,7 @@ class GPOccupancyMap:
                 stats["empty_tiles"],
                 stats["tiles"],
             )
+        mean, var = self.combine(X, groups, results)
         return mean, var, stats
 
     def _predict_tile(self, tile: np.ndarray, X: np.ndarray):

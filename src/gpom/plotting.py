@@ -8,7 +8,7 @@ import numpy as np
 
 from gpom.errors import GpomError
 
-__all__ = ["save_map_figures", "save_raster", "save_roc"]
+__all__ = ["save_grid_figures", "save_map_figures", "save_raster", "save_roc"]
 
 
 def _plt():
@@ -109,3 +109,96 @@ def save_roc(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title
     _save(fig, path)
     plt.close(fig)
     return path
+
+
+def _nice_length(span: float) -> float:
+    """A round length (1, 2 or 5 times a power of ten) near a fifth of ``span``."""
+    target = max(span / 5.0, 1e-9)
+    power = 10.0 ** np.floor(np.log10(target))
+    for step in (5.0, 2.0, 1.0):
+        if step * power <= target:
+            return float(step * power)
+    return float(power)  # pragma: no cover
+
+
+def _scale_bar(ax, width: float) -> None:
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    length = _nice_length(width)
+    label = f"{length:g} m" if length >= 1 else f"{length * 100:g} cm"
+    bar = AnchoredSizeBar(
+        ax.transData,
+        length,
+        label,
+        "lower left",
+        pad=0.4,
+        borderpad=0.6,
+        sep=3,
+        frameon=True,
+        size_vertical=width / 250,
+        fontproperties={"size": 8},
+    )
+    bar.patch.set_alpha(0.8)
+    ax.add_artist(bar)
+
+
+def save_grid_figures(
+    out: Path,
+    grid,
+    trajectory: np.ndarray | None = None,
+    title: str | None = None,
+    prefix: str = "",
+) -> list[Path]:
+    """Figures of an :class:`~gpom.grid.OccupancyGrid`: ``probability.png`` (white free, black
+    occupied), ``variance.png`` and ``classes.png`` (the map_server shades, with a legend), each
+    with metres on the axes, a scale bar and the trajectory ``[N, 2]`` drawn on top.
+
+    Written atomically into ``out``; returns the paths.
+    """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    plt = _plt()
+    x0, y0, x1, y1 = grid.extent
+    ext = (x0, x1, y0, y1)
+    ny, nx = grid.shape
+    size = (7.0, float(np.clip(7.0 * ny / max(nx, 1), 3.0, 10.0)) + 0.6)
+    head = f"{title}: " if title else ""
+    grey = ListedColormap(["#fefefe", "#000000", "#cdcdcd"])  # map.pgm: free, occupied, unsure
+    panels = [
+        ("probability", grid.probability, "P(occupied)", dict(cmap="gray_r", vmin=0, vmax=1)),
+        ("variance", grid.variance, "latent variance", dict(cmap="viridis")),
+        ("classes", grid.classes, "classes", dict(cmap=grey, vmin=-0.5, vmax=2.5)),
+    ]
+    written = []
+    for name, image, label, kw in panels:
+        fig, ax = plt.subplots(figsize=size)
+        im = ax.imshow(image, origin="lower", extent=ext, interpolation="nearest", **kw)
+        if trajectory is not None and len(trajectory):
+            xy = np.asarray(trajectory, dtype=float)[:, :2]
+            ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=1.0, label="trajectory")
+            ax.plot(xy[0, 0], xy[0, 1], "o", color="tab:red", ms=4)
+        handles, _ = ax.get_legend_handles_labels()
+        if name == "classes":
+            handles = [
+                Patch(facecolor="#fefefe", edgecolor="0.3", label="free"),
+                Patch(facecolor="#000000", edgecolor="0.3", label="occupied"),
+                Patch(facecolor="#cdcdcd", edgecolor="0.3", label="unsure"),
+                *handles,
+            ]
+        else:
+            fig.colorbar(im, ax=ax, shrink=0.8, label=label)
+        if handles:
+            ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.85)
+        _scale_bar(ax, x1 - x0)
+        free, occ = grid.thresholds
+        sub = f" (free <= {free:g}, occupied >= {occ:g})" if name == "classes" else ""
+        ax.set_title(f"{head}{label}{sub}, {grid.resolution:g} m cells", fontsize=10)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        written.append(Path(out) / f"{prefix}{name}.png")
+        _save(fig, written[-1])
+        plt.close(fig)
+    return written

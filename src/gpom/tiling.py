@@ -41,6 +41,41 @@ class Tiling:
         for t, tile in enumerate(tiles):
             yield tile, order[bounds[t] : bounds[t + 1]]
 
+    def blend_weights(self, points: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Bilinear (tent) weights ``[M]`` of the tile ``index`` at ``points [M, 2]``: 1 at the
+        tile's centre, falling to 0 one tile width away; the four tiles around any point have
+        weights summing to 1."""
+        u = (points - self.centre(index)) / self.size
+        return np.prod(np.clip(1.0 - np.abs(u), 0.0, None), axis=1)
+
+    def blend_groups(self, points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """For every tile with a non-zero blend weight at some of ``points [M, 2]``:
+        ``(tile index [2], rows, weights)``, tiles in raster order, rows ascending."""
+        u = (points - self.origin) / self.size - 0.5
+        base = np.floor(u).astype(np.int64)
+        f = u - base
+        idx, rows, weights = [], [], []
+        for dx in (0, 1):
+            for dy in (0, 1):
+                w = (f[:, 0] if dx else 1 - f[:, 0]) * (f[:, 1] if dy else 1 - f[:, 1])
+                keep = np.flatnonzero(w > 0)
+                idx.append(base[keep] + [dx, dy])
+                rows.append(keep)
+                weights.append(w[keep])
+        idx, rows, weights = np.concatenate(idx), np.concatenate(rows), np.concatenate(weights)
+        tiles, inverse = np.unique(idx, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        order = np.lexsort((rows, inverse))
+        bounds = np.searchsorted(inverse[order], np.arange(len(tiles) + 1))
+        return [
+            (
+                tiles[t],
+                rows[order[bounds[t] : bounds[t + 1]]],
+                weights[order[bounds[t] : bounds[t + 1]]],
+            )
+            for t in range(len(tiles))
+        ]
+
     def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
         """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""
         found = tree.query_ball_point(self.centre(index), 0.5 * self.size + margin, p=np.inf)

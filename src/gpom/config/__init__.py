@@ -1,0 +1,45 @@
+"""Typed settings of ``gpom map`` and ``gpom query``: defaults, then a YAML file, then flags.
+
+:class:`MapConfig` and :class:`QueryConfig` are dataclasses; every setting has a key (dotted for
+the sections ``sensor``, ``odometry_noise``, ``model``, ``reader``), a type, a default and a
+check. :func:`resolve` layers a YAML file and command-line values over the defaults, rejecting an
+unknown key or a bad value with a message that names the file and line (or the flag) and the
+key. The resolved settings are written next to the outputs (:func:`dump_config`), so
+``gpom map --config OUT/config.yaml`` repeats a run exactly.
+
+Needs PyYAML for files (imported when a file is read or written).
+"""
+
+from gpom.config.layers import (
+    Layer,
+    dump_config,
+    load_yaml,
+    options_table,
+    resolve,
+    to_dict,
+    validate,
+)
+from gpom.config.settings import (
+    OUTPUTS,
+    MapConfig,
+    ModelSettings,
+    OdometryNoise,
+    QueryConfig,
+    SensorSettings,
+)
+
+__all__ = [
+    "OUTPUTS",
+    "Layer",
+    "MapConfig",
+    "ModelSettings",
+    "OdometryNoise",
+    "QueryConfig",
+    "SensorSettings",
+    "dump_config",
+    "load_yaml",
+    "options_table",
+    "resolve",
+    "to_dict",
+    "validate",
+]

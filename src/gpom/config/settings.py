@@ -1,0 +1,373 @@
+"""The settings of ``gpom map`` (:class:`MapConfig`) and ``gpom query`` (:class:`QueryConfig`):
+dataclasses whose fields carry their help, check, choices and command-line flag (:func:`doc`).
+The defaults of :class:`ModelSettings` are those of :class:`gpom.mapper.GPOccupancyMap`."""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "EXECUTORS",
+    "KERNELS",
+    "OUTPUTS",
+    "POSES",
+    "MapConfig",
+    "ModelSettings",
+    "OdometryNoise",
+    "QueryConfig",
+    "Region",
+    "SensorSettings",
+    "doc",
+]
+
+Region = tuple[float, float, float, float]
+OUTPUTS = ("map_server", "npz", "geotiff", "figures")
+"""What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures."""
+
+
+# -- checks: each returns a complaint or None ------------------------------------------------------
+def _positive(v):
+    return None if v is None or v > 0 else "must be > 0"
+
+
+def _non_negative(v):
+    return None if v is None or v >= 0 else "must be >= 0"
+
+
+def _at_least(n):
+    def check(v):
+        return None if v is None or v >= n else f"must be >= {n}"
+
+    return check
+
+
+def _fraction(v):
+    return None if 0 < v <= 1 else "must be in (0, 1]"
+
+
+def _region(v):
+    if v is None:
+        return None
+    x0, y0, x1, y1 = v
+    return None if x1 > x0 and y1 > y0 else "need x0 < x1 and y0 < y1"
+
+
+def _thresholds(v):
+    if v is None:
+        return None
+    free, occ = v
+    return None if 0.0 <= free < occ <= 1.0 else "need 0 <= free < occupied <= 1"
+
+
+def _outputs(v):
+    if v is None:
+        return None
+    if any(o not in OUTPUTS for o in v):
+        return f"each must be one of {', '.join(OUTPUTS)}"
+    return None if v else "must name at least one output"
+
+
+def _positive_list(v):
+    return None if all(d > 0 for d in v) else "every value must be > 0"
+
+
+def doc(
+    help: str = "",
+    *,
+    check=None,
+    choices: tuple[str, ...] | None = None,
+    flag: str | None = None,
+    path: bool = False,
+) -> dict[str, Any]:
+    """A setting's field metadata: its help, check, choices, command-line flag, and whether it
+    is a path (taken relative to the configuration file that gives it)."""
+    return {"help": help, "check": check, "choices": choices, "flag": flag, "path": path}
+
+
+# -- the settings ----------------------------------------------------------------------------------
+@dataclass
+class SensorSettings:
+    """Overrides of the log's sensor model (``None``: what the log says)."""
+
+    range_std: float | None = field(
+        default=None,
+        metadata=doc("range noise std [m]", check=_non_negative, flag="--sensor range_std=V"),
+    )
+    bearing_std: float | None = field(
+        default=None,
+        metadata=doc("bearing noise std [rad]", check=_non_negative, flag="--sensor bearing_std=V"),
+    )
+    max_range: float | None = field(
+        default=None,
+        metadata=doc(
+            "readings at or beyond it are no-hit [m]", check=_positive, flag="--sensor max_range=V"
+        ),
+    )
+    min_range: float | None = field(
+        default=None,
+        metadata=doc(
+            "readings below it are invalid [m]", check=_non_negative, flag="--sensor min_range=V"
+        ),
+    )
+
+
+@dataclass
+class OdometryNoise:
+    """Dead-reckoning noise of ``poses: odometry`` for logs without odometry noise (CARMEN, ROS;
+    a g2o log's edges carry their own), as in :func:`gpom.poses.proportional_covs`."""
+
+    trans: float = field(
+        default=0.05, metadata=doc("translation std per metre travelled [m/m]", check=_non_negative)
+    )
+    rot: float = field(
+        default=0.05, metadata=doc("rotation std per radian turned [rad/rad]", check=_non_negative)
+    )
+    rot_per_m: float = field(
+        default=0.01, metadata=doc("rotation std per metre travelled [rad/m]", check=_non_negative)
+    )
+
+
+KERNELS = ("neural_network", "squared_exponential")
+
+
+def _mapper_defaults() -> dict[str, Any]:
+    from gpom.mapper import GPOccupancyMap
+
+    params = inspect.signature(GPOccupancyMap.__init__).parameters
+    return {k: p.default for k, p in params.items() if p.default is not p.empty}
+
+
+_MAPPER = _mapper_defaults()
+
+
+@dataclass
+class ModelSettings:
+    """Keywords of :class:`gpom.mapper.GPOccupancyMap`; the defaults are read from its
+    signature, so they are the estimator's own."""
+
+    kernel: str = field(
+        default="neural_network", metadata=doc("covariance function", choices=KERNELS)
+    )
+    noise: float = field(
+        default=_MAPPER["noise"],
+        metadata=doc("observation noise std (start of its search)", check=_positive),
+    )
+    optimize: bool = field(
+        default=_MAPPER["optimize"], metadata=doc("learn the hyperparameters (marginal likelihood)")
+    )
+    n_restarts: int = field(
+        default=_MAPPER["n_restarts"],
+        metadata=doc("extra random starts of the optimiser", check=_at_least(0)),
+    )
+    fit_region: Region | None = field(
+        default=_MAPPER["fit_region"],
+        metadata=doc(
+            "x0,y0,x1,y1 of the hyperparameter region (default: the densest)", check=_region
+        ),
+    )
+    n_fit_regions: int = field(
+        default=_MAPPER["n_fit_regions"],
+        metadata=doc("dense regions the hyperparameters are fitted on", check=_at_least(1)),
+    )
+    quadrature_points: int = field(
+        default=_MAPPER["quadrature_points"],
+        metadata=doc("Gauss-Hermite nodes per axis (expected kernels)", check=_at_least(1)),
+    )
+    free_spacing: float = field(
+        default=_MAPPER["free_spacing"],
+        metadata=doc("free samples along each beam every [m]", check=_positive),
+    )
+    free_offset: float = field(
+        default=_MAPPER["free_offset"],
+        metadata=doc("first free sample short of the hit [m]", check=_non_negative),
+    )
+    near_hit_offsets: list[float] = field(
+        default_factory=lambda: list(_MAPPER["near_hit_offsets"]),
+        metadata=doc("extra free samples this far short of each hit [m]", check=_positive_list),
+    )
+    thin_resolution: float | None = field(
+        default=_MAPPER["thin_resolution"],
+        metadata=doc("keep one point per class per cell of this size [m]", check=_positive),
+    )
+    tile_size: float = field(
+        default=_MAPPER["tile_size"],
+        metadata=doc("side of an inference tile [m]", check=_positive, flag="--tile-size"),
+    )
+    margin: float = field(
+        default=_MAPPER["margin"],
+        metadata=doc("training data margin around a tile [m]", check=_non_negative),
+    )
+    max_points: int = field(
+        default=_MAPPER["max_points"],
+        metadata=doc("training points per tile at most", check=_at_least(2), flag="--max-points"),
+    )
+    max_hit_fraction: float = field(
+        default=_MAPPER["max_hit_fraction"],
+        metadata=doc("share of hits in a tile's points at most", check=_fraction),
+    )
+    seed: int = field(
+        default=_MAPPER["random_state"], metadata=doc("seed of every random choice", flag="--seed")
+    )
+
+    def mapper_kwargs(self) -> dict[str, Any]:
+        """Keywords for :class:`~gpom.mapper.GPOccupancyMap`."""
+        from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
+
+        kernel = {
+            "neural_network": NeuralNetworkKernel,
+            "squared_exponential": SquaredExponentialKernel,
+        }
+        return dict(
+            kernel=kernel[self.kernel](),
+            noise=self.noise,
+            optimize=self.optimize,
+            n_restarts=self.n_restarts,
+            fit_region=None if self.fit_region is None else tuple(self.fit_region),
+            n_fit_regions=self.n_fit_regions,
+            quadrature_points=self.quadrature_points,
+            free_spacing=self.free_spacing,
+            free_offset=self.free_offset,
+            near_hit_offsets=tuple(self.near_hit_offsets),
+            thin_resolution=self.thin_resolution,
+            tile_size=self.tile_size,
+            margin=self.margin,
+            max_points=self.max_points,
+            max_hit_fraction=self.max_hit_fraction,
+            random_state=self.seed,
+        )
+
+
+POSES = ("given", "odometry", "corrected")
+EXECUTORS = ("auto", "serial", "process")
+
+
+@dataclass
+class MapConfig:
+    """Everything ``gpom map`` does: what to read, how to model it, what to write."""
+
+    log: str | None = field(
+        default=None, metadata=doc("the log file (or ROS 2 bag folder)", flag="LOG", path=True)
+    )
+    format: str = field(
+        default="auto",
+        metadata=doc(
+            "log format (auto: guessed from the content)",
+            choices=("auto", "g2o", "carmen", "rosbag"),
+            flag="--format",
+        ),
+    )
+    reader: dict[str, Any] = field(
+        default_factory=dict,
+        metadata=doc(
+            "options of the log reader, e.g. reader.scan_topic: /scan (gpom.io)",
+            flag="--set reader.KEY=V",
+        ),
+    )
+    poses: str = field(
+        default="given",
+        metadata=doc(
+            "given: the log's poses; odometry: dead reckoning with growing covariance; "
+            "corrected: GTSAM loop closure with marginals (g2o)",
+            choices=POSES,
+            flag="--poses",
+        ),
+    )
+    odometry_noise: OdometryNoise = field(default_factory=OdometryNoise, metadata=doc(""))
+    stride: int = field(
+        default=1, metadata=doc("use every stride-th scan", check=_at_least(1), flag="--stride")
+    )
+    max_scans: int | None = field(
+        default=None,
+        metadata=doc(
+            "use at most this many scans (after stride)", check=_at_least(1), flag="--max-scans"
+        ),
+    )
+    sensor: SensorSettings = field(default_factory=SensorSettings, metadata=doc(""))
+    resolution: float = field(
+        default=0.1, metadata=doc("cell size of the map [m]", check=_positive, flag="--resolution")
+    )
+    region: Region | None = field(
+        default=None,
+        metadata=doc(
+            "x0,y0,x1,y1 to map [m] (default: all the data)", check=_region, flag="--region"
+        ),
+    )
+    thresholds: tuple[float, float] = field(
+        default=(0.3, 0.7),
+        metadata=doc(
+            "free,occupied: P(occupied) <= free is free, >= occupied is occupied",
+            check=_thresholds,
+            flag="--thresholds",
+        ),
+    )
+    model: ModelSettings = field(default_factory=ModelSettings, metadata=doc(""))
+    out: str | None = field(
+        default=None,
+        metadata=doc("output folder (default ./gpom-map-<log name>)", flag="--out", path=True),
+    )
+    outputs: list[str] | None = field(
+        default=None,
+        metadata=doc(
+            f"what to write, of {','.join(OUTPUTS)} (default: all whose library is installed)",
+            check=_outputs,
+            flag="--outputs",
+        ),
+    )
+    save_model: bool = field(
+        default=False, metadata=doc("also write the fitted model (model.pkl)", flag="--save-model")
+    )
+    workers: int = field(
+        default=1, metadata=doc("processes computing tiles", check=_at_least(1), flag="--workers")
+    )
+    executor: str = field(
+        default="auto",
+        metadata=doc(
+            "serial or process (auto: process when workers > 1)",
+            choices=EXECUTORS,
+            flag="--executor",
+        ),
+    )
+    keep_tiles: bool = field(
+        default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
+    )
+
+
+@dataclass
+class QueryConfig:
+    """``gpom query``: re-sample a saved model at another resolution or region, no refit."""
+
+    model_file: str | None = field(
+        default=None,
+        metadata=doc("the model file (gpom map --save-model)", flag="MODEL", path=True),
+    )
+    resolution: float | None = field(
+        default=None,
+        metadata=doc("cell size [m] (default: the map's)", check=_positive, flag="--resolution"),
+    )
+    region: Region | None = field(
+        default=None,
+        metadata=doc("x0,y0,x1,y1 [m] (default: the map's)", check=_region, flag="--region"),
+    )
+    thresholds: tuple[float, float] | None = field(
+        default=None,
+        metadata=doc("free,occupied (default: the map's)", check=_thresholds, flag="--thresholds"),
+    )
+    out: str | None = field(
+        default=None,
+        metadata=doc("output folder (default ./gpom-query-<model name>)", flag="--out", path=True),
+    )
+    outputs: list[str] | None = field(
+        default=None,
+        metadata=doc(f"what to write, of {','.join(OUTPUTS)}", check=_outputs, flag="--outputs"),
+    )
+    workers: int = field(
+        default=1, metadata=doc("processes computing tiles", check=_at_least(1), flag="--workers")
+    )
+    executor: str = field(
+        default="auto", metadata=doc("serial or process", choices=EXECUTORS, flag="--executor")
+    )
+    keep_tiles: bool = field(
+        default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
+    )

@@ -1,0 +1,163 @@
+"""The files a map run writes from an :class:`~gpom.grid.OccupancyGrid`, each atomically.
+
+========== ==================================================== ==============================
+output     files                                                needs
+========== ==================================================== ==============================
+map_server ``map.yaml`` + ``map.pgm`` (trinary; ROS and Nav2)    -
+npz        ``map.npz``: probability, variance, mean, classes,    -
+           origin, resolution, thresholds
+geotiff    ``probability.tif``, ``variance.tif``,                 tifffile (``gpom[raster]``)
+           ``classes.tif``, georeferenced in the map frame
+figures    ``probability.png``, ``variance.png``,                 matplotlib (``gpom[plot]``)
+           ``classes.png`` with the trajectory
+========== ==================================================== ==============================
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from gpom.errors import GpomError, InputError
+from gpom.grid import OccupancyGrid
+from gpom.io._atomic import atomic_open
+from gpom.io.map_server import write_map_server
+
+__all__ = [
+    "OUTPUT_NEEDS",
+    "available_outputs",
+    "load_npz",
+    "resolve_outputs",
+    "save_npz",
+    "write_outputs",
+]
+
+logger = logging.getLogger(__name__)
+
+OUTPUT_NEEDS: dict[str, tuple[str, str] | None] = {
+    "map_server": None,
+    "npz": None,
+    "geotiff": ("tifffile", "gpom[raster]"),
+    "figures": ("matplotlib", "gpom[plot]"),
+}
+"""Output -> (module it needs, extra that brings it), or None."""
+
+NPZ_LAYOUT = (
+    "gpom occupancy grid: arrays [ny, nx] with row 0 the lowest y; origin [x, y] is the "
+    "lower-left corner of cell [0, 0] [m]; classes 0 free, 1 occupied, 2 unsure; variance and "
+    "mean are the latent GP's"
+)
+
+
+def _installed(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+def available_outputs() -> list[str]:
+    """The outputs whose library is installed."""
+    return [k for k, need in OUTPUT_NEEDS.items() if need is None or _installed(need[0])]
+
+
+def resolve_outputs(requested: list[str] | None) -> list[str]:
+    """``requested`` checked against what is installed, or (None) every available output."""
+    if requested is None:
+        chosen = available_outputs()
+        for k in OUTPUT_NEEDS:
+            if k not in chosen:
+                need = OUTPUT_NEEDS[k]
+                logger.warning("no %s output: it needs %s (pip install '%s')", k, *need)
+        return chosen
+    for k in requested:
+        if k not in OUTPUT_NEEDS:
+            raise InputError(f"outputs: unknown {k!r}; choose from {', '.join(OUTPUT_NEEDS)}")
+        need = OUTPUT_NEEDS[k]
+        if need is not None and not _installed(need[0]):
+            raise GpomError(f"the {k} output needs {need[0]}: pip install '{need[1]}'")
+    return list(dict.fromkeys(requested))
+
+
+def save_npz(path: str | Path, grid: OccupancyGrid) -> Path:
+    """Write ``grid`` to ``path`` as an uncompressed ``.npz`` (atomically)."""
+    with atomic_open(path) as fh:
+        np.savez(
+            fh,
+            probability=grid.probability,
+            variance=grid.variance,
+            mean=grid.mean,
+            classes=grid.classes,
+            origin=np.asarray(grid.origin, dtype=float),
+            resolution=np.float64(grid.resolution),
+            thresholds=np.asarray(grid.thresholds, dtype=float),
+            extent=np.asarray(grid.extent, dtype=float),
+            layout=np.str_(NPZ_LAYOUT),
+        )
+    return Path(path)
+
+
+def load_npz(path: str | Path) -> OccupancyGrid:
+    """Read a grid written by :func:`save_npz`."""
+    try:
+        with np.load(path) as data:
+            return OccupancyGrid(
+                probability=data["probability"],
+                variance=data["variance"],
+                mean=data["mean"],
+                classes=data["classes"],
+                origin=data["origin"],
+                resolution=float(data["resolution"]),
+                thresholds=tuple(float(t) for t in data["thresholds"]),
+            )
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"{path}: not a gpom map .npz ({exc})") from None
+
+
+def write_outputs(
+    out: str | Path,
+    grid: OccupancyGrid,
+    outputs: list[str],
+    *,
+    trajectory: np.ndarray | None = None,
+    title: str | None = None,
+) -> dict[str, list[Path]]:
+    """Write the ``outputs`` of ``grid`` into the folder ``out``; returns output -> files."""
+    from gpom import __version__
+
+    out = Path(out)
+    files: dict[str, list[Path]] = {}
+    free, occ = grid.thresholds
+    for kind in outputs:
+        if kind == "map_server":
+            comment = (
+                f"gpom {__version__}: P(occupied) >= {occ:g} occupied (pixel 0), "
+                f"<= {free:g} free (254), else unsure (205)"
+            )
+            files[kind] = list(
+                write_map_server(
+                    out / "map.yaml", grid.classes, grid.origin, grid.resolution, comment=comment
+                )
+            )
+        elif kind == "npz":
+            files[kind] = [save_npz(out / "map.npz", grid)]
+        elif kind == "geotiff":
+            from gpom.io.raster import write_geotiff
+
+            files[kind] = [
+                write_geotiff(
+                    out / f"{name}.tif", image, grid.origin, grid.resolution, description=name
+                )
+                for name, image in (
+                    ("probability", grid.probability.astype(np.float32)),
+                    ("variance", grid.variance.astype(np.float32)),
+                    ("classes", grid.classes.astype(np.uint8)),
+                )
+            ]
+        elif kind == "figures":
+            from gpom.plotting import save_grid_figures
+
+            files[kind] = save_grid_figures(out, grid, trajectory, title)
+        else:
+            raise InputError(f"outputs: unknown {kind!r}; choose from {', '.join(OUTPUT_NEEDS)}")
+    return files

@@ -1,0 +1,446 @@
+"""The work of ``gpom map`` and ``gpom query``, as library functions the CLI only calls.
+
+:func:`map_log` reads a log, picks its poses (given, dead reckoning, or loop-closed), applies the
+sensor settings, fits a :class:`~gpom.mapper.GPOccupancyMap`, samples it tile by tile
+(:mod:`gpom.execution`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
+configuration (``config.yaml``) and a ``summary.json``. :func:`query_model` re-samples a saved
+model at another resolution or region without refitting.
+
+Nothing is lost to an interruption: the fitted model and every finished tile go to
+``OUT/tiles/`` as they are made, and the same command started again takes them up (the fitted
+model is reused while the log and every setting that shapes it are unchanged), giving the map of
+an uninterrupted run bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import inspect
+import json
+import logging
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpom.config import MapConfig, OdometryNoise, QueryConfig, SensorSettings, to_dict, validate
+from gpom.errors import InputError
+from gpom.execution import predict_grid, remove_tiles, single_blas_thread
+from gpom.grid import OccupancyGrid
+from gpom.io import READERS, Log, guess_format, read_log
+from gpom.io._atomic import write_text
+from gpom.io.model import load_model, save_model
+from gpom.io.outputs import resolve_outputs, write_outputs
+
+__all__ = [
+    "MapResult",
+    "apply_sensor",
+    "default_bounds",
+    "map_log",
+    "output_folder",
+    "query_model",
+    "select_poses",
+]
+
+logger = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int | None], None]
+"""``progress(stage, done, total)``: stages ``read``, ``poses``, ``fit``, ``tiles``, ``write``
+(each but ``tiles`` reports ``(0, 1)`` when it starts and ``(1, 1)`` when it ends)."""
+
+_MODEL_CACHE = "model.pkl"
+
+
+@dataclass
+class MapResult:
+    """What a run made: the grid, the output files, counts and timings."""
+
+    grid: OccupancyGrid
+    config: MapConfig | QueryConfig
+    out: Path
+    files: dict[str, list[Path]]
+    counts: dict[str, Any] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+    resumed: bool = False
+
+    def summary(self) -> dict[str, Any]:
+        """Plain data for ``summary.json`` and the closing lines of the CLI."""
+        from gpom import __version__
+
+        g = self.grid
+        n = g.classes.size
+        share = {
+            name: float(np.count_nonzero(g.classes == code) / n)
+            for name, code in (("free", 0), ("occupied", 1), ("unsure", 2))
+        }
+        info = {k: v for k, v in g.info.items() if k != "seconds"}
+        return {
+            "gpom": __version__,
+            **self.counts,
+            "grid": {
+                "shape": list(g.shape),
+                "cells": int(n),
+                "resolution": g.resolution,
+                "origin": [float(v) for v in g.origin],
+                "extent": [float(v) for v in g.extent],
+                "thresholds": list(g.thresholds),
+            },
+            "classes": share,
+            "tiles": info,
+            "model_reused": self.resumed,
+            "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
+            "files": {k: [p.name for p in v] for k, v in self.files.items()},
+        }
+
+
+# -- steps -----------------------------------------------------------------------------------------
+def select_poses(log: Log, poses: str, odometry_noise: OdometryNoise | None = None) -> Log:
+    """The log with the poses asked for.
+
+    ``given``: the log's poses and covariances (zero unless the log carries them).
+    ``odometry``: dead reckoning with propagated covariances, along the pose graph's odometry
+    edges (g2o; the edges' information as noise) or through the scans' own poses in time order
+    (CARMEN, ROS: they are odometry), with ``odometry_noise``.
+    ``corrected``: the pose graph optimised by GTSAM (loop closure), with marginal covariances.
+    """
+    from gpom import poses as P
+
+    if poses == "given":
+        return log
+    if len(log) == 0:
+        raise InputError(f"{log.source}: the log has no scans")
+    if poses == "odometry":
+        if log.graph is not None and log.scan_vertex is not None:
+            p, c = P.graph_dead_reckoning(log)
+            return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
+        noise = odometry_noise or OdometryNoise()
+        increments = P.relative_increments(log.poses)
+        covs = P.proportional_covs(increments, noise.trans, noise.rot, noise.rot_per_m)
+        p, c = P.dead_reckoning(increments, covs, start=log.poses[0])
+        return log.with_poses(p, c)
+    if poses == "corrected":
+        if log.graph is None or log.scan_vertex is None:
+            raise InputError(
+                f"{log.source}: poses 'corrected' needs a pose graph with loop closures (a g2o "
+                f"log); this {log.format} log has none: use --poses given or --poses odometry"
+            )
+        if not log.graph.loops:
+            logger.warning("%s: the pose graph has no loop closures", log.source)
+        p, c = P.optimize_pose_graph(log)
+        return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
+    raise InputError(f"poses: expected given, odometry or corrected, got {poses!r}")
+
+
+def apply_sensor(log: Log, settings: SensorSettings) -> Log:
+    """The log with every scan's sensor model changed where ``settings`` give a value."""
+    changes = {k: v for k, v in to_dict(settings).items() if v is not None}
+    if not changes:
+        return log
+    made: dict[int, Any] = {}
+
+    def new(sensor):
+        if id(sensor) not in made:
+            try:
+                made[id(sensor)] = replace(sensor, **changes)
+            except InputError as exc:
+                raise InputError(f"sensor: {exc}") from None
+        return made[id(sensor)]
+
+    scans = [replace(s, sensor=new(s.sensor)) for s in log.scans]
+    return replace(log, scans=scans, sensor=None if log.sensor is None else new(log.sensor))
+
+
+def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, float]:
+    """The training data's extent grown by the model's tile margin (so that the outermost walls
+    lie inside the map, with what the GP infers just beyond them), then to whole cells of a
+    lattice through the world origin (so maps of one model at resolutions that divide each
+    other nest)."""
+    lo = model.training_.mean.min(axis=0) - model.margin
+    hi = model.training_.mean.max(axis=0) + model.margin
+    a = np.round(np.floor(lo / resolution) * resolution, 9)
+    b = np.round(np.ceil(hi / resolution) * resolution, 9)
+    b = np.maximum(b, a + resolution)
+    return (float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+
+
+def check_writable(out: Path) -> None:
+    """Raise unless the folder ``out`` exists and takes files, or can be created; leaves no
+    trace."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder (choose another --out)")
+    probe = out
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"{out}: cannot create the output folder: {probe} is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise InputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+
+
+def _stage(progress: Progress | None, stage: str, seconds: dict[str, float]):
+    class _Timer:
+        def __enter__(self):
+            self.start = time.perf_counter()
+            if progress is not None:
+                progress(stage, 0, 1)
+
+        def __exit__(self, kind, *_):
+            seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - self.start
+            if kind is None and progress is not None:
+                progress(stage, 1, 1)
+
+    return _Timer()
+
+
+def _log_identity(path: Path) -> dict[str, Any]:
+    """What tells one log file from another cheaply: path, size and modification time (for a
+    ROS 2 bag folder, of each of its files)."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    return {
+        "path": str(path),
+        "files": [
+            [str(p.relative_to(path)) if path.is_dir() else p.name, *_stat(p)] for p in files
+        ],
+    }
+
+
+def _stat(path: Path) -> list[int]:
+    st = path.stat()
+    return [st.st_size, st.st_mtime_ns]
+
+
+def fit_key(config: MapConfig) -> str:
+    """A digest of what shapes the fitted model: the log file and every setting read before the
+    grid is sampled."""
+    from gpom import __version__
+
+    c = to_dict(config)
+    shaping = {k: c[k] for k in ("format", "reader", "poses", "odometry_noise", "stride")}
+    shaping.update(max_scans=c["max_scans"], sensor=c["sensor"], model=c["model"])
+    text = json.dumps(
+        {"gpom": __version__, "log": _log_identity(Path(config.log)), **shaping},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read(config: MapConfig) -> Log:
+    path = Path(config.log)
+    fmt = guess_format(path) if config.format == "auto" else config.format
+    reader = READERS[fmt]
+    allowed = [
+        n for n, p in inspect.signature(reader).parameters.items() if p.kind is p.KEYWORD_ONLY
+    ]
+    for key in config.reader:
+        if key not in allowed:
+            raise InputError(
+                f"reader.{key}: the {fmt} reader has no option {key!r}; "
+                f"its options: {', '.join(allowed) or 'none'}"
+            )
+    return read_log(path, format=fmt, **config.reader)
+
+
+def _cached(path: Path, key: str) -> tuple[Any, dict] | None:
+    """The model a previous run of the same command fitted, if its key matches."""
+    if not path.is_file():
+        return None
+    try:
+        saved = load_model(path)
+    except Exception as exc:  # a damaged cache is refitted, whatever the damage
+        logger.warning("%s: cannot reuse (%s): fitting again", path, exc)
+        return None
+    if saved.info.get("fit_key") != key:
+        logger.info("%s: fitted for another log or settings: fitting again", path)
+        return None
+    return saved.model, saved.info
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _finish(
+    result: MapResult, out: Path, config: Any, header: str, tiles: Path, keep_tiles: bool
+) -> MapResult:
+    from gpom.config import dump_config
+
+    with _stage(None, "write", result.seconds):
+        result.files["config"] = [dump_config(config, out / "config.yaml", header)]
+    if not keep_tiles:
+        (tiles / _MODEL_CACHE).unlink(missing_ok=True)
+        remove_tiles(tiles)
+    result.seconds["total"] = sum(v for k, v in result.seconds.items() if k != "total")
+    result.files["summary"] = [out / "summary.json"]
+    write_text(out / "summary.json", json.dumps(result.summary(), indent=2) + "\n")
+    return result
+
+
+def output_folder(config: MapConfig | QueryConfig) -> Path:
+    """``config.out``, or the default: ``./gpom-map-<log name>`` (``./gpom-query-<model
+    name>``); absolute."""
+    if config.out:
+        return Path(config.out).expanduser().resolve()
+    if isinstance(config, MapConfig):
+        name = Path(config.log or "log").name.split(".")[0] or "log"
+        return Path(f"gpom-map-{name}").resolve()
+    name = Path(config.model_file or "model").name.split(".")[0] or "model"
+    return Path(f"gpom-query-{name}").resolve()
+
+
+# -- the commands ----------------------------------------------------------------------------------
+def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
+    """Map a log as ``config`` says; write the outputs into ``config.out``.
+
+    Returns a :class:`MapResult`; ``result.config`` is the resolved configuration (absolute
+    paths, the outputs actually written), also written to ``OUT/config.yaml``.
+    """
+    from gpom import __version__
+    from gpom.mapper import GPOccupancyMap
+
+    config = validate(copy.deepcopy(config))
+    if not config.log:
+        raise InputError("log: no log given (gpom map LOG)")
+    log_path = Path(config.log).expanduser().resolve()
+    if not log_path.exists():
+        raise InputError(f"{log_path}: no such file or folder")
+    out = output_folder(config)
+    config.log, config.out = str(log_path), str(out)
+    config.outputs = resolve_outputs(config.outputs)
+    check_writable(out)
+
+    seconds: dict[str, float] = {}
+    tiles = out / "tiles"
+    cache = tiles / _MODEL_CACHE
+    key = fit_key(config)
+    cached = _cached(cache, key)
+    resumed = cached is not None
+    if cached is not None:
+        model, info = cached
+        logger.info("resuming: the model fitted by the previous run is in %s", cache)
+    else:
+        with _stage(progress, "read", seconds):
+            log = _read(config)
+        with _stage(progress, "poses", seconds):
+            log = select_poses(log, config.poses, config.odometry_noise)
+            log = apply_sensor(log, config.sensor)
+            if config.stride > 1:
+                log = log.subset(slice(None, None, config.stride))
+            if config.max_scans is not None:
+                log = log.subset(slice(0, config.max_scans))
+            if len(log) == 0:
+                raise InputError(f"{log_path}: no scans to map")
+        with _stage(progress, "fit", seconds), single_blas_thread():
+            free, occ = config.thresholds
+            model = GPOccupancyMap(
+                **config.model.mapper_kwargs(), free_threshold=free, occupied_threshold=occ
+            ).fit(log.scans)
+        counts = dict(model.training_.counts)
+        info = {
+            "fit_key": key,
+            "log": str(log_path),
+            "format": log.format,
+            "poses": config.poses,
+            "trajectory": log.poses[:, :2].copy(),
+            "counts": {
+                "scans": len(log),
+                "training_points": len(model.training_),
+                **{k: int(counts[k]) for k in ("hits", "free") if k in counts},
+            },
+        }
+        tiles.mkdir(parents=True, exist_ok=True)
+        save_model(cache, model, info)
+
+    bounds = config.region or default_bounds(model, config.resolution)
+    config.region = tuple(bounds)  # resolved: the run repeats exactly whatever the default does
+    grid = predict_grid(
+        model,
+        bounds,
+        config.resolution,
+        thresholds=config.thresholds,
+        workers=config.workers,
+        executor=config.executor,
+        tile_dir=tiles,
+        keep_tiles=True,
+        digest=_digest(cache),
+        model_file=cache,
+        progress=progress,
+    )
+    seconds["tiles"] = grid.info["seconds"]
+    with _stage(progress, "write", seconds):
+        title = f"{log_path.name} ({config.poses} poses)"
+        files = write_outputs(out, grid, config.outputs, trajectory=info["trajectory"], title=title)
+        if config.save_model:
+            model.free_threshold, model.occupied_threshold = config.thresholds
+            saved = dict(info, bounds=list(bounds), resolution=config.resolution)
+            saved["config"] = to_dict(config)
+            files["model"] = [save_model(out / "model.pkl", model, saved)]
+    counts = {"command": "map", "log": str(log_path), "format": info["format"]}
+    counts.update(poses=config.poses, **info["counts"])
+    result = MapResult(grid, config, out, files, counts, seconds, resumed)
+    header = (
+        f"gpom {__version__}: the resolved configuration of this map (defaults < --config file "
+        "< flags).\nRepeat the run with: gpom map --config config.yaml"
+    )
+    return _finish(result, out, config, header, tiles, config.keep_tiles)
+
+
+def query_model(config: QueryConfig, progress: Progress | None = None) -> MapResult:
+    """Sample a saved model (``gpom map --save-model``) at ``config.resolution`` over
+    ``config.region`` (default: the map's) without refitting; write the outputs."""
+    from gpom import __version__
+
+    config = validate(copy.deepcopy(config))
+    if not config.model_file:
+        raise InputError("model_file: no model file given (gpom query MODEL)")
+    path = Path(config.model_file).expanduser().resolve()
+    seconds: dict[str, float] = {}
+    with _stage(progress, "read", seconds):
+        saved = load_model(path)
+    model, info = saved.model, saved.info
+    out = output_folder(config)
+    config.model_file, config.out = str(path), str(out)
+    config.outputs = resolve_outputs(config.outputs)
+    if config.resolution is None:
+        config.resolution = float(info.get("resolution", 0.1))
+    if config.region is None:
+        config.region = tuple(info.get("bounds") or default_bounds(model, config.resolution))
+    if config.thresholds is None:
+        config.thresholds = (float(model.free_threshold), float(model.occupied_threshold))
+    check_writable(out)
+    tiles = out / "tiles"
+    grid = predict_grid(
+        model,
+        config.region,
+        config.resolution,
+        thresholds=config.thresholds,
+        workers=config.workers,
+        executor=config.executor,
+        tile_dir=tiles,
+        keep_tiles=True,
+        digest=_digest(path),
+        model_file=path,
+        progress=progress,
+    )
+    seconds["tiles"] = grid.info["seconds"]
+    with _stage(progress, "write", seconds):
+        title = f"{Path(str(info.get('log', path))).name} (query)"
+        files = write_outputs(
+            out, grid, config.outputs, trajectory=info.get("trajectory"), title=title
+        )
+    counts = {"command": "query", "model": str(path), "log": info.get("log")}
+    counts.update(info.get("counts", {}))
+    result = MapResult(grid, config, out, files, counts, seconds, resumed=True)
+    header = (
+        f"gpom {__version__}: the resolved configuration of this query.\n"
+        "Repeat it with: gpom query --config config.yaml"
+    )
+    return _finish(result, out, config, header, tiles, config.keep_tiles)

@@ -1,0 +1,96 @@
+"""Tiles of a query: serial and process backends agree bit for bit; a stopped query resumes from
+the tiles it left on disk and gives the same grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.execution import TileStore, model_digest, predict_grid, predict_tiles, stored_tiles
+from gpom.mapper import GPOccupancyMap
+from scenes import room_scans
+
+FAST = dict(quadrature_points=2, max_points=60, n_restarts=0, free_spacing=0.6, optimize=False)
+BOUNDS = (-4.0, -4.0, 4.0, 4.0)
+
+
+@pytest.fixture(scope="module")
+def model():
+    scans = room_scans(n_poses=2, n_beams=40, pose_std=(0.05, 0.05, 0.01), range_std=0.02)
+    return GPOccupancyMap(**FAST).fit(scans)
+
+
+def assert_same(a, b):
+    for name in ("probability", "variance", "mean", "classes"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_serial_grid_is_the_mappers(model):
+    g = predict_grid(model, BOUNDS, 0.5)
+    ref = model.grid(BOUNDS, 0.5)
+    np.testing.assert_allclose(g.mean, ref.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(g.probability, ref.probability, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(g.origin, ref.origin)
+    assert g.thresholds == (model.free_threshold, model.occupied_threshold)
+    n = len(model.tiles(g.cell_centres()))
+    assert g.info["tiles"] == g.info["computed"] == n > 4 and g.info["reused"] == 0
+
+
+def test_processes_give_the_serial_bits(model, tmp_path):
+    serial = predict_grid(model, BOUNDS, 0.5)
+    pooled = predict_grid(model, BOUNDS, 0.5, workers=2, tile_dir=tmp_path / "tiles")
+    assert pooled.info["backend"] == "process" and pooled.info["workers"] == 2
+    assert_same(serial, pooled)
+
+
+def test_a_stopped_query_resumes_bit_for_bit(model, tmp_path):
+    whole = predict_grid(model, BOUNDS, 0.5)
+    n = whole.info["tiles"]
+    calls = []
+
+    def stop_after_five(stage, done, total):
+        calls.append(done)
+        if done == 5:
+            raise KeyboardInterrupt
+
+    tiles = tmp_path / "tiles"
+    with pytest.raises(KeyboardInterrupt):
+        predict_grid(model, BOUNDS, 0.5, tile_dir=tiles, progress=stop_after_five)
+    assert stored_tiles(tiles) == 5
+    with (tiles / "tiles.bin").open("ab") as fh:  # a kill in the middle of a tile's record
+        fh.write(b"GPT1" + b"\x00" * 20)
+    seen = []
+    resumed = predict_grid(
+        model, BOUNDS, 0.5, tile_dir=tiles, keep_tiles=False, progress=lambda *a: seen.append(a)
+    )
+    assert seen[0] == ("tiles", 5, n) and seen[-1] == ("tiles", n, n)
+    assert resumed.info["reused"] == 5 and resumed.info["computed"] == n - 5
+    assert_same(whole, resumed)
+    assert not tiles.exists()  # keep_tiles=False cleans up
+
+
+def test_store_forgets_tiles_of_another_query(model, tmp_path):
+    tiles = tmp_path / "tiles"
+    n = predict_grid(model, BOUNDS, 0.5, tile_dir=tiles).info["tiles"]
+    assert len(TileStore(tiles, "another query")) == 0  # another key empties the store
+    g = predict_grid(model, BOUNDS, 0.5, tile_dir=tiles)
+    assert g.info["reused"] == 0
+    g = predict_grid(model, BOUNDS, 0.5, tile_dir=tiles)
+    assert g.info["reused"] == n
+    # a damaged tile is computed again, and so are the ones after it in the file
+    data = bytearray((tiles / "tiles.bin").read_bytes())
+    data[-9] ^= 0xFF  # in the last tile's variance: its checksum fails
+    (tiles / "tiles.bin").write_bytes(bytes(data))
+    g2 = predict_grid(model, BOUNDS, 0.5, tile_dir=tiles)
+    assert g2.info["reused"] == n - 1 and stored_tiles(tiles) == n
+    assert_same(g, g2)
+    assert model_digest(model) == model_digest(model)
+
+
+def test_bad_backend_settings(model):
+    pts = np.zeros((1, 2))
+    with pytest.raises(InputError, match="executor: unknown 'dask'"):
+        predict_tiles(model, pts, executor="dask")
+    with pytest.raises(InputError, match="workers: must be >= 1"):
+        predict_tiles(model, pts, workers=0)

@@ -1,0 +1,155 @@
+"""gpom map / query as library calls: poses, sensor settings, outputs, resume, multi-resolution."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gpom.config import MapConfig, QueryConfig, load_yaml, resolve
+from gpom.errors import InputError
+from gpom.execution import stored_tiles
+from gpom.io import read_log
+from gpom.io.map_server import read_map_server
+from gpom.io.outputs import load_npz
+from gpom.mapping import apply_sensor, default_bounds, map_log, query_model, select_poses
+from tiny_logs import FAST_YAML, room_log, write_room_carmen, write_room_g2o
+
+yaml = pytest.importorskip("yaml")
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    return {"g2o": write_room_g2o(d / "room.g2o"), "carmen": write_room_carmen(d / "room.log")}
+
+
+def config_for(log, out, **flags) -> MapConfig:
+    fast = {k: (v, "FAST_YAML") for k, v in _flat(yaml.safe_load(FAST_YAML)).items()}
+    layer = {k: (v, f"--{k}") for k, v in dict(log=str(log), out=str(out), **flags).items()}
+    return resolve(MapConfig, fast, layer)
+
+
+def _flat(data, prefix=""):
+    out = {}
+    for k, v in data.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+    return out
+
+
+def test_poses(logs):
+    g2o = read_log(logs["g2o"])
+    assert select_poses(g2o, "given") is g2o
+    odo = select_poses(g2o, "odometry")
+    np.testing.assert_allclose(odo.poses, g2o.poses, atol=1e-9)  # the edges are exact
+    assert np.all(np.diff(odo.pose_covs[:, 0, 0]) > 0)  # dead reckoning: covariance grows
+    np.testing.assert_array_equal(odo.pose_covs[0], 0.0)
+    carmen = read_log(logs["carmen"])
+    odo = select_poses(carmen, "odometry")
+    np.testing.assert_allclose(odo.poses, carmen.poses, atol=1e-9)
+    assert np.all(np.diff(odo.pose_covs[:, 1, 1]) > 0)
+    with pytest.raises(InputError, match=r"needs a pose graph .* this carmen log has none"):
+        select_poses(carmen, "corrected")
+    pytest.importorskip("gtsam")
+    fixed = select_poses(g2o, "corrected")
+    np.testing.assert_allclose(fixed.poses, g2o.poses, atol=1e-6)
+    # the loop closure makes the last pose more certain than dead reckoning does
+    assert fixed.pose_covs[-1, 0, 0] < select_poses(g2o, "odometry").pose_covs[-1, 0, 0]
+
+
+def test_sensor_settings_and_bounds():
+    from gpom.config import SensorSettings
+
+    log = room_log()
+    out = apply_sensor(log, SensorSettings(range_std=0.05, bearing_std=0.01))
+    assert {(s.sensor.range_std, s.sensor.bearing_std) for s in out.scans} == {(0.05, 0.01)}
+    assert out.scans[0].sensor.max_range == log.scans[0].sensor.max_range
+    assert apply_sensor(log, SensorSettings()) is log
+    with pytest.raises(InputError, match=r"sensor: SensorModel\.max_range: must exceed"):
+        apply_sensor(log, SensorSettings(min_range=50.0))
+
+    class Fitted:
+        margin = 1.0
+
+        class training_:
+            mean = np.array([[-1.23, 0.01], [2.01, 3.0]])
+
+    # the data's extent plus the margin, out to whole cells
+    assert default_bounds(Fitted, 0.5) == (-2.5, -1.0, 3.5, 4.0)
+
+
+def test_a_killed_run_resumes_to_the_same_map(logs, tmp_path):
+    whole = map_log(config_for(logs["g2o"], tmp_path / "whole", outputs="map_server,npz"))
+    n = whole.grid.info["tiles"]
+    assert not (tmp_path / "whole" / "tiles").exists()  # cleaned up once finished
+
+    def interrupt(stage, done, total):
+        if stage == "tiles" and done == 7:
+            raise KeyboardInterrupt
+
+    config = config_for(logs["g2o"], tmp_path / "again", outputs="map_server,npz")
+    with pytest.raises(KeyboardInterrupt):
+        map_log(config, progress=interrupt)
+    tiles = tmp_path / "again" / "tiles"
+    assert stored_tiles(tiles) == 7 and (tiles / "model.pkl").is_file()
+    assert not (tmp_path / "again" / "map.npz").exists()
+    again = map_log(config)
+    assert again.resumed and again.grid.info["reused"] == 7 and again.grid.info["computed"] == n - 7
+    a, b = load_npz(tmp_path / "whole" / "map.npz"), load_npz(tmp_path / "again" / "map.npz")
+    for name in ("probability", "variance", "mean", "classes", "origin"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    pgm = [(tmp_path / d / "map.pgm").read_bytes() for d in ("whole", "again")]
+    assert pgm[0] == pgm[1]
+    summary = json.loads((tmp_path / "again" / "summary.json").read_text())
+    assert summary["model_reused"] and summary["tiles"]["reused"] == 7
+
+
+def test_outputs_config_and_multi_resolution(logs, tmp_path):
+    out = tmp_path / "coarse"
+    r = map_log(config_for(logs["g2o"], out, outputs="map_server,npz", save_model="true"))
+    assert set(r.files) == {"map_server", "npz", "model", "config", "summary"}
+    g = r.grid
+    m = read_map_server(out / "map.yaml")
+    expected = np.where(
+        g.probability >= g.thresholds[1], 100, np.where(g.probability <= g.thresholds[0], 0, -1)
+    )
+    np.testing.assert_array_equal(m.data, expected)
+    np.testing.assert_allclose(m.origin[:2], g.origin)
+    # the resolved configuration repeats the run
+    again = resolve(MapConfig, load_yaml(out / "config.yaml", MapConfig))
+    assert again.region == tuple(g.extent) and again.log == str(logs["g2o"])
+    again.out = str(tmp_path / "repeat")
+    np.testing.assert_array_equal(map_log(again).grid.probability, g.probability)
+
+    # a detail at a third of the cell size, from the same model, without refitting
+    x0, y0 = g.origin + 2 * g.resolution
+    region = (x0, y0, x0 + 6 * g.resolution, y0 + 6 * g.resolution)
+    q = QueryConfig(
+        model_file=str(out / "model.pkl"),
+        out=str(tmp_path / "fine"),
+        region=region,
+        resolution=g.resolution / 3,
+        outputs=["npz"],
+    )
+    fine = query_model(q).grid
+    assert fine.shape == (18, 18) and fine.thresholds == g.thresholds
+    # every third fine cell shares its centre with a coarse cell: the same value
+    coarse = g.probability[2:8, 2:8]
+    np.testing.assert_allclose(fine.probability[1::3, 1::3], coarse, atol=1e-9)
+    # elsewhere the fine map lies between its coarse neighbours (within interpolation)
+    block = fine.probability.reshape(6, 3, 6, 3).mean(axis=(1, 3))
+    assert np.abs(block - coarse).mean() < 0.1
+    written = yaml.safe_load((tmp_path / "fine" / "config.yaml").read_text())
+    assert written["resolution"] == pytest.approx(g.resolution / 3)
+
+
+def test_errors_before_any_output(logs, tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(InputError, match="is not a folder"):
+        map_log(config_for(logs["g2o"], tmp_path / "file" / "out"))
+    with pytest.raises(InputError, match="no such file"):
+        map_log(config_for(tmp_path / "missing.g2o", tmp_path / "o"))
+    with pytest.raises(InputError, match=r"reader\.topic: the g2o reader has no option"):
+        map_log(resolve(MapConfig, {"log": (str(logs["g2o"]), "x"), "reader.topic": ("a", "x")}))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
