@@ -30,8 +30,11 @@ def _save(fig, path: Path) -> None:
 
 def _raster(ax, image, extent, title, paths=None, **kw):
     im = ax.imshow(image, origin="lower", extent=extent, interpolation="nearest", **kw)
-    for name, xy in (paths or {}).items():
-        ax.plot(xy[:, 0], xy[:, 1], lw=1.2, label=name)
+    # paths in colours that stand out on both the red-blue and the grey maps
+    for (name, xy), colour in zip(
+        (paths or {}).items(), ("gold", "lime", "magenta", "k"), strict=False
+    ):
+        ax.plot(xy[:, 0], xy[:, 1], lw=1.4, label=name, color=colour)
     if paths:
         ax.legend(loc="upper right", fontsize=7)
     ax.set_title(title)
