@@ -245,13 +245,14 @@ class GPOccupancyMap:
         """The work units of a query at points ``X [M, 2]``: a list, in raster order, of
         ``(tile index [2], rows of X)`` for every tile whose GP contributes to some points.
 
-        Each point is blended from the GPs of the (up to) four tiles whose centres surround it
-        (:meth:`combine`), so a tile's rows are the points within one tile width of its centre.
+        A point within :data:`gpom.tiling.BLEND` tile widths of a tile border is blended from
+        the GPs of the tiles on both sides (up to four at a corner; :meth:`combine`), so a
+        tile's rows are its own points and those of the blend band around it.
         Tiles are independent: each can be computed by :meth:`predict_tile` in any process, in
         any order, with the same result.
         """
         X = self._check_points(X)
-        return [(t, rows) for t, rows, _ in self.tiling_.blend_groups(X)]
+        return self.tiling_.blend_groups(X)
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""
@@ -268,8 +269,8 @@ class GPOccupancyMap:
         """Blend the tiles' predictions (``results[k]`` for ``tiles[k]``, as from :meth:`tiles`)
         into the latent mean and variance ``[M]`` at ``X``.
 
-        Bilinear weights on the tile centres make the blend continuous across tile borders; the
-        blend is a mixture, so its variance includes the tiles' disagreement. The sum runs in
+        Weights falling linearly across a band around each tile border make the blend
+        continuous; the blend is a mixture, so its variance includes the tiles' disagreement. The sum runs in
         the order of ``tiles``, so the bits do not depend on where or when tiles were computed.
         """
         X = self._check_points(X)
