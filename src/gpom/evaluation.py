@@ -17,23 +17,34 @@ along it. This matches scikit-learn's ``roc_curve(..., drop_intermediate=False)`
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from gpom.classifier import Occupancy
 from gpom.errors import InputError
+from gpom.scan import Scan
 from gpom.sim.worlds import World
+from gpom.training import training_points
 
 __all__ = [
     "FREE",
+    "HELD_OUT_FREE_OFFSET",
+    "HELD_OUT_FREE_SPACING",
     "OCCUPIED",
     "UNSURE",
+    "HeldOutPoints",
     "auc",
     "classification_accuracy",
     "fpr_at_tpr",
+    "held_out_points",
     "roc_auc_score",
     "roc_curve",
     "score_against_truth",
+    "score_held_out",
+    "score_points",
+    "split_held_out",
 ]
 
 logger = logging.getLogger(__name__)
@@ -266,3 +277,132 @@ def score_against_truth(
     }
     logger.debug("score against %s: %s", world.name, result)
     return result
+
+
+# -- held-out scoring of real logs (DESIGN.md section 3, "Accuracy on real data") ------------
+
+#: Free test samples along a held-out beam: the first this far short of the hit [m] ...
+HELD_OUT_FREE_OFFSET = 0.25
+#: ... then every this far back towards the sensor [m].
+HELD_OUT_FREE_SPACING = 0.5
+
+
+@dataclass(frozen=True)
+class HeldOutPoints:
+    """Labelled test points of held-out scans: ``points [N, 2]`` (world frame), ``occupied
+    [N]`` (True at a hit, False at a free sample) and ``scan [N]``, the index of the held-out
+    scan (in the list given to :func:`held_out_points`) each point comes from."""
+
+    points: np.ndarray
+    occupied: np.ndarray
+    scan: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.occupied.size)
+
+
+def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0):
+    """Split ``scans`` into those to fit on and those held out: every ``every``-th scan,
+    starting at ``start`` (scans ``start, start + every, ...``), is held out.
+
+    Returns
+    -------
+    (train, held_out) : two lists of scans, each in the original order.
+    """
+    every, start = int(every), int(start)
+    if every < 2:
+        raise InputError(f"every: must be >= 2 (1 would hold out every scan), got {every}")
+    if not 0 <= start < every:
+        raise InputError(f"start: must be in [0, every), got {start}")
+    scans = list(scans)
+    held = np.zeros(len(scans), dtype=bool)
+    held[start::every] = True
+    return [s for s, h in zip(scans, held, strict=True) if not h], [
+        s for s, h in zip(scans, held, strict=True) if h
+    ]
+
+
+def held_out_points(
+    scans: Sequence[Scan],
+    *,
+    free_spacing: float = HELD_OUT_FREE_SPACING,
+    free_offset: float = HELD_OUT_FREE_OFFSET,
+) -> HeldOutPoints:
+    """The test points of held-out ``scans``, at the scans' poses as given.
+
+    The geometry is :func:`gpom.training.training_points`' (the sensor's mounting pose, its
+    maximum range; invalid beams dropped), with exact inputs: each point is where the beam puts
+    it for the pose mean and the measured range (pose covariance and sensor noise are ignored:
+    test points are labels, not uncertain inputs). Each hit is *occupied*; free samples lie
+    ``free_offset`` short of the hit, then every ``free_spacing`` back towards the sensor; a
+    max-range beam gives free samples from its maximum range back. No near-hit samples: the
+    first free sample stays more than a 0.2 m cell away from the hit along the beam, so a map
+    is not asked to resolve what lies inside the wall's own cell.
+
+    Which poses to use is the caller's choice and decides what is measured: score a map on
+    held-out scans at the poses of the same kind it was built from (dead-reckoned scans for a
+    dead-reckoned map, loop-closed scans for a loop-closed one).
+    """
+    scans = list(scans)
+    if not scans:
+        raise InputError("held-out scans: none given")
+    exact = {}
+    plain = []
+    for s in scans:
+        key = id(s.sensor)
+        if key not in exact:
+            exact[key] = replace(s.sensor, range_std=0.0, bearing_std=0.0)
+        plain.append(replace(s, pose_cov=np.zeros((3, 3)), sensor=exact[key]))
+    t = training_points(
+        plain, free_spacing=free_spacing, free_offset=free_offset, near_hit_offsets=()
+    )
+    return HeldOutPoints(t.mean, t.y > 0, t.scan)
+
+
+def score_held_out(
+    predict_proba: Callable[[np.ndarray], np.ndarray],
+    held_out: Sequence[Scan] | HeldOutPoints,
+    *,
+    free_spacing: float = HELD_OUT_FREE_SPACING,
+    free_offset: float = HELD_OUT_FREE_OFFSET,
+) -> dict[str, float]:
+    """Score a map on held-out scans (DESIGN.md section 3): hits are occupied, free samples
+    along the beams are free; ROC over all of them.
+
+    Parameters
+    ----------
+    predict_proba : the map, ``points [N, 2] -> probability [N]`` (e.g.
+        ``GPOccupancyMap.predict_proba`` or ``OccupancyGridMap.predict_proba``; any score that
+        grows with occupancy works). NaN counts as 0.5 (unknown).
+    held_out : the held-out scans (see :func:`held_out_points` for the points they give), or
+        the :class:`HeldOutPoints` already made from them: build them once to score several
+        maps on exactly the same points.
+    free_spacing, free_offset : the free samples' placement, when ``held_out`` are scans.
+
+    Returns
+    -------
+    dict with ``"auc"``, ``"fpr_at_tpr95"`` (false-positive rate at a true-positive rate of
+    0.95), ``"n_occupied"`` and ``"n_free"`` (the test points of each class).
+    """
+    if not isinstance(held_out, HeldOutPoints):
+        held_out = held_out_points(held_out, free_spacing=free_spacing, free_offset=free_offset)
+    p = np.asarray(predict_proba(held_out.points), dtype=float).ravel()
+    if p.shape != held_out.occupied.shape:
+        raise InputError(f"predict_proba: expected {len(held_out)} values, got {p.size}")
+    return score_points(held_out, p)
+
+
+def score_points(held_out: HeldOutPoints, probability: np.ndarray) -> dict[str, float]:
+    """:func:`score_held_out` for probabilities already predicted at ``held_out.points``."""
+    p = np.asarray(probability, dtype=float).ravel()
+    if p.shape != held_out.occupied.shape:
+        raise InputError(f"probability: expected {len(held_out)} values, got {p.size}")
+    p = np.where(np.isnan(p), 0.5, p)
+    fpr, tpr, _ = roc_curve(held_out.occupied, p)
+    n_occ = int(held_out.occupied.sum())
+    return {
+        "auc": auc(fpr, tpr),
+        "fpr_at_tpr95": _fpr_at(fpr, tpr, 0.95),
+        "n_occupied": n_occ,
+        "n_free": len(held_out) - n_occ,
+    }

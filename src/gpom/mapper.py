@@ -270,7 +270,8 @@ class GPOccupancyMap:
         into the latent mean and variance ``[M]`` at ``X``.
 
         Weights falling linearly across a band around each tile border make the blend
-        continuous; the blend is a mixture, so its variance includes the tiles' disagreement. The sum runs in
+        continuous; the blend is a mixture, so its variance includes the tiles' disagreement.
+        The sum runs in
         the order of ``tiles``, so the bits do not depend on where or when tiles were computed.
         """
         X = self._check_points(X)

@@ -8,7 +8,7 @@ import numpy as np
 
 from gpom.errors import GpomError
 
-__all__ = ["save_grid_figures", "save_map_figures", "save_raster", "save_roc"]
+__all__ = ["save_grid_figures", "save_histogram", "save_map_figures", "save_raster", "save_roc"]
 
 
 def _plt():
@@ -205,3 +205,32 @@ def save_grid_figures(
         _save(fig, written[-1])
         plt.close(fig)
     return written
+
+
+def save_histogram(
+    path: Path,
+    values: dict[str, np.ndarray],
+    title: str,
+    bins: int = 50,
+    shade: tuple[float, float] | None = None,
+) -> Path:
+    """Histograms of probabilities ``{label: values}`` on [0, 1], as shares of each set's
+    values; ``shade`` marks an interval (e.g. the uncertain band)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    if shade is not None:
+        ax.axvspan(*shade, color="grey", alpha=0.15, lw=0)
+    for label, v in values.items():
+        v = np.asarray(v, dtype=float).ravel()
+        v = v[np.isfinite(v)]
+        weights = np.full(v.size, 1.0 / max(v.size, 1))
+        ax.hist(v, bins=edges, weights=weights, histtype="step", lw=1.5, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("P(occupied)")
+    ax.set_ylabel("share of cells")
+    ax.set_title(title)
+    ax.legend(loc="upper center")
+    _save(fig, path)
+    plt.close(fig)
+    return path

@@ -255,6 +255,30 @@ def body_to_world_cov(poses: np.ndarray, covs: np.ndarray) -> np.ndarray:
     return 0.5 * (out + np.swapaxes(out, -1, -2))
 
 
+def _factor_graph(gtsam, graph: PoseGraph, odometry_covs, prior_cov, loops: bool = True):
+    """GTSAM factors of a pose graph: a prior on the first vertex, one ``BetweenFactorPose2``
+    per edge (the loops only with ``loops``)."""
+    factors = gtsam.NonlinearFactorGraph()
+    factors.add(
+        gtsam.PriorFactorPose2(
+            0,
+            gtsam.Pose2(*graph.vertices[0]),
+            gtsam.noiseModel.Gaussian.Covariance(_as_cov(prior_cov, "prior_cov")),
+        )
+    )
+    for k, e in enumerate(graph.sequential):
+        if odometry_covs is None:
+            noise = gtsam.noiseModel.Gaussian.Information(e.information)
+        else:  # increment covariance -> covariance of the right perturbation of z
+            j = _rotation_jacobian(-e.measurement[2])
+            noise = gtsam.noiseModel.Gaussian.Covariance(j @ odometry_covs[k] @ j.T)
+        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+    for e in graph.loops if loops else ():
+        noise = gtsam.noiseModel.Gaussian.Information(e.information)
+        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+    return factors
+
+
 def optimize_pose_graph(
     source: Log | PoseGraph,
     *,
@@ -310,24 +334,7 @@ def optimize_pose_graph(
             )
 
     t0 = time.perf_counter()
-    factors = gtsam.NonlinearFactorGraph()
-    factors.add(
-        gtsam.PriorFactorPose2(
-            0,
-            gtsam.Pose2(*graph.vertices[0]),
-            gtsam.noiseModel.Gaussian.Covariance(_as_cov(prior_cov, "prior_cov")),
-        )
-    )
-    for k, e in enumerate(graph.sequential):
-        if odometry_covs is None:
-            noise = gtsam.noiseModel.Gaussian.Information(e.information)
-        else:  # increment covariance -> covariance of the right perturbation of z
-            j = _rotation_jacobian(-e.measurement[2])
-            noise = gtsam.noiseModel.Gaussian.Covariance(j @ odometry_covs[k] @ j.T)
-        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
-    for e in graph.loops:
-        noise = gtsam.noiseModel.Gaussian.Information(e.information)
-        factors.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.measurement), noise))
+    factors = _factor_graph(gtsam, graph, odometry_covs, prior_cov)
     values = gtsam.Values()
     for k in range(n):
         values.insert(k, gtsam.Pose2(*init[k]))
@@ -353,3 +360,120 @@ def optimize_pose_graph(
         time.perf_counter() - t1,
     )
     return poses, covs
+
+
+# -- uncertainty relative to the map already there --------------------------------------------
+#
+# A pose graph's marginal covariances are relative to its first vertex (the prior that fixes the
+# gauge). Far from it they are large even after loop closure (Killian: a few metres, from the
+# uncertain heading of the whole map about vertex 0), yet a displacement shared by every scan of
+# a neighbourhood does not blur a local map. A GP with independent uncertain inputs cannot tell
+# the two apart: given those marginals, it blurs every wall by metres. What decides whether a
+# scan agrees with the map around it is its pose uncertainty *relative to the scans it overlaps
+# with*. :func:`first_visit_anchors` picks, for each scan, the earliest scan near it (the part of
+# the map that was there first); :func:`conditional_covariances` gives the covariance of each
+# pose given its anchor's: small where sequential edges or loop closures tie the two, large
+# where only a long stretch of odometry does (a revisit before loop closure).
+
+
+def first_visit_anchors(poses: np.ndarray, radius: float = 5.0) -> np.ndarray:
+    """For each pose, the index of the earliest pose within ``radius`` [m] of it (itself if none
+    is earlier), in the same pose estimate: the scan whose part of the map a later scan of the
+    same place is measured against. ``poses [V, 3]`` in time order -> ``[V]`` indices."""
+    from scipy.spatial import cKDTree
+
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
+        raise InputError(f"first_visit_anchors: expected poses [V, 3], got {poses.shape}")
+    if not radius > 0:
+        raise InputError(f"first_visit_anchors: radius must be > 0, got {radius}")
+    near = cKDTree(poses[:, :2]).query_ball_point(poses[:, :2], float(radius))
+    return np.array([min(found) for found in near], dtype=np.int64)
+
+
+def conditional_covariances(
+    source: Log | PoseGraph,
+    poses: np.ndarray,
+    anchors: np.ndarray,
+    *,
+    loops: bool = True,
+    odometry_covs: np.ndarray | None = None,
+    prior_cov: float | np.ndarray = 1e-6,
+) -> np.ndarray:
+    """World-frame covariance of each pose given its anchor's, ``Cov(x_k | x_anchors[k])``.
+
+    With loops: GTSAM's joint marginal of each anchor with the poses it anchors, linearised at
+    ``poses`` (the optimised poses), conditioned on the anchor in the tangent space and rotated
+    into the world frame. Without loops (the odometry chain) the same thing in closed form:
+    dead reckoning's propagation from the anchor, ``C_k - F C_a F^T`` with ``F`` the Jacobian
+    of pose ``k`` with respect to pose ``a``, at the dead-reckoned poses (the chain's optimum;
+    ``poses`` is then only checked). Neither depends on the prior that fixes the gauge. Zero
+    where a pose is its own anchor.
+
+    Parameters
+    ----------
+    source : a :class:`~gpom.io.Log` with a graph, or the :class:`~gpom.io.PoseGraph`.
+    poses : ``[V, 3]`` the linearisation point (with loops).
+    anchors : ``[V]`` the anchor of each pose (:func:`first_visit_anchors`).
+    loops : use the loop-closure edges (False: the odometry chain only).
+    odometry_covs, prior_cov : as in :func:`optimize_pose_graph`.
+
+    Returns
+    -------
+    ``[V, 3, 3]`` covariances.
+    """
+    graph = _graph(source)
+    n = graph.n_vertices
+    poses = np.asarray(poses, dtype=float)
+    anchors = np.asarray(anchors, dtype=np.int64)
+    if poses.shape != (n, 3):
+        raise InputError(f"conditional_covariances: expected poses [{n}, 3], got {poses.shape}")
+    if anchors.shape != (n,) or (n and (anchors.min() < 0 or anchors.max() >= n)):
+        raise InputError(f"conditional_covariances: expected anchors [{n}] in [0, {n})")
+    t0 = time.perf_counter()
+    if not loops:  # the chain: dead reckoning's propagation from the anchor, in closed form
+        dr, covs = graph_dead_reckoning(graph, odometry_covs, start_cov=prior_cov)
+        f = np.tile(np.eye(3), (n, 1, 1))
+        f[:, 0, 2] = -(dr[:, 1] - dr[anchors, 1])
+        f[:, 1, 2] = dr[:, 0] - dr[anchors, 0]
+        covs = covs - f @ covs[anchors] @ np.swapaxes(f, -1, -2)
+        covs[anchors == np.arange(n)] = 0.0
+        return _clip_psd(covs)
+    try:
+        import gtsam
+    except ImportError:
+        raise GpomError("conditional covariances need GTSAM: pip install gpom[slam]") from None
+    factors = _factor_graph(gtsam, graph, odometry_covs, prior_cov, loops=loops)
+    values = gtsam.Values()
+    for k in range(n):
+        values.insert(k, gtsam.Pose2(*poses[k]))
+    marginals = gtsam.Marginals(factors, values)
+    body = np.zeros((n, 3, 3))
+    order = np.argsort(anchors, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(anchors[order]) != 0])
+    for group in np.split(order, starts[1:]):
+        a = int(anchors[group[0]])
+        members = [int(k) for k in group if k != a]
+        if not members:
+            continue
+        joint = marginals.jointMarginalCovariance(gtsam.KeyVector([a, *members])).fullMatrix()
+        s_aa, s_ak, s_kk = joint[:3, :3], joint[:3, 3:], joint[3:, 3:]
+        cond = s_kk - s_ak.T @ np.linalg.solve(s_aa, s_ak)
+        body[members] = np.array(
+            [cond[3 * m : 3 * m + 3, 3 * m : 3 * m + 3] for m in range(len(members))]
+        )
+    logger.info(
+        "conditional covariances of %d poses on %d anchors: %.2f s",
+        n,
+        len(starts),
+        time.perf_counter() - t0,
+    )
+    return _clip_psd(body_to_world_cov(poses, body))
+
+
+def _clip_psd(covs: np.ndarray) -> np.ndarray:
+    """Symmetric, with the tiny negative eigenvalues that rounding leaves set to zero."""
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    w, v = np.linalg.eigh(covs)
+    covs = (v * np.clip(w, 0.0, None)[..., None, :]) @ np.swapaxes(v, -1, -2)
+    return 0.5 * (covs + np.swapaxes(covs, -1, -2))

@@ -1,0 +1,404 @@
+"""The Killian Court experiment (paper Fig. 4, on real data): the MIT Killian Court log mapped
+before and after loop closure, by the GP and by the log-odds grid, scored on held-out scans.
+
+The data: the g2o file of the ``rtb-data`` package (:func:`gpom.datasets.killian`; 3,873 scans
+of 180 beams, a 1.9 km path). Two pose estimates, each with its covariances:
+
+* ``odometry``: dead reckoning along the sequential edges (:func:`gpom.poses.graph_dead_reckoning`),
+  which drifts by up to ~126 m;
+* ``loop_closed``: the pose graph with its 1,115 loop closures optimised by GTSAM
+  (:func:`gpom.poses.optimize_pose_graph`).
+
+Which pose covariance the GP is given (``covariance``):
+
+* ``"relative"`` (default): each pose's covariance *given the earliest pose within
+  ``anchor_radius`` of it* (:func:`gpom.poses.first_visit_anchors`,
+  :func:`gpom.poses.conditional_covariances`): the uncertainty of a scan relative to the part of
+  the map that was there first. Before loop closure a revisit is uncertain by metres to tens of
+  metres relative to the first pass; after it, by ~0.15 m.
+* ``"marginal"``: the estimate's marginal covariance, relative to the first vertex. Measured on
+  the first 500 scans (every 10th held out), it blurs the loop-closed map by metres (median
+  sigma 3.7 m over the whole log: the uncertain heading of the whole map about vertex 0, a
+  displacement shared by whole neighbourhoods, which an independent-input GP cannot tell from
+  local disagreement): held-out AUC 0.70 against the grid's 0.95.
+
+Held-out protocol (:mod:`gpom.evaluation`): every ``every``-th scan (10th) is held out and never
+used for fitting; its hits are occupied and free samples along its beams are free
+(:func:`gpom.evaluation.held_out_points`: the first 0.25 m short of the hit, then every 0.5 m).
+The held-out beams are placed with the poses of the estimate being scored (dead-reckoned scans
+for the odometry maps, loop-closed scans for the loop-closed maps), the poses the map was built
+from; the GP, the same GP told its poses are exact, and the grid are scored on the same points.
+
+The GP's hyperparameters are learned per pose estimate, from every ``HYPER_STRIDE``-th training
+scan with the pose covariances set to zero (sensor noise kept), and the maps of that estimate
+share them: the GP given pose covariances and the GP told the poses are exact differ in their
+input covariances only (each fits its own PLSC).
+Learned with the covariances, the dead-reckoned GP's fit regions (the densest windows, where the
+robot came back) hold mostly uncertain revisits, and the optimiser settled on the prior's flat
+end (measured on the first 500 scans: held-out AUC 0.75 against 0.96 with exact poses).
+
+``metrics.json``: for each estimate the share of mapped cells (cells the grid's beams observed)
+whose GP probability lies in (0.35, 0.65), and held-out AUC and FPR at TPR 0.95 of the GP and the
+grid (and, for odometry, of the GP told the poses are exact); the resolution, the number of scans
+and the run's seconds. ``details.json``: settings, hyperparameters, counts and timings.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gpom.baseline import OccupancyGridMap
+from gpom.demos.common import ProgressFactory, write_json
+from gpom.errors import InputError
+from gpom.evaluation import HeldOutPoints, held_out_points, score_points, split_held_out
+from gpom.grid import grid_points
+from gpom.mapper import GPOccupancyMap
+from gpom.scan import Scan
+
+__all__ = ["KILLIAN_MAPPER", "killian_poses", "run_killian"]
+
+logger = logging.getLogger(__name__)
+
+#: Mapper settings of the Killian demo. Chosen on the first 500 scans (every 10th held out from
+#: scan 5, so not the demo's test scans; loop-closed poses told exact): 2 x 2 quadrature nodes
+#: scored as 3 x 3 (AUC 0.974 both) in a third of the time; every observation kept and 150-300
+#: drawn per tile (thinning to one point per class and 0.1 m cell threw away how often a place
+#: was seen: AUC 0.965 against 0.975). On the whole log, 200 points a tile gave the loop-closed
+#: GP AUC 0.954 / FPR 0.123 in 668 s on two busy cores, 150 points 0.950 / 0.148 in 520 s: 150
+#: keeps the run under 10 minutes.
+KILLIAN_MAPPER = {"quadrature_points": 2, "max_points": 150, "n_restarts": 0}
+
+#: The hyperparameters are learned from every this many-th training scan (a quarter of the
+#: unscented transforms; the fit windows still hold far more points than ``max_points``).
+HYPER_STRIDE = 4
+
+#: Radius [m] within which a later scan is anchored to the earliest scan of the same place.
+ANCHOR_RADIUS = 5.0
+
+#: Probabilities strictly between these count as uncertain in ``uncertain_share``.
+UNCERTAIN = (0.35, 0.65)
+
+CASES = ("odometry", "loop_closed")
+
+
+def killian_poses(
+    log, covariance: str = "relative", anchor_radius: float = ANCHOR_RADIUS
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The two pose estimates of a Killian log, per scan: ``{"odometry": (poses [N, 3], covs
+    [N, 3, 3]), "loop_closed": (...)}`` (``covariance``: ``"relative"`` or ``"marginal"``, see
+    the module notes)."""
+    from gpom.poses import (
+        conditional_covariances,
+        first_visit_anchors,
+        graph_dead_reckoning,
+        optimize_pose_graph,
+    )
+
+    if covariance not in ("relative", "marginal"):
+        raise InputError(f"covariance: 'relative' or 'marginal', got {covariance!r}")
+    v = log.scan_vertex
+    dr, dr_covs = graph_dead_reckoning(log)
+    lc, lc_covs = optimize_pose_graph(log)
+    if covariance == "relative":
+        dr_covs = conditional_covariances(
+            log, dr, first_visit_anchors(dr, anchor_radius), loops=False
+        )
+        lc_covs = conditional_covariances(log, lc, first_visit_anchors(lc, anchor_radius))
+    return {"odometry": (dr[v], dr_covs[v]), "loop_closed": (lc[v], lc_covs[v])}
+
+
+def _exact(scans: list[Scan]) -> list[Scan]:
+    zero = np.zeros((3, 3))
+    return [replace(s, pose_cov=zero) for s in scans]
+
+
+def _bounds(scans: list[Scan], training, resolution: float, pad: float = 1.0):
+    """The box of the sensor positions and the hits, grown by ``pad`` and snapped outwards to
+    the resolution."""
+    hits = training.mean[training.y > 0]
+    pts = np.vstack([np.array([s.pose[:2] for s in scans]), hits])
+    lo = np.floor((pts.min(axis=0) - pad) / resolution) * resolution
+    hi = np.ceil((pts.max(axis=0) + pad) / resolution) * resolution
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def _points_worker(scans: list[Scan], kwargs: dict):
+    from gpom.training import training_points
+
+    return training_points(scans, **kwargs)
+
+
+def _training(scans: list[Scan], params: dict, workers: int):
+    """:func:`gpom.training.training_points` of ``scans`` with the mapper's settings, the scans
+    split in ``workers`` consecutive parts built in parallel (the unscented transform of ~10^7
+    points is a third of the demo's time)."""
+    from gpom.training import TrainingSet, thin, training_points
+
+    defaults = GPOccupancyMap()
+    kwargs = {
+        k: params.get(k, getattr(defaults, k))
+        for k in ("free_spacing", "free_offset", "near_hit_offsets", "thin_resolution")
+    }
+    if workers < 2 or len(scans) < 400:
+        return training_points(scans, **kwargs)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    bounds = np.linspace(0, len(scans), workers + 1).astype(int)
+    parts = [scans[a:b] for a, b in itertools.pairwise(bounds)]
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = list(pool.map(_points_worker, parts, [kwargs] * len(parts)))
+    counts = {k: sum(d.counts.get(k, 0) for d in done) for k in done[0].counts}
+    training = TrainingSet(
+        np.concatenate([d.mean for d in done]),
+        np.concatenate([d.cov for d in done]),
+        np.concatenate([d.y for d in done]),
+        np.concatenate([d.scan + a for d, a in zip(done, bounds[:-1], strict=True)]),
+        counts,
+    )
+    if kwargs["thin_resolution"] is not None:
+        training = thin(training, kwargs["thin_resolution"], scans[0].pose[:2])
+    return training
+
+
+def _tile_progress(progress: ProgressFactory | None, label: str):
+    bar = progress(label) if progress is not None else None
+    if bar is None:
+        return None
+    return lambda stage, done, total: bar(done, total or 0)
+
+
+def _predict(gp: GPOccupancyMap, points: np.ndarray, workers: int, progress):
+    from gpom.execution import predict_tiles
+
+    mean, var, info = predict_tiles(gp, points, workers=workers, progress=progress)
+    return mean, var, info
+
+
+def run_killian(
+    out: Path,
+    seed: int = 0,
+    resolution: float = 0.2,
+    progress: ProgressFactory | None = None,
+    figures: bool = True,
+    max_scans: int | None = None,
+    stride: int = 1,
+    every: int = 10,
+    covariance: str = "relative",
+    anchor_radius: float = ANCHOR_RADIUS,
+    workers: int | None = None,
+    mapper_params: dict | None = None,
+) -> dict:
+    """Map Killian Court before and after loop closure; write ``metrics.json``,
+    ``details.json`` and figures into ``out``.
+
+    Parameters
+    ----------
+    out : output folder (must exist).
+    seed : the mappers' ``random_state``.
+    resolution : map cell size [m], of the GP raster and of the grid.
+    progress : progress-bar factory (see :mod:`gpom.demos.common`).
+    figures : write the PNGs.
+    max_scans : use only the first this many scans (None: all 3,873), after ``stride``.
+    stride : use every ``stride``-th scan (the poses come from the whole graph either way).
+    every : hold out every ``every``-th scan.
+    covariance : ``"relative"`` or ``"marginal"`` pose covariances (module notes).
+    anchor_radius : [m], for ``"relative"``.
+    workers : processes for the tiles (default: up to 2, the CPUs there are).
+    mapper_params : override :data:`KILLIAN_MAPPER` (keywords of
+        :class:`~gpom.mapper.GPOccupancyMap`).
+    """
+    from gpom import datasets
+
+    start = time.perf_counter()
+    workers = int(workers or max(1, min(2, os.cpu_count() or 1)))
+    params = {**KILLIAN_MAPPER, "random_state": seed, **(mapper_params or {})}
+    timings: dict[str, float] = {}
+
+    def lap(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        timings[name] = round(timings.get(name, 0.0) + now - t0, 2)
+        return now
+
+    t = time.perf_counter()
+    log = datasets.killian(max_scans=max_scans, stride=stride)
+    t = lap("read", t)
+    estimates = killian_poses(log, covariance, anchor_radius)
+    t = lap("poses", t)
+
+    metrics: dict = {}
+    details: dict = {
+        "scene": "killian",
+        "seed": seed,
+        "covariance": covariance,
+        "anchor_radius": anchor_radius,
+        "every": every,
+        "stride": stride,
+        "workers": workers,
+        "mapper": {k: v for k, v in params.items() if k != "kernel"},
+    }
+    rows, maps = [], {}
+    for case in CASES:
+        poses, covs = estimates[case]
+        scans = log.with_poses(poses, covs).scans
+        train, test = split_held_out(scans, every)
+        held = held_out_points(test)
+        t = lap("held_out_points", t)
+
+        # hyperparameters from the exact-pose inputs (module notes), shared by both GPs
+        # hyperparameters from the exact-pose inputs of every HYPER_STRIDE-th training scan
+        # (module notes), shared by every GP of this estimate
+        hyper = GPOccupancyMap(**params).fit_training(
+            _training(_exact(train[::HYPER_STRIDE]), params, workers)
+        )
+        t = lap(f"{case}: hyperparameters", t)
+        shared = {**params, "kernel": hyper.kernel_, "noise": hyper.noise_, "optimize": False}
+        gp = GPOccupancyMap(**shared).fit_training(_training(train, params, workers))
+        t = lap(f"{case}: fit", t)
+
+        bounds = _bounds(train, gp.training_, resolution)
+        grid = OccupancyGridMap(resolution=resolution).fit(train, bounds=bounds)
+        t = lap(f"{case}: grid", t)
+        cells, shape, _ = grid_points(bounds, resolution)
+        if shape != grid.shape_:
+            raise AssertionError(f"grid lattices differ: {shape} vs {grid.shape_}")
+        label = case.replace("_", "-")
+        mean, var, info = _predict(
+            gp,
+            np.vstack([cells, held.points]),
+            workers,
+            _tile_progress(progress, f"{label}: tiles"),
+        )
+        t = lap(f"{case}: tiles", t)
+        proba = gp.proba_from_latent(mean, var)
+        p_map = proba[: len(cells)].reshape(shape)
+        var_map = var[: len(cells)].reshape(shape)
+        p_held = proba[len(cells) :]
+        mapped = grid.observed_
+        inside = (p_map > UNCERTAIN[0]) & (p_map < UNCERTAIN[1])
+        result = {
+            "uncertain_share": float(np.mean(inside[mapped])),
+            "gp": _score(held, p_held),
+            "grid": _score(held, grid.predict_proba(held.points)),
+        }
+        rows += [(f"{label} GP", result["gp"]), (f"{label} grid", result["grid"])]
+        case_details = {
+            "n_train_scans": len(train),
+            "n_held_out_scans": len(test),
+            "n_held_out_points": {
+                "occupied": int(held.occupied.sum()),
+                "free": int((~held.occupied).sum()),
+            },
+            "n_training_points": len(gp.training_),
+            "kernel": repr(gp.kernel_),
+            "noise": float(gp.noise_),
+            "plsc": [float(gp.classifier_.a_), float(gp.classifier_.b_)],
+            "bounds": bounds,
+            "tiles": int(info["tiles"]),
+            "mapped_cells": int(mapped.sum()),
+            "pose_sigma_median": np.median(np.sqrt(np.diagonal(covs, axis1=1, axis2=2)), axis=0)
+            .round(4)
+            .tolist(),
+        }
+        if case == "odometry":
+            exact = GPOccupancyMap(**shared).fit_training(_training(_exact(train), params, workers))
+            t = lap(f"{case}: fit exact", t)
+            mean_x, var_x, _ = _predict(
+                exact, held.points, workers, _tile_progress(progress, f"{label} exact: tiles")
+            )
+            t = lap(f"{case}: exact tiles", t)
+            result["gp_exact_poses"] = _score(held, exact.proba_from_latent(mean_x, var_x))
+            rows.append((f"{label} GP exact poses", result["gp_exact_poses"]))
+            case_details["plsc_exact_poses"] = [
+                float(exact.classifier_.a_),
+                float(exact.classifier_.b_),
+            ]
+        metrics[case] = result
+        details[case] = case_details
+        maps[case] = dict(
+            probability=p_map,
+            variance=var_map,
+            grid=_sigmoid(grid.log_odds_),
+            mapped=mapped,
+            extent=bounds,
+            path=poses[:, :2],
+        )
+        logger.info("killian %s: %s", case, result)
+        case_details["hyperparameters_from"] = f"{len(train[::HYPER_STRIDE])} scans, exact poses"
+        del gp, hyper, grid
+
+    if figures:
+        t = time.perf_counter()
+        _figures(out, maps)
+        lap("figures", t)
+    metrics["resolution"] = resolution
+    metrics["n_scans"] = len(log)
+    metrics["seconds"] = round(time.perf_counter() - start, 1)
+    details["seconds"] = timings
+    write_json(out / "details.json", details)
+    write_json(out / "metrics.json", metrics)
+    return {**metrics, "_rows": rows}
+
+
+def _score(held: HeldOutPoints, probability: np.ndarray) -> dict[str, float]:
+    s = score_points(held, probability)
+    return {"auc": s["auc"], "fpr_at_tpr95": s["fpr_at_tpr95"]}
+
+
+def _sigmoid(log_odds: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * log_odds))
+
+
+def _figures(out: Path, maps: dict) -> None:
+    from gpom import plotting
+
+    titles = {"odometry": "dead reckoning", "loop_closed": "after loop closure"}
+    for case, m in maps.items():
+        paths = {"path": m["path"]}
+        plotting.save_raster(
+            out,
+            f"{case}_probability.png",
+            m["probability"],
+            m["extent"],
+            f"GP P(occupied), {titles[case]}",
+            paths,
+            cmap="coolwarm",
+            vmin=0,
+            vmax=1,
+        )
+        plotting.save_raster(
+            out,
+            f"{case}_variance.png",
+            m["variance"],
+            m["extent"],
+            f"GP predictive variance, {titles[case]}",
+            paths,
+            cmap="viridis",
+        )
+        plotting.save_raster(
+            out,
+            f"{case}_grid.png",
+            m["grid"],
+            m["extent"],
+            f"occupancy grid, {titles[case]}",
+            paths,
+            cmap="coolwarm",
+            vmin=0,
+            vmax=1,
+        )
+        plotting.save_histogram(
+            out / f"{case}_histogram.png",
+            {
+                "GP": m["probability"][m["mapped"]],
+                "grid": m["grid"][m["mapped"]],
+            },
+            f"P(occupied) of the mapped cells, {titles[case]}",
+            shade=UNCERTAIN,
+        )

@@ -1,0 +1,109 @@
+"""Held-out scoring of real logs: the split, the test points, and the scores of limiting maps."""
+
+import numpy as np
+import pytest
+
+from gpom.baseline import OccupancyGridMap
+from gpom.errors import InputError
+from gpom.evaluation import (
+    HELD_OUT_FREE_OFFSET,
+    HELD_OUT_FREE_SPACING,
+    HeldOutPoints,
+    held_out_points,
+    score_held_out,
+    score_points,
+    split_held_out,
+)
+from gpom.scan import Scan, SensorModel
+
+WALL = 5.0  # a wall along x = WALL, seen by a robot driving along y facing +x
+SENSOR = SensorModel(range_std=0.05, bearing_std=0.01, max_range=8.0)
+
+
+def _scans(n=25, noisy_pose=True):
+    # nine beams on the wall, one along it (-90 degrees) that returns nothing
+    bearings = np.deg2rad(np.r_[-90.0, np.linspace(-40, 40, 9)])
+    out = []
+    for k in range(n):
+        pose = np.array([0.0, 0.2 * k, 0.0])
+        ranges = np.r_[np.inf, WALL / np.cos(bearings[1:])]
+        cov = np.diag([0.01, 0.01, 0.001]) if noisy_pose else np.zeros((3, 3))
+        out.append(Scan(pose, ranges, bearings, cov, SENSOR, timestamp=float(k)))
+    return out
+
+
+def test_split_holds_out_every_nth_scan_in_order():
+    scans = _scans(25)
+    train, held = split_held_out(scans, every=10)
+    assert [s.timestamp for s in held] == [0.0, 10.0, 20.0]
+    assert [s.timestamp for s in train] == [float(k) for k in range(25) if k % 10]
+    _, held = split_held_out(scans, every=10, start=5)
+    assert [s.timestamp for s in held] == [5.0, 15.0]
+    for bad in (dict(every=1), dict(every=10, start=10), dict(every=10, start=-1)):
+        with pytest.raises(InputError):
+            split_held_out(scans, **bad)
+
+
+def test_held_out_points_are_exact_beam_geometry():
+    held = _scans(3)  # pose covariance and sensor noise are ignored for test points
+    pts = held_out_points(held)
+    assert isinstance(pts, HeldOutPoints) and len(pts) == pts.points.shape[0]
+    hits = pts.points[pts.occupied]
+    assert hits.shape == (3 * 9, 2)  # 9 hits a scan, the max-range beam has none
+    np.testing.assert_allclose(hits[:, 0], WALL, atol=1e-9)
+    free = pts.points[~pts.occupied]
+    # no free sample closer to the wall than the offset, along the most oblique beam (40 deg)
+    assert free[:, 0].max() == pytest.approx(WALL - HELD_OUT_FREE_OFFSET * np.cos(np.deg2rad(40)))
+    # along the central beam (bearing 0, along x) of scan 0: 4.75, 4.25, ... 0.25 m
+    central = free[(np.abs(free[:, 1]) < 1e-9) & (pts.scan[~pts.occupied] == 0)]
+    expect = WALL - HELD_OUT_FREE_OFFSET - HELD_OUT_FREE_SPACING * np.arange(10)
+    np.testing.assert_allclose(np.sort(central[:, 0])[::-1], expect, atol=1e-9)
+    # the max-range beam gives free samples out to max_range
+    ends = np.hypot(*free.T)[pts.scan[~pts.occupied] == 0]
+    assert ends.max() == pytest.approx(SENSOR.max_range)
+    np.testing.assert_array_equal(np.unique(pts.scan), [0, 1, 2])
+    with pytest.raises(InputError):
+        held_out_points([])
+
+
+def test_perfect_and_flat_maps():
+    held = _scans(4)
+
+    def perfect(p):
+        return (p[:, 0] > WALL - 0.1).astype(float)
+
+    result = score_held_out(perfect, held)
+    assert result["auc"] == 1.0 and result["fpr_at_tpr95"] == 0.0
+    assert result["n_occupied"] == 36 and result["n_free"] > result["n_occupied"]
+    flat = score_held_out(lambda p: np.full(len(p), 0.5), held)
+    assert flat["auc"] == 0.5 and flat["fpr_at_tpr95"] == pytest.approx(0.95)
+    inverted = score_held_out(lambda p: 1.0 - perfect(p), held)
+    assert inverted["auc"] == 0.0
+    nan = score_held_out(lambda p: np.full(len(p), np.nan), held)  # NaN counts as unknown
+    assert nan["auc"] == 0.5
+    with pytest.raises(InputError):
+        score_held_out(lambda p: np.zeros(3), held)
+
+
+def test_grid_and_gp_see_the_same_points():
+    train, held = split_held_out(_scans(30), every=5)
+    pts = held_out_points(held)
+    seen = []
+
+    def recorder(model):
+        def predict(p):
+            seen.append(np.array(p))
+            return model(p)
+
+        return predict
+
+    grid = OccupancyGridMap(resolution=0.2).fit(train)
+    by_points = score_held_out(recorder(grid.predict_proba), pts)
+    by_scans = score_held_out(recorder(grid.predict_proba), held)
+    other = score_held_out(recorder(lambda p: p[:, 0] / WALL), pts)
+    np.testing.assert_array_equal(seen[0], seen[1])
+    np.testing.assert_array_equal(seen[0], seen[2])
+    assert by_points == by_scans
+    assert by_points["auc"] > 0.95  # the grid from the other scans knows this wall
+    assert other["n_free"] == by_points["n_free"]
+    assert score_points(pts, grid.predict_proba(pts.points)) == by_points
