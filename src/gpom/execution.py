@@ -42,7 +42,6 @@ from typing import Any
 
 import numpy as np
 
-from gpom.classifier import classify
 from gpom.errors import GpomError, InputError
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.io._atomic import remove_stale, write_text
@@ -437,17 +436,4 @@ def predict_grid(
             store.close()
     if store is not None and not keep_tiles:
         store.remove()
-    if thresholds is None:
-        thresholds = (model.free_threshold, model.occupied_threshold)
-    thresholds = (float(thresholds[0]), float(thresholds[1]))
-    proba = model.proba_from_latent(mean, var)
-    return OccupancyGrid(
-        probability=proba.reshape(shape),
-        variance=var.reshape(shape),
-        mean=mean.reshape(shape),
-        classes=classify(proba, *thresholds).reshape(shape),
-        origin=origin,
-        resolution=float(resolution),
-        thresholds=thresholds,
-        info=info,
-    )
+    return model.grid_from_latent(mean, var, shape, origin, resolution, thresholds, info)

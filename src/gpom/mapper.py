@@ -360,8 +360,25 @@ class GPOccupancyMap:
             bounds = (lo[0], lo[1], hi[0], hi[1])
         points, shape, origin = grid_points(bounds, resolution)
         mean, var, stats = self._predict(points, progress)
+        return self.grid_from_latent(mean, var, shape, origin, resolution, info=stats)
+
+    def grid_from_latent(
+        self,
+        mean: np.ndarray,
+        var: np.ndarray,
+        shape: tuple[int, int],
+        origin: np.ndarray,
+        resolution: float,
+        thresholds: tuple[float, float] | None = None,
+        info: dict | None = None,
+    ) -> OccupancyGrid:
+        """The :class:`OccupancyGrid` of latent means and variances ``[ny * nx]`` (row-major)
+        on a grid of ``shape`` with lower-left corner ``origin``; ``thresholds`` default to the
+        model's."""
+        if thresholds is None:
+            thresholds = (self.free_threshold, self.occupied_threshold)
+        thresholds = (float(thresholds[0]), float(thresholds[1]))
         proba = self.proba_from_latent(mean, var)
-        thresholds = (self.free_threshold, self.occupied_threshold)
         return OccupancyGrid(
             probability=proba.reshape(shape),
             variance=var.reshape(shape),
@@ -370,5 +387,5 @@ class GPOccupancyMap:
             origin=origin,
             resolution=float(resolution),
             thresholds=thresholds,
-            info=stats,
+            info=info or {},
         )
