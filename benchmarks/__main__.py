@@ -1,4 +1,4 @@
-"""``python -m benchmarks [--scene NAME] [--json FILE]``: see :mod:`gpom.benchmark`."""
+"""``python -m benchmarks [--scene NAME] [--json FILE] [--dask]``: see :mod:`gpom.benchmark`."""
 
 import argparse
 import logging
@@ -12,6 +12,11 @@ parser.add_argument(
 )
 parser.add_argument("--json", type=Path, help="write the result here")
 parser.add_argument("--naive-sample", type=int, default=200, help="cells timed per naive class")
+parser.add_argument(
+    "--dask",
+    action="store_true",
+    help="also time the tiles on 2 processes and on a Dask local cluster of 2 (gpom[dask])",
+)
 args = parser.parse_args()
 logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-print(format_table(run_benchmark(args.scene, args.json, args.naive_sample)))
+print(format_table(run_benchmark(args.scene, args.json, args.naive_sample, dask=args.dask)))

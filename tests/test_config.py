@@ -138,3 +138,14 @@ def test_options_table_lists_every_key():
     for key in ("resolution", "model.tile_size", "sensor.range_std", "odometry_noise.trans"):
         assert f"| `{key}` |" in table
     assert "`--resolution`" in table and "`0.1`" in table
+
+
+def test_readme_options_table_is_current():
+    from pathlib import Path
+
+    from gpom.config import MapConfig, options_table
+
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    if not readme.is_file():
+        pytest.skip("no README next to the tests (installed package)")
+    assert options_table(MapConfig).strip() in readme.read_text()

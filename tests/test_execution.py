@@ -1,13 +1,24 @@
-"""Tiles of a query: serial and process backends agree bit for bit; a stopped query resumes from
-the tiles it left on disk and gives the same grid."""
+"""Tiles of a query: serial, process and Dask backends agree bit for bit; a stopped query resumes
+from the tiles it left on disk and gives the same grid."""
 
 from __future__ import annotations
+
+import sys
+import time
 
 import numpy as np
 import pytest
 
+from gpom import execution
 from gpom.errors import InputError
-from gpom.execution import TileStore, model_digest, predict_grid, predict_tiles, stored_tiles
+from gpom.execution import (
+    DASK_MISSING,
+    TileStore,
+    model_digest,
+    predict_grid,
+    predict_tiles,
+    stored_tiles,
+)
 from gpom.mapper import GPOccupancyMap
 from scenes import room_scans
 
@@ -90,7 +101,91 @@ def test_store_forgets_tiles_of_another_query(model, tmp_path):
 
 def test_bad_backend_settings(model):
     pts = np.zeros((1, 2))
-    with pytest.raises(InputError, match="executor: unknown 'dask'"):
-        predict_tiles(model, pts, executor="dask")
+    with pytest.raises(InputError, match="executor: unknown 'spark'"):
+        predict_tiles(model, pts, executor="spark")
+    with pytest.raises(InputError, match="scheduler: only executor dask uses it"):
+        predict_tiles(model, pts, executor="process", scheduler="tcp://127.0.0.1:8786")
     with pytest.raises(InputError, match="workers: must be >= 1"):
         predict_tiles(model, pts, workers=0)
+
+
+def test_dask_needs_its_extra(model, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    with pytest.raises(InputError, match=r"pip install 'gpom\[dask\]'") as err:
+        predict_tiles(model, np.zeros((1, 2)), executor="dask")
+    assert str(err.value) == DASK_MISSING
+
+
+# -- Dask (CI installs gpom[dask]; the skip only guards a bare install) ---------------------------
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as c:
+        yield c
+
+
+def test_dask_local_cluster_gives_the_serial_bits(model):
+    pytest.importorskip("distributed")
+    serial = predict_grid(model, BOUNDS, 0.5)
+    dask = predict_grid(model, BOUNDS, 0.5, workers=2, executor="dask")  # its own LocalCluster
+    assert dask.info["backend"] == "dask" and dask.info["computed"] == serial.info["tiles"]
+    assert np.abs(dask.mean - serial.mean).max() < 1e-9
+    assert np.abs(dask.variance - serial.variance).max() < 1e-9
+    assert_same(serial, dask)  # in fact bit for bit
+
+
+def test_dask_query_resumes_from_the_store(model, cluster, tmp_path, monkeypatch):
+    monkeypatch.setattr(execution, "DASK_BATCHES_PER_THREAD", 1)  # 25 tiles: batches of 12
+    whole = predict_grid(model, BOUNDS, 0.5)
+    n = whole.info["tiles"]
+
+    def stop_after_five(stage, done, total):
+        if done == 5:
+            raise KeyboardInterrupt
+
+    tiles, address = tmp_path / "tiles", cluster.scheduler_address
+    with pytest.raises(KeyboardInterrupt):  # executor auto: a scheduler means dask
+        predict_grid(
+            model, BOUNDS, 0.5, tile_dir=tiles, scheduler=address, progress=stop_after_five
+        )
+    assert stored_tiles(tiles) == 5  # stored tile by tile, though computed in a batch
+    resumed = predict_grid(model, BOUNDS, 0.5, tile_dir=tiles, scheduler=address)
+    assert resumed.info["backend"] == "dask"
+    assert resumed.info["reused"] == 5 and resumed.info["computed"] == n - 5
+    assert_same(whole, resumed)
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "nonsense://nowhere"])
+def test_dask_unreachable_scheduler_is_said_fast(model, address, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(execution, "DASK_CONNECT_TIMEOUT", 1.0)
+    start = time.perf_counter()
+    with pytest.raises(InputError, match="scheduler: cannot reach the Dask scheduler"):
+        predict_tiles(model, np.zeros((3, 2)), scheduler=address)
+    assert time.perf_counter() - start < 10
+
+
+def test_scheduler_flag_reaches_map_and_query_settings():
+    from gpom import cli
+    from gpom.config import MapConfig, QueryConfig
+
+    for command, cls, flags, positional in (
+        ("map", MapConfig, cli._MAP_FLAGS, "log"),
+        ("query", QueryConfig, cli._QUERY_FLAGS, "model"),
+    ):
+        args = cli.build_parser().parse_args([command, "x", "--scheduler", "tcp://h:8786"])
+        config = cli._settings(args, cls, flags, positional)
+        assert config.scheduler == "tcp://h:8786" and config.executor == "auto"
+        args = cli.build_parser().parse_args([command, "x", "--executor", "dask"])
+        assert cli._settings(args, cls, flags, positional).executor == "dask"
+
+
+def test_benchmark_dask_hook(model):
+    pytest.importorskip("distributed")
+    from gpom.benchmark import dask_vs_processes
+
+    d = dask_vs_processes(model, BOUNDS, 0.5)
+    assert d["workers"] == 2 and d["seconds"] > 0 and d["max_abs_diff"] == 0.0
+    assert d["over_processes"] == pytest.approx(d["seconds"] / d["process_seconds"])

@@ -49,6 +49,17 @@ def test_poses(logs):
     odo = select_poses(carmen, "odometry")
     np.testing.assert_allclose(odo.poses, carmen.poses, atol=1e-9)
     assert np.all(np.diff(odo.pose_covs[:, 1, 1]) > 0)
+    # relative (the default) against marginal: a pose's covariance given the first pose near it
+    marginal = select_poses(carmen, "odometry", covariance="marginal")
+    assert np.all(np.diff(marginal.pose_covs[:, 1, 1]) > 0)
+    assert np.all(
+        np.trace(odo.pose_covs, axis1=1, axis2=2)
+        <= 1e-12 + np.trace(marginal.pose_covs, axis1=1, axis2=2)
+    )
+    near = select_poses(carmen, "odometry", anchor_radius=1e6)  # everything anchored to scan 0
+    np.testing.assert_allclose(near.pose_covs, marginal.pose_covs, atol=1e-12)
+    with pytest.raises(InputError, match="pose_covariance: expected relative or marginal"):
+        select_poses(carmen, "odometry", covariance="absolute")
     with pytest.raises(InputError, match=r"needs a pose graph .* this carmen log has none"):
         select_poses(carmen, "corrected")
     pytest.importorskip("gtsam")
@@ -153,3 +164,39 @@ def test_errors_before_any_output(logs, tmp_path):
     with pytest.raises(InputError, match=r"reader\.topic: the g2o reader has no option"):
         map_log(resolve(MapConfig, {"log": (str(logs["g2o"]), "x"), "reader.topic": ("a", "x")}))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_hold_out_scores_the_map_and_the_grid(tmp_path):
+    from gpom.baseline import OccupancyGridMap
+    from gpom.evaluation import score_held_out, split_held_out
+    from gpom.io.model import load_model
+    from tiny_logs import write_room_g2o as write
+
+    log = write(tmp_path / "room12.g2o", n_poses=12)
+    config = config_for(log, tmp_path / "out", hold_out=3, resolution=0.25, save_model="true")
+    result = map_log(config)
+    score = json.loads((tmp_path / "out" / "score.json").read_text())
+    assert score["n_held_out_scans"] == 4 and score["n_fit_scans"] == 8
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["scans"] == 8 and summary["score"] == score
+    # the same numbers from the library's own pieces: a model of the 8 scans and a grid
+    train, held = split_held_out(read_log(log).scans, 3)
+    model = load_model(tmp_path / "out" / "model.pkl").model
+    assert np.unique(model.training_.scan).tolist() == list(range(8))
+    gp = score_held_out(model.predict_proba, held)
+    bounds = result.config.region
+    grid = OccupancyGridMap(resolution=0.25).fit(train, bounds=bounds)
+    ref = score_held_out(grid.predict_proba, held)
+    for key in ("auc", "fpr_at_tpr95", "n_occupied", "n_free"):
+        assert score["gp"][key] == pytest.approx(gp[key], abs=1e-9)
+        assert score["grid"][key] == pytest.approx(ref[key], abs=1e-12)
+    assert score["gp"]["auc"] > 0.8  # a room's walls, seen from the other scans
+    if "figures" in summary["files"]:
+        assert (tmp_path / "out" / "roc.png").stat().st_size > 5000
+    # a rerun that reuses the fitted model reads the held-out scans again: the same score
+    again = config_for(log, tmp_path / "again", hold_out=3, resolution=0.25, keep_tiles="true")
+    first = map_log(again).counts["score"]
+    rerun = map_log(again)
+    assert rerun.resumed and rerun.counts["score"] == first == score
+    with pytest.raises(InputError, match="hold_out': must be 0"):
+        config_for(log, tmp_path / "bad", hold_out=1)

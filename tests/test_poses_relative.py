@@ -9,11 +9,13 @@ import pytest
 from gpom.errors import InputError
 from gpom.geometry import compose
 from gpom.poses import (
+    chain_conditional_covariances,
     conditional_covariances,
     dead_reckoning,
     first_visit_anchors,
     graph_dead_reckoning,
     optimize_pose_graph,
+    proportional_covs,
 )
 from test_poses import rel_err, square_loop
 
@@ -40,6 +42,22 @@ def test_chain_conditional_is_dead_reckoning_from_the_anchor():
         a = anchors[k]
         _, ref = dead_reckoning(incs[a:k], noise[a:k], start=dr[a])  # exact start
         assert rel_err(covs[k], ref[-1]) < 1e-9
+
+
+def test_chain_conditional_without_a_graph():
+    rng = np.random.default_rng(3)
+    incs = np.c_[rng.uniform(0.2, 0.6, 40), rng.normal(0, 0.05, 40), rng.normal(0, 0.2, 40)]
+    noise = proportional_covs(incs, 0.05, 0.05, 0.01)
+    poses, covs = dead_reckoning(incs, noise, start_cov=0.01)
+    anchors = np.minimum(np.arange(41), np.r_[np.zeros(10, int), np.arange(10, 41) - 7])
+    out = chain_conditional_covariances(poses, covs, anchors)
+    for k in (3, 12, 40):
+        a = anchors[k]
+        _, ref = dead_reckoning(incs[a:k], noise[a:k], start=poses[a])
+        assert rel_err(out[k], ref[-1]) < 1e-9  # the start's covariance drops out
+    assert np.all(out[anchors == np.arange(41)] == 0.0)
+    with pytest.raises(InputError, match="earlier pose"):
+        chain_conditional_covariances(poses, covs, np.arange(41)[::-1])
 
 
 def test_conditional_matches_monte_carlo_and_gtsam():

@@ -13,6 +13,11 @@ Each named scene is mapped at a named resolution three ways:
 Reported for each: wall seconds, query cells per second, training points and peak traced
 memory (``tracemalloc``: Python and numpy allocations), and the ratios ``gpom / grid`` (wall
 time) and ``naive / gpom``. Speed belongs here, never in a timed test.
+
+With ``dask=True`` (``python -m benchmarks --dask``; needs ``gpom[dask]``) the grid of the fitted
+model is also sampled by two workers of the ``process`` backend and by a Dask local cluster of
+two worker processes (each timed with its start-up), reported as ``"dask"``: its seconds, the
+ratio ``over_processes`` and the largest difference of latent mean or variance between the two.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from gpom.mapper import GPOccupancyMap
 from gpom.scan import Scan
 from gpom.tiling import stratified_subsample
 
-__all__ = ["SCENES", "Scene", "naive_per_cell", "run_benchmark"]
+__all__ = ["SCENES", "Scene", "dask_vs_processes", "naive_per_cell", "run_benchmark"]
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +126,41 @@ def _naive(model: GPOccupancyMap, cells: np.ndarray, sample: int, seed: int) -> 
     }
 
 
-def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0) -> dict:
+def dask_vs_processes(
+    model: GPOccupancyMap, bounds: tuple[float, ...], resolution: float, workers: int = 2
+) -> dict:
+    """The grid sampled by ``workers`` processes and by a Dask local cluster of as many."""
+    from gpom.execution import predict_grid
+
+    t0 = time.perf_counter()
+    pooled = predict_grid(model, bounds, resolution, workers=workers, executor="process")
+    process_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    dask = predict_grid(model, bounds, resolution, workers=workers, executor="dask")
+    dask_s = time.perf_counter() - t0
+    diff = max(
+        float(np.abs(dask.mean - pooled.mean).max()),
+        float(np.abs(dask.variance - pooled.variance).max()),
+    )
+    return {
+        "seconds": dask_s,
+        "workers": workers,
+        "process_seconds": process_s,
+        "over_processes": dask_s / process_s,
+        "max_abs_diff": diff,
+    }
+
+
+def _have_dask() -> bool:
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        log.warning("--dask: distributed is not installed (pip install 'gpom[dask]'); skipped")
+        return False
+    return True
+
+
+def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool = False) -> dict:
     """Benchmark one scene; see the module notes."""
     scans, bounds = scene.load()
     cells, _, _ = grid_points(bounds, scene.resolution)
@@ -141,7 +180,7 @@ def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0) -> dict:
     for r in (gpom, grid, naive):
         r["cells_per_second"] = n / r["seconds"]
         r["training_points"] = len(model.training_)
-    return {
+    result = {
         "scene": scene.name,
         "resolution": scene.resolution,
         "cells": n,
@@ -152,6 +191,9 @@ def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0) -> dict:
         "gpom_over_grid": gpom["seconds"] / grid["seconds"],
         "naive_over_gpom": naive["seconds"] / gpom["seconds"],
     }
+    if dask and _have_dask():
+        result["dask"] = dask_vs_processes(model, bounds, scene.resolution)
+    return result
 
 
 def machine() -> str:
@@ -163,9 +205,13 @@ def machine() -> str:
 
 
 def run_benchmark(
-    scenes: list[str] | None = None, json_path: Path | None = None, naive_sample: int = 200
+    scenes: list[str] | None = None,
+    json_path: Path | None = None,
+    naive_sample: int = 200,
+    dask: bool = False,
 ) -> dict:
-    """Run the named scenes (default: all) and optionally write the result as JSON."""
+    """Run the named scenes (default: all) and optionally write the result as JSON; ``dask``:
+    also time the Dask backend against the process one (:func:`dask_vs_processes`)."""
     names = list(SCENES) if scenes is None else scenes
     unknown = [s for s in names if s not in SCENES]
     if unknown:
@@ -173,7 +219,7 @@ def run_benchmark(
     result = {"machine": machine(), "scenes": []}
     for name in names:
         log.info("benchmark %s", name)
-        result["scenes"].append(run_scene(SCENES[name], naive_sample=naive_sample))
+        result["scenes"].append(run_scene(SCENES[name], naive_sample=naive_sample, dask=dask))
     if json_path is not None:
         tmp = Path(json_path).with_name(Path(json_path).name + ".tmp")
         tmp.write_text(json.dumps(result, indent=2) + "\n")
@@ -200,4 +246,11 @@ def format_table(result: dict) -> str:
         lines.append(
             f"{'':10s} gpom/grid {s['gpom_over_grid']:.2f}   naive/gpom {s['naive_over_gpom']:.1f}"
         )
+        if "dask" in s:
+            d = s["dask"]
+            lines.append(
+                f"{'':10s} tiles on {d['workers']} workers: processes {d['process_seconds']:.1f} s,"
+                f" dask {d['seconds']:.1f} s (x{d['over_processes']:.2f}),"
+                f" max |diff| {d['max_abs_diff']:.1e}"
+            )
     return "\n".join(lines)

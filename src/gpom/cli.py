@@ -53,6 +53,7 @@ _LABELS = {
     "fit": "fitting",
     "tiles": "tiles",
     "write": "writing",
+    "score": "scoring",
 }
 
 
@@ -189,6 +190,7 @@ _MAP_FLAGS = {
     "thresholds": "thresholds",
     "workers": "workers",
     "executor": "executor",
+    "scheduler": "scheduler",
     "save_model": "save_model",
     "stride": "stride",
     "max_scans": "max_scans",
@@ -200,7 +202,7 @@ _MAP_FLAGS = {
 }
 _QUERY_FLAGS = {
     k: k for k in ("out", "resolution", "region", "thresholds", "workers", "executor", "outputs")
-} | {"keep_tiles": "keep_tiles"}
+} | {"scheduler": "scheduler", "keep_tiles": "keep_tiles"}
 
 
 def _pairs(text: str, flag: str) -> list[tuple[str, str]]:
@@ -291,6 +293,14 @@ def _print_summary(result, command: str) -> None:
     )
     x0, y0, x1, y1 = g["extent"]
     print(f"  extent x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
+    if "score" in s:
+        sc = s["score"]
+        print(f"  held out every {sc['hold_out']}th scan ({sc['n_held_out_scans']:,} scans):")
+        for key, name in (("gp", "GP"), ("grid", "occupancy grid")):
+            print(
+                f"    {name:15s} AUC {sc[key]['auc']:.3f}, "
+                f"FPR at TPR 0.95 {sc[key]['fpr_at_tpr95']:.3f}"
+            )
     for kind, paths in result.files.items():
         print(f"  {kind:11s} {' '.join(_show_path(p) for p in paths)}")
 
@@ -438,6 +448,7 @@ def _add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
     p.add_argument("--thresholds", metavar="FREE,OCC", help=_help(cls, "thresholds"))
     p.add_argument("--workers", metavar="N", help=_help(cls, "workers"))
     p.add_argument("--executor", metavar="NAME", help=_help(cls, "executor"))
+    p.add_argument("--scheduler", metavar="ADDRESS", help=_help(cls, "scheduler"))
     p.add_argument("--outputs", metavar="LIST", help=_help(cls, "outputs"))
     p.add_argument(
         "--keep-tiles", action="store_const", const="true", help=_help(cls, "keep_tiles")
@@ -510,10 +521,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser(
         "demo",
         parents=[common],
-        help="run a built-in simulated experiment",
-        description="Map a simulated world with the GP and an occupancy grid, "
-        "score both against the ground truth, write metrics.json and figures.",
-        epilog="example: gpom demo street --out street-demo --resolution 0.2",
+        help="run a built-in experiment (simulated street, two platforms; Killian Court)",
+        description="Map a built-in scene with the GP and an occupancy grid and score both: "
+        "street and two-platform are simulated and scored against their ground truth; killian "
+        "is the MIT Killian Court log (needs gpom[data]), scored on held-out scans before and "
+        "after loop closure. Each writes metrics.json and figures.",
+        epilog="examples:\n  gpom demo street --out street-demo --resolution 0.2\n"
+        "  gpom demo killian --out killian",
     )
     from gpom.demos import SCENES
 

@@ -1,5 +1,5 @@
-"""Running the tiles of a map query: in this process or on worker processes, each finished tile
-kept in a folder so that a run that was stopped resumes where it was.
+"""Running the tiles of a map query: in this process, on worker processes or on a Dask cluster,
+each finished tile kept in a folder so that a run that was stopped resumes where it was.
 
 Tiles are independent units of work (:meth:`gpom.mapper.GPOccupancyMap.tiles`,
 :meth:`~gpom.mapper.GPOccupancyMap.predict_tile`): a tile's result depends only on the fitted
@@ -12,10 +12,18 @@ Backends (:data:`BACKENDS`), chosen by ``executor``:
 
 * ``serial``: tiles one after another in this process;
 * ``process``: ``workers`` processes (``concurrent.futures``, spawned, BLAS pinned to one
-  thread each), a bounded number of tiles in flight.
+  thread each), a bounded number of tiles in flight;
+* ``dask``: a Dask cluster (the optional extra ``gpom[dask]``): the one at ``scheduler``
+  (``tcp://host:8786``), or else a local cluster of ``workers`` processes of one thread each,
+  started for the query and closed after it (connecting gives up after
+  :data:`DASK_CONNECT_TIMEOUT`). The fitted model is scattered to the workers once; tiles go
+  in batches (:data:`DASK_BATCH`: a Dask task costs milliseconds, as much as a coarse tile), a
+  bounded number in flight, each taken as it completes, so the tile store fills as the query
+  goes and a stopped query resumes as with the other backends.
 
-A backend is a generator ``(model, tasks, workers, model_file) -> (task index, mean, var)``;
-another one (a Dask cluster) is one more entry of :data:`BACKENDS`.
+A backend is a generator ``(model, tasks, workers, model_file, scheduler) -> (task index, mean,
+var)``; ``executor="auto"`` is ``dask`` when a ``scheduler`` is given, ``process`` when
+``workers > 1``, else ``serial``.
 
 A :class:`TileStore` keeps finished tiles in a folder (one checksummed record per tile, appended
 as it finishes) with ``tiles.json`` naming the query they belong to; opened for another query,
@@ -228,7 +236,7 @@ def grid_key(digest: str, bounds: Sequence[float], resolution: float) -> str:
 
 
 # -- backends --------------------------------------------------------------------------------------
-def _serial(model, tasks: list[Task], workers: int, model_file: Path | None):
+def _serial(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
     with single_blas_thread():
         for k, (tile, points) in enumerate(tasks):
             mean, var = model.predict_tile(tile, points)
@@ -258,7 +266,7 @@ def _work(tile: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return _WORKER_MODEL.predict_tile(tile, points)
 
 
-def _processes(model, tasks: list[Task], workers: int, model_file: Path | None):
+def _processes(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
     if not tasks:
         return
     workers = max(1, min(workers, len(tasks)))
@@ -300,22 +308,165 @@ def _processes(model, tasks: list[Task], workers: int, model_file: Path | None):
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+DASK_MISSING = "executor dask needs the optional extra: pip install 'gpom[dask]'"
+DASK_CONNECT_TIMEOUT = 10.0
+"""Seconds to wait for the Dask scheduler at ``scheduler`` before giving up."""
+
+
+def _distributed():
+    """The ``distributed`` module (imported on first use), or :class:`InputError`."""
+    try:
+        import distributed
+    except ImportError:
+        raise InputError(DASK_MISSING) from None
+    return distributed
+
+
+@contextmanager
+def _dask_client(distributed, scheduler: str | None, workers: int):
+    """A client of the cluster at ``scheduler``, or of a local cluster of ``workers`` processes
+    (one thread each) that is closed with it."""
+    if scheduler is not None:
+        from distributed.comm.addressing import parse_address
+        from distributed.comm.registry import get_backend
+
+        failure = None
+        try:  # a bad address first: a Client that fails on one hangs when it is collected
+            get_backend(parse_address(scheduler)[0])
+            client = distributed.Client(
+                scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False
+            )
+        except (OSError, TimeoutError, ValueError) as exc:
+            failure = f"scheduler: cannot reach the Dask scheduler at {scheduler!r}: {exc}"
+        if failure is not None:  # raised outside the except: no reference to the dead client
+            raise InputError(failure)
+        with client:
+            yield client
+        return
+    with _child_env():  # no dashboard; its health routes on a free port, not on 8787
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            scheduler_kwargs={"dashboard": False},
+        )
+    with cluster, distributed.Client(cluster, set_as_default=False) as client:
+        yield client
+
+
+@contextmanager
+def _dask_quiet() -> Iterator[None]:
+    """Dask's loggers at WARNING at least (they log every start and stop at INFO, and their
+    records reach this program's handlers)."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "dask")]
+    saved = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(max(lg.getEffectiveLevel(), logging.WARNING))
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, saved, strict=True):
+            lg.setLevel(level)
+
+
+_WORKER_THREADS: Any = None
+DASK_BATCH = 64
+"""Tiles per Dask task at most: a task costs the scheduler and the client a few milliseconds,
+more than a coarse tile, so tiles go in batches..."""
+DASK_BATCHES_PER_THREAD = 8
+"""...but at least this many batches per worker thread (when there are tiles enough)."""
+
+
+def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """A batch of tiles on a Dask worker, under one BLAS thread (the worker's pool is left as
+    it was; the libraries are looked up once per worker process: a lookup costs a
+    millisecond)."""
+    global _WORKER_THREADS
+    if _WORKER_THREADS is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+            _WORKER_THREADS = False
+        else:
+            _WORKER_THREADS = ThreadpoolController()
+    with _WORKER_THREADS.limit(limits=1) if _WORKER_THREADS else nullcontext():
+        return [model.predict_tile(tile, points) for tile, points in batch]
+
+
+def _dask(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
+    """The tiles on a Dask cluster, in batches (``model_file`` is not used: the workers may
+    not share this file system, the model is scattered to them)."""
+    if not tasks:
+        return
+    distributed = _distributed()
+    from distributed.comm.core import CommClosedError
+
+    with (
+        _dask_quiet(),
+        _dask_client(distributed, scheduler, max(1, min(workers, len(tasks)))) as client,
+    ):
+        lanes = sum(client.nthreads().values()) or workers
+        size = max(1, min(DASK_BATCH, len(tasks) // (DASK_BATCHES_PER_THREAD * lanes)))
+        shared = client.scatter(model, broadcast=True, hash=False)  # once, not with every tile
+        pending: dict[Any, int] = {}  # future -> index of its batch's first task
+        running = distributed.as_completed(loop=client.loop)
+        starts = iter(range(0, len(tasks), size))
+
+        def submit() -> None:
+            first = next(starts, None)
+            if first is not None:
+                batch = tasks[first : first + size]
+                future = client.submit(_dask_work, shared, batch, pure=False)
+                pending[future] = first
+                running.add(future)
+
+        try:
+            for _ in range(2 * lanes):
+                submit()
+            for future in running:
+                first = pending.pop(future)
+                for k, (mean, var) in enumerate(future.result(), start=first):
+                    yield k, mean, var
+                submit()
+        except distributed.KilledWorker:
+            raise GpomError(
+                "a Dask worker died computing tiles (out of memory?); the finished tiles are "
+                "kept: run the same command again to resume, perhaps with fewer --workers"
+            ) from None
+        except (CommClosedError, distributed.CancelledError) as exc:
+            where = f"the Dask cluster at {scheduler}" if scheduler else "the local Dask cluster"
+            raise GpomError(
+                f"{where} lost tiles in progress ({type(exc).__name__}: {exc}): "
+                "a worker died (out of memory?) or the scheduler went away; the finished tiles "
+                "are kept: run the same command again to resume"
+            ) from None
+        finally:
+            if pending:
+                client.cancel(list(pending))
+
+
 BACKENDS: dict[str, Callable[..., Iterator[tuple[int, np.ndarray, np.ndarray]]]] = {
     "serial": _serial,
     "process": _processes,
+    "dask": _dask,
 }
 """Executor name -> backend."""
 
 
-def _backend(executor: str, workers: int):
+def _backend(executor: str, workers: int, scheduler: str | None = None):
     if int(workers) < 1:
         raise InputError(f"workers: must be >= 1, got {workers}")
     if executor == "auto":
-        executor = "process" if workers > 1 else "serial"
+        executor = "dask" if scheduler else "process" if workers > 1 else "serial"
     if executor not in BACKENDS:
         raise InputError(
             f"executor: unknown {executor!r}; choose one of auto, {', '.join(BACKENDS)}"
         )
+    if scheduler and executor != "dask":
+        raise InputError(f"scheduler: only executor dask uses it, not executor {executor}")
+    if executor == "dask":
+        _distributed()  # the missing extra is said before any work
     return executor, BACKENDS[executor]
 
 
@@ -328,6 +479,7 @@ def predict_tiles(
     executor: str = "auto",
     store: TileStore | None = None,
     model_file: str | Path | None = None,
+    scheduler: str | None = None,
     progress: Progress | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Latent mean and variance ``[M]`` of a fitted model at ``points [M, 2]``, tile by tile.
@@ -336,11 +488,13 @@ def predict_tiles(
     ----------
     model : a fitted :class:`~gpom.mapper.GPOccupancyMap`.
     points : query points ``[M, 2]``.
-    workers, executor : how many processes, and which backend (``auto``: ``process`` when
-        ``workers > 1``, else ``serial``).
+    workers, executor : how many processes, and which backend (``auto``: ``dask`` when a
+        ``scheduler`` is given, ``process`` when ``workers > 1``, else ``serial``).
     store : where finished tiles are kept and found again (None: nowhere).
     model_file : a model file of ``model`` (:func:`gpom.io.model.save_model`) that worker
         processes load instead of receiving the model's pickle.
+    scheduler : the address of a Dask scheduler (``tcp://host:8786``) for executor ``dask``
+        (None: a local cluster of ``workers`` processes).
     progress : called as ``progress("tiles", done, total)``.
 
     Returns
@@ -349,7 +503,7 @@ def predict_tiles(
         ``computed``, and gives ``backend`` and ``seconds``.
     """
     start = time.perf_counter()
-    name, backend = _backend(executor, workers)
+    name, backend = _backend(executor, workers, scheduler)
     points = np.asarray(points, dtype=float)
     groups = model.tiles(points)
     results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(groups)
@@ -367,7 +521,7 @@ def predict_tiles(
         progress("tiles", done, total)
     tasks = [(groups[g][0], points[groups[g][1]]) for g in todo]
     model_file = None if model_file is None else Path(model_file)
-    with closing(backend(model, tasks, int(workers), model_file)) as finished:
+    with closing(backend(model, tasks, int(workers), model_file, scheduler)) as finished:
         for k, m, v in finished:
             tile, _ = groups[todo[k]]
             results[todo[k]] = (m, v)
@@ -401,6 +555,7 @@ def predict_grid(
     keep_tiles: bool = True,
     digest: str | None = None,
     model_file: str | Path | None = None,
+    scheduler: str | None = None,
     progress: Progress | None = None,
 ) -> OccupancyGrid:
     """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
@@ -429,6 +584,7 @@ def predict_grid(
             executor=executor,
             store=store,
             model_file=model_file,
+            scheduler=scheduler,
             progress=progress,
         )
     finally:

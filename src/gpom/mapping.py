@@ -28,8 +28,18 @@ from typing import Any
 
 import numpy as np
 
-from gpom.config import MapConfig, OdometryNoise, QueryConfig, SensorSettings, to_dict, validate
+from gpom.config import (
+    POSE_COVARIANCES,
+    POSES,
+    MapConfig,
+    OdometryNoise,
+    QueryConfig,
+    SensorSettings,
+    to_dict,
+    validate,
+)
 from gpom.errors import InputError
+from gpom.evaluation import split_held_out
 from gpom.execution import predict_grid, remove_tiles, single_blas_thread
 from gpom.grid import OccupancyGrid
 from gpom.io import READERS, Log, guess_format, read_log
@@ -44,6 +54,7 @@ __all__ = [
     "map_log",
     "output_folder",
     "query_model",
+    "score_map",
     "select_poses",
 ]
 
@@ -51,7 +62,8 @@ logger = logging.getLogger(__name__)
 
 Progress = Callable[[str, int, int | None], None]
 """``progress(stage, done, total)``: stages ``read``, ``poses``, ``fit``, ``tiles``, ``write``
-(each but ``tiles`` reports ``(0, 1)`` when it starts and ``(1, 1)`` when it ends)."""
+and, with ``hold_out``, ``score`` (each but ``tiles`` reports ``(0, 1)`` when it starts and
+``(1, 1)`` when it ends)."""
 
 _MODEL_CACHE = "model.pkl"
 
@@ -99,41 +111,68 @@ class MapResult:
 
 
 # -- steps -----------------------------------------------------------------------------------------
-def select_poses(log: Log, poses: str, odometry_noise: OdometryNoise | None = None) -> Log:
+def select_poses(
+    log: Log,
+    poses: str,
+    odometry_noise: OdometryNoise | None = None,
+    covariance: str = "relative",
+    anchor_radius: float = 5.0,
+) -> Log:
     """The log with the poses asked for.
 
     ``given``: the log's poses and covariances (zero unless the log carries them).
     ``odometry``: dead reckoning with propagated covariances, along the pose graph's odometry
     edges (g2o; the edges' information as noise) or through the scans' own poses in time order
     (CARMEN, ROS: they are odometry), with ``odometry_noise``.
-    ``corrected``: the pose graph optimised by GTSAM (loop closure), with marginal covariances.
+    ``corrected``: the pose graph optimised by GTSAM (loop closure).
+
+    ``covariance`` (odometry and corrected): ``"relative"``, each pose's covariance given the
+    earliest pose within ``anchor_radius`` metres of it (:func:`gpom.poses.first_visit_anchors`,
+    :func:`gpom.poses.conditional_covariances`): how uncertain a scan is against the part of
+    the map that was there first, which is what blurs a map; ``"marginal"``, the covariance
+    relative to the first pose, which grows with the whole map's heading uncertainty and blurs
+    large maps by metres (Killian: median sigma 3.7 m after loop closure).
     """
     from gpom import poses as P
 
+    if poses not in POSES:
+        raise InputError(f"poses: expected {', '.join(POSES)}, got {poses!r}")
+    if covariance not in POSE_COVARIANCES:
+        raise InputError(
+            f"pose_covariance: expected {' or '.join(POSE_COVARIANCES)}, got {covariance!r}"
+        )
     if poses == "given":
         return log
     if len(log) == 0:
         raise InputError(f"{log.source}: the log has no scans")
+    relative = covariance == "relative"
+    graph = log.graph is not None and log.scan_vertex is not None
+    if poses == "odometry" and graph:
+        p, c = P.graph_dead_reckoning(log)
+        if relative:
+            c = P.conditional_covariances(
+                log, p, P.first_visit_anchors(p, anchor_radius), loops=False
+            )
+        return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
     if poses == "odometry":
-        if log.graph is not None and log.scan_vertex is not None:
-            p, c = P.graph_dead_reckoning(log)
-            return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
         noise = odometry_noise or OdometryNoise()
         increments = P.relative_increments(log.poses)
         covs = P.proportional_covs(increments, noise.trans, noise.rot, noise.rot_per_m)
         p, c = P.dead_reckoning(increments, covs, start=log.poses[0])
+        if relative:
+            c = P.chain_conditional_covariances(p, c, P.first_visit_anchors(p, anchor_radius))
         return log.with_poses(p, c)
-    if poses == "corrected":
-        if log.graph is None or log.scan_vertex is None:
-            raise InputError(
-                f"{log.source}: poses 'corrected' needs a pose graph with loop closures (a g2o "
-                f"log); this {log.format} log has none: use --poses given or --poses odometry"
-            )
-        if not log.graph.loops:
-            logger.warning("%s: the pose graph has no loop closures", log.source)
-        p, c = P.optimize_pose_graph(log)
-        return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
-    raise InputError(f"poses: expected given, odometry or corrected, got {poses!r}")
+    if not graph:
+        raise InputError(
+            f"{log.source}: poses 'corrected' needs a pose graph with loop closures (a g2o "
+            f"log); this {log.format} log has none: use --poses given or --poses odometry"
+        )
+    if not log.graph.loops:
+        logger.warning("%s: the pose graph has no loop closures", log.source)
+    p, c = P.optimize_pose_graph(log)
+    if relative:
+        c = P.conditional_covariances(log, p, P.first_visit_anchors(p, anchor_radius))
+    return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
 
 
 def apply_sensor(log: Log, settings: SensorSettings) -> Log:
@@ -223,8 +262,10 @@ def fit_key(config: MapConfig) -> str:
     from gpom import __version__
 
     c = to_dict(config)
-    shaping = {k: c[k] for k in ("format", "reader", "poses", "odometry_noise", "stride")}
+    keys = ("format", "reader", "poses", "pose_covariance", "anchor_radius", "odometry_noise")
+    shaping = {k: c[k] for k in (*keys, "stride")}
     shaping.update(max_scans=c["max_scans"], sensor=c["sensor"], model=c["model"])
+    shaping.update(hold_out=c["hold_out"])
     text = json.dumps(
         {"gpom": __version__, "log": _log_identity(Path(config.log)), **shaping},
         sort_keys=True,
@@ -296,6 +337,78 @@ def output_folder(config: MapConfig | QueryConfig) -> Path:
     return Path(f"gpom-query-{name}").resolve()
 
 
+def _prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -> Log:
+    """The log read, with the poses, sensor settings, stride and scan limit of ``config``."""
+    with _stage(progress, "read", seconds):
+        log = _read(config)
+    with _stage(progress, "poses", seconds):
+        log = select_poses(
+            log, config.poses, config.odometry_noise, config.pose_covariance, config.anchor_radius
+        )
+        log = apply_sensor(log, config.sensor)
+        if config.stride > 1:
+            log = log.subset(slice(None, None, config.stride))
+        if config.max_scans is not None:
+            log = log.subset(slice(0, config.max_scans))
+        if len(log) == 0:
+            raise InputError(f"{config.log}: no scans to map")
+    return log
+
+
+def _split(log: Log, hold_out: int) -> tuple[list, list]:
+    """(scans to fit on, held-out scans): every ``hold_out``-th scan held out (0: none)."""
+    if not hold_out:
+        return list(log.scans), []
+    train, held = split_held_out(log.scans, hold_out)
+    if not held or not train:
+        raise InputError(f"hold_out: {len(log)} scans leave nothing to fit on or to score")
+    return train, held
+
+
+def score_map(
+    model: Any,
+    train: list,
+    held: list,
+    bounds: tuple[float, float, float, float],
+    config: MapConfig,
+    out: Path,
+) -> tuple[dict[str, Any], dict[str, list[Path]]]:
+    """Score a map fitted on ``train`` on the ``held``-out scans (:mod:`gpom.evaluation`'s
+    protocol: hits occupied, free samples along the beams free), and an occupancy grid
+    (:class:`~gpom.baseline.OccupancyGridMap`, ``config.resolution``) of the same scans on the
+    same points; write ``score.json`` (and ``roc.png`` with figures) into ``out``."""
+    from gpom.baseline import OccupancyGridMap
+    from gpom.evaluation import held_out_points, roc_curve, score_points
+    from gpom.execution import predict_tiles
+
+    points = held_out_points(held)
+    mean, var, _ = predict_tiles(
+        model, points.points, workers=config.workers, executor=config.executor
+    )
+    probability = {"gp": model.proba_from_latent(mean, var)}
+    grid = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
+    probability["grid"] = grid.predict_proba(points.points)
+    score: dict[str, Any] = {
+        "hold_out": config.hold_out,
+        "n_held_out_scans": len(held),
+        "n_fit_scans": len(train),
+        **{k: score_points(points, p) for k, p in probability.items()},
+    }
+    files = {"score": [out / "score.json"]}
+    write_text(out / "score.json", json.dumps(score, indent=2) + "\n")
+    if "figures" in (config.outputs or []):
+        from gpom import plotting
+
+        curves = {}
+        for name, p in probability.items():
+            fpr, tpr, _ = roc_curve(points.occupied, np.where(np.isnan(p), 0.5, p))
+            label = "GP" if name == "gp" else "occupancy grid"
+            curves[f"{label} (AUC {score[name]['auc']:.3f})"] = (fpr, tpr)
+        title = f"held out: every {config.hold_out}th scan ({len(held)} scans)"
+        files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
+    return score, files
+
+
 # -- the commands ----------------------------------------------------------------------------------
 def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     """Map a log as ``config`` says; write the outputs into ``config.out``.
@@ -323,26 +436,18 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     key = fit_key(config)
     cached = _cached(cache, key)
     resumed = cached is not None
+    log: Log | None = None
     if cached is not None:
         model, info = cached
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
-        with _stage(progress, "read", seconds):
-            log = _read(config)
-        with _stage(progress, "poses", seconds):
-            log = select_poses(log, config.poses, config.odometry_noise)
-            log = apply_sensor(log, config.sensor)
-            if config.stride > 1:
-                log = log.subset(slice(None, None, config.stride))
-            if config.max_scans is not None:
-                log = log.subset(slice(0, config.max_scans))
-            if len(log) == 0:
-                raise InputError(f"{log_path}: no scans to map")
+        log = _prepared_log(config, progress, seconds)
+        fit_scans = _split(log, config.hold_out)[0]
         with _stage(progress, "fit", seconds), single_blas_thread():
             free, occ = config.thresholds
             model = GPOccupancyMap(
                 **config.model.mapper_kwargs(), free_threshold=free, occupied_threshold=occ
-            ).fit(log.scans)
+            ).fit(fit_scans)
         counts = dict(model.training_.counts)
         info = {
             "fit_key": key,
@@ -351,7 +456,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             "poses": config.poses,
             "trajectory": log.poses[:, :2].copy(),
             "counts": {
-                "scans": len(log),
+                "scans": len(fit_scans),
                 "training_points": len(model.training_),
                 **{k: int(counts[k]) for k in ("hits", "free") if k in counts},
             },
@@ -368,6 +473,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         thresholds=config.thresholds,
         workers=config.workers,
         executor=config.executor,
+        scheduler=config.scheduler,
         tile_dir=tiles,
         keep_tiles=True,
         digest=_digest(cache),
@@ -385,6 +491,15 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             files["model"] = [save_model(out / "model.pkl", model, saved)]
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
     counts.update(poses=config.poses, **info["counts"])
+    if config.hold_out:
+        if log is None:  # resumed: the held-out scans were not read this time
+            log = _prepared_log(config, progress, seconds)
+        with _stage(progress, "score", seconds):
+            score, score_files = score_map(
+                model, *_split(log, config.hold_out), bounds, config, out
+            )
+        files.update(score_files)
+        counts["score"] = score
     result = MapResult(grid, config, out, files, counts, seconds, resumed)
     header = (
         f"gpom {__version__}: the resolved configuration of this map (defaults < --config file "
@@ -424,6 +539,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         thresholds=config.thresholds,
         workers=config.workers,
         executor=config.executor,
+        scheduler=config.scheduler,
         tile_dir=tiles,
         keep_tiles=True,
         digest=_digest(path),

@@ -36,9 +36,12 @@ from gpom.io.log import Edge, Log, PoseGraph
 
 __all__ = [
     "body_to_world_cov",
+    "chain_conditional_covariances",
     "compose_jacobians",
+    "conditional_covariances",
     "dead_reckoning",
     "edge_covariance",
+    "first_visit_anchors",
     "graph_dead_reckoning",
     "optimize_pose_graph",
     "proportional_covs",
@@ -391,6 +394,33 @@ def first_visit_anchors(poses: np.ndarray, radius: float = 5.0) -> np.ndarray:
     return np.array([min(found) for found in near], dtype=np.int64)
 
 
+def chain_conditional_covariances(
+    poses: np.ndarray, covs: np.ndarray, anchors: np.ndarray
+) -> np.ndarray:
+    """World-frame covariance of each pose of a dead-reckoning chain given its anchor's:
+    ``C_k - F C_a F^T``, ``F`` the Jacobian of pose ``k`` with respect to the earlier pose ``a``
+    (the increments between them are independent of ``a``). ``poses [V, 3]``, ``covs
+    [V, 3, 3]`` as :func:`dead_reckoning` returns them, ``anchors [V]`` with
+    ``anchors[k] <= k`` -> ``[V, 3, 3]``; zero where a pose is its own anchor."""
+    poses = np.asarray(poses, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    anchors = np.asarray(anchors, dtype=np.int64)
+    n = len(poses)
+    if poses.shape != (n, 3) or covs.shape != (n, 3, 3) or anchors.shape != (n,):
+        raise InputError(
+            f"chain_conditional_covariances: expected poses [V, 3], covs [V, 3, 3], anchors [V]; "
+            f"got {poses.shape}, {covs.shape}, {anchors.shape}"
+        )
+    if n and (anchors.min() < 0 or np.any(anchors > np.arange(n))):
+        raise InputError("chain_conditional_covariances: each anchor must be an earlier pose")
+    f = np.tile(np.eye(3), (n, 1, 1))
+    f[:, 0, 2] = -(poses[:, 1] - poses[anchors, 1])
+    f[:, 1, 2] = poses[:, 0] - poses[anchors, 0]
+    out = covs - f @ covs[anchors] @ np.swapaxes(f, -1, -2)
+    out[anchors == np.arange(n)] = 0.0
+    return _clip_psd(out)
+
+
 def conditional_covariances(
     source: Log | PoseGraph,
     poses: np.ndarray,
@@ -433,12 +463,7 @@ def conditional_covariances(
     t0 = time.perf_counter()
     if not loops:  # the chain: dead reckoning's propagation from the anchor, in closed form
         dr, covs = graph_dead_reckoning(graph, odometry_covs, start_cov=prior_cov)
-        f = np.tile(np.eye(3), (n, 1, 1))
-        f[:, 0, 2] = -(dr[:, 1] - dr[anchors, 1])
-        f[:, 1, 2] = dr[:, 0] - dr[anchors, 0]
-        covs = covs - f @ covs[anchors] @ np.swapaxes(f, -1, -2)
-        covs[anchors == np.arange(n)] = 0.0
-        return _clip_psd(covs)
+        return chain_conditional_covariances(dr, covs, anchors)
     try:
         import gtsam
     except ImportError:

@@ -21,6 +21,8 @@ from gpom.config.layers import (
 )
 from gpom.config.settings import (
     OUTPUTS,
+    POSE_COVARIANCES,
+    POSES,
     MapConfig,
     ModelSettings,
     OdometryNoise,
@@ -30,6 +32,8 @@ from gpom.config.settings import (
 
 __all__ = [
     "OUTPUTS",
+    "POSES",
+    "POSE_COVARIANCES",
     "Layer",
     "MapConfig",
     "ModelSettings",

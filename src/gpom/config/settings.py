@@ -43,6 +43,10 @@ def _at_least(n):
     return check
 
 
+def _hold_out(v):
+    return None if v == 0 or v >= 2 else "must be 0 (off) or >= 2 (every N-th scan held out)"
+
+
 def _fraction(v):
     return None if 0 < v <= 1 else "must be in (0, 1]"
 
@@ -240,7 +244,8 @@ class ModelSettings:
 
 
 POSES = ("given", "odometry", "corrected")
-EXECUTORS = ("auto", "serial", "process")
+POSE_COVARIANCES = ("relative", "marginal")
+EXECUTORS = ("auto", "serial", "process", "dask")
 
 
 @dataclass
@@ -269,10 +274,23 @@ class MapConfig:
         default="given",
         metadata=doc(
             "given: the log's poses; odometry: dead reckoning with growing covariance; "
-            "corrected: GTSAM loop closure with marginals (g2o)",
+            "corrected: GTSAM loop closure (g2o)",
             choices=POSES,
             flag="--poses",
         ),
+    )
+    pose_covariance: str = field(
+        default="relative",
+        metadata=doc(
+            "relative: each pose's covariance given the earliest pose within anchor_radius "
+            "(what blurs a map); marginal: given the first pose (blurs large maps)",
+            choices=POSE_COVARIANCES,
+            flag="--pose-covariance",
+        ),
+    )
+    anchor_radius: float = field(
+        default=5.0,
+        metadata=doc("[m] for relative pose covariances", check=_positive),
     )
     odometry_noise: OdometryNoise = field(default_factory=OdometryNoise, metadata=doc(""))
     stride: int = field(
@@ -282,6 +300,15 @@ class MapConfig:
         default=None,
         metadata=doc(
             "use at most this many scans (after stride)", check=_at_least(1), flag="--max-scans"
+        ),
+    )
+    hold_out: int = field(
+        default=0,
+        metadata=doc(
+            "hold out every N-th scan from the fit and score the map on it against an occupancy "
+            "grid of the same scans: score.json, roc.png (0: off)",
+            check=_hold_out,
+            flag="--hold-out",
         ),
     )
     sensor: SensorSettings = field(default_factory=SensorSettings, metadata=doc(""))
@@ -324,9 +351,18 @@ class MapConfig:
     executor: str = field(
         default="auto",
         metadata=doc(
-            "serial or process (auto: process when workers > 1)",
+            "serial, process or dask (auto: dask when a scheduler is given, else process when "
+            "workers > 1)",
             choices=EXECUTORS,
             flag="--executor",
+        ),
+    )
+    scheduler: str | None = field(
+        default=None,
+        metadata=doc(
+            "Dask scheduler address for executor dask "
+            "(default: a local cluster of `workers` processes)",
+            flag="--scheduler",
         ),
     )
     keep_tiles: bool = field(
@@ -366,7 +402,21 @@ class QueryConfig:
         default=1, metadata=doc("processes computing tiles", check=_at_least(1), flag="--workers")
     )
     executor: str = field(
-        default="auto", metadata=doc("serial or process", choices=EXECUTORS, flag="--executor")
+        default="auto",
+        metadata=doc(
+            "serial, process or dask (auto: dask when a scheduler is given, else process when "
+            "workers > 1)",
+            choices=EXECUTORS,
+            flag="--executor",
+        ),
+    )
+    scheduler: str | None = field(
+        default=None,
+        metadata=doc(
+            "Dask scheduler address for executor dask "
+            "(default: a local cluster of `workers` processes)",
+            flag="--scheduler",
+        ),
     )
     keep_tiles: bool = field(
         default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")

@@ -56,7 +56,6 @@ import numpy as np
 
 from gpom.baseline import OccupancyGridMap
 from gpom.demos.common import ProgressFactory, write_json
-from gpom.errors import InputError
 from gpom.evaluation import HeldOutPoints, held_out_points, score_points, split_held_out
 from gpom.grid import grid_points
 from gpom.mapper import GPOccupancyMap
@@ -93,25 +92,14 @@ def killian_poses(
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The two pose estimates of a Killian log, per scan: ``{"odometry": (poses [N, 3], covs
     [N, 3, 3]), "loop_closed": (...)}`` (``covariance``: ``"relative"`` or ``"marginal"``, see
-    the module notes)."""
-    from gpom.poses import (
-        conditional_covariances,
-        first_visit_anchors,
-        graph_dead_reckoning,
-        optimize_pose_graph,
-    )
+    :func:`gpom.mapping.select_poses`, which makes them)."""
+    from gpom.mapping import select_poses
 
-    if covariance not in ("relative", "marginal"):
-        raise InputError(f"covariance: 'relative' or 'marginal', got {covariance!r}")
-    v = log.scan_vertex
-    dr, dr_covs = graph_dead_reckoning(log)
-    lc, lc_covs = optimize_pose_graph(log)
-    if covariance == "relative":
-        dr_covs = conditional_covariances(
-            log, dr, first_visit_anchors(dr, anchor_radius), loops=False
-        )
-        lc_covs = conditional_covariances(log, lc, first_visit_anchors(lc, anchor_radius))
-    return {"odometry": (dr[v], dr_covs[v]), "loop_closed": (lc[v], lc_covs[v])}
+    out = {}
+    for case, poses in (("odometry", "odometry"), ("loop_closed", "corrected")):
+        chosen = select_poses(log, poses, covariance=covariance, anchor_radius=anchor_radius)
+        out[case] = (chosen.poses, chosen.pose_covs)
+    return out
 
 
 def _exact(scans: list[Scan]) -> list[Scan]:
