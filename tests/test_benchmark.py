@@ -47,3 +47,27 @@ def test_naive_per_cell_is_one_gp_per_point():
     ref_mean, ref_var = LocalGP(kernel, 0.3).fit(t.mean, t.cov, t.y).predict(X)
     np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
     np.testing.assert_allclose(var, ref_var, atol=1e-9)
+
+
+def test_measure_sees_memory_without_slowing_down():
+    import time
+
+    def hold():
+        a = np.ones(50_000_000 // 8 * 8)  # 400 MB, touched
+        time.sleep(0.15)
+        return a.sum()
+
+    _, seconds, peak = benchmark._measure(lambda: None)
+    out, seconds, peak_big = benchmark._measure(hold)
+    assert out == 50_000_000 // 8 * 8 and seconds >= 0.15
+    assert peak_big > peak + 300  # MB
+
+
+def test_scenes_and_their_extras(tiny_scene, monkeypatch):
+    assert benchmark.available(benchmark.SCENES["street"])
+    missing = benchmark.Scene("far", 1.0, lambda: None, needs="no_such_module_here")
+    assert not benchmark.available(missing)
+    monkeypatch.setattr(benchmark, "SCENES", {"room": tiny_scene, "far": missing})
+    result = benchmark.run_benchmark(naive_sample=5, workers=2)  # default: the available ones
+    assert [s["scene"] for s in result["scenes"]] == ["room"]
+    assert result["scenes"][0]["gpom"]["workers"] == 2

@@ -47,3 +47,19 @@ def test_overlapping_tiles_keep_the_same_points_where_they_overlap():
     overlap = {i for i in range(4000) if 1.0 <= pts[i, 0] < 3.0 and 0.0 <= pts[i, 1] < 3.0}
     a, b = (c & overlap for c in chosen)
     assert len(a & b) > 0.8 * min(len(a), len(b))
+
+
+def test_unique_indices_and_lowest_match_numpy():
+    from gpom.tiling import _lowest, _unique_indices
+
+    rng = np.random.default_rng(5)
+    idx = rng.integers(-7, 9, size=(5000, 2))
+    tiles, inverse = _unique_indices(idx)
+    ref, ref_inv = np.unique(idx, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(tiles, ref)
+    np.testing.assert_array_equal(inverse, ref_inv.ravel())
+    priority = rng.integers(0, 50, size=400).astype(float)  # many ties
+    positions = np.sort(rng.choice(10_000, 400, replace=False))
+    for k in (0, 1, 7, 399, 400, 500):
+        ref = positions[np.argsort(priority, kind="stable")[:k]]
+        np.testing.assert_array_equal(_lowest(positions, priority, k), ref)

@@ -10,8 +10,9 @@ Each named scene is mapped at a named resolution three ways:
   timed on a random sample of the cells with data, and cells without data are timed apart; the
   total is extrapolated from the sample when it is not run on every cell (``"extrapolated"``).
 
-Reported for each: wall seconds, query cells per second, training points and peak traced
-memory (``tracemalloc``: Python and numpy allocations), and the ratios ``gpom / grid`` (wall
+Reported for each: wall seconds, query cells per second, training points and the process's peak
+resident memory while it ran (sampled by a thread; ``tracemalloc`` would slow numpy-heavy code
+by half), and the ratios ``gpom / grid`` (wall
 time) and ``naive / gpom``. Speed belongs here, never in a timed test.
 
 With ``dask=True`` (``python -m benchmarks --dask``; needs ``gpom[dask]``) the grid of the fitted
@@ -26,10 +27,10 @@ import json
 import logging
 import os
 import platform
+import threading
 import time
-import tracemalloc
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -38,47 +39,106 @@ from gpom.baseline import OccupancyGridMap
 from gpom.errors import InputError
 from gpom.gp import LocalGP
 from gpom.grid import grid_points
+from gpom.io._atomic import write_text
 from gpom.mapper import GPOccupancyMap
 from gpom.scan import Scan
 from gpom.tiling import stratified_subsample
 
-__all__ = ["SCENES", "Scene", "dask_vs_processes", "naive_per_cell", "run_benchmark"]
+__all__ = [
+    "SCENES",
+    "Scene",
+    "available",
+    "dask_vs_processes",
+    "naive_per_cell",
+    "run_benchmark",
+]
 
 log = logging.getLogger(__name__)
 
 
+Bounds = tuple[float, float, float, float]
+
+
 @dataclass(frozen=True)
 class Scene:
-    """A named benchmark scene: how to get its scans and the region to map."""
+    """A named benchmark scene: how to get its scans and the region to map (None: the data's
+    extent, :func:`gpom.mapping.default_bounds`), and the mapper's settings for it."""
 
     name: str
     resolution: float
-    load: Callable[[], tuple[list[Scan], tuple[float, float, float, float]]]
+    load: Callable[[], tuple[list[Scan], Bounds | None]]
+    mapper: dict = field(default_factory=dict)
+    needs: str | None = None  # a module the scene's data come from
 
 
-def _street() -> tuple[list[Scan], tuple[float, float, float, float]]:
+def _street() -> tuple[list[Scan], Bounds]:
     from gpom.sim import laser, worlds
 
     world = worlds.street(0)
     return laser.DENSE.simulate(world, "vehicle", rng=0), world.extent
 
 
+def _killian() -> tuple[list[Scan], None]:
+    """Killian Court after loop closure: GTSAM poses with relative covariances, as
+    ``gpom map killian.g2o.zip --poses corrected`` makes them."""
+    from gpom import datasets
+    from gpom.mapping import select_poses
+
+    return select_poses(datasets.killian(), "corrected").scans, None
+
+
+def _killian_mapper() -> dict:
+    from gpom.demos.killian import KILLIAN_MAPPER
+
+    return dict(KILLIAN_MAPPER)
+
+
 SCENES: dict[str, Scene] = {
     "street": Scene("street", 0.1, _street),
+    "killian": Scene("killian", 0.2, _killian, _killian_mapper(), needs="rtbdata"),
 }
 
 
+def available(scene: Scene) -> bool:
+    """Whether the scene's data can be had here (its optional extra is installed)."""
+    if scene.needs is None:
+        return True
+    import importlib.util
+
+    return importlib.util.find_spec(scene.needs) is not None
+
+
+def _rss_mb() -> float:
+    """This process's resident memory now [MB] (Linux ``/proc``), else its peak so far."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError, AttributeError):
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10  # KiB on Linux
+
+
 def _measure(fn: Callable[[], object]) -> tuple[object, float, float]:
-    """``fn()``, its wall seconds and its peak traced memory [MB]."""
-    tracemalloc.start()
+    """``fn()``, its wall seconds and the process's peak resident memory while it ran [MB]
+    (sampled every 20 ms by a thread: unlike ``tracemalloc`` it does not slow ``fn`` down)."""
+    peak = [_rss_mb()]
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.02):
+            peak[0] = max(peak[0], _rss_mb())
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
     t0 = time.perf_counter()
     try:
         out = fn()
         seconds = time.perf_counter() - t0
-        _, peak = tracemalloc.get_traced_memory()
     finally:
-        tracemalloc.stop()
-    return out, seconds, peak / 2**20
+        done.set()
+        thread.join()
+    return out, seconds, max(peak[0], _rss_mb())
 
 
 def naive_per_cell(model: GPOccupancyMap, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,14 +220,28 @@ def _have_dask() -> bool:
     return True
 
 
-def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool = False) -> dict:
-    """Benchmark one scene; see the module notes."""
-    scans, bounds = scene.load()
+def run_scene(
+    scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool = False, workers: int = 1
+) -> dict:
+    """Benchmark one scene; see the module notes. ``workers``: processes for gpom's tiles."""
+    from gpom.execution import predict_grid
+    from gpom.mapping import default_bounds
+
+    (scans, bounds), load_s, _ = _measure(scene.load)
+    params = {"random_state": seed, **scene.mapper}
+    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(**params).fit(scans))
+    bounds = bounds if bounds is not None else default_bounds(model, scene.resolution)
     cells, _, _ = grid_points(bounds, scene.resolution)
     n = len(cells)
-    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(random_state=seed).fit(scans))
-    _, grid_s, grid_mb = _measure(lambda: model.grid(bounds, scene.resolution))
-    gpom = {"seconds": fit_s + grid_s, "fit_seconds": fit_s, "peak_mb": max(fit_mb, grid_mb)}
+    _, grid_s, grid_mb = _measure(
+        lambda: predict_grid(model, bounds, scene.resolution, workers=workers)
+    )
+    gpom = {
+        "seconds": fit_s + grid_s,
+        "fit_seconds": fit_s,
+        "peak_mb": max(fit_mb, grid_mb),
+        "workers": workers,
+    }
 
     def baseline():
         g = OccupancyGridMap(resolution=scene.resolution).fit(scans, bounds=bounds)
@@ -185,6 +259,8 @@ def run_scene(scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool =
         "resolution": scene.resolution,
         "cells": n,
         "n_scans": len(scans),
+        "load_seconds": load_s,
+        "mapper": {k: v for k, v in params.items()},
         "gpom": gpom,
         "grid": grid,
         "naive": naive,
@@ -209,21 +285,28 @@ def run_benchmark(
     json_path: Path | None = None,
     naive_sample: int = 200,
     dask: bool = False,
+    workers: int = 1,
 ) -> dict:
-    """Run the named scenes (default: all) and optionally write the result as JSON; ``dask``:
-    also time the Dask backend against the process one (:func:`dask_vs_processes`)."""
-    names = list(SCENES) if scenes is None else scenes
+    """Run the named scenes (default: every one whose data are installed) and optionally write
+    the result as JSON; ``dask``: also time the Dask backend against the process one
+    (:func:`dask_vs_processes`); ``workers``: processes for gpom's tiles."""
+    if scenes is None:
+        names = [n for n, s in SCENES.items() if available(s)]
+        for n in sorted(set(SCENES) - set(names)):
+            log.warning("benchmark: scene %s skipped (needs %s)", n, SCENES[n].needs)
+    else:
+        names = list(scenes)
     unknown = [s for s in names if s not in SCENES]
     if unknown:
         raise InputError(f"scene: unknown {unknown}; choose from {', '.join(SCENES)}")
     result = {"machine": machine(), "scenes": []}
     for name in names:
         log.info("benchmark %s", name)
-        result["scenes"].append(run_scene(SCENES[name], naive_sample=naive_sample, dask=dask))
-    if json_path is not None:
-        tmp = Path(json_path).with_name(Path(json_path).name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, json_path)
+        result["scenes"].append(
+            run_scene(SCENES[name], naive_sample=naive_sample, dask=dask, workers=workers)
+        )
+        if json_path is not None:  # each finished scene is kept
+            write_text(Path(json_path), json.dumps(result, indent=2) + "\n")
     return result
 
 
@@ -254,3 +337,34 @@ def format_table(result: dict) -> str:
                 f" max |diff| {d['max_abs_diff']:.1e}"
             )
     return "\n".join(lines)
+
+
+def add_arguments(parser) -> None:
+    """The options of ``gpom bench`` and ``python -m benchmarks``."""
+    parser.add_argument(
+        "--scene",
+        action="append",
+        choices=list(SCENES),
+        help="repeatable; default: every scene whose data are installed",
+    )
+    parser.add_argument("--json", type=Path, help="write the result here (after each scene)")
+    parser.add_argument(
+        "--naive-sample", type=int, default=200, help="cells timed per naive class (200)"
+    )
+    parser.add_argument("--workers", type=int, default=1, help="processes for gpom's tiles (1)")
+    parser.add_argument(
+        "--dask",
+        action="store_true",
+        help="also time the tiles on 2 processes and on a Dask local cluster of 2 (gpom[dask])",
+    )
+
+
+def main(args) -> int:
+    """Run the benchmark with parsed ``args`` (:func:`add_arguments`); print the table."""
+    if args.workers < 1 or args.naive_sample < 1:
+        raise InputError("--workers and --naive-sample must be >= 1")
+    result = run_benchmark(
+        args.scene, args.json, args.naive_sample, dask=args.dask, workers=args.workers
+    )
+    print(format_table(result))
+    return 0

@@ -1,9 +1,9 @@
 """The ``gpom`` command line: parses options, calls the library, prints.
 
-``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`)
-and ``gpom demo`` (:func:`gpom.demos.run_demo`). Errors are one line on stderr, no traceback
-(``-v`` shows it for internal errors), and a non-zero exit: 2 for bad input, 1 for a failure of
-the system (a full disk...), 130 for an interruption.
+``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`),
+``gpom demo`` (:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.benchmark`). Errors
+are one line on stderr, no traceback (``-v`` shows it for internal errors), and a non-zero exit:
+2 for bad input, 1 for a failure of the system (a full disk...), 130 for an interruption.
 """
 
 from __future__ import annotations
@@ -366,6 +366,12 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from gpom.benchmark import main
+
+    return main(args)
+
+
 # -- the parser ------------------------------------------------------------------------------------
 MAIN_EXAMPLES = """\
 examples:
@@ -538,6 +544,20 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="world and sensing seed (default 0)")
     demo.add_argument("--resolution", type=float, default=0.2, help="map cell size in m (0.2)")
     demo.set_defaults(func=_demo)
+
+    from gpom import benchmark
+
+    bench = sub.add_parser(
+        "bench",
+        parents=[common],
+        help="time gpom against the occupancy grid and a naive per-cell GP",
+        description="Map named scenes (the simulated street; Killian Court with gpom[data]) "
+        "with gpom, the occupancy grid and a naive per-cell GP; print wall seconds, cells per "
+        "second, peak memory and the ratios (the same as python -m benchmarks).",
+        epilog="example: gpom bench --scene street --json bench.json",
+    )
+    benchmark.add_arguments(bench)
+    bench.set_defaults(func=_bench)
     return parser
 
 

@@ -18,10 +18,13 @@ __all__ = ["BLEND", "Tiling", "stratified_subsample"]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
-#: map is continuous. 0.5 makes the weights bilinear tents over whole tiles (every point mixes
-#: the four tiles around it): measured on the dense street at 0.2 m, AUC 0.869 with 0.5 against
-#: 0.859 with 0.125 (and 0.859 without blending, where tile seams showed), in the same time.
-BLEND = 0.5
+#: map is continuous. 0.5 would make the weights bilinear tents over whole tiles (every point
+#: predicted by the four tiles around it); 0.25 predicts a point 2.25 times on average instead
+#: of 4. Measured on the street (seed 0, 0.2 m; AUC / FPR at TPR 0.95): dense 0.862 / 0.366
+#: with 0.25 against 0.870 / 0.368 with 0.5, sparse 0.679 / 0.545 against 0.677 / 0.549; the
+#: tiles of the 0.1 m benchmark map took 22.7 s against 34.2 s. (Without blending tile seams
+#: showed: dense AUC 0.859.)
+BLEND = 0.25
 
 
 @dataclass(frozen=True)
@@ -42,9 +45,9 @@ class Tiling:
     def group(self, points: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """Yield ``(tile index [2], indices of the points in that tile)``, tiles in raster order."""
         idx = self.index_of(points)
-        tiles, inverse = np.unique(idx, axis=0, return_inverse=True)
-        order = np.argsort(inverse.ravel(), kind="stable")
-        bounds = np.searchsorted(inverse.ravel()[order], np.arange(len(tiles) + 1))
+        tiles, inverse = _unique_indices(idx)
+        order = np.argsort(inverse, kind="stable")
+        bounds = np.searchsorted(inverse[order], np.arange(len(tiles) + 1))
         for t, tile in enumerate(tiles):
             yield tile, order[bounds[t] : bounds[t + 1]]
 
@@ -66,9 +69,8 @@ class Tiling:
             idx.append(t[keep])
             rows.append(keep)
         idx, rows = np.concatenate(idx), np.concatenate(rows)
-        tiles, inverse = np.unique(idx, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        order = np.lexsort((rows, inverse))
+        tiles, inverse = _unique_indices(idx)
+        order = np.argsort(inverse * len(points) + rows)  # by tile, then row (keys unique)
         bounds = np.searchsorted(inverse[order], np.arange(len(tiles) + 1))
         return [(tiles[t], rows[order[bounds[t] : bounds[t + 1]]]) for t in range(len(tiles))]
 
@@ -81,6 +83,19 @@ class Tiling:
         """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""
         found = tree.query_ball_point(self.centre(index), 0.5 * self.size + margin, p=np.inf)
         return np.sort(np.asarray(found, dtype=np.int64))
+
+
+def _unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(idx, axis=0, return_inverse=True)`` for tile indices ``[M, 2]`` (rows sorted
+    lexicographically), through one integer key per row: a flat sort instead of a sort of rows."""
+    if len(idx) == 0:
+        return idx.reshape(0, 2), np.zeros(0, dtype=np.int64)
+    lo = idx.min(axis=0)
+    span = int(idx[:, 1].max() - lo[1]) + 1
+    keys = (idx[:, 0] - lo[0]) * span + (idx[:, 1] - lo[1])
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    tiles = np.column_stack([uniq // span + lo[0], uniq % span + lo[1]])
+    return tiles.astype(idx.dtype, copy=False), inverse.ravel()
 
 
 def stratified_subsample(
@@ -101,9 +116,21 @@ def stratified_subsample(
     n_free = min(len(free), max_points - n_hit)
     n_hit = min(len(hits), max_points - n_free)
     chosen = np.concatenate(
-        [
-            hits[np.argsort(priority[hits], kind="stable")[:n_hit]],
-            free[np.argsort(priority[free], kind="stable")[:n_free]],
-        ]
+        [_lowest(hits, priority[hits], n_hit), _lowest(free, priority[free], n_free)]
     )
     return np.sort(chosen)
+
+
+def _lowest(positions: np.ndarray, priority: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` of ``positions`` of lowest ``priority`` (ties: the earlier position), in
+    priority order; a partial sort, O(n + k log k)."""
+    if k >= len(positions):
+        return positions[np.argsort(priority, kind="stable")]
+    if k <= 0:
+        return positions[:0]
+    part = np.argpartition(priority, k - 1)[:k]
+    cut = priority[part].max()
+    # every entry tied with the k-th lowest value competes on position, as a stable sort does
+    keep = np.flatnonzero(priority <= cut)
+    keep = keep[np.argsort(priority[keep], kind="stable")][:k]
+    return positions[keep]

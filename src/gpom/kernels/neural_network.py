@@ -55,13 +55,20 @@ class NeuralNetworkKernel(Kernel):
         qy = np.einsum("nd,nd->n", Ys, Ys)
         bx = 1.0 + 2.0 * (p[0] + qx)  # 1 + 2 xt^T P xt
         by = 1.0 + 2.0 * (p[0] + qy)
+        if not eval_gradient:  # in place: one [N, M] array (prediction's hot path)
+            K = Xs @ Ys.T
+            K += p[0]
+            K *= (2.0 / np.sqrt(bx))[:, None]
+            K *= (1.0 / np.sqrt(by))[None, :]
+            np.clip(K, -1.0, 1.0, out=K)
+            np.arcsin(K, out=K)
+            K *= self.variance * 2.0 / np.pi
+            return K
         inv_sqrt_d = np.outer(1.0 / np.sqrt(bx), 1.0 / np.sqrt(by))
         cross = Xs @ Ys.T  # xt^T P yt - bias^2
         u = (2.0 * (p[0] + cross)) * inv_sqrt_d
         np.clip(u, -1.0, 1.0, out=u)
         K = (self.variance * 2.0 / np.pi) * np.arcsin(u)
-        if not eval_gradient:
-            return K
         dk_du = (self.variance * 2.0 / np.pi) / np.sqrt(np.clip(1.0 - u * u, 1e-300, None))
         # du/dp_d = 2 xt_d yt_d / sqrt(D) - u (xt_d^2 / bx + yt_d^2 / by); times p_d = d/dlog p_d
         ix, iy = 1.0 / bx, 1.0 / by

@@ -16,6 +16,7 @@ matrix is ``W1^T k(X1, X2) W2``, evaluated in row blocks to bound memory.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -43,6 +44,17 @@ def chol2(S: np.ndarray) -> np.ndarray:
     L[..., 1, 0] = l21
     L[..., 1, 1] = l22
     return L
+
+
+@functools.lru_cache(maxsize=16)
+def _rule(n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    xi, w = hermegauss(n_points)
+    w = w / w.sum()
+    gx, gy = np.meshgrid(xi, xi, indexing="ij")
+    nodes = np.column_stack([gx.ravel(), gy.ravel()])
+    weights = np.outer(w, w).ravel()
+    nodes.flags.writeable = weights.flags.writeable = False  # shared: read only
+    return nodes, weights
 
 
 @dataclass(frozen=True)
@@ -83,11 +95,7 @@ class GaussHermite:
 
     def rule(self) -> tuple[np.ndarray, np.ndarray]:
         """Nodes ``[Q, 2]`` and weights ``[Q]`` (summing to 1) for a standard 2D normal."""
-        xi, w = hermegauss(self.n_points)
-        w = w / w.sum()
-        gx, gy = np.meshgrid(xi, xi, indexing="ij")
-        nodes = np.column_stack([gx.ravel(), gy.ravel()])
-        return nodes, np.outer(w, w).ravel()
+        return _rule(self.n_points)
 
     def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> NodeSet:
         """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``."""
