@@ -33,6 +33,7 @@ it is emptied.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import logging
 import multiprocessing
@@ -41,7 +42,7 @@ import pickle
 import struct
 import time
 import zlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import closing, contextmanager, nullcontext
@@ -51,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.grid import OccupancyGrid, grid_points
+from gpom.grid import OccupancyGrid, grid_shape
 from gpom.io._atomic import remove_stale, write_text
 
 __all__ = [
@@ -102,39 +103,46 @@ def _child_env() -> Iterator[None]:
 
 
 # -- the tile store --------------------------------------------------------------------------------
-_RECORD = struct.Struct("<4sqqqI")  # magic, ix, iy, number of points, crc32 of the payload
-_MAGIC = b"GPT1"
+_RECORD = struct.Struct("<4sqqqqI")  # magic, band, ix, iy, number of points, crc32 of the payload
+_MAGIC = b"GPT2"
 TILES_FILE = "tiles.bin"
 META_FILE = "tiles.json"
 
+TileKey = tuple[int, int, int]  # (band, ix, iy)
 
-def _read_records(path: Path) -> tuple[dict[tuple[int, int], tuple[np.ndarray, np.ndarray]], int]:
-    """The complete, intact records of a tile file and the length of that valid prefix."""
-    done: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+def _read_records(path: Path) -> tuple[dict[TileKey, tuple[int, int]], int]:
+    """Where the complete, intact records of a tile file are, ``{(band, ix, iy): (offset of
+    the payload, number of points)}``, and the length of that valid prefix. The file is read
+    record by record (a resumed huge map is not held in memory)."""
+    done: dict[TileKey, tuple[int, int]] = {}
+    pos = 0
     try:
-        raw = path.read_bytes()
+        fh = path.open("rb")
     except FileNotFoundError:
         return done, 0
-    pos = 0
-    while pos + _RECORD.size <= len(raw):
-        magic, ix, iy, n, crc = _RECORD.unpack_from(raw, pos)
-        end = pos + _RECORD.size + 16 * n
-        if magic != _MAGIC or n < 0 or end > len(raw):
-            break
-        payload = raw[pos + _RECORD.size : end]
-        if zlib.crc32(payload) != crc:
-            break
-        values = np.frombuffer(payload, dtype="<f8")
-        done[(ix, iy)] = (values[:n].copy(), values[n:].copy())
-        pos = end
+    with fh:
+        while True:
+            head = fh.read(_RECORD.size)
+            if len(head) < _RECORD.size:
+                break
+            magic, band, ix, iy, n, crc = _RECORD.unpack(head)
+            if magic != _MAGIC or n < 0:
+                break
+            payload = fh.read(16 * n)
+            if len(payload) < 16 * n or zlib.crc32(payload) != crc:
+                break
+            done[(band, ix, iy)] = (pos + _RECORD.size, n)
+            pos += _RECORD.size + 16 * n
     return done, pos
 
 
 class TileStore:
     """Finished tiles of one query in ``folder``, for a run that is stopped and started again.
 
-    Tiles are appended to one file, ``tiles.bin``, as they finish: a record per tile (its index,
-    its number of points, a CRC-32, then the latent mean and variance as float64), handed to
+    Tiles are appended to one file, ``tiles.bin``, as they finish: a record per tile (its band
+    and index, its number of points, a CRC-32, then the latent mean and variance as float64;
+    a tile is read back only when it is asked for), handed to
     the operating system at once, so a process killed at any moment (``kill -9`` included)
     leaves every finished tile readable; a record cut short by the kill fails its length or
     checksum and is dropped when the store is opened again. (One file rather than one per
@@ -174,17 +182,26 @@ class TileStore:
         """Number of tiles found on disk when the store was opened."""
         return len(self._done)
 
-    def load(self, tile: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The stored ``(mean, var)`` of ``tile`` if it holds ``n`` points, else None."""
-        found = self._done.get((int(tile[0]), int(tile[1])))
-        if found is None or found[0].shape != (n,):
-            return None
-        return found
+    def has(self, tile: np.ndarray, n: int, band: int = 0) -> bool:
+        """Whether ``tile`` (of ``band``) is stored with ``n`` points."""
+        found = self._done.get((int(band), int(tile[0]), int(tile[1])))
+        return found is not None and found[1] == n
 
-    def save(self, tile: np.ndarray, mean: np.ndarray, var: np.ndarray) -> None:
+    def load(self, tile: np.ndarray, n: int, band: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
+        """The stored ``(mean, var)`` of ``tile`` (of ``band``) if it holds ``n`` points."""
+        found = self._done.get((int(band), int(tile[0]), int(tile[1])))
+        if found is None or found[1] != n:
+            return None
+        offset, _ = found
+        self._fh.flush()
+        values = np.fromfile(self.folder / TILES_FILE, dtype="<f8", count=2 * n, offset=offset)
+        return values[:n].astype(float), values[n:].astype(float)
+
+    def save(self, tile: np.ndarray, mean: np.ndarray, var: np.ndarray, band: int = 0) -> None:
         """Append a finished tile and hand it to the operating system."""
         payload = np.concatenate([mean, var]).astype("<f8").tobytes()
-        head = _RECORD.pack(_MAGIC, int(tile[0]), int(tile[1]), len(mean), zlib.crc32(payload))
+        crc = zlib.crc32(payload)
+        head = _RECORD.pack(_MAGIC, int(band), int(tile[0]), int(tile[1]), len(mean), crc)
         self._fh.write(head + payload)
         self._fh.flush()
 
@@ -229,14 +246,15 @@ def model_digest(model: Any) -> str:
     return hashlib.sha256(pickle.dumps(model, protocol=pickle.HIGHEST_PROTOCOL)).hexdigest()
 
 
-def grid_key(digest: str, bounds: Sequence[float], resolution: float) -> str:
-    """The key of a grid query: the model's digest, the bounds and the resolution."""
-    text = json.dumps([digest, [float(b) for b in bounds], float(resolution)])
+def grid_key(digest: str, bounds: Sequence[float], resolution: float, band_rows: int) -> str:
+    """The key of a grid query: the model's digest, the bounds, the resolution and the rows of
+    cells per band."""
+    text = json.dumps([digest, [float(b) for b in bounds], float(resolution), int(band_rows)])
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 # -- backends --------------------------------------------------------------------------------------
-def _serial(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
+def _serial(model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None):
     with single_blas_thread():
         for k, (tile, points) in enumerate(tasks):
             mean, var = model.predict_tile(tile, points)
@@ -266,10 +284,12 @@ def _work(tile: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return _WORKER_MODEL.predict_tile(tile, points)
 
 
-def _processes(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
-    if not tasks:
+def _processes(
+    model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None
+):
+    if not n_tasks:
         return
-    workers = max(1, min(workers, len(tasks)))
+    workers = max(1, min(workers, n_tasks))
     if model_file is not None:
         initargs = ("file", str(model_file))
     else:
@@ -394,31 +414,32 @@ def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
         return [model.predict_tile(tile, points) for tile, points in batch]
 
 
-def _dask(model, tasks: list[Task], workers: int, model_file: Path | None, scheduler=None):
+def _dask(model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None):
     """The tiles on a Dask cluster, in batches (``model_file`` is not used: the workers may
     not share this file system, the model is scattered to them)."""
-    if not tasks:
+    if not n_tasks:
         return
     distributed = _distributed()
     from distributed.comm.core import CommClosedError
 
     with (
         _dask_quiet(),
-        _dask_client(distributed, scheduler, max(1, min(workers, len(tasks)))) as client,
+        _dask_client(distributed, scheduler, max(1, min(workers, n_tasks))) as client,
     ):
         lanes = sum(client.nthreads().values()) or workers
-        size = max(1, min(DASK_BATCH, len(tasks) // (DASK_BATCHES_PER_THREAD * lanes)))
+        size = max(1, min(DASK_BATCH, n_tasks // (DASK_BATCHES_PER_THREAD * lanes)))
         shared = client.scatter(model, broadcast=True, hash=False)  # once, not with every tile
         pending: dict[Any, int] = {}  # future -> index of its batch's first task
         running = distributed.as_completed(loop=client.loop)
-        starts = iter(range(0, len(tasks), size))
+        queue = iter(tasks)
+        taken = [0]
 
         def submit() -> None:
-            first = next(starts, None)
-            if first is not None:
-                batch = tasks[first : first + size]
+            batch = list(itertools.islice(queue, size))
+            if batch:
                 future = client.submit(_dask_work, shared, batch, pure=False)
-                pending[future] = first
+                pending[future] = taken[0]
+                taken[0] += len(batch)
                 running.add(future)
 
         try:
@@ -471,6 +492,98 @@ def _backend(executor: str, workers: int, scheduler: str | None = None):
 
 
 # -- queries ---------------------------------------------------------------------------------------
+BAND_CELLS = 2_000_000
+"""Cells of a grid query computed together (whole rows of cells): the query points, tile groups
+and tile results held at once are bounded by a band, not by the map. A tile whose blend band
+crosses a band border is computed for each band's points (its factorisation twice)."""
+
+
+def _query(
+    model: Any,
+    bands: Sequence[Callable[[], np.ndarray]],
+    finish: Callable[[int, np.ndarray, np.ndarray], None],
+    *,
+    workers: int,
+    executor: str,
+    store: TileStore | None,
+    model_file: str | Path | None,
+    scheduler: str | None,
+    progress: Progress | None,
+) -> dict:
+    """Predict the query points of each band (``bands[b]()`` makes them) tile by tile on one
+    backend; ``finish(b, mean, var)`` receives each band's blended latent mean and variance as
+    soon as its last tile is in. Returns the run's counts (see :func:`predict_tiles`)."""
+    start = time.perf_counter()
+    name, backend = _backend(executor, workers, scheduler)
+    first: list | None = None
+    total = todo = 0
+    for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
+        groups = model.tiles(make())
+        total += len(groups)
+        todo += sum(
+            1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
+        )
+        first = groups if len(bands) == 1 else None
+    done = total - todo
+    if done:
+        logger.info("%d of %d tiles found in %s", done, total, store.folder)
+    if progress is not None:
+        progress("tiles", done, total)
+
+    live: dict[int, dict] = {}  # band -> its points, groups, results and tiles still to come
+    owner: dict[int, tuple[int, int]] = {}  # task number -> (band, group)
+
+    def close(b: int) -> None:
+        band = live.pop(b)
+        # blended in the order of the tiles, whatever order they finished in: the same bits
+        finish(b, *model.combine(band["points"], band["groups"], band["results"]))
+
+    def tasks() -> Iterator[Task]:
+        k = 0
+        for b, make in enumerate(bands):
+            points = make()
+            groups = first if first is not None else model.tiles(points)
+            band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
+            band["left"] = len(groups)
+            for g, (tile, rows) in enumerate(groups):
+                found = store.load(tile, len(rows), b) if store is not None else None
+                if found is not None:
+                    band["results"][g] = found
+                    band["left"] -= 1
+                    continue
+                owner[k] = (b, g)
+                k += 1
+                yield tile, points[rows]
+            if b in live and band["left"] == 0:  # every tile stored (or back already)
+                close(b)
+
+    model_file = None if model_file is None else Path(model_file)
+    queue = tasks()
+    with closing(backend(model, queue, todo, int(workers), model_file, scheduler)) as finished:
+        for k, m, v in finished:
+            b, g = owner.pop(k)
+            band = live[b]
+            band["results"][g] = (m, v)
+            if store is not None:
+                store.save(band["groups"][g][0], m, v, b)
+            band["left"] -= 1
+            done += 1
+            if progress is not None:
+                progress("tiles", done, total)
+            if band["left"] == 0:
+                close(b)
+    for _ in queue:  # bands whose tiles were all stored (no backend asked for them)
+        raise AssertionError("a tile was left out")
+    return dict(
+        tiles=total,
+        reused=total - todo,
+        computed=todo,
+        backend=name,
+        workers=int(workers) if name != "serial" else 1,
+        seconds=time.perf_counter() - start,
+    )
+
+
 def predict_tiles(
     model: Any,
     points: np.ndarray,
@@ -502,44 +615,20 @@ def predict_tiles(
     (mean, var, info) : ``info`` counts ``tiles``, ``reused`` (found in the store) and
         ``computed``, and gives ``backend`` and ``seconds``.
     """
-    start = time.perf_counter()
-    name, backend = _backend(executor, workers, scheduler)
     points = np.asarray(points, dtype=float)
-    groups = model.tiles(points)
-    results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(groups)
-    todo: list[int] = []
-    for g, (tile, rows) in enumerate(groups):
-        found = store.load(tile, len(rows)) if store is not None else None
-        if found is None:
-            todo.append(g)
-        else:
-            results[g] = found
-    total, done = len(groups), len(groups) - len(todo)
-    if done:
-        logger.info("%d of %d tiles found in %s", done, total, store.folder)
-    if progress is not None:
-        progress("tiles", done, total)
-    tasks = [(groups[g][0], points[groups[g][1]]) for g in todo]
-    model_file = None if model_file is None else Path(model_file)
-    with closing(backend(model, tasks, int(workers), model_file, scheduler)) as finished:
-        for k, m, v in finished:
-            tile, _ = groups[todo[k]]
-            results[todo[k]] = (m, v)
-            if store is not None:
-                store.save(tile, m, v)
-            done += 1
-            if progress is not None:
-                progress("tiles", done, total)
-    info = dict(
-        tiles=total,
-        reused=total - len(todo),
-        computed=len(todo),
-        backend=name,
-        workers=int(workers) if name != "serial" else 1,
-        seconds=time.perf_counter() - start,
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    info = _query(
+        model,
+        [lambda: points],
+        lambda b, m, v: out.__setitem__(b, (m, v)),
+        workers=workers,
+        executor=executor,
+        store=store,
+        model_file=model_file,
+        scheduler=scheduler,
+        progress=progress,
     )
-    # blend in the order of the tiles, whatever order they finished in: the same bits always
-    mean, var = model.combine(points, groups, results)
+    mean, var = out[0]
     return mean, var, info
 
 
@@ -560,7 +649,9 @@ def predict_grid(
 ) -> OccupancyGrid:
     """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
     :meth:`~gpom.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
-    tiles kept in ``tile_dir`` (a restarted query takes them up again).
+    tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
+    in bands of whole rows (:data:`BAND_CELLS`), so memory beyond the grid's own arrays is
+    bounded by a band.
 
     Parameters
     ----------
@@ -571,15 +662,35 @@ def predict_grid(
         the tile store's key; computed if None.
     Other parameters as :func:`predict_tiles`.
     """
-    points, shape, origin = grid_points(tuple(bounds), resolution)
+    shape, origin = grid_shape(tuple(bounds), resolution)
+    ny, nx = shape
+    rows = max(1, BAND_CELLS // nx)
+    starts = list(range(0, ny, rows))
+    xs = origin[0] + (np.arange(nx) + 0.5) * resolution
+    ys = origin[1] + (np.arange(ny) + 0.5) * resolution
+
+    def band(r0: int) -> Callable[[], np.ndarray]:
+        def points() -> np.ndarray:
+            gx, gy = np.meshgrid(xs, ys[r0 : r0 + rows])
+            return np.column_stack([gx.ravel(), gy.ravel()])
+
+        return points
+
+    mean, var = np.empty(ny * nx), np.empty(ny * nx)
+
+    def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
+        lo = starts[b] * nx
+        mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
+
     store = None
     if tile_dir is not None:
-        key = grid_key(digest or model_digest(model), bounds, resolution)
+        key = grid_key(digest or model_digest(model), bounds, resolution, rows)
         store = TileStore(tile_dir, key)
     try:
-        mean, var, info = predict_tiles(
+        info = _query(
             model,
-            points,
+            [band(r0) for r0 in starts],
+            finish,
             workers=workers,
             executor=executor,
             store=store,
@@ -592,4 +703,5 @@ def predict_grid(
             store.close()
     if store is not None and not keep_tiles:
         store.remove()
+    info["bands"] = len(starts)
     return model.grid_from_latent(mean, var, shape, origin, resolution, thresholds, info)

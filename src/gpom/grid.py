@@ -8,7 +8,7 @@ import numpy as np
 
 from gpom.errors import InputError
 
-__all__ = ["OccupancyGrid", "grid_points"]
+__all__ = ["OccupancyGrid", "grid_points", "grid_shape"]
 
 
 def grid_points(
@@ -17,6 +17,18 @@ def grid_points(
     """Cell centres ``[ny * nx, 2]`` (row-major, row 0 at the lowest y) of a grid covering
     ``bounds = (x0, y0, x1, y1)`` at ``resolution``; also the shape ``(ny, nx)`` and the lower-left
     corner ``origin [2]``."""
+    (ny, nx), origin = grid_shape(bounds, resolution)
+    xs = origin[0] + (np.arange(nx) + 0.5) * resolution
+    ys = origin[1] + (np.arange(ny) + 0.5) * resolution
+    gx, gy = np.meshgrid(xs, ys)
+    return np.column_stack([gx.ravel(), gy.ravel()]), (ny, nx), origin
+
+
+def grid_shape(
+    bounds: tuple[float, float, float, float], resolution: float
+) -> tuple[tuple[int, int], np.ndarray]:
+    """The shape ``(ny, nx)`` and lower-left corner ``origin [2]`` of :func:`grid_points`'
+    grid, without its points."""
     x0, y0, x1, y1 = (float(b) for b in bounds)
     if not (np.isfinite([x0, y0, x1, y1]).all() and x1 > x0 and y1 > y0):
         raise InputError(f"bounds: need finite x0 < x1 and y0 < y1, got {bounds}")
@@ -24,10 +36,7 @@ def grid_points(
         raise InputError(f"resolution: must be > 0, got {resolution}")
     nx = max(1, int(np.ceil((x1 - x0) / resolution - 1e-9)))
     ny = max(1, int(np.ceil((y1 - y0) / resolution - 1e-9)))
-    xs = x0 + (np.arange(nx) + 0.5) * resolution
-    ys = y0 + (np.arange(ny) + 0.5) * resolution
-    gx, gy = np.meshgrid(xs, ys)
-    return np.column_stack([gx.ravel(), gy.ravel()]), (ny, nx), np.array([x0, y0])
+    return (ny, nx), np.array([x0, y0])
 
 
 @dataclass(frozen=True)
