@@ -18,6 +18,28 @@ def test_hits_and_free_samples_along_a_beam():
     assert t.counts["hits"] == 1 and t.counts["free"] == 5
 
 
+def test_free_samples_keep_clear_of_a_noisy_hit():
+    # range noise 0.25 m: with a margin of 2 standard deviations no free sample within 0.5 m
+    noisy = SensorModel(range_std=0.25, max_range=10)
+    s = Scan([0, 0, 0], [2.0], [0.0], sensor=noisy)
+    kw = dict(free_spacing=0.5, free_offset=0.05, near_hit_offsets=(0.2, 0.6))
+    t = training_points([s], **kw)
+    np.testing.assert_allclose(np.sort(t.mean[t.y < 0, 0]), [0.5, 1.0, 1.4, 1.5], atol=1e-12)
+    loose = training_points([s], free_noise_margin=0.0, **kw)  # the margin off: as exact
+    np.testing.assert_allclose(
+        np.sort(loose.mean[loose.y < 0, 0]), [0.45, 0.95, 1.4, 1.45, 1.8, 1.95], atol=1e-12
+    )
+    # an exact range finder is unaffected
+    exact = Scan([0, 0, 0], [2.0], [0.0], sensor=SensorModel(range_std=0.0, max_range=10))
+    plain = training_points([exact], free_noise_margin=0, **kw)
+    np.testing.assert_array_equal(training_points([exact], **kw).mean, plain.mean)
+    # a hit closer than the margin: the hit alone
+    short = training_points([Scan([0, 0, 0], [0.3], [0.0], sensor=noisy)], **kw)
+    assert short.counts["hits"] == 1 and short.counts["free"] == 0
+    with pytest.raises(InputError, match="free_noise_margin"):
+        training_points([s], free_noise_margin=-1.0)
+
+
 def test_max_range_gives_free_samples_only_and_mount_is_applied():
     sensor = SensorModel(range_std=0.1, max_range=2.0, mount=(0.5, 0.0, np.pi / 2))
     s = Scan([1, 1, 0], [np.inf, 5.0], [0.0, 0.0], sensor=sensor)

@@ -55,8 +55,9 @@ class GPOccupancyMap:
         False); its bounds say what may change.
     noise, noise_bounds : observation noise std of the targets ``y = +-1``; bounds or "fixed".
     quadrature_points : Gauss-Hermite nodes per axis for expected kernels without a closed form.
-    free_spacing, free_offset, near_hit_offsets : how free samples are laid along each beam
-        (see :func:`gpom.training.training_points`).
+    free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
+        along each beam; none closer to a hit than ``free_noise_margin`` range standard
+        deviations (see :func:`gpom.training.training_points`).
     thin_resolution : keep one point per class in each cell of this size [m] (the most certain
         one), for logs where many scans see the same places; None keeps every point.
     tile_size, margin : side of a square inference tile and the margin of training data around
@@ -82,6 +83,7 @@ class GPOccupancyMap:
         free_spacing: float = 0.5,
         free_offset: float = 0.05,
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
+        free_noise_margin: float = 2.0,
         thin_resolution: float | None = None,
         tile_size: float = 2.0,
         margin: float = 1.0,
@@ -102,6 +104,7 @@ class GPOccupancyMap:
         self.free_spacing = free_spacing
         self.free_offset = free_offset
         self.near_hit_offsets = near_hit_offsets
+        self.free_noise_margin = free_noise_margin
         self.thin_resolution = thin_resolution
         self.tile_size = tile_size
         self.margin = margin
@@ -125,6 +128,7 @@ class GPOccupancyMap:
             free_spacing=self.free_spacing,
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
+            free_noise_margin=self.free_noise_margin,
             thin_resolution=self.thin_resolution,
         )
         return self.fit_training(training)

@@ -3,7 +3,11 @@
 Every valid beam that hits something gives a hit (``y = +1``) at its range. Free samples
 (``y = -1``) are laid along the beam from the hit back towards the sensor: the first
 ``free_offset`` short of the hit, then every ``free_spacing``; ``near_hit_offsets`` adds a few
-more just short of the hit, where the wall's edge is decided. A max-range return (``inf`` or at
+more just short of the hit, where the wall's edge is decided. A free label is only right where
+the true surface lies beyond the sample, so no free sample comes closer to a hit than
+``free_noise_margin`` standard deviations of the sensor's range noise (with 2, a sample is
+behind the true surface with probability 2.3% at most): a noisy range finder's free samples
+start further back. A max-range return (``inf`` or at
 least the sensor's ``max_range``) gives free samples up to ``max_range`` and no hit. Invalid
 beams (NaN, negative or below ``min_range``) are dropped and counted.
 
@@ -60,7 +64,7 @@ def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple
     """For beams ending at ``end [B]``: free-sample distances ``first, first + spacing, ...`` short
     of the end while still in front of the sensor. Returns ``(beam index [K], distance [K])``."""
     n = np.where(end - first > 0, np.floor((end - first) / spacing).astype(int) + 1, 0)
-    n = np.where(end - first - (n - 1) * spacing <= 0, n - 1, n)  # keep distances > 0
+    n = np.where((n > 0) & (end - first - (n - 1) * spacing <= 0), n - 1, n)  # distances > 0
     beam = np.repeat(np.arange(end.size), n)
     k = np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n)
     return beam, end[beam] - first[beam] - k * spacing
@@ -87,6 +91,7 @@ def training_points(
     free_spacing: float = 0.5,
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
+    free_noise_margin: float = 2.0,
     thin_resolution: float | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
@@ -101,6 +106,8 @@ def training_points(
         raise InputError(
             "training points: free_spacing must be > 0, free_offset >= 0, near_hit_offsets > 0"
         )
+    if not free_noise_margin >= 0:
+        raise InputError(f"free_noise_margin: must be >= 0, got {free_noise_margin}")
     if thin_resolution is not None and not thin_resolution > 0:
         raise InputError(f"thin_resolution: must be > 0 or None, got {thin_resolution}")
     if len(scans) == 0:
@@ -114,6 +121,7 @@ def training_points(
             free_spacing=free_spacing,
             free_offset=free_offset,
             near_hit_offsets=near_hit_offsets,
+            free_noise_margin=free_noise_margin,
             unscented=ut,
             first=lo,
         )
@@ -155,6 +163,7 @@ def _chunk_points(
     free_spacing: float,
     free_offset: float,
     near_hit_offsets: Sequence[float],
+    free_noise_margin: float,
     unscented: UnscentedTransform,
     first: int,
 ) -> TrainingSet:
@@ -178,21 +187,24 @@ def _chunk_points(
         cols["hit"].append(hit)
     beam_scan, r, phi, hit = (np.concatenate(cols[k]) for k in ("scan", "range", "bearing", "hit"))
 
+    sensors = [s.sensor for s in scans]
+    sr = np.array([s.range_std for s in sensors])
+    # free samples no closer to a hit than free_noise_margin range standard deviations
+    margin = np.where(hit, free_noise_margin * sr[beam_scan], 0.0)
+
     # points along beams: (beam, distance from the sensor, label)
     hb = np.flatnonzero(hit)
-    fb, fd = _free_distances(r, np.where(hit, free_offset, 0.0), free_spacing)
-    nb = [hb] * len(near_hit_offsets)
-    nd = [r[hb] - d for d in near_hit_offsets]
+    fb, fd = _free_distances(r, np.where(hit, np.maximum(free_offset, margin), 0.0), free_spacing)
+    nb = [hb[d >= margin[hb]] for d in near_hit_offsets]
+    nd = [r[b] - d for b, d in zip(nb, near_hit_offsets, strict=True)]
     beam = np.concatenate([hb, fb, *nb])
     dist = np.concatenate([r[hb], fd, *nd])
     y = np.concatenate([np.ones(hb.size), -np.ones(fb.size + sum(b.size for b in nb))])
     keep = dist > 0
     beam, dist, y = beam[keep], dist[keep], y[keep]
 
-    sensors = [s.sensor for s in scans]
     pose = np.stack([s.pose for s in scans])
     pose_cov = np.stack([s.pose_cov for s in scans])
-    sr = np.array([s.range_std for s in sensors])
     sphi = np.array([s.bearing_std for s in sensors])
     mount = np.array([s.mount for s in sensors])
     si = beam_scan[beam]

@@ -191,6 +191,12 @@ class ModelSettings:
         default_factory=lambda: list(_MAPPER["near_hit_offsets"]),
         metadata=doc("extra free samples this far short of each hit [m]", check=_positive_list),
     )
+    free_noise_margin: float = field(
+        default=_MAPPER["free_noise_margin"],
+        metadata=doc(
+            "no free sample closer to a hit than this many range noise stds", check=_non_negative
+        ),
+    )
     thin_resolution: float | None = field(
         default=_MAPPER["thin_resolution"],
         metadata=doc("keep one point per class per cell of this size [m]", check=_positive),
@@ -234,6 +240,7 @@ class ModelSettings:
             free_spacing=self.free_spacing,
             free_offset=self.free_offset,
             near_hit_offsets=tuple(self.near_hit_offsets),
+            free_noise_margin=self.free_noise_margin,
             thin_resolution=self.thin_resolution,
             tile_size=self.tile_size,
             margin=self.margin,

@@ -132,7 +132,13 @@ def _training(scans: list[Scan], params: dict, workers: int):
     defaults = GPOccupancyMap()
     kwargs = {
         k: params.get(k, getattr(defaults, k))
-        for k in ("free_spacing", "free_offset", "near_hit_offsets", "thin_resolution")
+        for k in (
+            "free_spacing",
+            "free_offset",
+            "near_hit_offsets",
+            "free_noise_margin",
+            "thin_resolution",
+        )
     }
     if workers < 2 or len(scans) < 400:
         return training_points(scans, **kwargs)
