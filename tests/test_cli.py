@@ -223,3 +223,25 @@ def test_help_version_and_plain_errors(capsys, tmp_path):
     assert main(["query", str(tmp_path / "none.pkl"), "-q"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("gpom: error: ") and "cannot read the model file" in err
+
+
+def test_every_documented_flag_is_a_flag():
+    """Each setting whose metadata names a flag is accepted by its command, and reaches its key."""
+    import dataclasses
+
+    from gpom.cli import _MAP_FLAGS, _QUERY_FLAGS, build_parser
+    from gpom.config import MapConfig, QueryConfig
+
+    parser = build_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    for cls, command, table in (
+        (MapConfig, "map", _MAP_FLAGS),
+        (QueryConfig, "query", _QUERY_FLAGS),
+    ):
+        options = {o for a in commands[command]._actions for o in a.option_strings}
+        for f in dataclasses.fields(cls):
+            flag = f.metadata.get("flag")
+            if not flag or not flag.startswith("--") or " " in flag:
+                continue  # positional, or given as --set / --sensor KEY=V
+            assert flag in options, f"{command}: {flag} ({f.name}) is not a flag"
+            assert table.get(flag[2:].replace("-", "_")) == f.name, f"{command}: {flag}"

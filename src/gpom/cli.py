@@ -187,6 +187,8 @@ _MAP_FLAGS = {
     "resolution": "resolution",
     "region": "region",
     "poses": "poses",
+    "pose_covariance": "pose_covariance",
+    "hold_out": "hold_out",
     "thresholds": "thresholds",
     "workers": "workers",
     "executor": "executor",
@@ -494,6 +496,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("log", nargs="?", metavar="LOG", help="the log file or ROS 2 bag folder")
     m.add_argument("--format", metavar="NAME", help=_help(MapConfig, "format"))
     m.add_argument("--poses", metavar="SOURCE", help=_help(MapConfig, "poses"))
+    m.add_argument("--pose-covariance", metavar="KIND", help=_help(MapConfig, "pose_covariance"))
     m.add_argument(
         "--sensor",
         metavar="KEY=V,...",
@@ -502,6 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--stride", metavar="N", help=_help(MapConfig, "stride"))
     m.add_argument("--max-scans", metavar="N", help=_help(MapConfig, "max_scans"))
+    m.add_argument("--hold-out", metavar="N", help=_help(MapConfig, "hold_out"))
     m.add_argument("--tile-size", metavar="M", help=_help(MapConfig, "model.tile_size"))
     m.add_argument("--max-points", metavar="N", help=_help(MapConfig, "model.max_points"))
     m.add_argument("--seed", metavar="N", help=_help(MapConfig, "model.seed"))
