@@ -82,3 +82,18 @@ def test_thinning_keeps_the_most_certain_point_per_cell_and_class():
     assert thinned.counts["hits"] == (thinned.y > 0).sum() >= 1
     with pytest.raises(InputError, match="thin_resolution"):
         training_points([a], thin_resolution=0.0)
+
+
+def test_worker_processes_give_the_same_points():
+    from scenes import room_scans
+
+    scans = room_scans(n_poses=7, n_beams=30, pose_std=(0.05, 0.05, 0.01), range_std=0.02)
+    for thin_resolution in (None, 0.3):
+        kw = dict(scans_per_chunk=2, thin_resolution=thin_resolution)
+        one = training_points(scans, **kw)
+        two = training_points(scans, workers=2, **kw)
+        for name in ("mean", "cov", "y", "scan"):
+            np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
+        assert two.counts == one.counts
+    with pytest.raises(InputError, match="workers"):
+        training_points(scans, workers=0)

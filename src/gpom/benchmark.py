@@ -229,7 +229,7 @@ def run_scene(
 
     (scans, bounds), load_s, _ = _measure(scene.load)
     params = {"random_state": seed, **scene.mapper}
-    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(**params).fit(scans))
+    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(**params, n_jobs=workers).fit(scans))
     bounds = bounds if bounds is not None else default_bounds(model, scene.resolution)
     cells, _, _ = grid_points(bounds, scene.resolution)
     n = len(cells)

@@ -71,6 +71,8 @@ class GPOccupancyMap:
     free_threshold, occupied_threshold : probabilities at or below / at or above which
         :meth:`classify` says free / occupied.
     random_state : seed of every random choice (subsamples, restarts).
+    n_jobs : processes building the training points in :meth:`fit` (the same points either
+        way; tiles are spread by :mod:`gpom.execution`).
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class GPOccupancyMap:
         free_threshold: float = 0.3,
         occupied_threshold: float = 0.7,
         random_state: int = 0,
+        n_jobs: int = 1,
     ) -> None:
         self.kernel = kernel
         self.noise = noise
@@ -117,6 +120,7 @@ class GPOccupancyMap:
         self.free_threshold = free_threshold
         self.occupied_threshold = occupied_threshold
         self.random_state = random_state
+        self.n_jobs = n_jobs
 
     # -- fitting --------------------------------------------------------------------------
     def fit(self, scans: Sequence[Scan]) -> GPOccupancyMap:
@@ -130,6 +134,7 @@ class GPOccupancyMap:
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
             thin_resolution=self.thin_resolution,
+            workers=self.n_jobs,
         )
         return self.fit_training(training)
 

@@ -446,7 +446,10 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         with _stage(progress, "fit", seconds), single_blas_thread():
             free, occ = config.thresholds
             model = GPOccupancyMap(
-                **config.model.mapper_kwargs(), free_threshold=free, occupied_threshold=occ
+                **config.model.mapper_kwargs(),
+                free_threshold=free,
+                occupied_threshold=occ,
+                n_jobs=config.workers,
             ).fit(fit_scans)
         counts = dict(model.training_.counts)
         info = {

@@ -17,6 +17,7 @@ noise; :mod:`gpom.uncertainty`) and becomes a Gaussian ``N(mean_i, cov_i)``.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -95,12 +96,15 @@ def training_points(
     thin_resolution: float | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
+    workers: int = 1,
 ) -> TrainingSet:
     """Build the training set of ``scans`` (see the module notes for the sampling rule).
 
-    With ``thin_resolution`` the points are thinned by :func:`thin` on a lattice anchored at the
-    first scan's position, chunk by chunk as they are made (so a long log never holds all its
-    unthinned points at once) and once more at the end.
+    The scans go in chunks of ``scans_per_chunk``, on ``workers`` processes when more than one
+    (the same points, in the same order, either way). With ``thin_resolution`` the points are
+    thinned by :func:`thin` on a lattice anchored at the first scan's position, chunk by chunk
+    as they are made (so a long log never holds all its unthinned points at once) and once
+    more at the end.
     """
     if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
         raise InputError(
@@ -112,25 +116,34 @@ def training_points(
         raise InputError(f"thin_resolution: must be > 0 or None, got {thin_resolution}")
     if len(scans) == 0:
         raise InputError("scans: no scans given")
+    if int(workers) < 1:
+        raise InputError(f"workers: must be >= 1, got {workers}")
     ut = unscented or UnscentedTransform()
-    anchor = None
-    parts, counts = [], dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
-    for lo in range(0, len(scans), scans_per_chunk):
-        part = _chunk_points(
-            scans[lo : lo + scans_per_chunk],
-            free_spacing=free_spacing,
-            free_offset=free_offset,
-            near_hit_offsets=near_hit_offsets,
-            free_noise_margin=free_noise_margin,
-            unscented=ut,
-            first=lo,
-        )
+    anchor = np.asarray(scans[0].pose[:2], dtype=float) if thin_resolution is not None else None
+    settings = dict(
+        free_spacing=free_spacing,
+        free_offset=free_offset,
+        near_hit_offsets=tuple(near_hit_offsets),
+        free_noise_margin=free_noise_margin,
+        unscented=ut,
+    )
+    starts = range(0, len(scans), scans_per_chunk)
+    chunks = [(list(scans[lo : lo + scans_per_chunk]), lo) for lo in starts]
+    if workers > 1 and len(chunks) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=context) as pool:
+            parts = list(
+                pool.map(_chunk, chunks, itertools.repeat((settings, thin_resolution, anchor)))
+            )
+    else:
+        parts = [_chunk(chunk, (settings, thin_resolution, anchor)) for chunk in chunks]
+    counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
+    for part in parts:
         for key in ("empty_scans", "invalid_beams", "max_range_beams"):
             counts[key] += part.counts[key]
-        if thin_resolution is not None:
-            anchor = scans[0].pose[:2] if anchor is None else anchor
-            part = thin(part, thin_resolution, anchor)
-        parts.append(part)
     training = TrainingSet(
         np.concatenate([p.mean for p in parts]),
         np.concatenate([p.cov for p in parts]),
@@ -155,6 +168,13 @@ def training_points(
         len(scans),
     )
     return TrainingSet(training.mean, training.cov, training.y, training.scan, counts)
+
+
+def _chunk(chunk: tuple[list[Scan], int], job: tuple[dict, float | None, np.ndarray | None]):
+    """The (thinned) training points of one chunk of scans (a worker's unit of work)."""
+    (scans, first), (settings, thin_resolution, anchor) = chunk, job
+    part = _chunk_points(scans, first=first, **settings)
+    return part if thin_resolution is None else thin(part, thin_resolution, anchor)
 
 
 def _chunk_points(

@@ -45,7 +45,6 @@ and the run's seconds. ``details.json``: settings, hyperparameters, counts and t
 
 from __future__ import annotations
 
-import itertools
 import logging
 import os
 import time
@@ -117,49 +116,16 @@ def _bounds(scans: list[Scan], training, resolution: float, pad: float = 1.0):
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
-def _points_worker(scans: list[Scan], kwargs: dict):
+def _training(scans: list[Scan], params: dict, workers: int):
+    """:func:`gpom.training.training_points` of ``scans`` with the mapper's settings, on
+    ``workers`` processes (the unscented transform of ~10^7 points is a third of the demo's
+    time)."""
     from gpom.training import training_points
 
-    return training_points(scans, **kwargs)
-
-
-def _training(scans: list[Scan], params: dict, workers: int):
-    """:func:`gpom.training.training_points` of ``scans`` with the mapper's settings, the scans
-    split in ``workers`` consecutive parts built in parallel (the unscented transform of ~10^7
-    points is a third of the demo's time)."""
-    from gpom.training import TrainingSet, thin, training_points
-
     defaults = GPOccupancyMap()
-    kwargs = {
-        k: params.get(k, getattr(defaults, k))
-        for k in (
-            "free_spacing",
-            "free_offset",
-            "near_hit_offsets",
-            "free_noise_margin",
-            "thin_resolution",
-        )
-    }
-    if workers < 2 or len(scans) < 400:
-        return training_points(scans, **kwargs)
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    bounds = np.linspace(0, len(scans), workers + 1).astype(int)
-    parts = [scans[a:b] for a, b in itertools.pairwise(bounds)]
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        done = list(pool.map(_points_worker, parts, [kwargs] * len(parts)))
-    counts = {k: sum(d.counts.get(k, 0) for d in done) for k in done[0].counts}
-    training = TrainingSet(
-        np.concatenate([d.mean for d in done]),
-        np.concatenate([d.cov for d in done]),
-        np.concatenate([d.y for d in done]),
-        np.concatenate([d.scan + a for d, a in zip(done, bounds[:-1], strict=True)]),
-        counts,
-    )
-    if kwargs["thin_resolution"] is not None:
-        training = thin(training, kwargs["thin_resolution"], scans[0].pose[:2])
-    return training
+    keys = ("free_spacing", "free_offset", "near_hit_offsets", "free_noise_margin")
+    kwargs = {k: params.get(k, getattr(defaults, k)) for k in (*keys, "thin_resolution")}
+    return training_points(scans, workers=workers, **kwargs)
 
 
 def _tile_progress(progress: ProgressFactory | None, label: str):
