@@ -35,8 +35,10 @@ def test_model_defaults_are_the_mappers():
             continue
         expected = defaults[key]
         assert (tuple(value) if isinstance(value, list) else value) == expected, key
-    # every mapper keyword that shapes the map has a setting (thresholds are MapConfig's)
-    assert set(defaults) - set(kwargs) <= {"noise_bounds", "free_threshold", "occupied_threshold"}
+    # every mapper keyword that shapes the map has a setting (thresholds are MapConfig's; the
+    # fit's processes, n_jobs, come from MapConfig.workers and do not shape it)
+    unset = {"noise_bounds", "free_threshold", "occupied_threshold", "n_jobs"}
+    assert set(defaults) - set(kwargs) <= unset
     assert MapConfig().thresholds == (defaults["free_threshold"], defaults["occupied_threshold"])
 
 
