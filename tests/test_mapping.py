@@ -200,3 +200,13 @@ def test_hold_out_scores_the_map_and_the_grid(tmp_path):
     assert rerun.resumed and rerun.counts["score"] == first == score
     with pytest.raises(InputError, match="hold_out': must be 0"):
         config_for(log, tmp_path / "bad", hold_out=1)
+
+
+def test_a_rerun_leaves_only_its_own_outputs(logs, tmp_path):
+    out = tmp_path / "out"
+    map_log(config_for(logs["g2o"], out, outputs="map_server,npz", save_model="true"))
+    assert {"map.yaml", "map.pgm", "map.npz", "model.pkl"} <= {p.name for p in out.iterdir()}
+    (out / "notes.txt").write_text("mine")  # not gpom's: kept
+    map_log(config_for(logs["g2o"], out, outputs="npz"))
+    names = {p.name for p in out.iterdir()}
+    assert names == {"map.npz", "config.yaml", "summary.json", "notes.txt"}

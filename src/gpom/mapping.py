@@ -321,8 +321,26 @@ def _finish(
         remove_tiles(tiles)
     result.seconds["total"] = sum(v for k, v in result.seconds.items() if k != "total")
     result.files["summary"] = [out / "summary.json"]
+    _remove_stale_outputs(out, result.files)
     write_text(out / "summary.json", json.dumps(result.summary(), indent=2) + "\n")
     return result
+
+
+def _remove_stale_outputs(out: Path, files: dict[str, list[Path]]) -> None:
+    """Remove the files an earlier run listed in ``OUT/summary.json`` that this run did not
+    write (another ``--outputs``, no ``--hold-out``...): a folder shows one run's outputs."""
+    try:
+        earlier = json.loads((out / "summary.json").read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    keep = {p.name for paths in files.values() for p in paths}
+    for names in earlier.values() if isinstance(earlier, dict) else ():
+        for name in names if isinstance(names, list) else ():
+            if isinstance(name, str) and name == Path(name).name and name not in keep:
+                path = out / name
+                if path.is_file():
+                    path.unlink()
+                    logger.info("%s: left by an earlier run, removed", path)
 
 
 def output_folder(config: MapConfig | QueryConfig) -> Path:
