@@ -55,6 +55,7 @@ _LABELS = {
     "write": "writing",
     "score": "scoring",
 }
+_COUNTED = ("tiles", "score")  # stages that count tiles (a bar), not a timer
 
 
 class _Display:
@@ -85,22 +86,22 @@ class _Display:
             self.close()
             self.stage, self.start = stage, time.perf_counter()
             self._open(label, stage, done, total)
-        if stage == "tiles":
+        if stage in _COUNTED:
             self._tiles(label, done, total or 0)
         elif total is not None and done >= total:
             self.close()
 
     def _open(self, label: str, stage: str, done: int, total: int | None) -> None:
         if not self.tty:
-            if stage != "tiles":
+            if stage not in _COUNTED:
                 print(f"gpom: {label}...", file=sys.stderr, flush=True)
             return
         if self.tqdm is None:
-            self.bar = _Bar(label) if stage == "tiles" else None
-            if stage != "tiles":
+            self.bar = _Bar(label) if stage in _COUNTED else None
+            if stage not in _COUNTED:
                 print(f"{label}...", file=sys.stderr, flush=True)
             return
-        if stage == "tiles":
+        if stage in _COUNTED:
             self.bar = self.tqdm(
                 total=total, initial=done, desc=f"{label:11s}", unit="tile", dynamic_ncols=True
             )

@@ -62,8 +62,8 @@ logger = logging.getLogger(__name__)
 
 Progress = Callable[[str, int, int | None], None]
 """``progress(stage, done, total)``: stages ``read``, ``poses``, ``fit``, ``tiles``, ``write``
-and, with ``hold_out``, ``score`` (each but ``tiles`` reports ``(0, 1)`` when it starts and
-``(1, 1)`` when it ends)."""
+and, with ``hold_out``, ``score`` (``tiles`` and ``score`` count tiles; the others report
+``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
 
 _MODEL_CACHE = "model.pkl"
 
@@ -390,18 +390,25 @@ def score_map(
     bounds: tuple[float, float, float, float],
     config: MapConfig,
     out: Path,
+    progress: Progress | None = None,
 ) -> tuple[dict[str, Any], dict[str, list[Path]]]:
     """Score a map fitted on ``train`` on the ``held``-out scans (:mod:`gpom.evaluation`'s
     protocol: hits occupied, free samples along the beams free), and an occupancy grid
     (:class:`~gpom.baseline.OccupancyGridMap`, ``config.resolution``) of the same scans on the
-    same points; write ``score.json`` (and ``roc.png`` with figures) into ``out``."""
+    same points; write ``score.json`` (and ``roc.png`` with figures) into ``out``.
+    ``progress("score", done, total)`` follows the held-out points' tiles."""
     from gpom.baseline import OccupancyGridMap
     from gpom.evaluation import held_out_points, roc_curve, score_points
     from gpom.execution import predict_tiles
 
     points = held_out_points(held)
     mean, var, _ = predict_tiles(
-        model, points.points, workers=config.workers, executor=config.executor
+        model,
+        points.points,
+        workers=config.workers,
+        executor=config.executor,
+        scheduler=config.scheduler,
+        progress=None if progress is None else lambda _, done, n: progress("score", done, n),
     )
     probability = {"gp": model.proba_from_latent(mean, var)}
     grid = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
@@ -515,10 +522,11 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     if config.hold_out:
         if log is None:  # resumed: the held-out scans were not read this time
             log = _prepared_log(config, progress, seconds)
-        with _stage(progress, "score", seconds):
-            score, score_files = score_map(
-                model, *_split(log, config.hold_out), bounds, config, out
-            )
+        start = time.perf_counter()
+        score, score_files = score_map(
+            model, *_split(log, config.hold_out), bounds, config, out, progress
+        )
+        seconds["score"] = time.perf_counter() - start
         files.update(score_files)
         counts["score"] = score
     result = MapResult(grid, config, out, files, counts, seconds, resumed)
