@@ -434,6 +434,38 @@ def score_map(
     return score, files
 
 
+def _sample_and_write(
+    model: Any,
+    config: MapConfig | QueryConfig,
+    out: Path,
+    model_file: Path,
+    trajectory: np.ndarray | None,
+    title: str,
+    progress: Progress | None,
+    seconds: dict[str, float],
+) -> tuple[OccupancyGrid, dict[str, list[Path]]]:
+    """Sample ``model`` on ``config``'s grid, tiles kept in ``OUT/tiles`` (workers load
+    ``model_file``), and write the outputs: the step ``gpom map`` and ``gpom query`` share."""
+    grid = predict_grid(
+        model,
+        config.region,
+        config.resolution,
+        thresholds=config.thresholds,
+        workers=config.workers,
+        executor=config.executor,
+        scheduler=config.scheduler,
+        tile_dir=out / "tiles",
+        keep_tiles=True,
+        digest=_digest(model_file),
+        model_file=model_file,
+        progress=progress,
+    )
+    seconds["tiles"] = grid.info["seconds"]
+    with _stage(progress, "write", seconds):
+        files = write_outputs(out, grid, config.outputs, trajectory=trajectory, title=title)
+    return grid, files
+
+
 # -- the commands ----------------------------------------------------------------------------------
 def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     """Map a log as ``config`` says; write the outputs into ``config.out``.
@@ -494,25 +526,12 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
 
     bounds = config.region or default_bounds(model, config.resolution)
     config.region = tuple(bounds)  # resolved: the run repeats exactly whatever the default does
-    grid = predict_grid(
-        model,
-        bounds,
-        config.resolution,
-        thresholds=config.thresholds,
-        workers=config.workers,
-        executor=config.executor,
-        scheduler=config.scheduler,
-        tile_dir=tiles,
-        keep_tiles=True,
-        digest=_digest(cache),
-        model_file=cache,
-        progress=progress,
+    title = f"{log_path.name} ({config.poses} poses)"
+    grid, files = _sample_and_write(
+        model, config, out, cache, info.get("trajectory"), title, progress, seconds
     )
-    seconds["tiles"] = grid.info["seconds"]
-    with _stage(progress, "write", seconds):
-        title = f"{log_path.name} ({config.poses} poses)"
-        files = write_outputs(out, grid, config.outputs, trajectory=info["trajectory"], title=title)
-        if config.save_model:
+    if config.save_model:
+        with _stage(progress, "write", seconds):
             model.free_threshold, model.occupied_threshold = config.thresholds
             saved = dict(info, bounds=list(bounds), resolution=config.resolution)
             saved["config"] = to_dict(config)
@@ -561,26 +580,10 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         config.thresholds = (float(model.free_threshold), float(model.occupied_threshold))
     check_writable(out)
     tiles = out / "tiles"
-    grid = predict_grid(
-        model,
-        config.region,
-        config.resolution,
-        thresholds=config.thresholds,
-        workers=config.workers,
-        executor=config.executor,
-        scheduler=config.scheduler,
-        tile_dir=tiles,
-        keep_tiles=True,
-        digest=_digest(path),
-        model_file=path,
-        progress=progress,
+    title = f"{Path(str(info.get('log', path))).name} (query)"
+    grid, files = _sample_and_write(
+        model, config, out, path, info.get("trajectory"), title, progress, seconds
     )
-    seconds["tiles"] = grid.info["seconds"]
-    with _stage(progress, "write", seconds):
-        title = f"{Path(str(info.get('log', path))).name} (query)"
-        files = write_outputs(
-            out, grid, config.outputs, trajectory=info.get("trajectory"), title=title
-        )
     counts = {"command": "query", "model": str(path), "log": info.get("log")}
     counts.update(info.get("counts", {}))
     result = MapResult(grid, config, out, files, counts, seconds, resumed=True)

@@ -255,6 +255,40 @@ POSE_COVARIANCES = ("relative", "marginal")
 EXECUTORS = ("auto", "serial", "process", "dask")
 
 
+# -- how a map is computed: the same settings in gpom map and gpom query ---------------------------
+def _workers(help: str):
+    return field(default=1, metadata=doc(help, check=_at_least(1), flag="--workers"))
+
+
+def _executor():
+    return field(
+        default="auto",
+        metadata=doc(
+            "serial, process or dask (auto: dask when a scheduler is given, else process when "
+            "workers > 1)",
+            choices=EXECUTORS,
+            flag="--executor",
+        ),
+    )
+
+
+def _scheduler():
+    return field(
+        default=None,
+        metadata=doc(
+            "Dask scheduler address for executor dask "
+            "(default: a local cluster of `workers` processes)",
+            flag="--scheduler",
+        ),
+    )
+
+
+def _keep_tiles():
+    return field(
+        default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
+    )
+
+
 @dataclass
 class MapConfig:
     """Everything ``gpom map`` does: what to read, how to model it, what to write."""
@@ -352,29 +386,10 @@ class MapConfig:
     save_model: bool = field(
         default=False, metadata=doc("also write the fitted model (model.pkl)", flag="--save-model")
     )
-    workers: int = field(
-        default=1, metadata=doc("processes computing tiles", check=_at_least(1), flag="--workers")
-    )
-    executor: str = field(
-        default="auto",
-        metadata=doc(
-            "serial, process or dask (auto: dask when a scheduler is given, else process when "
-            "workers > 1)",
-            choices=EXECUTORS,
-            flag="--executor",
-        ),
-    )
-    scheduler: str | None = field(
-        default=None,
-        metadata=doc(
-            "Dask scheduler address for executor dask "
-            "(default: a local cluster of `workers` processes)",
-            flag="--scheduler",
-        ),
-    )
-    keep_tiles: bool = field(
-        default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
-    )
+    workers: int = _workers("processes building the training points and computing tiles")
+    executor: str = _executor()
+    scheduler: str | None = _scheduler()
+    keep_tiles: bool = _keep_tiles()
 
 
 @dataclass
@@ -405,26 +420,7 @@ class QueryConfig:
         default=None,
         metadata=doc(f"what to write, of {','.join(OUTPUTS)}", check=_outputs, flag="--outputs"),
     )
-    workers: int = field(
-        default=1, metadata=doc("processes computing tiles", check=_at_least(1), flag="--workers")
-    )
-    executor: str = field(
-        default="auto",
-        metadata=doc(
-            "serial, process or dask (auto: dask when a scheduler is given, else process when "
-            "workers > 1)",
-            choices=EXECUTORS,
-            flag="--executor",
-        ),
-    )
-    scheduler: str | None = field(
-        default=None,
-        metadata=doc(
-            "Dask scheduler address for executor dask "
-            "(default: a local cluster of `workers` processes)",
-            flag="--scheduler",
-        ),
-    )
-    keep_tiles: bool = field(
-        default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
-    )
+    workers: int = _workers("processes computing tiles")
+    executor: str = _executor()
+    scheduler: str | None = _scheduler()
+    keep_tiles: bool = _keep_tiles()
