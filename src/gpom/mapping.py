@@ -263,9 +263,8 @@ def fit_key(config: MapConfig) -> str:
 
     c = to_dict(config)
     keys = ("format", "reader", "poses", "pose_covariance", "anchor_radius", "odometry_noise")
-    shaping = {k: c[k] for k in (*keys, "stride")}
-    shaping.update(max_scans=c["max_scans"], sensor=c["sensor"], model=c["model"])
-    shaping.update(hold_out=c["hold_out"])
+    keys += ("stride", "max_scans", "hold_out", "sensor", "model")
+    shaping = {k: c[k] for k in keys}
     text = json.dumps(
         {"gpom": __version__, "log": _log_identity(Path(config.log)), **shaping},
         sort_keys=True,
