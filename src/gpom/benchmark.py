@@ -99,13 +99,15 @@ SCENES: dict[str, Scene] = {
 }
 
 
-def available(scene: Scene) -> bool:
-    """Whether the scene's data can be had here (its optional extra is installed)."""
-    if scene.needs is None:
-        return True
+def _installed(module: str) -> bool:
     import importlib.util
 
-    return importlib.util.find_spec(scene.needs) is not None
+    return importlib.util.find_spec(module) is not None
+
+
+def available(scene: Scene) -> bool:
+    """Whether the scene's data can be had here (its optional extra is installed)."""
+    return scene.needs is None or _installed(scene.needs)
 
 
 def _rss_mb() -> float:
@@ -212,9 +214,7 @@ def dask_vs_processes(
 
 
 def _have_dask() -> bool:
-    import importlib.util
-
-    if importlib.util.find_spec("distributed") is None:
+    if not _installed("distributed"):
         log.warning("--dask: distributed is not installed (pip install 'gpom[dask]'); skipped")
         return False
     return True
@@ -260,7 +260,7 @@ def run_scene(
         "cells": n,
         "n_scans": len(scans),
         "load_seconds": load_s,
-        "mapper": {k: v for k, v in params.items()},
+        "mapper": dict(params),
         "gpom": gpom,
         "grid": grid,
         "naive": naive,

@@ -495,7 +495,8 @@ def _backend(executor: str, workers: int, scheduler: str | None = None):
 BAND_CELLS = 2_000_000
 """Cells of a grid query computed together (whole rows of cells): the query points, tile groups
 and tile results held at once are bounded by a band, not by the map. A tile whose blend band
-crosses a band border is computed for each band's points (its factorisation twice)."""
+crosses a band border is computed for each band's points (its factorisation twice); each band's
+tile groups are made twice, once to count them (progress, the backend's share) and once to run."""
 
 
 def _query(
