@@ -30,13 +30,16 @@ Bounds = tuple[float, float] | str
 
 def _cholesky(K: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor, with a little jitter added if rounding made ``K`` indefinite."""
-    jitter = 0.0
-    scale = float(np.mean(np.diag(K)))
-    for _ in range(6):
+    try:
+        return cholesky(K, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        pass
+    jitter = float(np.mean(np.diag(K))) * 1e-10
+    for _ in range(5):
         try:
             return cholesky(K + jitter * np.eye(len(K)), lower=True, check_finite=False)
         except np.linalg.LinAlgError:
-            jitter = scale * 1e-10 if jitter == 0.0 else jitter * 100.0
+            jitter *= 100.0
     raise GpomError("covariance matrix is not positive definite, even with jitter")
 
 
@@ -162,8 +165,8 @@ class LocalGP:
     ) -> LocalGP:
         """Factorise ``K = Kt + diag(noise^2 + extra)`` (R&W Algorithm 2.1, lines 2-3)."""
         self.mu_, self.S_ = mu, S
-        Kt = self.kernel.expected(mu, S, quadrature=self.quadrature)
-        K = Kt + np.diag(_noise_vector(self.noise, len(y), extra_noise))
+        K = self.kernel.expected(mu, S, quadrature=self.quadrature)
+        K[np.diag_indices_from(K)] += _noise_vector(self.noise, len(y), extra_noise)
         self.L_ = _cholesky(K)
         self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
         self.y_ = y

@@ -329,7 +329,7 @@ class GPOccupancyMap:
         data = self.training_.subset(idx).shifted(centre)
         gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
         m, v = gp.predict(local)
-        return m, v, ("single_class_tiles" if np.unique(data.y).size < 2 else None)
+        return m, v, ("single_class_tiles" if data.y.min() == data.y.max() else None)
 
     def predict(self, X: np.ndarray, progress: Progress | None = None):
         """Latent GP mean and variance ``[M]`` at points ``X [M, 2]``."""

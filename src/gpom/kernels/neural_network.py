@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gpom.kernels._arcsine import arcsine_gram
 from gpom.kernels.base import Bounds, Kernel
 
 __all__ = ["NeuralNetworkKernel"]
@@ -45,8 +46,11 @@ class NeuralNetworkKernel(Kernel):
         self.lengthscale_bounds = lengthscale_bounds
 
     def _p(self) -> np.ndarray:
-        inv_l2 = np.broadcast_to(1.0 / np.asarray(self.lengthscale, dtype=float) ** 2, (2,))
-        return np.concatenate([[self.bias**2], inv_l2])
+        """``diag(P) [3]``: bias^2, then 1 / l^2 per axis."""
+        p = np.empty(3)
+        p[0] = self.bias**2
+        p[1:] = 1.0 / np.asarray(self.lengthscale, dtype=float) ** 2
+        return p
 
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
         p = self._p()
@@ -55,15 +59,10 @@ class NeuralNetworkKernel(Kernel):
         qy = np.einsum("nd,nd->n", Ys, Ys)
         bx = 1.0 + 2.0 * (p[0] + qx)  # 1 + 2 xt^T P xt
         by = 1.0 + 2.0 * (p[0] + qy)
-        if not eval_gradient:  # in place: one [N, M] array (prediction's hot path)
-            K = Xs @ Ys.T
-            K += p[0]
-            K *= (2.0 / np.sqrt(bx))[:, None]
-            K *= (1.0 / np.sqrt(by))[None, :]
-            np.clip(K, -1.0, 1.0, out=K)
-            np.arcsin(K, out=K)
-            K *= self.variance * 2.0 / np.pi
-            return K
+        if not eval_gradient:  # prediction's hot path: one [N, M] array, compiled if it can be
+            scale = self.variance * 2.0 / np.pi
+            ra, rb = 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by)
+            return arcsine_gram(Xs, Ys, p[0], ra, rb, scale, symmetric=Y is X)
         inv_sqrt_d = np.outer(1.0 / np.sqrt(bx), 1.0 / np.sqrt(by))
         cross = Xs @ Ys.T  # xt^T P yt - bias^2
         u = (2.0 * (p[0] + cross)) * inv_sqrt_d
@@ -87,12 +86,12 @@ class NeuralNetworkKernel(Kernel):
 
     def _diag(self, X: np.ndarray, eval_gradient: bool):
         p = self._p()
-        Xt = np.column_stack([np.ones(len(X)), X])
-        b = np.einsum("nd,d,nd->n", Xt, p, Xt)
+        b = p[0] + (X * X) @ p[1:]  # xt^T P xt
         u = 2.0 * b / (1.0 + 2.0 * b)
         d = self.variance * (2.0 / np.pi) * np.arcsin(u)
         if not eval_gradient:
             return d
+        Xt = np.column_stack([np.ones(len(X)), X])
         # u = 2b / (1 + 2b): du/db = 2 / (1 + 2b)^2, db/dlog p_d = xt_d^2 p_d
         dk_du = self.variance * (2.0 / np.pi) / np.sqrt(1.0 - u**2)
         dlogp = (dk_du * 2.0 / (1.0 + 2.0 * b) ** 2)[:, None] * Xt**2 * p

@@ -105,6 +105,8 @@ class GaussHermite:
         tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
         lam_max = 0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None))
         spread = np.flatnonzero(lam_max > self.point_std**2)
+        if spread.size == 0:  # every input a point (accurate sensors, known poses)
+            return NodeSet.points(mu)
         point = np.flatnonzero(lam_max <= self.point_std**2)
         xi, w = self.rule()
         L = chol2(S[spread])  # [K, 2, 2]

@@ -1,0 +1,122 @@
+"""The neural-network kernel's Gram matrix without gradients: prediction's hot loop.
+
+``K[i, j] = scale * asin(clip((bias2 + a_i . b_j) * ra_i * rb_j, -1, 1))``, with ``a [N, 2]``,
+``b [M, 2]`` the inputs already divided by the length scales and ``ra``, ``rb`` the per-input
+normalisers. numpy's ``arcsin`` calls the C library once per entry (~20 ns here); with the
+optional ``numba`` (``pip install 'gpom[fast]'``) the whole entry is one compiled, vectorised loop
+with a branch-free arcsine (the FreeBSD msun / musl rational approximation, within 2.3e-16 of
+the C library's), several times faster. Both give the same matrix to rounding; tests hold them
+to each other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["COMPILED", "arcsine_gram", "arcsine_gram_numpy"]
+
+
+def arcsine_gram_numpy(
+    a: np.ndarray,
+    b: np.ndarray,
+    bias2: float,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    scale: float,
+    symmetric: bool = False,
+) -> np.ndarray:
+    """The Gram matrix in numpy, in place in one ``[N, M]`` array in column order (as the
+    compiled one; ``symmetric`` is a hint)."""
+    K = (b @ a.T).T
+    K += bias2
+    K *= ra[:, None]
+    K *= rb[None, :]
+    np.clip(K, -1.0, 1.0, out=K)
+    np.arcsin(K, out=K)
+    K *= scale
+    return K
+
+
+try:
+    import numba
+except ImportError:  # the optional extra is not installed: numpy does it
+    numba = None
+
+COMPILED = numba is not None
+
+if COMPILED:
+    # asin(x) = x + x R(x^2) for |x| <= 1/2, pi/2 - 2 asin(sqrt((1 - |x|) / 2)) above, with
+    # R(z) = z P(z) / Q(z) (msun e_asin.c coefficients; its error is below 2^-58 on [0, 1/4])
+    _P = (
+        1.66666666666666657415e-01,
+        -3.25565818622400915405e-01,
+        2.01212532134862925881e-01,
+        -4.00555345006794114027e-02,
+        7.91534994289814532176e-04,
+        3.47933107596021167570e-05,
+    )
+    _Q = (
+        -2.40339491173441421878e00,
+        2.02094576023350569471e00,
+        -6.88283971605453293030e-01,
+        7.70381505559019352791e-02,
+    )
+    # no reassociation: only what lets the loop vectorise (finite inputs, fused multiply-add)
+    _FLAGS = {"nnan", "ninf", "nsz", "contract"}
+
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", inline="always", cache=True)
+    def _asin(x: float) -> float:  # pragma: no cover - compiled
+        a = abs(x)
+        big = a > 0.5
+        z = 0.5 - 0.5 * a if big else a * a
+        s = np.sqrt(z) if big else a
+        p = z * (_P[0] + z * (_P[1] + z * (_P[2] + z * (_P[3] + z * (_P[4] + z * _P[5])))))
+        q = 1.0 + z * (_Q[0] + z * (_Q[1] + z * (_Q[2] + z * _Q[3])))
+        r = s + s * (p / q)
+        r = 0.5 * np.pi - 2.0 * r if big else r
+        return r if x >= 0.0 else -r
+
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    def _gram_t(a0, a1, b, bias2, ra, rb, scale, symmetric):  # pragma: no cover - compiled
+        """The transpose ``[M, N]``, one row per point of ``b``: stored, it is ``K`` in column
+        order, which the triangular solve of the variance takes without a copy."""
+        n, m = a0.shape[0], b.shape[0]
+        Kt = np.empty((m, n))
+        for j in range(m):
+            b0, b1, r = b[j, 0], b[j, 1], rb[j]
+            row = Kt[j]
+            for i in range(j if symmetric else 0, n):
+                u = (bias2 + a0[i] * b0 + a1[i] * b1) * (ra[i] * r)
+                row[i] = scale * _asin(min(1.0, max(-1.0, u)))
+        if symmetric:  # the rest mirrors what was evaluated
+            for j in range(m):
+                for i in range(j):
+                    Kt[j, i] = Kt[i, j]
+        return Kt
+
+
+def arcsine_gram(
+    a: np.ndarray,
+    b: np.ndarray,
+    bias2: float,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    scale: float,
+    symmetric: bool = False,
+) -> np.ndarray:
+    """The Gram matrix ``[N, M]``, in column order (see the module notes). ``symmetric``: the
+    matrix is (``b`` is ``a`` and ``ra`` a multiple of ``rb``): one triangle is evaluated and
+    mirrored."""
+    if not COMPILED:
+        return arcsine_gram_numpy(a, b, bias2, ra, rb, scale, symmetric)
+    a = np.asarray(a, dtype=float)
+    return _gram_t(
+        np.ascontiguousarray(a[:, 0]),
+        np.ascontiguousarray(a[:, 1]),
+        np.ascontiguousarray(b, dtype=float),
+        float(bias2),
+        np.ascontiguousarray(ra, dtype=float),
+        np.ascontiguousarray(rb, dtype=float),
+        float(scale),
+        bool(symmetric),
+    ).T

@@ -1,0 +1,44 @@
+"""The compiled neural-network Gram matrix against numpy's (the C library's arcsine)."""
+
+import numpy as np
+import pytest
+
+from gpom.kernels import _arcsine
+from gpom.kernels._arcsine import arcsine_gram, arcsine_gram_numpy
+
+pytestmark = pytest.mark.skipif(not _arcsine.COMPILED, reason="numba is not installed")
+
+
+def test_compiled_arcsine_is_the_c_librarys_to_rounding():
+    # K = asin(u) when a = (u, 0), b = (1, 0), no bias and unit normalisers
+    u = np.concatenate(
+        [np.linspace(-1.0, 1.0, 200_001), [0.5, -0.5, np.nextafter(0.5, 1), 1e-300, -0.0]]
+    )
+    a = np.column_stack([u, np.zeros_like(u)])
+    K = arcsine_gram(a, np.array([[1.0, 0.0]]), 0.0, np.ones(len(u)), np.ones(1), 1.0)
+    err = np.abs(K[:, 0] - np.arcsin(u))
+    assert err.max() <= 4.5e-16  # two units in the last place of numbers near 1
+    # beyond [-1, 1] (rounding in the normalisers) the argument is clipped, as numpy's path does
+    out = arcsine_gram(
+        np.array([[1.5, 0.0], [-2.0, 0.0]]),
+        np.array([[1.0, 0.0]]),
+        0.0,
+        np.ones(2),
+        np.ones(1),
+        1.0,
+    )
+    np.testing.assert_array_equal(out[:, 0], [np.pi / 2, -np.pi / 2])
+
+
+def test_compiled_gram_matches_numpy_and_mirrors_when_symmetric():
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(-13, 13, (57, 2)), rng.uniform(-10, 10, (31, 2))
+    bias2 = 100.0
+    ra = 2.0 / np.sqrt(1 + 2 * (bias2 + (a**2).sum(1)))
+    rb = 1.0 / np.sqrt(1 + 2 * (bias2 + (b**2).sum(1)))
+    K = arcsine_gram(a, b, bias2, ra, rb, 6.4)
+    np.testing.assert_allclose(K, arcsine_gram_numpy(a, b, bias2, ra, rb, 6.4), rtol=1e-14)
+    rs = 1.0 / np.sqrt(1 + 2 * (bias2 + (a**2).sum(1)))
+    S = arcsine_gram(a, a, bias2, 2 * rs, rs, 6.4, symmetric=True)
+    np.testing.assert_array_equal(S, S.T)
+    np.testing.assert_allclose(S, arcsine_gram(a, a, bias2, 2 * rs, rs, 6.4), rtol=1e-15)
