@@ -48,10 +48,13 @@ def test_serial_grid_is_the_mappers(model):
     assert g.info["tiles"] == g.info["computed"] == n > 4 and g.info["reused"] == 0
 
 
-def test_processes_give_the_serial_bits(model, tmp_path):
+@pytest.mark.parametrize("per_lane", [8, 1], ids=["single tiles", "batches of 12"])
+def test_processes_give_the_serial_bits(model, tmp_path, monkeypatch, per_lane):
+    monkeypatch.setattr(execution, "BATCHES_PER_LANE", per_lane)  # 25 tiles, 2 workers
     serial = predict_grid(model, BOUNDS, 0.5)
     pooled = predict_grid(model, BOUNDS, 0.5, workers=2, tile_dir=tmp_path / "tiles")
     assert pooled.info["backend"] == "process" and pooled.info["workers"] == 2
+    assert pooled.info["computed"] == serial.info["tiles"] == stored_tiles(tmp_path / "tiles")
     assert_same(serial, pooled)
 
 
@@ -137,7 +140,7 @@ def test_dask_local_cluster_gives_the_serial_bits(model):
 
 
 def test_dask_query_resumes_from_the_store(model, cluster, tmp_path, monkeypatch):
-    monkeypatch.setattr(execution, "DASK_BATCHES_PER_THREAD", 1)  # 25 tiles: batches of 12
+    monkeypatch.setattr(execution, "BATCHES_PER_LANE", 1)  # 25 tiles: batches of 12
     whole = predict_grid(model, BOUNDS, 0.5)
     n = whole.info["tiles"]
 

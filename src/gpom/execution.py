@@ -12,7 +12,8 @@ Backends (:data:`BACKENDS`), chosen by ``executor``:
 
 * ``serial``: tiles one after another in this process;
 * ``process``: ``workers`` processes (``concurrent.futures``, spawned, BLAS pinned to one
-  thread each), a bounded number of tiles in flight;
+  thread each; the model reaches them through a private file), tiles in batches
+  (:data:`PROCESS_BATCH`), a bounded number in flight;
 * ``dask``: a Dask cluster (the optional extra ``gpom[dask]``): the one at ``scheduler``
   (``tcp://host:8786``), or else a local cluster of ``workers`` processes of one thread each,
   started for the query and closed after it (connecting gives up after
@@ -21,8 +22,10 @@ Backends (:data:`BACKENDS`), chosen by ``executor``:
   bounded number in flight, each taken as it completes, so the tile store fills as the query
   goes and a stopped query resumes as with the other backends.
 
-A backend is a generator ``(model, tasks, workers, model_file, scheduler) -> (task index, mean,
-var)``; ``executor="auto"`` is ``dask`` when a ``scheduler`` is given, ``process`` when
+A backend is a context manager ``(model, workers, model_file, scheduler)`` that starts its
+workers on entry (a fresh query starts them before counting its tiles, so that they boot
+meanwhile) and gives a runner ``(tasks, n_tasks) -> (task index, mean, var)...``; it stops them
+on exit. ``executor="auto"`` is ``dask`` when a ``scheduler`` is given, ``process`` when
 ``workers > 1``, else ``serial``.
 
 A :class:`TileStore` keeps finished tiles in a folder (one checksummed record per tile, appended
@@ -40,12 +43,13 @@ import multiprocessing
 import os
 import pickle
 import struct
+import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import closing, contextmanager, nullcontext
+from contextlib import AbstractContextManager, ExitStack, closing, contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -254,11 +258,19 @@ def grid_key(digest: str, bounds: Sequence[float], resolution: float, band_rows:
 
 
 # -- backends --------------------------------------------------------------------------------------
-def _serial(model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None):
-    with single_blas_thread():
-        for k, (tile, points) in enumerate(tasks):
-            mean, var = model.predict_tile(tile, points)
-            yield k, mean, var
+Results = Iterator[tuple[int, np.ndarray, np.ndarray]]
+Runner = Callable[[Iterable[Task], int], Results]
+
+
+@contextmanager
+def _serial(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]:
+    def run(tasks: Iterable[Task], n_tasks: int) -> Results:
+        with single_blas_thread():
+            for k, (tile, points) in enumerate(tasks):
+                mean, var = model.predict_tile(tile, points)
+                yield k, mean, var
+
+    yield run
 
 
 _WORKER_MODEL: Any = None
@@ -276,37 +288,74 @@ def _init_worker(kind: str, data: Any) -> None:
         from gpom.io.model import load_model
 
         _WORKER_MODEL = load_model(data).model
-    else:
-        _WORKER_MODEL = pickle.loads(data)
+    else:  # the parent's model, pickled to a private file
+        with open(data, "rb") as fh:
+            _WORKER_MODEL = pickle.load(fh)
 
 
-def _work(tile: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return _WORKER_MODEL.predict_tile(tile, points)
+def _work(batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [_WORKER_MODEL.predict_tile(tile, points) for tile, points in batch]
 
 
-def _processes(
-    model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None
-):
-    if not n_tasks:
-        return
-    workers = max(1, min(workers, n_tasks))
-    if model_file is not None:
-        initargs = ("file", str(model_file))
-    else:
-        initargs = ("bytes", pickle.dumps(model, protocol=pickle.HIGHEST_PROTOCOL))
-    context = multiprocessing.get_context("spawn")
-    with _child_env():
-        pool = ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_worker, initargs=initargs
-        )
-    pending: dict[Any, int] = {}
-    queue = iter(enumerate(tasks))
+PROCESS_BATCH = 16
+"""Tiles per task of the ``process`` backend at most: one task per tile cost the parent a
+millisecond of pickling and bookkeeping a tile, CPU the workers could use (on the 0.1 m street,
+two workers: 13.2 s with single tiles, 12.1 s in batches of 16)..."""
+BATCHES_PER_LANE = 8
+"""...but at least this many batches per worker (process or Dask thread) when there are tiles
+enough, so that the last batches do not leave workers idle."""
+
+
+def _batch_size(n_tasks: int, lanes: int, cap: int) -> int:
+    return max(1, min(cap, n_tasks // (BATCHES_PER_LANE * max(1, lanes))))
+
+
+def _batches(tasks: Iterable[Task], size: int) -> Iterator[list[Task]]:
+    queue = iter(tasks)
+    while batch := list(itertools.islice(queue, size)):
+        yield batch
+
+
+def _ready() -> None:
+    """A first task for each worker: it starts the process (and loads the model) at once."""
+
+
+@contextmanager
+def _processes(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]:
+    """``workers`` spawned processes, started on entry: they import gpom and load the model
+    (about a second) while the caller makes its tile groups."""
+    with ExitStack() as stack:
+        if model_file is not None:
+            initargs = ("file", str(model_file))
+        else:
+            # through a file, not the pipe that starts each worker: a model of a million points
+            # is ~100 MB, and the workers would start one after another, a second apart
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="gpom-")))
+            with open(folder / "model.pkl", "wb") as fh:
+                pickle.dump(model, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            initargs = ("pickle", str(folder / "model.pkl"))
+        context = multiprocessing.get_context("spawn")
+        with _child_env():
+            pool = ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_init_worker, initargs=initargs
+            )
+            stack.callback(pool.shutdown, wait=True, cancel_futures=True)
+            for _ in range(workers):  # workers are spawned as tasks arrive
+                pool.submit(_ready)
+        yield lambda tasks, n_tasks: _run_pool(pool, tasks, n_tasks, workers)
+
+
+def _run_pool(pool, tasks: Iterable[Task], n_tasks: int, workers: int) -> Results:
+    pending: dict[Any, int] = {}  # future -> index of its batch's first task
+    queue = _batches(tasks, _batch_size(n_tasks, workers, PROCESS_BATCH))
+    taken = 0
 
     def submit() -> None:
-        item = next(queue, None)
-        if item is not None:
-            k, (tile, points) = item
-            pending[pool.submit(_work, tile, points)] = k
+        nonlocal taken
+        batch = next(queue, None)
+        if batch is not None:
+            pending[pool.submit(_work, batch)] = taken
+            taken += len(batch)
 
     try:
         with _child_env():
@@ -315,17 +364,15 @@ def _processes(
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                k = pending.pop(future)
-                mean, var = future.result()
-                yield k, mean, var
+                first = pending.pop(future)
+                for k, (mean, var) in enumerate(future.result(), start=first):
+                    yield k, mean, var
                 submit()
     except BrokenProcessPool:
         raise GpomError(
             "a worker process died (out of memory?); the finished tiles are kept: "
             "run the same command again to resume, perhaps with fewer --workers"
         ) from None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 DASK_MISSING = "executor dask needs the optional extra: pip install 'gpom[dask]'"
@@ -393,9 +440,8 @@ def _dask_quiet() -> Iterator[None]:
 _WORKER_THREADS: Any = None
 DASK_BATCH = 64
 """Tiles per Dask task at most: a task costs the scheduler and the client a few milliseconds,
-more than a coarse tile, so tiles go in batches..."""
-DASK_BATCHES_PER_THREAD = 8
-"""...but at least this many batches per worker thread (when there are tiles enough)."""
+more than a coarse tile, so tiles go in batches (at least :data:`BATCHES_PER_LANE` per worker
+thread)."""
 
 
 def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -414,60 +460,65 @@ def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
         return [model.predict_tile(tile, points) for tile, points in batch]
 
 
-def _dask(model, tasks: Iterable[Task], n_tasks: int, workers: int, model_file, scheduler=None):
-    """The tiles on a Dask cluster, in batches (``model_file`` is not used: the workers may
-    not share this file system, the model is scattered to them)."""
-    if not n_tasks:
-        return
+@contextmanager
+def _dask(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]:
+    """A Dask cluster, connected (or started) on entry, the model scattered to it once; tiles
+    in batches (``model_file`` is not used: the workers may not share this file system)."""
     distributed = _distributed()
+    with _dask_quiet(), _dask_client(distributed, scheduler, workers) as client:
+        shared = client.scatter(model, broadcast=True, hash=False)  # once, not with every tile
+
+        def run(tasks: Iterable[Task], n_tasks: int) -> Results:
+            yield from _run_dask(distributed, client, shared, tasks, n_tasks, workers, scheduler)
+
+        yield run
+
+
+def _run_dask(distributed, client, shared, tasks, n_tasks: int, workers: int, scheduler):
     from distributed.comm.core import CommClosedError
 
-    with (
-        _dask_quiet(),
-        _dask_client(distributed, scheduler, max(1, min(workers, n_tasks))) as client,
-    ):
-        lanes = sum(client.nthreads().values()) or workers
-        size = max(1, min(DASK_BATCH, n_tasks // (DASK_BATCHES_PER_THREAD * lanes)))
-        shared = client.scatter(model, broadcast=True, hash=False)  # once, not with every tile
-        pending: dict[Any, int] = {}  # future -> index of its batch's first task
-        running = distributed.as_completed(loop=client.loop)
-        queue = iter(tasks)
-        taken = [0]
+    lanes = sum(client.nthreads().values()) or workers
+    size = _batch_size(n_tasks, lanes, DASK_BATCH)
+    pending: dict[Any, int] = {}  # future -> index of its batch's first task
+    running = distributed.as_completed(loop=client.loop)
+    queue = _batches(tasks, size)
+    taken = 0
 
-        def submit() -> None:
-            batch = list(itertools.islice(queue, size))
-            if batch:
-                future = client.submit(_dask_work, shared, batch, pure=False)
-                pending[future] = taken[0]
-                taken[0] += len(batch)
-                running.add(future)
+    def submit() -> None:
+        nonlocal taken
+        batch = next(queue, None)
+        if batch is not None:
+            future = client.submit(_dask_work, shared, batch, pure=False)
+            pending[future] = taken
+            taken += len(batch)
+            running.add(future)
 
-        try:
-            for _ in range(2 * lanes):
-                submit()
-            for future in running:
-                first = pending.pop(future)
-                for k, (mean, var) in enumerate(future.result(), start=first):
-                    yield k, mean, var
-                submit()
-        except distributed.KilledWorker:
-            raise GpomError(
-                "a Dask worker died computing tiles (out of memory?); the finished tiles are "
-                "kept: run the same command again to resume, perhaps with fewer --workers"
-            ) from None
-        except (CommClosedError, distributed.CancelledError) as exc:
-            where = f"the Dask cluster at {scheduler}" if scheduler else "the local Dask cluster"
-            raise GpomError(
-                f"{where} lost tiles in progress ({type(exc).__name__}: {exc}): "
-                "a worker died (out of memory?) or the scheduler went away; the finished tiles "
-                "are kept: run the same command again to resume"
-            ) from None
-        finally:
-            if pending:
-                client.cancel(list(pending))
+    try:
+        for _ in range(2 * lanes):
+            submit()
+        for future in running:
+            first = pending.pop(future)
+            for k, (mean, var) in enumerate(future.result(), start=first):
+                yield k, mean, var
+            submit()
+    except distributed.KilledWorker:
+        raise GpomError(
+            "a Dask worker died computing tiles (out of memory?); the finished tiles are "
+            "kept: run the same command again to resume, perhaps with fewer --workers"
+        ) from None
+    except (CommClosedError, distributed.CancelledError) as exc:
+        where = f"the Dask cluster at {scheduler}" if scheduler else "the local Dask cluster"
+        raise GpomError(
+            f"{where} lost tiles in progress ({type(exc).__name__}: {exc}): "
+            "a worker died (out of memory?) or the scheduler went away; the finished tiles "
+            "are kept: run the same command again to resume"
+        ) from None
+    finally:
+        if pending:
+            client.cancel(list(pending))
 
 
-BACKENDS: dict[str, Callable[..., Iterator[tuple[int, np.ndarray, np.ndarray]]]] = {
+BACKENDS: dict[str, Callable[..., AbstractContextManager[Runner]]] = {
     "serial": _serial,
     "process": _processes,
     "dask": _dask,
@@ -516,65 +567,74 @@ def _query(
     soon as its last tile is in. Returns the run's counts (see :func:`predict_tiles`)."""
     start = time.perf_counter()
     name, backend = _backend(executor, workers, scheduler)
-    first: list | None = None
-    total = todo = 0
-    for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
-        groups = model.tiles(make())
-        total += len(groups)
-        todo += sum(
-            1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
-        )
-        first = groups if len(bands) == 1 else None
-    done = total - todo
-    if done:
-        logger.info("%d of %d tiles found in %s", done, total, store.folder)
-    if progress is not None:
-        progress("tiles", done, total)
-
-    live: dict[int, dict] = {}  # band -> its points, groups, results and tiles still to come
-    owner: dict[int, tuple[int, int]] = {}  # task number -> (band, group)
-
-    def close(b: int) -> None:
-        band = live.pop(b)
-        # blended in the order of the tiles, whatever order they finished in: the same bits
-        finish(b, *model.combine(band["points"], band["groups"], band["results"]))
-
-    def tasks() -> Iterator[Task]:
-        k = 0
-        for b, make in enumerate(bands):
-            points = make()
-            groups = first if first is not None else model.tiles(points)
-            band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
-            band["left"] = len(groups)
-            for g, (tile, rows) in enumerate(groups):
-                found = store.load(tile, len(rows), b) if store is not None else None
-                if found is not None:
-                    band["results"][g] = found
-                    band["left"] -= 1
-                    continue
-                owner[k] = (b, g)
-                k += 1
-                yield tile, points[rows]
-            if b in live and band["left"] == 0:  # every tile stored (or back already)
-                close(b)
-
     model_file = None if model_file is None else Path(model_file)
-    queue = tasks()
-    with closing(backend(model, queue, todo, int(workers), model_file, scheduler)) as finished:
-        for k, m, v in finished:
-            b, g = owner.pop(k)
-            band = live[b]
-            band["results"][g] = (m, v)
-            if store is not None:
-                store.save(band["groups"][g][0], m, v, b)
-            band["left"] -= 1
-            done += 1
-            if progress is not None:
-                progress("tiles", done, total)
-            if band["left"] == 0:
-                close(b)
-    for _ in queue:  # bands whose tiles were all stored (no backend asked for them)
-        raise AssertionError("a tile was left out")
+    with ExitStack() as stack:
+
+        def launch(n: int) -> Runner:
+            return stack.enter_context(backend(model, n, model_file, scheduler))
+
+        # a fresh query starts its workers first: they boot while the tiles are counted
+        run = launch(int(workers)) if store is None or len(store) == 0 else None
+        first: list | None = None
+        total = todo = 0
+        for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
+            groups = model.tiles(make())
+            total += len(groups)
+            todo += sum(
+                1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
+            )
+            first = groups if len(bands) == 1 else None
+        done = total - todo
+        if done:
+            logger.info("%d of %d tiles found in %s", done, total, store.folder)
+        if progress is not None:
+            progress("tiles", done, total)
+        if run is None and todo:
+            run = launch(max(1, min(int(workers), todo)))
+
+        live: dict[int, dict] = {}  # band -> its points, groups, results and tiles still to come
+        owner: dict[int, tuple[int, int]] = {}  # task number -> (band, group)
+
+        def close(b: int) -> None:
+            band = live.pop(b)
+            # blended in the order of the tiles, whatever order they finished in: the same bits
+            finish(b, *model.combine(band["points"], band["groups"], band["results"]))
+
+        def tasks() -> Iterator[Task]:
+            k = 0
+            for b, make in enumerate(bands):
+                points = make()
+                groups = first if first is not None else model.tiles(points)
+                band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
+                band["left"] = len(groups)
+                for g, (tile, rows) in enumerate(groups):
+                    found = store.load(tile, len(rows), b) if store is not None else None
+                    if found is not None:
+                        band["results"][g] = found
+                        band["left"] -= 1
+                        continue
+                    owner[k] = (b, g)
+                    k += 1
+                    yield tile, points[rows]
+                if b in live and band["left"] == 0:  # every tile stored (or back already)
+                    close(b)
+
+        queue = tasks()
+        with closing(run(queue, todo)) if todo else nullcontext(()) as finished:
+            for k, m, v in finished:
+                b, g = owner.pop(k)
+                band = live[b]
+                band["results"][g] = (m, v)
+                if store is not None:
+                    store.save(band["groups"][g][0], m, v, b)
+                band["left"] -= 1
+                done += 1
+                if progress is not None:
+                    progress("tiles", done, total)
+                if band["left"] == 0:
+                    close(b)
+        for _ in queue:  # bands whose tiles were all stored (no backend asked for them)
+            raise AssertionError("a tile was left out")
     return dict(
         tiles=total,
         reused=total - todo,

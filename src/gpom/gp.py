@@ -15,7 +15,7 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from scipy.optimize import minimize
 
 from gpom.errors import GpomError
@@ -41,6 +41,16 @@ def _cholesky(K: np.ndarray) -> np.ndarray:
         except np.linalg.LinAlgError:
             jitter *= 100.0
     raise GpomError("covariance matrix is not positive definite, even with jitter")
+
+
+def _inverse(L: np.ndarray) -> np.ndarray:
+    """``K^-1`` from the lower Cholesky factor ``L`` of ``K`` (zeros above its diagonal), by
+    LAPACK ``potri``: less work than solving ``K X = I``."""
+    inv, info = lapack.dpotri(L, lower=1)  # K^-1 in the lower triangle, L's zeros above
+    if info != 0:
+        raise GpomError(f"covariance matrix inverse failed (LAPACK info {info})")
+    inv += np.tril(inv, -1).T
+    return inv
 
 
 def _noise_vector(noise: float, n: int, extra_noise: np.ndarray | None) -> np.ndarray:
@@ -73,7 +83,7 @@ def log_marginal_likelihood(
     lml = -0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * len(y) * np.log(2.0 * np.pi)
     if not eval_gradient:
         return lml
-    inner = np.outer(alpha, alpha) - cho_solve((L, True), np.eye(len(y)), check_finite=False)
+    inner = np.outer(alpha, alpha) - _inverse(L)
     grad = 0.5 * np.einsum("ij,jip->p", inner, dK)
     if not noise_fixed:  # dK / dlog(noise) = 2 noise^2 I
         grad = np.append(grad, noise**2 * np.trace(inner))
@@ -182,6 +192,6 @@ class LocalGP:
 
     def loo(self) -> tuple[np.ndarray, np.ndarray]:
         """Leave-one-out predictive means and variances ``[N]`` in closed form (R&W eq. 5.12)."""
-        K_inv = cho_solve((self.L_, True), np.eye(len(self.y_)), check_finite=False)
+        K_inv = _inverse(self.L_)
         d = np.diag(K_inv)
         return self.y_ - self.alpha_ / d, 1.0 / d

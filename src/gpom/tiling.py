@@ -24,7 +24,7 @@ __all__ = ["BLEND", "Tiling", "stratified_subsample"]
 #: with 0.25 against 0.870 / 0.368 with 0.5, sparse 0.679 / 0.545 against 0.677 / 0.549; the
 #: tiles of the 0.1 m benchmark map took 22.7 s against 34.2 s. (Without blending tile seams
 #: showed: dense AUC 0.859.)
-BLEND = 0.25
+BLEND = 0.2
 
 
 @dataclass(frozen=True)
@@ -65,19 +65,24 @@ class Tiling:
         idx, rows = [], []
         for d in ([0, 0], [1, 0], [0, 1], [1, 1]):  # the four tiles whose centres surround a point
             t = base + d
-            keep = np.flatnonzero(self._weights_at(points, t) > 0)
+            # a weight is > 0 where the point is within 0.5 + BLEND tile widths of t's centre
+            near = np.abs(points - (self.origin + (t + 0.5) * self.size)) / self.size
+            keep = np.flatnonzero(np.all(near < 0.5 + BLEND, axis=1))
             idx.append(t[keep])
             rows.append(keep)
         idx, rows = np.concatenate(idx), np.concatenate(rows)
-        tiles, inverse = _unique_indices(idx)
-        order = np.argsort(inverse * len(points) + rows)  # by tile, then row (keys unique)
-        bounds = np.searchsorted(inverse[order], np.arange(len(tiles) + 1))
-        return [(tiles[t], rows[order[bounds[t] : bounds[t + 1]]]) for t in range(len(tiles))]
-
-    def _weights_at(self, points: np.ndarray, index: np.ndarray) -> np.ndarray:
-        """:meth:`blend_weights` with one tile index per point (``index [M, 2]``)."""
-        t = np.abs(points - (self.origin + (index + 0.5) * self.size)) / self.size
-        return np.prod(np.clip((0.5 + BLEND - t) / (2 * BLEND), 0.0, 1.0), axis=1)
+        if len(rows) == 0:
+            return []
+        # one sort by (tile, row): tiles in raster order, rows ascending within each
+        lo = idx.min(axis=0)
+        span = int(idx[:, 1].max() - lo[1]) + 1
+        key = (idx[:, 0] - lo[0]) * span + (idx[:, 1] - lo[1])
+        order = np.argsort(key * len(points) + rows)
+        key, rows = key[order], rows[order]
+        starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+        bounds = np.r_[starts, len(key)]
+        tiles = np.column_stack([key[starts] // span + lo[0], key[starts] % span + lo[1]])
+        return [(tiles[t], rows[bounds[t] : bounds[t + 1]]) for t in range(len(starts))]
 
     def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
         """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gpom.kernels import _arcsine
-from gpom.kernels._arcsine import arcsine_gram, arcsine_gram_numpy
+from gpom.kernels._arcsine import arcsine_gram, arcsine_gram_gradient, arcsine_gram_numpy
 
 pytestmark = pytest.mark.skipif(not _arcsine.COMPILED, reason="numba is not installed")
 
@@ -42,3 +42,24 @@ def test_compiled_gram_matches_numpy_and_mirrors_when_symmetric():
     S = arcsine_gram(a, a, bias2, 2 * rs, rs, 6.4, symmetric=True)
     np.testing.assert_array_equal(S, S.T)
     np.testing.assert_allclose(S, arcsine_gram(a, a, bias2, 2 * rs, rs, 6.4), rtol=1e-15)
+
+
+@pytest.mark.parametrize("per_axis", [False, True], ids=["one length scale", "one per axis"])
+def test_compiled_gradient_matches_numpy(per_axis):
+    from gpom.kernels.neural_network import _gradient_numpy
+
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(-13, 13, (40, 2)), rng.uniform(-10, 10, (23, 2))
+    K, dK = arcsine_gram_gradient(a, b, 100.0, 3.0, per_axis, False)
+    K_ref, dK_ref = _gradient_numpy(a, b, 100.0, 3.0, per_axis)
+    assert dK.shape == dK_ref.shape == (40, 23, 4 if per_axis else 3)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-13)
+    np.testing.assert_allclose(dK, dK_ref, rtol=1e-11, atol=1e-14 * np.abs(dK_ref).max())
+    _, dS = arcsine_gram_gradient(a, a, 100.0, 3.0, per_axis, True)
+    np.testing.assert_array_equal(dS, np.swapaxes(dS, 0, 1))
+    np.testing.assert_allclose(
+        dS,
+        _gradient_numpy(a, a, 100.0, 3.0, per_axis)[1],
+        rtol=1e-11,
+        atol=1e-14 * np.abs(dS).max(),
+    )

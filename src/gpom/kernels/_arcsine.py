@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMPILED", "arcsine_gram", "arcsine_gram_numpy"]
+__all__ = ["COMPILED", "arcsine_gram", "arcsine_gram_gradient", "arcsine_gram_numpy"]
 
 
 def arcsine_gram_numpy(
@@ -93,6 +93,60 @@ if COMPILED:
                 for i in range(j):
                     Kt[j, i] = Kt[i, j]
         return Kt
+
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    def _gradient(a, b, bias2, variance, per_axis, symmetric):  # pragma: no cover - compiled
+        """``K [N, M]`` and ``dK/dlog(variance, bias, lengthscale[s])`` as ``[P, N, M]``."""
+        n, m = a.shape[0], b.shape[0]
+        c = variance * 2.0 / np.pi
+        G = np.empty((4 if per_axis else 3, n, m))
+        qa = a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]
+        qb = b[:, 0] * b[:, 0] + b[:, 1] * b[:, 1]
+        ia = 1.0 / (1.0 + 2.0 * (bias2 + qa))
+        ib = 1.0 / (1.0 + 2.0 * (bias2 + qb))
+        sa, sb = np.sqrt(ia), np.sqrt(ib)
+        for i in range(n):
+            a0, a1 = a[i, 0], a[i, 1]
+            for j in range(i if symmetric else 0, m):
+                cross = a0 * b[j, 0] + a1 * b[j, 1]
+                isd = sa[i] * sb[j]  # 1 / sqrt((1 + 2 xt P xt)(1 + 2 yt P yt))
+                u = min(1.0, max(-1.0, 2.0 * (bias2 + cross) * isd))
+                k = c * _asin(u)
+                dk = c / np.sqrt(max(1.0 - u * u, 1e-300))
+                mix = ia[i] + ib[j]
+                G[0, i, j] = k
+                G[1, i, j] = 2.0 * dk * bias2 * (2.0 * isd - u * mix)
+                if per_axis:
+                    for d in range(2):
+                        ad, bd = a[i, d], b[j, d]
+                        du = 2.0 * ad * bd * isd - u * (ad * ad * ia[i] + bd * bd * ib[j])
+                        G[2 + d, i, j] = -2.0 * dk * du
+                else:
+                    du = 2.0 * cross * isd - u * (qa[i] * ia[i] + qb[j] * ib[j])
+                    G[2, i, j] = -2.0 * dk * du
+        if symmetric:
+            for p in range(G.shape[0]):
+                for i in range(n):
+                    for j in range(i):
+                        G[p, i, j] = G[p, j, i]
+        return G
+
+
+def arcsine_gram_gradient(
+    a: np.ndarray, b: np.ndarray, bias2: float, variance: float, per_axis: bool, symmetric: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Compiled: the neural-network kernel ``K [N, M]`` and its gradient ``[N, M, P]`` w.r.t.
+    the logs of (variance, bias, lengthscale or one per axis), for inputs ``a``, ``b`` already
+    divided by the length scales (the numpy twin is in :mod:`gpom.kernels.neural_network`)."""
+    G = _gradient(
+        np.ascontiguousarray(a, dtype=float),
+        np.ascontiguousarray(b, dtype=float),
+        float(bias2),
+        float(variance),
+        bool(per_axis),
+        bool(symmetric),
+    )
+    return G[0], np.moveaxis(G, 0, -1)
 
 
 def arcsine_gram(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpom.kernels._arcsine import arcsine_gram
+from gpom.kernels._arcsine import COMPILED, arcsine_gram, arcsine_gram_gradient
 from gpom.kernels.base import Bounds, Kernel
 
 __all__ = ["NeuralNetworkKernel"]
@@ -63,26 +63,10 @@ class NeuralNetworkKernel(Kernel):
             scale = self.variance * 2.0 / np.pi
             ra, rb = 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by)
             return arcsine_gram(Xs, Ys, p[0], ra, rb, scale, symmetric=Y is X)
-        inv_sqrt_d = np.outer(1.0 / np.sqrt(bx), 1.0 / np.sqrt(by))
-        cross = Xs @ Ys.T  # xt^T P yt - bias^2
-        u = (2.0 * (p[0] + cross)) * inv_sqrt_d
-        np.clip(u, -1.0, 1.0, out=u)
-        K = (self.variance * 2.0 / np.pi) * np.arcsin(u)
-        dk_du = (self.variance * 2.0 / np.pi) / np.sqrt(np.clip(1.0 - u * u, 1e-300, None))
-        # du/dp_d = 2 xt_d yt_d / sqrt(D) - u (xt_d^2 / bx + yt_d^2 / by); times p_d = d/dlog p_d
-        ix, iy = 1.0 / bx, 1.0 / by
-        dlog_p0 = p[0] * (2.0 * inv_sqrt_d - u * np.add.outer(ix, iy))
-        if np.ndim(self.lengthscale) == 0:  # the two axes summed in closed form
-            dlog_pl = 2.0 * cross * inv_sqrt_d - u * np.add.outer(qx * ix, qy * iy)
-            grads = [K, 2.0 * dk_du * dlog_p0, -2.0 * dk_du * dlog_pl]
-        else:
-            grads = [K, 2.0 * dk_du * dlog_p0]
-            for d in range(2):
-                du = 2.0 * np.outer(Xs[:, d], Ys[:, d]) * inv_sqrt_d - u * np.add.outer(
-                    Xs[:, d] ** 2 * ix, Ys[:, d] ** 2 * iy
-                )
-                grads.append(-2.0 * dk_du * du)
-        return K, np.stack(grads, axis=-1)
+        per_axis = np.ndim(self.lengthscale) > 0
+        if COMPILED:
+            return arcsine_gram_gradient(Xs, Ys, p[0], self.variance, per_axis, Y is X)
+        return _gradient_numpy(Xs, Ys, p[0], self.variance, per_axis)
 
     def _diag(self, X: np.ndarray, eval_gradient: bool):
         p = self._p()
@@ -105,3 +89,32 @@ class NeuralNetworkKernel(Kernel):
         else:
             grads.append(-2.0 * dlogp[..., 1:])
         return np.concatenate(grads, axis=-1)
+
+
+def _gradient_numpy(Xs: np.ndarray, Ys: np.ndarray, bias2: float, variance: float, per_axis: bool):
+    """``K [N, M]`` and ``dK/dlog(variance, bias, lengthscale[s]) [N, M, P]`` of inputs already
+    divided by the length scales (numpy; :func:`arcsine_gram_gradient` is the compiled twin)."""
+    qx = np.einsum("nd,nd->n", Xs, Xs)  # x^T P_x x, without the bias term
+    qy = np.einsum("nd,nd->n", Ys, Ys)
+    bx = 1.0 + 2.0 * (bias2 + qx)  # 1 + 2 xt^T P xt
+    by = 1.0 + 2.0 * (bias2 + qy)
+    inv_sqrt_d = np.outer(1.0 / np.sqrt(bx), 1.0 / np.sqrt(by))
+    cross = Xs @ Ys.T  # xt^T P yt - bias^2
+    u = (2.0 * (bias2 + cross)) * inv_sqrt_d
+    np.clip(u, -1.0, 1.0, out=u)
+    K = (variance * 2.0 / np.pi) * np.arcsin(u)
+    dk_du = (variance * 2.0 / np.pi) / np.sqrt(np.clip(1.0 - u * u, 1e-300, None))
+    # du/dp_d = 2 xt_d yt_d / sqrt(D) - u (xt_d^2 / bx + yt_d^2 / by); times p_d = d/dlog p_d
+    ix, iy = 1.0 / bx, 1.0 / by
+    dlog_p0 = bias2 * (2.0 * inv_sqrt_d - u * np.add.outer(ix, iy))
+    if not per_axis:  # the two axes summed in closed form
+        dlog_pl = 2.0 * cross * inv_sqrt_d - u * np.add.outer(qx * ix, qy * iy)
+        grads = [K, 2.0 * dk_du * dlog_p0, -2.0 * dk_du * dlog_pl]
+    else:
+        grads = [K, 2.0 * dk_du * dlog_p0]
+        for d in range(2):
+            du = 2.0 * np.outer(Xs[:, d], Ys[:, d]) * inv_sqrt_d - u * np.add.outer(
+                Xs[:, d] ** 2 * ix, Ys[:, d] ** 2 * iy
+            )
+            grads.append(-2.0 * dk_du * du)
+    return K, np.stack(grads, axis=-1)
