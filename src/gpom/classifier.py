@@ -12,7 +12,6 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
-from scipy.optimize import minimize
 from scipy.special import log_ndtr, ndtr
 
 from gpom.errors import InputError, NotFittedError
@@ -63,6 +62,8 @@ class PLSC:
             dz_da = y * (mean / s - (a * mean + b) * a * var / s**3)
             dz_db = y / s
             return -lp.sum(), -np.array([(ratio * dz_da).sum(), (ratio * dz_db).sum()])
+
+        from scipy.optimize import minimize  # here: tile workers never fit, nor import it
 
         res = minimize(
             objective,

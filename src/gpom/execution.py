@@ -368,6 +368,7 @@ def _run_pool(pool, tasks: Iterable[Task], n_tasks: int, workers: int) -> Result
                 for k, (mean, var) in enumerate(future.result(), start=first):
                     yield k, mean, var
                 submit()
+        pool.shutdown(wait=False)  # the workers exit while the caller blends the last band
     except BrokenProcessPool:
         raise GpomError(
             "a worker process died (out of memory?); the finished tiles are kept: "

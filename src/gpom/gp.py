@@ -16,7 +16,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
-from scipy.optimize import minimize
 
 from gpom.errors import GpomError
 from gpom.kernels import GaussHermite, Kernel
@@ -108,6 +107,8 @@ def optimize_hyperparameters(
     values, then from ``n_restarts`` points drawn log-uniformly within the bounds; the best
     optimum wins. Returns ``(kernel, noise, lml)``.
     """
+    from scipy.optimize import minimize  # here: tile workers never fit, nor import it
+
     rng = np.random.default_rng(0) if rng is None else rng
     noise_fixed = isinstance(noise_bounds, str)
     theta0 = kernel.theta if noise_fixed else np.append(kernel.theta, np.log(noise))

@@ -146,7 +146,8 @@ class GPOccupancyMap:
         if np.unique(training.y).size < 2:
             raise InputError("training set has one class only: need hits and free space")
         self.training_ = training
-        self.tree_ = cKDTree(training.mean)
+        # an unbalanced tree builds in half the time and answers these box queries as fast
+        self.tree_ = cKDTree(training.mean, balanced_tree=False, compact_nodes=False)
         self.tiling_ = Tiling(training.mean.min(axis=0), float(self.tile_size))
         self.quadrature_ = GaussHermite(self.quadrature_points)
         rng = np.random.default_rng(self.random_state)
