@@ -411,7 +411,11 @@ def _dask_client(distributed, scheduler: str | None, workers: int):
         with client:
             yield client
         return
-    with _child_env():  # no dashboard; its health routes on a free port, not on 8787
+    import dask
+
+    # no dashboard (its health routes on a free port, not on 8787); no statistical profiler in
+    # the workers: it samples every thread's stack every 10 ms, under the GIL the tiles need
+    with _child_env(), dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
