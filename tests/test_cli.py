@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpom.cli import main
+from gpom.cli import _Bar, main
 from gpom.execution import stored_tiles
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
@@ -245,3 +245,12 @@ def test_every_documented_flag_is_a_flag():
                 continue  # positional, or given as --set / --sensor KEY=V
             assert flag in options, f"{command}: {flag} ({f.name}) is not a flag"
             assert table.get(flag[2:].replace("-", "_")) == f.name, f"{command}: {flag}"
+
+
+def test_progress_bar_gives_no_estimate_before_the_first_unit(capsys):
+    bar = _Bar("tiles")
+    bar(0, 10)
+    assert "0/10 eta     ?" in capsys.readouterr().err
+    bar(10, 10)
+    err = capsys.readouterr().err
+    assert "10/10 eta" in err and "?" not in err

@@ -1,9 +1,20 @@
-"""Tile geometry's trade: street demo scores (seed 0, 0.2 m) and the time of the 0.1 m benchmark
-map's tiles, per ``tile_size, margin, max_points, BLEND`` setting.
+"""Tile geometry's trade: street demo scores (0.2 m) and the time of the 0.1 m benchmark map's
+tiles (the model of seed 0), per ``tile_size, margin, max_points, BLEND`` setting.
 
 Per query row, a tile costs ~``n`` kernel entries and ~``n^2`` flops of triangular solve, and a
 map has ``(1 + 2 BLEND)^2`` rows per cell; so at equal point density smaller tiles with fewer
-points each serve the same cells for less.
+points might serve the same cells for less. Measured (session 3, compiled kernel; GP AUC / FPR
+at TPR 0.95, dense then sparse; seconds of the 0.1 m tiles):
+
+- 2, 1, 300, 0.25 (the defaults before): seed 0 0.862 / 0.366, 0.679 / 0.545; seed 1 0.886 /
+  0.325, 0.757 / 0.525; seed 2 0.853 / 0.394, 0.655 / 0.590; 16-18 s.
+- 2, 1, 200, 0.25: seed 0 0.860 / 0.368, 0.676 / 0.549; seed 1 0.883 / 0.327, 0.751 / 0.526;
+  seed 2 0.852 / 0.396, 0.654 / 0.592; 10-12 s. Lower on every seed: not adopted.
+- 1.5, 1, 230, 0.25: seed 0 0.859 / 0.364, 0.730 / 0.552; seed 1 0.876 / 0.326, 0.717 / 0.521;
+  seed 2 0.848 / 0.398, 0.708 / 0.593; 14-15 s. Dense lower on every seed, sparse mixed.
+- 1, 1, 170, 0.25: seed 0 0.857 / 0.366, 0.709 / 0.549; 15 s (four times the tiles: the
+  per-tile overhead eats the saving). 1, 1, 170, 0.5: 0.861 / 0.365, 0.710 / 0.550; 30 s.
+- 2, 1, 300, 0.2 and 0.15: see ``gpom.tiling.BLEND`` (0.2 adopted).
 
 python benchmarks/experiments/tiles.py [--seed N] 2,1,300,0.25 1,1,170,0.5
 """

@@ -35,11 +35,12 @@ class _Bar:
             return
         self.last = now
         frac = done / max(total, 1)
-        eta = (now - self.start) / max(frac, 1e-9) * (1 - frac)
+        # no estimate before the first unit is done (it would be the start-up over nothing)
+        eta = f"{(now - self.start) / frac * (1 - frac):5.0f}s" if done > 0 else "    ?"
         bar = "#" * int(30 * frac)
         end = "\n" if done >= total or not self.enabled else ""
         print(
-            f"\r{self.label:18s} [{bar:30s}] {done}/{total} eta {eta:5.0f}s",
+            f"\r{self.label:18s} [{bar:30s}] {done}/{total} eta {eta}",
             end=end,
             file=sys.stderr,
             flush=True,

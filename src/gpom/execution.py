@@ -47,7 +47,7 @@ import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import AbstractContextManager, ExitStack, closing, contextmanager, nullcontext
 from pathlib import Path
@@ -413,9 +413,16 @@ def _dask_client(distributed, scheduler: str | None, workers: int):
         return
     import dask
 
-    # no dashboard (its health routes on a free port, not on 8787); no statistical profiler in
-    # the workers: it samples every thread's stack every 10 ms, under the GIL the tiles need
-    with _child_env(), dask.config.set({"distributed.worker.profile.enabled": False}):
+    # No dashboard (its health routes on a free port, not on 8787). No statistical profiler in
+    # the workers: it samples every thread's stack every 10 ms, under the GIL the tiles need.
+    # The C library's default memory policy: Dask sets MALLOC_TRIM_THRESHOLD_ for its workers,
+    # which also fixes the mmap threshold at 128 KB, so every tile's megabyte arrays were fresh
+    # pages from the kernel (measured: ~20% more time a tile than in a process-backend worker).
+    quiet_workers = {
+        "distributed.worker.profile.enabled": False,
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    }
+    with _child_env(), dask.config.set(quiet_workers):
         cluster = distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -467,16 +474,30 @@ def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
 
 @contextmanager
 def _dask(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]:
-    """A Dask cluster, connected (or started) on entry, the model scattered to it once; tiles
-    in batches (``model_file`` is not used: the workers may not share this file system)."""
+    """A Dask cluster, connected (or started) and the model scattered to it once, in a thread
+    of its own while the caller counts its tiles; tiles in batches (``model_file`` is not used:
+    the workers may not share this file system)."""
     distributed = _distributed()
-    with _dask_quiet(), _dask_client(distributed, scheduler, workers) as client:
-        shared = client.scatter(model, broadcast=True, hash=False)  # once, not with every tile
+    with _dask_quiet(), ExitStack() as stack:
+
+        def connect():
+            client = stack.enter_context(_dask_client(distributed, scheduler, workers))
+            return client, client.scatter(model, broadcast=True, hash=False)
+
+        starter = ThreadPoolExecutor(1)
+        ready = starter.submit(connect)
+        starter.shutdown(wait=False)
 
         def run(tasks: Iterable[Task], n_tasks: int) -> Results:
+            client, shared = ready.result()
             yield from _run_dask(distributed, client, shared, tasks, n_tasks, workers, scheduler)
 
-        yield run
+        try:
+            yield run
+        finally:
+            error = ready.exception()  # the cluster is up (or failed) before it is closed
+        if error is not None:  # not met by a runner: nothing to compute, but say it
+            raise error
 
 
 def _run_dask(distributed, client, shared, tasks, n_tasks: int, workers: int, scheduler):

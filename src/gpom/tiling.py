@@ -18,12 +18,16 @@ __all__ = ["BLEND", "Tiling", "stratified_subsample"]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
-#: map is continuous. 0.5 would make the weights bilinear tents over whole tiles (every point
-#: predicted by the four tiles around it); 0.25 predicts a point 2.25 times on average instead
-#: of 4. Measured on the street (seed 0, 0.2 m; AUC / FPR at TPR 0.95): dense 0.862 / 0.366
-#: with 0.25 against 0.870 / 0.368 with 0.5, sparse 0.679 / 0.545 against 0.677 / 0.549; the
-#: tiles of the 0.1 m benchmark map took 22.7 s against 34.2 s. (Without blending tile seams
-#: showed: dense AUC 0.859.)
+#: map is continuous. A map has ``(1 + 2 BLEND)^2`` query rows per cell: 0.5 would make the
+#: weights bilinear tents over whole tiles (every point predicted by four tiles), 0.2 predicts
+#: a point 1.96 times on average. Street demo, 0.2 m, GP AUC / FPR at TPR 0.95, dense then
+#: sparse (``benchmarks/experiments/blend.py``, ``benchmarks/experiments/tiles.py``):
+#: 0.5: 0.870 / 0.368, 0.677 / 0.549 (seed 0); 0.25: 0.862 / 0.366, 0.679 / 0.545 (seed 0) and
+#: 0.886 / 0.325, 0.757 / 0.525 (seed 1); 0.2: 0.861 / 0.366, 0.680 / 0.544 and 0.885 / 0.325,
+#: 0.757 / 0.525; 0.15: 0.859 / 0.367, 0.681 / 0.544 and 0.883 / 0.325, 0.754 / 0.524. The
+#: tiles of the 0.1 m benchmark map: 34.2 s (0.5) and 22.7 s (0.25) before the compiled
+#: kernel; 16.1 s (0.25), 14.4-15.3 s (0.2), 12.9-13.0 s (0.15) with it. Without blending
+#: tile seams showed (dense AUC 0.859).
 BLEND = 0.2
 
 

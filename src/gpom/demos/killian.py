@@ -70,8 +70,8 @@ logger = logging.getLogger(__name__)
 #: drawn per tile (thinning to one point per class and 0.1 m cell threw away how often a place
 #: was seen: AUC 0.965 against 0.975). On the whole log, 200 points a tile gave the loop-closed
 #: GP AUC 0.954 / FPR 0.123 in 668 s on two busy cores, 150 points 0.950 / 0.148 in 520 s (session
-#: 1). With today's code the demo takes ~5 minutes (0.953 / 0.146), and 150 points also keep the
-#: Killian benchmark scene under 2 minutes.
+#: 1). With the compiled kernel (session 3) the demo takes 199 s (0.954 / 0.139), and 150 points
+#: also keep the Killian benchmark scene under 2 minutes.
 KILLIAN_MAPPER = {"quadrature_points": 2, "max_points": 150, "n_restarts": 0}
 
 #: The hyperparameters are learned from every this many-th training scan (a quarter of the
