@@ -273,10 +273,14 @@ def run_scene(
 
 
 def machine() -> str:
-    """A one-line description of this machine."""
+    """A one-line description of this machine, and of the kernel code that ran."""
+    from gpom.kernels import _arcsine
+
+    kernel = f"numba {_arcsine.numba.__version__}" if _arcsine.COMPILED else "numpy"
     return (
         f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} "
-        f"{platform.python_version()}, {platform.system()} {platform.release()}"
+        f"{platform.python_version()}, {platform.system()} {platform.release()}, "
+        f"kernel: {kernel}"
     )
 
 

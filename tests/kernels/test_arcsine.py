@@ -63,3 +63,20 @@ def test_compiled_gradient_matches_numpy(per_axis):
         rtol=1e-11,
         atol=1e-14 * np.abs(dS).max(),
     )
+
+
+def test_the_kernel_without_numba_is_the_same(monkeypatch):
+    from gpom.kernels import NeuralNetworkKernel, neural_network
+
+    rng = np.random.default_rng(2)
+    X, Y = rng.uniform(-2, 2, (30, 2)), rng.uniform(-2, 2, (17, 2))
+    kernels = [NeuralNetworkKernel(4.0, 5.0, 0.2), NeuralNetworkKernel(4.0, 5.0, [0.2, 0.3])]
+    compiled = [(k(X, Y), k(X), k(X, Y, eval_gradient=True)[1]) for k in kernels]
+    monkeypatch.setattr(_arcsine, "COMPILED", False)
+    monkeypatch.setattr(neural_network, "COMPILED", False)
+    for k, (K, S, dK) in zip(kernels, compiled, strict=True):
+        np.testing.assert_allclose(k(X, Y), K, rtol=1e-13)
+        np.testing.assert_allclose(k(X), S, rtol=1e-13)
+        np.testing.assert_allclose(
+            k(X, Y, eval_gradient=True)[1], dK, rtol=1e-11, atol=1e-14 * np.abs(dK).max()
+        )
