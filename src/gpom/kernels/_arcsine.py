@@ -7,8 +7,9 @@ normalisers. numpy's ``arcsin`` calls the C library once per entry (~20 ns here)
 optional ``numba`` (``pip install 'gpom[fast]'``) each entry is one pass of a compiled,
 vectorised loop with a branch-free arcsine (the FreeBSD msun / musl rational approximation,
 within 2.3e-16 of the C library's): a 300 x 900 Gram took 7.2 ms in numpy and 1.25 ms compiled
-on the development machine. Without numba the numpy code runs; tests hold the two to each
-other.
+on the development machine. The loops are compiled on first use (~2.5 s) and cached beside
+this module (or in ``NUMBA_CACHE_DIR``); a cached load takes ~0.3 s a process. Without numba
+the numpy code runs; tests hold the two to each other.
 """
 
 from __future__ import annotations
