@@ -55,18 +55,16 @@ class NeuralNetworkKernel(Kernel):
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
         p = self._p()
         Xs, Ys = X * np.sqrt(p[1:]), Y * np.sqrt(p[1:])
-        qx = np.einsum("nd,nd->n", Xs, Xs)  # x^T P_x x, without the bias term
-        qy = np.einsum("nd,nd->n", Ys, Ys)
-        bx = 1.0 + 2.0 * (p[0] + qx)  # 1 + 2 xt^T P xt
-        by = 1.0 + 2.0 * (p[0] + qy)
-        if not eval_gradient:  # prediction's hot path: one [N, M] array, compiled if it can be
-            scale = self.variance * 2.0 / np.pi
-            ra, rb = 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by)
-            return arcsine_gram(Xs, Ys, p[0], ra, rb, scale, symmetric=Y is X)
-        per_axis = np.ndim(self.lengthscale) > 0
-        if COMPILED:
-            return arcsine_gram_gradient(Xs, Ys, p[0], self.variance, per_axis, Y is X)
-        return _gradient_numpy(Xs, Ys, p[0], self.variance, per_axis)
+        if eval_gradient:
+            per_axis = np.ndim(self.lengthscale) > 0
+            if COMPILED:
+                return arcsine_gram_gradient(Xs, Ys, p[0], self.variance, per_axis, Y is X)
+            return _gradient_numpy(Xs, Ys, p[0], self.variance, per_axis)
+        # prediction's hot path: one [N, M] array, compiled if it can be
+        bx = 1.0 + 2.0 * (p[0] + np.einsum("nd,nd->n", Xs, Xs))  # 1 + 2 xt^T P xt
+        by = 1.0 + 2.0 * (p[0] + np.einsum("nd,nd->n", Ys, Ys))
+        scale = self.variance * 2.0 / np.pi
+        return arcsine_gram(Xs, Ys, p[0], 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by), scale, Y is X)
 
     def _diag(self, X: np.ndarray, eval_gradient: bool):
         p = self._p()
