@@ -293,8 +293,28 @@ def _init_worker(kind: str, data: Any) -> None:
             _WORKER_MODEL = pickle.load(fh)
 
 
-def _work(batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [_WORKER_MODEL.predict_tile(tile, points) for tile, points in batch]
+def _work(batch: list[Task]) -> Packed:
+    return _pack([_WORKER_MODEL.predict_tile(tile, points) for tile, points in batch])
+
+
+Packed = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _pack(results: list[tuple[np.ndarray, np.ndarray]]) -> Packed:
+    """A batch's tile results as one mean array, one variance array and the tiles' lengths:
+    three arrays to send back instead of two per tile."""
+    lengths = np.array([len(mean) for mean, _ in results], dtype=np.int64)
+    return (
+        np.concatenate([mean for mean, _ in results]),
+        np.concatenate([var for _, var in results]),
+        lengths,
+    )
+
+
+def _unpack(packed: Packed) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    mean, var, lengths = packed
+    cuts = np.cumsum(lengths)[:-1]
+    return zip(np.split(mean, cuts), np.split(var, cuts), strict=True)
 
 
 PROCESS_BATCH = 16
@@ -365,7 +385,7 @@ def _run_pool(pool, tasks: Iterable[Task], n_tasks: int, workers: int) -> Result
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 first = pending.pop(future)
-                for k, (mean, var) in enumerate(future.result(), start=first):
+                for k, (mean, var) in enumerate(_unpack(future.result()), start=first):
                     yield k, mean, var
                 submit()
         pool.shutdown(wait=False)  # the workers exit while the caller blends the last band
@@ -456,7 +476,7 @@ more than a coarse tile, so tiles go in batches (at least :data:`BATCHES_PER_LAN
 thread)."""
 
 
-def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
+def _dask_work(model, batch: list[Task]) -> Packed:
     """A batch of tiles on a Dask worker, under one BLAS thread (the worker's pool is left as
     it was; the libraries are looked up once per worker process: a lookup costs a
     millisecond)."""
@@ -469,7 +489,7 @@ def _dask_work(model, batch: list[Task]) -> list[tuple[np.ndarray, np.ndarray]]:
         else:
             _WORKER_THREADS = ThreadpoolController()
     with _WORKER_THREADS.limit(limits=1) if _WORKER_THREADS else nullcontext():
-        return [model.predict_tile(tile, points) for tile, points in batch]
+        return _pack([model.predict_tile(tile, points) for tile, points in batch])
 
 
 @contextmanager
@@ -524,7 +544,7 @@ def _run_dask(distributed, client, shared, tasks, n_tasks: int, workers: int, sc
             submit()
         for future in running:
             first = pending.pop(future)
-            for k, (mean, var) in enumerate(future.result(), start=first):
+            for k, (mean, var) in enumerate(_unpack(future.result()), start=first):
                 yield k, mean, var
             submit()
     except distributed.KilledWorker:
