@@ -91,7 +91,16 @@ def test_sensor_settings_and_bounds():
 
 
 def test_a_killed_run_resumes_to_the_same_map(logs, tmp_path):
-    whole = map_log(config_for(logs["g2o"], tmp_path / "whole", outputs="map_server,npz"))
+    seen = []
+    whole = map_log(
+        config_for(logs["g2o"], tmp_path / "whole", outputs="map_server,npz"),
+        progress=lambda *a: seen.append(a),
+    )
+    # the fit is shown as training points (a count of scans), then the rest of the fit
+    training = [a for a in seen if a[0] == "training"]
+    assert training[0][1] == 0 and training[-1][1] == training[-1][2] == whole.counts["scans"]
+    after = seen[seen.index(training[-1]) + 1 :]
+    assert after[:2] == [("fit", 0, 1), ("fit", 1, 1)] and after[2][0] == "tiles"
     n = whole.grid.info["tiles"]
     assert not (tmp_path / "whole" / "tiles").exists()  # cleaned up once finished
 

@@ -90,10 +90,13 @@ def test_worker_processes_give_the_same_points():
     scans = room_scans(n_poses=7, n_beams=30, pose_std=(0.05, 0.05, 0.01), range_std=0.02)
     for thin_resolution in (None, 0.3):
         kw = dict(scans_per_chunk=2, thin_resolution=thin_resolution)
-        one = training_points(scans, **kw)
-        two = training_points(scans, workers=2, **kw)
+        seen_one, seen_two = [], []
+        one = training_points(scans, **kw, progress=lambda *a, s=seen_one: s.append(a))
+        two = training_points(scans, workers=2, **kw, progress=lambda *a, s=seen_two: s.append(a))
         for name in ("mean", "cov", "y", "scan"):
             np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
         assert two.counts == one.counts
+        # scans done as each chunk of two is in, on either path
+        assert seen_one == seen_two == [(0, 7), (2, 7), (4, 7), (6, 7), (7, 7)]
     with pytest.raises(InputError, match="workers"):
         training_points(scans, workers=0)

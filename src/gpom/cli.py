@@ -51,12 +51,13 @@ class _Bar:
 _LABELS = {
     "read": "reading",
     "poses": "poses",
+    "training": "training points",
     "fit": "fitting",
     "tiles": "tiles",
     "write": "writing",
     "score": "scoring",
 }
-_COUNTED = ("tiles", "score")  # stages that count tiles (a bar), not a timer
+_COUNTED = {"training": "scan", "tiles": "tile", "score": "tile"}  # a bar (of these), not a timer
 
 
 class _Display:
@@ -88,7 +89,7 @@ class _Display:
             self.stage, self.start = stage, time.perf_counter()
             self._open(label, stage, done, total)
         if stage in _COUNTED:
-            self._tiles(label, done, total or 0)
+            self._count(label, done, total or 0)
         elif total is not None and done >= total:
             self.close()
 
@@ -104,7 +105,11 @@ class _Display:
             return
         if stage in _COUNTED:
             self.bar = self.tqdm(
-                total=total, initial=done, desc=f"{label:11s}", unit="tile", dynamic_ncols=True
+                total=total,
+                initial=done,
+                desc=f"{label:11s}",
+                unit=_COUNTED[stage],
+                dynamic_ncols=True,
             )
             return
         self.bar = self.tqdm(total=None, desc=f"{label:11s}", bar_format="{desc}: {elapsed}")
@@ -119,7 +124,7 @@ class _Display:
         thread.start()
         self.ticker = (stop, thread)
 
-    def _tiles(self, label: str, done: int, total: int) -> None:
+    def _count(self, label: str, done: int, total: int) -> None:
         if not self.tty:
             now = time.perf_counter()
             if done >= total or now - self.last_line > 10 or self.last_line < 0:

@@ -123,9 +123,10 @@ class GPOccupancyMap:
         self.n_jobs = n_jobs
 
     # -- fitting --------------------------------------------------------------------------
-    def fit(self, scans: Sequence[Scan]) -> GPOccupancyMap:
+    def fit(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
         """Build training points from ``scans`` (any mix of platforms), learn hyperparameters on
-        a dense sub-region and fit the PLSC on its leave-one-out predictions."""
+        a dense sub-region and fit the PLSC on its leave-one-out predictions.
+        ``progress(scans done, scans)`` follows the training points (most of a long log's fit)."""
         self._check_params()
         training = training_points(
             scans,
@@ -135,6 +136,7 @@ class GPOccupancyMap:
             free_noise_margin=self.free_noise_margin,
             thin_resolution=self.thin_resolution,
             workers=self.n_jobs,
+            progress=progress,
         )
         return self.fit_training(training)
 

@@ -61,9 +61,10 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 Progress = Callable[[str, int, int | None], None]
-"""``progress(stage, done, total)``: stages ``read``, ``poses``, ``fit``, ``tiles``, ``write``
-and, with ``hold_out``, ``score`` (``tiles`` and ``score`` count tiles; the others report
-``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
+"""``progress(stage, done, total)``: stages ``read``, ``poses``, ``training`` (scans turned
+into training points), ``fit`` (the rest of the fit), ``tiles``, ``write`` and, with
+``hold_out``, ``score`` (``training`` counts scans, ``tiles`` and ``score`` count tiles; the
+others report ``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
 
 _MODEL_CACHE = "model.pkl"
 
@@ -222,6 +223,19 @@ def check_writable(out: Path) -> None:
             pass
     except OSError as exc:
         raise InputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+
+
+def _fit_progress(progress: Progress | None) -> Callable[[int, int], None] | None:
+    """The fit as the display sees it: stage ``training`` counts scans, then stage ``fit``."""
+    if progress is None:
+        return None
+
+    def scans(done: int, total: int) -> None:
+        progress("training", done, total)
+        if done >= total:
+            progress("fit", 0, 1)
+
+    return scans
 
 
 def _stage(progress: Progress | None, stage: str, seconds: dict[str, float]):
@@ -499,14 +513,16 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     else:
         log = _prepared_log(config, progress, seconds)
         fit_scans = _split(log, config.hold_out)[0]
-        with _stage(progress, "fit", seconds), single_blas_thread():
+        with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
             model = GPOccupancyMap(
                 **config.model.mapper_kwargs(),
                 free_threshold=free,
                 occupied_threshold=occ,
                 n_jobs=config.workers,
-            ).fit(fit_scans)
+            ).fit(fit_scans, progress=_fit_progress(progress))
+        if progress is not None:
+            progress("fit", 1, 1)
         counts = dict(model.training_.counts)
         info = {
             "fit_key": key,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,11 +97,13 @@ def training_points(
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
     workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrainingSet:
     """Build the training set of ``scans`` (see the module notes for the sampling rule).
 
     The scans go in chunks of ``scans_per_chunk``, on ``workers`` processes when more than one
-    (the same points, in the same order, either way). With ``thin_resolution`` the points are
+    (the same points, in the same order, either way); ``progress(scans done, scans)`` is called
+    as each chunk is in. With ``thin_resolution`` the points are
     thinned by :func:`thin` on a lattice anchored at the first scan's position, chunk by chunk
     as they are made (so a long log never holds all its unthinned points at once) and once
     more at the end.
@@ -129,17 +131,26 @@ def training_points(
     )
     starts = range(0, len(scans), scans_per_chunk)
     chunks = [(list(scans[lo : lo + scans_per_chunk]), lo) for lo in starts]
+    shared = (settings, thin_resolution, anchor)
+    parts: list[TrainingSet] = []
+
+    def collect(made) -> None:  # the chunks' points in order, as they come
+        for part in made:
+            parts.append(part)
+            if progress is not None:
+                progress(min(len(parts) * scans_per_chunk, len(scans)), len(scans))
+
+    if progress is not None:
+        progress(0, len(scans))
     if workers > 1 and len(chunks) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=context) as pool:
-            parts = list(
-                pool.map(_chunk, chunks, itertools.repeat((settings, thin_resolution, anchor)))
-            )
+            collect(pool.map(_chunk, chunks, itertools.repeat(shared)))
     else:
-        parts = [_chunk(chunk, (settings, thin_resolution, anchor)) for chunk in chunks]
+        collect(_chunk(chunk, shared) for chunk in chunks)
     counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
     for part in parts:
         for key in ("empty_scans", "invalid_beams", "max_range_beams"):
