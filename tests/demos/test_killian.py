@@ -27,13 +27,36 @@ FAST = dict(
 )
 
 
+BARS: dict[str, list[tuple[int, int]]] = {}  # what the run's progress bars were told
+
+
+def _bar(label: str):
+    calls = BARS.setdefault(label, [])
+    return lambda done, total: calls.append((done, total))
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("killian")
     metrics = run_killian(
-        out, resolution=1.0, stride=4, max_scans=200, workers=1, figures=True, mapper_params=FAST
+        out,
+        resolution=1.0,
+        stride=4,
+        max_scans=200,
+        workers=1,
+        figures=True,
+        mapper_params=FAST,
+        progress=_bar,
     )
     return out, metrics
+
+
+def test_progress_follows_training_points_and_tiles(run):
+    for case in ("odometry", "loop-closed", "odometry exact"):
+        scans = BARS[f"{case}: training points"]
+        assert scans[0][0] == 0 and scans[-1][0] == scans[-1][1] > 0
+        tiles = BARS[f"{case}: tiles"]
+        assert tiles[-1][0] == tiles[-1][1] > 0
 
 
 def test_metrics_file_has_the_exact_keys(run):

@@ -117,16 +117,16 @@ def _bounds(scans: list[Scan], training, resolution: float, pad: float = 1.0):
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
-def _training(scans: list[Scan], params: dict, workers: int):
+def _training(scans: list[Scan], params: dict, workers: int, bar=None):
     """:func:`gpom.training.training_points` of ``scans`` with the mapper's settings, on
     ``workers`` processes (the unscented transform of ~10^7 points is a third of the demo's
-    time)."""
+    time), ``bar(scans done, scans)`` as it goes."""
     from gpom.training import training_points
 
     defaults = GPOccupancyMap()
     keys = ("free_spacing", "free_offset", "near_hit_offsets", "free_noise_margin")
     kwargs = {k: params.get(k, getattr(defaults, k)) for k in (*keys, "thin_resolution")}
-    return training_points(scans, workers=workers, **kwargs)
+    return training_points(scans, workers=workers, progress=bar, **kwargs)
 
 
 def _tile_progress(progress: ProgressFactory | None, label: str):
@@ -213,15 +213,16 @@ def run_killian(
         held = held_out_points(test)
         t = lap("held_out_points", t)
 
-        # hyperparameters from the exact-pose inputs (module notes), shared by both GPs
         # hyperparameters from the exact-pose inputs of every HYPER_STRIDE-th training scan
         # (module notes), shared by every GP of this estimate
+        label = case.replace("_", "-")
         hyper = GPOccupancyMap(**params).fit_training(
             _training(_exact(train[::HYPER_STRIDE]), params, workers)
         )
         t = lap(f"{case}: hyperparameters", t)
         shared = {**params, "kernel": hyper.kernel_, "noise": hyper.noise_, "optimize": False}
-        gp = GPOccupancyMap(**shared).fit_training(_training(train, params, workers))
+        bar = progress(f"{label}: training points") if progress is not None else None
+        gp = GPOccupancyMap(**shared).fit_training(_training(train, params, workers, bar))
         t = lap(f"{case}: fit", t)
 
         bounds = _bounds(train, gp.training_, resolution)
@@ -230,7 +231,6 @@ def run_killian(
         cells, shape, _ = grid_points(bounds, resolution)
         if shape != grid.shape_:
             raise AssertionError(f"grid lattices differ: {shape} vs {grid.shape_}")
-        label = case.replace("_", "-")
         mean, var, info = _predict(
             gp,
             np.vstack([cells, held.points]),
@@ -269,7 +269,10 @@ def run_killian(
             .tolist(),
         }
         if case == "odometry":
-            exact = GPOccupancyMap(**shared).fit_training(_training(_exact(train), params, workers))
+            bar = progress(f"{label} exact: training points") if progress is not None else None
+            exact = GPOccupancyMap(**shared).fit_training(
+                _training(_exact(train), params, workers, bar)
+            )
             t = lap(f"{case}: fit exact", t)
             mean_x, var_x, _ = _predict(
                 exact, held.points, workers, _tile_progress(progress, f"{label} exact: tiles")
