@@ -293,11 +293,11 @@ def _init_worker(kind: str, data: Any) -> None:
             _WORKER_MODEL = pickle.load(fh)
 
 
+Packed = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def _work(batch: list[Task]) -> Packed:
     return _pack([_WORKER_MODEL.predict_tile(tile, points) for tile, points in batch])
-
-
-Packed = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _pack(results: list[tuple[np.ndarray, np.ndarray]]) -> Packed:

@@ -43,7 +43,7 @@ class Tiling:
         return np.floor((points - self.origin) / self.size).astype(np.int64)
 
     def centre(self, index: np.ndarray) -> np.ndarray:
-        """Centre ``[2]`` of the tile with integer ``index [2]``."""
+        """Centre ``[2]`` of the tile with integer ``index [2]`` (``[M, 2]`` for ``[M, 2]``)."""
         return self.origin + (np.asarray(index) + 0.5) * self.size
 
     def group(self, points: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -70,7 +70,7 @@ class Tiling:
         for d in ([0, 0], [1, 0], [0, 1], [1, 1]):  # the four tiles whose centres surround a point
             t = base + d
             # a weight is > 0 where the point is within 0.5 + BLEND tile widths of t's centre
-            near = np.abs(points - (self.origin + (t + 0.5) * self.size)) / self.size
+            near = np.abs(points - self.centre(t)) / self.size  # as in blend_weights
             keep = np.flatnonzero(np.all(near < 0.5 + BLEND, axis=1))
             idx.append(t[keep])
             rows.append(keep)
