@@ -2,8 +2,9 @@
 
 Each beam is sampled from the sensor every ``step`` metres (sub-cell, default a third of a cell)
 up to its end. The cells the samples fall in are the cells the beam passed through: they get a
-*free* update; the cell holding a hit gets an *occupied* update. A max-range return (``inf`` or
-``>= max_range``) frees cells up to ``max_range`` and marks nothing occupied. Invalid beams (NaN,
+*free* update; the cell holding a hit gets an *occupied* update. A no-return reading (``inf`` or
+``>= max_range``) frees cells up to the sensor's ``free_length`` (its ``no_return_range``) and
+marks nothing occupied. Invalid beams (NaN,
 negative, below ``min_range``) are skipped and counted.
 
 Updates are applied scan by scan, as in OctoMap: within one scan a cell is updated at most once,
@@ -131,7 +132,7 @@ class OccupancyGridMap:
             sx.append(np.full(r.size, origin[0]))
             sy.append(np.full(r.size, origin[1]))
             ang.append(scan.pose[2] + mount[2] + scan.bearings[valid])
-            length.append(np.where(hit, r, scan.sensor.max_range))
+            length.append(np.where(hit, r, scan.sensor.free_length))
             is_hit.append(hit)
             scan_of.append(np.full(r.size, i, dtype=np.intp))
         sx, sy, ang, length = (np.concatenate(a) for a in (sx, sy, ang, length))

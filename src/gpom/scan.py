@@ -7,9 +7,9 @@ range limits. Scans from several platforms, each with its own sensor model, can 
 
 Conventions: poses are ``(x, y, theta)`` with theta in radians; bearings are measured in the
 sensor frame, counter-clockwise from its x axis; ranges in metres. A range that is ``inf`` or at
-least ``max_range`` is a *max-range return* (no hit: free space along the whole beam); a range
-that is NaN, negative or below ``min_range`` is *invalid* and is dropped (and counted) when
-training points are built.
+least ``max_range`` is a *no-return* reading (no echo: no hit, free space along the beam up to
+the sensor's ``no_return_range``, by default ``max_range``); a range that is NaN, negative or below
+``min_range`` is *invalid* and is dropped (and counted) when training points are built.
 """
 
 from __future__ import annotations
@@ -45,8 +45,13 @@ class SensorModel:
     ----------
     range_std : standard deviation of a range reading [m].
     bearing_std : standard deviation of a beam's bearing [rad].
-    max_range : readings at or beyond this range are max-range returns (no hit) [m].
+    max_range : readings at or beyond this range are no-return readings (no hit) [m].
     min_range : readings below this range are invalid [m].
+    no_return_range : a no-return reading is free space up to this range [m] (Cartographer's
+        ``missing_data_ray_length``, octomap_server's ``max_range``); None: up to ``max_range``.
+        A real laser's no-echo reading says little beyond a few metres (glass, black or
+        grazing surfaces return nothing either), so the log readers set it; a simulated sensor
+        that sees everything within ``max_range`` keeps None.
     mount : the sensor's pose ``(x, y, theta)`` in the robot frame.
     name : a label for the platform (shown in logs and figures).
     """
@@ -57,6 +62,15 @@ class SensorModel:
     min_range: float = 0.0
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "laser"
+    no_return_range: float | None = None
+
+    @property
+    def free_length(self) -> float:
+        """How far a no-return reading is free space [m]: ``no_return_range`` (at most
+        ``max_range``), or ``max_range``."""
+        if self.no_return_range is None:
+            return float(self.max_range)
+        return float(min(self.no_return_range, self.max_range))
 
     def __post_init__(self) -> None:
         for fname in ("range_std", "bearing_std", "max_range", "min_range"):
@@ -67,6 +81,13 @@ class SensorModel:
             raise InputError(
                 f"SensorModel.max_range: must exceed min_range ({self.min_range}), "
                 f"got {self.max_range}"
+            )
+        if self.no_return_range is not None and not (
+            np.isfinite(self.no_return_range) and self.no_return_range >= 0
+        ):
+            raise InputError(
+                "SensorModel.no_return_range: must be finite and >= 0 or None, "
+                f"got {self.no_return_range}"
             )
         mount = tuple(float(v) for v in self.mount)
         if len(mount) != 3 or not all(np.isfinite(mount)):

@@ -7,8 +7,9 @@ more just short of the hit, where the wall's edge is decided. A free label is on
 the true surface lies beyond the sample, so no free sample comes closer to a hit than
 ``free_noise_margin`` standard deviations of the sensor's range noise (with 2, a sample is
 behind the true surface with probability 2.3% at most): a noisy range finder's free samples
-start further back. A max-range return (``inf`` or at
-least the sensor's ``max_range``) gives free samples up to ``max_range`` and no hit. Invalid
+start further back. A no-return reading (``inf`` or at
+least the sensor's ``max_range``) gives free samples up to the sensor's
+:attr:`~gpom.scan.SensorModel.free_length` and no hit. Invalid
 beams (NaN, negative or below ``min_range``) are dropped and counted.
 
 Each point then goes through the unscented transform of its beam (pose, range and bearing
@@ -211,7 +212,7 @@ def _chunk_points(
         counts["invalid_beams"] += int((~valid).sum())
         hit = scan.hit_mask()[valid]
         counts["max_range_beams"] += int((~hit).sum())
-        r = np.where(hit, scan.ranges[valid], scan.sensor.max_range)
+        r = np.where(hit, scan.ranges[valid], scan.sensor.free_length)
         cols["scan"].append(np.full(r.size, i))
         cols["range"].append(r)
         cols["bearing"].append(scan.bearings[valid])

@@ -33,7 +33,7 @@ import numpy as np
 from gpom.errors import InputError
 from gpom.geometry import compose, inverse
 from gpom.io._text import Line, open_text, text_lines
-from gpom.io.log import Log, most_common_sensor
+from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
 
 __all__ = ["read_carmen", "write_carmen"]
@@ -147,6 +147,7 @@ def read_carmen(
     *,
     lasers: Collection[str] | None = None,
     default_max_range: float = 80.0,
+    no_return_range: float | None = NO_RETURN_RANGE,
 ) -> Log:
     """Read a CARMEN log (plain, gzip or zip).
 
@@ -157,6 +158,10 @@ def read_carmen(
         as both ``FLASER`` and ``ROBOTLASER1``); None reads every laser message.
     default_max_range : maximum range [m] for ``FLASER``/``RLASER``, which do not say (CARMEN
         assumes 80 m).
+    no_return_range : how far a no-return reading is free space [m] (its sensor's
+        ``no_return_range``; :data:`gpom.io.log.NO_RETURN_RANGE` by default, None: up to the
+        maximum range). The no-return marker is found in the readings
+        (:func:`gpom.io.log.detect_no_return`) and reported in ``Log.no_return``.
 
     Returns
     -------
@@ -194,10 +199,12 @@ def read_carmen(
     if skipped:
         logger.info("%s: skipped messages %s", name, dict(skipped))
     logger.info("%s: %d scans, %d odometry messages", name, len(scans), len(odom))
+    scans, no_return = mark_no_return(scans, no_return_range)
     return Log(
         scans=scans,
         source=str(path),
         format="carmen",
+        no_return=no_return,
         sensor=most_common_sensor(scans),
         odometry=np.array(odom).reshape(-1, 3) if odom else None,
         odometry_times=np.array(odom_times) if odom else None,

@@ -28,7 +28,7 @@ import numpy as np
 from gpom.errors import InputError
 from gpom.io._text import Line, open_text, text_lines
 from gpom.io.carmen import SensorCache, format_floats, format_robotlaser, parse_robotlaser
-from gpom.io.log import Edge, Log, PoseGraph, most_common_sensor
+from gpom.io.log import NO_RETURN_RANGE, Edge, Log, PoseGraph, mark_no_return, most_common_sensor
 from gpom.scan import Scan
 
 __all__ = ["read_g2o", "write_g2o"]
@@ -47,12 +47,16 @@ def information_from_upper(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def read_g2o(path: str | Path) -> Log:
+def read_g2o(path: str | Path, *, no_return_range: float | None = NO_RETURN_RANGE) -> Log:
     """Read a 2D g2o file with its laser scans (plain, gzip, or a zip holding one ``.g2o``).
 
     Parameters
     ----------
     path : the file.
+    no_return_range : how far a no-return reading is free space [m] (its sensor's
+        ``no_return_range``; :data:`gpom.io.log.NO_RETURN_RANGE` by default, None: up to the
+        maximum range). The no-return marker is found in the readings
+        (:func:`gpom.io.log.detect_no_return`) and reported in ``Log.no_return``.
 
     Returns
     -------
@@ -142,10 +146,12 @@ def read_g2o(path: str | Path) -> Log:
         len(loops),
         len(scans),
     )
+    scans, no_return = mark_no_return(scans, no_return_range)
     return Log(
         scans=scans,
         source=str(path),
         format="g2o",
+        no_return=no_return,
         sensor=most_common_sensor(scans),
         graph=graph,
         scan_vertex=np.array(scan_vertex, dtype=int),

@@ -11,7 +11,14 @@ import numpy as np
 from gpom.errors import InputError
 from gpom.scan import Scan, SensorModel
 
-__all__ = ["Edge", "Log", "PoseGraph"]
+__all__ = ["NO_RETURN_RANGE", "Edge", "Log", "NoReturn", "PoseGraph", "detect_no_return"]
+
+#: How far a real laser's no-return reading is taken as free space [m], by default: readers
+#: give their sensors this ``no_return_range`` (``reader.no_return_range`` to change it).
+#: Measured on the development logs (README, "Real logs").
+NO_RETURN_RANGE = 5.0
+
+_MARKER_BAND = 0.002  # readings within 0.2% of the marker are no-return too (SICK's 32.759..32.767)
 
 
 class Edge(NamedTuple):
@@ -56,6 +63,68 @@ class PoseGraph:
         return [*self.sequential, *self.loops]
 
 
+class NoReturn(NamedTuple):
+    """What a log's no-return readings are: ``marker``, the reading a sensor writes for "no
+    echo" (None where the format says it, e.g. ``inf`` or its maximum range); ``readings``, how
+    many there are; ``free_to``, how far each is taken as free space [m]."""
+
+    marker: float | None
+    readings: int
+    free_to: float
+
+
+def detect_no_return(ranges: np.ndarray) -> tuple[float, float] | None:
+    """The no-return marker of a log's finite readings ``ranges``, and the lowest reading that
+    counts as one: ``(marker, threshold)``, or None.
+
+    Lasers write "no echo" as one fixed value at or above their maximum range (CARMEN's 81.83 or
+    81.91 m, SICK's 32.767 m, 50 m): the log's largest reading, repeated. A largest reading that
+    is a real far wall is not taken for one: noise spreads a wall's readings over many values
+    just below it. So the largest reading ``m`` is a marker when it occurs at least 3 times and
+    at least as often as all readings between 0.9 m and the marker's band, the readings within
+    0.2% below ``m`` (which are no-return too).
+    """
+    r = np.asarray(ranges, dtype=float).ravel()
+    r = r[np.isfinite(r) & (r > 0)]
+    if r.size == 0:
+        return None
+    m = float(r.max())
+    threshold = m * (1.0 - _MARKER_BAND)
+    at_max = int(np.count_nonzero(r == m))
+    below = int(np.count_nonzero((r >= 0.9 * m) & (r < threshold)))
+    if at_max < 3 or at_max < below:
+        return None
+    return m, float(r[r >= threshold].min())
+
+
+def mark_no_return(
+    scans: list[Scan], no_return_range: float | None
+) -> tuple[list[Scan], NoReturn | None]:
+    """The scans with each sensor model's no-return readings marked: its ``max_range`` lowered
+    to the detected marker's band (:func:`detect_no_return`, over the scans of that sensor) and
+    its ``no_return_range`` set; and what was found (None when no reading is a no-return)."""
+    by_sensor: dict[int, list[int]] = {}
+    for k, s in enumerate(scans):
+        by_sensor.setdefault(id(s.sensor), []).append(k)
+    new: dict[int, SensorModel] = {}
+    marker, count = None, 0
+    for key, idx in by_sensor.items():
+        sensor = scans[idx[0]].sensor
+        ranges = np.concatenate([scans[k].ranges for k in idx])
+        found = detect_no_return(ranges)
+        max_range = sensor.max_range
+        if found is not None:
+            marker, max_range = found[0], min(max_range, found[1])
+        with np.errstate(invalid="ignore"):
+            count += int(np.count_nonzero(ranges >= max_range))
+        new[key] = replace(sensor, max_range=max_range, no_return_range=no_return_range)
+    scans = [replace(s, sensor=new[id(s.sensor)]) for s in scans]
+    if count == 0:
+        return scans, None
+    free_to = min(sensor.free_length for sensor in new.values())
+    return scans, NoReturn(marker, count, free_to)
+
+
 @dataclass(frozen=True, eq=False)
 class Log:
     """Scans and poses read from a log file.
@@ -73,6 +142,7 @@ class Log:
     graph : the pose graph (g2o), or None.
     scan_vertex : for each scan, the index of its vertex in ``graph.vertices``, ``[N]``, or None.
     skipped : counts of what was read but not used (unknown message types, dropped scans).
+    no_return : the log's no-return readings (:class:`NoReturn`), or None if it has none.
     """
 
     scans: list[Scan]
@@ -84,6 +154,7 @@ class Log:
     graph: PoseGraph | None = None
     scan_vertex: np.ndarray | None = None
     skipped: dict[str, int] = field(default_factory=dict)
+    no_return: NoReturn | None = None
 
     def __len__(self) -> int:
         return len(self.scans)

@@ -26,7 +26,7 @@ import numpy as np
 
 from gpom.errors import GpomError, InputError
 from gpom.geometry import compose, inverse, wrap_angle
-from gpom.io.log import Log, most_common_sensor
+from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
 
 __all__ = ["read_rosbag"]
@@ -210,6 +210,7 @@ def read_rosbag(
     tolerance: float = 0.1,
     interpolate: bool = True,
     odom_covariance: bool = True,
+    no_return_range: float | None = NO_RETURN_RANGE,
 ) -> Log:
     """Read laser scans and their poses from a ROS 1 or ROS 2 bag.
 
@@ -224,6 +225,10 @@ def read_rosbag(
     tolerance : largest time [s] between a scan and its nearest pose sample.
     interpolate : interpolate between the pose samples around each scan (else the nearest).
     odom_covariance : carry a nonzero Odometry pose covariance into ``Scan.pose_cov``.
+    no_return_range : how far a no-return reading is free space [m] (its sensor's
+        ``no_return_range``; :data:`gpom.io.log.NO_RETURN_RANGE` by default, None: up to the
+        maximum range). The no-return marker is found in the readings
+        (:func:`gpom.io.log.detect_no_return`) and reported in ``Log.no_return``.
 
     Returns
     -------
@@ -300,10 +305,12 @@ def read_rosbag(
         scans.append(
             Scan(poses[k], s["ranges"], s["bearings"], cov, models[key], timestamp=t_scan[k])
         )
+    scans, no_return = mark_no_return(scans, no_return_range)
     return Log(
         scans=scans,
         source=str(path),
         format="rosbag",
+        no_return=no_return,
         sensor=most_common_sensor(scans),
         odometry=samples,
         odometry_times=times,
