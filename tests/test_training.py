@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from gpom import InputError, Scan, SensorModel
-from gpom.training import training_points
+from gpom.training import merge, training_points
 
 
 def test_hits_and_free_samples_along_a_beam():
@@ -66,34 +66,49 @@ def test_bad_settings():
         training_points(["not a scan"])
 
 
-def test_thinning_keeps_the_most_certain_point_per_cell_and_class():
-    # two scans of the same wall, one with a noisy pose: thinned, one point per cell and class
+def test_merging_keeps_every_observation_as_the_mixture_of_its_cell():
+    # two scans of the same wall, one with a noisy pose: one point per cell and class
     wall = np.full(40, 3.0)
-    bearings = np.zeros(40)
+    bearings = np.linspace(-0.05, 0.05, 40)
     a = Scan([0, 0, 0], wall, bearings, pose_cov=np.diag([1e-4, 1e-4, 0.0]))
-    b = Scan([0, 0, 0], wall, bearings, pose_cov=np.diag([0.04, 0.04, 0.0]))
+    b = Scan([0, 0.01, 0], wall, bearings, pose_cov=np.diag([0.04, 0.04, 0.0]))
     full = training_points([a, b], free_spacing=0.5)
-    thinned = training_points([a, b], free_spacing=0.5, thin_resolution=0.2, scans_per_chunk=1)
-    assert len(thinned) < len(full) / 10
-    cells = np.floor(thinned.mean / 0.2).astype(int)
-    keys = {(cx, cy, y) for (cx, cy), y in zip(cells, thinned.y, strict=True)}
-    assert len(keys) == len(thinned)  # one per cell and class
-    assert np.all(thinned.scan == 0)  # the certain scan's points win
-    assert thinned.counts["hits"] == (thinned.y > 0).sum() >= 1
-    with pytest.raises(InputError, match="thin_resolution"):
-        training_points([a], thin_resolution=0.0)
+    merged = training_points([a, b], free_spacing=0.5, merge_resolution=0.2, scans_per_chunk=1)
+    assert len(merged) < len(full) / 10
+    anchor = np.zeros(2)
+    cells = np.floor((full.mean - anchor) / 0.2).astype(int)
+    keys = [(cx, cy, y) for (cx, cy), y in zip(cells, full.y, strict=True)]
+    assert len(set(keys)) == len(merged)  # one per cell and class
+    assert merged.weight.sum() == len(full) == merged.counts["observations"]
+    # each merged point is the moment match of its members' Gaussians (brute force)
+    for k in range(len(merged)):
+        cell = tuple(np.floor(merged.mean[k] / 0.2).astype(int))
+        members = [i for i, key in enumerate(keys) if key == (*cell, merged.y[k])]
+        assert merged.weight[k] == len(members)
+        m = full.mean[members]
+        mean = m.mean(axis=0)
+        cov = full.cov[members].mean(axis=0) + np.cov(m.T, bias=True).reshape(2, 2)
+        np.testing.assert_allclose(merged.mean[k], mean, atol=1e-12)
+        np.testing.assert_allclose(merged.cov[k], cov, atol=1e-12)
+        assert merged.scan[k] == full.scan[members[0]]
+    # merged chunk by chunk, then again, is the same as one merge of everything
+    once = merge(full, 0.2, anchor)
+    for name in ("mean", "cov", "y", "scan", "weight"):
+        np.testing.assert_allclose(getattr(merged, name), getattr(once, name), atol=1e-12)
+    with pytest.raises(InputError, match="merge_resolution"):
+        training_points([a], merge_resolution=0.0)
 
 
 def test_worker_processes_give_the_same_points():
     from scenes import room_scans
 
     scans = room_scans(n_poses=7, n_beams=30, pose_std=(0.05, 0.05, 0.01), range_std=0.02)
-    for thin_resolution in (None, 0.3):
-        kw = dict(scans_per_chunk=2, thin_resolution=thin_resolution)
+    for merge_resolution in (None, 0.3):
+        kw = dict(scans_per_chunk=2, merge_resolution=merge_resolution)
         seen_one, seen_two = [], []
         one = training_points(scans, **kw, progress=lambda *a, s=seen_one: s.append(a))
         two = training_points(scans, workers=2, **kw, progress=lambda *a, s=seen_two: s.append(a))
-        for name in ("mean", "cov", "y", "scan"):
+        for name in ("mean", "cov", "y", "scan", "weight"):
             np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
         assert two.counts == one.counts
         # scans done as each chunk of two is in, on either path

@@ -32,6 +32,9 @@ __all__ = [
     "FREE",
     "HELD_OUT_FREE_OFFSET",
     "HELD_OUT_FREE_SPACING",
+    "HOLD_OUT_BLOCK",
+    "HOLD_OUT_GAP",
+    "HOLD_OUT_PROTOCOLS",
     "OCCUPIED",
     "UNSURE",
     "HeldOutPoints",
@@ -39,12 +42,14 @@ __all__ = [
     "classification_accuracy",
     "fpr_at_tpr",
     "held_out_points",
+    "hold_out",
     "roc_auc_score",
     "roc_curve",
     "score_against_truth",
     "score_held_out",
     "score_points",
     "split_held_out",
+    "uniform_held_out_points",
 ]
 
 logger = logging.getLogger(__name__)
@@ -301,22 +306,37 @@ class HeldOutPoints:
         return int(self.occupied.size)
 
 
-def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0):
-    """Split ``scans`` into those to fit on and those held out: every ``every``-th scan,
-    starting at ``start`` (scans ``start, start + every, ...``), is held out.
+#: Held-out scoring protocols (:func:`hold_out`): ``blocks``, the literature's (Hilbert maps,
+#: Bayesian Hilbert maps: blocks of consecutive scans held out, free points uniform along each
+#: beam up to just short of its hit), and ``every``, every N-th scan with free points at fixed
+#: spacing from 0.25 m short of the hit (easier on walls).
+HOLD_OUT_PROTOCOLS = ("blocks", "every")
+#: Consecutive scans in a held-out block (protocol ``blocks``).
+HOLD_OUT_BLOCK = 40
+#: Free test points of protocol ``blocks`` stop this far short of the hit [m].
+HOLD_OUT_GAP = 0.1
+
+
+def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0, block: int = 1):
+    """Split ``scans`` into those to fit on and those held out.
+
+    The scans are taken in blocks of ``block`` consecutive scans; every ``every``-th block,
+    starting at block ``start`` (blocks ``start, start + every, ...``), is held out. With
+    ``block = 1`` that is every ``every``-th scan.
 
     Returns
     -------
     (train, held_out) : two lists of scans, each in the original order.
     """
-    every, start = int(every), int(start)
+    every, start, block = int(every), int(start), int(block)
     if every < 2:
         raise InputError(f"every: must be >= 2 (1 would hold out every scan), got {every}")
     if not 0 <= start < every:
         raise InputError(f"start: must be in [0, every), got {start}")
+    if block < 1:
+        raise InputError(f"block: must be >= 1, got {block}")
     scans = list(scans)
-    held = np.zeros(len(scans), dtype=bool)
-    held[start::every] = True
+    held = (np.arange(len(scans)) // block) % every == start
     return [s for s, h in zip(scans, held, strict=True) if not h], [
         s for s, h in zip(scans, held, strict=True) if h
     ]
@@ -357,6 +377,63 @@ def held_out_points(
         plain, free_spacing=free_spacing, free_offset=free_offset, near_hit_offsets=()
     )
     return HeldOutPoints(t.mean, t.y > 0, t.scan)
+
+
+def uniform_held_out_points(
+    scans: Sequence[Scan], *, gap: float = HOLD_OUT_GAP, seed: int = 0
+) -> HeldOutPoints:
+    """The test points of held-out ``scans`` as the literature draws them (Hilbert maps,
+    Bayesian Hilbert maps): for every beam that hit something, the hit (*occupied*) and one free
+    point drawn uniformly along the beam between the sensor and ``gap`` short of the hit (so a
+    map's wall sharpness counts). No-return and invalid beams give no test points: nothing says
+    where their free space ends. Exact inputs at the scans' poses, as :func:`held_out_points`.
+    """
+    from gpom.geometry import beam_points
+
+    scans = list(scans)
+    if not scans:
+        raise InputError("held-out scans: none given")
+    rng = np.random.default_rng(seed)
+    points, occupied, index = [], [], []
+    for k, s in enumerate(scans):
+        hit = s.hit_mask()
+        r, phi = s.ranges[hit], s.bearings[hit]
+        t = rng.uniform(0.0, 1.0, r.size) * np.maximum(r - gap, 0.0)
+        keep = t > 0
+        mount = np.asarray(s.sensor.mount)
+        points += [beam_points(s.pose, mount, r, phi), beam_points(s.pose, mount, t, phi)[keep]]
+        occupied += [np.ones(r.size, bool), np.zeros(int(keep.sum()), bool)]
+        index.append(np.full(r.size + int(keep.sum()), k))
+    return HeldOutPoints(
+        np.concatenate(points).reshape(-1, 2), np.concatenate(occupied), np.concatenate(index)
+    )
+
+
+def hold_out(
+    scans: Sequence[Scan], every: int, protocol: str = "blocks"
+) -> tuple[list[Scan], list[Scan], HeldOutPoints]:
+    """Hold out a share ``1 / every`` of ``scans`` for scoring by ``protocol`` (one of
+    :data:`HOLD_OUT_PROTOCOLS`): ``(scans to fit on, held-out scans, their test points)``.
+
+    ``blocks``: every ``every``-th block of :data:`HOLD_OUT_BLOCK` consecutive scans, from the
+    middle block of the first ``every`` (so the first scans are fitted on), scored on
+    :func:`uniform_held_out_points`. ``every``: every ``every``-th scan, scored on
+    :func:`held_out_points`.
+    """
+    if protocol not in HOLD_OUT_PROTOCOLS:
+        raise InputError(
+            f"hold_out_protocol: expected {' or '.join(HOLD_OUT_PROTOCOLS)}, got {protocol!r}"
+        )
+    if protocol == "every":
+        train, held = split_held_out(scans, every)
+        return train, held, held_out_points(held) if held else None
+    every = int(every)
+    train, held = split_held_out(scans, every, start=every // 2, block=HOLD_OUT_BLOCK)
+    if not held:  # fewer blocks than every // 2 + 1: the last block
+        n = len(scans)
+        start = max(0, n - HOLD_OUT_BLOCK)
+        train, held = list(scans[:start]), list(scans[start:])
+    return train, held, uniform_held_out_points(held) if held else None
 
 
 def score_held_out(

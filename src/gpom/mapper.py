@@ -58,8 +58,10 @@ class GPOccupancyMap:
     free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.training.training_points`).
-    thin_resolution : keep one point per class in each cell of this size [m] (the most certain
-        one), for logs where many scans see the same places; None keeps every point.
+    merge_resolution : merge the points of each class in each cell of this size [m] into one
+        observation of their mean, with the noise of a mean (:func:`gpom.training.merge`):
+        hundreds of scans of the same wall become one point that carries them all; None keeps
+        every point.
     tile_size, margin : side of a square inference tile and the margin of training data around
         it [m].
     max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
@@ -86,7 +88,7 @@ class GPOccupancyMap:
         free_offset: float = 0.05,
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
         free_noise_margin: float = 2.0,
-        thin_resolution: float | None = None,
+        merge_resolution: float | None = None,
         tile_size: float = 2.0,
         margin: float = 1.0,
         max_points: int = 300,
@@ -108,7 +110,7 @@ class GPOccupancyMap:
         self.free_offset = free_offset
         self.near_hit_offsets = near_hit_offsets
         self.free_noise_margin = free_noise_margin
-        self.thin_resolution = thin_resolution
+        self.merge_resolution = merge_resolution
         self.tile_size = tile_size
         self.margin = margin
         self.max_points = max_points
@@ -134,7 +136,7 @@ class GPOccupancyMap:
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
-            thin_resolution=self.thin_resolution,
+            merge_resolution=self.merge_resolution,
             workers=self.n_jobs,
             progress=progress,
         )
@@ -185,7 +187,7 @@ class GPOccupancyMap:
                 kernel,
                 self.noise,
                 self.noise_bounds,
-                [(r.mean, r.cov, r.y) for r in regions],
+                [(r.mean, r.cov, r.y, r.weight) for r in regions],
                 quadrature=self.quadrature_,
                 n_restarts=self.n_restarts,
                 rng=rng,
@@ -197,7 +199,7 @@ class GPOccupancyMap:
 
         loo = []
         for r in regions:
-            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y)
+            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y, r.weight)
             loo.append((*gp.loo(), r.y))
         loo_mean, loo_var, loo_y = (np.concatenate(v) for v in zip(*loo, strict=True))
         self.classifier_ = PLSC().fit(loo_mean, loo_var, loo_y)
@@ -330,7 +332,9 @@ class GPOccupancyMap:
         )
         idx = idx[keep]
         data = self.training_.subset(idx).shifted(centre)
-        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
+        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(
+            data.mean, data.cov, data.y, data.weight
+        )
         m, v = gp.predict(local)
         return m, v, ("single_class_tiles" if data.y.min() == data.y.max() else None)
 

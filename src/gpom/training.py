@@ -29,7 +29,7 @@ from gpom.errors import InputError
 from gpom.scan import Scan
 from gpom.uncertainty import UnscentedTransform
 
-__all__ = ["TrainingSet", "thin", "training_points"]
+__all__ = ["TrainingSet", "merge", "training_points"]
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,9 @@ class TrainingSet:
     """Labelled training points with Gaussian inputs.
 
     ``mean [N, 2]`` and ``cov [N, 2, 2]`` of each point, ``y [N]`` (+1 hit, -1 free),
-    ``scan [N]`` the index of the scan it came from, and ``counts`` of what was kept and dropped.
+    ``scan [N]`` the index of the scan it came from, ``counts`` of what was kept and dropped,
+    and ``weight [N]``, how many observations each point stands for (1 unless merged by
+    :func:`merge`; default all ones).
     """
 
     mean: np.ndarray
@@ -49,17 +51,31 @@ class TrainingSet:
     y: np.ndarray
     scan: np.ndarray
     counts: dict = field(default_factory=dict)
+    weight: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.weight is None:
+            object.__setattr__(self, "weight", np.ones(self.y.shape[0]))
 
     def __len__(self) -> int:
         return int(self.y.size)
 
     def subset(self, idx: np.ndarray) -> TrainingSet:
         """The points at ``idx`` (indices or a boolean mask)."""
-        return TrainingSet(self.mean[idx], self.cov[idx], self.y[idx], self.scan[idx], self.counts)
+        return TrainingSet(
+            self.mean[idx],
+            self.cov[idx],
+            self.y[idx],
+            self.scan[idx],
+            self.counts,
+            self.weight[idx],
+        )
 
     def shifted(self, offset: np.ndarray) -> TrainingSet:
         """The same points with means expressed relative to ``offset [2]`` (covariances kept)."""
-        return TrainingSet(self.mean - offset, self.cov, self.y, self.scan, self.counts)
+        return TrainingSet(
+            self.mean - offset, self.cov, self.y, self.scan, self.counts, self.weight
+        )
 
 
 def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
@@ -72,19 +88,55 @@ def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple
     return beam, end[beam] - first[beam] - k * spacing
 
 
-def thin(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
-    """Keep, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``)
-    and for each class, only the point with the smallest input covariance (trace); ties go to
-    the earlier point. Many scans of the same wall or free space collapse to one point each."""
-    if len(training) == 0:
+def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
+    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``)
+    and for each class, the points into one observation of their mean.
+
+    Hundreds of scans see the same wall and the same free space: their points in one cell are
+    repeated observations of one value. A target seen ``w`` times has noise variance
+    ``noise^2 / w``, so the merged point carries the members' total ``weight`` (their count) and
+    the GP gives it that noise (:class:`gpom.gp.LocalGP`); its input is the Gaussian matching the
+    mixture of the members' inputs (weighted mean of the means; mean of the covariances plus
+    the spread of the means). Nothing is thrown away: merging merged points again gives what
+    one merge of all their members gives. The merged point's ``scan`` is its first member's.
+    Points come out in the order of their first members.
+    """
+    n = len(training)
+    if n == 0:
         return training
     cell = np.floor((training.mean - anchor) / resolution).astype(np.int64)
-    trace = training.cov[:, 0, 0] + training.cov[:, 1, 1]
-    order = np.lexsort((np.arange(len(training)), trace, training.y, cell[:, 1], cell[:, 0]))
+    order = np.lexsort((np.arange(n), training.y, cell[:, 1], cell[:, 0]))
     key = np.column_stack([cell, training.y])[order]
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = np.any(key[1:] != key[:-1], axis=1)
-    return training.subset(np.sort(order[first]))
+    starts = np.ones(n, dtype=bool)
+    starts[1:] = np.any(key[1:] != key[:-1], axis=1)
+    group = np.empty(n, dtype=np.int64)
+    group[order] = np.cumsum(starts) - 1
+    first = order[starts]  # each group's first member (lowest index: order is stable)
+    g = len(first)
+    w = training.weight
+    total = np.bincount(group, weights=w, minlength=g)
+    # moments about each group's first member: no cancellation for maps far from the origin
+    d = training.mean - training.mean[first][group]
+    shift = np.stack([np.bincount(group, w * d[:, k], g) for k in range(2)], axis=1)
+    shift /= total[:, None]
+    second = training.cov + d[:, :, None] * d[:, None, :]
+    moment = (
+        np.stack(
+            [np.bincount(group, w * second[:, i, j], g) for i in range(2) for j in range(2)], axis=1
+        ).reshape(g, 2, 2)
+        / total[:, None, None]
+    )
+    cov = moment - shift[:, :, None] * shift[:, None, :]
+    cov = 0.5 * (cov + cov.swapaxes(-1, -2))
+    back = np.argsort(first, kind="stable")
+    return TrainingSet(
+        (training.mean[first] + shift)[back],
+        cov[back],
+        training.y[first][back],
+        training.scan[first][back],
+        training.counts,
+        total[back],
+    )
 
 
 def training_points(
@@ -94,7 +146,7 @@ def training_points(
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
     free_noise_margin: float = 2.0,
-    thin_resolution: float | None = None,
+    merge_resolution: float | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
     workers: int = 1,
@@ -104,10 +156,10 @@ def training_points(
 
     The scans go in chunks of ``scans_per_chunk``, on ``workers`` processes when more than one
     (the same points, in the same order, either way); ``progress(scans done, scans)`` is called
-    as each chunk is in. With ``thin_resolution`` the points are
-    thinned by :func:`thin` on a lattice anchored at the first scan's position, chunk by chunk
-    as they are made (so a long log never holds all its unthinned points at once) and once
-    more at the end.
+    as each chunk is in. With ``merge_resolution`` the points are
+    merged by :func:`merge` on a lattice anchored at the first scan's position, chunk by chunk
+    as they are made (so a long log never holds all its points at once) and once more at the
+    end.
     """
     if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
         raise InputError(
@@ -115,14 +167,14 @@ def training_points(
         )
     if not free_noise_margin >= 0:
         raise InputError(f"free_noise_margin: must be >= 0, got {free_noise_margin}")
-    if thin_resolution is not None and not thin_resolution > 0:
-        raise InputError(f"thin_resolution: must be > 0 or None, got {thin_resolution}")
+    if merge_resolution is not None and not merge_resolution > 0:
+        raise InputError(f"merge_resolution: must be > 0 or None, got {merge_resolution}")
     if len(scans) == 0:
         raise InputError("scans: no scans given")
     if int(workers) < 1:
         raise InputError(f"workers: must be >= 1, got {workers}")
     ut = unscented or UnscentedTransform()
-    anchor = np.asarray(scans[0].pose[:2], dtype=float) if thin_resolution is not None else None
+    anchor = np.asarray(scans[0].pose[:2], dtype=float) if merge_resolution is not None else None
     settings = dict(
         free_spacing=free_spacing,
         free_offset=free_offset,
@@ -132,7 +184,7 @@ def training_points(
     )
     starts = range(0, len(scans), scans_per_chunk)
     chunks = [(list(scans[lo : lo + scans_per_chunk]), lo) for lo in starts]
-    shared = (settings, thin_resolution, anchor)
+    shared = (settings, merge_resolution, anchor)
     parts: list[TrainingSet] = []
 
     def collect(made) -> None:  # the chunks' points in order, as they come
@@ -161,9 +213,10 @@ def training_points(
         np.concatenate([p.cov for p in parts]),
         np.concatenate([p.y for p in parts]),
         np.concatenate([p.scan for p in parts]),
+        weight=np.concatenate([p.weight for p in parts]),
     )
-    if thin_resolution is not None and len(parts) > 1:
-        training = thin(training, thin_resolution, anchor)
+    if merge_resolution is not None and len(parts) > 1:
+        training = merge(training, merge_resolution, anchor)
     if len(training) == 0:
         raise InputError(
             "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
@@ -179,14 +232,17 @@ def training_points(
         counts["free"],
         len(scans),
     )
-    return TrainingSet(training.mean, training.cov, training.y, training.scan, counts)
+    counts.update(observations=int(training.weight.sum()))
+    return TrainingSet(
+        training.mean, training.cov, training.y, training.scan, counts, training.weight
+    )
 
 
 def _chunk(chunk: tuple[list[Scan], int], job: tuple[dict, float | None, np.ndarray | None]):
     """The (thinned) training points of one chunk of scans (a worker's unit of work)."""
-    (scans, first), (settings, thin_resolution, anchor) = chunk, job
+    (scans, first), (settings, merge_resolution, anchor) = chunk, job
     part = _chunk_points(scans, first=first, **settings)
-    return part if thin_resolution is None else thin(part, thin_resolution, anchor)
+    return part if merge_resolution is None else merge(part, merge_resolution, anchor)
 
 
 def _chunk_points(

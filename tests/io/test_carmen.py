@@ -216,3 +216,123 @@ def test_truncated_gzip(tmp_path):
         InputError, match=r"cut\.log\.gz: file is truncated or corrupt after line \d+"
     ):
         read_carmen(path)
+
+
+def _warnings(caplog, name="gpom.io.carmen"):
+    return [r.getMessage() for r in caplog.records if r.levelname == "WARNING" and r.name == name]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_invalid_readings_one_warning(tmp_path, caplog):
+    flaser = [2.0] * 181
+    flaser[3], flaser[7], flaser[8] = "nan", -1.0, 0.0
+    rlaser = [1.0] * 180
+    rlaser[0] = "-inf"
+    path = _with_line(tmp_path, 5, fmt("FLASER", 181, *flaser, *FRONT, *ROBOT, 100.0, "h", 0.2))
+    lines = path.read_text().split("\n")
+    lines[5] = fmt("RLASER", 180, *rlaser, *REAR, *ROBOT, 100.1, "host", 0.3)
+    path.write_text("\n".join(lines))
+    with caplog.at_level("WARNING"):
+        log = read_carmen(path)
+    assert _warnings(caplog) == [
+        f"{path}: 4 invalid readings dropped (NaN, negative or zero), "
+        f"first at {path}:5 field 'range_readings[3]'"
+    ]
+    assert log.skipped["invalid_readings"] == 4 and len(log) == 3
+    front, rear, _ = log.scans
+    assert np.isnan(front.ranges[[3, 7, 8]]).all() and np.isnan(rear.ranges[0])
+    assert (~front.valid_mask()).sum() == 3 and (~rear.valid_mask()).sum() == 1
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        clean = read_carmen(_with_line(tmp_path, 1, "# clean"))
+    assert _warnings(caplog) == [] and "invalid_readings" not in clean.skipped
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_absurd_poses_dropped_with_one_warning(tmp_path, caplog):
+    far = (1e300, 2.0, 0.5)
+    path = _with_line(tmp_path, 6, fmt("RLASER", 180, *([1.0] * 180), *REAR, *far, 100.1, "h", 0))
+    lines = path.read_text().split("\n")
+    lines[7] = fmt("ODOM", 1.0, -2e6, 0.5, 0.3, 0.0, 0.0, 100.5, "host", 0.5)
+    lines[6] = lines[6].replace(fmt(*RL_LASER), fmt(RL_LASER[0], 3e6, RL_LASER[2]))
+    path.write_text("\n".join(lines))
+    with caplog.at_level("WARNING"):
+        log = read_carmen(path)
+    assert _warnings(caplog) == [
+        f"{path}: 2 scans and 1 ODOM message with absurd poses dropped (|x| or |y| > 1e+06 m), "
+        f"first at {path}:6 field 'odom_pose[0]'"
+    ]
+    assert [s.sensor.name for s in log.scans] == ["FLASER"]
+    assert log.skipped["absurd_pose"] == 2 and log.skipped["absurd_odom"] == 1
+    np.testing.assert_allclose(log.odometry, [[0.9, 2.0, 0.5]])
+    only = tmp_path / "only.log"
+    only.write_text(fmt("FLASER", 2, 1.0, 1.0, *far, *far, 1.0, "h", 1.0) + "\n")
+    with pytest.raises(InputError, match=r"only\.log: no laser scans found \(1 dropped"):
+        read_carmen(only)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    ("lineno", "text", "message"),
+    [
+        (
+            4,
+            "ODOM 0.9 2.0 nan 0.3 0.0 0.0 99.5 host 0.1",
+            r"bad\.log:4: ODOM field 'pose\[2\]': expected a finite number, got 'nan'",
+        ),
+        (
+            5,
+            fmt("FLASER", 2, 1.0, 1.0, *FRONT, "inf", 2.0, 0.5, 100.0, "h", 0.2),
+            r"bad\.log:5: FLASER field 'odom_pose\[0\]': expected a finite number, got 'inf'",
+        ),
+        (
+            5,
+            fmt("FLASER", 2, 1.0, 1.0, 1.0, "1e400", 0.5, *ROBOT, 100.0, "h", 0.2),
+            r"bad\.log:5: FLASER field 'laser_pose\[1\]': expected a finite number, got '1e400'",
+        ),
+        (
+            7,
+            LOG.split("\n")[6].replace(fmt(*ROBOT), fmt(1.0, "NaN", 0.5)),
+            r"bad\.log:7: ROBOTLASER1 field 'robot_pose\[1\]': expected a finite number",
+        ),
+    ],
+)
+def test_non_finite_pose_is_an_error(tmp_path, lineno, text, message):
+    with pytest.raises(InputError, match=message):
+        read_carmen(_with_line(tmp_path, lineno, text))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_mapping_a_log_with_bad_values(tmp_path, caplog):
+    from tiny_logs import FAST_YAML, write_room_carmen
+
+    yaml = pytest.importorskip("yaml")
+    from gpom.config import MapConfig, resolve
+    from gpom.mapping import map_log
+
+    path = write_room_carmen(tmp_path / "room.log", n_poses=4)
+    lines = path.read_text().split("\n")
+    scans = [k for k, text in enumerate(lines) if text.startswith("ROBOTLASER1")]
+    tokens = lines[scans[0]].split()  # readings from field 9
+    tokens[9], tokens[10], tokens[11] = "nan", "-0.5", "0.0"
+    lines[scans[0]] = " ".join(tokens)
+    tokens = lines[scans[2]].split()
+    n = int(tokens[8])
+    tokens[13 + n] = "1e300"  # robot_pose[0]
+    lines[scans[2]] = " ".join(tokens)
+    path.write_text("\n".join(lines))
+
+    fast = yaml.safe_load(FAST_YAML)
+    layers = {f"model.{k}": (v, "FAST") for k, v in fast.pop("model").items()}
+    layers |= {k: (v, "FAST") for k, v in fast.items()}
+    layers |= {"log": (str(path), "test"), "out": (str(tmp_path / "out"), "test")}
+    with caplog.at_level("WARNING"):
+        result = map_log(resolve(MapConfig, layers))
+    assert _warnings(caplog) == [
+        f"{path}: 3 invalid readings dropped (NaN, negative or zero), "
+        f"first at {path}:{scans[0] + 1} field 'range_readings[0]'",
+        f"{path}: 1 scan with absurd poses dropped (|x| or |y| > 1e+06 m), "
+        f"first at {path}:{scans[2] + 1} field 'robot_pose[0]'",
+    ]
+    assert result.counts["scans"] == 3
+    assert np.isfinite(result.grid.probability).all()

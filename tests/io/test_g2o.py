@@ -243,3 +243,104 @@ def test_registry_and_guessing(tmp_path):
         read_log(text, format="nope")
     with pytest.raises(InputError, match="no such file"):
         read_log(tmp_path / "missing.g2o")
+
+
+def _warnings(caplog):
+    return [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_invalid_readings_one_warning(tmp_path, caplog):
+    path = _with_line(tmp_path, 2, robotlaser([1.0, "nan", -2.0], (0.0, 0.0, 0.0), t=10.0))
+    lines = path.read_text().split("\n")
+    lines[3] = robotlaser([0.0, 2.5, 3.5], (1.0, 0.0, 0.1), t=11.0)
+    path.write_text("\n".join(lines))
+    with caplog.at_level("WARNING"):
+        log = read_g2o(path)
+    assert _warnings(caplog) == [
+        f"{path}: 3 invalid readings dropped (NaN, negative or zero), "
+        f"first at {path}:2 field 'range_readings[1]'"
+    ]
+    assert log.skipped == {"invalid_readings": 3} and len(log) == 3
+    assert log.scans[0].valid_mask().tolist() == [True, False, False]
+    assert log.scans[1].valid_mask().tolist() == [False, True, True]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_absurd_scan_pose_dropped_with_one_warning(tmp_path, caplog):
+    path = _with_line(tmp_path, 4, robotlaser([1.5], (1.0, 0.0, 0.1), laser=(1.0, 1e300, 0.1)))
+    with caplog.at_level("WARNING"):
+        log = read_g2o(path)
+    assert _warnings(caplog) == [
+        f"{path}: 1 scan with absurd poses dropped (|x| or |y| > 1e+06 m), "
+        f"first at {path}:4 field 'laser_pose[1]'"
+    ]
+    assert log.skipped == {"absurd_pose": 1}
+    np.testing.assert_array_equal(log.scan_vertex, [0, 2])
+    assert log.graph.n_vertices == 3 and [s.timestamp for s in log.scans] == [10.0, 12.0]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    ("lineno", "text", "message"),
+    [
+        (
+            3,
+            "VERTEX_SE2 1 1e300 0.0 0.1",
+            r"bad\.g2o:3: VERTEX_SE2 field 'pose\[0\]': 1e300 is beyond 1e\+06 m \(an absurd",
+        ),
+        (
+            3,
+            "VERTEX_SE2 1 1.0 -inf 0.1",
+            r"bad\.g2o:3: VERTEX_SE2 field 'pose\[1\]': expected a finite number, got '-inf'",
+        ),
+        (
+            10,
+            "EDGE_SE2 0 1 1.0 -2e6 0.1 500 0 0 500 0 5000",
+            r"bad\.g2o:10: EDGE_SE2 field 'measurement\[1\]': -2e6 is beyond 1e\+06 m",
+        ),
+        (
+            4,
+            robotlaser([1.5], (1.0, "nan", 0.1), laser=(1.0, 0.0, 0.1)),
+            r"bad\.g2o:4: ROBOTLASER1 field 'robot_pose\[1\]': expected a finite number",
+        ),
+    ],
+)
+def test_bad_graph_pose_is_an_error(tmp_path, lineno, text, message):
+    with pytest.raises(InputError, match=message):
+        read_g2o(_with_line(tmp_path, lineno, text))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_mapping_a_graph_with_bad_values(tmp_path, caplog):
+    from tiny_logs import FAST_YAML, write_room_g2o
+
+    yaml = pytest.importorskip("yaml")
+    from gpom.config import MapConfig, resolve
+    from gpom.mapping import map_log
+
+    path = write_room_g2o(tmp_path / "room.g2o", n_poses=4)
+    lines = path.read_text().split("\n")
+    scans = [k for k, text in enumerate(lines) if text.startswith("ROBOTLASER1")]
+    tokens = lines[scans[1]].split()  # readings from field 9
+    tokens[9], tokens[12] = "-1.0", "nan"
+    lines[scans[1]] = " ".join(tokens)
+    tokens = lines[scans[3]].split()
+    tokens[10 + int(tokens[8])] = "-5e6"  # laser_pose[0]
+    lines[scans[3]] = " ".join(tokens)
+    path.write_text("\n".join(lines))
+
+    fast = yaml.safe_load(FAST_YAML)
+    layers = {f"model.{k}": (v, "FAST") for k, v in fast.pop("model").items()}
+    layers |= {k: (v, "FAST") for k, v in fast.items()}
+    layers |= {"log": (str(path), "test"), "out": (str(tmp_path / "out"), "test")}
+    with caplog.at_level("WARNING"):
+        result = map_log(resolve(MapConfig, layers))
+    assert _warnings(caplog) == [
+        f"{path}: 2 invalid readings dropped (NaN, negative or zero), "
+        f"first at {path}:{scans[1] + 1} field 'range_readings[0]'",
+        f"{path}: 1 scan with absurd poses dropped (|x| or |y| > 1e+06 m), "
+        f"first at {path}:{scans[3] + 1} field 'laser_pose[0]'",
+    ]
+    assert result.counts["scans"] == 3
+    assert np.isfinite(result.grid.probability).all()

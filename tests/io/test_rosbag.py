@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -54,8 +56,9 @@ class Messages:
             intensities=np.zeros(0, np.float32),
         )
 
-    def odom(self, t, cov=None):
-        T, p = self.T, robot_pose(t)
+    def odom(self, t, cov=None, p=None):
+        T = self.T
+        p = robot_pose(t) if p is None else p
         full = np.zeros(36)
         if cov is not None:
             full.reshape(6, 6)[np.ix_([0, 1, 5], [0, 1, 5])] = cov
@@ -92,7 +95,9 @@ POSE_TIMES = np.arange(1.0, 3.01, 0.1)
 RANGES = [1.0, np.inf, np.nan]
 
 
-def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True):
+def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True, poses=None):
+    """A bag of SCAN_TIMES scans and POSE_TIMES poses (``poses``: {index: pose} replaced)."""
+    poses = poses or {}
     if ros1:
         ts = get_typestore(Stores.ROS1_NOETIC)
         ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
@@ -107,8 +112,13 @@ def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True):
     if second_scan_topic:
         events += [(t, "/scan2", LASER, m.scan(t, RANGES)) for t in SCAN_TIMES]
     if odom:
-        events += [(t, "/odom", ODOM, m.odom(t, cov)) for t in POSE_TIMES]
-    events += [(t, "/tf", TF, m.tf(t, "odom", "base_link", robot_pose(t))) for t in POSE_TIMES]
+        events += [
+            (t, "/odom", ODOM, m.odom(t, cov, poses.get(k))) for k, t in enumerate(POSE_TIMES)
+        ]
+    events += [
+        (t, "/tf", TF, m.tf(t, "odom", "base_link", poses.get(k, robot_pose(t))))
+        for k, t in enumerate(POSE_TIMES)
+    ]
     events += [(0.5, "/tf_static", TF, m.tf(0.5, "base_link", "laser", MOUNT))]
     events.sort(key=lambda e: e[0])
     with writer:
@@ -227,3 +237,38 @@ def test_missing_rosbags(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)
     with pytest.raises(GpomError, match=r"pip install gpom\[ros\]"):
         read_rosbag(tmp_path)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    ("source", "field"),
+    [("odom", "Odometry field 'pose.pose'"), ("tf", "TFMessage field 'transforms[0]'")],
+)
+def test_absurd_pose_samples_dropped_with_one_warning(tmp_path, caplog, source, field):
+    path = write_bag(tmp_path / "far_bag", ros1=False, poses={5: (1.0, 1e300, 0.0), 7: (3e6, 0, 0)})
+    with caplog.at_level("WARNING", logger="gpom.io.rosbag"):
+        log = read_rosbag(path, pose_source=source)
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    dropped = 4 if source == "odom" else 2  # the odom source reads /tf too (for the mount)
+    assert warnings[0] == (
+        f"{path}: {dropped} pose samples with absurd poses dropped (|x| or |y| > 1e+06 m), "
+        f"first at {path}: message 5 on /{source}: {field}"
+    )
+    assert warnings[1:] == [f"{path}: 1 of 4 scans dropped: no {source} pose within 0.1 s"]
+    assert log.skipped == {"no_pose": 1, "absurd_pose": dropped} and len(log) == 3
+    assert np.abs(log.poses[:, :2]).max() < 2.0 and np.abs(log.odometry[:, :2]).max() < 2.0
+    # the scan at 1.57 s is interpolated between the samples at 1.4 and 1.6 s
+    np.testing.assert_allclose(log.scans[1].pose[:2], robot_pose(1.57)[:2], atol=0.02)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    ("source", "field"),
+    [("odom", "Odometry field 'pose.pose'"), ("tf", "TFMessage field 'transforms[0]'")],
+)
+def test_non_finite_pose_is_an_error(tmp_path, source, field):
+    path = write_bag(tmp_path / "nan_bag", ros1=False, poses={3: (1.0, np.nan, 0.0)})
+    with pytest.raises(
+        InputError, match=rf"message 3 on /{source}: {re.escape(field)}: not finite"
+    ):
+        read_rosbag(path, pose_source=source)

@@ -197,9 +197,12 @@ class ModelSettings:
             "no free sample closer to a hit than this many range noise stds", check=_non_negative
         ),
     )
-    thin_resolution: float | None = field(
-        default=_MAPPER["thin_resolution"],
-        metadata=doc("keep one point per class per cell of this size [m]", check=_positive),
+    merge_resolution: float | None = field(
+        default=_MAPPER["merge_resolution"],
+        metadata=doc(
+            "merge each class's points per cell of this size into one (a mean's noise) [m]",
+            check=_positive,
+        ),
     )
     tile_size: float = field(
         default=_MAPPER["tile_size"],
@@ -241,7 +244,7 @@ class ModelSettings:
             free_offset=self.free_offset,
             near_hit_offsets=tuple(self.near_hit_offsets),
             free_noise_margin=self.free_noise_margin,
-            thin_resolution=self.thin_resolution,
+            merge_resolution=self.merge_resolution,
             tile_size=self.tile_size,
             margin=self.margin,
             max_points=self.max_points,

@@ -125,7 +125,7 @@ def _training(scans: list[Scan], params: dict, workers: int, bar=None):
 
     defaults = GPOccupancyMap()
     keys = ("free_spacing", "free_offset", "near_hit_offsets", "free_noise_margin")
-    kwargs = {k: params.get(k, getattr(defaults, k)) for k in (*keys, "thin_resolution")}
+    kwargs = {k: params.get(k, getattr(defaults, k)) for k in (*keys, "merge_resolution")}
     return training_points(scans, workers=workers, progress=bar, **kwargs)
 
 

@@ -2,6 +2,10 @@
 
 Every parse error names the file, the line number, the message type and the field, e.g.
 ``killian.g2o:1234: ROBOTLASER1 field 'num_readings': expected an integer, got 'abc'``.
+
+Bad values that do not make a line unreadable (an invalid range reading, a pose beyond
+:data:`MAX_POSE_XY`) are counted in a :class:`Tally` that keeps where the first one is, for the
+reader's one warning per log.
 """
 
 from __future__ import annotations
@@ -19,10 +23,23 @@ import numpy as np
 
 from gpom.errors import InputError
 
-__all__ = ["Line", "open_text", "text_lines"]
+__all__ = [
+    "MAX_POSE_XY",
+    "AbsurdPose",
+    "Line",
+    "Tally",
+    "counted",
+    "invalid_readings",
+    "open_text",
+    "text_lines",
+]
 
 ZIP_MAGIC = b"PK\x03\x04"
 GZIP_MAGIC = b"\x1f\x8b"
+
+MAX_POSE_XY = 1e6
+"""Largest sane ``|x|`` or ``|y|`` of a pose in a log [m] (1000 km). A larger one is a corrupt
+field: a robot's map does not span it, and squaring it in the map's geometry overflows."""
 
 
 def _zip_member(zf: zipfile.ZipFile, path: Path, suffixes: tuple[str, ...]) -> str:
@@ -91,6 +108,51 @@ def text_lines(name: str, stream: io.TextIOBase) -> Iterator[tuple[int, str]]:
         ) from None
 
 
+class AbsurdPose(InputError):
+    """A finite pose beyond :data:`MAX_POSE_XY`. Readers drop the message (counted, with a
+    warning) where they can do without it; uncaught it is the error of its line.
+
+    Parameters
+    ----------
+    message : the error, located at the line.
+    where : ``file:line field 'name[k]'``, for the reader's warning.
+    """
+
+    def __init__(self, message: str, where: str) -> None:
+        super().__init__(message)
+        self.where = where
+
+
+class Tally:
+    """How many bad values of one kind a log has, and where the first one is."""
+
+    __slots__ = ("count", "first")
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first = ""
+
+    def add(self, where: str, count: int = 1) -> None:
+        """Count ``count`` bad values; ``where`` (``file:line field 'name'``) if the first."""
+        if count > 0:
+            self.first = self.first or where
+            self.count += count
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+
+def counted(count: int, noun: str) -> str:
+    """``"1 scan"``, ``"3 scans"``: a count and its noun, plural unless one."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
+def invalid_readings(ranges: np.ndarray) -> np.ndarray:
+    """Readings that measure nothing, ``[n]`` bool: NaN, negative (``-inf`` too) or zero
+    (a laser log's "no measurement"; not a hit at the sensor). ``inf`` is a no-return."""
+    return ~(ranges > 0)
+
+
 class Line:
     """The whitespace-separated fields of one log line, with precise parse errors.
 
@@ -112,6 +174,10 @@ class Line:
     def error(self, message: str) -> InputError:
         """An :class:`InputError` located at this line."""
         return InputError(f"{self.source}:{self.lineno}: {self.tag} {message}")
+
+    def where(self, field: str) -> str:
+        """``file:line field 'field'``: where a warning's first bad value is."""
+        return f"{self.source}:{self.lineno} field '{field}'"
 
     def need(self, count: int, what: str) -> None:
         """Raise unless the line has at least ``count`` fields (the tag included)."""
@@ -172,5 +238,18 @@ class Line:
         return values
 
     def pose(self, start: int, field: str) -> np.ndarray:
-        """Fields ``start .. start+2`` as a finite pose ``(x, y, theta)``, shape ``[3]``."""
-        return np.array([self.float(start + k, f"{field}[{k}]") for k in range(3)])
+        """Fields ``start .. start+2`` as a finite pose ``(x, y, theta)``, shape ``[3]``.
+
+        Raises :class:`InputError` for a non-finite field, :class:`AbsurdPose` for ``|x|`` or
+        ``|y|`` beyond :data:`MAX_POSE_XY`.
+        """
+        pose = np.array([self.float(start + k, f"{field}[{k}]") for k in range(3)])
+        for k in (0, 1):
+            if abs(pose[k]) > MAX_POSE_XY:
+                name = f"{field}[{k}]"
+                raise AbsurdPose(
+                    f"{self.source}:{self.lineno}: {self.tag} field '{name}': "
+                    f"{self.tokens[start + k]} is beyond {MAX_POSE_XY:g} m (an absurd pose)",
+                    self.where(name),
+                )
+        return pose

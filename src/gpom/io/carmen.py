@@ -18,6 +18,13 @@ degree apart for 180 or 181 readings, 0.5 degree for 360 or 361, 0.25 degree for
 ``pi / (n - 1)`` otherwise; the maximum range is CARMEN's assumed 80 m (``default_max_range``) and
 the range accuracy CARMEN's 0.01 m. ``ROBOTLASER1`` gives all of these. Unknown message types
 (``PARAM``, ``RAWLASER1``, ``TRUEPOS``...) are skipped and counted in ``Log.skipped``.
+
+Bad values: a reading that is NaN, negative (``-inf`` too) or zero measures nothing; it is kept
+in its scan as NaN (an invalid beam, :meth:`Scan.valid_mask`) and counted in
+``Log.skipped["invalid_readings"]``. A message whose pose has ``|x|`` or ``|y|`` beyond
+:data:`gpom.io._text.MAX_POSE_XY` is dropped and counted (``skipped["absurd_pose"]`` for scans,
+``skipped["absurd_odom"]`` for ``ODOM``). Each kind gets one warning per log with the count and
+the first file:line and field. A non-finite pose field is an :class:`InputError`.
 """
 
 from __future__ import annotations
@@ -32,7 +39,16 @@ import numpy as np
 
 from gpom.errors import InputError
 from gpom.geometry import compose, inverse
-from gpom.io._text import Line, open_text, text_lines
+from gpom.io._text import (
+    MAX_POSE_XY,
+    AbsurdPose,
+    Line,
+    Tally,
+    counted,
+    invalid_readings,
+    open_text,
+    text_lines,
+)
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
 
@@ -89,12 +105,59 @@ def _mount(robot: np.ndarray, laser: np.ndarray) -> np.ndarray:
     return compose(inverse(robot), laser)
 
 
-def parse_flaser(line: Line, sensors: SensorCache, default_max_range: float) -> Scan:
-    """A ``FLASER``/``RLASER`` line as a :class:`Scan`."""
+def parse_readings(line: Line, start: int, n: int, invalid: Tally | None) -> np.ndarray:
+    """The ``n`` range readings from field ``start``, invalid ones (:func:`invalid_readings`)
+    as NaN and counted in ``invalid``."""
+    ranges = line.floats(start, n, "range_readings", finite=False)
+    bad = invalid_readings(ranges)
+    if bad.any():
+        if invalid is not None:
+            k = int(np.flatnonzero(bad)[0])
+            invalid.add(line.where(f"range_readings[{k}]"), int(np.count_nonzero(bad)))
+        ranges[bad] = np.nan
+    return ranges
+
+
+def warn_bad_values(
+    log: logging.Logger, name: str, invalid: Tally, absurd: Tally, skipped: Counter[str]
+) -> None:
+    """One warning per kind of bad value in the log ``name``; counted in ``skipped``.
+
+    ``skipped`` holds the dropped messages already (``absurd_pose``: scans, ``absurd_odom``:
+    ``ODOM``); ``invalid`` and ``absurd`` the counts and first places.
+    """
+    if invalid:
+        skipped["invalid_readings"] = invalid.count
+        log.warning(
+            "%s: %s dropped (NaN, negative or zero), first at %s",
+            name,
+            counted(invalid.count, "invalid reading"),
+            invalid.first,
+        )
+    if absurd:
+        kinds = [
+            counted(skipped[key], what)
+            for key, what in (("absurd_pose", "scan"), ("absurd_odom", "ODOM message"))
+            if skipped[key]
+        ]
+        log.warning(
+            "%s: %s with absurd poses dropped (|x| or |y| > %g m), first at %s",
+            name,
+            " and ".join(kinds),
+            MAX_POSE_XY,
+            absurd.first,
+        )
+
+
+def parse_flaser(
+    line: Line, sensors: SensorCache, default_max_range: float, invalid: Tally | None = None
+) -> Scan:
+    """A ``FLASER``/``RLASER`` line as a :class:`Scan`; invalid readings NaN, counted in
+    ``invalid``. Raises :class:`~gpom.io._text.AbsurdPose` for a pose beyond the bound."""
     line.need(2, "num_readings")
     n = line.int(1, "num_readings", minimum=0)
     line.need(n + 9, f"{n} readings, two poses and a timestamp")
-    ranges = line.floats(2, n, "range_readings", finite=False)
+    ranges = parse_readings(line, 2, n, invalid)
     laser = line.pose(n + 2, "laser_pose")
     robot = line.pose(n + 5, "odom_pose")
     timestamp = line.float(n + 8, "timestamp")
@@ -102,8 +165,15 @@ def parse_flaser(line: Line, sensors: SensorCache, default_max_range: float) -> 
     return Scan(robot, ranges, guess_bearings(n), sensor=sensor, timestamp=timestamp)
 
 
-def parse_robotlaser(line: Line, sensors: SensorCache, pose: np.ndarray | None = None) -> Scan:
-    """A ``ROBOTLASERn`` line as a :class:`Scan` at ``pose`` (default: the line's robot pose)."""
+def parse_robotlaser(
+    line: Line,
+    sensors: SensorCache,
+    pose: np.ndarray | None = None,
+    invalid: Tally | None = None,
+) -> Scan:
+    """A ``ROBOTLASERn`` line as a :class:`Scan` at ``pose`` (default: the line's robot pose);
+    invalid readings NaN, counted in ``invalid``. Raises :class:`~gpom.io._text.AbsurdPose` for
+    a laser or robot pose beyond the bound."""
     line.need(9, "laser configuration and num_readings")
     line.int(1, "laser_type")
     start = line.float(2, "start_angle")
@@ -116,7 +186,7 @@ def parse_robotlaser(line: Line, sensors: SensorCache, pose: np.ndarray | None =
     line.int(7, "remission_mode")
     n = line.int(8, "num_readings", minimum=0)
     line.need(n + 10, f"{n} readings and num_remissions")
-    ranges = line.floats(9, n, "range_readings", finite=False)
+    ranges = parse_readings(line, 9, n, invalid)
     m = line.int(9 + n, "num_remissions", minimum=0)
     p = 10 + n + m
     line.need(p + 12, f"{n} readings, {m} remissions, two poses, velocities and a timestamp")
@@ -166,7 +236,8 @@ def read_carmen(
     Returns
     -------
     Log : scans at the robot (odometry) poses the file gives; ``odometry`` and ``odometry_times``
-        from the ``ODOM`` messages (None without any).
+        from the ``ODOM`` messages (None without any); ``skipped`` counts the messages not read
+        and the bad values (module notes).
     """
     wanted = None if lasers is None else {s.upper() for s in lasers}
     sensors = SensorCache()
@@ -174,6 +245,7 @@ def read_carmen(
     odom: list[np.ndarray] = []
     odom_times: list[float] = []
     skipped: Counter[str] = Counter()
+    invalid, absurd = Tally(), Tally()
     with open_text(path) as (name, stream):
         for lineno, text in text_lines(name, stream):
             tokens = text.split()
@@ -182,22 +254,28 @@ def read_carmen(
             line = Line(name, lineno, tokens)
             tag = line.tag
             is_laser = tag in ("FLASER", "RLASER") or _ROBOTLASER.match(tag) is not None
-            if is_laser and wanted is not None and tag not in wanted:
-                skipped[tag] += 1
-            elif tag in ("FLASER", "RLASER"):
-                scans.append(parse_flaser(line, sensors, default_max_range))
-            elif is_laser:
-                scans.append(parse_robotlaser(line, sensors))
-            elif tag == "ODOM":
-                pose, t = parse_odom(line)
-                odom.append(pose)
-                odom_times.append(t)
-            else:
-                skipped[tag] += 1
-    if not scans:
-        raise InputError(f"{name}: no laser scans found (empty file or not a CARMEN log)")
+            try:
+                if is_laser and wanted is not None and tag not in wanted:
+                    skipped[tag] += 1
+                elif tag in ("FLASER", "RLASER"):
+                    scans.append(parse_flaser(line, sensors, default_max_range, invalid))
+                elif is_laser:
+                    scans.append(parse_robotlaser(line, sensors, invalid=invalid))
+                elif tag == "ODOM":
+                    pose, t = parse_odom(line)
+                    odom.append(pose)
+                    odom_times.append(t)
+                else:
+                    skipped[tag] += 1
+            except AbsurdPose as exc:
+                absurd.add(exc.where)
+                skipped["absurd_pose" if is_laser else "absurd_odom"] += 1
     if skipped:
         logger.info("%s: skipped messages %s", name, dict(skipped))
+    warn_bad_values(logger, name, invalid, absurd, skipped)
+    if not scans:
+        dropped = f" ({skipped['absurd_pose']} dropped for absurd poses)" if absurd else ""
+        raise InputError(f"{name}: no laser scans found{dropped} (empty file or not a CARMEN log)")
     logger.info("%s: %d scans, %d odometry messages", name, len(scans), len(odom))
     scans, no_return = mark_no_return(scans, no_return_range)
     return Log(

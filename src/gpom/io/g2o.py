@@ -15,6 +15,12 @@ The MIT Killian Court file of ``rtb-data`` is written this way: ``VERTEX_SE2`` a
 ``i -> i+1`` (not in order), then ``#LOOP EDGES``. A scan's pose in the :class:`~gpom.io.Log` is
 its vertex's pose. Other g2o types (``FIX``, ``VERTEX_XY``, ``EDGE_SE2_XY``...) are skipped and
 counted. Plain, gzip and zip files (a zip holding one ``.g2o``) are read as streams.
+
+Bad values: invalid readings (NaN, negative, zero) are NaN in their scans and counted, as in
+:mod:`gpom.io.carmen`, with one warning per log. A ``ROBOTLASER1`` whose laser or robot pose is
+beyond :data:`gpom.io._text.MAX_POSE_XY` is dropped (``skipped["absurd_pose"]``, one warning);
+a ``VERTEX_SE2`` pose or ``EDGE_SE2`` measurement beyond it, or any non-finite one, is an
+:class:`InputError`: the graph needs them.
 """
 
 from __future__ import annotations
@@ -26,8 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import InputError
-from gpom.io._text import Line, open_text, text_lines
-from gpom.io.carmen import SensorCache, format_floats, format_robotlaser, parse_robotlaser
+from gpom.io._text import AbsurdPose, Line, Tally, open_text, text_lines
+from gpom.io.carmen import (
+    SensorCache,
+    format_floats,
+    format_robotlaser,
+    parse_robotlaser,
+    warn_bad_values,
+)
 from gpom.io.log import NO_RETURN_RANGE, Edge, Log, PoseGraph, mark_no_return, most_common_sensor
 from gpom.scan import Scan
 
@@ -73,6 +85,7 @@ def read_g2o(path: str | Path, *, no_return_range: float | None = NO_RETURN_RANG
     scan_vertex: list[int] = []
     raw_edges: list[tuple[int, int, int, np.ndarray, np.ndarray, bool]] = []
     skipped: Counter[str] = Counter()
+    invalid, absurd = Tally(), Tally()
     in_loop_block = False
     with open_text(path, suffixes=(".g2o",)) as (name, stream):
         for lineno, text in text_lines(name, stream):
@@ -105,7 +118,12 @@ def read_g2o(path: str | Path, *, no_return_range: float | None = NO_RETURN_RANG
             elif line.tag == "ROBOTLASER1":
                 if not vertices:
                     raise line.error("comes before any VERTEX_SE2: no vertex to attach it to")
-                scans.append(parse_robotlaser(line, sensors, pose=vertices[-1]))
+                try:
+                    scans.append(parse_robotlaser(line, sensors, vertices[-1], invalid))
+                except AbsurdPose as exc:
+                    absurd.add(exc.where)
+                    skipped["absurd_pose"] += 1
+                    continue
                 scan_vertex.append(len(vertices) - 1)
             else:
                 skipped[line.tag] += 1
@@ -138,6 +156,7 @@ def read_g2o(path: str | Path, *, no_return_range: float | None = NO_RETURN_RANG
     )
     if skipped:
         logger.info("%s: skipped lines %s", name, dict(skipped))
+    warn_bad_values(logger, name, invalid, absurd, skipped)
     logger.info(
         "%s: %d vertices, %d sequential and %d loop edges, %d scans",
         name,

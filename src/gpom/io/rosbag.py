@@ -12,6 +12,11 @@ laser's mount on the robot is the tf chain from the robot frame to the scan's ``
 ``/tf_static`` or ``/tf``) when the bag has it, zero otherwise. Ranges keep ``inf`` and NaN (gpom
 reads ``inf`` or ``>= range_max`` as a max-range return, NaN as invalid). A nonzero Odometry pose
 covariance (its x, y, yaw entries; world frame) becomes the scan's ``pose_cov``.
+
+Bad poses: a non-finite Odometry or ``/tf`` pose is an :class:`InputError`; a pose sample with
+``|x|`` or ``|y|`` beyond :data:`gpom.io._text.MAX_POSE_XY` is dropped, counted in
+``Log.skipped["absurd_pose"]`` (pose messages, or transforms) with one warning naming the
+first; scans then take their poses from the other samples.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import numpy as np
 
 from gpom.errors import GpomError, InputError
 from gpom.geometry import compose, inverse, wrap_angle
+from gpom.io._text import MAX_POSE_XY, AbsurdPose, Tally, counted
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
 
@@ -198,6 +204,7 @@ class _BagMessages:
     odom_cov: list[np.ndarray] = field(default_factory=list)
     odom_child: set[str] = field(default_factory=set)
     tf: TfTree = field(default_factory=TfTree)
+    absurd: Tally = field(default_factory=Tally)
 
 
 def read_rosbag(
@@ -233,7 +240,8 @@ def read_rosbag(
     Returns
     -------
     Log : scans at the robot pose, ``odometry``/``odometry_times`` the pose samples used;
-        ``skipped["no_pose"]`` counts scans dropped for want of a pose within ``tolerance``.
+        ``skipped["no_pose"]`` counts scans dropped for want of a pose within ``tolerance``,
+        ``skipped["absurd_pose"]`` the pose samples dropped (module notes).
     """
     path = Path(path)
     if pose_source not in ("auto", "odom", "tf"):
@@ -241,6 +249,14 @@ def read_rosbag(
             f"read_rosbag: pose_source must be 'auto', 'odom' or 'tf', got {pose_source!r}"
         )
     bag = _read_messages(path, scan_topic, odom_topic, pose_source, odom_covariance)
+    if bag.absurd:
+        logger.warning(
+            "%s: %s with absurd poses dropped (|x| or |y| > %g m), first at %s",
+            path,
+            counted(bag.absurd.count, "pose sample"),
+            MAX_POSE_XY,
+            bag.absurd.first,
+        )
     raw = sorted(bag.scans, key=lambda s: s["t"])
     t_scan = np.array([s["t"] for s in raw])
 
@@ -269,11 +285,13 @@ def read_rosbag(
         robot_frame = frames[1]
 
     skipped = {"no_pose": int((~ok).sum())} if not ok.all() else {}
+    if bag.absurd:
+        skipped["absurd_pose"] = bag.absurd.count
     if not ok.any():
         raise InputError(
             f"{path}: no scan has a {bag.source} pose within {tolerance} s (raise tolerance=?)"
         )
-    if skipped:
+    if "no_pose" in skipped:
         logger.warning(
             "%s: %d of %d scans dropped: no %s pose within %.3g s",
             path,
@@ -361,7 +379,11 @@ def _read_messages(
                 if conn.topic == laser_topic:
                     bag.scans.append(_laser_fields(msg, bag_ns, where))
                 elif conn.topic == odom_name:
-                    pose, cov = _odom_fields(msg, where, odom_covariance)
+                    try:
+                        pose, cov = _odom_fields(msg, where, odom_covariance)
+                    except AbsurdPose as exc:
+                        bag.absurd.add(exc.where)
+                        continue
                     bag.odom_t.append(_stamp(msg, bag_ns))
                     bag.odom_pose.append(pose)
                     bag.odom_cov.append(cov)
@@ -369,13 +391,19 @@ def _read_messages(
                         bag.odom_child.add(_frame(msg.child_frame_id))
                 else:
                     static = conn.topic.endswith("tf_static")
-                    for tr in msg.transforms:
+                    for k, tr in enumerate(msg.transforms):
                         p = tr.transform.translation
+                        pose = np.array([p.x, p.y, _yaw(tr.transform.rotation)])
+                        try:
+                            _check_pose(pose, f"{where}: TFMessage field 'transforms[{k}]'")
+                        except AbsurdPose as exc:
+                            bag.absurd.add(exc.where)
+                            continue
                         bag.tf.add(
                             _frame(tr.header.frame_id),
                             _frame(tr.child_frame_id),
                             _stamp(tr, bag_ns),
-                            np.array([p.x, p.y, _yaw(tr.transform.rotation)]),
+                            pose,
                             static,
                         )
     except any_reader_error as exc:
@@ -383,7 +411,8 @@ def _read_messages(
     if not bag.scans:
         raise InputError(f"{path}: no messages on the scan topic {laser_topic!r}")
     if bag.source == "odom" and not bag.odom_t:
-        raise InputError(f"{path}: no messages on the odometry topic {odom_name!r}")
+        dropped = f" ({bag.absurd.count} dropped for absurd poses)" if bag.absurd else ""
+        raise InputError(f"{path}: no messages on the odometry topic {odom_name!r}{dropped}")
     return bag
 
 
@@ -404,12 +433,23 @@ def _laser_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
     }
 
 
+def _check_pose(pose: np.ndarray, where: str) -> None:
+    """Raise :class:`InputError` for a non-finite ``pose`` and :class:`AbsurdPose` for one
+    beyond :data:`MAX_POSE_XY`; ``where`` names the message and the field."""
+    if not np.all(np.isfinite(pose)):
+        raise InputError(f"{where}: not finite: {pose}")
+    if np.any(np.abs(pose[:2]) > MAX_POSE_XY):
+        raise AbsurdPose(f"{where}: beyond {MAX_POSE_XY:g} m (an absurd pose): {pose}", where)
+
+
 def _odom_fields(msg: Any, where: str, use_cov: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Pose ``[3]`` and x, y, yaw covariance ``[3, 3]`` (zeros if absent) of an Odometry message."""
+    """Pose ``[3]`` and x, y, yaw covariance ``[3, 3]`` (zeros if absent) of an Odometry message.
+
+    Raises :class:`InputError` for a non-finite pose, :class:`AbsurdPose` for an absurd one.
+    """
     p = msg.pose.pose.position
     pose = np.array([p.x, p.y, _yaw(msg.pose.pose.orientation)])
-    if not np.all(np.isfinite(pose)):
-        raise InputError(f"{where}: Odometry field 'pose.pose': not finite: {pose}")
+    _check_pose(pose, f"{where}: Odometry field 'pose.pose'")
     cov = np.zeros((3, 3))
     if use_cov:
         full = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
