@@ -66,6 +66,11 @@ class GPOccupancyMap:
         it [m].
     max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
         class with at most this share of hits.
+    fit_points : cap on the points of each fit region for the hyperparameters (the same
+        stratified draw, a subset of the tile's): the marginal likelihood's cost grows with its
+        cube, so the hyperparameters are learnt on a subsample and inference uses
+        ``max_points``; the PLSC is fitted on the leave-one-out predictions of the regions with
+        ``max_points``, as tiles predict.
     optimize : learn the hyperparameters by maximising the marginal likelihood.
     fit_region : ``(x0, y0, x1, y1)`` of the sub-region for hyperparameters and the PLSC;
         default: the tile-sized window (tile plus margins) with the most points of its rarer class.
@@ -93,6 +98,7 @@ class GPOccupancyMap:
         margin: float = 1.0,
         max_points: int = 300,
         max_hit_fraction: float = 0.5,
+        fit_points: int = 150,
         optimize: bool = True,
         fit_region: tuple[float, float, float, float] | None = None,
         n_fit_regions: int = 4,
@@ -115,6 +121,7 @@ class GPOccupancyMap:
         self.margin = margin
         self.max_points = max_points
         self.max_hit_fraction = max_hit_fraction
+        self.fit_points = fit_points
         self.optimize = optimize
         self.fit_region = fit_region
         self.n_fit_regions = n_fit_regions
@@ -172,22 +179,30 @@ class GPOccupancyMap:
             keep = stratified_subsample(
                 training.y[idx], self.priority_[idx], self.max_points, self.max_hit_fraction
             )
-            regions.append(training.subset(idx[keep]).shifted(centre))
+            regions.append((training.subset(idx[keep]).shifted(centre), self.priority_[idx[keep]]))
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
         with _one_blas_thread():
             self._fit_regions(kernel, regions, rng)
         return self
 
-    def _fit_regions(self, kernel: Kernel, regions: list[TrainingSet], rng) -> None:
+    def _fit_regions(
+        self, kernel: Kernel, regions: list[tuple[TrainingSet, np.ndarray]], rng
+    ) -> None:
         """Hyperparameters shared by the fit regions (their marginal likelihoods add up), then
         the PLSC on their pooled leave-one-out predictions."""
         if self.optimize:
+            fit = []
+            for r, priority in regions:  # the lowest priorities: a subset of the region's
+                keep = stratified_subsample(
+                    r.y, priority, int(self.fit_points), self.max_hit_fraction
+                )
+                fit.append((r.mean[keep], r.cov[keep], r.y[keep], r.weight[keep]))
             kernel, noise, lml = optimize_hyperparameters(
                 kernel,
                 self.noise,
                 self.noise_bounds,
-                [(r.mean, r.cov, r.y, r.weight) for r in regions],
+                fit,
                 quadrature=self.quadrature_,
                 n_restarts=self.n_restarts,
                 rng=rng,
@@ -198,7 +213,7 @@ class GPOccupancyMap:
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
 
         loo = []
-        for r in regions:
+        for r, _ in regions:
             gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y, r.weight)
             loo.append((*gp.loo(), r.y))
         loo_mean, loo_var, loo_y = (np.concatenate(v) for v in zip(*loo, strict=True))
@@ -213,8 +228,9 @@ class GPOccupancyMap:
             raise InputError(f"margin: must be >= 0, got {self.margin}")
         if int(self.n_fit_regions) < 1:
             raise InputError(f"n_fit_regions: must be >= 1, got {self.n_fit_regions}")
-        if int(self.max_points) < 2:
-            raise InputError(f"max_points: must be >= 2, got {self.max_points}")
+        for name in ("max_points", "fit_points"):
+            if int(getattr(self, name)) < 2:
+                raise InputError(f"{name}: must be >= 2, got {getattr(self, name)}")
         if not 0 < self.max_hit_fraction <= 1:
             raise InputError(f"max_hit_fraction: must be in (0, 1], got {self.max_hit_fraction}")
         classify(np.zeros(0), self.free_threshold, self.occupied_threshold)  # validates

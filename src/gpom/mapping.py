@@ -196,12 +196,18 @@ def apply_sensor(log: Log, settings: SensorSettings) -> Log:
 
 
 def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, float]:
-    """The training data's extent grown by the model's tile margin (so that the outermost walls
-    lie inside the map, with what the GP infers just beyond them), then to whole cells of a
-    lattice through the world origin (so maps of one model at resolutions that divide each
-    other nest)."""
-    lo = model.training_.mean.min(axis=0) - model.margin
-    hi = model.training_.mean.max(axis=0) + model.margin
+    """What the log saw: the extent of the training hits (and of the free points where there
+    are none) grown by the model's tile margin, so that the outermost walls lie inside the map
+    with what the GP infers just beyond them; then to whole cells of a lattice through the
+    world origin (so maps of one model at resolutions that divide each other nest). Free space
+    beyond the outermost walls (the tips of free rays, out of doors or windows) is not mapped
+    unless asked for (``region``)."""
+    training = model.training_
+    seen = training.mean[training.y > 0]
+    if len(seen) == 0:
+        seen = training.mean
+    lo = seen.min(axis=0) - model.margin
+    hi = seen.max(axis=0) + model.margin
     a = np.round(np.floor(lo / resolution) * resolution, 9)
     b = np.round(np.ceil(hi / resolution) * resolution, 9)
     b = np.maximum(b, a + resolution)

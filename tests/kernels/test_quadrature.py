@@ -88,3 +88,30 @@ def test_near_point_inputs_take_one_node_with_bounded_error(data):
         np.testing.assert_allclose(
             fast.expectation(nn, *args), full.expectation(nn, *args), atol=4 * (1e-3 / 0.5) ** 2
         )
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_uniform_node_layout_equals_the_sparse_product(symmetric):
+    # the reshape path (every input with the same nodes) against the general sparse product,
+    # forced by laying the same nodes out in another order
+    from gpom.kernels.quadrature import NodeSet
+
+    rng = np.random.default_rng(3)
+    mu = rng.uniform(-1, 1, (40, 2))
+    A = rng.normal(size=(40, 2, 2)) * 0.1
+    S = A @ A.swapaxes(1, 2)
+    gh = GaussHermite(3)
+    kernel = NeuralNetworkKernel(lengthscale=0.4)
+    a = gh.nodes_of(mu, S)
+    assert a.per_input == 9
+    perm = rng.permutation(len(a.w))
+    shuffled = NodeSet(a.X[perm], a.w[perm], a.owner[perm], a.n)
+    assert shuffled.per_input == 0
+    b = a if symmetric else NodeSet.points(rng.uniform(-1, 1, (25, 2)))
+    b_shuffled = shuffled if symmetric else b
+    for grad in (False, True):
+        K, dK = GaussHermite._reduce(kernel, a, b, grad)
+        K2, dK2 = GaussHermite._reduce(kernel, shuffled, b_shuffled, grad)
+        np.testing.assert_allclose(K, K2, rtol=1e-12, atol=1e-13)
+        if grad:
+            np.testing.assert_allclose(dK, dK2, rtol=1e-12, atol=1e-13)

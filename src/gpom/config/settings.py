@@ -216,6 +216,12 @@ class ModelSettings:
         default=_MAPPER["max_points"],
         metadata=doc("training points per tile at most", check=_at_least(2), flag="--max-points"),
     )
+    fit_points: int = field(
+        default=_MAPPER["fit_points"],
+        metadata=doc(
+            "points of each fit region for the hyperparameters at most", check=_at_least(2)
+        ),
+    )
     max_hit_fraction: float = field(
         default=_MAPPER["max_hit_fraction"],
         metadata=doc("share of hits in a tile's points at most", check=_fraction),
@@ -249,6 +255,7 @@ class ModelSettings:
             margin=self.margin,
             max_points=self.max_points,
             max_hit_fraction=self.max_hit_fraction,
+            fit_points=self.fit_points,
             random_state=self.seed,
         )
 

@@ -7,7 +7,9 @@ expected kernel between two independent Gaussian inputs is the double sum over b
 Inputs whose standard deviation is at most ``point_std`` along every axis are treated as points
 (one node, weight 1): the rule's error for them is ``O(point_std^2 / l^2)`` relative, and exactly
 zero for a zero covariance. Accurate sensors with well-known poses give many such inputs, and each
-costs one node instead of ``n_points^2``.
+costs one node instead of ``n_points^2``, where they are most of a set; where most inputs are
+spread, every input gets the full rule, so that all have the same nodes and the expectation is a
+reshape and two weighted sums instead of a sparse product.
 
 All nodes of a set are laid out flat, ``X [T, 2]`` with weights ``w [T]`` and the index of the
 input each belongs to, ``owner [T]``; with the sparse ``W[t, owner_t] = w_t``, the expected Gram
@@ -72,6 +74,20 @@ class NodeSet:
         return sparse.csr_matrix((self.w, (np.arange(T), self.owner)), shape=(T, self.n))
 
     @property
+    def per_input(self) -> int:
+        """``Q`` when every input has the same ``Q`` nodes, in input order (``owner`` is
+        ``repeat(arange(n), Q)`` and the weights repeat), else 0."""
+        T = len(self.w)
+        if self.n == 0 or T % self.n:
+            return 0
+        q = T // self.n
+        if not np.array_equal(self.owner, np.repeat(np.arange(self.n), q)):
+            return 0
+        if q > 1 and not np.array_equal(self.w, np.tile(self.w[:q], self.n)):
+            return 0
+        return q
+
+    @property
     def is_points(self) -> bool:
         """True when every input is its own single node, in order (``W`` is the identity)."""
         return len(self.w) == self.n and bool(np.all(self.owner == np.arange(self.n)))
@@ -108,6 +124,8 @@ class GaussHermite:
         if spread.size == 0:  # every input a point (accurate sensors, known poses)
             return NodeSet.points(mu)
         point = np.flatnonzero(lam_max <= self.point_std**2)
+        if point.size <= spread.size:  # mostly spread: every input its full rule, laid out
+            spread, point = np.arange(n), point[:0]  # uniformly (a point's nodes coincide)
         xi, w = self.rule()
         L = chol2(S[spread])  # [K, 2, 2]
         Xs = mu[spread][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
@@ -154,9 +172,12 @@ class GaussHermite:
         if a.is_points and b.is_points:  # deterministic inputs: the plain kernel
             out = kernel(a.X, b.X, eval_gradient=eval_gradient)
             return out if eval_gradient else (out, None)
-        Wa, Wb = a.weights_matrix(), b.weights_matrix()
         symmetric = a is b
         n_par = len(kernel.theta) if eval_gradient else 0
+        qa, qb = a.per_input, b.per_input
+        if qa and qb:  # the same nodes for every input: sums over a reshape, no sparse product
+            return GaussHermite._reduce_uniform(kernel, a, b, qa, qb, symmetric, n_par)
+        Wa, Wb = a.weights_matrix(), b.weights_matrix()
         K = np.zeros((a.n, b.n))
         dK = np.zeros((a.n, b.n, n_par)) if eval_gradient else None
         rows = max(1, _BLOCK // (len(b.w) * (1 + n_par)))
@@ -173,6 +194,34 @@ class GaussHermite:
                     off = block - left @ (Wb[lo:hi].T @ k[:, : hi - lo].T).T
                     block = block + off.T
                 target += block
+        return K, dK
+
+    @staticmethod
+    def _reduce_uniform(
+        kernel: Kernel, a: NodeSet, b: NodeSet, qa: int, qb: int, symmetric: bool, n_par: int
+    ):
+        """:meth:`_reduce` for node sets with ``qa`` and ``qb`` nodes per input."""
+        wa, wb = a.w[:qa], b.w[:qb]
+        K = np.zeros((a.n, b.n))
+        dK = np.zeros((a.n, b.n, n_par)) if n_par else None
+        step = max(1, _BLOCK // (len(b.w) * (1 + n_par) * qa))  # inputs of a per block
+        for i0 in range(0, a.n, step):
+            i1 = min(i0 + step, a.n)
+            j0 = i0 if symmetric else 0
+            out = kernel(a.X[i0 * qa : i1 * qa], b.X[j0 * qb :], eval_gradient=n_par > 0)
+            parts = [out[0] if n_par else out]
+            parts += [out[1][..., p] for p in range(n_par)]
+            targets = [K] + [dK[..., p] for p in range(n_par)]
+            for target, k in zip(targets, parts, strict=True):
+                if k.flags.f_contiguous:  # the compiled kernel's column order: no copy
+                    kt = k.T.reshape(-1, qb, i1 - i0, qa) @ wa  # [B, qb, A]
+                    block = np.einsum("bra,r->ab", kt, wb)
+                else:
+                    kk = np.ascontiguousarray(k).reshape(i1 - i0, qa, -1, qb) @ wb  # [A, qa, B]
+                    block = np.einsum("aqb,q->ab", kk, wa)
+                target[i0:i1, j0:] += block
+                if symmetric:  # the block's own square counts once; mirror the rest
+                    target[i1:, i0:i1] += block[:, i1 - i0 :].T
         return K, dK
 
     @staticmethod
