@@ -84,10 +84,13 @@ def test_sensor_settings_and_bounds():
         margin = 1.0
 
         class training_:
-            mean = np.array([[-1.23, 0.01], [2.01, 3.0]])
+            mean = np.array([[-1.23, 0.01], [2.01, 3.0], [40.0, -30.0]])
+            y = np.array([1.0, 1.0, -1.0])
 
-    # the data's extent plus the margin, out to whole cells
+    # the hits' extent plus the margin, out to whole cells; the tip of a free ray left out
     assert default_bounds(Fitted, 0.5) == (-2.5, -1.0, 3.5, 4.0)
+    Fitted.training_.y = -np.ones(3)  # no hits at all: the free points' extent
+    assert default_bounds(Fitted, 0.5) == (-2.5, -31.0, 41.0, 4.0)
 
 
 def test_a_killed_run_resumes_to_the_same_map(logs, tmp_path):
@@ -177,29 +180,43 @@ def test_errors_before_any_output(logs, tmp_path):
 
 def test_hold_out_scores_the_map_and_the_grid(tmp_path):
     from gpom.baseline import OccupancyGridMap
-    from gpom.evaluation import score_held_out, split_held_out
+    from gpom.evaluation import hold_out, score_held_out, score_points, split_held_out
     from gpom.io.model import load_model
     from tiny_logs import write_room_g2o as write
 
     log = write(tmp_path / "room12.g2o", n_poses=12)
     config = config_for(log, tmp_path / "out", hold_out=3, resolution=0.25, save_model="true")
-    result = map_log(config)
+    map_log(config)
     score = json.loads((tmp_path / "out" / "score.json").read_text())
+    # the literature's protocol: a block of consecutive scans (4 of 12: 12 // 3) held out
+    assert score["protocol"] == "blocks"
     assert score["n_held_out_scans"] == 4 and score["n_fit_scans"] == 8
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["scans"] == 8 and summary["score"] == score
-    # the same numbers from the library's own pieces: a model of the 8 scans and a grid
-    train, held = split_held_out(read_log(log).scans, 3)
+    # the same numbers from the library's own pieces: a model of the 8 scans, its raster, a grid
+    train, held, points = hold_out(read_log(log).scans, 3)
+    assert [s.timestamp for s in held] == [s.timestamp for s in read_log(log).scans[4:8]]
     model = load_model(tmp_path / "out" / "model.pkl").model
-    assert np.unique(model.training_.scan).tolist() == list(range(8))
-    gp = score_held_out(model.predict_proba, held)
-    bounds = result.config.region
-    grid = OccupancyGridMap(resolution=0.25).fit(train, bounds=bounds)
-    ref = score_held_out(grid.predict_proba, held)
-    for key in ("auc", "fpr_at_tpr95", "n_occupied", "n_free"):
-        assert score["gp"][key] == pytest.approx(gp[key], abs=1e-9)
-        assert score["grid"][key] == pytest.approx(ref[key], abs=1e-12)
-    assert score["gp"]["auc"] > 0.8  # a room's walls, seen from the other scans
+    assert sorted(np.unique(model.training_.scan).tolist()) == list(range(8))
+    raster = load_npz(tmp_path / "out" / "map.npz")
+    refs = {
+        "gp_points": score_points(points, model.predict_proba(points.points)),
+        "gp_raster": score_points(points, raster.probability_at(points.points)),
+        "grid": score_held_out(
+            OccupancyGridMap(resolution=0.25).fit(train, bounds=raster.extent).predict_proba,
+            points,
+        ),
+    }
+    for name, ref in refs.items():
+        for key in ("auc", "fpr_at_tpr95", "n_occupied", "n_free"):
+            assert score[name][key] == pytest.approx(ref[key], abs=1e-9), (name, key)
+    assert score["gp_points"]["auc"] > 0.8  # a room's walls, seen from the other scans
+    try:
+        import octomap  # noqa: F401
+
+        assert score["octomap"]["auc"] > 0.5
+    except ImportError:
+        assert "octomap" not in score
     if "figures" in summary["files"]:
         assert (tmp_path / "out" / "roc.png").stat().st_size > 5000
     # a rerun that reuses the fitted model reads the held-out scans again: the same score
@@ -207,8 +224,16 @@ def test_hold_out_scores_the_map_and_the_grid(tmp_path):
     first = map_log(again).counts["score"]
     rerun = map_log(again)
     assert rerun.resumed and rerun.counts["score"] == first == score
+    # every N-th scan, free points at a fixed spacing: the other protocol
+    every = config_for(log, tmp_path / "every", hold_out=3, hold_out_protocol="every")
+    got = map_log(every).counts["score"]
+    train, held = split_held_out(read_log(log).scans, 3)
+    assert got["protocol"] == "every" and got["n_held_out_scans"] == len(held) == 4
+    assert got["n_fit_scans"] == len(train)
     with pytest.raises(InputError, match="hold_out': must be 0"):
         config_for(log, tmp_path / "bad", hold_out=1)
+    with pytest.raises(InputError, match="hold_out_protocol"):
+        config_for(log, tmp_path / "bad", hold_out=3, hold_out_protocol="random")
 
 
 def test_a_rerun_leaves_only_its_own_outputs(logs, tmp_path):

@@ -21,8 +21,10 @@ model:
   free_spacing: 0.6
   tile_size: 2.0
 resolution: 0.5
+workers: 1
 """
-"""A configuration file for quick runs (no hyperparameter search, 60 points per tile)."""
+"""A configuration file for quick runs (no hyperparameter search, 60 points per tile, one
+process)."""
 
 INFO = np.diag([400.0, 400.0, 2500.0])
 

@@ -196,6 +196,7 @@ _MAP_FLAGS = {
     "poses": "poses",
     "pose_covariance": "pose_covariance",
     "hold_out": "hold_out",
+    "hold_out_protocol": "hold_out_protocol",
     "thresholds": "thresholds",
     "workers": "workers",
     "executor": "executor",
@@ -287,6 +288,10 @@ def _print_summary(result, command: str) -> None:
         f"{tiles['tiles']:,} tiles in {s['seconds']['total']:.1f} s"
     )
     print(head)
+    if s.get("no_return"):
+        nr = s["no_return"]
+        marker = "no-return" if nr["marker"] is None else f"no-return marker {nr['marker']:g} m"
+        print(f"  {marker}: {nr['readings']:,} readings, free to {nr['free_to']:g} m")
     if command == "map" and s["model_reused"]:
         print(
             f"  resumed: model of the interrupted run reused, {tiles['reused']:,} of "
@@ -303,13 +308,20 @@ def _print_summary(result, command: str) -> None:
     x0, y0, x1, y1 = g["extent"]
     print(f"  extent x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
     if "score" in s:
+        from gpom.mapping import SCORED
+
         sc = s["score"]
-        print(f"  held out every {sc['hold_out']}th scan ({sc['n_held_out_scans']:,} scans):")
-        for key, name in (("gp", "GP"), ("grid", "occupancy grid")):
-            print(
-                f"    {name:15s} AUC {sc[key]['auc']:.3f}, "
-                f"FPR at TPR 0.95 {sc[key]['fpr_at_tpr95']:.3f}"
-            )
+        n = sc["n_held_out_scans"]
+        print(
+            f"  held out {n:,} of {n + sc['n_fit_scans']:,} scans ({sc['protocol']}), "
+            f"{sc['gp_points']['n_occupied'] + sc['gp_points']['n_free']:,} test points:"
+        )
+        for key, name in SCORED.items():
+            if key in sc:
+                print(
+                    f"    {name:17s} AUC {sc[key]['auc']:.3f}, "
+                    f"FPR at TPR 0.95 {sc[key]['fpr_at_tpr95']:.3f}"
+                )
     for kind, paths in result.files.items():
         print(f"  {kind:11s} {' '.join(_show_path(p) for p in paths)}")
 
@@ -507,12 +519,16 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--sensor",
         metavar="KEY=V,...",
-        help="sensor noise and limits, of range_std, bearing_std, max_range, min_range "
+        help="sensor noise and limits, of range_std, bearing_std, max_range, min_range, "
+        "no_return_range "
         "(default: what the log says)",
     )
     m.add_argument("--stride", metavar="N", help=_help(MapConfig, "stride"))
     m.add_argument("--max-scans", metavar="N", help=_help(MapConfig, "max_scans"))
     m.add_argument("--hold-out", metavar="N", help=_help(MapConfig, "hold_out"))
+    m.add_argument(
+        "--hold-out-protocol", metavar="NAME", help=_help(MapConfig, "hold_out_protocol")
+    )
     m.add_argument("--tile-size", metavar="M", help=_help(MapConfig, "model.tile_size"))
     m.add_argument("--max-points", metavar="N", help=_help(MapConfig, "model.max_points"))
     m.add_argument("--seed", metavar="N", help=_help(MapConfig, "model.seed"))

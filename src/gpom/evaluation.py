@@ -415,8 +415,9 @@ def hold_out(
     """Hold out a share ``1 / every`` of ``scans`` for scoring by ``protocol`` (one of
     :data:`HOLD_OUT_PROTOCOLS`): ``(scans to fit on, held-out scans, their test points)``.
 
-    ``blocks``: every ``every``-th block of :data:`HOLD_OUT_BLOCK` consecutive scans, from the
-    middle block of the first ``every`` (so the first scans are fitted on), scored on
+    ``blocks``: every ``every``-th block of :data:`HOLD_OUT_BLOCK` consecutive scans (fewer in a
+    log of under ``every`` such blocks: ``len(scans) // every``), from the middle block of the
+    first ``every`` (so the first scans are fitted on), scored on
     :func:`uniform_held_out_points`. ``every``: every ``every``-th scan, scored on
     :func:`held_out_points`.
     """
@@ -428,11 +429,8 @@ def hold_out(
         train, held = split_held_out(scans, every)
         return train, held, held_out_points(held) if held else None
     every = int(every)
-    train, held = split_held_out(scans, every, start=every // 2, block=HOLD_OUT_BLOCK)
-    if not held:  # fewer blocks than every // 2 + 1: the last block
-        n = len(scans)
-        start = max(0, n - HOLD_OUT_BLOCK)
-        train, held = list(scans[:start]), list(scans[start:])
+    block = min(HOLD_OUT_BLOCK, max(1, len(scans) // every))
+    train, held = split_held_out(scans, every, start=every // 2, block=block)
     return train, held, uniform_held_out_points(held) if held else None
 
 

@@ -71,3 +71,16 @@ class OccupancyGrid:
     def cell_centres(self) -> np.ndarray:
         """Centres ``[ny * nx, 2]`` of the cells, row-major."""
         return grid_points(self.extent, self.resolution)[0]
+
+    def probability_at(self, points: np.ndarray) -> np.ndarray:
+        """Probability ``[M]`` of the cell holding each of ``points [M, 2]``, as a raster map
+        answers (0.5 outside the grid)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        ny, nx = self.shape
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((pts[:, 0] - self.origin[0]) / self.resolution)
+            iy = np.floor((pts[:, 1] - self.origin[1]) / self.resolution)
+            inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        out = np.full(len(pts), 0.5)
+        out[inside] = self.probability[iy[inside].astype(np.intp), ix[inside].astype(np.intp)]
+        return out

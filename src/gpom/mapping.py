@@ -19,6 +19,7 @@ import hashlib
 import inspect
 import json
 import logging
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -39,7 +40,7 @@ from gpom.config import (
     validate,
 )
 from gpom.errors import InputError
-from gpom.evaluation import split_held_out
+from gpom.evaluation import hold_out
 from gpom.execution import predict_grid, remove_tiles, single_blas_thread
 from gpom.grid import OccupancyGrid
 from gpom.io import READERS, Log, guess_format, read_log
@@ -50,6 +51,7 @@ from gpom.io.outputs import resolve_outputs, write_outputs
 __all__ = [
     "MapResult",
     "apply_sensor",
+    "available_cores",
     "default_bounds",
     "map_log",
     "output_folder",
@@ -208,10 +210,20 @@ def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, 
         seen = training.mean
     lo = seen.min(axis=0) - model.margin
     hi = seen.max(axis=0) + model.margin
-    a = np.round(np.floor(lo / resolution) * resolution, 9)
-    b = np.round(np.ceil(hi / resolution) * resolution, 9)
+    # (to whole cells after rounding to a thousandth of a cell: a wall at an exact coordinate
+    # read from another format, float32 ranges in a ROS bag, gives the same map)
+    a = np.round(np.floor(np.round(lo / resolution, 3)) * resolution, 9)
+    b = np.round(np.ceil(np.round(hi / resolution, 3)) * resolution, 9)
     b = np.maximum(b, a + resolution)
     return (float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+
+
+def available_cores() -> int:
+    """The cores this process may run on: the default number of ``workers``."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def check_writable(out: Path) -> None:
@@ -283,7 +295,7 @@ def fit_key(config: MapConfig) -> str:
 
     c = to_dict(config)
     keys = ("format", "reader", "poses", "pose_covariance", "anchor_radius", "odometry_noise")
-    keys += ("stride", "max_scans", "hold_out", "sensor", "model")
+    keys += ("stride", "max_scans", "hold_out", "hold_out_protocol", "sensor", "model")
     shaping = {k: c[k] for k in keys}
     text = json.dumps(
         {"gpom": __version__, "log": _log_identity(Path(config.log)), **shaping},
@@ -392,35 +404,49 @@ def _prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -
     return log
 
 
-def _split(log: Log, hold_out: int) -> tuple[list, list]:
-    """(scans to fit on, held-out scans): every ``hold_out``-th scan held out (0: none)."""
-    if not hold_out:
-        return list(log.scans), []
-    train, held = split_held_out(log.scans, hold_out)
+def _split(log: Log, config: MapConfig):
+    """(scans to fit on, held-out scans, their test points) of ``config.hold_out`` and
+    ``config.hold_out_protocol`` (:func:`gpom.evaluation.hold_out`; no hold-out: all scans,
+    none, None)."""
+    if not config.hold_out:
+        return list(log.scans), [], None
+    train, held, points = hold_out(log.scans, config.hold_out, config.hold_out_protocol)
     if not held or not train:
         raise InputError(f"hold_out: {len(log)} scans leave nothing to fit on or to score")
-    return train, held
+    return train, held, points
+
+
+#: The maps ``--hold-out`` scores, as ``score.json`` names them and the figures label them.
+SCORED = {
+    "gp_points": "GP at the points",
+    "gp_raster": "GP raster",
+    "grid": "occupancy grid",
+    "octomap": "OctoMap",
+}
 
 
 def score_map(
     model: Any,
     train: list,
     held: list,
-    bounds: tuple[float, float, float, float],
+    points: Any,
+    grid: OccupancyGrid,
     config: MapConfig,
     out: Path,
     progress: Progress | None = None,
 ) -> tuple[dict[str, Any], dict[str, list[Path]]]:
-    """Score a map fitted on ``train`` on the ``held``-out scans (:mod:`gpom.evaluation`'s
-    protocol: hits occupied, free samples along the beams free), and an occupancy grid
-    (:class:`~gpom.baseline.OccupancyGridMap`, ``config.resolution``) of the same scans on the
-    same points; write ``score.json`` (and ``roc.png`` with figures) into ``out``.
-    ``progress("score", done, total)`` follows the held-out points' tiles."""
+    """Score a map fitted on ``train`` on the ``held``-out scans' test ``points``
+    (:class:`~gpom.evaluation.HeldOutPoints`: hits occupied, free points along the beams free):
+    the model queried at the points themselves, its raster ``grid`` (the cell holding each
+    point), and the classic maps of the same scans at the raster's cells and resolution: the
+    log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`) and, with ``gpom[octomap]``,
+    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`). Writes ``score.json`` (and
+    ``roc.png`` with figures) into ``out``. ``progress("score", done, total)`` follows the
+    points' tiles."""
     from gpom.baseline import OccupancyGridMap
-    from gpom.evaluation import held_out_points, roc_curve, score_points
+    from gpom.evaluation import roc_curve, score_points
     from gpom.execution import predict_tiles
 
-    points = held_out_points(held)
     mean, var, _ = predict_tiles(
         model,
         points.points,
@@ -429,11 +455,23 @@ def score_map(
         scheduler=config.scheduler,
         progress=None if progress is None else lambda _, done, n: progress("score", done, n),
     )
-    probability = {"gp": model.proba_from_latent(mean, var)}
-    grid = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
-    probability["grid"] = grid.predict_proba(points.points)
+    probability = {
+        "gp_points": model.proba_from_latent(mean, var),
+        "gp_raster": grid.probability_at(points.points),
+    }
+    bounds = grid.extent
+    baseline = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
+    probability["grid"] = baseline.predict_proba(points.points)
+    try:
+        from gpom.octomap_baseline import OctoMapBaseline
+
+        octo = OctoMapBaseline(resolution=config.resolution).fit(train, bounds=bounds)
+        probability["octomap"] = octo.predict_proba(points.points)
+    except ImportError:
+        logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
     score: dict[str, Any] = {
         "hold_out": config.hold_out,
+        "protocol": config.hold_out_protocol,
         "n_held_out_scans": len(held),
         "n_fit_scans": len(train),
         **{k: score_points(points, p) for k, p in probability.items()},
@@ -446,9 +484,10 @@ def score_map(
         curves = {}
         for name, p in probability.items():
             fpr, tpr, _ = roc_curve(points.occupied, np.where(np.isnan(p), 0.5, p))
-            label = "GP" if name == "gp" else "occupancy grid"
-            curves[f"{label} (AUC {score[name]['auc']:.3f})"] = (fpr, tpr)
-        title = f"held out: every {config.hold_out}th scan ({len(held)} scans)"
+            curves[f"{SCORED[name]} (AUC {score[name]['auc']:.3f})"] = (fpr, tpr)
+        title = (
+            f"held out: {len(held)} of {len(held) + len(train)} scans ({config.hold_out_protocol})"
+        )
         files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
     return score, files
 
@@ -496,6 +535,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     from gpom.mapper import GPOccupancyMap
 
     config = validate(copy.deepcopy(config))
+    config.workers = config.workers or available_cores()
     if not config.log:
         raise InputError("log: no log given (gpom map LOG)")
     log_path = Path(config.log).expanduser().resolve()
@@ -518,7 +558,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
         log = _prepared_log(config, progress, seconds)
-        fit_scans = _split(log, config.hold_out)[0]
+        fit_scans = _split(log, config)[0]
         with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
             model = GPOccupancyMap(
@@ -536,6 +576,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             "format": log.format,
             "poses": config.poses,
             "trajectory": log.poses[:, :2].copy(),
+            "no_return": None if log.no_return is None else log.no_return._asdict(),
             "counts": {
                 "scans": len(fit_scans),
                 "training_points": len(model.training_),
@@ -558,14 +599,14 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             saved["config"] = to_dict(config)
             files["model"] = [save_model(out / "model.pkl", model, saved)]
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
+    if info.get("no_return"):
+        counts["no_return"] = info["no_return"]
     counts.update(poses=config.poses, **info["counts"])
     if config.hold_out:
         if log is None:  # resumed: the held-out scans were not read this time
             log = _prepared_log(config, progress, seconds)
         start = time.perf_counter()
-        score, score_files = score_map(
-            model, *_split(log, config.hold_out), bounds, config, out, progress
-        )
+        score, score_files = score_map(model, *_split(log, config), grid, config, out, progress)
         seconds["score"] = time.perf_counter() - start
         files.update(score_files)
         counts["score"] = score
@@ -583,6 +624,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
     from gpom import __version__
 
     config = validate(copy.deepcopy(config))
+    config.workers = config.workers or available_cores()
     if not config.model_file:
         raise InputError("model_file: no model file given (gpom query MODEL)")
     path = Path(config.model_file).expanduser().resolve()

@@ -157,7 +157,7 @@ def training_points(
     The scans go in chunks of ``scans_per_chunk``, on ``workers`` processes when more than one
     (the same points, in the same order, either way); ``progress(scans done, scans)`` is called
     as each chunk is in. With ``merge_resolution`` the points are
-    merged by :func:`merge` on a lattice anchored at the first scan's position, chunk by chunk
+    merged by :func:`merge` on a lattice centred on the first scan's position, chunk by chunk
     as they are made (so a long log never holds all its points at once) and once more at the
     end.
     """
@@ -174,7 +174,10 @@ def training_points(
     if int(workers) < 1:
         raise InputError(f"workers: must be >= 1, got {workers}")
     ut = unscented or UnscentedTransform()
-    anchor = np.asarray(scans[0].pose[:2], dtype=float) if merge_resolution is not None else None
+    anchor = None
+    if merge_resolution is not None:  # cell centres on the first pose's lattice: exact data
+        # (simulated ranges, round poses) at whole cells from it lies mid-cell, not on an edge
+        anchor = np.asarray(scans[0].pose[:2], dtype=float) - 0.5 * merge_resolution
     settings = dict(
         free_spacing=free_spacing,
         free_offset=free_offset,

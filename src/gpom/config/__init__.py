@@ -20,6 +20,7 @@ from gpom.config.layers import (
     validate,
 )
 from gpom.config.settings import (
+    HOLD_OUT_PROTOCOLS,
     OUTPUTS,
     POSE_COVARIANCES,
     POSES,
@@ -31,6 +32,7 @@ from gpom.config.settings import (
 )
 
 __all__ = [
+    "HOLD_OUT_PROTOCOLS",
     "OUTPUTS",
     "POSES",
     "POSE_COVARIANCES",

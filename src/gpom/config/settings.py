@@ -115,6 +115,15 @@ class SensorSettings:
             "readings below it are invalid [m]", check=_non_negative, flag="--sensor min_range=V"
         ),
     )
+    no_return_range: float | None = field(
+        default=None,
+        metadata=doc(
+            "a no-return reading is free space up to this range [m] (the log readers: "
+            "gpom.io.log.NO_RETURN_RANGE)",
+            check=_non_negative,
+            flag="--sensor no_return_range=V",
+        ),
+    )
 
 
 @dataclass
@@ -262,12 +271,16 @@ class ModelSettings:
 
 POSES = ("given", "odometry", "corrected")
 POSE_COVARIANCES = ("relative", "marginal")
+HOLD_OUT_PROTOCOLS = ("blocks", "every")  # as gpom.evaluation.HOLD_OUT_PROTOCOLS (tested)
 EXECUTORS = ("auto", "serial", "process", "dask")
 
 
 # -- how a map is computed: the same settings in gpom map and gpom query ---------------------------
 def _workers(help: str):
-    return field(default=1, metadata=doc(help, check=_at_least(1), flag="--workers"))
+    return field(
+        default=None,
+        metadata=doc(f"{help} (default: all cores)", check=_at_least(1), flag="--workers"),
+    )
 
 
 def _executor():
@@ -356,10 +369,21 @@ class MapConfig:
     hold_out: int = field(
         default=0,
         metadata=doc(
-            "hold out every N-th scan from the fit and score the map on it against an occupancy "
-            "grid of the same scans: score.json, roc.png (0: off)",
+            "hold out 1/N of the scans from the fit (hold_out_protocol) and score the map on "
+            "them, raster and points, against an occupancy grid and OctoMap (gpom[octomap]) of "
+            "the same scans: score.json, roc.png (0: off)",
             check=_hold_out,
             flag="--hold-out",
+        ),
+    )
+    hold_out_protocol: str = field(
+        default="blocks",
+        metadata=doc(
+            "blocks: every N-th block of 40 consecutive scans, free test points uniform along "
+            "each beam up to 0.1 m short of the hit (the literature's); every: every N-th scan, "
+            "free test points every 0.5 m from 0.25 m short of the hit",
+            choices=HOLD_OUT_PROTOCOLS,
+            flag="--hold-out-protocol",
         ),
     )
     sensor: SensorSettings = field(default_factory=SensorSettings, metadata=doc(""))
@@ -396,7 +420,7 @@ class MapConfig:
     save_model: bool = field(
         default=False, metadata=doc("also write the fitted model (model.pkl)", flag="--save-model")
     )
-    workers: int = _workers("processes building the training points and computing tiles")
+    workers: int | None = _workers("processes building the training points and computing tiles")
     executor: str = _executor()
     scheduler: str | None = _scheduler()
     keep_tiles: bool = _keep_tiles()
@@ -430,7 +454,7 @@ class QueryConfig:
         default=None,
         metadata=doc(f"what to write, of {','.join(OUTPUTS)}", check=_outputs, flag="--outputs"),
     )
-    workers: int = _workers("processes computing tiles")
+    workers: int | None = _workers("processes computing tiles")
     executor: str = _executor()
     scheduler: str | None = _scheduler()
     keep_tiles: bool = _keep_tiles()
