@@ -348,14 +348,23 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=list(SCENES),
-        help="repeatable; default: every scene whose data are installed",
+        choices=[*SCENES, "logs"],
+        help="repeatable; default: every scene whose data are installed; logs: gpom map "
+        "--hold-out 10 on each development log in --logs (not a default scene)",
+    )
+    parser.add_argument(
+        "--logs",
+        type=Path,
+        default=LOGS_FOLDER,
+        help=f"folder of the development logs for --scene logs ({LOGS_FOLDER})",
     )
     parser.add_argument("--json", type=Path, help="write the result here (after each scene)")
     parser.add_argument(
         "--naive-sample", type=int, default=200, help="cells timed per naive class (200)"
     )
-    parser.add_argument("--workers", type=int, default=1, help="processes for gpom's tiles (1)")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes for gpom (default: 1; logs: all cores)"
+    )
     parser.add_argument(
         "--dask",
         action="store_true",
@@ -365,10 +374,90 @@ def add_arguments(parser) -> None:
 
 def main(args) -> int:
     """Run the benchmark with parsed ``args`` (:func:`add_arguments`); print the table."""
-    if args.workers < 1 or args.naive_sample < 1:
+    if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
         raise InputError("--workers and --naive-sample must be >= 1")
+    scenes = args.scene
+    if scenes and "logs" in scenes:
+        logs = run_logs(args.logs, workers=args.workers, json_path=args.json)
+        print(format_logs(logs))
+        scenes = [s for s in scenes if s != "logs"]
+        if not scenes:
+            return 0
     result = run_benchmark(
-        args.scene, args.json, args.naive_sample, dask=args.dask, workers=args.workers
+        scenes, args.json, args.naive_sample, dask=args.dask, workers=args.workers or 1
     )
     print(format_table(result))
     return 0
+
+
+# -- real logs: gpom map --hold-out on each development log ----------------------------------------
+#: The development logs of ``gpom bench --scene logs`` (``NAME-corrected.log.gz`` in ``--logs``).
+LOGS = ("aces", "csail", "orebro", "freiburg-079", "freiburg-campus")
+#: Where ``--logs`` looks by default: the project's shared data folder beside the checkout.
+LOGS_FOLDER = Path("../shared/data/logs")
+
+
+def run_logs(
+    folder: Path = LOGS_FOLDER,
+    names: tuple[str, ...] = LOGS,
+    hold_out: int = 10,
+    workers: int | None = None,
+    json_path: Path | None = None,
+) -> dict:
+    """``gpom map LOG --hold-out hold_out`` with the defaults on each log in ``folder`` (a
+    missing one is skipped with a warning): its scores (the GP at the held-out points and on
+    its raster, the occupancy grid, OctoMap), the whole run's seconds (read, fit, map, write;
+    the scoring apart) and the process's peak resident memory."""
+    import tempfile
+
+    from gpom.config import MapConfig, validate
+    from gpom.mapping import map_log
+
+    result = {"machine": machine(), "hold_out": hold_out, "logs": []}
+    for name in names:
+        path = Path(folder) / f"{name}-corrected.log.gz"
+        if not path.is_file():
+            log.warning("benchmark: log %s skipped (no %s)", name, path)
+            continue
+        with tempfile.TemporaryDirectory() as out:
+            config = validate(MapConfig(log=str(path), out=out, hold_out=hold_out, workers=workers))
+            run, _, peak = _measure(lambda c=config: map_log(c))
+        sec = run.seconds
+        score = run.counts["score"]
+        row = {
+            "log": name,
+            "scans": run.counts["scans"] + score["n_held_out_scans"],
+            "cells": int(run.grid.probability.size),
+            "workers": run.config.workers,
+            "seconds": round(sec["total"] - sec.get("score", 0.0), 2),
+            "fit_seconds": round(sec.get("fit", 0.0), 2),
+            "tiles_seconds": round(sec.get("tiles", 0.0), 2),
+            "grid_seconds": round(sec.get("score_grid", float("nan")), 2),
+            "octomap_seconds": round(sec.get("score_octomap", float("nan")), 2),
+            "peak_mb": round(peak),
+            "training_points": run.counts["training_points"],
+            "no_return": run.counts.get("no_return"),
+            "score": score,
+        }
+        result["logs"].append(row)
+        log.info("benchmark log %s: %s", name, row)
+        if json_path is not None:  # each finished log is kept
+            write_text(Path(json_path), json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def format_logs(result: dict) -> str:
+    """The real-logs benchmark as a text table (AUC / FPR at TPR 0.95)."""
+    from gpom.mapping import SCORED
+
+    head = f"{'log':16s} {'scans':>5s} {'cells':>9s} {'seconds':>7s} {'peak MB':>7s}"
+    head += "".join(f" {SCORED[k][:17]:>17s}" for k in SCORED)
+    lines = [result["machine"], f"held out: 1/{result['hold_out']} of the scans, AUC / FPR95", head]
+    for r in result["logs"]:
+        text = f"{r['log']:16s} {r['scans']:5d} {r['cells']:9d} {r['seconds']:7.1f} "
+        text += f"{r['peak_mb']:7d}"
+        for k in SCORED:
+            s = r["score"].get(k)
+            text += f" {s['auc']:9.3f} {s['fpr_at_tpr95']:7.3f}" if s else f" {'-':>17s}"
+        lines.append(text)
+    return "\n".join(lines)

@@ -350,7 +350,9 @@ def _finish(
     if not keep_tiles:
         (tiles / _MODEL_CACHE).unlink(missing_ok=True)
         remove_tiles(tiles)
-    result.seconds["total"] = sum(v for k, v in result.seconds.items() if k != "total")
+    result.seconds["total"] = sum(  # score_grid, score_octomap: parts of score
+        v for k, v in result.seconds.items() if k != "total" and not k.startswith("score_")
+    )
     result.files["summary"] = [out / "summary.json"]
     _remove_stale_outputs(out, result.files)
     write_text(out / "summary.json", json.dumps(result.summary(), indent=2) + "\n")
@@ -434,15 +436,16 @@ def score_map(
     config: MapConfig,
     out: Path,
     progress: Progress | None = None,
-) -> tuple[dict[str, Any], dict[str, list[Path]]]:
+) -> tuple[dict[str, Any], dict[str, list[Path]], dict[str, float]]:
     """Score a map fitted on ``train`` on the ``held``-out scans' test ``points``
     (:class:`~gpom.evaluation.HeldOutPoints`: hits occupied, free points along the beams free):
     the model queried at the points themselves, its raster ``grid`` (the cell holding each
     point), and the classic maps of the same scans at the raster's cells and resolution: the
     log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`) and, with ``gpom[octomap]``,
     OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`). Writes ``score.json`` (and
-    ``roc.png`` with figures) into ``out``. ``progress("score", done, total)`` follows the
-    points' tiles."""
+    ``roc.png`` with figures) into ``out``; returns the score, the files and the seconds the
+    classic maps took to build (``grid``, ``octomap``). ``progress("score", done, total)``
+    follows the points' tiles."""
     from gpom.baseline import OccupancyGridMap
     from gpom.evaluation import roc_curve, score_points
     from gpom.execution import predict_tiles
@@ -459,14 +462,18 @@ def score_map(
         "gp_points": model.proba_from_latent(mean, var),
         "gp_raster": grid.probability_at(points.points),
     }
-    bounds = grid.extent
+    bounds, seconds = grid.extent, {}
+    start = time.perf_counter()
     baseline = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
     probability["grid"] = baseline.predict_proba(points.points)
+    seconds["grid"] = time.perf_counter() - start
     try:
         from gpom.octomap_baseline import OctoMapBaseline
 
+        start = time.perf_counter()
         octo = OctoMapBaseline(resolution=config.resolution).fit(train, bounds=bounds)
         probability["octomap"] = octo.predict_proba(points.points)
+        seconds["octomap"] = time.perf_counter() - start
     except ImportError:
         logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
     score: dict[str, Any] = {
@@ -489,7 +496,7 @@ def score_map(
             f"held out: {len(held)} of {len(held) + len(train)} scans ({config.hold_out_protocol})"
         )
         files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
-    return score, files
+    return score, files, seconds
 
 
 def _sample_and_write(
@@ -606,8 +613,11 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         if log is None:  # resumed: the held-out scans were not read this time
             log = _prepared_log(config, progress, seconds)
         start = time.perf_counter()
-        score, score_files = score_map(model, *_split(log, config), grid, config, out, progress)
+        score, score_files, classic = score_map(
+            model, *_split(log, config), grid, config, out, progress
+        )
         seconds["score"] = time.perf_counter() - start
+        seconds.update({f"score_{k}": v for k, v in classic.items()})
         files.update(score_files)
         counts["score"] = score
     result = MapResult(grid, config, out, files, counts, seconds, resumed)

@@ -80,9 +80,9 @@ def detect_no_return(ranges: np.ndarray) -> tuple[float, float] | None:
     Lasers write "no echo" as one fixed value at or above their maximum range (CARMEN's 81.83 or
     81.91 m, SICK's 32.767 m, 50 m): the log's largest reading, repeated. A largest reading that
     is a real far wall is not taken for one: noise spreads a wall's readings over many values
-    just below it. So the largest reading ``m`` is a marker when it occurs at least 3 times and
-    at least as often as all readings between 0.9 m and the marker's band, the readings within
-    0.2% below ``m`` (which are no-return too).
+    just below it. So the largest reading ``m`` is a marker when it occurs at least 3 times, at
+    least as often as all readings between 0.9 m and the marker's band (the readings within 0.2%
+    below ``m``, which are no-return too), and in at most half of the readings.
     """
     r = np.asarray(ranges, dtype=float).ravel()
     r = r[np.isfinite(r) & (r > 0)]
@@ -92,7 +92,7 @@ def detect_no_return(ranges: np.ndarray) -> tuple[float, float] | None:
     threshold = m * (1.0 - _MARKER_BAND)
     at_max = int(np.count_nonzero(r == m))
     below = int(np.count_nonzero((r >= 0.9 * m) & (r < threshold)))
-    if at_max < 3 or at_max < below:
+    if at_max < 3 or at_max < below or 2 * at_max > r.size:  # a marker leaves most readings
         return None
     return m, float(r[r >= threshold].min())
 
