@@ -134,6 +134,72 @@ def test_outputs_summary_and_query(work):
     assert np.abs(fine.probability.reshape(4, 2, 6, 2).mean(axis=(1, 3)) - coarse).mean() < 0.1
 
 
+def test_query_at_points(work):
+    from gpom.classifier import classify
+    from gpom.io.model import load_model
+
+    write_room_g2o(work / "room.g2o")
+    rc, _, err = run(
+        "map", "room.g2o", "--config", "fast.yaml", "--out", "room", "--save-model",
+        "--poses", "odometry", "-q", cwd=work,
+    )  # fmt: skip
+    assert rc == 0, err
+    model = load_model(work / "room" / "model.pkl").model
+    lo, hi = model.training_.mean.min(axis=0) - 1, model.training_.mean.max(axis=0) + 1
+    points = np.random.default_rng(3).uniform(lo, hi, size=(40, 2))
+    rows = [f"p{k},{y!r},{x!r}" for k, (x, y) in enumerate(points.tolist())]
+    (work / "pts.csv").write_text("# goals\nname,y,x\n" + "\n".join(rows) + "\n")
+    (work / "bare.csv").write_text("".join(f"{x!r},{y!r}\n" for x, y in points[:5].tolist()))
+    rc, out, err = run(
+        "query", "room/model.pkl", "--points", "pts.csv", "--out", "pred.csv", "--workers", "2",
+        cwd=work,
+    )  # fmt: skip
+    assert rc == 0, err
+    assert out.startswith("gpom query: 40 points, ") and "pred.csv" in out
+    assert (work / "pred.csv").read_text().startswith("x,y,p,variance,class\n")
+    table = np.loadtxt(work / "pred.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(table[:, :2], points)  # the points as given, bit for bit
+    p = model.predict_proba(points)
+    np.testing.assert_allclose(table[:, 2], p, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(table[:, 3], model.predict(points)[1], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(table[:, 4], model.classify(points))
+    assert {0, 1} <= set(table[:, 4].astype(int))  # free and occupied points among them
+    rc, out, err = run(
+        "query", "room/model.pkl", "--points", "bare.csv", "--out", "sub/bare-p.csv",
+        "--thresholds", "0.4,0.6", "--workers", "1", "-q", cwd=work,
+    )  # fmt: skip
+    assert rc == 0 and out == "", err
+    table = np.loadtxt(work / "sub" / "bare-p.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[:, 2], p[:5], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(table[:, 4], classify(p[:5], 0.4, 0.6))
+
+    (work / "bad.csv").write_text("x,y\n1,2\n\n# c\n3,abc\n")
+    (work / "inf.csv").write_text("1,2\ninf,3\n")
+    (work / "nox.csv").write_text("u,y\n1,2\n")
+    query = ["query", "room/model.pkl", "--points"]
+    cases = {
+        "bad": (["bad.csv"], "bad.csv:5: field 'y': expected a number, got 'abc'"),
+        "inf": (["inf.csv"], "inf.csv:2: field 'x': expected a finite number, got 'inf'"),
+        "nox": (["nox.csv"], "nox.csv:1: no column 'x' in the header"),
+        "region": (["pts.csv", "--region", "0,0,1,1"], "--region: not allowed with --points"),
+        "resolution": (["pts.csv", "--resolution", "1"], "--resolution: not allowed with"),
+        "folder": (["pts.csv", "--out", "room"], "room: is a folder"),
+    }
+    procs = {
+        name: start(*query, *argv, *([] if "--out" in argv else ["--out", f"{name}-p.csv"]),
+                    cwd=work)
+        for name, (argv, _) in cases.items()
+    }  # fmt: skip
+    for name, proc in procs.items():
+        rc, out, err = finish(proc)
+        assert rc == 2, (name, err)
+        last = err.splitlines()[-1]  # after the progress lines
+        assert last.startswith("gpom: error: ") and cases[name][1] in last, (name, err)
+        assert out == "" and "Traceback" not in err, (name, err)
+        assert not (work / f"{name}-p.csv").exists(), name
+    assert not [n for n in os.listdir(work) if n.startswith(".")]  # no temporary file left
+
+
 KILL_AFTER_FIVE_TILES = """
 import os, signal, sys
 import gpom.cli

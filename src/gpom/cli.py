@@ -1,6 +1,7 @@
 """The ``gpom`` command line: parses options, calls the library, prints.
 
-``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`),
+``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`;
+``--points``: :func:`gpom.mapping.query_points`),
 ``gpom demo`` (:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.benchmark`). Errors
 are one line on stderr, no traceback (``-v`` shows it for internal errors), and a non-zero exit:
 2 for bad input, 1 for a failure of the system (a full disk...), 130 for an interruption.
@@ -363,7 +364,61 @@ def _map(args: argparse.Namespace) -> int:
 
 
 def _query(args: argparse.Namespace) -> int:
-    return _run(args, "query")
+    if getattr(args, "points", None) is None:
+        return _run(args, "query")
+    return _query_points(args)
+
+
+_GRID_FLAGS = ("region", "resolution", "outputs", "keep_tiles")  # not with --points
+
+
+def _query_points(args: argparse.Namespace) -> int:
+    """``gpom query MODEL --points IN.csv --out OUT.csv``: :func:`gpom.mapping.query_points`."""
+    from gpom.config import QueryConfig
+
+    grid = [f"--{d.replace('_', '-')}" for d in _GRID_FLAGS if getattr(args, d, None) is not None]
+    if grid:
+        raise InputError(
+            f"{', '.join(grid)}: not allowed with --points (they choose a grid; --points "
+            "predicts at the file's points and --out names the CSV file to write)"
+        )
+    config = _settings(args, QueryConfig, _QUERY_FLAGS, "model")
+    if not config.model_file:
+        raise InputError("model_file: no model file given (gpom query MODEL --points FILE.csv)")
+    out = args.out or f"gpom-query-{Path(args.points).name.split('.')[0] or 'points'}.csv"
+    display = _Display(_flag(args, "quiet"), "loading")
+    _setup_logging(args, display)
+    try:
+        from gpom.mapping import query_points
+
+        result = query_points(
+            config.model_file,
+            args.points,
+            out,
+            thresholds=config.thresholds,
+            workers=config.workers,
+            executor=config.executor,
+            scheduler=config.scheduler,
+            progress=display,
+        )
+    except KeyboardInterrupt:
+        display.close()
+        print("gpom: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    finally:
+        display.close()
+    if not _flag(args, "quiet"):
+        c, (free, occ) = result["classes"], result["thresholds"]
+        print(
+            f"gpom query: {result['points']:,} points, {result['tiles']['tiles']:,} tiles in "
+            f"{result['seconds']['total']:.1f} s"
+        )
+        print(
+            f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
+            f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
+        )
+        print(f"  {'points':11s} {_show_path(result['out'])}")
+    return 0
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -424,6 +479,13 @@ QUERY_EXAMPLES = """\
 examples:
   gpom query killian/model.pkl --out killian-fine --resolution 0.05
   gpom query killian/model.pkl --out detail --region 10,-5,30,10 --resolution 0.02
+  gpom query killian/model.pkl --points goals.csv --out goals-p.csv
+
+--points FILE.csv: predict at the points of a CSV file (a header naming the columns x and y,
+in any order, other columns ignored; or two columns x,y without a header; '#' comments) and
+write --out FILE.csv with the header x,y,p,variance,class: p the probability of occupancy,
+variance the GP's latent variance, class the code 0 free, 1 occupied, 2 unsure (by
+--thresholds, default the map's). Not with --region, --resolution, --outputs, --keep-tiles.
 
 The model comes from 'gpom map ... --save-model'. Model files are pickles: load only your own.
 """
@@ -541,13 +603,21 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser(
         "query",
         parents=[common],
-        help="re-sample a saved model at another resolution or region",
+        help="re-sample a saved model at another resolution or region, or at points",
         description="Sample a model saved by 'gpom map --save-model' at another resolution or "
-        "region, without refitting, and write the same outputs.",
+        "region, without refitting, and write the same outputs; or predict it at the points "
+        "of a CSV file (--points).",
         epilog=QUERY_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     q.add_argument("model", nargs="?", metavar="MODEL", help="the model file (model.pkl)")
+    q.add_argument(
+        "--points",
+        metavar="FILE.csv",
+        help="predict at the x,y points of this CSV file and write --out FILE.csv "
+        "(x,y,p,variance,class; class 0 free, 1 occupied, 2 unsure; default "
+        "./gpom-query-<points name>.csv) instead of maps",
+    )
     _add_run_flags(q, QueryConfig)
     q.set_defaults(func=_query)
 

@@ -56,6 +56,7 @@ __all__ = [
     "map_log",
     "output_folder",
     "query_model",
+    "query_points",
     "score_map",
     "select_poses",
 ]
@@ -665,3 +666,84 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         "Repeat it with: gpom query --config config.yaml"
     )
     return _finish(result, out, config, header, tiles, config.keep_tiles)
+
+
+def query_points(
+    model_file: str | Path,
+    points_file: str | Path,
+    out_file: str | Path,
+    thresholds: tuple[float, float] | None = None,
+    workers: int | None = None,
+    executor: str = "auto",
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Predict a saved model (``gpom map --save-model``) at the points of a CSV file.
+
+    Reads ``x, y`` from ``points_file`` (:func:`gpom.io.points.read_points`), predicts tile by
+    tile (:func:`gpom.execution.predict_tiles`, ``workers`` processes, None: all cores) and
+    writes ``x,y,p,variance,class`` to ``out_file``, atomically
+    (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
+    ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
+    (free, occupied; default: the model's). Bad input raises
+    :class:`~gpom.errors.InputError` before anything is written.
+
+    Returns plain data: ``points`` (count), ``model``, ``points_file``, ``out`` (a
+    :class:`~pathlib.Path`), ``thresholds``, ``classes`` (shares), ``tiles`` and ``seconds``.
+    """
+    from gpom.classifier import classify
+    from gpom.config.settings import EXECUTORS
+    from gpom.execution import predict_tiles
+    from gpom.io.points import read_points, write_point_predictions
+
+    if executor not in EXECUTORS:
+        raise InputError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if workers is not None and int(workers) < 1:
+        raise InputError(f"workers: must be >= 1, got {workers}")
+    workers = int(workers) if workers is not None else available_cores()
+    path = Path(model_file).expanduser().resolve()
+    points_path = Path(points_file).expanduser()
+    out = Path(out_file).expanduser().resolve()
+    if out.is_dir():
+        raise InputError(
+            f"{out_file}: is a folder; with --points, --out names the CSV file to write"
+        )
+    check_writable(out.parent)
+    seconds: dict[str, float] = {}
+    with _stage(progress, "read", seconds):
+        model = load_model(path).model
+        points = read_points(points_path)
+    if thresholds is None:
+        thresholds = (float(model.free_threshold), float(model.occupied_threshold))
+    free, occ = (float(t) for t in thresholds)
+    classify(np.empty(0), free, occ)  # bad thresholds fail before the work
+    mean, var, info = predict_tiles(
+        model,
+        points,
+        workers=workers,
+        executor=executor,
+        scheduler=scheduler,
+        model_file=path,
+        progress=progress,
+    )
+    seconds["tiles"] = info.pop("seconds")
+    p = model.proba_from_latent(mean, var)
+    classes = classify(p, free, occ)
+    with _stage(progress, "write", seconds):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_point_predictions(out, points, p, var, classes)
+    seconds["total"] = sum(seconds.values())
+    return {
+        "command": "query",
+        "model": str(path),
+        "points_file": str(points_path),
+        "out": out,
+        "points": len(points),
+        "thresholds": [free, occ],
+        "classes": {
+            name: float(np.count_nonzero(classes == code) / len(classes))
+            for name, code in (("free", 0), ("occupied", 1), ("unsure", 2))
+        },
+        "tiles": info,
+        "seconds": {k: round(v, 3) for k, v in seconds.items()},
+    }
