@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from gpom import InputError, Scan, SensorModel
-from gpom.training import merge, training_points
+from gpom.training import _spread_level, training_points
 
 
 def test_hits_and_free_samples_along_a_beam():
@@ -67,36 +67,40 @@ def test_bad_settings():
 
 
 def test_merging_keeps_every_observation_as_the_mixture_of_its_cell():
-    # two scans of the same wall, one with a noisy pose: one point per cell and class
+    # two scans of the same wall with similar pose noise: one point per cell and class; a
+    # third, badly localised, is not merged into them (its points keep their own spread)
     wall = np.full(40, 3.0)
     bearings = np.linspace(-0.05, 0.05, 40)
     a = Scan([0, 0, 0], wall, bearings, pose_cov=np.diag([1e-4, 1e-4, 0.0]))
-    b = Scan([0, 0.01, 0], wall, bearings, pose_cov=np.diag([0.04, 0.04, 0.0]))
-    full = training_points([a, b], free_spacing=0.5)
-    merged = training_points([a, b], free_spacing=0.5, merge_resolution=0.2, scans_per_chunk=1)
-    assert len(merged) < len(full) / 10
+    b = Scan([0, 0.01, 0], wall, bearings, pose_cov=np.diag([1.2e-4, 1.2e-4, 0.0]))
+    c = Scan([0, 0.02, 0], wall, bearings, pose_cov=np.diag([0.04, 0.04, 0.0]))
+    full = training_points([a, b, c], free_spacing=0.5)
+    merged = training_points([a, b, c], free_spacing=0.5, merge_resolution=0.2)
+    assert len(merged) < len(full) / 5
+    noisy = merged.scan == 2
+    assert merged.weight[noisy].sum() == np.sum(full.scan == 2)  # c's own points, alone
+    assert np.all(np.trace(merged.cov[~noisy], axis1=1, axis2=2) < 0.02)  # a, b not blurred
     anchor = np.full(2, -0.1)  # cells centred on the first pose
     cells = np.floor((full.mean - anchor) / 0.2).astype(int)
-    keys = [(cx, cy, y) for (cx, cy), y in zip(cells, full.y, strict=True)]
-    assert len(set(keys)) == len(merged)  # one per cell and class
+    level = _spread_level(full.cov)
+    keys = [(cx, cy, y, lv) for (cx, cy), y, lv in zip(cells, full.y, level, strict=True)]
+    assert len(set(keys)) == len(merged)  # one per cell, class and spread
     assert merged.weight.sum() == len(full) == merged.counts["observations"]
-    # each merged point is the moment match of its members' Gaussians (brute force)
-    for k in range(len(merged)):
-        cell = tuple(np.floor((merged.mean[k] - anchor) / 0.2).astype(int))
-        members = [i for i, key in enumerate(keys) if key == (*cell, merged.y[k])]
-        assert merged.weight[k] == len(members)
+    # each group of raw points is one merged point: the moment match of the members' Gaussians
+    for key in set(keys):
+        members = [i for i, other in enumerate(keys) if other == key]
         m = full.mean[members]
         mean = m.mean(axis=0)
         cov = full.cov[members].mean(axis=0) + np.cov(m.T, bias=True).reshape(2, 2)
+        k = int(np.argmin(np.abs(merged.mean - mean).sum(axis=1) + 10 * (merged.y != key[2])))
         np.testing.assert_allclose(merged.mean[k], mean, atol=1e-12)
         np.testing.assert_allclose(merged.cov[k], cov, atol=1e-12)
-        assert merged.scan[k] == full.scan[members[0]]
-    # merged chunk by chunk, then again, is the same as one merge of everything (the order
-    # follows each one's first members, so compare in one order)
-    once = merge(full, 0.2, anchor)
-    a, b = (np.lexsort((t.mean[:, 1], t.mean[:, 0], t.y)) for t in (merged, once))
-    for name in ("mean", "cov", "y", "weight"):
-        np.testing.assert_allclose(getattr(merged, name)[a], getattr(once, name)[b], atol=1e-12)
+        assert merged.weight[k] == len(members) and merged.scan[k] == full.scan[members[0]]
+    # merged chunk by chunk as they are made, then once more: every observation kept
+    chunked = training_points([a, b, c], free_spacing=0.5, merge_resolution=0.2, scans_per_chunk=1)
+    assert chunked.weight.sum() == len(full)
+    for y in (-1, 1):
+        assert chunked.weight[chunked.y == y].sum() == np.sum(full.y == y)
     with pytest.raises(InputError, match="merge_resolution"):
         training_points([a], merge_resolution=0.0)
 

@@ -2,9 +2,7 @@
 
 The training covariance is Girard's expected Gram matrix ``Kt`` (see
 :meth:`gpom.kernels.Kernel.expected`) plus the noise variance on the diagonal,
-``K = Kt + diag(noise^2 / w_i)``, where ``w_i`` is how many observations point ``i`` stands for
-(:func:`gpom.training.merge`: the mean of ``w`` observations has ``1 / w`` of their noise
-variance); test points are deterministic. Algorithm 2.1 and eq. 5.9 of
+``K = Kt + diag(noise^2 + extra_i)``; test points are deterministic. Algorithm 2.1 and eq. 5.9 of
 Rasmussen & Williams (2006) give the predictions and the log marginal likelihood; eq. 5.12 the
 closed-form leave-one-out predictions.
 
@@ -54,9 +52,9 @@ def _inverse(L: np.ndarray) -> np.ndarray:
     return inv
 
 
-def _noise_vector(noise: float, n: int, weight: np.ndarray | None) -> np.ndarray:
+def _noise_vector(noise: float, n: int, extra_noise: np.ndarray | None) -> np.ndarray:
     v = np.full(n, noise**2)
-    return v if weight is None else v / weight
+    return v if extra_noise is None else v + extra_noise
 
 
 def log_marginal_likelihood(
@@ -67,7 +65,7 @@ def log_marginal_likelihood(
     y: np.ndarray,
     *,
     quadrature: GaussHermite | None = None,
-    weight: np.ndarray | None = None,
+    extra_noise: np.ndarray | None = None,
     eval_gradient: bool = False,
     noise_fixed: bool = False,
 ):
@@ -78,8 +76,7 @@ def log_marginal_likelihood(
     """
     out = kernel.expected(mu, S, eval_gradient=eval_gradient, quadrature=quadrature)
     Kt, dK = out if eval_gradient else (out, None)
-    noise_var = _noise_vector(noise, len(y), weight)
-    K = Kt + np.diag(noise_var)
+    K = Kt + np.diag(_noise_vector(noise, len(y), extra_noise))
     L = _cholesky(K)
     alpha = cho_solve((L, True), y, check_finite=False)
     lml = -0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * len(y) * np.log(2.0 * np.pi)
@@ -87,13 +84,9 @@ def log_marginal_likelihood(
         return lml
     inner = np.outer(alpha, alpha) - _inverse(L)
     grad = 0.5 * np.einsum("ij,jip->p", inner, dK)
-    if not noise_fixed:  # dK / dlog(noise) = 2 diag(noise^2 / w)
-        grad = np.append(grad, np.diag(inner) @ noise_var)
+    if not noise_fixed:  # dK / dlog(noise) = 2 noise^2 I
+        grad = np.append(grad, noise**2 * np.trace(inner))
     return lml, grad
-
-
-def _w(dataset: Sequence) -> np.ndarray | None:
-    return dataset[3] if len(dataset) > 3 else None
 
 
 def optimize_hyperparameters(
@@ -108,8 +101,7 @@ def optimize_hyperparameters(
 ) -> tuple[Kernel, float, float]:
     """Maximise the log marginal likelihood over the free hyperparameters, in log space.
 
-    ``datasets`` are independent training sets ``(mu [N, 2], S [N, 2, 2], y [N])``, or
-    ``(mu, S, y, weight [N])`` (:class:`LocalGP`'s weights), (for example
+    ``datasets`` are independent training sets ``(mu [N, 2], S [N, 2, 2], y [N])`` (for example
     a few sub-regions of a map, each in its own local frame) that share the hyperparameters:
     their log marginal likelihoods add up. L-BFGS-B with analytic gradients from the given
     values, then from ``n_restarts`` points drawn log-uniformly within the bounds; the best
@@ -126,8 +118,7 @@ def optimize_hyperparameters(
     n_k = len(kernel.theta)
     if len(theta0) == 0:
         lml = sum(
-            log_marginal_likelihood(kernel, noise, *d[:3], quadrature=quadrature, weight=_w(d))
-            for d in datasets
+            log_marginal_likelihood(kernel, noise, *d, quadrature=quadrature) for d in datasets
         )
         return kernel, noise, float(lml)
 
@@ -140,13 +131,7 @@ def optimize_hyperparameters(
         for d in datasets:
             try:
                 part, part_grad = log_marginal_likelihood(
-                    k,
-                    s,
-                    *d[:3],
-                    quadrature=quadrature,
-                    weight=_w(d),
-                    eval_gradient=True,
-                    noise_fixed=noise_fixed,
+                    k, s, *d, quadrature=quadrature, eval_gradient=True, noise_fixed=noise_fixed
                 )
             except GpomError:
                 return np.inf, np.zeros_like(theta)
@@ -187,13 +172,12 @@ class LocalGP:
         mu: np.ndarray,
         S: np.ndarray,
         y: np.ndarray,
-        weight: np.ndarray | None = None,
+        extra_noise: np.ndarray | None = None,
     ) -> LocalGP:
-        """Factorise ``K = Kt + diag(noise^2 / weight)`` (R&W Algorithm 2.1, lines 2-3);
-        ``weight [N]``: observations each point stands for (default 1)."""
+        """Factorise ``K = Kt + diag(noise^2 + extra)`` (R&W Algorithm 2.1, lines 2-3)."""
         self.mu_, self.S_ = mu, S
         K = self.kernel.expected(mu, S, quadrature=self.quadrature)
-        K[np.diag_indices_from(K)] += _noise_vector(self.noise, len(y), weight)
+        K[np.diag_indices_from(K)] += _noise_vector(self.noise, len(y), extra_noise)
         self.L_ = _cholesky(K)
         self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
         self.y_ = y

@@ -59,8 +59,9 @@ class GPOccupancyMap:
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.training.training_points`).
     merge_resolution : merge the points of each class in each cell of this size [m] into one
-        observation of their mean, with the noise of a mean (:func:`gpom.training.merge`):
-        hundreds of scans of the same wall become one point that carries them all; None keeps
+        that carries them all (:func:`gpom.training.merge`): hundreds of scans of the same wall
+        become one point whose weight counts them; a tile's capped draw picks points in
+        proportion to their weights, as it would pick from the unmerged points. None keeps
         every point.
     tile_size, margin : side of a square inference tile and the margin of training data around
         it [m].
@@ -164,7 +165,10 @@ class GPOccupancyMap:
         rng = np.random.default_rng(self.random_state)
         # one random priority per training point: every tile caps its points by it (see
         # stratified_subsample), so overlapping tiles share the points they overlap on
-        self.priority_ = rng.random(len(training))
+        # drawn in proportion to the observations a (merged) point carries: exponential keys
+        # over weights, lowest first, are a weighted draw without replacement (for unmerged
+        # points, all of weight 1, the same order as uniform keys)
+        self.priority_ = -np.log1p(-rng.random(len(training))) / training.weight
 
         self.fit_regions_ = self._choose_regions()
         regions = []
@@ -197,7 +201,7 @@ class GPOccupancyMap:
                 keep = stratified_subsample(
                     r.y, priority, int(self.fit_points), self.max_hit_fraction
                 )
-                fit.append((r.mean[keep], r.cov[keep], r.y[keep], r.weight[keep]))
+                fit.append((r.mean[keep], r.cov[keep], r.y[keep]))
             kernel, noise, lml = optimize_hyperparameters(
                 kernel,
                 self.noise,
@@ -214,7 +218,7 @@ class GPOccupancyMap:
 
         loo = []
         for r, _ in regions:
-            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y, r.weight)
+            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y)
             loo.append((*gp.loo(), r.y))
         loo_mean, loo_var, loo_y = (np.concatenate(v) for v in zip(*loo, strict=True))
         self.classifier_ = PLSC().fit(loo_mean, loo_var, loo_y)
@@ -348,9 +352,7 @@ class GPOccupancyMap:
         )
         idx = idx[keep]
         data = self.training_.subset(idx).shifted(centre)
-        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(
-            data.mean, data.cov, data.y, data.weight
-        )
+        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
         m, v = gp.predict(local)
         return m, v, ("single_class_tiles" if data.y.min() == data.y.max() else None)
 

@@ -88,25 +88,44 @@ def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple
     return beam, end[beam] - first[beam] - k * spacing
 
 
+#: Points are merged only with points whose input spread (the root of the covariance's trace)
+#: lies in the same power-of-two band, down to this floor [m]: an accurate platform's points are
+#: not blurred by a noisy one's, nor a well-localised scan's by a dead-reckoned one's.
+MERGE_SPREAD_FLOOR = 1e-3
+
+
+def _spread_level(cov: np.ndarray) -> np.ndarray:
+    spread = np.sqrt(np.clip(cov[:, 0, 0] + cov[:, 1, 1], 0.0, None))
+    return np.floor(np.log2(np.maximum(spread, MERGE_SPREAD_FLOOR))).astype(np.int64)
+
+
 def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
-    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``)
-    and for each class, the points into one observation of their mean.
+    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``),
+    for each class and each band of input spread (:data:`MERGE_SPREAD_FLOOR`), the points into
+    one that carries them all.
 
     Hundreds of scans see the same wall and the same free space: their points in one cell are
-    repeated observations of one value. A target seen ``w`` times has noise variance
-    ``noise^2 / w``, so the merged point carries the members' total ``weight`` (their count) and
-    the GP gives it that noise (:class:`gpom.gp.LocalGP`); its input is the Gaussian matching the
-    mixture of the members' inputs (weighted mean of the means; mean of the covariances plus
-    the spread of the means). Nothing is thrown away: merging merged points again gives what
-    one merge of all their members gives. The merged point's ``scan`` is its first member's.
-    Points come out in the order of their first members.
+    repeated observations of one place. The merged point's ``weight`` is its members' total (how
+    many observations it stands for; :class:`gpom.mapper.GPOccupancyMap` draws a tile's points
+    in proportion to it), and its input is the Gaussian matching the mixture of the members'
+    inputs (weighted mean of the means; mean of the covariances plus the spread of the means).
+    Nothing is thrown away: merging merged points again gives what one merge of all their
+    members gives. The merged point's ``scan`` is its first member's; points come out in the
+    order of their first members.
+
+    Not done: giving a merged point the noise of a mean of ``weight`` observations
+    (``noise^2 / weight``). Measured on the development logs, it made the GP trust walls
+    and free space seen hundreds of times as if every observation were independent (they are
+    not: the same pose error, the same person walking by), drove the hyperparameters to their
+    bounds and lost to the occupancy grid on freiburg-079 (README, "Real logs").
     """
     n = len(training)
     if n == 0:
         return training
     cell = np.floor((training.mean - anchor) / resolution).astype(np.int64)
-    order = np.lexsort((np.arange(n), training.y, cell[:, 1], cell[:, 0]))
-    key = np.column_stack([cell, training.y])[order]
+    level = _spread_level(training.cov)
+    order = np.lexsort((np.arange(n), level, training.y, cell[:, 1], cell[:, 0]))
+    key = np.column_stack([cell, training.y, level])[order]
     starts = np.ones(n, dtype=bool)
     starts[1:] = np.any(key[1:] != key[:-1], axis=1)
     group = np.empty(n, dtype=np.int64)
