@@ -8,11 +8,15 @@ from gpom.errors import InputError
 from gpom.evaluation import (
     HELD_OUT_FREE_OFFSET,
     HELD_OUT_FREE_SPACING,
+    HOLD_OUT_BLOCK,
+    HOLD_OUT_GAP,
     HeldOutPoints,
     held_out_points,
+    hold_out,
     score_held_out,
     score_points,
     split_held_out,
+    uniform_held_out_points,
 )
 from gpom.scan import Scan, SensorModel
 
@@ -107,3 +111,45 @@ def test_grid_and_gp_see_the_same_points():
     assert by_points["auc"] > 0.95  # the grid from the other scans knows this wall
     assert other["n_free"] == by_points["n_free"]
     assert score_points(pts, grid.predict_proba(pts.points)) == by_points
+
+
+def test_blocks_of_consecutive_scans_are_held_out():
+    scans = _scans(25)
+    train, held = split_held_out(scans, every=3, start=1, block=4)  # blocks 1, 4: scans 4-7, 16-19
+    assert [s.timestamp for s in held] == [4.0, 5.0, 6.0, 7.0, 16.0, 17.0, 18.0, 19.0]
+    assert len(train) + len(held) == 25
+    with pytest.raises(InputError, match="block"):
+        split_held_out(scans, every=3, block=0)
+    # the literature's protocol: 40-scan blocks, the middle one of each ten; fewer in short logs
+    many = _scans(1000)
+    train, held, points = hold_out(many, 10)
+    stamps = [s.timestamp for s in held]
+    assert stamps[:2] == [5.0 * HOLD_OUT_BLOCK, 5.0 * HOLD_OUT_BLOCK + 1]
+    assert len(held) == 2 * HOLD_OUT_BLOCK and len(train) == 1000 - len(held)  # blocks 5, 15
+    assert len(points) == len(uniform_held_out_points(held))
+    _, short, _ = hold_out(scans, 5)  # 25 scans: blocks of 5, the third held out
+    assert [s.timestamp for s in short] == [10.0, 11.0, 12.0, 13.0, 14.0]
+    train, held, points = hold_out(scans, 5, "every")
+    assert [s.timestamp for s in held] == [0.0, 5.0, 10.0, 15.0, 20.0]
+    assert len(points) == len(held_out_points(held))
+    with pytest.raises(InputError, match="hold_out_protocol"):
+        hold_out(scans, 5, "random")
+
+
+def test_uniform_held_out_points_lie_on_the_beams_short_of_the_hit():
+    held = _scans(4)
+    pts = uniform_held_out_points(held, seed=1)
+    hits = sum(int(s.hit_mask().sum()) for s in held)  # the no-return beams give nothing
+    assert pts.occupied.sum() == hits and (~pts.occupied).sum() == hits
+    occ, free = pts.points[pts.occupied], pts.points[~pts.occupied]
+    np.testing.assert_allclose(occ[:, 0], WALL, atol=1e-9)  # the hits, exactly
+    # free points between the sensor and HOLD_OUT_GAP short of the hit, along the same beam
+    poses = np.array([held[k].pose for k in pts.scan[~pts.occupied]])
+    d = free - poses[:, :2]
+    dist, to_wall = np.hypot(d[:, 0], d[:, 1]), WALL / np.cos(np.arctan2(d[:, 1], d[:, 0]))
+    assert np.all(dist > 0) and np.all(dist <= to_wall - HOLD_OUT_GAP + 1e-9)
+    # uniform: spread over the whole beam, not bunched near the sensor or the wall
+    share = dist / (to_wall - HOLD_OUT_GAP)
+    assert 0.3 < np.mean(share) < 0.7 and share.min() < 0.2 and share.max() > 0.8
+    again = uniform_held_out_points(held, seed=1)
+    np.testing.assert_array_equal(again.points, pts.points)  # seeded: the same points

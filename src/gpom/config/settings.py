@@ -209,7 +209,7 @@ class ModelSettings:
     merge_resolution: float | None = field(
         default=_MAPPER["merge_resolution"],
         metadata=doc(
-            "merge each class's points per cell of this size into one (a mean's noise) [m]",
+            "merge each class's points per cell of this size into one that counts them [m]",
             check=_positive,
         ),
     )
