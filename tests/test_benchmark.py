@@ -71,3 +71,25 @@ def test_scenes_and_their_extras(tiny_scene, monkeypatch):
     result = benchmark.run_benchmark(naive_sample=5, workers=2)  # default: the available ones
     assert [s["scene"] for s in result["scenes"]] == ["room"]
     assert result["scenes"][0]["gpom"]["workers"] == 2
+
+
+def test_real_logs_benchmark_maps_and_scores_each_log(tmp_path, caplog):
+    import gzip
+
+    from tiny_logs import write_room_carmen
+
+    write_room_carmen(tmp_path / "room.log", n_poses=12)
+    with gzip.open(tmp_path / "room-corrected.log.gz", "wb") as fh:
+        fh.write((tmp_path / "room.log").read_bytes())
+    out = tmp_path / "logs.json"
+    result = benchmark.run_logs(tmp_path, ("room", "absent"), hold_out=3, workers=1, json_path=out)
+    assert "absent" in caplog.text  # a missing log is skipped with a warning
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    (row,) = result["logs"]
+    assert row["log"] == "room" and row["scans"] == 12 and row["workers"] == 1
+    assert row["score"]["n_held_out_scans"] == 4 and row["score"]["protocol"] == "blocks"
+    assert 0 < row["fit_seconds"] < row["seconds"] and row["peak_mb"] > 0
+    for name in ("gp_points", "gp_raster", "grid"):
+        assert 0.5 < row["score"][name]["auc"] <= 1.0
+    table = benchmark.format_logs(result)
+    assert "room" in table and "GP raster" in table and "occupancy grid" in table

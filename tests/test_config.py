@@ -151,3 +151,11 @@ def test_readme_options_table_is_current():
     if not readme.is_file():
         pytest.skip("no README next to the tests (installed package)")
     assert options_table(MapConfig).strip() in readme.read_text()
+
+
+def test_hold_out_protocols_are_the_evaluations():
+    from gpom import evaluation
+    from gpom.config import HOLD_OUT_PROTOCOLS
+
+    assert HOLD_OUT_PROTOCOLS == evaluation.HOLD_OUT_PROTOCOLS
+    assert MapConfig().hold_out_protocol == evaluation.HOLD_OUT_PROTOCOLS[0]

@@ -178,3 +178,14 @@ def test_no_seams_at_tile_borders(fitted):
     left = fitted.predict_proba(np.column_stack([np.full(40, border_x - eps), ys]))
     right = fitted.predict_proba(np.column_stack([np.full(40, border_x + eps), ys]))
     np.testing.assert_allclose(left, right, atol=1e-4)
+
+
+def test_a_raster_answers_for_the_cell_each_point_falls_in(fitted):
+    grid = fitted.grid((-2.0, -1.0, 2.0, 3.0), 0.5)
+    centres = grid.cell_centres()
+    np.testing.assert_array_equal(grid.probability_at(centres), grid.probability.ravel())
+    # anywhere in a cell: that cell's value; outside the raster: unknown
+    jitter = centres + np.random.default_rng(0).uniform(-0.249, 0.249, centres.shape)
+    np.testing.assert_array_equal(grid.probability_at(jitter), grid.probability.ravel())
+    outside = np.array([[-2.01, 0.0], [2.0, 0.0], [0.0, 3.0], [np.nan, 0.0]])
+    np.testing.assert_array_equal(grid.probability_at(outside), 0.5)
