@@ -5,7 +5,7 @@ import pytest
 
 from gpom import Scan, SensorModel
 from gpom.io import read_log, write_carmen
-from gpom.io.log import Log, NoReturn, detect_no_return, mark_no_return
+from gpom.io.log import NO_RETURN_RANGE, Log, NoReturn, detect_no_return, mark_no_return
 from gpom.training import training_points
 
 
@@ -48,10 +48,10 @@ def test_readers_mark_the_logs_no_return_readings(tmp_path):
     write_carmen(Log(scans, "x", "carmen"), path)
     log = read_log(path)
     n = sum(int(np.sum(s.ranges == 32.767)) for s in scans)
-    assert log.no_return == NoReturn(32.767, n, 5.0)
-    assert log.sensor.max_range == 32.767 and log.sensor.no_return_range == 5.0
+    assert log.no_return == NoReturn(32.767, n, NO_RETURN_RANGE)
+    assert log.sensor.max_range == 32.767 and log.sensor.no_return_range == NO_RETURN_RANGE
     assert all(int((~s.hit_mask()).sum()) == int(np.sum(s.ranges == 32.767)) for s in log.scans)
-    # a no-return beam is free space up to 5 m, not to 32.767 m: no training point beyond
+    # a no-return beam is free space up to NO_RETURN_RANGE, not to 32.767 m: nothing beyond
     t = training_points(log.scans)
     reach = np.hypot(t.mean[:, 0] - 0.45, t.mean[:, 1])
     assert reach.max() < 8.5 and t.counts["max_range_beams"] == n

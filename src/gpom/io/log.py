@@ -14,9 +14,11 @@ from gpom.scan import Scan, SensorModel
 __all__ = ["NO_RETURN_RANGE", "Edge", "Log", "NoReturn", "PoseGraph", "detect_no_return"]
 
 #: How far a real laser's no-return reading is taken as free space [m], by default: readers
-#: give their sensors this ``no_return_range`` (``reader.no_return_range`` to change it).
-#: Measured on the development logs (README, "Real logs").
-NO_RETURN_RANGE = 5.0
+#: give their sensors this ``no_return_range`` (``reader.no_return_range`` or ``--sensor
+#: no_return_range=V`` to change it). Measured on the five development logs, held-out AUC and
+#: FPR at TPR 0.95 of the GP and the grid: 2 m best on four of them, then 5 m, 10 m and the
+#: marker's own range (``benchmarks/experiments/real_logs.py``).
+NO_RETURN_RANGE = 2.0
 
 _MARKER_BAND = 0.002  # readings within 0.2% of the marker are no-return too (SICK's 32.759..32.767)
 
