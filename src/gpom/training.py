@@ -107,11 +107,12 @@ def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> Train
     Hundreds of scans see the same wall and the same free space: their points in one cell are
     repeated observations of one place. The merged point's ``weight`` is its members' total (how
     many observations it stands for; :class:`gpom.mapper.GPOccupancyMap` draws a tile's points
-    in proportion to it), and its input is the Gaussian matching the mixture of the members'
-    inputs (weighted mean of the means; mean of the covariances plus the spread of the means).
-    Nothing is thrown away: merging merged points again gives what one merge of all their
-    members gives. The merged point's ``scan`` is its first member's; points come out in the
-    order of their first members.
+    in proportion to it), and its input the weighted mean of the members' means and of their
+    covariances. The members' spread within the cell (a few centimetres, below what the map
+    resolves) is left out of the covariance: exact inputs (known poses, an ideal range finder)
+    stay exact, and cost the tiles one quadrature node instead of a full rule. Merging merged
+    points again gives what one merge of all their members gives. The merged point's ``scan`` is
+    its first member's; points come out in the order of their first members.
 
     Not done: giving a merged point the noise of a mean of ``weight`` observations
     (``noise^2 / weight``). Measured on the development logs, it made the GP trust walls
@@ -134,18 +135,17 @@ def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> Train
     g = len(first)
     w = training.weight
     total = np.bincount(group, weights=w, minlength=g)
-    # moments about each group's first member: no cancellation for maps far from the origin
+    # the mean about each group's first member: no cancellation for maps far from the origin
     d = training.mean - training.mean[first][group]
     shift = np.stack([np.bincount(group, w * d[:, k], g) for k in range(2)], axis=1)
     shift /= total[:, None]
-    second = training.cov + d[:, :, None] * d[:, None, :]
-    moment = (
+    cov = (
         np.stack(
-            [np.bincount(group, w * second[:, i, j], g) for i in range(2) for j in range(2)], axis=1
+            [np.bincount(group, w * training.cov[:, i, j], g) for i in range(2) for j in range(2)],
+            axis=1,
         ).reshape(g, 2, 2)
         / total[:, None, None]
     )
-    cov = moment - shift[:, :, None] * shift[:, None, :]
     cov = 0.5 * (cov + cov.swapaxes(-1, -2))
     back = np.argsort(first, kind="stable")
     return TrainingSet(
