@@ -11,8 +11,11 @@ from gpom.evaluation import (
     HOLD_OUT_BLOCK,
     HOLD_OUT_GAP,
     HeldOutPoints,
+    brier_score,
+    expected_calibration_error,
     held_out_points,
     hold_out,
+    log_loss,
     score_held_out,
     score_points,
     split_held_out,
@@ -111,6 +114,38 @@ def test_grid_and_gp_see_the_same_points():
     assert by_points["auc"] > 0.95  # the grid from the other scans knows this wall
     assert other["n_free"] == by_points["n_free"]
     assert score_points(pts, grid.predict_proba(pts.points)) == by_points
+
+
+def test_score_points_carries_the_calibration_scores():
+    train, held = split_held_out(_scans(30), every=5)
+    pts = held_out_points(held)
+    p = OccupancyGridMap(resolution=0.2).fit(train).predict_proba(pts.points)
+    p[::4] = np.nan  # unknown: p = 0.5 for every score
+    s = score_points(pts, p)
+    assert set(s) == {
+        "auc",
+        "fpr_at_tpr95",
+        "n_occupied",
+        "n_free",
+        "nll",
+        "brier",
+        "ece",
+        "max_calibration_gap",
+    }
+    assert s["nll"] == log_loss(pts.occupied, p)
+    assert s["brier"] == brier_score(pts.occupied, p)
+    assert (s["ece"], s["max_calibration_gap"]) == expected_calibration_error(pts.occupied, p)
+    assert score_held_out(lambda q: p, pts) == s
+    # a flat map: log 2, 1/4, and the gap between 0.5 and the share of occupied points
+    flat = score_points(pts, np.full(len(pts), 0.5))
+    share = s["n_occupied"] / len(pts)
+    assert flat["nll"] == pytest.approx(np.log(2)) and flat["brier"] == 0.25
+    assert flat["ece"] == pytest.approx(abs(0.5 - share)) == flat["max_calibration_gap"]
+    # scores that are not probabilities still rank, but calibration cannot judge them: NaN
+    scores = score_points(pts, 3.0 * pts.points[:, 0] - 1.0)
+    assert scores["auc"] == pytest.approx(score_points(pts, pts.points[:, 0] / WALL)["auc"])
+    for key in ("nll", "brier", "ece", "max_calibration_gap"):
+        assert np.isnan(scores[key]), key
 
 
 def test_blocks_of_consecutive_scans_are_held_out():

@@ -219,6 +219,7 @@ def test_hold_out_scores_the_map_and_the_grid(tmp_path):
         assert "octomap" not in score
     if "figures" in summary["files"]:
         assert (tmp_path / "out" / "roc.png").stat().st_size > 5000
+        assert (tmp_path / "out" / "reliability.png").stat().st_size > 5000
     # a rerun that reuses the fitted model reads the held-out scans again: the same score
     again = config_for(log, tmp_path / "again", hold_out=3, resolution=0.25, keep_tiles="true")
     first = map_log(again).counts["score"]

@@ -1,4 +1,5 @@
-"""Scoring maps: ROC, AUC, false-positive rate at a given true-positive rate, class accuracy.
+"""Scoring maps: ROC, AUC, false-positive rate at a given true-positive rate, class accuracy,
+and calibration: log loss, Brier score, reliability curve, expected calibration error.
 
 See DESIGN.md §3.
 
@@ -12,6 +13,17 @@ which is what a classifier choosing at random within the tie achieves; :func:`au
 as a trapezoid (so a tie counts as half a correct ranking) and :func:`fpr_at_tpr` interpolates
 along it. This matches scikit-learn's ``roc_curve(..., drop_intermediate=False)`` and
 ``roc_auc_score``.
+
+Calibration: AUC only ranks; a planner thresholding the probabilities, or a filter fusing them with
+other sensors, needs ``p`` to mean what it says (of the points given p = 0.8, 80 % occupied).
+:func:`log_loss` and :func:`brier_score` are proper scoring rules (lower is better; a map saying
+0.5 everywhere scores ``log 2`` and 0.25); :func:`calibration_curve` and
+:func:`expected_calibration_error` bin the probabilities and compare each bin's mean prediction
+with the share of occupied points in it. They take probabilities in ``[0, 1]``; NaN counts as 0.5
+(unknown), as in :func:`score_points`. The bins are scikit-learn's ``calibration_curve(...,
+strategy="uniform")``: ``n_bins`` equal widths with edges ``np.linspace(0, 1, n_bins + 1)``,
+closed on the right (``(e[k], e[k + 1]]``; the first one ``[0, e[1]]``), so p = 1 falls in the last
+bin and a p exactly on an inner edge in the bin below it; empty bins are dropped.
 """
 
 from __future__ import annotations
@@ -29,6 +41,7 @@ from gpom.sim.worlds import World
 from gpom.training import training_points
 
 __all__ = [
+    "CALIBRATION_KEYS",
     "FREE",
     "HELD_OUT_FREE_OFFSET",
     "HELD_OUT_FREE_SPACING",
@@ -39,10 +52,14 @@ __all__ = [
     "UNSURE",
     "HeldOutPoints",
     "auc",
+    "brier_score",
+    "calibration_curve",
     "classification_accuracy",
+    "expected_calibration_error",
     "fpr_at_tpr",
     "held_out_points",
     "hold_out",
+    "log_loss",
     "roc_auc_score",
     "roc_curve",
     "score_against_truth",
@@ -165,6 +182,145 @@ def fpr_at_tpr(y_true: np.ndarray, scores: np.ndarray, tpr: float = 0.95) -> flo
     return _fpr_at(fpr_c, tpr_c, target)
 
 
+def _probabilities(y_true: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Labels and probabilities for the calibration scores: NaN counts as 0.5 (unknown)."""
+    y = _labels(y_true)
+    q = np.asarray(p, dtype=float).ravel()
+    if q.shape != y.shape:
+        raise InputError(f"p: expected {y.size} values like y_true, got {q.size}")
+    if y.size == 0:
+        raise InputError("y_true: no points to score")
+    q = np.where(np.isnan(q), 0.5, q)
+    if not np.all((q >= 0.0) & (q <= 1.0)):  # also catches inf
+        raise InputError(f"p: probabilities must lie in [0, 1], got [{q.min()}, {q.max()}]")
+    return y, q
+
+
+def _n_bins(n_bins: int) -> int:
+    if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 1:
+        raise InputError(f"n_bins: must be an integer >= 1, got {n_bins!r}")
+    return int(n_bins)
+
+
+def log_loss(y_true: np.ndarray, p: np.ndarray, eps: float = 1e-15) -> float:
+    """Mean negative log-likelihood of the labels under the probabilities (natural log).
+
+    ``-mean(y log p + (1 - y) log(1 - p))``, with ``p`` clipped to ``[eps, 1 - eps]`` so that a
+    confident mistake costs ``-log(eps)`` (34.5 nats at the default) instead of infinity. A map
+    saying 0.5 everywhere scores ``log 2 = 0.693``. As scikit-learn's ``log_loss``, which clips at
+    the machine epsilon (``eps=np.finfo(float).eps`` gives its value).
+
+    Parameters
+    ----------
+    y_true : labels ``[N]`` (booleans, ``{0, 1}`` or ``{-1, +1}``; any shape, flattened). One
+        class alone is allowed.
+    p : probabilities of *occupied* ``[N]``, in ``[0, 1]``; NaN counts as 0.5.
+    eps : the clipping margin, ``0 < eps < 0.5``.
+
+    Returns
+    -------
+    float, >= 0; lower is better.
+
+    Raises
+    ------
+    InputError : shapes differ, no points, bad labels, ``p`` outside ``[0, 1]``, or bad ``eps``.
+    """
+    e = float(eps)
+    if not 0.0 < e < 0.5:
+        raise InputError(f"eps: must be in (0, 0.5), got {eps}")
+    y, q = _probabilities(y_true, p)
+    q = np.clip(q, e, 1.0 - e)
+    return float(-np.mean(np.where(y, np.log(q), np.log1p(-q))))
+
+
+def brier_score(y_true: np.ndarray, p: np.ndarray) -> float:
+    """Brier score: the mean squared difference ``mean((p - y)^2)`` between the probabilities and
+    the labels (1 occupied, 0 free). 0 is perfect, a map saying 0.5 everywhere scores 0.25. As
+    scikit-learn's ``brier_score_loss`` for two classes.
+
+    Parameters and errors as :func:`log_loss` (no ``eps``).
+    """
+    y, q = _probabilities(y_true, p)
+    return float(np.mean((q - y) ** 2))
+
+
+def calibration_curve(
+    y_true: np.ndarray, p: np.ndarray, n_bins: int = 15
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reliability curve: the probabilities in ``n_bins`` equal-width bins on ``[0, 1]``.
+
+    The bins are scikit-learn's (``calibration_curve(..., strategy="uniform")``): edges
+    ``np.linspace(0, 1, n_bins + 1)``, each bin closed on the right, ``(e[k], e[k + 1]]``, the
+    first one ``[0, e[1]]`` (so both ends, p = 0 and p = 1, belong to a bin, and a p exactly on an
+    inner edge counts in the bin below it). Empty bins are dropped.
+
+    Parameters
+    ----------
+    y_true : labels ``[N]`` (booleans, ``{0, 1}`` or ``{-1, +1}``; any shape, flattened).
+    p : probabilities of *occupied* ``[N]``, in ``[0, 1]``; NaN counts as 0.5.
+    n_bins : the number of bins, >= 1.
+
+    Returns
+    -------
+    mean_predicted : ``[B]``, the mean of ``p`` in each non-empty bin, increasing.
+    observed : ``[B]``, the share of occupied points in each (scikit-learn's ``prob_true``).
+    counts : ``[B]``, the points in each (integers, > 0, summing to ``N``).
+
+    Raises
+    ------
+    InputError : as :func:`log_loss`, or ``n_bins`` not an integer >= 1.
+    """
+    n = _n_bins(n_bins)
+    y, q = _probabilities(y_true, p)
+    edges = np.linspace(0.0, 1.0, n + 1)
+    ids = np.searchsorted(edges[1:-1], q)  # side "left": bin k holds (e[k], e[k + 1]]
+    counts = np.bincount(ids, minlength=n)
+    sums = np.bincount(ids, weights=q, minlength=n)
+    hits = np.bincount(ids, weights=y.astype(float), minlength=n)
+    full = counts > 0
+    return sums[full] / counts[full], hits[full] / counts[full], counts[full]
+
+
+def expected_calibration_error(
+    y_true: np.ndarray, p: np.ndarray, n_bins: int = 15
+) -> tuple[float, float]:
+    """Expected and maximum calibration error over the bins of :func:`calibration_curve`.
+
+    ``ece = sum_b counts[b] / N * |observed[b] - mean_predicted[b]|``, the mean gap between what
+    a point's bin predicts and what its bin observes; ``max_gap`` the largest gap over the
+    non-empty bins (the maximum calibration error, MCE). Both in ``[0, 1]``; 0 is calibrated.
+
+    Parameters and errors as :func:`calibration_curve`.
+
+    Returns
+    -------
+    (ece, max_gap) : two floats.
+    """
+    mean_predicted, observed, counts = calibration_curve(y_true, p, n_bins)
+    gaps = np.abs(observed - mean_predicted)
+    return float(np.sum(counts * gaps) / np.sum(counts)), float(gaps.max())
+
+
+#: The calibration keys of :func:`score_points` and :func:`score_against_truth`.
+CALIBRATION_KEYS = ("nll", "brier", "ece", "max_calibration_gap")
+
+
+def _calibration(y: np.ndarray, p: np.ndarray) -> dict[str, float]:
+    """The calibration keys of a score: NaN for all when ``p`` are scores, not probabilities
+    (outside ``[0, 1]``), which ranking (AUC) accepts but calibration cannot judge."""
+    q = np.where(np.isnan(p), 0.5, p)
+    if not np.all((q >= 0.0) & (q <= 1.0)):
+        logger.debug("scores outside [0, 1]: no calibration scores")
+        return dict.fromkeys(CALIBRATION_KEYS, float("nan"))
+    ece, max_gap = expected_calibration_error(y, q)
+    return {
+        "nll": log_loss(y, q),
+        "brier": brier_score(y, q),
+        "ece": ece,
+        "max_calibration_gap": max_gap,
+    }
+
+
 def classification_accuracy(classes: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     """Accuracy of a classified map against the truth.
 
@@ -235,8 +391,11 @@ def score_against_truth(
 
     Returns
     -------
-    dict with ``"auc"``, ``"fpr_at_tpr95"``, ``"n_cells"``, ``"n_occupied"`` and
-    ``"unknown_fraction"`` (share of the scored cells at p = 0.5 exactly).
+    dict with ``"auc"``, ``"fpr_at_tpr95"``, ``"n_cells"``, ``"n_occupied"``,
+    ``"unknown_fraction"`` (share of the scored cells at p = 0.5 exactly), and the calibration
+    over the same cells: ``"nll"`` (:func:`log_loss`), ``"brier"`` (:func:`brier_score`),
+    ``"ece"`` and ``"max_calibration_gap"`` (:func:`expected_calibration_error`, 15 bins); these
+    four are NaN when ``probability`` holds values outside ``[0, 1]``.
     """
     p = np.asarray(probability, dtype=float)
     if p.ndim != 2 or p.size == 0:
@@ -279,6 +438,7 @@ def score_against_truth(
         "n_cells": int(truth.size),
         "n_occupied": int(truth.sum()),
         "unknown_fraction": float(np.mean(scores == 0.5)),
+        **_calibration(truth, scores),
     }
     logger.debug("score against %s: %s", world.name, result)
     return result
@@ -457,7 +617,11 @@ def score_held_out(
     Returns
     -------
     dict with ``"auc"``, ``"fpr_at_tpr95"`` (false-positive rate at a true-positive rate of
-    0.95), ``"n_occupied"`` and ``"n_free"`` (the test points of each class).
+    0.95), ``"n_occupied"`` and ``"n_free"`` (the test points of each class), and the
+    calibration over the same points: ``"nll"`` (:func:`log_loss`), ``"brier"``
+    (:func:`brier_score`), ``"ece"`` and ``"max_calibration_gap"``
+    (:func:`expected_calibration_error`, 15 bins). Those four need probabilities: they are NaN
+    when ``predict_proba`` gives scores outside ``[0, 1]``.
     """
     if not isinstance(held_out, HeldOutPoints):
         held_out = held_out_points(held_out, free_spacing=free_spacing, free_offset=free_offset)
@@ -480,4 +644,5 @@ def score_points(held_out: HeldOutPoints, probability: np.ndarray) -> dict[str, 
         "fpr_at_tpr95": _fpr_at(fpr, tpr, 0.95),
         "n_occupied": n_occ,
         "n_free": len(held_out) - n_occ,
+        **_calibration(held_out.occupied, p),
     }

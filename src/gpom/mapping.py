@@ -443,12 +443,14 @@ def score_map(
     the model queried at the points themselves, its raster ``grid`` (the cell holding each
     point), and the classic maps of the same scans at the raster's cells and resolution: the
     log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`) and, with ``gpom[octomap]``,
-    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`). Writes ``score.json`` (and
-    ``roc.png`` with figures) into ``out``; returns the score, the files and the seconds the
-    classic maps took to build (``grid``, ``octomap``). ``progress("score", done, total)``
-    follows the points' tiles."""
+    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`): ranking (AUC, FPR at TPR 0.95)
+    and calibration (log loss, Brier score, ECE; :func:`~gpom.evaluation.score_points`). Writes
+    ``score.json`` (and, with figures, ``roc.png`` and the reliability diagram
+    ``reliability.png``) into ``out``; returns the score, the files and the seconds the classic
+    maps took to build (``grid``, ``octomap``). ``progress("score", done, total)`` follows the
+    points' tiles."""
     from gpom.baseline import OccupancyGridMap
-    from gpom.evaluation import roc_curve, score_points
+    from gpom.evaluation import calibration_curve, roc_curve, score_points
     from gpom.execution import predict_tiles
 
     mean, var, _ = predict_tiles(
@@ -489,14 +491,20 @@ def score_map(
     if "figures" in (config.outputs or []):
         from gpom import plotting
 
-        curves = {}
+        curves, reliability = {}, {}
         for name, p in probability.items():
             fpr, tpr, _ = roc_curve(points.occupied, np.where(np.isnan(p), 0.5, p))
             curves[f"{SCORED[name]} (AUC {score[name]['auc']:.3f})"] = (fpr, tpr)
+            if np.isfinite(score[name]["ece"]):  # probabilities (NaN: scores outside [0, 1])
+                label = f"{SCORED[name]} (ECE {score[name]['ece']:.3f})"
+                reliability[label] = calibration_curve(points.occupied, p)
         title = (
             f"held out: {len(held)} of {len(held) + len(train)} scans ({config.hold_out_protocol})"
         )
         files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
+        files["score"].append(
+            plotting.save_reliability(out / "reliability.png", reliability, title)
+        )
     return score, files, seconds
 
 

@@ -8,7 +8,14 @@ import numpy as np
 
 from gpom.errors import GpomError
 
-__all__ = ["save_grid_figures", "save_histogram", "save_map_figures", "save_raster", "save_roc"]
+__all__ = [
+    "save_grid_figures",
+    "save_histogram",
+    "save_map_figures",
+    "save_raster",
+    "save_reliability",
+    "save_roc",
+]
 
 
 def _plt():
@@ -109,6 +116,46 @@ def save_roc(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title
     ax.set_ylabel("true-positive rate")
     ax.set_title(title)
     ax.legend(loc="lower right")
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def save_reliability(
+    path: Path,
+    curves: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+    title: str,
+) -> Path:
+    """Reliability diagram of maps ``{label: (mean_predicted, observed, counts)}`` (per bin, as
+    :func:`gpom.evaluation.calibration_curve` gives them): the observed share of occupied points
+    against the mean predicted probability, one line per map, the diagonal (calibrated) dashed;
+    below it, the points in each bin as bars on a log scale."""
+    plt = _plt()
+    fig, (ax, below) = plt.subplots(
+        2, 1, figsize=(5, 6.5), sharex=True, gridspec_kw={"height_ratios": (3, 1)}
+    )
+    ax.plot([0, 1], [0, 1], "k--", lw=0.8, label="calibrated")
+    n_maps = max(len(curves), 1)
+    n_bars = max((np.size(c[0]) for c in curves.values()), default=1)
+    width = min(0.05, 0.8 / (n_maps * max(n_bars, 1)))  # the maps' bars side by side
+    for k, (label, (mean_predicted, observed, counts)) in enumerate(curves.items()):
+        x = np.asarray(mean_predicted, dtype=float).ravel()
+        (line,) = ax.plot(x, np.asarray(observed, dtype=float).ravel(), "o-", ms=3, label=label)
+        below.bar(
+            x + (k - (n_maps - 1) / 2) * width,
+            np.asarray(counts, dtype=float).ravel(),
+            width=width,
+            color=line.get_color(),
+            alpha=0.8,
+        )
+    below.set_yscale("log")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("observed share occupied")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    below.set_xlabel("mean predicted P(occupied)")
+    below.set_ylabel("points per bin")
     _save(fig, path)
     plt.close(fig)
     return path
