@@ -319,9 +319,10 @@ def _print_summary(result, command: str) -> None:
         )
         for key, name in SCORED.items():
             if key in sc:
+                r = sc[key]
                 print(
-                    f"    {name:17s} AUC {sc[key]['auc']:.3f}, "
-                    f"FPR at TPR 0.95 {sc[key]['fpr_at_tpr95']:.3f}"
+                    f"    {name:17s} AUC {r['auc']:.3f}, FPR at TPR 0.95 {r['fpr_at_tpr95']:.3f}, "
+                    f"NLL {r['nll']:.3f}, ECE {r['ece']:.3f}"
                 )
     for kind, paths in result.files.items():
         print(f"  {kind:11s} {' '.join(_show_path(p) for p in paths)}")

@@ -371,7 +371,7 @@ class MapConfig:
         metadata=doc(
             "hold out 1/N of the scans from the fit (hold_out_protocol) and score the map on "
             "them, raster and points, against an occupancy grid and OctoMap (gpom[octomap]) of "
-            "the same scans: score.json, roc.png (0: off)",
+            "the same scans: score.json, roc.png, reliability.png (0: off)",
             check=_hold_out,
             flag="--hold-out",
         ),
