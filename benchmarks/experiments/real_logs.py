@@ -26,7 +26,13 @@ grid:
   bounds). With the weight capped at 10: freiburg-079 0.927 / 0.255; at 1: 0.837 / 0.553.
 - merged, a tile's points drawn in proportion to their weights (adopted): aces 0.860 /
   0.459, csail 0.971 / 0.134, orebro 0.955 / 0.131, freiburg-079 0.955 / 0.155; and merging only
-  points of similar input spread (adopted with it; README, "Real logs", for its scores).
+  points of similar input spread (adopted with it). Its input covariance: with the members'
+  spread within the cell (the moment match of their mixture) aces 0.877 / 0.421, csail 0.980 /
+  0.084, orebro 0.950 / 0.147, freiburg-079 0.963 / 0.130, freiburg-campus 0.940 / 0.312;
+  without it (adopted) 0.872 / 0.411, 0.976 / 0.099, 0.954 / 0.137, 0.958 / 0.147, 0.938 /
+  0.325 (``gpom bench --scene logs``): a little lower on three logs, but the spread makes exact
+  inputs uncertain, and the simulated street's map (exact poses) took 16.6 s instead of 9.1 s
+  (``gpom bench --scene street --workers 2``).
 """
 
 import json
