@@ -48,6 +48,30 @@ def test_hyperparameters_and_plsc_stay_in_sensible_ranges(fitted):
     assert 0 < fitted.classifier_.a_ <= 50 and abs(fitted.classifier_.b_) <= 5
 
 
+def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):
+    import gpom.mapper
+
+    region = (-3.0, -0.5, 3.0, 0.5)
+    centre = np.array([0.0, 0.0])
+    fitted_inputs = []
+
+    class Spy(LocalGP):
+        def fit(self, mu, S, y, extra_noise=None):
+            fitted_inputs.append(mu + centre)  # the region's points, in its local frame
+            return super().fit(mu, S, y, extra_noise)
+
+    monkeypatch.setattr(gpom.mapper, "LocalGP", Spy)
+    kw = dict(FAST, max_points=100_000, optimize=False, fit_region=region)
+    m = GPOccupancyMap(**kw).fit(room)
+    t = m.training_.mean
+    inside = (np.abs(t[:, 0]) <= 3.0) & (np.abs(t[:, 1]) <= 0.5)
+    assert len(fitted_inputs) == 1  # the PLSC's leave-one-out fit on the one region
+    used = fitted_inputs[0]
+    assert np.all((np.abs(used[:, 0]) <= 3.0 + 1e-9) & (np.abs(used[:, 1]) <= 0.5 + 1e-9))
+    assert len(used) == inside.sum() < 0.5 * len(t)  # every point inside, and only those
+    np.testing.assert_allclose(np.sort(used[:, 0]), np.sort(t[inside, 0]), atol=1e-12)
+
+
 def test_tiled_prediction_equals_one_global_gp(room):
     kernel = SquaredExponentialKernel(1.0, 0.7)
     m = GPOccupancyMap(

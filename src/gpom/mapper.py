@@ -174,8 +174,12 @@ class GPOccupancyMap:
         regions = []
         for x0, y0, x1, y1 in self.fit_regions_:
             centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+            # the square around the rectangle, then the points inside the rectangle itself
             found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
             idx = np.sort(np.asarray(found, dtype=np.int64))
+            m = training.mean[idx]
+            inside = (m[:, 0] >= x0) & (m[:, 0] <= x1) & (m[:, 1] >= y0) & (m[:, 1] <= y1)
+            idx = idx[inside]
             if idx.size == 0 or np.unique(training.y[idx]).size < 2:
                 raise InputError(
                     f"fit_region {(x0, y0, x1, y1)}: needs training points of both classes"
