@@ -188,3 +188,22 @@ def test_uniform_held_out_points_lie_on_the_beams_short_of_the_hit():
     assert 0.3 < np.mean(share) < 0.7 and share.min() < 0.2 and share.max() > 0.8
     again = uniform_held_out_points(held, seed=1)
     np.testing.assert_array_equal(again.points, pts.points)  # seeded: the same points
+
+
+def test_calibration_scores_are_the_functions_values():
+    from gpom.evaluation import (
+        brier_score,
+        calibration_scores,
+        expected_calibration_error,
+        log_loss,
+    )
+
+    rng = np.random.default_rng(4)
+    p = rng.uniform(0, 1, 500)
+    y = rng.random(500) < p
+    got = calibration_scores(y, p)
+    ece, gap = expected_calibration_error(y, p)
+    assert got == {"nll": log_loss(y, p), "brier": brier_score(y, p), "ece": ece,
+                   "max_calibration_gap": gap}  # fmt: skip
+    with_nan = calibration_scores(y, np.where(np.arange(500) < 10, np.nan, p))
+    assert with_nan["brier"] == brier_score(y, np.where(np.arange(500) < 10, 0.5, p))

@@ -54,6 +54,7 @@ __all__ = [
     "auc",
     "brier_score",
     "calibration_curve",
+    "calibration_scores",
     "classification_accuracy",
     "expected_calibration_error",
     "fpr_at_tpr",
@@ -305,10 +306,14 @@ def expected_calibration_error(
 CALIBRATION_KEYS = ("nll", "brier", "ece", "max_calibration_gap")
 
 
-def _calibration(y: np.ndarray, p: np.ndarray) -> dict[str, float]:
-    """The calibration keys of a score: NaN for all when ``p`` are scores, not probabilities
-    (outside ``[0, 1]``), which ranking (AUC) accepts but calibration cannot judge."""
-    q = np.where(np.isnan(p), 0.5, p)
+def calibration_scores(y_true: np.ndarray, p: np.ndarray) -> dict[str, float]:
+    """The calibration scores (:data:`CALIBRATION_KEYS`) of probabilities ``p`` for labels
+    ``y_true`` (any labels :func:`roc_curve` takes; NaN counts as 0.5): NaN for all when ``p``
+    are scores, not probabilities (outside ``[0, 1]``), which ranking (AUC) accepts but
+    calibration cannot judge."""
+    y = _labels(y_true)
+    q = np.asarray(p, dtype=float).ravel()
+    q = np.where(np.isnan(q), 0.5, q)
     if not np.all((q >= 0.0) & (q <= 1.0)):
         logger.debug("scores outside [0, 1]: no calibration scores")
         return dict.fromkeys(CALIBRATION_KEYS, float("nan"))
@@ -438,7 +443,7 @@ def score_against_truth(
         "n_cells": int(truth.size),
         "n_occupied": int(truth.sum()),
         "unknown_fraction": float(np.mean(scores == 0.5)),
-        **_calibration(truth, scores),
+        **calibration_scores(truth, scores),
     }
     logger.debug("score against %s: %s", world.name, result)
     return result
@@ -644,5 +649,5 @@ def score_points(held_out: HeldOutPoints, probability: np.ndarray) -> dict[str, 
         "fpr_at_tpr95": _fpr_at(fpr, tpr, 0.95),
         "n_occupied": n_occ,
         "n_free": len(held_out) - n_occ,
-        **_calibration(held_out.occupied, p),
+        **calibration_scores(held_out.occupied, p),
     }

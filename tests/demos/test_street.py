@@ -28,6 +28,9 @@ def test_street_demo_on_a_small_world(small_world, tmp_path):
         for method in ("gp", "grid"):
             assert 0.5 < r[method]["auc"] <= 1.0
             assert 0.0 <= r[method]["fpr_at_tpr95"] <= 1.0
+            # calibration against the truth, as gpom.evaluation computes it
+            assert r[method]["nll"] > 0 and 0.0 <= r[method]["brier"] <= 1.0
+            assert 0.0 <= r[method]["ece"] <= r[method]["max_calibration_gap"] <= 1.0
         # sparse scans leave holes that the grid scores at 0.5 and the GP fills in
         assert saved["sparse"]["gp"]["auc"] > saved["sparse"]["grid"]["auc"]
     assert saved["scene"] == "street" and saved["resolution"] == 0.25 and saved["seconds"] > 0

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.evaluation import auc, fpr_at_tpr, roc_curve
+from gpom.evaluation import auc, calibration_scores, fpr_at_tpr, roc_curve
 
 __all__ = ["ProgressFactory", "score", "write_json"]
 
@@ -25,4 +25,5 @@ def write_json(path: Path, data: dict) -> None:
 def score(truth: np.ndarray, probability: np.ndarray) -> tuple[dict, tuple]:
     t, p = truth.ravel(), probability.ravel()
     fpr, tpr, _ = roc_curve(t, p)
-    return {"auc": auc(fpr, tpr), "fpr_at_tpr95": fpr_at_tpr(t, p, 0.95)}, (fpr, tpr)
+    scores = {"auc": auc(fpr, tpr), "fpr_at_tpr95": fpr_at_tpr(t, p, 0.95)}
+    return {**scores, **calibration_scores(t, p)}, (fpr, tpr)

@@ -55,7 +55,13 @@ import numpy as np
 
 from gpom.baseline import OccupancyGridMap
 from gpom.demos.common import ProgressFactory, write_json
-from gpom.evaluation import HeldOutPoints, held_out_points, score_points, split_held_out
+from gpom.evaluation import (
+    CALIBRATION_KEYS,
+    HeldOutPoints,
+    held_out_points,
+    score_points,
+    split_held_out,
+)
 from gpom.grid import grid_points
 from gpom.mapper import GPOccupancyMap
 from gpom.scan import Scan
@@ -313,7 +319,7 @@ def run_killian(
 
 def _score(held: HeldOutPoints, probability: np.ndarray) -> dict[str, float]:
     s = score_points(held, probability)
-    return {"auc": s["auc"], "fpr_at_tpr95": s["fpr_at_tpr95"]}
+    return {k: s[k] for k in ("auc", "fpr_at_tpr95", *CALIBRATION_KEYS)}
 
 
 def _sigmoid(log_odds: np.ndarray) -> np.ndarray:
