@@ -1,9 +1,11 @@
 """Local GP: against a dense brute-force GP, closed-form LOO, marginal likelihood and its fit."""
 
+import logging
+
 import numpy as np
 import pytest
 
-from gpom.gp import LocalGP, log_marginal_likelihood, optimize_hyperparameters
+from gpom.gp import LocalGP, jitter_reported, log_marginal_likelihood, optimize_hyperparameters
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
 from reference import dense_gp, loo_by_refits
 
@@ -104,3 +106,27 @@ def test_several_datasets_add_their_likelihoods():
     # far-apart parts are independent: the sum equals one joint GP on both (SE kernel)
     joint = log_marginal_likelihood(fitted, noise, np.r_[parts[0][0], parts[1][0]], S, Y)
     assert joint == pytest.approx(total, rel=1e-8)
+
+
+def test_jitter_is_reported_once_with_its_size(caplog):
+    # a smooth kernel on 40 points without noise: numerically singular, Cholesky fails
+    kernel = SquaredExponentialKernel(1.0, 5.0)
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(kernel(MU))
+    caplog.set_level(logging.INFO, logger="gpom.gp")
+    LocalGP(kernel, 0.0).fit(MU, np.zeros_like(S), Y)
+    jitter = [r for r in caplog.records if "jitter" in r.getMessage()]
+    assert len(jitter) == 1 and jitter[0].levelno == logging.WARNING
+    assert "1 covariance matrices" in jitter[0].getMessage()
+    assert "1e-10 of the mean diagonal" in jitter[0].getMessage()
+    # many factorisations in one block: one record that counts them all
+    caplog.clear()
+    with jitter_reported("five fits"):
+        for _ in range(5):
+            LocalGP(kernel, 0.0).fit(MU, np.zeros_like(S), Y)
+    assert [r.getMessage().split(":")[0] for r in caplog.records] == ["five fits"]
+    assert "5 covariance matrices" in caplog.records[0].getMessage()
+    # a well-conditioned matrix says nothing
+    caplog.clear()
+    LocalGP(kernel, 0.3).fit(MU, S, Y)
+    assert not caplog.records

@@ -72,6 +72,22 @@ def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch
     np.testing.assert_allclose(np.sort(used[:, 0]), np.sort(t[inside, 0]), atol=1e-12)
 
 
+def test_jitter_is_logged_once_per_fit_and_per_prediction_not_per_tile(caplog):
+    import logging
+
+    # exact inputs, no noise, a smooth kernel: every region's and tile's Gram needs jitter
+    exact = room_scans()
+    kw = dict(FAST, kernel=SquaredExponentialKernel(1.0, 20.0), noise=0.0, noise_bounds="fixed")
+    caplog.set_level(logging.INFO, logger="gpom")
+    m = GPOccupancyMap(optimize=False, **kw).fit(exact)
+    g = m.grid((-4, -4, 4, 4), 0.5)
+    assert g.info["tiles"] > 4
+    jitter = [r.getMessage() for r in caplog.records if "jitter" in r.getMessage()]
+    assert len(jitter) == 2, jitter
+    assert jitter[0].startswith("GPOccupancyMap.fit: ")
+    assert jitter[1].startswith(f"GPOccupancyMap.predict: {g.info['tiles']} covariance matrices")
+
+
 def test_tiled_prediction_equals_one_global_gp(room):
     kernel = SquaredExponentialKernel(1.0, 0.7)
     m = GPOccupancyMap(

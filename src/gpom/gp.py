@@ -11,8 +11,10 @@ Shapes: training means ``[N, 2]``, covariances ``[N, 2, 2]``, targets ``[N]``; q
 
 from __future__ import annotations
 
+import contextlib
 import logging
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
@@ -20,25 +22,86 @@ from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from gpom.errors import GpomError
 from gpom.kernels import GaussHermite, Kernel
 
-__all__ = ["LocalGP", "log_marginal_likelihood", "optimize_hyperparameters"]
+__all__ = [
+    "JitterRecord",
+    "LocalGP",
+    "jitter_reported",
+    "log_marginal_likelihood",
+    "optimize_hyperparameters",
+]
 
 log = logging.getLogger(__name__)
 
 Bounds = tuple[float, float] | str
 
 
+class JitterRecord:
+    """Jitter added to Cholesky factorisations within one :func:`jitter_reported` block."""
+
+    def __init__(self) -> None:
+        self.depth = 0  # nested blocks: the outermost one reports
+        self.count = 0  # factorisations that needed jitter
+        self.largest = 0.0  # largest jitter added, relative to the mean of the diagonal
+
+
+_RECORD = threading.local()  # per thread (tiles may run in threads), hence per process too
+
+
+def _record() -> JitterRecord:
+    if not hasattr(_RECORD, "value"):
+        _RECORD.value = JitterRecord()
+    return _RECORD.value
+
+
+@contextlib.contextmanager
+def jitter_reported(what: str) -> Iterator[JitterRecord]:
+    """Count the jitter added to Cholesky factors inside the block and log it once at its end.
+
+    Blocks nest: only the outermost logs, so a map's fit (hyperparameter search, then one GP
+    per region) or a prediction over many tiles says it once, with the number of factorisations
+    that needed jitter and the largest jitter. The level is WARNING: jitter is added only when
+    ``K`` is numerically indefinite, which with a noise variance on the diagonal means the noise
+    is tiny for the points (duplicates, a fixed near-zero noise), and the jitter then changes the
+    predictions; it should not go unseen, and once per fit or prediction it is not noise.
+    """
+    rec = _record()
+    if rec.depth == 0:
+        rec.count, rec.largest = 0, 0.0
+    rec.depth += 1
+    try:
+        yield rec
+    finally:
+        rec.depth -= 1
+        if rec.depth == 0 and rec.count:
+            log.warning(
+                "%s: %d covariance matrices were not positive definite and needed jitter on "
+                "their diagonal, the largest %.3g of the mean diagonal (ill-conditioned: "
+                "duplicate inputs or a tiny noise?)",
+                what,
+                rec.count,
+                rec.largest,
+            )
+
+
 def _cholesky(K: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor, with a little jitter added if rounding made ``K`` indefinite."""
+    """Lower Cholesky factor, with a little jitter added if rounding made ``K`` indefinite
+    (counted for :func:`jitter_reported`)."""
     try:
         return cholesky(K, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
         pass
-    jitter = float(np.mean(np.diag(K))) * 1e-10
+    scale = float(np.mean(np.diag(K)))
+    relative = 1e-10
     for _ in range(5):
         try:
-            return cholesky(K + jitter * np.eye(len(K)), lower=True, check_finite=False)
+            L = cholesky(K + relative * scale * np.eye(len(K)), lower=True, check_finite=False)
         except np.linalg.LinAlgError:
-            jitter *= 100.0
+            relative *= 100.0
+            continue
+        rec = _record()
+        rec.count += 1
+        rec.largest = max(rec.largest, relative)
+        return L
     raise GpomError("covariance matrix is not positive definite, even with jitter")
 
 
@@ -77,7 +140,8 @@ def log_marginal_likelihood(
     out = kernel.expected(mu, S, eval_gradient=eval_gradient, quadrature=quadrature)
     Kt, dK = out if eval_gradient else (out, None)
     K = Kt + np.diag(_noise_vector(noise, len(y), extra_noise))
-    L = _cholesky(K)
+    with jitter_reported("log marginal likelihood"):
+        L = _cholesky(K)
     alpha = cho_solve((L, True), y, check_finite=False)
     lml = -0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * len(y) * np.log(2.0 * np.pi)
     if not eval_gradient:
@@ -141,11 +205,12 @@ def optimize_hyperparameters(
     starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]
     starts += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
     best = None
-    for start in starts:
-        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
-        log.debug("hyperparameter start %s -> lml %.3f", np.exp(start), -res.fun)
-        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
-            best = res
+    with jitter_reported("hyperparameter search"):
+        for start in starts:
+            res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+            log.debug("hyperparameter start %s -> lml %.3f", np.exp(start), -res.fun)
+            if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+                best = res
     if best is None:
         raise GpomError("hyperparameter optimisation failed from every start")
     k, s = split(best.x)
@@ -178,7 +243,8 @@ class LocalGP:
         self.mu_, self.S_ = mu, S
         K = self.kernel.expected(mu, S, quadrature=self.quadrature)
         K[np.diag_indices_from(K)] += _noise_vector(self.noise, len(y), extra_noise)
-        self.L_ = _cholesky(K)
+        with jitter_reported("GP fit"):
+            self.L_ = _cholesky(K)
         self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
         self.y_ = y
         return self

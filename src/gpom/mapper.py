@@ -18,7 +18,7 @@ from threadpoolctl import ThreadpoolController
 
 from gpom.classifier import PLSC, classify
 from gpom.errors import InputError, NotFittedError
-from gpom.gp import LocalGP, optimize_hyperparameters
+from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.scan import Scan
@@ -190,7 +190,7 @@ class GPOccupancyMap:
             regions.append((training.subset(idx[keep]).shifted(centre), self.priority_[idx[keep]]))
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
-        with _one_blas_thread():
+        with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_regions(kernel, regions, rng)
         return self
 
@@ -325,7 +325,7 @@ class GPOccupancyMap:
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
         groups = self.tiles(X)
         results = []
-        with _one_blas_thread():
+        with _one_blas_thread(), jitter_reported("GPOccupancyMap.predict"):  # once, not per tile
             for t, (tile, rows) in enumerate(groups):
                 m, v, kind = self._predict_tile(tile, X[rows])
                 results.append((m, v))
