@@ -64,7 +64,12 @@ def test_metrics_file_has_the_exact_keys(run):
     saved = json.loads((out / "metrics.json").read_text())
     assert set(saved) == {"odometry", "loop_closed", "resolution", "n_scans", "seconds"}
     score = {"auc", "fpr_at_tpr95", "nll", "brier", "ece", "max_calibration_gap"}
-    assert set(saved["odometry"]) == {"uncertain_share", "gp", "grid", "gp_exact_poses"}
+    assert set(saved["odometry"]) == {
+        "uncertain_share", "gp", "grid", "gp_exact_poses", "against_loop_closed"
+    }  # fmt: skip
+    assert set(saved["odometry"]["against_loop_closed"]) == {"gp", "grid", "gp_exact_poses"}
+    for s in saved["odometry"]["against_loop_closed"].values():
+        assert set(s) == score and 0.0 <= s["auc"] <= 1.0
     assert set(saved["loop_closed"]) == {"uncertain_share", "gp", "grid"}
     for case in ("odometry", "loop_closed"):
         for method in ("gp", "grid", "gp_exact_poses"):

@@ -37,10 +37,17 @@ Learned with the covariances, the dead-reckoned GP's fit regions (the densest wi
 robot came back) hold mostly uncertain revisits, and the optimiser settled on the prior's flat
 end (measured on the first 500 scans: held-out AUC 0.75 against 0.96 with exact poses).
 
+The dead-reckoned maps are also scored on the same held-out scans placed at their *loop-closed*
+poses (``against_loop_closed``), the closest thing to the world as it is that the log has: the
+question there is not whether a map agrees with its own drifted poses but whether it tells the
+truth, and how honestly it says how sure it is.
+
 ``metrics.json``: for each estimate the share of mapped cells (cells the grid's beams observed)
-whose GP probability lies in (0.35, 0.65), and held-out AUC and FPR at TPR 0.95 of the GP and the
-grid (and, for odometry, of the GP told the poses are exact); the resolution, the number of scans
-and the run's seconds. ``details.json``: settings, hyperparameters, counts and timings.
+whose GP probability lies in (0.35, 0.65), and held-out AUC, FPR at TPR 0.95 and the calibration
+scores (log loss, Brier, expected calibration error and its largest bin gap) of the GP and the
+grid (and, for odometry, of the GP told the poses are exact, and all three against the
+loop-closed poses); the resolution, the number of scans and the run's seconds.
+``details.json``: settings, hyperparameters, counts and timings.
 """
 
 from __future__ import annotations
@@ -217,6 +224,15 @@ def run_killian(
         scans = log.with_poses(poses, covs).scans
         train, test = split_held_out(scans, every)
         held = held_out_points(test)
+        # the same held-out scans at their loop-closed poses: the world as it is, for the
+        # dead-reckoned maps too
+        truth = (
+            held
+            if case == "loop_closed"
+            else held_out_points(
+                split_held_out(log.with_poses(*estimates["loop_closed"]).scans, every)[1]
+            )
+        )
         t = lap("held_out_points", t)
 
         # hyperparameters from the exact-pose inputs of every HYPER_STRIDE-th training scan
@@ -237,9 +253,10 @@ def run_killian(
         cells, shape, _ = grid_points(bounds, resolution)
         if shape != grid.shape_:
             raise AssertionError(f"grid lattices differ: {shape} vs {grid.shape_}")
+        extra = [] if truth is held else [truth.points]
         mean, var, info = _predict(
             gp,
-            np.vstack([cells, held.points]),
+            np.vstack([cells, held.points, *extra]),
             workers,
             _tile_progress(progress, f"{label}: tiles"),
         )
@@ -247,7 +264,7 @@ def run_killian(
         proba = gp.proba_from_latent(mean, var)
         p_map = proba[: len(cells)].reshape(shape)
         var_map = var[: len(cells)].reshape(shape)
-        p_held = proba[len(cells) :]
+        p_held = proba[len(cells) : len(cells) + len(held)]
         mapped = grid.observed_
         inside = (p_map > UNCERTAIN[0]) & (p_map < UNCERTAIN[1])
         result = {
@@ -256,6 +273,13 @@ def run_killian(
             "grid": _score(held, grid.predict_proba(held.points)),
         }
         rows += [(f"{label} GP", result["gp"]), (f"{label} grid", result["grid"])]
+        if truth is not held:
+            against = {
+                "gp": _score(truth, proba[len(cells) + len(held) :]),
+                "grid": _score(truth, grid.predict_proba(truth.points)),
+            }
+            rows += [(f"{label} GP vs loop closed", against["gp"])]
+            rows += [(f"{label} grid vs loop closed", against["grid"])]
         case_details = {
             "n_train_scans": len(train),
             "n_held_out_scans": len(test),
@@ -281,11 +305,18 @@ def run_killian(
             )
             t = lap(f"{case}: fit exact", t)
             mean_x, var_x, _ = _predict(
-                exact, held.points, workers, _tile_progress(progress, f"{label} exact: tiles")
+                exact,
+                np.vstack([held.points, truth.points]),
+                workers,
+                _tile_progress(progress, f"{label} exact: tiles"),
             )
             t = lap(f"{case}: exact tiles", t)
-            result["gp_exact_poses"] = _score(held, exact.proba_from_latent(mean_x, var_x))
+            p_exact = exact.proba_from_latent(mean_x, var_x)
+            result["gp_exact_poses"] = _score(held, p_exact[: len(held)])
+            against["gp_exact_poses"] = _score(truth, p_exact[len(held) :])
             rows.append((f"{label} GP exact poses", result["gp_exact_poses"]))
+            rows.append((f"{label} GP exact vs loop closed", against["gp_exact_poses"]))
+            result["against_loop_closed"] = against
             case_details["plsc_exact_poses"] = [
                 float(exact.classifier_.a_),
                 float(exact.classifier_.b_),
