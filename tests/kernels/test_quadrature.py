@@ -62,8 +62,7 @@ def test_quadrature_converges_for_the_nn_kernel(data):
     (mu, S), _, Xq = data
     nn = NeuralNetworkKernel(1.0, 0.5, 0.8)
     exact = GaussHermite(30).expectation(nn, mu, S, Xq)
-    fixed = [GaussHermite(n, max_n_points=n) for n in (2, 3, 5)]  # the spread rule off
-    errors = [np.abs(gh.expectation(nn, mu, S, Xq) - exact).max() for gh in fixed]
+    errors = [np.abs(GaussHermite(n).expectation(nn, mu, S, Xq) - exact).max() for n in (2, 3, 5)]
     assert errors[0] > errors[1] > errors[2]
     assert errors[1] < 1e-2
 
@@ -116,42 +115,3 @@ def test_uniform_node_layout_equals_the_sparse_product(symmetric):
         np.testing.assert_allclose(K, K2, rtol=1e-12, atol=1e-13)
         if grad:
             np.testing.assert_allclose(dK, dK2, rtol=1e-12, atol=1e-13)
-
-
-def _spread_set(rng, n, std, lengthscale):
-    """``n`` inputs over +-(2.5 l + std) with isotropic covariances of standard deviation std."""
-    mu = rng.uniform(-2.5 * lengthscale - std, 2.5 * lengthscale + std, (n, 2))
-    return mu, np.tile(np.eye(2) * std**2, (n, 1, 1))
-
-
-@pytest.mark.parametrize("lengthscale", [1.0, 0.3], ids=["default-l", "fitted-l"])
-def test_large_input_spread_stays_accurate_with_the_default_rule(lengthscale):
-    # dead-reckoned inputs of 0.5 m spread; the mapper's default of 2 nodes per axis, and the
-    # rule's own default: the error against the closed form stays below 1e-2 of the variance
-    rng = np.random.default_rng(4)
-    se = SquaredExponentialKernel(1.0, lengthscale)
-    mu, S = _spread_set(rng, 20, 0.5, lengthscale)
-    Xq = rng.uniform(-1.0, 1.0, (15, 2))
-    for gh in (GaussHermite(2), GaussHermite()):
-        assert np.abs(gh.expectation(se, mu, S) - se.expected(mu, S)).max() < 1e-2
-        assert np.abs(gh.expectation(se, mu, S, Xq) - se.expected(mu, S, Xq)).max() < 1e-2
-        two_sets = gh.expectation(se, mu, S, mu[:7] + 0.1, S[:7] / 4)  # node counts differ
-        assert np.abs(two_sets - se.expected(mu, S, mu[:7] + 0.1, S[:7] / 4)).max() < 1e-2
-    # the fixed 2-point rule is what erred (by 0.02 and more at this spread)
-    fixed = GaussHermite(2, max_n_points=2)
-    assert np.abs(fixed.expectation(se, mu, S) - se.expected(mu, S)).max() > 1.5e-2
-
-
-def test_small_input_spreads_keep_the_users_node_count():
-    # SLAM-corrected inputs (1 cm) at the shortest fitted length scales: no extra nodes, so
-    # the common case costs what it did
-    rng = np.random.default_rng(5)
-    for lengthscale in (0.1, 0.3, 1.0):
-        mu, S = _spread_set(rng, 30, 0.01, lengthscale)
-        for n in (2, 3):
-            assert GaussHermite(n).nodes_of(mu, S, lengthscale).per_input == n * n
-    assert GaussHermite(2).points_for(0.034, 0.1) == 2  # within the 2-node bound, r <= 0.35
-    assert GaussHermite(2).points_for(0.036, 0.1) == 3
-    assert GaussHermite(2).points_for(5.0, 0.1) == 8  # capped at max_n_points
-    assert GaussHermite(5).points_for(0.05, 0.1) == 5  # never fewer than the user's
-    assert GaussHermite(2).points_for(0.5, None) == 2  # no length scale: no rule

@@ -98,77 +98,23 @@ class NodeSet:
         return cls(X, np.ones(len(X)), np.arange(len(X)), len(X))
 
 
-# (largest input std / kernel length scale, nodes per axis): the fewest nodes whose error in the
-# expected squared-exponential Gram stays below 1e-2 of the variance up to that ratio (measured
-# table in the GaussHermite docstring); beyond the last ratio, the last count
-_SPREAD_RULE = ((0.35, 2), (0.6, 3), (0.8, 4), (1.0, 5), (1.2, 6), (1.6, 8))
-
-
 @dataclass(frozen=True)
 class GaussHermite:
     """Tensor-product Gauss-Hermite rule, ``n_points`` nodes per axis (``n_points**2`` in 2D).
 
     ``point_std``: inputs with a standard deviation at most this along every axis [m] are
     treated as points (one node).
-
-    **Spread rule.** ``n_points`` is the least: a set of inputs whose largest standard deviation
-    ``s`` is large against the kernel's (smallest) length scale ``l`` gets more nodes, the same
-    for the whole set (one count per set keeps the uniform layout, :attr:`NodeSet.per_input`):
-    ``r = s / l`` up to 0.35 -> 2 per axis, 0.6 -> 3, 0.8 -> 4, 1.0 -> 5, 1.2 -> 6, beyond -> 8,
-    never more than ``max_n_points`` (``max_n_points <= n_points`` turns the rule off; so does a
-    kernel without a ``lengthscale``). Measured error of the expected squared-exponential Gram
-    (train-train and train-test, largest absolute error over the variance, worst of 4 random
-    sets of 25 inputs spread over +-(2.5 l + s), anisotropic covariances of largest std ``s``)
-    against its closed form; it depends on ``r`` only (the rule is scale free), so at the
-    fitted ``l = 0.1``-``0.3`` m, ``s = 0.01``-``1`` m spans ``r = 0.03``-``10``, and at the
-    default ``l = 1`` m, ``r = s``:
-
-    =====  =======  =======  =======  =======  =======  =======
-    r      n=2      n=3      n=4      n=5      n=6      n=8
-    =====  =======  =======  =======  =======  =======  =======
-    0.1    8e-5     4e-7     2e-9     7e-12
-    0.2    1.1e-3   2.0e-5   3.6e-7   6.5e-9   1.2e-10  4e-14
-    0.35   7.5e-3   3.8e-4   2.0e-5   1.2e-6   6.6e-8   2.2e-10
-    0.5    2.1e-2   2.3e-3   2.6e-4   2.9e-5   3.2e-6   3.9e-8
-    0.6    3.7e-2   5.7e-3   8.7e-4   1.3e-4   2.0e-5   4.6e-7
-    0.8    8.1e-2   2.1e-2   5.0e-3   1.2e-3   2.9e-4   1.7e-5
-    1.0    1.3e-1   4.8e-2   1.6e-2   5.2e-3   1.7e-3   1.9e-4
-    1.2    1.7e-1   8.5e-2   3.3e-2   1.4e-2   5.9e-3   1.0e-3
-    1.6    2.0e-1   1.7e-1   7.8e-2   4.9e-2   2.6e-2   8.2e-3
-    2.0    2.4e-1   2.4e-1   1.1e-1   9.4e-2   5.2e-2   2.4e-2
-    2.5    2.3e-1   3.0e-1   1.4e-1   1.4e-1   7.6e-2   4.6e-2
-    =====  =======  =======  =======  =======  =======  =======
-
-    So the rule keeps the error below 1e-2 up to ``r = 1.6`` and, at 8 nodes, within 2.4e-2 at
-    ``r = 2``, 4.6e-2 at 2.5 (more nodes would cost ``(n/8)^4`` times more per Gram). The
-    neural-network kernel (bias 1, inputs over a 4 m tile, against 40 nodes) errs less at the
-    same ``r``: 2 nodes 7e-3 at ``r = 0.5`` (``l = 1``), 4 nodes 1.9e-2 at ``r = 2`` (``l = 0.3``),
-    8 nodes at most 7.6e-3 up to ``r = 2``. SLAM-corrected logs (``s`` ~ 1 cm, ``r`` <= 0.1) keep
-    ``n_points``.
     """
 
     n_points: int = 3
     point_std: float = 1e-3
-    max_n_points: int = 8
 
-    def rule(self, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Nodes ``[Q, 2]`` and weights ``[Q]`` (summing to 1) for a standard 2D normal, with
-        ``n_points`` per axis (default: the least, :attr:`n_points`)."""
-        return _rule(self.n_points if n_points is None else int(n_points))
+    def rule(self) -> tuple[np.ndarray, np.ndarray]:
+        """Nodes ``[Q, 2]`` and weights ``[Q]`` (summing to 1) for a standard 2D normal."""
+        return _rule(self.n_points)
 
-    def points_for(self, std: float, lengthscale: float | None) -> int:
-        """Nodes per axis for a set whose largest input standard deviation is ``std`` [m], by the
-        spread rule (see the class docstring)."""
-        n = int(self.n_points)
-        if lengthscale is None or not lengthscale > 0 or self.max_n_points <= n:
-            return n
-        ratio = std / lengthscale
-        need = next((q for r, q in _SPREAD_RULE if ratio <= r), _SPREAD_RULE[-1][1])
-        return max(n, min(need, int(self.max_n_points)))
-
-    def nodes_of(self, mu: np.ndarray, S: np.ndarray, lengthscale: float | None = None) -> NodeSet:
-        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``; with the kernel's
-        (smallest) ``lengthscale``, as many per axis as the spread rule asks for the set."""
+    def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> NodeSet:
+        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
         n = len(mu)
         # largest eigenvalue of each 2x2 covariance
@@ -180,7 +126,7 @@ class GaussHermite:
         point = np.flatnonzero(lam_max <= self.point_std**2)
         if point.size <= spread.size:  # mostly spread: every input its full rule, laid out
             spread, point = np.arange(n), point[:0]  # uniformly (a point's nodes coincide)
-        xi, w = self.rule(self.points_for(float(np.sqrt(lam_max.max())), lengthscale))
+        xi, w = self.rule()
         L = chol2(S[spread])  # [K, 2, 2]
         Xs = mu[spread][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
         X = np.concatenate([mu[point], Xs.reshape(-1, 2)])
@@ -199,15 +145,13 @@ class GaussHermite:
         eval_gradient: bool = False,
     ):
         """See :meth:`gpom.kernels.base.Kernel.expected`."""
-        ls = getattr(kernel, "lengthscale", None)
-        ls = None if ls is None else float(np.min(ls))
-        a = self.nodes_of(mu1, S1, ls)
+        a = self.nodes_of(mu1, S1)
         if mu2 is None:
             b = a
         elif S2 is None:
             b = NodeSet.points(np.asarray(mu2, dtype=float))
         else:
-            b = self.nodes_of(mu2, S2, ls)
+            b = self.nodes_of(mu2, S2)
         K, dK = self._reduce(kernel, a, b, eval_gradient)
         if mu2 is None:
             # The diagonal is the single expectation E[k(x_i, x_i)] of one variable (DESIGN.md).
