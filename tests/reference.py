@@ -17,6 +17,46 @@ def nn_kernel_naive(x, y, variance, bias, lengthscale):
     return variance * 2 / math.pi * math.asin(num / den)
 
 
+def se_expected_naive(mu1, S1, mu2, S2, variance, lengthscale, symmetric=False):
+    """Girard's expected squared-exponential kernel, one pair at a time with explicit 2x2
+    inverses and determinants: ``variance |I + L^-1 (S_i + S_j)|^-1/2 exp(-d^T (L + S_i +
+    S_j)^-1 d / 2)``; with ``symmetric`` the diagonal is ``k(x, x) = variance``."""
+    lam = np.diag(np.broadcast_to(np.asarray(lengthscale, dtype=float) ** 2, (2,)))
+    K = np.empty((len(mu1), len(mu2)))
+    for i in range(len(mu1)):
+        for j in range(len(mu2)):
+            if symmetric and i == j:
+                K[i, j] = variance
+                continue
+            M = lam + S1[i] + S2[j]
+            d = mu1[i] - mu2[j]
+            K[i, j] = (
+                variance
+                * math.sqrt(np.linalg.det(lam) / np.linalg.det(M))
+                * math.exp(-0.5 * d @ np.linalg.inv(M) @ d)
+            )
+    return K
+
+
+def log_marginal_likelihood_dense(K, y, noise):
+    """``log N(y; 0, K + noise^2 I)`` from an explicit inverse and a log-determinant."""
+    C = K + noise**2 * np.eye(len(y))
+    _, logdet = np.linalg.slogdet(C)
+    return float(
+        -0.5 * y @ np.linalg.inv(C) @ y - 0.5 * logdet - 0.5 * len(y) * math.log(2 * math.pi)
+    )
+
+
+def plsc_objective_naive(a, b, mean, var, y):
+    """The PLSC's leave-one-out log predictive probability ``sum log Phi(z_i)``, point by point
+    (``Phi(z) = erfc(-z / sqrt 2) / 2``)."""
+    total = 0.0
+    for m, v, yi in zip(mean, var, y, strict=True):
+        z = yi * (a * m + b) / math.sqrt(1 + a * a * v)
+        total += math.log(0.5 * math.erfc(-z / math.sqrt(2)))
+    return total
+
+
 def gram_naive(kernel_fn, X, Y):
     return np.array([[kernel_fn(x, y) for y in Y] for x in X])
 

@@ -20,10 +20,39 @@ def test_plsc_recovers_known_slope_and_offset():
     np.testing.assert_allclose(fit.predict_proba(mean, var), p, atol=0.02)
 
 
-def test_plsc_stays_bounded_on_separable_data():
+def test_plsc_maximises_the_loo_likelihood_against_a_grid():
+    # overlapping classes: an interior optimum, which no point of a fine grid beats
+    from reference import plsc_objective_naive
+
+    rng = np.random.default_rng(2)
+    mean = np.r_[rng.normal(-0.6, 0.8, 60), rng.normal(0.9, 0.8, 60)]
+    var = rng.uniform(0.05, 0.5, 120)
+    y = np.r_[-np.ones(60), np.ones(60)]
+    fit = PLSC().fit(mean, var, y)
+    best = plsc_objective_naive(fit.a_, fit.b_, mean, var, y)
+    grid = [
+        plsc_objective_naive(a, b, mean, var, y)
+        for a in np.linspace(0.2, 6.0, 30)
+        for b in np.linspace(-2.0, 2.0, 21)
+    ]
+    assert best >= max(grid) - 1e-6
+    assert 0.2 < fit.a_ < 6.0 and abs(fit.b_) < 2.0  # interior: not held by a bound
+
+
+def test_plsc_on_separable_data_saturates_at_its_bound():
+    # perfectly separable: the likelihood grows with the slope, so the fit runs to the bound
+    # and no further (a low bound other than the default: the objective is still steep there)
+    from reference import plsc_objective_naive
+
     mean = np.array([-2.0, -1.0, 1.0, 2.0])
-    fit = PLSC().fit(mean, np.full(4, 0.01), np.sign(mean))
-    assert fit.a_ <= 50.0
+    var = np.full(4, 0.01)
+    fit = PLSC(a_bounds=(1e-2, 3.0)).fit(mean, var, np.sign(mean))
+    assert fit.a_ == pytest.approx(3.0, rel=1e-6)
+    assert plsc_objective_naive(2.9, fit.b_, mean, var, np.sign(mean)) < plsc_objective_naive(
+        fit.a_, fit.b_, mean, var, np.sign(mean)
+    )
+    p = fit.predict_proba(mean, var)
+    assert np.all(p[mean > 0] > 0.99) and np.all(p[mean < 0] < 0.01)
 
 
 def test_plsc_errors():

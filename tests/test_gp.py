@@ -7,7 +7,7 @@ import pytest
 
 from gpom.gp import LocalGP, jitter_reported, log_marginal_likelihood, optimize_hyperparameters
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
-from reference import dense_gp, loo_by_refits
+from reference import dense_gp, log_marginal_likelihood_dense, loo_by_refits, se_expected_naive
 
 rng = np.random.default_rng(7)
 MU = rng.uniform(-1.5, 1.5, size=(40, 2))
@@ -30,11 +30,20 @@ def test_uncertain_inputs_use_the_expected_gram():
     kernel = SquaredExponentialKernel(1.0, 0.5)
     gp = LocalGP(kernel, 0.2).fit(MU, S, Y)
     mean, var = gp.predict(XQ)
-    ref_mean, ref_var = dense_gp(
-        kernel.expected(MU, S), kernel.expected(MU, S, XQ), kernel.diag(XQ), Y, 0.2
-    )
+    # the reference: Girard's closed form pair by pair (tests/reference.py), not kernel.expected
+    K = se_expected_naive(MU, S, MU, S, 1.0, 0.5, symmetric=True)
+    Ks = se_expected_naive(MU, S, XQ, np.zeros((len(XQ), 2, 2)), 1.0, 0.5)
+    ref_mean, ref_var = dense_gp(K, Ks, np.ones(len(XQ)), Y, 0.2)
     np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
     np.testing.assert_allclose(var, ref_var, atol=1e-9)
+    # and the closed form itself against Monte Carlo for one pair and one input-to-test pair
+    draws = np.random.default_rng(0)
+    x0 = draws.multivariate_normal(MU[0], S[0], 400_000)
+    x1 = draws.multivariate_normal(MU[1], S[1], 400_000)
+    mc = np.exp(-0.5 * np.sum((x0 - x1) ** 2, axis=1) / 0.25)
+    assert K[0, 1] == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(len(mc)))
+    mc = np.exp(-0.5 * np.sum((x0 - XQ[0]) ** 2, axis=1) / 0.25)
+    assert Ks[0, 0] == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(len(mc)))
 
 
 def test_loo_closed_form_equals_explicit_refits():
@@ -73,19 +82,37 @@ def test_marginal_likelihood_gradient_matches_finite_differences(kernel):
     )
 
 
-def test_fitting_raises_the_likelihood_and_stays_in_bounds():
+def test_fitting_finds_a_likelihood_maximum_no_search_beats():
     kernel = NeuralNetworkKernel(1.0, 1.0, 3.0)
     quad = GaussHermite(2)
     before = log_marginal_likelihood(kernel, 0.8, MU, S, Y, quadrature=quad)
     fitted, noise, after = optimize_hyperparameters(
-        kernel, 0.8, (0.05, 1.0), [(MU, S, Y)], quadrature=quad, n_restarts=1
+        kernel, 0.8, (0.05, 1.0), [(MU, S, Y)], quadrature=quad, n_restarts=4
     )
+    # (with one restart it stops at l = 10, lml -53.9: the start l = 3 leads to a poorer
+    # optimum; the restarts find l = 0.2, -43.0, which the random search below cannot beat)
     assert after > before + 1.0
-    assert after == pytest.approx(log_marginal_likelihood(fitted, noise, MU, S, Y, quadrature=quad))
-    lo, hi = np.exp(fitted.bounds.T)
-    values = np.exp(fitted.theta)
-    assert np.all(values >= lo * (1 - 1e-9)) and np.all(values <= hi * (1 + 1e-9))
-    assert 0.05 <= noise <= 1.0
+    # the value it reports is the likelihood of what it returns, by the dense formula
+    K = fitted.expected(MU, S, quadrature=quad)
+    assert after == pytest.approx(log_marginal_likelihood_dense(K, Y, noise), rel=1e-9)
+
+    def lml(theta):  # [log kernel values, log noise], by the dense formula
+        k = kernel.with_theta(theta[:-1])
+        return log_marginal_likelihood_dense(
+            k.expected(MU, S, quadrature=quad), Y, np.exp(theta[-1])
+        )
+
+    best = np.append(fitted.theta, np.log(noise))
+    bounds = np.vstack([kernel.bounds, np.log([0.05, 1.0])])
+    # no step along any axis (inside the bounds) and no point of a random search does better
+    # (independent of the optimiser: the dense formula at 100 points drawn within the bounds)
+    for i in range(len(best)):
+        for step in (-0.05, 0.05):
+            t = best.copy()
+            t[i] = np.clip(t[i] + step, *bounds[i])
+            assert lml(t) <= after + 1e-6
+    draws = np.random.default_rng(3).uniform(bounds[:, 0], bounds[:, 1], (100, len(best)))
+    assert max(lml(t) for t in draws) < after
 
 
 def test_fixed_noise_is_not_optimised():

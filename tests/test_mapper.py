@@ -6,7 +6,7 @@ import pytest
 from gpom import Scan, SensorModel
 from gpom.classifier import Occupancy
 from gpom.errors import InputError, NotFittedError
-from gpom.gp import LocalGP
+from gpom.gp import LocalGP, optimize_hyperparameters
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
 from gpom.mapper import GPOccupancyMap
 from scenes import room_scans
@@ -40,12 +40,50 @@ def test_map_of_a_room(fitted):
     )
 
 
-def test_hyperparameters_and_plsc_stay_in_sensible_ranges(fitted):
-    lo, hi = np.exp(fitted.kernel_.bounds.T)
-    values = np.exp(fitted.kernel_.theta)
-    assert np.all((values >= lo * (1 - 1e-9)) & (values <= hi * (1 + 1e-9)))
-    assert 0.05 <= fitted.noise_ <= 1.0
-    assert 0 < fitted.classifier_.a_ <= 50 and abs(fitted.classifier_.b_) <= 5
+def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypatch):
+    # capture what the fit optimises, then check its answer against independent evaluations
+    import gpom.mapper
+    from gpom.classifier import PLSC
+    from reference import log_marginal_likelihood_dense, plsc_objective_naive
+
+    seen = {}
+
+    def spy_optimize(kernel, noise, noise_bounds, datasets, **kw):
+        seen["datasets"], seen["quadrature"] = datasets, kw["quadrature"]
+        return optimize_hyperparameters(kernel, noise, noise_bounds, datasets, **kw)
+
+    class SpyPLSC(PLSC):
+        def fit(self, mean, var, y):
+            seen["loo"] = (mean, var, y)
+            return super().fit(mean, var, y)
+
+    monkeypatch.setattr(gpom.mapper, "optimize_hyperparameters", spy_optimize)
+    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    m = GPOccupancyMap(**FAST).fit(room)
+    quad = seen["quadrature"]
+
+    def lml(theta):
+        k = m.kernel_.with_theta(theta[:-1])
+        return sum(
+            log_marginal_likelihood_dense(k.expected(mu, S, quadrature=quad), y, np.exp(theta[-1]))
+            for mu, S, y in seen["datasets"]
+        )
+
+    best = np.append(m.kernel_.theta, np.log(m.noise_))
+    assert m.log_marginal_likelihood_ == pytest.approx(lml(best), rel=1e-8)
+    bounds = np.vstack([m.kernel_.bounds, np.log(m.noise_bounds)])
+    for i in range(len(best)):  # no step along any axis, inside the bounds, does better
+        for step in (-0.05, 0.05):
+            t = best.copy()
+            t[i] = np.clip(t[i] + step, *bounds[i])
+            assert lml(t) <= m.log_marginal_likelihood_ + 1e-4 * abs(m.log_marginal_likelihood_)
+    # the PLSC: no neighbouring slope or offset gives the LOO predictions a higher likelihood
+    a, b = m.classifier_.a_, m.classifier_.b_
+    top = plsc_objective_naive(a, b, *seen["loo"])
+    (a_lo, a_hi), (b_lo, b_hi) = m.classifier_.a_bounds, m.classifier_.b_bounds
+    for da, db in [(0.9, 0), (1.1, 0), (1, -0.05), (1, 0.05)]:
+        near = np.clip(a * da, a_lo, a_hi), np.clip(b + db, b_lo, b_hi)  # inside the bounds
+        assert plsc_objective_naive(*near, *seen["loo"]) <= top + 1e-6
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):
@@ -131,10 +169,21 @@ def test_grid_over_unscanned_space_uses_the_prior_and_counts_it(fitted):
     g = fitted.grid((20, 20, 24, 24), 0.5)
     assert g.info["empty_tiles"] == g.info["tiles"] > 0
     assert np.all(np.isfinite(g.probability)) and np.all(g.mean == 0)
-    # prior variance k(x, x) in the tiles' local frames: tiles are 2 m, so centres are on a
-    # 2 m lattice and local coordinates stay within a tile
-    assert np.all(g.variance <= fitted.kernel_.variance + 1e-12)
-    assert np.all(g.variance > 0.5 * fitted.kernel_.variance)
+    # the prior variance k(x, x) in each tile's local frame (R&W eq. 4.29 written out in
+    # tests/reference.py), blended across tile borders like any prediction
+    from reference import nn_kernel_naive
+
+    k = fitted.kernel_
+    centres = g.cell_centres()
+    expected = np.zeros(len(centres))
+    for tile, rows in fitted.tiles(centres):
+        local = centres[rows] - fitted.tiling_.centre(tile)
+        prior = [nn_kernel_naive(x, x, k.variance, k.bias, k.lengthscale) for x in local]
+        expected[rows] += fitted.tiling_.blend_weights(centres[rows], tile) * np.array(prior)
+    np.testing.assert_allclose(g.variance.ravel(), expected, rtol=1e-10)
+    # far from the origin: in global coordinates the prior would be another
+    far = nn_kernel_naive(centres[0], centres[0], k.variance, k.bias, k.lengthscale)
+    assert abs(far - g.variance.ravel()[0]) > 1e-3 * k.variance
 
 
 def test_bad_input_gives_clear_errors(room):
