@@ -240,3 +240,46 @@ def test_memory_is_bounded_by_the_band(model, monkeypatch):
     assert whole_mb > 20 * map_mb, whole_mb
     # in bands, more cells add only the grid's own arrays (mean, variance, probability, classes)
     assert finer_mb - banded_mb < 6 * 3 * map_mb, (banded_mb, finer_mb)
+
+
+_BUSY_PARENT = """
+import sys
+sys.path.insert(0, {tests!r})
+from scenes import room_scans
+from gpom.execution import predict_grid
+from gpom.mapper import GPOccupancyMap
+
+model = GPOccupancyMap(optimize=False, max_points=60).fit(room_scans(n_poses=2))
+print("fitted", flush=True)
+while True:  # keeps its two worker processes busy until killed
+    predict_grid(model, (-4, -4, 4, 4), 0.05, workers=2)
+"""
+
+
+def test_workers_end_with_a_killed_parent(tmp_path):
+    import subprocess
+    from pathlib import Path
+
+    psutil = pytest.importorskip("psutil")
+    script = _BUSY_PARENT.format(tests=str(Path(__file__).parent))
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout.readline().strip() == "fitted"
+        deadline = time.monotonic() + 60
+        workers = []
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.2)
+            workers = [
+                c
+                for c in psutil.Process(parent.pid).children()
+                if "spawn_main" in " ".join(c.cmdline())
+            ]
+        assert len(workers) >= 2, "the tile workers never started"
+        parent.kill()  # kill -9: no clean-up in the parent
+        parent.wait(10)
+        # orphans would go on computing their batch and more; these end within a poll or two
+        _, alive = psutil.wait_procs(workers, timeout=3 * execution.PARENT_POLL + 5)
+        assert not alive, f"workers outlived their parent: {[p.pid for p in alive]}"
+    finally:
+        if parent.poll() is None:
+            parent.kill()

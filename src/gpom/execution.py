@@ -275,9 +275,29 @@ def _serial(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]
 
 _WORKER_MODEL: Any = None
 
+#: How often a worker process looks whether the process that started it is still there [s].
+PARENT_POLL = 1.0
 
-def _init_worker(kind: str, data: Any) -> None:
+
+def exit_with_parent(parent: int) -> None:
+    """In a worker process started by the process ``parent`` (its pid, as the parent gave it):
+    end the worker when that process dies (``kill -9``, SIGTERM), instead of finishing its batch
+    and more as an orphan on the machine's cores. A daemon thread polls the worker's parent pid
+    every :data:`PARENT_POLL` seconds; a worker whose parent died while it was starting ends at
+    once."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(1)  # re-parented: the parent is gone
+
+    threading.Thread(target=watch, name="gpom-exit-with-parent", daemon=True).start()
+
+
+def _init_worker(kind: str, data: Any, parent: int) -> None:
     global _WORKER_MODEL
+    exit_with_parent(parent)
     try:
         from threadpoolctl import threadpool_limits
 
@@ -346,14 +366,14 @@ def _processes(model, workers: int, model_file, scheduler=None) -> Iterator[Runn
     (about a second) while the caller makes its tile groups."""
     with ExitStack() as stack:
         if model_file is not None:
-            initargs = ("file", str(model_file))
+            initargs = ("file", str(model_file), os.getpid())
         else:
             # through a file, not the pipe that starts each worker: a model of a million points
             # is ~100 MB, and the workers would start one after another, a second apart
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="gpom-")))
             with open(folder / "model.pkl", "wb") as fh:
                 pickle.dump(model, fh, protocol=pickle.HIGHEST_PROTOCOL)
-            initargs = ("pickle", str(folder / "model.pkl"))
+            initargs = ("pickle", str(folder / "model.pkl"), os.getpid())
         context = multiprocessing.get_context("spawn")
         with _child_env():
             pool = ProcessPoolExecutor(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -222,7 +223,14 @@ def training_points(
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=context) as pool:
+        from gpom.execution import exit_with_parent
+
+        with ProcessPoolExecutor(
+            min(workers, len(chunks)),
+            mp_context=context,
+            initializer=exit_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             collect(pool.map(_chunk, chunks, itertools.repeat(shared)))
     else:
         collect(_chunk(chunk, shared) for chunk in chunks)
