@@ -12,6 +12,7 @@ __all__ = [
     "save_grid_figures",
     "save_histogram",
     "save_map_figures",
+    "save_maps_with_reliability",
     "save_raster",
     "save_reliability",
     "save_roc",
@@ -134,6 +135,13 @@ def save_reliability(
     fig, (ax, below) = plt.subplots(
         2, 1, figsize=(5, 6.5), sharex=True, gridspec_kw={"height_ratios": (3, 1)}
     )
+    _reliability(ax, below, curves, title)
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _reliability(ax, below, curves, title: str) -> None:
     ax.plot([0, 1], [0, 1], "k--", lw=0.8, label="calibrated")
     n_maps = max(len(curves), 1)
     n_bars = max((np.size(c[0]) for c in curves.values()), default=1)
@@ -156,6 +164,27 @@ def save_reliability(
     ax.legend(loc="upper left", fontsize=8)
     below.set_xlabel("mean predicted P(occupied)")
     below.set_ylabel("points per bin")
+
+
+def save_maps_with_reliability(
+    path: Path,
+    panels: dict[str, tuple[np.ndarray, tuple, dict, dict]],
+) -> Path:
+    """Probability maps side by side, each with its reliability diagram under it (the evidence
+    for how far its probabilities can be trusted): ``panels`` maps a title to ``(probability
+    [ny, nx], bounds (x0, y0, x1, y1), paths, curves)``, ``curves`` as
+    :func:`save_reliability` takes them."""
+    plt = _plt()
+    n = len(panels)
+    fig, axes = plt.subplots(
+        3, n, figsize=(5.5 * n, 11), gridspec_kw={"height_ratios": (3, 2, 0.8)}, squeeze=False
+    )
+    for k, (title, (probability, bounds, paths, curves)) in enumerate(panels.items()):
+        extent = (bounds[0], bounds[2], bounds[1], bounds[3])  # (x0, y0, x1, y1) -> imshow's
+        im = _raster(axes[0, k], probability, extent, title, paths, cmap="coolwarm", vmin=0, vmax=1)
+        fig.colorbar(im, ax=axes[0, k], label="P(occupied)", shrink=0.8)
+        _reliability(axes[1, k], axes[2, k], curves, f"held-out points, {title}")
+    fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
     return path

@@ -96,8 +96,9 @@ def test_dead_reckoning_leaves_more_cells_uncertain(run):
 def test_figures(run):
     out, _ = run
     for case in ("odometry", "loop_closed"):
-        for kind in ("probability", "variance", "histogram", "grid"):
+        for kind in ("probability", "variance", "histogram", "grid", "reliability"):
             assert (out / f"{case}_{kind}.png").stat().st_size > 1000
+    assert (out / "before_after.png").stat().st_size > 20000  # both maps, both diagrams
 
 
 def test_registered_as_a_scene():

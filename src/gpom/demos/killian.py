@@ -65,6 +65,7 @@ from gpom.demos.common import ProgressFactory, write_json
 from gpom.evaluation import (
     CALIBRATION_KEYS,
     HeldOutPoints,
+    calibration_curve,
     held_out_points,
     score_points,
     split_held_out,
@@ -273,11 +274,18 @@ def run_killian(
             "grid": _score(held, grid.predict_proba(held.points)),
         }
         rows += [(f"{label} GP", result["gp"]), (f"{label} grid", result["grid"])]
+        p_grid = grid.predict_proba(held.points)
+        reliability = {
+            "GP": calibration_curve(held.occupied, p_held),
+            "grid": calibration_curve(held.occupied, p_grid),
+        }
         if truth is not held:
+            p_truth = proba[len(cells) + len(held) :]
             against = {
-                "gp": _score(truth, proba[len(cells) + len(held) :]),
+                "gp": _score(truth, p_truth),
                 "grid": _score(truth, grid.predict_proba(truth.points)),
             }
+            reliability["GP at loop-closed poses"] = calibration_curve(truth.occupied, p_truth)
             rows += [(f"{label} GP vs loop closed", against["gp"])]
             rows += [(f"{label} grid vs loop closed", against["grid"])]
         case_details = {
@@ -330,6 +338,7 @@ def run_killian(
             mapped=mapped,
             extent=bounds,
             path=poses[:, :2],
+            reliability=reliability,
         )
         logger.info("killian %s: %s", case, result)
         case_details["hyperparameters_from"] = f"{len(train[::HYPER_STRIDE])} scans, exact poses"
@@ -361,8 +370,24 @@ def _figures(out: Path, maps: dict) -> None:
     from gpom import plotting
 
     titles = {"odometry": "dead reckoning", "loop_closed": "after loop closure"}
+    # the paper's Fig. 4, with the evidence under it: both maps and their reliability
+    plotting.save_maps_with_reliability(
+        out / "before_after.png",
+        {
+            f"GP, {titles[case]}": (
+                m["probability"],
+                m["extent"],
+                {"path": m["path"]},
+                m["reliability"],
+            )
+            for case, m in maps.items()
+        },
+    )
     for case, m in maps.items():
         paths = {"path": m["path"]}
+        plotting.save_reliability(
+            out / f"{case}_reliability.png", m["reliability"], f"held-out points, {titles[case]}"
+        )
         plotting.save_raster(
             out,
             f"{case}_probability.png",
