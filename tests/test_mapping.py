@@ -14,7 +14,7 @@ from gpom.io import read_log
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
 from gpom.mapping import apply_sensor, default_bounds, map_log, query_model, select_poses
-from tiny_logs import FAST_YAML, room_log, write_room_carmen, write_room_g2o
+from tiny_logs import config_for, room_log, write_room_carmen, write_room_g2o
 
 yaml = pytest.importorskip("yaml")
 
@@ -23,19 +23,6 @@ yaml = pytest.importorskip("yaml")
 def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("logs")
     return {"g2o": write_room_g2o(d / "room.g2o"), "carmen": write_room_carmen(d / "room.log")}
-
-
-def config_for(log, out, **flags) -> MapConfig:
-    fast = {k: (v, "FAST_YAML") for k, v in _flat(yaml.safe_load(FAST_YAML)).items()}
-    layer = {k: (v, f"--{k}") for k, v in dict(log=str(log), out=str(out), **flags).items()}
-    return resolve(MapConfig, fast, layer)
-
-
-def _flat(data, prefix=""):
-    out = {}
-    for k, v in data.items():
-        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
-    return out
 
 
 def test_poses(logs):

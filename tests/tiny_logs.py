@@ -7,7 +7,9 @@ hyperparameter search.
 from __future__ import annotations
 
 import numpy as np
+import yaml
 
+from gpom.config import MapConfig, resolve
 from gpom.geometry import compose, inverse
 from gpom.io import Edge, Log, PoseGraph, write_carmen, write_g2o
 from scenes import room_scans
@@ -120,3 +122,18 @@ def write_room_bag(path, ros1: bool, **kw):
             writer.write(c_odom, int(t * 1e9), ser(odom(t, s.pose), "nav_msgs/msg/Odometry"))
             writer.write(c_scan, int(t * 1e9), ser(scan(t, s), "sensor_msgs/msg/LaserScan"))
     return path
+
+
+def config_for(log, out, **flags) -> MapConfig:
+    """The ``gpom map`` settings of a quick run of ``log`` into ``out``: :data:`FAST_YAML`,
+    then ``flags`` (keys as in the YAML file, dotted)."""
+    fast = {k: (v, "FAST_YAML") for k, v in _flat(yaml.safe_load(FAST_YAML)).items()}
+    layer = {k: (v, f"--{k}") for k, v in dict(log=str(log), out=str(out), **flags).items()}
+    return resolve(MapConfig, fast, layer)
+
+
+def _flat(data, prefix=""):
+    out = {}
+    for k, v in data.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+    return out

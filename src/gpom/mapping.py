@@ -568,13 +568,14 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     key = fit_key(config)
     cached = _cached(cache, key)
     resumed = cached is not None
-    log: Log | None = None
+    split = None  # (fit scans, held-out scans, their test points), once the log is read
     if cached is not None:
         model, info = cached
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
         log = _prepared_log(config, progress, seconds)
-        fit_scans = _split(log, config)[0]
+        split = _split(log, config)
+        fit_scans = split[0]
         with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
             model = GPOccupancyMap(
@@ -619,12 +620,10 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         counts["no_return"] = info["no_return"]
     counts.update(poses=config.poses, **info["counts"])
     if config.hold_out:
-        if log is None:  # resumed: the held-out scans were not read this time
-            log = _prepared_log(config, progress, seconds)
+        if split is None:  # resumed: the held-out scans were not read this time
+            split = _split(_prepared_log(config, progress, seconds), config)
         start = time.perf_counter()
-        score, score_files, classic = score_map(
-            model, *_split(log, config), grid, config, out, progress
-        )
+        score, score_files, classic = score_map(model, *split, grid, config, out, progress)
         seconds["score"] = time.perf_counter() - start
         seconds.update({f"score_{k}": v for k, v in classic.items()})
         files.update(score_files)

@@ -304,11 +304,8 @@ def test_non_finite_pose_is_an_error(tmp_path, lineno, text, message):
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_mapping_a_log_with_bad_values(tmp_path, caplog):
-    from tiny_logs import FAST_YAML, write_room_carmen
-
-    yaml = pytest.importorskip("yaml")
-    from gpom.config import MapConfig, resolve
     from gpom.mapping import map_log
+    from tiny_logs import config_for, write_room_carmen
 
     path = write_room_carmen(tmp_path / "room.log", n_poses=4)
     lines = path.read_text().split("\n")
@@ -322,12 +319,8 @@ def test_mapping_a_log_with_bad_values(tmp_path, caplog):
     lines[scans[2]] = " ".join(tokens)
     path.write_text("\n".join(lines))
 
-    fast = yaml.safe_load(FAST_YAML)
-    layers = {f"model.{k}": (v, "FAST") for k, v in fast.pop("model").items()}
-    layers |= {k: (v, "FAST") for k, v in fast.items()}
-    layers |= {"log": (str(path), "test"), "out": (str(tmp_path / "out"), "test")}
     with caplog.at_level("WARNING"):
-        result = map_log(resolve(MapConfig, layers))
+        result = map_log(config_for(path, tmp_path / "out"))
     assert _warnings(caplog) == [
         f"{path}: 3 invalid readings dropped (NaN, negative or zero), "
         f"first at {path}:{scans[0] + 1} field 'range_readings[0]'",

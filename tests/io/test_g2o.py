@@ -313,11 +313,8 @@ def test_bad_graph_pose_is_an_error(tmp_path, lineno, text, message):
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_mapping_a_graph_with_bad_values(tmp_path, caplog):
-    from tiny_logs import FAST_YAML, write_room_g2o
-
-    yaml = pytest.importorskip("yaml")
-    from gpom.config import MapConfig, resolve
     from gpom.mapping import map_log
+    from tiny_logs import config_for, write_room_g2o
 
     path = write_room_g2o(tmp_path / "room.g2o", n_poses=4)
     lines = path.read_text().split("\n")
@@ -330,12 +327,8 @@ def test_mapping_a_graph_with_bad_values(tmp_path, caplog):
     lines[scans[3]] = " ".join(tokens)
     path.write_text("\n".join(lines))
 
-    fast = yaml.safe_load(FAST_YAML)
-    layers = {f"model.{k}": (v, "FAST") for k, v in fast.pop("model").items()}
-    layers |= {k: (v, "FAST") for k, v in fast.items()}
-    layers |= {"log": (str(path), "test"), "out": (str(tmp_path / "out"), "test")}
     with caplog.at_level("WARNING"):
-        result = map_log(resolve(MapConfig, layers))
+        result = map_log(config_for(path, tmp_path / "out"))
     assert _warnings(caplog) == [
         f"{path}: 2 invalid readings dropped (NaN, negative or zero), "
         f"first at {path}:{scans[1] + 1} field 'range_readings[0]'",
