@@ -47,12 +47,13 @@ def log_marginal_likelihood_dense(K, y, noise):
     )
 
 
-def plsc_objective_naive(a, b, mean, var, y):
-    """The PLSC's leave-one-out log predictive probability ``sum log Phi(z_i)``, point by point
+def plsc_objective_naive(offset, scale, mean, var, y):
+    """The PLSC's log predictive probability ``sum log Phi(z_i)``,
+    ``z_i = y_i (mean_i - offset) / sqrt(scale^2 + var_i)``, point by point
     (``Phi(z) = erfc(-z / sqrt 2) / 2``)."""
     total = 0.0
     for m, v, yi in zip(mean, var, y, strict=True):
-        z = yi * (a * m + b) / math.sqrt(1 + a * a * v)
+        z = yi * (m - offset) / math.sqrt(scale * scale + v)
         total += math.log(0.5 * math.erfc(-z / math.sqrt(2)))
     return total
 

@@ -1,9 +1,11 @@
+import warnings
+
 import numpy as np
 import pytest
 from scipy.special import ndtr
 
 from gpom.classifier import PLSC, Occupancy, classify
-from gpom.errors import InputError, NotFittedError
+from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 
 
 def test_plsc_recovers_known_slope_and_offset():
@@ -11,16 +13,17 @@ def test_plsc_recovers_known_slope_and_offset():
     n = 200_000
     mean = rng.normal(0, 1.5, n)
     var = rng.uniform(0.01, 1.0, n)
-    a, b = 2.5, -0.7
+    a, b = 2.5, -0.7  # the paper's form: Phi((a mu + b) / sqrt(1 + a^2 var))
     p = ndtr((a * mean + b) / np.sqrt(1 + a**2 * var))
     y = np.where(rng.random(n) < p, 1.0, -1.0)
     fit = PLSC().fit(mean, var, y)
     assert fit.a_ == pytest.approx(a, rel=0.06)  # ~3 standard errors at this n
     assert fit.b_ == pytest.approx(b, abs=0.05)
+    assert fit.scale_ == pytest.approx(1 / fit.a_) and fit.offset_ == pytest.approx(-b / a, abs=0.02)
     np.testing.assert_allclose(fit.predict_proba(mean, var), p, atol=0.02)
 
 
-def test_plsc_maximises_the_loo_likelihood_against_a_grid():
+def test_plsc_maximises_its_likelihood_against_a_grid():
     # overlapping classes: an interior optimum, which no point of a fine grid beats
     from reference import plsc_objective_naive
 
@@ -29,30 +32,44 @@ def test_plsc_maximises_the_loo_likelihood_against_a_grid():
     var = rng.uniform(0.05, 0.5, 120)
     y = np.r_[-np.ones(60), np.ones(60)]
     fit = PLSC().fit(mean, var, y)
-    best = plsc_objective_naive(fit.a_, fit.b_, mean, var, y)
+    best = plsc_objective_naive(fit.offset_, fit.scale_, mean, var, y)
     grid = [
-        plsc_objective_naive(a, b, mean, var, y)
-        for a in np.linspace(0.2, 6.0, 30)
-        for b in np.linspace(-2.0, 2.0, 21)
+        plsc_objective_naive(c, s, mean, var, y)
+        for c in np.linspace(-1.0, 1.0, 41)
+        for s in np.linspace(0.0, 2.0, 41)
     ]
     assert best >= max(grid) - 1e-6
-    assert 0.2 < fit.a_ < 6.0 and abs(fit.b_) < 2.0  # interior: not held by a bound
+    assert 0.05 < fit.scale_ < 2.0 and abs(fit.offset_) < 1.0  # interior: not held by a bound
 
 
-def test_plsc_on_separable_data_saturates_at_its_bound():
-    # perfectly separable: the likelihood grows with the slope, so the fit runs to the bound
-    # and no further (a low bound other than the default: the objective is still steep there)
+def test_plsc_on_separable_data_is_the_step_limit_without_warnings():
+    # separable: the paper's slope a runs off to infinity; here scale = 0 is a model of its own,
+    # Phi((mu - offset) / sd), reached without touching a bound that decides the answer
     from reference import plsc_objective_naive
 
-    mean = np.array([-2.0, -1.0, 1.0, 2.0])
-    var = np.full(4, 0.01)
-    fit = PLSC(a_bounds=(1e-2, 3.0)).fit(mean, var, np.sign(mean))
-    assert fit.a_ == pytest.approx(3.0, rel=1e-6)
-    assert plsc_objective_naive(2.9, fit.b_, mean, var, np.sign(mean)) < plsc_objective_naive(
-        fit.a_, fit.b_, mean, var, np.sign(mean)
-    )
+    rng = np.random.default_rng(4)
+    mean = np.r_[rng.uniform(-2.0, -0.5, 50), rng.uniform(0.7, 2.0, 50)]
+    var = rng.uniform(0.01, 0.05, 100)
+    y = np.sign(mean)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = PLSC().fit(mean, var, y)
+    assert fit.scale_ == 0.0 and fit.a_ == np.inf
+    assert -0.5 < fit.offset_ < 0.7  # between the classes
+    best = plsc_objective_naive(fit.offset_, 0.0, mean, var, y)
+    for c, s in [(fit.offset_ - 0.05, 0.0), (fit.offset_ + 0.05, 0.0), (fit.offset_, 0.05)]:
+        assert plsc_objective_naive(c, s, mean, var, y) < best
     p = fit.predict_proba(mean, var)
-    assert np.all(p[mean > 0] > 0.99) and np.all(p[mean < 0] < 0.01)
+    assert np.all(p[y > 0] > 0.99) and np.all(p[y < 0] < 0.01)
+
+
+def test_plsc_warns_when_a_bound_decides_the_fit():
+    rng = np.random.default_rng(5)
+    mean = rng.normal(2.0, 0.5, 200)  # the classes meet near mean = 2
+    y = np.where(mean + rng.normal(0, 0.2, 200) > 2.0, 1.0, -1.0)
+    with pytest.warns(ConvergenceWarning, match="offset"):
+        fit = PLSC(offset_bounds=(-1.0, 1.0)).fit(mean, np.full(200, 0.01), y)
+    assert fit.offset_ == pytest.approx(1.0)
 
 
 def test_plsc_errors():

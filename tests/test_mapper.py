@@ -54,7 +54,7 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
 
     class SpyPLSC(PLSC):
         def fit(self, mean, var, y):
-            seen["loo"] = (mean, var, y)
+            seen["plsc"] = (mean, var, y)
             return super().fit(mean, var, y)
 
     monkeypatch.setattr(gpom.mapper, "optimize_hyperparameters", spy_optimize)
@@ -77,13 +77,12 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
             t = best.copy()
             t[i] = np.clip(t[i] + step, *bounds[i])
             assert lml(t) <= m.log_marginal_likelihood_ + 1e-4 * abs(m.log_marginal_likelihood_)
-    # the PLSC: no neighbouring slope or offset gives the LOO predictions a higher likelihood
-    a, b = m.classifier_.a_, m.classifier_.b_
-    top = plsc_objective_naive(a, b, *seen["loo"])
-    (a_lo, a_hi), (b_lo, b_hi) = m.classifier_.a_bounds, m.classifier_.b_bounds
-    for da, db in [(0.9, 0), (1.1, 0), (1, -0.05), (1, 0.05)]:
-        near = np.clip(a * da, a_lo, a_hi), np.clip(b + db, b_lo, b_hi)  # inside the bounds
-        assert plsc_objective_naive(*near, *seen["loo"]) <= top + 1e-6
+    # the PLSC: no neighbouring offset or scale gives its predictions a higher likelihood
+    c, s = m.classifier_.offset_, m.classifier_.scale_
+    top = plsc_objective_naive(c, s, *seen["plsc"])
+    for dc, ds in [(-0.02, 0), (0.02, 0), (0, -0.02), (0, 0.02)]:
+        if s + ds >= 0:  # scale >= 0 is the domain
+            assert plsc_objective_naive(c + dc, s + ds, *seen["plsc"]) <= top + 1e-6
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):

@@ -1,22 +1,31 @@
 """Probabilistic least-squares classifier (paper step 8; Platt 2000; R&W section 6.5).
 
-The GP's mean ``mu`` and variance ``s^2`` become a probability of occupancy
-``p = Phi((a mu + b) / sqrt(1 + a^2 s^2))``, with ``a, b`` fitted by maximising the
-leave-one-out log predictive probability
-``sum_i log Phi(y_i (a mu_-i + b) / sqrt(1 + a^2 s_-i^2))``.
-Two thresholds then label space free, occupied or unsure.
+The GP's latent mean ``mu`` and variance ``s^2`` become a probability of occupancy
+``p = Phi((a mu + b) / sqrt(1 + a^2 s^2))``. Written as
+``p = Phi((mu - offset) / sqrt(scale^2 + s^2))`` (``a = 1 / scale``, ``b = -offset / scale``),
+the fit has an optimum in its closed domain even on separable data, where the paper's slope
+``a`` runs off to infinity: ``scale = 0`` is the limit ``Phi((mu - offset) / s)``, a model
+like any other. ``offset`` and ``scale`` maximise the log predictive probability
+``sum_i log Phi(y_i (mu_i - offset) / sqrt(scale^2 + s_i^2))`` of labelled predictions: the
+map's predictions at the points of scans it was not fitted on (:class:`gpom.mapper.GPOccupancyMap`),
+or leave-one-out predictions. Two thresholds then label space free, occupied or unsure.
 """
 
 from __future__ import annotations
 
+import warnings
 from enum import IntEnum
 
 import numpy as np
 from scipy.special import log_ndtr, ndtr
 
-from gpom.errors import InputError, NotFittedError
+from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 
 __all__ = ["PLSC", "Occupancy", "classify"]
+
+#: Floor on ``scale^2 + s^2``: a point predicted with zero variance by a step (``scale = 0``)
+#: would otherwise have a probability of exactly 0 or 1.
+_VARIANCE_FLOOR = 1e-12
 
 
 class Occupancy(IntEnum):
@@ -28,58 +37,108 @@ class Occupancy(IntEnum):
 
 
 class PLSC:
-    """Probit squashing of GP predictions, fitted on leave-one-out predictions.
+    """Probit squashing of GP predictions: ``p = Phi((mu - offset) / sqrt(scale^2 + var))``.
 
     Parameters
     ----------
-    a_bounds, b_bounds : bounds on the slope and offset; they keep a degenerate fit (perfectly
-        separable LOO predictions) from running away.
+    offset_bounds, scale_bounds : where ``offset`` and ``scale`` may lie; ``scale = 0`` (the
+        paper's ``a -> infinity``) is allowed. An optimum on any other bound is reported by a
+        :class:`~gpom.errors.ConvergenceWarning`, as is an optimiser that fails.
+
+    Attributes
+    ----------
+    offset_, scale_ : the fitted parameters.
+    a_, b_ : the same as the paper's slope and offset (``a_`` is ``inf`` where ``scale_ = 0``).
     """
 
-    def __init__(self, a_bounds: tuple[float, float] = (1e-2, 50.0), b_bounds=(-5.0, 5.0)) -> None:
-        self.a_bounds = a_bounds
-        self.b_bounds = b_bounds
+    def __init__(
+        self,
+        offset_bounds: tuple[float, float] = (-10.0, 10.0),
+        scale_bounds: tuple[float, float] = (0.0, 1e3),
+    ) -> None:
+        self.offset_bounds = offset_bounds
+        self.scale_bounds = scale_bounds
 
     def fit(self, mean: np.ndarray, var: np.ndarray, y: np.ndarray) -> PLSC:
-        """Fit ``a, b`` on LOO means and variances ``[N]`` and targets ``y`` in ``{-1, +1}``."""
+        """Fit on latent means and variances ``[N]`` of labelled predictions and their targets
+        ``y`` in ``{-1, +1}``."""
         mean, var, y = (np.asarray(v, dtype=float) for v in (mean, var, y))
         if not (mean.shape == var.shape == y.shape) or mean.ndim != 1:
             raise InputError(
                 f"PLSC.fit: mean, var, y must be 1-D and of equal length, "
                 f"got {mean.shape}, {var.shape}, {y.shape}"
             )
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0)):
+            raise InputError("PLSC.fit: mean and var must be finite, var >= 0")
         if not np.all(np.isin(y, (-1.0, 1.0))):
             raise InputError("PLSC.fit: y must be -1 (free) or +1 (occupied)")
         if len(np.unique(y)) < 2:
             raise InputError("PLSC.fit: needs both classes, got only one")
 
-        def objective(ab):
-            a, b = ab
-            s = np.sqrt(1.0 + a**2 * var)
-            z = y * (a * mean + b) / s
+        def objective(theta):
+            offset, scale = theta
+            r = np.sqrt(scale**2 + var + _VARIANCE_FLOOR)
+            z = y * (mean - offset) / r
             lp = log_ndtr(z)
             ratio = np.exp(-0.5 * z**2 - 0.5 * np.log(2 * np.pi) - lp)  # phi(z) / Phi(z)
-            dz_da = y * (mean / s - (a * mean + b) * a * var / s**3)
-            dz_db = y / s
-            return -lp.sum(), -np.array([(ratio * dz_da).sum(), (ratio * dz_db).sum()])
+            dz_doffset = -y / r
+            dz_dscale = -z * scale / r**2
+            grad = np.array([(ratio * dz_doffset).sum(), (ratio * dz_dscale).sum()])
+            return -lp.sum(), -grad
 
         from scipy.optimize import minimize  # here: tile workers never fit, nor import it
 
-        res = minimize(
-            objective,
-            np.array([1.0, 0.0]),
-            jac=True,
-            method="L-BFGS-B",
-            bounds=[self.a_bounds, self.b_bounds],
-        )
-        self.a_, self.b_ = (float(v) for v in res.x)
+        bounds = [self.offset_bounds, self.scale_bounds]
+        start = np.clip([0.0, 1.0], *np.array(bounds).T)  # the paper's a = 1, b = 0
+        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+        if not res.success:
+            warnings.warn(
+                f"PLSC fit did not converge ({res.message}); using offset {res.x[0]:.4g}, "
+                f"scale {res.x[1]:.4g}",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        offset, scale = (float(v) for v in res.x)
+        held = [
+            name
+            for name, value, (lo, hi), lower_ok in (
+                ("offset", offset, self.offset_bounds, False),
+                ("scale", scale, self.scale_bounds, True),
+            )
+            if np.isclose(value, hi) or (not lower_ok and np.isclose(value, lo))
+        ]
+        if held:
+            warnings.warn(
+                f"PLSC fit: {' and '.join(held)} at a bound (offset {offset:.4g}, scale "
+                f"{scale:.4g}): the predictions carry too little information to calibrate",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        self.offset_, self.scale_ = offset, scale
         return self
 
-    def predict_proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
-        """Probability of occupancy for GP means and (predictive) variances."""
-        if not hasattr(self, "a_"):
+    @property
+    def a_(self) -> float:
+        """The paper's slope ``a = 1 / scale``."""
+        self._check_fitted()
+        return np.inf if self.scale_ == 0 else 1.0 / self.scale_
+
+    @property
+    def b_(self) -> float:
+        """The paper's offset ``b = -offset / scale`` (``-inf``/``inf``/0 at ``scale = 0``)."""
+        self._check_fitted()
+        if self.scale_ == 0:
+            return -np.sign(self.offset_) * np.inf if self.offset_ else 0.0
+        return -self.offset_ / self.scale_
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "offset_"):
             raise NotFittedError("PLSC is not fitted yet: call fit first")
-        return ndtr((self.a_ * mean + self.b_) / np.sqrt(1.0 + self.a_**2 * var))
+
+    def predict_proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        """Probability of occupancy for latent GP means and variances."""
+        self._check_fitted()
+        return ndtr((mean - self.offset_) / np.sqrt(self.scale_**2 + var + _VARIANCE_FLOOR))
 
 
 def classify(proba: np.ndarray, free_threshold: float, occupied_threshold: float) -> np.ndarray:

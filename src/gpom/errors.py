@@ -16,3 +16,7 @@ class InputError(GpomError, ValueError):
 
 class NotFittedError(GpomError, AttributeError):
     """A method that needs a fitted estimator was called before ``fit``."""
+
+
+class ConvergenceWarning(UserWarning):
+    """An optimiser stopped without converging; the result it reached is used as it is."""

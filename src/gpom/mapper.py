@@ -18,18 +18,36 @@ from threadpoolctl import ThreadpoolController
 
 from gpom.classifier import PLSC, classify
 from gpom.errors import InputError, NotFittedError
+from gpom.evaluation import HeldOutPoints, uniform_held_out_points
 from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.scan import Scan
 from gpom.tiling import Tiling, stratified_subsample
-from gpom.training import TrainingSet, training_points
+from gpom.training import (
+    TrainingSet,
+    combine,
+    merge_anchor,
+    training_point_sets,
+    training_points,
+)
 
-__all__ = ["GPOccupancyMap"]
+__all__ = ["CALIBRATION_BLOCK", "CALIBRATION_EVERY", "CALIBRATION_POINTS", "GPOccupancyMap"]
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
+
+#: The PLSC is calibrated on scans the map has not seen: every ``CALIBRATION_EVERY``-th block
+#: of ``CALIBRATION_BLOCK`` consecutive scans (fewer in a short log: ``len // EVERY``) is kept
+#: out of a second map; the PLSC is fitted on that map's predictions at those scans' points.
+#: Scans seen again later by the robot look as a new pass does, not as a neighbour of the
+#: same pass: leave-one-out predictions (the fallback, under ``2 * CALIBRATION_EVERY`` scans)
+#: are over-confident there and under-confident in the free space far from walls.
+CALIBRATION_EVERY = 10
+CALIBRATION_BLOCK = 40
+#: At most this many calibration points (drawn at random) are predicted.
+CALIBRATION_POINTS = 4000
 
 
 def _one_blas_thread():
@@ -43,6 +61,15 @@ def _one_blas_thread():
 
 
 _CONTROLLER: ThreadpoolController | None = None
+
+
+def _calibration_scans(n_scans: int) -> np.ndarray | None:
+    """Which of ``n_scans`` consecutive scans calibrate the PLSC (a boolean mask; None when
+    too few to spare any): every :data:`CALIBRATION_EVERY`-th block, from the first."""
+    if n_scans < 2 * CALIBRATION_EVERY:
+        return None
+    block = min(CALIBRATION_BLOCK, n_scans // CALIBRATION_EVERY)
+    return (np.arange(n_scans) // block) % CALIBRATION_EVERY == 0
 
 
 class GPOccupancyMap:
@@ -134,24 +161,50 @@ class GPOccupancyMap:
 
     # -- fitting --------------------------------------------------------------------------
     def fit(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
-        """Build training points from ``scans`` (any mix of platforms), learn hyperparameters on
-        a dense sub-region and fit the PLSC on its leave-one-out predictions.
+        """Build training points from ``scans`` (any mix of platforms, in the order they were
+        taken), learn hyperparameters on a few dense sub-regions and calibrate the PLSC on scans
+        kept out of a second map (:data:`CALIBRATION_EVERY`; leave-one-out predictions when
+        there are too few scans). The map itself is made of all the scans.
         ``progress(scans done, scans)`` follows the training points (most of a long log's fit)."""
         self._check_params()
-        training = training_points(
-            scans,
+        scans = list(scans)
+        settings = dict(
             free_spacing=self.free_spacing,
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
             merge_resolution=self.merge_resolution,
             workers=self.n_jobs,
-            progress=progress,
         )
-        return self.fit_training(training)
+        held = _calibration_scans(len(scans))
+        if held is None:  # too few scans to keep any out: leave-one-out
+            return self.fit_training(training_points(scans, progress=progress, **settings))
+        rest, kept_out = training_point_sets(scans, held, progress=progress, **settings)
+        res = self.merge_resolution
+        anchor = None if res is None else merge_anchor(scans, res)  # the sets' lattice
+        training = combine([rest, kept_out], res, anchor)
+        points = uniform_held_out_points(
+            [s for s, h in zip(scans, held, strict=True) if h], seed=self.random_state
+        )
+        if len(training) == 0:
+            raise InputError(
+                "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
+            )
+        usable = len(rest) > 0 and np.unique(points.occupied).size == 2
+        return self.fit_training(training, calibration=(rest, points) if usable else None)
 
-    def fit_training(self, training: TrainingSet) -> GPOccupancyMap:
-        """Fit on an already built :class:`~gpom.training.TrainingSet`."""
+    def fit_training(
+        self,
+        training: TrainingSet,
+        calibration: tuple[TrainingSet, HeldOutPoints] | None = None,
+    ) -> GPOccupancyMap:
+        """Fit on an already built :class:`~gpom.training.TrainingSet`.
+
+        ``calibration`` is ``(the training set less some scans, the test points of those scans)``
+        (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`): the PLSC is
+        fitted on the predictions at the points of a map of the first, with this map's
+        hyperparameters. Without it, on the leave-one-out predictions of the fit regions.
+        """
         self._check_params()
         if len(training) == 0:
             raise InputError("training set is empty")
@@ -191,14 +244,25 @@ class GPOccupancyMap:
 
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
-            self._fit_regions(kernel, regions, rng)
+            self._fit_hyperparameters(kernel, regions, rng)
+            if calibration is None:
+                labelled = self._loo_predictions(regions)
+            else:
+                labelled = self._held_out_predictions(*calibration, rng)
+            self.classifier_ = PLSC().fit(*labelled)
+        log.info(
+            "PLSC offset %.4g scale %.4g (on %d %s predictions)",
+            self.classifier_.offset_,
+            self.classifier_.scale_,
+            len(labelled[0]),
+            "leave-one-out" if calibration is None else "held-out",
+        )
         return self
 
-    def _fit_regions(
+    def _fit_hyperparameters(
         self, kernel: Kernel, regions: list[tuple[TrainingSet, np.ndarray]], rng
     ) -> None:
-        """Hyperparameters shared by the fit regions (their marginal likelihoods add up), then
-        the PLSC on their pooled leave-one-out predictions."""
+        """Hyperparameters shared by the fit regions (their marginal likelihoods add up)."""
         if self.optimize:
             fit = []
             for r, priority in regions:  # the lowest priorities: a subset of the region's
@@ -220,13 +284,30 @@ class GPOccupancyMap:
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
 
+    def _loo_predictions(self, regions: list[tuple[TrainingSet, np.ndarray]]):
+        """Latent leave-one-out means and variances of the fit regions' points, and their
+        labels (the noise taken out of the predictive variance of ``y``)."""
         loo = []
         for r, _ in regions:
-            gp = LocalGP(kernel, noise, self.quadrature_).fit(r.mean, r.cov, r.y)
-            loo.append((*gp.loo(), r.y))
-        loo_mean, loo_var, loo_y = (np.concatenate(v) for v in zip(*loo, strict=True))
-        self.classifier_ = PLSC().fit(loo_mean, loo_var, loo_y)
-        log.info("PLSC a=%.4g b=%.4g", self.classifier_.a_, self.classifier_.b_)
+            gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(r.mean, r.cov, r.y)
+            mean, var = gp.loo()
+            loo.append((mean, np.clip(var - self.noise_**2, 0.0, None), r.y))
+        return tuple(np.concatenate(v) for v in zip(*loo, strict=True))
+
+    def _held_out_predictions(self, rest: TrainingSet, points: HeldOutPoints, rng):
+        """Latent means and variances of a map of ``rest`` (this map's hyperparameters, its
+        tiles' rules) at up to :data:`CALIBRATION_POINTS` of the held-out ``points``, and
+        their labels."""
+        pick = np.arange(len(points))
+        if len(points) > CALIBRATION_POINTS:
+            pick = np.sort(rng.choice(len(points), CALIBRATION_POINTS, replace=False))
+        other = copy.copy(self)
+        other.training_ = rest
+        other.tree_ = cKDTree(rest.mean, balanced_tree=False, compact_nodes=False)
+        other.priority_ = -np.log1p(-rng.random(len(rest))) / rest.weight
+        mean, var, stats = other._latent(points.points[pick])
+        log.info("calibration: %d held-out points, %d tiles", len(pick), stats["tiles"])
+        return mean, var, np.where(points.occupied[pick], 1.0, -1.0)
 
     def _check_params(self) -> None:
         for name in ("tile_size", "free_spacing"):
@@ -312,7 +393,9 @@ class GPOccupancyMap:
         The sum runs in
         the order of ``tiles``, so the bits do not depend on where or when tiles were computed.
         """
-        X = self._check_points(X)
+        return self._blend(self._check_points(X), tiles, results)
+
+    def _blend(self, X, tiles, results) -> tuple[np.ndarray, np.ndarray]:
         mean, second = np.zeros(len(X)), np.zeros(len(X))
         for (tile, rows), (m, v) in zip(tiles, results, strict=True):
             w = self.tiling_.blend_weights(X[rows], tile)
@@ -321,9 +404,12 @@ class GPOccupancyMap:
         return mean, np.clip(second - mean * mean, 0.0, None)
 
     def _predict(self, X: np.ndarray, progress: Progress | None = None):
-        X = self._check_points(X)
+        return self._latent(self._check_points(X), progress)
+
+    def _latent(self, X: np.ndarray, progress: Progress | None = None):
+        """Latent mean, variance ``[M]`` at (checked) points ``X`` and the tiles' counts."""
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
-        groups = self.tiles(X)
+        groups = self.tiling_.blend_groups(X)
         results = []
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.predict"):  # once, not per tile
             for t, (tile, rows) in enumerate(groups):
@@ -340,7 +426,7 @@ class GPOccupancyMap:
                 stats["empty_tiles"],
                 stats["tiles"],
             )
-        mean, var = self.combine(X, groups, results)
+        mean, var = self._blend(X, groups, results)
         return mean, var, stats
 
     def _predict_tile(self, tile: np.ndarray, X: np.ndarray):
@@ -366,13 +452,9 @@ class GPOccupancyMap:
         return mean, var
 
     def proba_from_latent(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
-        """Probability of occupancy from the latent mean and variance of :meth:`predict`.
-
-        The PLSC was fitted on leave-one-out predictive variances of ``y``, which include the
-        noise, so the noise variance is added to the latent variance here.
-        """
+        """Probability of occupancy from the latent mean and variance of :meth:`predict`."""
         self._check_fitted()
-        return self.classifier_.predict_proba(mean, var + self.noise_**2)
+        return self.classifier_.predict_proba(mean, var)
 
     def predict_proba(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         """Probability of occupancy ``[M]`` at points ``X [M, 2]``."""

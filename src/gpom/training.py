@@ -30,7 +30,14 @@ from gpom.errors import InputError
 from gpom.scan import Scan
 from gpom.uncertainty import UnscentedTransform
 
-__all__ = ["TrainingSet", "merge", "training_points"]
+__all__ = [
+    "TrainingSet",
+    "combine",
+    "merge",
+    "merge_anchor",
+    "training_point_sets",
+    "training_points",
+]
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +84,43 @@ class TrainingSet:
         return TrainingSet(
             self.mean - offset, self.cov, self.y, self.scan, self.counts, self.weight
         )
+
+
+def combine(
+    parts: Sequence[TrainingSet],
+    merge_resolution: float | None = None,
+    anchor: np.ndarray | None = None,
+) -> TrainingSet:
+    """One training set of ``parts`` in order (merged again by :func:`merge` on the lattice at
+    ``anchor`` with ``merge_resolution``), with their beam counts added up and its totals
+    (``hits``, ``free``, ``observations``) in ``counts``."""
+    counts = dict(scans=0, empty_scans=0, invalid_beams=0, max_range_beams=0)
+    for part in parts:
+        for key in counts:
+            counts[key] += part.counts.get(key, 0)
+    training = TrainingSet(
+        np.concatenate([p.mean for p in parts]),
+        np.concatenate([p.cov for p in parts]),
+        np.concatenate([p.y for p in parts]),
+        np.concatenate([p.scan for p in parts]),
+        counts,
+        np.concatenate([p.weight for p in parts]),
+    )
+    if merge_resolution is not None and len(parts) > 1:
+        training = merge(training, merge_resolution, anchor)
+    counts.update(
+        hits=int((training.y > 0).sum()),
+        free=int((training.y < 0).sum()),
+        observations=int(training.weight.sum()),
+    )
+    return training
+
+
+def merge_anchor(scans: Sequence[Scan], resolution: float) -> np.ndarray:
+    """The corner of the merge lattice of ``scans``: cell centres on the first pose's lattice, so
+    exact data (simulated ranges, round poses) at whole cells from it lie mid-cell, not on an
+    edge."""
+    return np.asarray(scans[0].pose[:2], dtype=float) - 0.5 * resolution
 
 
 def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
@@ -177,10 +221,48 @@ def training_points(
     The scans go in chunks of ``scans_per_chunk``, on ``workers`` processes when more than one
     (the same points, in the same order, either way); ``progress(scans done, scans)`` is called
     as each chunk is in. With ``merge_resolution`` the points are
-    merged by :func:`merge` on a lattice centred on the first scan's position, chunk by chunk
-    as they are made (so a long log never holds all its points at once) and once more at the
-    end.
+    merged by :func:`merge` on a lattice centred on the first scan's position
+    (:func:`merge_anchor`), chunk by chunk as they are made (so a long log never holds all its
+    points at once) and once more at the end.
     """
+    (training,) = training_point_sets(
+        scans,
+        np.zeros(len(scans), dtype=np.int64),
+        free_spacing=free_spacing,
+        free_offset=free_offset,
+        near_hit_offsets=near_hit_offsets,
+        free_noise_margin=free_noise_margin,
+        merge_resolution=merge_resolution,
+        unscented=unscented,
+        scans_per_chunk=scans_per_chunk,
+        workers=workers,
+        progress=progress,
+    )
+    if len(training) == 0:
+        raise InputError(
+            "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
+        )
+    return training
+
+
+def training_point_sets(
+    scans: Sequence[Scan],
+    group: np.ndarray,
+    *,
+    free_spacing: float = 0.5,
+    free_offset: float = 0.05,
+    near_hit_offsets: Sequence[float] = (0.15, 0.3),
+    free_noise_margin: float = 2.0,
+    merge_resolution: float | None = None,
+    unscented: UnscentedTransform | None = None,
+    scans_per_chunk: int = 200,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[TrainingSet]:
+    """:func:`training_points` of each group of ``scans`` (``group [n_scans]``: labels 0, 1,
+    ...), made together (one pool of workers) and merged apart, on one lattice (so
+    :func:`combine` can merge them into what all the scans give); ``scan`` indexes ``scans``.
+    A group may come out empty (no usable beams)."""
     if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
         raise InputError(
             "training points: free_spacing must be > 0, free_offset >= 0, near_hit_offsets > 0"
@@ -193,11 +275,11 @@ def training_points(
         raise InputError("scans: no scans given")
     if int(workers) < 1:
         raise InputError(f"workers: must be >= 1, got {workers}")
+    group = np.asarray(group, dtype=np.int64)
+    if group.shape != (len(scans),) or group.min() < 0:
+        raise InputError(f"group: expected {len(scans)} labels >= 0, got shape {group.shape}")
     ut = unscented or UnscentedTransform()
-    anchor = None
-    if merge_resolution is not None:  # cell centres on the first pose's lattice: exact data
-        # (simulated ranges, round poses) at whole cells from it lies mid-cell, not on an edge
-        anchor = np.asarray(scans[0].pose[:2], dtype=float) - 0.5 * merge_resolution
+    anchor = None if merge_resolution is None else merge_anchor(scans, merge_resolution)
     settings = dict(
         free_spacing=free_spacing,
         free_offset=free_offset,
@@ -205,16 +287,24 @@ def training_points(
         free_noise_margin=free_noise_margin,
         unscented=ut,
     )
-    starts = range(0, len(scans), scans_per_chunk)
-    chunks = [(list(scans[lo : lo + scans_per_chunk]), lo) for lo in starts]
+    n_groups = int(group.max()) + 1
+    members = [np.flatnonzero(group == g) for g in range(n_groups)]
+    chunks, owner = [], []
+    for g, idx in enumerate(members):
+        for lo in range(0, len(idx), scans_per_chunk):
+            part = idx[lo : lo + scans_per_chunk]
+            chunks.append(([scans[i] for i in part], part))
+            owner.append(g)
     shared = (settings, merge_resolution, anchor)
     parts: list[TrainingSet] = []
+    done = [0]
 
     def collect(made) -> None:  # the chunks' points in order, as they come
-        for part in made:
+        for (chunk, _), part in zip(chunks, made, strict=True):
             parts.append(part)
+            done[0] += len(chunk)
             if progress is not None:
-                progress(min(len(parts) * scans_per_chunk, len(scans)), len(scans))
+                progress(done[0], len(scans))
 
     if progress is not None:
         progress(0, len(scans))
@@ -234,44 +324,31 @@ def training_points(
             collect(pool.map(_chunk, chunks, itertools.repeat(shared)))
     else:
         collect(_chunk(chunk, shared) for chunk in chunks)
-    counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
-    for part in parts:
-        for key in ("empty_scans", "invalid_beams", "max_range_beams"):
-            counts[key] += part.counts[key]
-    training = TrainingSet(
-        np.concatenate([p.mean for p in parts]),
-        np.concatenate([p.cov for p in parts]),
-        np.concatenate([p.y for p in parts]),
-        np.concatenate([p.scan for p in parts]),
-        weight=np.concatenate([p.weight for p in parts]),
-    )
-    if merge_resolution is not None and len(parts) > 1:
-        training = merge(training, merge_resolution, anchor)
-    if len(training) == 0:
-        raise InputError(
-            "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
+    sets = []
+    for g in range(n_groups):
+        training = combine(
+            [p for p, o in zip(parts, owner, strict=True) if o == g], merge_resolution, anchor
         )
-    if counts["invalid_beams"]:
+        counts = training.counts
+        if counts["invalid_beams"]:
+            log.info(
+                "dropped %d invalid beams (NaN, negative or below min_range)",
+                counts["invalid_beams"],
+            )
         log.info(
-            "dropped %d invalid beams (NaN, negative or below min_range)", counts["invalid_beams"]
+            "training points: %d hits, %d free from %d scans",
+            counts["hits"],
+            counts["free"],
+            len(members[g]),
         )
-    counts.update(hits=int((training.y > 0).sum()), free=int((training.y < 0).sum()))
-    log.info(
-        "training points: %d hits, %d free from %d scans",
-        counts["hits"],
-        counts["free"],
-        len(scans),
-    )
-    counts.update(observations=int(training.weight.sum()))
-    return TrainingSet(
-        training.mean, training.cov, training.y, training.scan, counts, training.weight
-    )
+        sets.append(training)
+    return sets
 
 
-def _chunk(chunk: tuple[list[Scan], int], job: tuple[dict, float | None, np.ndarray | None]):
+def _chunk(chunk: tuple[list[Scan], np.ndarray], job: tuple[dict, float | None, np.ndarray | None]):
     """The (thinned) training points of one chunk of scans (a worker's unit of work)."""
-    (scans, first), (settings, merge_resolution, anchor) = chunk, job
-    part = _chunk_points(scans, first=first, **settings)
+    (scans, index), (settings, merge_resolution, anchor) = chunk, job
+    part = _chunk_points(scans, index=index, **settings)
     return part if merge_resolution is None else merge(part, merge_resolution, anchor)
 
 
@@ -283,15 +360,15 @@ def _chunk_points(
     near_hit_offsets: Sequence[float],
     free_noise_margin: float,
     unscented: UnscentedTransform,
-    first: int,
+    index: np.ndarray,
 ) -> TrainingSet:
-    """The training set of ``scans``, whose first scan has index ``first`` in the whole list."""
+    """The training set of ``scans``, whose indices in the whole list are ``index``."""
     ut = unscented
     counts = dict(scans=len(scans), empty_scans=0, invalid_beams=0, max_range_beams=0)
     cols: dict[str, list] = {k: [] for k in ("scan", "range", "bearing", "hit")}
     for i, scan in enumerate(scans):
         if not isinstance(scan, Scan):
-            raise InputError(f"scans[{first + i}]: expected a gpom.Scan, got {type(scan).__name__}")
+            raise InputError(f"scans[{index[i]}]: expected a gpom.Scan, got {type(scan).__name__}")
         valid = scan.valid_mask()
         if scan.n_beams == 0:
             counts["empty_scans"] += 1
@@ -339,5 +416,5 @@ def _chunk_points(
         means.append(m)
         covs.append(c)
     if not means:
-        return TrainingSet(np.zeros((0, 2)), np.zeros((0, 2, 2)), y, si + first, counts)
-    return TrainingSet(np.concatenate(means), np.concatenate(covs), y, si + first, counts)
+        return TrainingSet(np.zeros((0, 2)), np.zeros((0, 2, 2)), y, index[si], counts)
+    return TrainingSet(np.concatenate(means), np.concatenate(covs), y, index[si], counts)
