@@ -146,11 +146,11 @@ def test_chunking_does_not_change_the_result(wall_scans):
     np.testing.assert_array_equal(a.log_odds_, b.log_odds_)
 
 
-def test_street_dense_beats_sparse_and_leaves_side_streets_unseen():
+def test_town_dense_beats_sparse_and_leaves_side_streets_unseen():
     from gpom.evaluation import score_against_truth
-    from gpom.sim import DENSE, SPARSE, street
+    from gpom.sim import DENSE, SPARSE, town
 
-    w = street(0)
+    w = town(0)
     scores, maps = {}, {}
     for regime in (DENSE, SPARSE):
         scans = regime.simulate(w, "vehicle", rng=0)

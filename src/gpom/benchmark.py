@@ -72,9 +72,9 @@ class Scene:
 
 
 def _street() -> tuple[list[Scan], Bounds]:
-    from gpom.sim import laser, worlds
+    from gpom.sim import laser, streets
 
-    world = worlds.street(0)
+    world = streets.street(0)
     return laser.DENSE.simulate(world, "vehicle", rng=0), world.extent
 
 

@@ -36,19 +36,43 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)  # atomic: a reader never sees half a file
 
 
-def _raster(ax, image, extent, title, paths=None, **kw):
+def _raster(ax, image, extent, title, paths=None, outline=None, outline_label=None, **kw):
     im = ax.imshow(image, origin="lower", extent=extent, interpolation="nearest", **kw)
+    handles = []
+    if outline is not None and np.any(outline):
+        from matplotlib.lines import Line2D
+
+        # the cells of the mask outlined: a contour of it at the cells' centres
+        ax.contour(
+            np.asarray(outline, dtype=float),
+            levels=[0.5],
+            origin="lower",
+            extent=extent,
+            colors="k",
+            linewidths=0.5,
+        )
+        handles.append(Line2D([], [], color="k", lw=0.8, label=outline_label or "outlined"))
     # paths in colours that stand out on both the red-blue and the grey maps
     for (name, xy), colour in zip(
         (paths or {}).items(), ("gold", "lime", "magenta", "k"), strict=False
     ):
-        ax.plot(xy[:, 0], xy[:, 1], lw=1.4, label=name, color=colour)
-    if paths:
-        ax.legend(loc="upper right", fontsize=7)
+        (line,) = ax.plot(xy[:, 0], xy[:, 1], lw=1.4, label=name, color=colour)
+        handles.append(line)
+    if handles:
+        ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_title(title)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     return im
+
+
+def _figsize(extent) -> tuple[float, float]:
+    """A map figure's size: 6 x 5.5 in for a squarish map, wider for a wide one."""
+    aspect = (extent[1] - extent[0]) / max(extent[3] - extent[2], 1e-9)  # imshow's extent
+    if aspect <= 1.3:
+        return (6.0, 5.5)
+    width = min(12.0, 4.6 * aspect)
+    return (width, max(3.2, width / aspect + 1.0))
 
 
 def save_map_figures(
@@ -59,24 +83,40 @@ def save_map_figures(
     classes: np.ndarray,
     extent: tuple[float, float, float, float],
     paths: dict[str, np.ndarray] | None = None,
+    outline: np.ndarray | None = None,
+    outline_label: str | None = None,
 ) -> list[Path]:
-    """Probability (red = occupied, blue = free), classes and predictive variance as PNGs."""
+    """Probability (red = occupied, blue = free), classes and predictive variance as PNGs;
+    the cells of ``outline`` (``bool [ny, nx]``, e.g. those no beam reached) outlined in black
+    on the probability and the classes, labelled ``outline_label`` in the legend."""
     from matplotlib.colors import ListedColormap
 
     plt = _plt()
     ext = (extent[0], extent[2], extent[1], extent[3])
+    size = _figsize(ext)
+    line = {"outline": outline, "outline_label": outline_label}
     written = []
-    fig, ax = plt.subplots(figsize=(6, 5.5))
-    im = _raster(ax, probability, ext, "P(occupied)", paths, cmap="coolwarm", vmin=0, vmax=1)
+    fig, ax = plt.subplots(figsize=size)
+    im = _raster(
+        ax, probability, ext, "P(occupied)", paths, cmap="coolwarm", vmin=0, vmax=1, **line
+    )
     fig.colorbar(im, ax=ax, shrink=0.8)
     written.append(out / f"{prefix}probability.png")
     _save(fig, written[-1])
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(6, 5.5))
+    fig, ax = plt.subplots(figsize=size)
     cmap = ListedColormap(["#d62728", "#1f77b4", "#2ca02c"])  # free red, occupied blue, unsure
     im = _raster(
-        ax, classes, ext, "classes: free / occupied / unsure", paths, cmap=cmap, vmin=-0.5, vmax=2.5
+        ax,
+        classes,
+        ext,
+        "classes: free / occupied / unsure",
+        paths,
+        cmap=cmap,
+        vmin=-0.5,
+        vmax=2.5,
+        **line,
     )
     cb = fig.colorbar(im, ax=ax, shrink=0.8, ticks=[0, 1, 2])
     cb.ax.set_yticklabels(["free", "occupied", "unsure"])
@@ -84,7 +124,7 @@ def save_map_figures(
     _save(fig, written[-1])
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(6, 5.5))
+    fig, ax = plt.subplots(figsize=size)
     im = _raster(ax, variance, ext, "predictive variance", paths, cmap="viridis")
     fig.colorbar(im, ax=ax, shrink=0.8)
     written.append(out / f"{prefix}variance.png")
@@ -94,10 +134,13 @@ def save_map_figures(
 
 
 def save_raster(out: Path, name: str, image: np.ndarray, extent, title: str, paths=None, **kw):
-    """One raster (ground truth, a baseline grid...) as a PNG."""
+    """One raster (ground truth, a baseline grid...) as a PNG; ``outline=`` a mask ``bool
+    [ny, nx]`` whose cells are outlined (labelled ``outline_label=``), other keywords go to
+    ``imshow``."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 5.5))
-    im = _raster(ax, image, (extent[0], extent[2], extent[1], extent[3]), title, paths, **kw)
+    ext = (extent[0], extent[2], extent[1], extent[3])
+    fig, ax = plt.subplots(figsize=_figsize(ext))
+    im = _raster(ax, image, ext, title, paths, **kw)
     fig.colorbar(im, ax=ax, shrink=0.8)
     path = out / name
     _save(fig, path)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gpom.errors import InputError
-from gpom.sim import DENSE, TWO_PLATFORM_REGIMES, World, poses_along, street, two_platform
+from gpom.sim import TWO_PLATFORM_REGIMES, World, poses_along, two_platform
 
 
 def _distance_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -26,11 +26,6 @@ def _cells_in(world: World, rect, step: float = 0.5) -> np.ndarray:
 @pytest.fixture(scope="module", params=[0, 5])
 def seed(request) -> int:
     return request.param
-
-
-@pytest.fixture(scope="module")
-def town(seed) -> World:
-    return street(seed)
 
 
 @pytest.fixture(scope="module")
@@ -87,69 +82,6 @@ def test_world_rejects_bad_input():
         World.empty((0.0, 0.0, -1.0, 1.0))
     with pytest.raises(InputError, match="points"):
         World.empty((0.0, 0.0, 1.0, 1.0)).is_occupied(np.zeros((3, 3)))
-
-
-# ------------------------------------------------------------------ street
-def test_street_is_deterministic_and_seed_dependent(town, seed):
-    again = street(seed)
-    assert np.array_equal(town.occupied, again.occupied)
-    assert np.array_equal(town.paths["vehicle"], again.paths["vehicle"])
-    other = street(11)
-    assert not np.array_equal(town.occupied, other.occupied)
-    assert np.mean(town.occupied != other.occupied) > 0.05
-
-
-def test_street_size_and_content(town):
-    x0, y0, x1, y1 = town.extent
-    assert x1 - x0 >= 100 and y1 - y0 >= 100
-    assert 0.15 < town.occupied.mean() < 0.6
-    assert len(town.features["buildings"]) >= 20
-    assert len(town.features["side_streets"]) >= 2
-    for b in town.features["buildings"]:  # solid buildings: interiors are occupied
-        inside = town.is_occupied(_cells_in(town, b, 0.25))
-        assert inside.mean() > 0.6
-
-
-def test_street_has_parked_cars_on_roads(town):
-    cars = town.features["parked_cars"]
-    assert len(cars) >= 20
-    lanes = np.concatenate([town.features["roads"], town.features["side_streets"]])
-    for car in cars:
-        dims = sorted([car[2] - car[0], car[3] - car[1]])
-        assert 1.6 < dims[0] < 2.0 and 4.1 < dims[1] < 4.9
-        inner = (car[0] + 0.05, car[1] + 0.05, car[2] - 0.05, car[3] - 0.05)  # one fine cell in
-        assert town.is_occupied(_cells_in(town, inner, 0.2)).all()
-        on_road = (
-            (lanes[:, 0] <= car[0])
-            & (lanes[:, 1] <= car[1])
-            & (lanes[:, 2] >= car[2])
-            & (lanes[:, 3] >= car[3])
-        )
-        assert on_road.any()
-
-
-def test_street_path_runs_in_free_space(town):
-    path = town.paths["vehicle"]
-    poses = poses_along(path, 0.5)
-    assert not town.is_occupied(poses[:, :2]).any()
-    # at least 1 m of clearance all along
-    ring = 1.0 * np.stack(
-        [np.cos(np.linspace(0, 2 * np.pi, 16)), np.sin(np.linspace(0, 2 * np.pi, 16))], 1
-    )
-    around = (poses[:, None, :2] + ring[None]).reshape(-1, 2)
-    assert not town.is_occupied(around).any()
-
-
-def test_street_leaves_free_road_cells_out_of_sensor_range(town):
-    path = town.paths["vehicle"]
-    road_pts = np.concatenate([_cells_in(town, r, 1.0) for r in town.features["roads"]])
-    road_pts = road_pts[~town.is_occupied(road_pts)]
-    dist = _distance_to_polyline(road_pts, path)
-    far = dist > DENSE.max_range
-    assert far.sum() > 100  # many free road cells are never within 30 m of the path
-    assert (dist < 10).sum() > 100  # ... and many are close to it
-    south = _cells_in(town, town.regions["south"], 2.0)
-    assert _distance_to_polyline(south, path).min() > DENSE.max_range
 
 
 # ------------------------------------------------------------------ two platforms

@@ -10,7 +10,8 @@ from gpom.sim.laser import (
     poses_along,
     simulate_scans,
 )
-from gpom.sim.worlds import World, street, two_platform
+from gpom.sim.streets import street, town
+from gpom.sim.worlds import World, two_platform
 
 __all__ = [
     "DENSE",
@@ -23,5 +24,6 @@ __all__ = [
     "poses_along",
     "simulate_scans",
     "street",
+    "town",
     "two_platform",
 ]
