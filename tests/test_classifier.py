@@ -19,7 +19,9 @@ def test_plsc_recovers_known_slope_and_offset():
     fit = PLSC().fit(mean, var, y)
     assert fit.a_ == pytest.approx(a, rel=0.06)  # ~3 standard errors at this n
     assert fit.b_ == pytest.approx(b, abs=0.05)
-    assert fit.scale_ == pytest.approx(1 / fit.a_) and fit.offset_ == pytest.approx(-b / a, abs=0.02)
+    assert fit.scale_ == pytest.approx(1 / fit.a_) and fit.offset_ == pytest.approx(
+        -b / a, abs=0.02
+    )
     np.testing.assert_allclose(fit.predict_proba(mean, var), p, atol=0.02)
 
 

@@ -277,3 +277,46 @@ def test_a_raster_answers_for_the_cell_each_point_falls_in(fitted):
     np.testing.assert_array_equal(grid.probability_at(jitter), grid.probability.ravel())
     outside = np.array([[-2.01, 0.0], [2.0, 0.0], [0.0, 3.0], [np.nan, 0.0]])
     np.testing.assert_array_equal(grid.probability_at(outside), 0.5)
+
+
+def test_calibration_scans_are_every_tenth_block():
+    from gpom.mapper import _calibration_scans
+
+    assert _calibration_scans(19) is None  # too few: leave-one-out
+    np.testing.assert_array_equal(
+        np.flatnonzero(_calibration_scans(1000)), np.r_[0:40, 400:440, 800:840]
+    )
+    np.testing.assert_array_equal(np.flatnonzero(_calibration_scans(25)), [0, 1, 20, 21])
+
+
+def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monkeypatch):
+    # scans 0-3 are the calibration block; 0 and 1 alone see a room 30 m away, so a map made
+    # without them predicts its prior there, while the fitted map knows that room
+    import gpom.mapper
+    from gpom.classifier import PLSC
+    from gpom.evaluation import uniform_held_out_points
+
+    far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
+    near = room_scans(n_poses=38, seed=2)
+    scans = far + near
+    seen = {}
+
+    class SpyPLSC(PLSC):
+        def fit(self, mean, var, y):
+            seen["plsc"] = (mean, var, y)
+            return super().fit(mean, var, y)
+
+    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    m = GPOccupancyMap(**FAST).fit(scans)
+    points = uniform_held_out_points(scans[:4], seed=m.random_state)
+    mean, var, y = seen["plsc"]
+    assert len(mean) == len(points) < gpom.mapper.CALIBRATION_POINTS
+    np.testing.assert_array_equal(y, np.where(points.occupied, 1.0, -1.0))
+    in_far = points.points[:, 0] > 20
+    assert in_far.any() and (~in_far).any()
+    assert np.all(mean[in_far] == 0.0)  # no data there without scans 0 and 1: the prior
+    assert np.all(np.abs(mean[~in_far & points.occupied]) > 0)
+    # the map itself is made of every scan: it knows the far room
+    assert set(range(4)) <= set(m.training_.scan.tolist())
+    far_mean, _ = m.predict(points.points[in_far])
+    assert np.all(far_mean != 0.0)

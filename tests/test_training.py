@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 
 from gpom import InputError, Scan, SensorModel
-from gpom.training import _spread_level, training_points
+from gpom.training import (
+    _spread_level,
+    combine,
+    merge_anchor,
+    training_point_sets,
+    training_points,
+)
+from scenes import room_scans
 
 
 def test_hits_and_free_samples_along_a_beam():
@@ -121,3 +128,26 @@ def test_worker_processes_give_the_same_points():
         assert seen_one == seen_two == [(0, 7), (2, 7), (4, 7), (6, 7), (7, 7)]
     with pytest.raises(InputError, match="workers"):
         training_points(scans, workers=0)
+
+
+def test_training_point_sets_merge_into_the_points_of_all_scans():
+    # made apart (one group of scans kept out to calibrate), merged together: what all give
+    scans = room_scans(n_poses=6, pose_std=(0.05, 0.05, 0.01), range_std=0.02)
+    group = np.array([0, 1, 0, 0, 1, 0])
+    kw = dict(free_spacing=0.5, merge_resolution=0.1)
+    sets = training_point_sets(scans, group, scans_per_chunk=2, **kw)
+    for g, t in enumerate(sets):
+        assert set(t.scan.tolist()) == set(np.flatnonzero(group == g).tolist())
+    both = combine(sets, 0.1, merge_anchor(scans, 0.1))
+    whole = training_points(scans, **kw)
+
+    def rows(t):
+        order = np.lexsort((t.mean[:, 1], t.mean[:, 0], t.y))
+        return t.mean[order], t.cov[order], t.y[order], t.weight[order]
+
+    for a, b in zip(rows(both), rows(whole), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    for key in ("hits", "free", "observations", "scans", "invalid_beams"):
+        assert both.counts[key] == whole.counts[key]
+    with pytest.raises(InputError, match="group"):
+        training_point_sets(scans, np.zeros(5), **kw)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from gpom import datasets
-from gpom.demos.killian import HYPER_STRIDE, KILLIAN_MAPPER, _exact, _training
+from gpom.demos.killian import HYPER_STRIDE, KILLIAN_MAPPER, _exact
 from gpom.evaluation import held_out_points, score_points, split_held_out
 from gpom.execution import predict_tiles
 from gpom.mapper import GPOccupancyMap
@@ -43,15 +43,13 @@ def main() -> None:
     params = {**KILLIAN_MAPPER, "random_state": 0}
     train0, test = split_held_out(log.with_poses(dr[v], np.zeros((len(v), 3, 3))).scans, 10)
     held = held_out_points(test)
-    hyper = GPOccupancyMap(**params).fit_training(
-        _training(_exact(train0[::HYPER_STRIDE]), params, 2)
-    )
+    hyper = GPOccupancyMap(**params, n_jobs=2).fit(_exact(train0[::HYPER_STRIDE]))
     shared = {**params, "kernel": hyper.kernel_, "noise": hyper.noise_, "optimize": False}
     for name in names:
         t = time.perf_counter()
         c = covariances(name)
         train, _ = split_held_out(log.with_poses(dr[v], c[v]).scans, 10)
-        gp = GPOccupancyMap(**shared).fit_training(_training(train, params, 2))
+        gp = GPOccupancyMap(**shared, n_jobs=2).fit(train)
         mean, var, _ = predict_tiles(gp, held.points, workers=2)
         s = score_points(held, gp.proba_from_latent(mean, var))
         sigma = np.median(np.sqrt(c[v][:, 0, 0]))

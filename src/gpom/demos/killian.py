@@ -131,18 +131,6 @@ def _bounds(scans: list[Scan], training, resolution: float, pad: float = 1.0):
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
-def _training(scans: list[Scan], params: dict, workers: int, bar=None):
-    """:func:`gpom.training.training_points` of ``scans`` with the mapper's settings, on
-    ``workers`` processes (the unscented transform of ~10^7 points is a third of the demo's
-    time), ``bar(scans done, scans)`` as it goes."""
-    from gpom.training import training_points
-
-    defaults = GPOccupancyMap()
-    keys = ("free_spacing", "free_offset", "near_hit_offsets", "free_noise_margin")
-    kwargs = {k: params.get(k, getattr(defaults, k)) for k in (*keys, "merge_resolution")}
-    return training_points(scans, workers=workers, progress=bar, **kwargs)
-
-
 def _tile_progress(progress: ProgressFactory | None, label: str):
     bar = progress(label) if progress is not None else None
     if bar is None:
@@ -239,13 +227,17 @@ def run_killian(
         # hyperparameters from the exact-pose inputs of every HYPER_STRIDE-th training scan
         # (module notes), shared by every GP of this estimate
         label = case.replace("_", "-")
-        hyper = GPOccupancyMap(**params).fit_training(
-            _training(_exact(train[::HYPER_STRIDE]), params, workers)
-        )
+        hyper = GPOccupancyMap(**params, n_jobs=workers).fit(_exact(train[::HYPER_STRIDE]))
         t = lap(f"{case}: hyperparameters", t)
-        shared = {**params, "kernel": hyper.kernel_, "noise": hyper.noise_, "optimize": False}
+        shared = {
+            **params,
+            "kernel": hyper.kernel_,
+            "noise": hyper.noise_,
+            "optimize": False,
+            "n_jobs": workers,
+        }
         bar = progress(f"{label}: training points") if progress is not None else None
-        gp = GPOccupancyMap(**shared).fit_training(_training(train, params, workers, bar))
+        gp = GPOccupancyMap(**shared).fit(train, progress=bar)
         t = lap(f"{case}: fit", t)
 
         bounds = _bounds(train, gp.training_, resolution)
@@ -298,7 +290,7 @@ def run_killian(
             "n_training_points": len(gp.training_),
             "kernel": repr(gp.kernel_),
             "noise": float(gp.noise_),
-            "plsc": [float(gp.classifier_.a_), float(gp.classifier_.b_)],
+            "plsc": [gp.classifier_.offset_, gp.classifier_.scale_],
             "bounds": bounds,
             "tiles": int(info["tiles"]),
             "mapped_cells": int(mapped.sum()),
@@ -308,9 +300,7 @@ def run_killian(
         }
         if case == "odometry":
             bar = progress(f"{label} exact: training points") if progress is not None else None
-            exact = GPOccupancyMap(**shared).fit_training(
-                _training(_exact(train), params, workers, bar)
-            )
+            exact = GPOccupancyMap(**shared).fit(_exact(train), progress=bar)
             t = lap(f"{case}: fit exact", t)
             mean_x, var_x, _ = _predict(
                 exact,
@@ -325,10 +315,7 @@ def run_killian(
             rows.append((f"{label} GP exact poses", result["gp_exact_poses"]))
             rows.append((f"{label} GP exact vs loop closed", against["gp_exact_poses"]))
             result["against_loop_closed"] = against
-            case_details["plsc_exact_poses"] = [
-                float(exact.classifier_.a_),
-                float(exact.classifier_.b_),
-            ]
+            case_details["plsc_exact_poses"] = [exact.classifier_.offset_, exact.classifier_.scale_]
         metrics[case] = result
         details[case] = case_details
         maps[case] = dict(
