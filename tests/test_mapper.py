@@ -291,7 +291,8 @@ def test_calibration_scans_are_every_tenth_block():
 
 def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monkeypatch):
     # scans 0-3 are the calibration block; 0 and 1 alone see a room 30 m away, so a map made
-    # without them predicts its prior there, while the fitted map knows that room
+    # without them has no data there (those points cannot calibrate and are left out), while
+    # the fitted map knows that room
     import gpom.mapper
     from gpom.classifier import PLSC
     from gpom.evaluation import uniform_held_out_points
@@ -308,15 +309,28 @@ def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monke
 
     monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
     m = GPOccupancyMap(**FAST).fit(scans)
+    assert m.calibration_ == "held-out"
     points = uniform_held_out_points(scans[:4], seed=m.random_state)
-    mean, var, y = seen["plsc"]
-    assert len(mean) == len(points) < gpom.mapper.CALIBRATION_POINTS
-    np.testing.assert_array_equal(y, np.where(points.occupied, 1.0, -1.0))
     in_far = points.points[:, 0] > 20
-    assert in_far.any() and (~in_far).any()
-    assert np.all(mean[in_far] == 0.0)  # no data there without scans 0 and 1: the prior
-    assert np.all(np.abs(mean[~in_far & points.occupied]) > 0)
+    assert in_far.sum() > 100 and (~in_far).sum() > 100
+    mean, var, y = seen["plsc"]
+    np.testing.assert_array_equal(y, np.where(points.occupied[~in_far], 1.0, -1.0))
+    assert np.all(mean != 0) and np.all(var > 0)
     # the map itself is made of every scan: it knows the far room
     assert set(range(4)) <= set(m.training_.scan.tolist())
     far_mean, _ = m.predict(points.points[in_far])
     assert np.all(far_mean != 0.0)
+
+
+def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_new_places(
+    caplog,
+):
+    import logging
+
+    # 20 scans: the calibration block is scans 0 and 1, which alone see the far room
+    scans = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1) + room_scans(n_poses=18, seed=2)
+    with caplog.at_level(logging.WARNING, logger="gpom.mapper"):
+        m = GPOccupancyMap(**FAST).fit(scans)
+    assert m.calibration_ == "leave-one-out"
+    assert any("leave-one-out instead" in r.getMessage() for r in caplog.records)
+    assert GPOccupancyMap(**FAST).fit(scans[2:]).calibration_ == "leave-one-out"  # 18 scans

@@ -59,3 +59,50 @@ def test_psd_sqrt_handles_singular_matrices():
     A = np.array([[[4.0, 2.0], [2.0, 1.0]], [[0.0, 0.0], [0.0, 0.0]]])
     R = psd_sqrt(A)
     np.testing.assert_allclose(R @ R.swapaxes(-1, -2), A, atol=1e-12)
+
+
+def _heading_only(std: float, r: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """Unscented and true covariance of a hit at ``r`` straight ahead of a pose whose heading
+    alone is uncertain: ``r (cos t, sin t)``, ``t ~ N(0, std^2)``, in closed form."""
+    from gpom.uncertainty import UnscentedTransform
+
+    one = np.ones(1)
+    _, cov = UnscentedTransform().transform_beam_points(
+        np.zeros((1, 3)), np.diag([0.0, 0.0, std**2])[None], r * one, 0 * one, 0 * one,
+        0 * one, one, np.zeros((1, 3)),
+    )  # fmt: skip
+    v = std**2
+    true = r**2 * np.diag([(1 + np.exp(-2 * v)) / 2 - np.exp(-v), (1 - np.exp(-2 * v)) / 2])
+    return cov[0], true
+
+
+def test_unscented_transform_is_within_five_percent_up_to_its_heading_limit():
+    from gpom.uncertainty import HEADING_STD_LIMIT
+
+    def error(std):
+        ut, true = _heading_only(std)
+        return np.linalg.norm(ut - true) / np.linalg.norm(true)
+
+    assert error(0.1) < 0.015
+    assert error(HEADING_STD_LIMIT) < 0.05
+    assert error(0.3) > 0.10 and error(0.5) > 0.30  # beyond it, as documented
+    ut, true = _heading_only(0.5)
+    assert ut[0, 0] / true[0, 0] > 2.5  # along the beam overstated
+
+
+def test_training_points_warn_beyond_the_heading_limit(caplog):
+    import logging
+
+    from gpom import Scan
+    from gpom.training import training_points
+
+    def scan(std):
+        return Scan([0, 0, 0], [3.0, 3.0], [0.0, 0.1], pose_cov=np.diag([0.01, 0.01, std**2]))
+
+    with caplog.at_level(logging.WARNING, logger="gpom.training"):
+        training_points([scan(0.1), scan(0.15)])
+    assert not caplog.records
+    with caplog.at_level(logging.WARNING, logger="gpom.training"):
+        training_points([scan(0.1), scan(0.35), scan(0.3)])
+    (record,) = caplog.records
+    assert "2 of 3 scans" in record.getMessage() and "0.35 rad, scans[1]" in record.getMessage()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -17,7 +18,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import ThreadpoolController
 
 from gpom.classifier import PLSC, classify
-from gpom.errors import InputError, NotFittedError
+from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 from gpom.evaluation import HeldOutPoints, uniform_held_out_points
 from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
@@ -32,7 +33,15 @@ from gpom.training import (
     training_points,
 )
 
-__all__ = ["CALIBRATION_BLOCK", "CALIBRATION_EVERY", "CALIBRATION_POINTS", "GPOccupancyMap"]
+__all__ = [
+    "CALIBRATION_BLOCK",
+    "CALIBRATION_EVERY",
+    "CALIBRATION_POINTS",
+    "CALIBRATION_TILES",
+    "MIN_CALIBRATION_POINTS",
+    "GPOccupancyMap",
+    "default_kernel",
+]
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +55,13 @@ Progress = Callable[[int, int], None]
 #: are over-confident there and under-confident in the free space far from walls.
 CALIBRATION_EVERY = 10
 CALIBRATION_BLOCK = 40
-#: At most this many calibration points (drawn at random) are predicted.
+#: At most this many calibration points, drawn at random, are predicted, from at most
+#: ``CALIBRATION_TILES`` tiles (the points of the first tiles a random order meets: an outdoor
+#: log's long beams spread their points thinly over many tiles).
 CALIBRATION_POINTS = 4000
+CALIBRATION_TILES = 500
+#: Fewer held-out points than this with data near them: leave-one-out predictions instead.
+MIN_CALIBRATION_POINTS = 100
 
 
 def _one_blas_thread():
@@ -61,6 +75,20 @@ def _one_blas_thread():
 
 
 _CONTROLLER: ThreadpoolController | None = None
+
+
+def default_kernel() -> NeuralNetworkKernel:
+    """The map's default covariance: the neural-network kernel with its bias fixed at 10 and
+    its variance learnt up to 100.
+
+    Across a tile (a few metres, in the tile's own frame) a large bias makes the kernel nearly
+    stationary, and its local shape depends on the bias and the length scale through their
+    product: learnt together they slide along that ridge (bias 35-147 with the length scale at
+    its 0.05 m bound on two development logs, at the same scores), so the bias is fixed where
+    every fit ended when it was learnt up to 10. The variance's bound of 10 held the simulated
+    street's dense fit, whose optimum lies at 30 (``docs/calibration.md``).
+    """
+    return NeuralNetworkKernel(bias=10.0, bias_bounds="fixed", variance_bounds=(0.1, 100.0))
 
 
 def _calibration_scans(n_scans: int) -> np.ndarray | None:
@@ -77,7 +105,7 @@ class GPOccupancyMap:
 
     Parameters
     ----------
-    kernel : covariance function; default :class:`NeuralNetworkKernel`. Its values are the
+    kernel : covariance function; default :func:`default_kernel`. Its values are the
         starting point of the hyperparameter search (or are used as they are if ``optimize`` is
         False); its bounds say what may change.
     noise, noise_bounds : observation noise std of the targets ``y = +-1``; bounds or "fixed".
@@ -108,6 +136,14 @@ class GPOccupancyMap:
     random_state : seed of every random choice (subsamples, restarts).
     n_jobs : processes building the training points in :meth:`fit` (the same points either
         way; tiles are spread by :mod:`gpom.execution`).
+
+    Attributes
+    ----------
+    training_ : the :class:`~gpom.training.TrainingSet` of every scan.
+    kernel_, noise_ : the learnt hyperparameters (``log_marginal_likelihood_`` their fit's).
+    classifier_ : the fitted :class:`~gpom.classifier.PLSC`; ``calibration_`` says what it was
+        fitted on: ``"held-out"`` (scans kept out of a second map, :data:`CALIBRATION_EVERY`)
+        or ``"leave-one-out"`` (too few scans, or too few held-out points near the data).
     """
 
     def __init__(
@@ -242,20 +278,34 @@ class GPOccupancyMap:
             )
             regions.append((training.subset(idx[keep]).shifted(centre), self.priority_[idx[keep]]))
 
-        kernel = copy.deepcopy(self.kernel) if self.kernel is not None else NeuralNetworkKernel()
+        kernel = copy.deepcopy(self.kernel) if self.kernel is not None else default_kernel()
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
-            if calibration is None:
-                labelled = self._loo_predictions(regions)
-            else:
+            source, plsc = "held-out", None
+            labelled = None
+            if calibration is not None:
                 labelled = self._held_out_predictions(*calibration, rng)
-            self.classifier_ = PLSC().fit(*labelled)
+            if labelled is not None:
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always", ConvergenceWarning)
+                    plsc = PLSC().fit(*labelled)
+                if caught:  # e.g. the held-out scans saw only what no other scan did
+                    log.warning(
+                        "calibration on held-out scans failed (%s): leave-one-out instead",
+                        caught[0].message,
+                    )
+                    plsc = None
+            if plsc is None:
+                source, labelled = "leave-one-out", self._loo_predictions(regions)
+                plsc = PLSC().fit(*labelled)
+            self.classifier_ = plsc
+        self.calibration_ = source
         log.info(
             "PLSC offset %.4g scale %.4g (on %d %s predictions)",
-            self.classifier_.offset_,
-            self.classifier_.scale_,
+            plsc.offset_,
+            plsc.scale_,
             len(labelled[0]),
-            "leave-one-out" if calibration is None else "held-out",
+            source,
         )
         return self
 
@@ -296,18 +346,35 @@ class GPOccupancyMap:
 
     def _held_out_predictions(self, rest: TrainingSet, points: HeldOutPoints, rng):
         """Latent means and variances of a map of ``rest`` (this map's hyperparameters, its
-        tiles' rules) at up to :data:`CALIBRATION_POINTS` of the held-out ``points``, and
-        their labels."""
-        pick = np.arange(len(points))
-        if len(points) > CALIBRATION_POINTS:
-            pick = np.sort(rng.choice(len(points), CALIBRATION_POINTS, replace=False))
+        tiles' rules) at up to :data:`CALIBRATION_POINTS` of the held-out ``points`` (from at
+        most :data:`CALIBRATION_TILES` tiles) that have data near them, and their labels; None
+        when fewer than :data:`MIN_CALIBRATION_POINTS` of them (or of one class only)."""
+        order = rng.permutation(len(points))
+        tile = self.tiling_.index_of(points.points[order])
+        _, first, which = np.unique(tile, axis=0, return_index=True, return_inverse=True)
+        rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
+        pick = np.sort(order[rank[which.ravel()] < CALIBRATION_TILES][:CALIBRATION_POINTS])
         other = copy.copy(self)
         other.training_ = rest
         other.tree_ = cKDTree(rest.mean, balanced_tree=False, compact_nodes=False)
         other.priority_ = -np.log1p(-rng.random(len(rest))) / rest.weight
         mean, var, stats = other._latent(points.points[pick])
-        log.info("calibration: %d held-out points, %d tiles", len(pick), stats["tiles"])
-        return mean, var, np.where(points.occupied[pick], 1.0, -1.0)
+        y = np.where(points.occupied[pick], 1.0, -1.0)
+        informed = mean != 0.0  # exactly 0: no data near the point, the prior
+        log.info(
+            "calibration: %d held-out points (%d with data near them), %d tiles",
+            len(pick),
+            informed.sum(),
+            stats["tiles"],
+        )
+        mean, var, y = mean[informed], var[informed], y[informed]
+        if len(y) < MIN_CALIBRATION_POINTS or np.unique(y).size < 2:
+            log.warning(
+                "calibration: %d held-out points near the data, too few: leave-one-out instead",
+                len(y),
+            )
+            return None
+        return mean, var, y
 
     def _check_params(self) -> None:
         for name in ("tile_size", "free_spacing"):

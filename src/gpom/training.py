@@ -28,7 +28,7 @@ import numpy as np
 
 from gpom.errors import InputError
 from gpom.scan import Scan
-from gpom.uncertainty import UnscentedTransform
+from gpom.uncertainty import HEADING_STD_LIMIT, UnscentedTransform
 
 __all__ = [
     "TrainingSet",
@@ -279,6 +279,7 @@ def training_point_sets(
     if group.shape != (len(scans),) or group.min() < 0:
         raise InputError(f"group: expected {len(scans)} labels >= 0, got shape {group.shape}")
     ut = unscented or UnscentedTransform()
+    _check_heading_spread(scans)
     anchor = None if merge_resolution is None else merge_anchor(scans, merge_resolution)
     settings = dict(
         free_spacing=free_spacing,
@@ -343,6 +344,30 @@ def training_point_sets(
         )
         sets.append(training)
     return sets
+
+
+def _check_heading_spread(scans: Sequence[Scan]) -> None:
+    """One warning when some beams' angular spread is beyond the unscented transform's regime
+    (:data:`gpom.uncertainty.HEADING_STD_LIMIT`)."""
+    spread = np.array(
+        [
+            np.sqrt(max(float(s.pose_cov[2, 2]), 0.0) + s.sensor.bearing_std**2)
+            if isinstance(s, Scan)
+            else 0.0
+            for s in scans
+        ]
+    )
+    beyond = np.flatnonzero(spread > HEADING_STD_LIMIT)
+    if beyond.size:
+        log.warning(
+            "%d of %d scans have an angular standard deviation above %.2g rad (largest %.3g "
+            "rad, scans[%d]): the unscented transform's covariances err by more than 5%% there",
+            beyond.size,
+            len(scans),
+            HEADING_STD_LIMIT,
+            spread.max(),
+            int(np.argmax(spread)),
+        )
 
 
 def _chunk(chunk: tuple[list[Scan], np.ndarray], job: tuple[dict, float | None, np.ndarray | None]):

@@ -16,7 +16,17 @@ import numpy as np
 
 from gpom.geometry import beam_points
 
-__all__ = ["UnscentedTransform", "psd_sqrt"]
+__all__ = ["HEADING_STD_LIMIT", "UnscentedTransform", "psd_sqrt"]
+
+#: The regime of the unscented transform: up to this angular standard deviation [rad] of a
+#: beam (its pose's heading and its bearing together) a point's covariance is within 5% of the
+#: true one (Frobenius norm; 1.2% at 0.1 rad, whatever the range). Beyond it the transform
+#: overstates the spread along the beam, which for a Gaussian heading is the small
+#: ``r^2 (1 - exp(-s^2))^2 / 2`` and here three times that, and understates the spread
+#: across it: at 0.3 rad the covariance errs by 11%, at 0.5 rad by 31%
+#: (``tests/test_uncertainty.py`` checks the two ends against the closed form). Training
+#: points warn once when a scan's beams go beyond it.
+HEADING_STD_LIMIT = 0.2
 
 
 def psd_sqrt(cov: np.ndarray) -> np.ndarray:

@@ -77,7 +77,8 @@ def test_metrics_file_has_the_exact_keys(run):
                 s = saved[case][method]
                 assert set(s) == score
                 assert 0.0 <= s["auc"] <= 1.0 and 0.0 <= s["fpr_at_tpr95"] <= 1.0
-                assert s["nll"] > 0 and 0.0 <= s["ece"] <= s["max_calibration_gap"] <= 1.0
+                assert s["nll"] > 0 and 0.0 <= s["ece"] <= s["max_calibration_gap"] + 1e-12
+                assert s["max_calibration_gap"] <= 1.0
         assert 0.0 <= saved[case]["uncertain_share"] <= 1.0
     assert saved["resolution"] == 1.0 and saved["n_scans"] == 200 and saved["seconds"] > 0
     assert {label for label, _ in metrics["_rows"]} >= {"odometry GP", "loop-closed grid"}

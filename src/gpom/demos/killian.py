@@ -23,8 +23,10 @@ Which pose covariance the GP is given (``covariance``):
   local disagreement): held-out AUC 0.70 against the grid's 0.95.
 
 Held-out protocol (:mod:`gpom.evaluation`): every ``every``-th scan (10th) is held out and never
-used for fitting; its hits are occupied and free samples along its beams are free
-(:func:`gpom.evaluation.held_out_points`: the first 0.25 m short of the hit, then every 0.5 m).
+used for fitting; its hits are occupied and one point drawn uniformly along each hit beam, up to
+0.1 m short of the hit, is free (:func:`gpom.evaluation.uniform_held_out_points`, the test points
+of ``gpom map --hold-out`` and of the literature; the PLSC is calibrated on points drawn the
+same way: how many free points there are to each hit decides what a calibrated probability is).
 The held-out beams are placed with the poses of the estimate being scored (dead-reckoned scans
 for the odometry maps, loop-closed scans for the loop-closed maps), the poses the map was built
 from; the GP, the same GP told its poses are exact, and the grid are scored on the same points.
@@ -66,9 +68,9 @@ from gpom.evaluation import (
     CALIBRATION_KEYS,
     HeldOutPoints,
     calibration_curve,
-    held_out_points,
     score_points,
     split_held_out,
+    uniform_held_out_points,
 )
 from gpom.grid import grid_points
 from gpom.mapper import GPOccupancyMap
@@ -212,14 +214,15 @@ def run_killian(
         poses, covs = estimates[case]
         scans = log.with_poses(poses, covs).scans
         train, test = split_held_out(scans, every)
-        held = held_out_points(test)
+        held = uniform_held_out_points(test, seed=seed)
         # the same held-out scans at their loop-closed poses: the world as it is, for the
         # dead-reckoned maps too
         truth = (
             held
             if case == "loop_closed"
-            else held_out_points(
-                split_held_out(log.with_poses(*estimates["loop_closed"]).scans, every)[1]
+            else uniform_held_out_points(
+                split_held_out(log.with_poses(*estimates["loop_closed"]).scans, every)[1],
+                seed=seed,
             )
         )
         t = lap("held_out_points", t)
