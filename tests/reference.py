@@ -47,13 +47,15 @@ def log_marginal_likelihood_dense(K, y, noise):
     )
 
 
-def plsc_objective_naive(offset, scale, mean, var, y):
+def plsc_objective_naive(offset, scale, mean, var, y, prior_variance=None):
     """The PLSC's log predictive probability ``sum log Phi(z_i)``,
-    ``z_i = y_i (mean_i - offset) / sqrt(scale^2 + var_i)``, point by point
+    ``z_i = y_i (mean_i - rho_i offset) / sqrt(scale^2 + var_i)`` with
+    ``rho_i = min(max(1 - var_i / prior_variance, 0), 1)`` (1 without a prior), point by point
     (``Phi(z) = erfc(-z / sqrt 2) / 2``)."""
     total = 0.0
     for m, v, yi in zip(mean, var, y, strict=True):
-        z = yi * (m - offset) / math.sqrt(scale * scale + v)
+        rho = 1.0 if prior_variance is None else min(max(1.0 - v / prior_variance, 0.0), 1.0)
+        z = yi * (m - rho * offset) / math.sqrt(scale * scale + v)
         total += math.log(0.5 * math.erfc(-z / math.sqrt(2)))
     return total
 

@@ -74,6 +74,32 @@ def test_plsc_warns_when_a_bound_decides_the_fit():
     assert fit.offset_ == pytest.approx(1.0)
 
 
+def test_plsc_offset_fades_where_the_data_explain_nothing():
+    # the offset weighted by rho = 1 - var / prior: at the prior (no data) p = 0.5 exactly,
+    # with the data's full variance explained (var 0) the offset applies in full
+    from reference import plsc_objective_naive
+
+    rng = np.random.default_rng(6)
+    prior = 2.0
+    mean = np.r_[rng.normal(-0.3, 0.4, 300), rng.normal(0.6, 0.4, 300), np.zeros(200)]
+    var = np.r_[rng.uniform(0.01, 0.5, 600), np.full(200, prior)]
+    y = np.r_[-np.ones(300), np.ones(300), np.ones(150), -np.ones(50)]  # unseen: mostly hits
+    fit = PLSC(prior_variance=prior).fit(mean, var, y)
+    plain = PLSC().fit(mean, var, y)
+    assert fit.predict_proba(np.zeros(1), np.full(1, prior))[0] == 0.5
+    assert abs(plain.predict_proba(np.zeros(1), np.full(1, prior))[0] - 0.5) > 0.02  # offset
+    c, s = fit.offset_, fit.scale_
+    assert fit.predict_proba(np.ones(1), np.zeros(1))[0] == pytest.approx(
+        ndtr((1 - c) / np.sqrt(s * s + 1e-12))
+    )
+    best = plsc_objective_naive(c, s, mean, var, y, prior)
+    for dc, ds in [(-0.02, 0), (0.02, 0), (0, -0.02), (0, 0.02)]:
+        if s + ds >= 0:
+            assert plsc_objective_naive(c + dc, s + ds, mean, var, y, prior) <= best + 1e-6
+    with pytest.raises(InputError, match="prior_variance"):
+        PLSC(prior_variance=0.0).fit(mean, var, y)
+
+
 def test_plsc_errors():
     with pytest.raises(NotFittedError):
         PLSC().predict_proba(np.zeros(2), np.zeros(2))

@@ -78,11 +78,12 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
             t[i] = np.clip(t[i] + step, *bounds[i])
             assert lml(t) <= m.log_marginal_likelihood_ + 1e-4 * abs(m.log_marginal_likelihood_)
     # the PLSC: no neighbouring offset or scale gives its predictions a higher likelihood
-    c, s = m.classifier_.offset_, m.classifier_.scale_
-    top = plsc_objective_naive(c, s, *seen["plsc"])
+    c, s, prior = m.classifier_.offset_, m.classifier_.scale_, m.classifier_.prior_variance
+    assert prior == pytest.approx(m.kernel_.diag(np.zeros((1, 2)))[0])
+    top = plsc_objective_naive(c, s, *seen["plsc"], prior)
     for dc, ds in [(-0.02, 0), (0.02, 0), (0, -0.02), (0, 0.02)]:
         if s + ds >= 0:  # scale >= 0 is the domain
-            assert plsc_objective_naive(c + dc, s + ds, *seen["plsc"]) <= top + 1e-6
+            assert plsc_objective_naive(c + dc, s + ds, *seen["plsc"], prior) <= top + 1e-6
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):
@@ -334,3 +335,21 @@ def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_ne
     assert m.calibration_ == "leave-one-out"
     assert any("leave-one-out instead" in r.getMessage() for r in caplog.records)
     assert GPOccupancyMap(**FAST).fit(scans[2:]).calibration_ == "leave-one-out"  # 18 scans
+
+
+def test_default_hyperparameters_end_inside_their_bounds():
+    # the first 40 scans of the simulated street, sparse regime: the default kernel (bias
+    # fixed, the direction along which bias and length scale trade) learns an interior optimum
+    from gpom.mapper import default_kernel
+    from gpom.sim import laser, streets
+
+    scans = laser.REGIMES["sparse"].simulate(streets.street(0), "vehicle", rng=0)[:40]
+    m = GPOccupancyMap().fit(scans)
+    bounds = np.vstack([m.kernel_.bounds, np.log(m.noise_bounds)])
+    theta = np.append(m.kernel_.theta, np.log(m.noise_))
+    assert len(theta) == 3 and [h.name for h in m.kernel_.hyperparameters if not h.fixed] == [
+        "variance",
+        "lengthscale",
+    ]
+    assert np.all(theta > bounds[:, 0] + 0.05) and np.all(theta < bounds[:, 1] - 0.05)
+    assert m.kernel_.bias == default_kernel().bias == 10.0

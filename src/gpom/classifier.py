@@ -5,10 +5,18 @@ The GP's latent mean ``mu`` and variance ``s^2`` become a probability of occupan
 ``p = Phi((mu - offset) / sqrt(scale^2 + s^2))`` (``a = 1 / scale``, ``b = -offset / scale``),
 the fit has an optimum in its closed domain even on separable data, where the paper's slope
 ``a`` runs off to infinity: ``scale = 0`` is the limit ``Phi((mu - offset) / s)``, a model
-like any other. ``offset`` and ``scale`` maximise the log predictive probability
-``sum_i log Phi(y_i (mu_i - offset) / sqrt(scale^2 + s_i^2))`` of labelled predictions: the
-map's predictions at the points of scans it was not fitted on (:class:`gpom.mapper.GPOccupancyMap`),
-or leave-one-out predictions. Two thresholds then label space free, occupied or unsure.
+like any other.
+
+The offset corrects the GP's lean where it has data; where it has none (``mu = 0``, ``s^2`` the
+prior variance) it would move the prior's even odds. With ``prior_variance`` the offset is
+weighted by the share of the prior variance the data explain, ``rho = clip(1 - s^2 / prior, 0,
+1)``: ``p = Phi((mu - rho offset) / sqrt(scale^2 + s^2))``, so a place no data inform stays at
+p = 0.5 (unsure), whatever the labelled predictions' mix of classes there.
+
+``offset`` and ``scale`` maximise the log predictive probability of labelled predictions: the
+map's predictions at the points of scans it was not fitted on
+(:class:`gpom.mapper.GPOccupancyMap`), or leave-one-out predictions. Two thresholds then label
+space free, occupied or unsure.
 """
 
 from __future__ import annotations
@@ -37,10 +45,11 @@ class Occupancy(IntEnum):
 
 
 class PLSC:
-    """Probit squashing of GP predictions: ``p = Phi((mu - offset) / sqrt(scale^2 + var))``.
+    """Probit squashing of GP predictions: ``p = Phi((mu - rho offset) / sqrt(scale^2 + var))``.
 
     Parameters
     ----------
+    prior_variance : the GP's prior variance (None: the offset applies everywhere, ``rho = 1``).
     offset_bounds, scale_bounds : where ``offset`` and ``scale`` may lie; ``scale = 0`` (the
         paper's ``a -> infinity``) is allowed. An optimum on any other bound is reported by a
         :class:`~gpom.errors.ConvergenceWarning`, as is an optimiser that fails.
@@ -53,9 +62,11 @@ class PLSC:
 
     def __init__(
         self,
+        prior_variance: float | None = None,
         offset_bounds: tuple[float, float] = (-10.0, 10.0),
         scale_bounds: tuple[float, float] = (0.0, 1e3),
     ) -> None:
+        self.prior_variance = prior_variance
         self.offset_bounds = offset_bounds
         self.scale_bounds = scale_bounds
 
@@ -74,14 +85,17 @@ class PLSC:
             raise InputError("PLSC.fit: y must be -1 (free) or +1 (occupied)")
         if len(np.unique(y)) < 2:
             raise InputError("PLSC.fit: needs both classes, got only one")
+        if self.prior_variance is not None and not self.prior_variance > 0:
+            raise InputError(f"PLSC: prior_variance must be > 0, got {self.prior_variance}")
+        rho = self._informed(var)
 
         def objective(theta):
             offset, scale = theta
             r = np.sqrt(scale**2 + var + _VARIANCE_FLOOR)
-            z = y * (mean - offset) / r
+            z = y * (mean - rho * offset) / r
             lp = log_ndtr(z)
             ratio = np.exp(-0.5 * z**2 - 0.5 * np.log(2 * np.pi) - lp)  # phi(z) / Phi(z)
-            dz_doffset = -y / r
+            dz_doffset = -y * rho / r
             dz_dscale = -z * scale / r**2
             grad = np.array([(ratio * dz_doffset).sum(), (ratio * dz_dscale).sum()])
             return -lp.sum(), -grad
@@ -131,6 +145,12 @@ class PLSC:
             return -np.sign(self.offset_) * np.inf if self.offset_ else 0.0
         return -self.offset_ / self.scale_
 
+    def _informed(self, var: np.ndarray) -> np.ndarray | float:
+        """``rho``: the share of the prior variance the data explain (1 without a prior)."""
+        if self.prior_variance is None:
+            return 1.0
+        return np.clip(1.0 - np.asarray(var) / self.prior_variance, 0.0, 1.0)
+
     def _check_fitted(self) -> None:
         if not hasattr(self, "offset_"):
             raise NotFittedError("PLSC is not fitted yet: call fit first")
@@ -138,7 +158,8 @@ class PLSC:
     def predict_proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
         """Probability of occupancy for latent GP means and variances."""
         self._check_fitted()
-        return ndtr((mean - self.offset_) / np.sqrt(self.scale_**2 + var + _VARIANCE_FLOOR))
+        shift = self._informed(var) * self.offset_
+        return ndtr((mean - shift) / np.sqrt(self.scale_**2 + var + _VARIANCE_FLOOR))
 
 
 def classify(proba: np.ndarray, free_threshold: float, occupied_threshold: float) -> np.ndarray:

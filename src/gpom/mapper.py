@@ -282,13 +282,14 @@ class GPOccupancyMap:
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
             source, plsc = "held-out", None
+            prior = float(self.kernel_.diag(np.zeros((1, 2)))[0])  # at a tile's centre
             labelled = None
             if calibration is not None:
                 labelled = self._held_out_predictions(*calibration, rng)
             if labelled is not None:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always", ConvergenceWarning)
-                    plsc = PLSC().fit(*labelled)
+                    plsc = PLSC(prior_variance=prior).fit(*labelled)
                 if caught:  # e.g. the held-out scans saw only what no other scan did
                     log.warning(
                         "calibration on held-out scans failed (%s): leave-one-out instead",
@@ -297,7 +298,7 @@ class GPOccupancyMap:
                     plsc = None
             if plsc is None:
                 source, labelled = "leave-one-out", self._loo_predictions(regions)
-                plsc = PLSC().fit(*labelled)
+                plsc = PLSC(prior_variance=prior).fit(*labelled)
             self.classifier_ = plsc
         self.calibration_ = source
         log.info(
