@@ -203,6 +203,7 @@ _MAP_FLAGS = {
     "executor": "executor",
     "scheduler": "scheduler",
     "save_model": "save_model",
+    "prior": "prior",
     "stride": "stride",
     "max_scans": "max_scans",
     "tile_size": "model.tile_size",
@@ -422,6 +423,18 @@ def _query_points(args: argparse.Namespace) -> int:
     return 0
 
 
+def _merge(args: argparse.Namespace) -> int:
+    from gpom.mapping import merge_models
+
+    path, info = merge_models([Path(p) for p in args.models], Path(args.out))
+    if not _flag(args, "quiet"):
+        print(
+            f"{len(args.models)} models, {info['scans']} scans, {info['training_points']} "
+            f"training points: {_show_path(path)}"
+        )
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from gpom.demos import run_demo
 
@@ -598,8 +611,26 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--save-model", action="store_const", const="true", help=_help(MapConfig, "save_model")
     )
+    m.add_argument("--prior", metavar="MODEL.pkl", help=_help(MapConfig, "prior"))
     _add_run_flags(m, MapConfig)
     m.set_defaults(func=_map)
+
+    mg = sub.add_parser(
+        "merge",
+        parents=[common],
+        help="fuse saved models of one frame (several robots or logs) into one",
+        description="Merge the training points of models saved by 'gpom map --save-model' "
+        "(same frame, same model settings) into one model: the map of one fit on all their "
+        "scans, with the first model's hyperparameters and PLSC. Sample it with gpom query.",
+        epilog="example:\n  gpom merge robot1/model.pkl robot2/model.pkl --out both.pkl\n"
+        "  gpom query both.pkl --out both-map",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    mg.add_argument(
+        "models", nargs="+", metavar="MODEL.pkl", help="the models (the first one's fit kept)"
+    )
+    mg.add_argument("--out", required=True, metavar="FILE.pkl", help="the merged model file")
+    mg.set_defaults(func=_merge)
 
     q = sub.add_parser(
         "query",

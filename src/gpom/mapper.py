@@ -14,7 +14,6 @@ import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 from threadpoolctl import ThreadpoolController
 
 from gpom.classifier import PLSC, classify
@@ -23,6 +22,7 @@ from gpom.evaluation import HeldOutPoints, uniform_held_out_points
 from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
+from gpom.map_state import TILE_CACHE, MapState
 from gpom.scan import Scan
 from gpom.tiling import Tiling, stratified_subsample
 from gpom.training import (
@@ -30,7 +30,6 @@ from gpom.training import (
     combine,
     merge_anchor,
     training_point_sets,
-    training_points,
 )
 
 __all__ = [
@@ -136,6 +135,11 @@ class GPOccupancyMap:
     random_state : seed of every random choice (subsamples, restarts).
     n_jobs : processes building the training points in :meth:`fit` (the same points either
         way; tiles are spread by :mod:`gpom.execution`).
+    refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
+        current ones) and the PLSC (leave-one-out) after every this many new scans; None (the
+        default) keeps those of :meth:`fit`. ``updates_`` records which.
+    tile_cache : fitted tile GPs kept between queries (0: none); :meth:`update` drops those
+        whose data changed, so a query after an update refits only those tiles.
 
     Attributes
     ----------
@@ -144,6 +148,11 @@ class GPOccupancyMap:
     classifier_ : the fitted :class:`~gpom.classifier.PLSC`; ``calibration_`` says what it was
         fitted on: ``"held-out"`` (scans kept out of a second map, :data:`CALIBRATION_EVERY`)
         or ``"leave-one-out"`` (too few scans, or too few held-out points near the data).
+    state_ : the :class:`~gpom.map_state.MapState` (points, tiles, priorities, cached tile GPs).
+    n_scans_ : scans in the map (fitted, updated and merged).
+    updates_ : how the map grew after :meth:`fit`: ``fitted_scans``, ``updated_scans``,
+        ``merged_scans``, ``hyperparameters`` (``"as fitted"`` or ``"refreshed"``),
+        ``refreshed_at`` (``n_scans_`` at each refresh).
     """
 
     def __init__(
@@ -171,6 +180,8 @@ class GPOccupancyMap:
         occupied_threshold: float = 0.7,
         random_state: int = 0,
         n_jobs: int = 1,
+        refresh_every: int | None = None,
+        tile_cache: int = TILE_CACHE,
     ) -> None:
         self.kernel = kernel
         self.noise = noise
@@ -194,6 +205,8 @@ class GPOccupancyMap:
         self.occupied_threshold = occupied_threshold
         self.random_state = random_state
         self.n_jobs = n_jobs
+        self.refresh_every = refresh_every
+        self.tile_cache = tile_cache
 
     # -- fitting --------------------------------------------------------------------------
     def fit(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
@@ -204,35 +217,40 @@ class GPOccupancyMap:
         ``progress(scans done, scans)`` follows the training points (most of a long log's fit)."""
         self._check_params()
         scans = list(scans)
-        settings = dict(
-            free_spacing=self.free_spacing,
-            free_offset=self.free_offset,
-            near_hit_offsets=self.near_hit_offsets,
-            free_noise_margin=self.free_noise_margin,
-            merge_resolution=self.merge_resolution,
-            workers=self.n_jobs,
-        )
+        settings = self._point_settings()
         held = _calibration_scans(len(scans))
-        if held is None:  # too few scans to keep any out: leave-one-out
-            return self.fit_training(training_points(scans, progress=progress, **settings))
-        rest, kept_out = training_point_sets(scans, held, progress=progress, **settings)
+        if len(scans) == 0:
+            raise InputError("scans: no scans given")
         res = self.merge_resolution
-        anchor = None if res is None else merge_anchor(scans, res)  # the sets' lattice
-        training = combine([rest, kept_out], res, anchor)
-        points = uniform_held_out_points(
-            [s for s, h in zip(scans, held, strict=True) if h], seed=self.random_state
-        )
+        first = np.asarray(scans[0].pose[:2], dtype=float)
+        anchor = first if res is None else merge_anchor(scans, res)  # the sets' lattice
+        if held is None:  # too few scans to keep any out: leave-one-out
+            (training,) = training_point_sets(
+                scans, np.zeros(len(scans), dtype=np.int64), progress=progress, **settings
+            )
+            calibration = None
+        else:
+            rest, kept_out = training_point_sets(scans, held, progress=progress, **settings)
+            training = combine([rest, kept_out], res, anchor)
+            points = uniform_held_out_points(
+                [s for s, h in zip(scans, held, strict=True) if h], seed=self.random_state
+            )
+            usable = len(rest) > 0 and np.unique(points.occupied).size == 2
+            calibration = (rest, points) if usable else None
         if len(training) == 0:
             raise InputError(
                 "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
             )
-        usable = len(rest) > 0 and np.unique(points.occupied).size == 2
-        return self.fit_training(training, calibration=(rest, points) if usable else None)
+        self.fit_training(training, calibration=calibration, anchor=anchor)
+        self.n_scans_ = len(scans)
+        self.updates_["fitted_scans"] = len(scans)
+        return self
 
     def fit_training(
         self,
         training: TrainingSet,
         calibration: tuple[TrainingSet, HeldOutPoints] | None = None,
+        anchor: np.ndarray | None = None,
     ) -> GPOccupancyMap:
         """Fit on an already built :class:`~gpom.training.TrainingSet`.
 
@@ -240,44 +258,36 @@ class GPOccupancyMap:
         (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`): the PLSC is
         fitted on the predictions at the points of a map of the first, with this map's
         hyperparameters. Without it, on the leave-one-out predictions of the fit regions.
+        ``anchor [2]`` is a corner of the merge and tile lattices (:func:`fit` passes the
+        :func:`~gpom.training.merge_anchor` of its scans; default: the lattice corner nearest
+        the data's lower-left corner).
         """
         self._check_params()
         if len(training) == 0:
             raise InputError("training set is empty")
         if np.unique(training.y).size < 2:
             raise InputError("training set has one class only: need hits and free space")
-        self.training_ = training
-        # an unbalanced tree builds in half the time and answers these box queries as fast
-        self.tree_ = cKDTree(training.mean, balanced_tree=False, compact_nodes=False)
-        self.tiling_ = Tiling(training.mean.min(axis=0), float(self.tile_size))
+        # every tile caps its points by a priority per point (see stratified_subsample), so
+        # overlapping tiles share the points they overlap on, drawn in proportion to the
+        # observations a (merged) point carries; the priorities are functions of the points'
+        # identities, so a map updated scan by scan draws as the batch map (gpom.map_state)
+        if anchor is None:
+            low = training.mean.min(axis=0)
+            res = self.merge_resolution
+            anchor = low if res is None else res * np.round(low / res) - 0.5 * res
+        self.anchor_ = np.asarray(anchor, dtype=float)
+        self.state_ = self._new_state(training)
         self.quadrature_ = GaussHermite(self.quadrature_points)
+        self.n_scans_ = int(training.scan.max()) + 1
+        self.updates_ = dict(
+            fitted_scans=self.n_scans_,
+            updated_scans=0,
+            merged_scans=0,
+            hyperparameters="as fitted",
+            refreshed_at=[],
+        )
         rng = np.random.default_rng(self.random_state)
-        # one random priority per training point: every tile caps its points by it (see
-        # stratified_subsample), so overlapping tiles share the points they overlap on
-        # drawn in proportion to the observations a (merged) point carries: exponential keys
-        # over weights, lowest first, are a weighted draw without replacement (for unmerged
-        # points, all of weight 1, the same order as uniform keys)
-        self.priority_ = -np.log1p(-rng.random(len(training))) / training.weight
-
-        self.fit_regions_ = self._choose_regions()
-        regions = []
-        for x0, y0, x1, y1 in self.fit_regions_:
-            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-            # the square around the rectangle, then the points inside the rectangle itself
-            found = self.tree_.query_ball_point(centre, max(x1 - x0, y1 - y0) / 2, p=np.inf)
-            idx = np.sort(np.asarray(found, dtype=np.int64))
-            m = training.mean[idx]
-            inside = (m[:, 0] >= x0) & (m[:, 0] <= x1) & (m[:, 1] >= y0) & (m[:, 1] <= y1)
-            idx = idx[inside]
-            if idx.size == 0 or np.unique(training.y[idx]).size < 2:
-                raise InputError(
-                    f"fit_region {(x0, y0, x1, y1)}: needs training points of both classes"
-                )
-            keep = stratified_subsample(
-                training.y[idx], self.priority_[idx], self.max_points, self.max_hit_fraction
-            )
-            regions.append((training.subset(idx[keep]).shifted(centre), self.priority_[idx[keep]]))
-
+        regions = self._regions()
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else default_kernel()
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
@@ -309,10 +319,163 @@ class GPOccupancyMap:
         )
         return self
 
+    # -- growing a fitted map ---------------------------------------------------------------
+    def update(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
+        """Add ``scans`` (taken after those already in the map, same frame) to the fitted map,
+        as scikit-learn's ``partial_fit``: their training points are merged into the map's, and
+        the tiles whose data changed are refitted when next queried (the others' GPs are kept,
+        :attr:`tile_cache`). The hyperparameters and the PLSC stay as fitted unless
+        ``refresh_every`` says otherwise (:meth:`refresh`). With them unchanged, fitting on the
+        first scans and updating with the rest gives the map of one fit on all the scans (up to
+        float reassociation in the merged points' means)."""
+        self._check_fitted()
+        scans = list(scans)
+        if not scans:
+            return self
+        (training,) = training_point_sets(
+            scans,
+            np.zeros(len(scans), dtype=np.int64),
+            progress=progress,
+            **self._point_settings(),
+        )
+        self._add(training, len(scans))
+        self.updates_["updated_scans"] += len(scans)
+        every = self.refresh_every
+        if every is not None:
+            last = self.updates_["refreshed_at"][-1] if self.updates_["refreshed_at"] else None
+            since = self.n_scans_ - (last if last is not None else self.updates_["fitted_scans"])
+            if since >= int(every):
+                self.refresh()
+        return self
+
+    def merge(self, other: GPOccupancyMap) -> GPOccupancyMap:
+        """Fuse another fitted map of the same frame (another robot's, or another log's) into
+        this one: its training points are merged into this map's as if its scans had come after
+        this map's; this map's hyperparameters and PLSC are kept. Both maps need the same
+        settings of their points and tiles."""
+        self._check_fitted()
+        other._check_fitted()
+        shaping = (
+            "merge_resolution",
+            "tile_size",
+            "margin",
+            "max_points",
+            "max_hit_fraction",
+            "random_state",
+        )
+        differ = [k for k in shaping if getattr(self, k) != getattr(other, k)]
+        res = self.merge_resolution
+        if res is not None and not differ:
+            step = (other.anchor_ - self.anchor_) / res
+            if not np.allclose(step, np.round(step), atol=1e-6):
+                differ.append("merge lattice")
+        if differ:
+            raise InputError(f"merge: the maps differ in {', '.join(differ)}")
+        self._add(other.training_, other.n_scans_)
+        self.updates_["merged_scans"] += other.n_scans_
+        return self
+
+    def refresh(self) -> GPOccupancyMap:
+        """Relearn the hyperparameters on the map's current fit regions, starting from the
+        current ones (no restarts), and the PLSC on those regions' leave-one-out predictions;
+        every cached tile GP is dropped."""
+        self._check_fitted()
+        rng = np.random.default_rng([self.random_state, self.n_scans_])
+        regions = self._regions()
+        with _one_blas_thread(), jitter_reported("GPOccupancyMap.refresh"):
+            start = copy.deepcopy(self.kernel_)
+            self._fit_hyperparameters(start, regions, rng, noise=self.noise_, n_restarts=0)
+            labelled = self._loo_predictions(regions)
+            self.classifier_ = PLSC().fit(*labelled)
+        self.calibration_ = "leave-one-out"
+        self.state_.forget()
+        self.updates_["hyperparameters"] = "refreshed"
+        self.updates_["refreshed_at"].append(self.n_scans_)
+        return self
+
+    def _point_settings(self) -> dict:
+        return dict(
+            free_spacing=self.free_spacing,
+            free_offset=self.free_offset,
+            near_hit_offsets=self.near_hit_offsets,
+            free_noise_margin=self.free_noise_margin,
+            merge_resolution=self.merge_resolution,
+            workers=self.n_jobs,
+        )
+
+    def _add(self, training: TrainingSet, n_scans: int) -> None:
+        """Add points of ``n_scans`` new scans (``scan`` counted from the first new scan)."""
+        training = TrainingSet(
+            training.mean,
+            training.cov,
+            training.y,
+            training.scan + self.n_scans_,
+            training.counts,
+            training.weight,
+        )
+        dirty = self.state_.add(training)
+        self.n_scans_ += int(n_scans)
+        log.debug("%d scans added: %d tiles to refit", n_scans, len(dirty))
+
+    def _new_state(self, training: TrainingSet) -> MapState:
+        anchor = self.anchor_
+        return MapState.build(
+            training,
+            tiling=Tiling(anchor, float(self.tile_size)),  # on the merge lattice
+            margin=float(self.margin),
+            merge_resolution=self.merge_resolution,
+            anchor=anchor,
+            seed=self.random_state,
+            cache=int(self.tile_cache),
+        )
+
+    @property
+    def training_(self) -> TrainingSet:
+        """The map's training points (:attr:`state_`'s)."""
+        return self.state_.training
+
+    @property
+    def tiling_(self) -> Tiling:
+        return self.state_.tiling
+
+    @property
+    def priority_(self) -> np.ndarray:
+        return self.state_.priority
+
+    @property
+    def tree_(self):
+        """A KD-tree over the training points' means."""
+        return self.state_.tree
+
+    def _regions(self) -> list[tuple[TrainingSet, np.ndarray]]:
+        """The fit regions' points (each capped as a tile is), in their regions' frames."""
+        self.fit_regions_ = self._choose_regions()
+        training, priority = self.training_, self.priority_
+        regions = []
+        for x0, y0, x1, y1 in self.fit_regions_:
+            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+            idx = self.state_.inside(x0, y0, x1, y1)
+            if idx.size == 0 or np.unique(training.y[idx]).size < 2:
+                raise InputError(
+                    f"fit_region {(x0, y0, x1, y1)}: needs training points of both classes"
+                )
+            keep = stratified_subsample(
+                training.y[idx], priority[idx], self.max_points, self.max_hit_fraction
+            )
+            regions.append((training.subset(idx[keep]).shifted(centre), priority[idx[keep]]))
+        return regions
+
     def _fit_hyperparameters(
-        self, kernel: Kernel, regions: list[tuple[TrainingSet, np.ndarray]], rng
+        self,
+        kernel: Kernel,
+        regions: list[tuple[TrainingSet, np.ndarray]],
+        rng,
+        noise: float | None = None,
+        n_restarts: int | None = None,
     ) -> None:
-        """Hyperparameters shared by the fit regions (their marginal likelihoods add up)."""
+        """Hyperparameters shared by the fit regions (their marginal likelihoods add up),
+        starting from ``kernel`` and ``noise`` (default: the constructor's)."""
+        noise = self.noise if noise is None else noise
         if self.optimize:
             fit = []
             for r, priority in regions:  # the lowest priorities: a subset of the region's
@@ -322,15 +485,15 @@ class GPOccupancyMap:
                 fit.append((r.mean[keep], r.cov[keep], r.y[keep]))
             kernel, noise, lml = optimize_hyperparameters(
                 kernel,
-                self.noise,
+                noise,
                 self.noise_bounds,
                 fit,
                 quadrature=self.quadrature_,
-                n_restarts=self.n_restarts,
+                n_restarts=self.n_restarts if n_restarts is None else n_restarts,
                 rng=rng,
             )
         else:
-            noise, lml = float(self.noise), None
+            noise, lml = float(noise), None
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
 
@@ -355,9 +518,7 @@ class GPOccupancyMap:
         rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
         pick = np.sort(order[rank[which.ravel()] < CALIBRATION_TILES][:CALIBRATION_POINTS])
         other = copy.copy(self)
-        other.training_ = rest
-        other.tree_ = cKDTree(rest.mean, balanced_tree=False, compact_nodes=False)
-        other.priority_ = -np.log1p(-rng.random(len(rest))) / rest.weight
+        other.state_ = self._new_state(rest)
         mean, var, stats = other._latent(points.points[pick])
         y = np.where(points.occupied[pick], 1.0, -1.0)
         informed = mean != 0.0  # exactly 0: no data near the point, the prior
@@ -402,11 +563,13 @@ class GPOccupancyMap:
             return [(x0, y0, x1, y1)]
         side = self.tile_size + 2 * self.margin
         cell = np.floor((self.training_.mean - self.tiling_.origin) / side).astype(np.int64)
+        low = cell.min(axis=0)
+        cell -= low
         ny = int(cell[:, 1].max()) + 1
         keys, inverse = np.unique(cell[:, 0] * ny + cell[:, 1], return_inverse=True)
         hits = np.bincount(inverse, weights=self.training_.y > 0, minlength=len(keys))
         free = np.bincount(inverse, minlength=len(keys)) - hits
-        keys = np.column_stack([keys // ny, keys % ny])
+        keys = np.column_stack([keys // ny, keys % ny]) + low
         score = np.minimum(hits, free)
         best = np.argsort(-score, kind="stable")[: int(self.n_fit_regions)]
         best = best[score[best] > 0] if np.any(score[best] > 0) else best[:1]
@@ -498,20 +661,34 @@ class GPOccupancyMap:
 
     def _predict_tile(self, tile: np.ndarray, X: np.ndarray):
         """Latent mean and variance of the query points ``X`` of one tile, in its local frame."""
-        centre = self.tiling_.centre(tile)
-        local = X - centre
-        idx = self.tiling_.neighbours(self.tree_, tile, self.margin)
-        if idx.size == 0:  # no data: the GP prior
-            return np.zeros(len(X)), self.kernel_.diag(local), "empty_tiles"
-        y = self.training_.y[idx]
-        keep = stratified_subsample(
-            y, self.priority_[idx], int(self.max_points), self.max_hit_fraction
-        )
-        idx = idx[keep]
-        data = self.training_.subset(idx).shifted(centre)
-        gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(data.mean, data.cov, data.y)
+        local = X - self.tiling_.centre(tile)
+        gp, kind = self._tile_gp(tile)
+        if gp is None:  # no data: the GP prior
+            return np.zeros(len(X)), self.kernel_.diag(local), kind
         m, v = gp.predict(local)
-        return m, v, ("single_class_tiles" if data.y.min() == data.y.max() else None)
+        return m, v, kind
+
+    def _tile_gp(self, tile: np.ndarray) -> tuple[LocalGP | None, str | None]:
+        """The fitted GP of ``tile`` (None without data) and what kind of tile it is; kept in
+        the state's cache until the tile's data change."""
+        state = self.state_
+        found = state.cached(tile)
+        if found is not None:
+            return found
+        idx = state.neighbours(tile)
+        if idx.size == 0:
+            found = (None, "empty_tiles")
+        else:
+            training = self.training_
+            keep = stratified_subsample(
+                training.y[idx], self.priority_[idx], int(self.max_points), self.max_hit_fraction
+            )
+            data = training.subset(idx[keep]).shifted(self.tiling_.centre(tile))
+            gp = LocalGP(self.kernel_, self.noise_, self.quadrature_)
+            gp.fit(data.mean, data.cov, data.y)
+            found = (gp, "single_class_tiles" if data.y.min() == data.y.max() else None)
+        state.keep(tile, found)
+        return found
 
     def predict(self, X: np.ndarray, progress: Progress | None = None):
         """Latent GP mean and variance ``[M]`` at points ``X [M, 2]``."""

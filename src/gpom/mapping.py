@@ -298,6 +298,8 @@ def fit_key(config: MapConfig) -> str:
     keys = ("format", "reader", "poses", "pose_covariance", "anchor_radius", "odometry_noise")
     keys += ("stride", "max_scans", "hold_out", "hold_out_protocol", "sensor", "model")
     shaping = {k: c[k] for k in keys}
+    if config.prior:
+        shaping["prior"] = _log_identity(Path(config.prior))
     text = json.dumps(
         {"gpom": __version__, "log": _log_identity(Path(config.log)), **shaping},
         sort_keys=True,
@@ -576,14 +578,25 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         log = _prepared_log(config, progress, seconds)
         split = _split(log, config)
         fit_scans = split[0]
+        trajectory = log.poses[:, :2].copy()
         with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
-            model = GPOccupancyMap(
-                **config.model.mapper_kwargs(),
-                free_threshold=free,
-                occupied_threshold=occ,
-                n_jobs=config.workers,
-            ).fit(fit_scans, progress=_fit_progress(progress))
+            if config.prior:  # continue a saved model: its fit kept, the log's points added
+                prior = load_model(Path(config.prior).expanduser())
+                model = prior.model  # its settings kept, but for how it is refreshed
+                model.n_jobs = config.workers
+                model.refresh_every = config.model.refresh_every
+                model.update(fit_scans, progress=_fit_progress(progress))
+                before = prior.info.get("trajectory")
+                if before is not None:
+                    trajectory = np.concatenate([np.asarray(before), trajectory])
+            else:
+                model = GPOccupancyMap(
+                    **config.model.mapper_kwargs(),
+                    free_threshold=free,
+                    occupied_threshold=occ,
+                    n_jobs=config.workers,
+                ).fit(fit_scans, progress=_fit_progress(progress))
         if progress is not None:
             progress("fit", 1, 1)
         counts = dict(model.training_.counts)
@@ -592,7 +605,8 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             "log": str(log_path),
             "format": log.format,
             "poses": config.poses,
-            "trajectory": log.poses[:, :2].copy(),
+            "updates": _updates(model),
+            "trajectory": trajectory,
             "no_return": None if log.no_return is None else log.no_return._asdict(),
             "counts": {
                 "scans": len(fit_scans),
@@ -619,6 +633,8 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     if info.get("no_return"):
         counts["no_return"] = info["no_return"]
     counts.update(poses=config.poses, **info["counts"])
+    if info.get("updates"):
+        counts["model"] = info["updates"]
     if config.hold_out:
         if split is None:  # resumed: the held-out scans were not read this time
             split = _split(_prepared_log(config, progress, seconds), config)
@@ -634,6 +650,44 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         "< flags).\nRepeat the run with: gpom map --config config.yaml"
     )
     return _finish(result, out, config, header, tiles, config.keep_tiles)
+
+
+def _updates(model: Any) -> dict[str, Any]:
+    """How a model was made, for the map's metadata: scans fitted, updated and merged, and
+    whether the hyperparameters and PLSC are those of the fit or were refreshed online."""
+    u = dict(getattr(model, "updates_", {}))
+    u["refreshed_at"] = list(u.get("refreshed_at", []))
+    u["calibration"] = getattr(model, "calibration_", None)
+    return u
+
+
+def merge_models(paths: list[Path], out: Path) -> tuple[Path, dict[str, Any]]:
+    """Fuse the saved models at ``paths`` (one frame, the same model settings) into one model
+    file ``out`` (:meth:`~gpom.mapper.GPOccupancyMap.merge`: the map of one fit on all their
+    scans, the first model's hyperparameters and PLSC). Returns the file and its ``info``
+    (trajectories joined, bounds covering all)."""
+    if len(paths) < 2:
+        raise InputError("merge: give at least two model files")
+    saved = [load_model(p) for p in paths]
+    model = saved[0].model
+    for p, other in zip(paths[1:], saved[1:], strict=True):
+        try:
+            model.merge(other.model)
+        except InputError as exc:
+            raise InputError(f"{p}: {exc}") from None
+    info = dict(saved[0].info)
+    tracks = [np.asarray(s.info["trajectory"]) for s in saved if "trajectory" in s.info]
+    if tracks:
+        info["trajectory"] = np.concatenate(tracks)
+    bounds = [s.info["bounds"] for s in saved if "bounds" in s.info]
+    if bounds:
+        b = np.asarray(bounds, dtype=float)
+        info["bounds"] = [*b[:, :2].min(axis=0).tolist(), *b[:, 2:].max(axis=0).tolist()]
+    info["merged_from"] = [str(p) for p in paths]
+    info["updates"] = _updates(model)
+    info["scans"] = int(model.n_scans_)
+    info["training_points"] = len(model.training_)
+    return save_model(out, model, info), info
 
 
 def query_model(config: QueryConfig, progress: Progress | None = None) -> MapResult:

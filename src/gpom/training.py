@@ -35,6 +35,7 @@ __all__ = [
     "combine",
     "merge",
     "merge_anchor",
+    "merge_keys",
     "training_point_sets",
     "training_points",
 ]
@@ -117,10 +118,13 @@ def combine(
 
 
 def merge_anchor(scans: Sequence[Scan], resolution: float) -> np.ndarray:
-    """The corner of the merge lattice of ``scans``: cell centres on the first pose's lattice, so
-    exact data (simulated ranges, round poses) at whole cells from it lie mid-cell, not on an
-    edge."""
-    return np.asarray(scans[0].pose[:2], dtype=float) - 0.5 * resolution
+    """The corner of the merge lattice of ``scans``: the corner, on a world-fixed lattice (cell
+    centres at whole multiples of ``resolution``), nearest the first pose less half a cell. Exact
+    data at whole cells (simulated ranges, round poses) lie mid-cell, not on an edge; the lattice
+    moves with a shifted scene; and every log in one frame merges on the same cells, so a map
+    continued with new scans, or two robots' maps merged, merge as one fit on all the scans."""
+    res = float(resolution)
+    return res * np.round(np.asarray(scans[0].pose[:2], dtype=float) / res) - 0.5 * res
 
 
 def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
@@ -142,6 +146,33 @@ MERGE_SPREAD_FLOOR = 1e-3
 def _spread_level(cov: np.ndarray) -> np.ndarray:
     spread = np.sqrt(np.clip(cov[:, 0, 0] + cov[:, 1, 1], 0.0, None))
     return np.floor(np.log2(np.maximum(spread, MERGE_SPREAD_FLOOR))).astype(np.int64)
+
+
+#: Bits of each cell coordinate in a merge key (cells within +-2^27 of the lattice's corner:
+#: +-6,700 km at 0.05 m); one bit of class and six of spread band complete the 63.
+_CELL_BITS = 28
+_LEVEL_OFFSET = 32
+
+
+def merge_keys(training: TrainingSet, resolution: float, anchor: np.ndarray) -> np.ndarray:
+    """The identity of each point's merge group, one ``int64 [N]``: its cell on the lattice
+    (``resolution``, corner ``anchor``), class and band of input spread. Points of one key are
+    repeated observations of one place (:func:`merge`); a merged point keeps its members' key."""
+    cell = np.floor((training.mean - anchor) / resolution)
+    half = 2.0 ** (_CELL_BITS - 1)
+    if cell.size and not np.all(np.abs(cell) < half):
+        raise InputError(
+            f"training points: more than {half * resolution:.3g} m from the map's origin "
+            "(a frame with a far origin: subtract an offset from the poses)"
+        )
+    cell = cell.astype(np.int64) + (1 << (_CELL_BITS - 1))
+    level = np.clip(_spread_level(training.cov) + _LEVEL_OFFSET, 0, 63)
+    return (
+        (cell[:, 0] << (_CELL_BITS + 7))
+        | (cell[:, 1] << 7)
+        | ((training.y > 0).astype(np.int64) << 6)
+        | level
+    )
 
 
 def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
@@ -168,12 +199,11 @@ def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> Train
     n = len(training)
     if n == 0:
         return training
-    cell = np.floor((training.mean - anchor) / resolution).astype(np.int64)
-    level = _spread_level(training.cov)
-    order = np.lexsort((np.arange(n), level, training.y, cell[:, 1], cell[:, 0]))
-    key = np.column_stack([cell, training.y, level])[order]
+    key = merge_keys(training, resolution, anchor)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
     starts = np.ones(n, dtype=bool)
-    starts[1:] = np.any(key[1:] != key[:-1], axis=1)
+    starts[1:] = key[1:] != key[:-1]
     group = np.empty(n, dtype=np.int64)
     group[order] = np.cumsum(starts) - 1
     first = order[starts]  # each group's first member (lowest index: order is stable)

@@ -43,8 +43,11 @@ def test_refuses_other_files_and_versions(tmp_path, monkeypatch):
     with pytest.raises(GpomError, match=rf"saved by gpom {re.escape(version)}, this is gpom 9.9.9"):
         model_io.load_model(path)
     assert model_io.load_model(path, check_version=False).gpom_version != "9.9.9"
-    monkeypatch.setattr(model_io, "MODEL_FORMAT", 2)
-    with pytest.raises(InputError, match="model file format 1, this gpom reads 2"):
+    written = model_io.MODEL_FORMAT
+    monkeypatch.setattr(model_io, "MODEL_FORMAT", written + 1)
+    with pytest.raises(
+        InputError, match=f"model file format {written}, this gpom reads {written + 1}"
+    ):
         model_io.load_model(path, check_version=False)
     with pytest.raises(InputError, match="cannot read"):
         model_io.load_model(tmp_path / "missing.pkl")

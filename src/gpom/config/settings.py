@@ -238,6 +238,18 @@ class ModelSettings:
     seed: int = field(
         default=_MAPPER["random_state"], metadata=doc("seed of every random choice", flag="--seed")
     )
+    refresh_every: int | None = field(
+        default=_MAPPER["refresh_every"],
+        metadata=doc(
+            "when a model is continued (--prior): relearn the hyperparameters (warm-started) "
+            "and the PLSC (leave-one-out) after every this many new scans (null: keep the fit's)",
+            check=_at_least(1),
+        ),
+    )
+    tile_cache: int = field(
+        default=_MAPPER["tile_cache"],
+        metadata=doc("fitted tile GPs kept between queries (0: none)", check=_at_least(0)),
+    )
 
     def mapper_kwargs(self) -> dict[str, Any]:
         """Keywords for :class:`~gpom.mapper.GPOccupancyMap`."""
@@ -266,6 +278,8 @@ class ModelSettings:
             max_hit_fraction=self.max_hit_fraction,
             fit_points=self.fit_points,
             random_state=self.seed,
+            refresh_every=self.refresh_every,
+            tile_cache=self.tile_cache,
         )
 
 
@@ -419,6 +433,15 @@ class MapConfig:
     )
     save_model: bool = field(
         default=False, metadata=doc("also write the fitted model (model.pkl)", flag="--save-model")
+    )
+    prior: str | None = field(
+        default=None,
+        metadata=doc(
+            "continue this saved model (gpom map --save-model) with the log's scans, which must "
+            "be in the model's frame: its hyperparameters and PLSC are kept",
+            flag="--prior",
+            path=True,
+        ),
     )
     workers: int | None = _workers("processes building the training points and computing tiles")
     executor: str = _executor()

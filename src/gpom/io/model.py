@@ -23,8 +23,8 @@ from gpom.io._atomic import write_bytes
 
 __all__ = ["MODEL_FORMAT", "SavedModel", "load_model", "save_model"]
 
-MODEL_FORMAT = 1
-"""Version of the model file layout; bumped when it changes."""
+MODEL_FORMAT = 2
+"""Version of the model file layout; bumped when it changes (2: the map state, `state_`)."""
 
 _MAGIC = "gpom-model"
 

@@ -1,0 +1,314 @@
+"""The state of a fitted map: its training points, the tiles they fall in, each point's draw
+priority, and the tiles' fitted GPs, kept until the points near them change.
+
+One :class:`MapState` serves every way a map is made: a batch fit builds it from all the scans'
+points (:meth:`MapState.build`), an online update, a continued model and a merge of two models
+add points to it (:meth:`MapState.add`, which merges repeated observations into the points that
+already stand for their cell), and the tile backends (:mod:`gpom.execution`) pickle it with the
+model (the tile cache left out).
+
+What makes an updated map the batch map: everything a tile sees is a function of the set of
+points, not of the order they came in.
+
+* Merge groups have an identity, their :func:`~gpom.training.merge_keys` on one world-fixed
+  lattice; a new observation of a group is folded into its point (weights add, means and
+  covariances are weighted means: the batch merge's values, up to float reassociation).
+* A point's draw priority is ``E / weight`` (exponential keys: a weighted draw without
+  replacement, as before), with ``E = -log(1 - u)`` and ``u`` a hash of the point's key and the
+  seed (:func:`exponential_keys`): the same for a point whatever the order of the scans.
+* A tile's points are gathered from its own and its neighbours' buckets and ordered by key.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from gpom.tiling import Tiling
+from gpom.training import TrainingSet, merge, merge_keys
+
+__all__ = ["TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
+
+TileIndex = tuple[int, int]
+
+#: Fitted tile GPs kept by default (least recently used out first): a 10 m x 10 m window of
+#: 2 m tiles and their blend ring is 49 tiles; a 300-point tile holds ~0.8 MB.
+TILE_CACHE = 64
+
+_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser on ``uint64 [N]``: a bijection whose outputs look independent."""
+    x = x.copy()
+    x ^= x >> np.uint64(30)
+    x *= _M1
+    x ^= x >> np.uint64(27)
+    x *= _M2
+    x ^= x >> np.uint64(31)
+    return x
+
+
+def exponential_keys(keys: np.ndarray, seed: int) -> np.ndarray:
+    """One standard exponential variate ``[N]`` per ``int64`` key, a pure function of the key and
+    ``seed`` (``-log(1 - u)``, ``u`` uniform on [0, 1) from 53 bits of a hash)."""
+    with np.errstate(over="ignore"):
+        salt = _mix(np.array([int(seed) & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64) + _GOLDEN)
+        h = _mix(keys.astype(np.int64).view(np.uint64) ^ salt)
+    u = (h >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    return -np.log1p(-u)
+
+
+def point_keys(training: TrainingSet, resolution: float | None, anchor: np.ndarray) -> np.ndarray:
+    """The identity ``int64 [N]`` of each point: its merge group's key on the lattice, or,
+    without merging, a hash of its scan, class and input."""
+    if resolution is not None:
+        return merge_keys(training, resolution, anchor)
+    with np.errstate(over="ignore"):
+        bits = np.ascontiguousarray(training.mean, dtype=np.float64).view(np.uint64)
+        h = _mix(training.scan.astype(np.int64).view(np.uint64) * _GOLDEN)
+        h = _mix(h ^ bits[:, 0])
+        h = _mix(h ^ bits[:, 1] ^ (training.y > 0).astype(np.uint64))
+    return h.view(np.int64)
+
+
+class MapState:
+    """Training points of a map in tile buckets, with their keys, priorities and tile GPs.
+
+    Parameters
+    ----------
+    tiling : the tile lattice (fixed in the world frame).
+    margin : the margin of training data around a tile [m].
+    merge_resolution, anchor : the merge lattice (None: points are never merged).
+    seed : the seed of the points' priorities.
+    cache : fitted tile GPs kept at most (0: none).
+    """
+
+    def __init__(
+        self,
+        tiling: Tiling,
+        margin: float,
+        merge_resolution: float | None,
+        anchor: np.ndarray,
+        seed: int = 0,
+        cache: int = TILE_CACHE,
+    ) -> None:
+        self.tiling = tiling
+        self.margin = float(margin)
+        self.merge_resolution = merge_resolution
+        self.anchor = np.asarray(anchor, dtype=float)
+        self.seed = int(seed)
+        self.cache = int(cache)
+        self.n = 0
+        self._mean = np.zeros((0, 2))
+        self._cov = np.zeros((0, 2, 2))
+        self._y = np.zeros(0)
+        self._scan = np.zeros(0, dtype=np.int64)
+        self._weight = np.zeros(0)
+        self._key = np.zeros(0, dtype=np.int64)
+        self._e = np.zeros(0)  # exponential key of each point
+        self._priority = np.zeros(0)
+        self._sorted = np.zeros(0, dtype=np.int64)  # rows in key order
+        self._buckets: dict[TileIndex, np.ndarray] = {}
+        self.counts: dict[str, int] = {}
+        self._gps: OrderedDict[TileIndex, Any] = OrderedDict()
+        self._tree: cKDTree | None = None
+        #: how far a point reaches: the tiles within this many steps of its own see it
+        self.reach = int(np.floor(1.0 + self.margin / tiling.size))
+
+    @classmethod
+    def build(cls, training: TrainingSet, **kwargs) -> MapState:
+        """The state of a map of ``training`` (other arguments as the constructor's)."""
+        state = cls(**kwargs)
+        state.add(training)
+        return state
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
+        return state
+
+    def __len__(self) -> int:
+        return self.n
+
+    # -- the points ---------------------------------------------------------------------------
+    @property
+    def training(self) -> TrainingSet:
+        """The map's points as a :class:`~gpom.training.TrainingSet` (views: do not modify)."""
+        n = self.n
+        counts = dict(self.counts)
+        y = self._y[:n]
+        counts.update(
+            hits=int((y > 0).sum()),
+            free=int((y < 0).sum()),
+            observations=int(self._weight[:n].sum()),
+        )
+        return TrainingSet(
+            self._mean[:n], self._cov[:n], y, self._scan[:n], counts, self._weight[:n]
+        )
+
+    @property
+    def priority(self) -> np.ndarray:
+        """Each point's draw priority ``[N]`` (lowest first; see the module notes)."""
+        return self._priority[: self.n]
+
+    @property
+    def keys(self) -> np.ndarray:
+        return self._key[: self.n]
+
+    @property
+    def tree(self) -> cKDTree:
+        """A KD-tree over the points' means (built when first asked for after a change)."""
+        if self._tree is None:
+            self._tree = cKDTree(self._mean[: self.n], balanced_tree=False, compact_nodes=False)
+        return self._tree
+
+    def _grow(self, extra: int) -> None:
+        need = self.n + extra
+        if need <= len(self._y):
+            return
+        cap = max(need, 2 * len(self._y), 1024)
+        for name in ("_mean", "_cov", "_y", "_scan", "_weight", "_key", "_e", "_priority"):
+            old = getattr(self, name)
+            new = np.zeros((cap, *old.shape[1:]), dtype=old.dtype)
+            new[: self.n] = old[: self.n]
+            setattr(self, name, new)
+
+    def add(self, training: TrainingSet) -> np.ndarray:
+        """Add ``training``'s points (merged into the points of their merge group where the map
+        has one); returns the tiles ``[K, 2]`` whose data changed (their cached GPs dropped)."""
+        for k, v in training.counts.items():
+            if k not in ("hits", "free", "observations"):
+                self.counts[k] = self.counts.get(k, 0) + int(v)
+        if len(training) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        res = self.merge_resolution
+        keys = point_keys(training, res, self.anchor)
+        if res is not None and np.unique(keys).size < len(keys):  # not merged yet
+            training = merge(training, res, self.anchor)
+            keys = point_keys(training, res, self.anchor)
+        n = self.n
+        found = np.zeros(len(keys), dtype=bool)
+        rows = np.zeros(0, dtype=np.int64)
+        if n and res is not None:
+            sorted_keys = self._key[self._sorted]
+            pos = np.minimum(np.searchsorted(sorted_keys, keys), n - 1)
+            found = sorted_keys[pos] == keys
+            rows = self._sorted[pos[found]]
+        changed = [self._mean[rows]]  # where the updated points were...
+        if rows.size:
+            self._fold(rows, training.subset(found))
+        changed.append(self._mean[rows])  # ...and are
+        fresh = np.flatnonzero(~found)
+        if fresh.size:
+            self._grow(fresh.size)
+            new = slice(n, n + fresh.size)
+            self._mean[new] = training.mean[fresh]
+            self._cov[new] = training.cov[fresh]
+            self._y[new] = training.y[fresh]
+            self._scan[new] = training.scan[fresh]
+            self._weight[new] = training.weight[fresh]
+            self._key[new] = keys[fresh]
+            self._e[new] = exponential_keys(keys[fresh], self.seed)
+            self._priority[new] = self._e[new] / self._weight[new]
+            self.n = n + fresh.size
+            # the new rows into the key order: one O(N) insert, no sort of the whole map
+            by_key = np.argsort(keys[fresh], kind="stable")
+            at = np.searchsorted(self._key[self._sorted], keys[fresh][by_key])
+            self._sorted = np.insert(self._sorted, at, np.arange(n, self.n)[by_key])
+            self._bucket(np.arange(n, self.n))
+            changed.append(self._mean[new])
+        self._tree = None
+        return self._invalidate(np.concatenate(changed))
+
+    def _fold(self, rows: np.ndarray, new: TrainingSet) -> None:
+        """Fold ``new``'s points into the points at ``rows`` (the batch merge's arithmetic)."""
+        w1, w2 = self._weight[rows], new.weight
+        w = w1 + w2
+        old = self._mean[rows]
+        self._mean[rows] = old + (w2 / w)[:, None] * (new.mean - old)
+        cov = (w1[:, None, None] * self._cov[rows] + w2[:, None, None] * new.cov) / w[:, None, None]
+        self._cov[rows] = 0.5 * (cov + cov.swapaxes(-1, -2))
+        self._scan[rows] = np.minimum(self._scan[rows], new.scan)
+        self._weight[rows] = w
+        self._priority[rows] = self._e[rows] / w
+        tiles = self.tiling.index_of(old)
+        now = self.tiling.index_of(self._mean[rows])
+        for k in np.flatnonzero(np.any(tiles != now, axis=1)):  # a mean moved across a border
+            was, row = (int(tiles[k, 0]), int(tiles[k, 1])), rows[k]
+            self._buckets[was] = self._buckets[was][self._buckets[was] != row]
+            self._bucket(np.array([row]))
+
+    def _bucket(self, rows: np.ndarray) -> None:
+        """Put ``rows`` in the buckets of the tiles their means fall in."""
+        tiles = self.tiling.index_of(self._mean[rows])
+        order = np.lexsort((tiles[:, 1], tiles[:, 0]))
+        tiles, rows = tiles[order], rows[order]
+        starts = np.flatnonzero(np.r_[True, np.any(tiles[1:] != tiles[:-1], axis=1)])
+        for lo, hi in zip(starts, np.r_[starts[1:], len(rows)], strict=True):
+            key = (int(tiles[lo, 0]), int(tiles[lo, 1]))
+            part = rows[lo:hi]
+            old = self._buckets.get(key)
+            self._buckets[key] = part if old is None else np.concatenate([old, part])
+
+    def _invalidate(self, points: np.ndarray) -> np.ndarray:
+        """The tiles whose data region holds any of ``points``; their cached GPs dropped."""
+        if len(points) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        base = np.unique(self.tiling.index_of(points), axis=0)
+        r = np.arange(-self.reach, self.reach + 1)
+        steps = np.stack(np.meshgrid(r, r, indexing="ij"), axis=-1).reshape(-1, 2)
+        dirty = np.unique((base[:, None, :] + steps[None]).reshape(-1, 2), axis=0)
+        if self._gps:
+            for t in map(tuple, dirty.tolist()):
+                self._gps.pop(t, None)
+        return dirty
+
+    def neighbours(self, tile: np.ndarray) -> np.ndarray:
+        """Rows of the points in ``tile`` grown by the margin on each side, in key order."""
+        tx, ty = int(tile[0]), int(tile[1])
+        r = self.reach
+        parts = [
+            self._buckets[(tx + dx, ty + dy)]
+            for dx in range(-r, r + 1)
+            for dy in range(-r, r + 1)
+            if (tx + dx, ty + dy) in self._buckets
+        ]
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        rows = np.concatenate(parts)
+        half = 0.5 * self.tiling.size + self.margin
+        d = np.abs(self._mean[rows] - self.tiling.centre(np.array([tx, ty])))
+        rows = rows[np.all(d <= half, axis=1)]
+        return rows[np.argsort(self._key[rows], kind="stable")]
+
+    def inside(self, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+        """Rows of the points inside the rectangle (borders included), in key order."""
+        m = self._mean[: self.n]
+        rows = np.flatnonzero((m[:, 0] >= x0) & (m[:, 0] <= x1) & (m[:, 1] >= y0) & (m[:, 1] <= y1))
+        return rows[np.argsort(self._key[rows], kind="stable")]
+
+    # -- the tiles' GPs -----------------------------------------------------------------------
+    def cached(self, tile: np.ndarray) -> Any:
+        """The value kept for ``tile`` by :meth:`keep`, or None."""
+        key = (int(tile[0]), int(tile[1]))
+        found = self._gps.get(key)
+        if found is not None:
+            self._gps.move_to_end(key)
+        return found
+
+    def keep(self, tile: np.ndarray, value: Any) -> None:
+        """Keep ``value`` (a tile's fitted GP) until the tile's data change."""
+        if self.cache <= 0:
+            return
+        self._gps[(int(tile[0]), int(tile[1]))] = value
+        while len(self._gps) > self.cache:
+            self._gps.popitem(last=False)
+
+    def forget(self) -> None:
+        """Drop every cached tile GP (after the hyperparameters changed)."""
+        self._gps.clear()
