@@ -11,8 +11,8 @@ pytest.importorskip("gtsam")
 from gpom.demos import SCENES, run_killian
 from gpom.kernels import NeuralNetworkKernel
 
-#: Small mapper settings (4 m tiles, 80 points) on every 4th of the first 800 scans (131 loop
-#: closures among them), at 1 m: the two maps in ~20 s. The hyperparameters are fixed (near those
+#: Small mapper settings (4 m tiles, 80 points) on 400 scans, every 4th of the first 1,600,
+#: at 1 m: the two maps in ~20 s. The hyperparameters are fixed (near those
 #: the whole log learns) so that the two estimates differ in their poses and covariances only: a
 #: hyperparameter fit on so few scans can land on the flat end of the prior for either.
 FAST = dict(
@@ -42,7 +42,7 @@ def run(tmp_path_factory):
         out,
         resolution=1.0,
         stride=4,
-        max_scans=200,
+        max_scans=400,
         workers=1,
         figures=True,
         mapper_params=FAST,
@@ -80,23 +80,18 @@ def test_metrics_file_has_the_exact_keys(run):
                 assert s["nll"] > 0 and 0.0 <= s["ece"] <= s["max_calibration_gap"] + 1e-12
                 assert s["max_calibration_gap"] <= 1.0
         assert 0.0 <= saved[case]["uncertain_share"] <= 1.0
-    assert saved["resolution"] == 1.0 and saved["n_scans"] == 200 and saved["seconds"] > 0
+    assert saved["resolution"] == 1.0 and saved["n_scans"] == 400 and saved["seconds"] > 0
     assert {label for label, _ in metrics["_rows"]} >= {"odometry GP", "loop-closed grid"}
     details = json.loads((out / "details.json").read_text())
     assert details["covariance"] == "relative" and details["stride"] == 4
-    assert details["loop_closed"]["n_held_out_scans"] == 20
+    assert details["loop_closed"]["n_held_out_scans"] == 40
     assert not list(out.glob("*.tmp*"))
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="fragile at this tiny size: with the tile lattice anchored at the first scan (for "
-    "online updates) the loop-closed held-out calibration takes in high-variance points near "
-    "empty tiles and the PLSC scale falls to 0 (every cell unsure); seeds 0 and 1 alike",
-)
 def test_dead_reckoning_leaves_more_cells_uncertain(run):
     _, metrics = run
-    # measured: 0.196 before loop closure, 0.145 after
+    # measured: 0.996 before loop closure (the held-out scans say the drifted map is not to be
+    # trusted: its PLSC is nearly flat), 0.132 after
     assert metrics["odometry"]["uncertain_share"] > 1.2 * metrics["loop_closed"]["uncertain_share"]
 
 
