@@ -117,6 +117,7 @@ class MapState:
         self.counts: dict[str, int] = {}
         self._gps: OrderedDict[TileIndex, Any] = OrderedDict()
         self._tree: cKDTree | None = None
+        self._view: TrainingSet | None = None  # training's view, made once per change
         #: how far a point reaches: the tiles within this many steps of its own see it
         self.reach = int(np.floor(1.0 + self.margin / tiling.size))
 
@@ -130,6 +131,7 @@ class MapState:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
+        state["_view"] = None
         return state
 
     def __len__(self) -> int:
@@ -138,7 +140,10 @@ class MapState:
     # -- the points ---------------------------------------------------------------------------
     @property
     def training(self) -> TrainingSet:
-        """The map's points as a :class:`~gpom.training.TrainingSet` (views: do not modify)."""
+        """The map's points as a :class:`~gpom.training.TrainingSet` (views: do not modify;
+        made once after each change: tiles ask for it once each)."""
+        if getattr(self, "_view", None) is not None:
+            return self._view
         n = self.n
         counts = dict(self.counts)
         y = self._y[:n]
@@ -147,9 +152,10 @@ class MapState:
             free=int((y < 0).sum()),
             observations=int(self._weight[:n].sum()),
         )
-        return TrainingSet(
+        self._view = TrainingSet(
             self._mean[:n], self._cov[:n], y, self._scan[:n], counts, self._weight[:n]
         )
+        return self._view
 
     @property
     def priority(self) -> np.ndarray:
@@ -181,6 +187,7 @@ class MapState:
     def add(self, training: TrainingSet) -> np.ndarray:
         """Add ``training``'s points (merged into the points of their merge group where the map
         has one); returns the tiles ``[K, 2]`` whose data changed (their cached GPs dropped)."""
+        self._view = None
         for k, v in training.counts.items():
             if k not in ("hits", "free", "observations"):
                 self.counts[k] = self.counts.get(k, 0) + int(v)
@@ -222,7 +229,7 @@ class MapState:
             self._sorted = np.insert(self._sorted, at, np.arange(n, self.n)[by_key])
             self._bucket(np.arange(n, self.n))
             changed.append(self._mean[new])
-        self._tree = None
+        self._tree = self._view = None
         return self._invalidate(np.concatenate(changed))
 
     def _fold(self, rows: np.ndarray, new: TrainingSet) -> None:
