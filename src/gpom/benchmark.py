@@ -348,9 +348,17 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=[*SCENES, "logs"],
+        choices=[*SCENES, "logs", "online"],
         help="repeatable; default: every scene whose data are installed; logs: gpom map "
-        "--hold-out 10 on each development log in --logs (not a default scene)",
+        "--hold-out 10 on each development log in --logs; online: freiburg-079 of --logs "
+        "replayed scan by scan, 180 beams (gpom.benchmark_online; neither is a default scene)",
+    )
+    parser.add_argument(
+        "--exact-scans",
+        type=int,
+        default=300,
+        help="online: also time the window with every changed tile refitted on this many "
+        "scans after the fit (300; 0: not)",
     )
     parser.add_argument(
         "--logs",
@@ -377,6 +385,19 @@ def main(args) -> int:
     if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
         raise InputError("--workers and --naive-sample must be >= 1")
     scenes = args.scene
+    if scenes and "online" in scenes:
+        from gpom.benchmark_online import format_online, run_online
+
+        online = run_online(
+            Path(args.logs) / f"{ONLINE_LOG}-corrected.log.gz",
+            workers=args.workers,
+            exact_scans=max(0, args.exact_scans),
+            json_path=args.json,
+        )
+        print(format_online(online))
+        scenes = [s for s in scenes if s != "online"]
+        if not scenes:
+            return 0
     if scenes and "logs" in scenes:
         logs = run_logs(args.logs, workers=args.workers, json_path=args.json)
         print(format_logs(logs))
@@ -393,6 +414,8 @@ def main(args) -> int:
 # -- real logs: gpom map --hold-out on each development log ----------------------------------------
 #: The development logs of ``gpom bench --scene logs`` (``NAME-corrected.log.gz`` in ``--logs``).
 LOGS = ("aces", "csail", "orebro", "freiburg-079", "freiburg-campus")
+#: The log ``--scene online`` replays.
+ONLINE_LOG = "freiburg-079"
 #: Where ``--logs`` looks by default: the project's shared data folder beside the checkout.
 LOGS_FOLDER = Path("../shared/data/logs")
 

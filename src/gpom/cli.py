@@ -1,6 +1,7 @@
 """The ``gpom`` command line: parses options, calls the library, prints.
 
-``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom query`` (:func:`gpom.mapping.query_model`;
+``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom replay`` (:func:`gpom.replay.replay_log`),
+``gpom query`` (:func:`gpom.mapping.query_model`;
 ``--points``: :func:`gpom.mapping.query_points`),
 ``gpom demo`` (:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.benchmark`). Errors
 are one line on stderr, no traceback (``-v`` shows it for internal errors), and a non-zero exit:
@@ -57,8 +58,14 @@ _LABELS = {
     "tiles": "tiles",
     "write": "writing",
     "score": "scoring",
+    "replay": "replaying",
 }
-_COUNTED = {"training": "scan", "tiles": "tile", "score": "tile"}  # a bar (of these), not a timer
+_COUNTED = {
+    "training": "scan",
+    "tiles": "tile",
+    "score": "tile",
+    "replay": "scan",
+}  # a bar (of these), not a timer
 
 
 class _Display:
@@ -212,6 +219,9 @@ _MAP_FLAGS = {
     "outputs": "outputs",
     "keep_tiles": "keep_tiles",
 }
+_REPLAY_FLAGS = {k: v for k, v in _MAP_FLAGS.items() if not k.startswith("hold_out")} | {
+    k: k for k in ("every", "window", "fit_scans", "refit_share", "animation")
+}
 _QUERY_FLAGS = {
     k: k for k in ("out", "resolution", "region", "thresholds", "workers", "executor", "outputs")
 } | {"scheduler": "scheduler", "keep_tiles": "keep_tiles"}
@@ -283,7 +293,7 @@ def _print_summary(result, command: str) -> None:
     ny, nx = g["shape"]
     tiles = s["tiles"]
     head = f"gpom {command}: "
-    if command == "map":
+    if command in ("map", "replay"):
         head += f"{s['scans']:,} scans, {s['training_points']:,} training points -> "
     head += (
         f"{nx} x {ny} cells at {g['resolution']:g} m ({g['cells']:,} cells), "
@@ -363,6 +373,56 @@ def _run(args: argparse.Namespace, command: str) -> int:
 
 def _map(args: argparse.Namespace) -> int:
     return _run(args, "map")
+
+
+def _replay(args: argparse.Namespace) -> int:
+    """``gpom replay``: :func:`gpom.replay.replay_log`, then its latency figures."""
+    from gpom.config import ReplayConfig
+
+    config = _settings(args, ReplayConfig, _REPLAY_FLAGS, "log")
+    display = _Display(_flag(args, "quiet"))
+    _setup_logging(args, display)
+    try:
+        from gpom.replay import replay_log
+
+        result = replay_log(config, progress=display)
+    except KeyboardInterrupt:
+        display.close()
+        print("gpom: interrupted; the snapshots written so far are kept", file=sys.stderr)
+        return 130
+    finally:
+        display.close()
+    if not _flag(args, "quiet"):
+        _print_summary(result, "replay")
+        _print_replay(result.counts["replay"])
+    return 0
+
+
+def _print_replay(r: dict) -> None:
+    up, win, snap = r["update"], r["window"], r["snapshots"]
+    print(
+        f"  replay: {r['scans']:,} scans, the first {r['fit_scans']:,} fitted "
+        f"({r['fit_seconds']:.1f} s)"
+    )
+    if up.get("n"):
+        print(
+            f"    update of one scan   median {up['median_ms']:.1f} ms, p99 {up['p99_ms']:.1f} ms,"
+            f" max {up['max_ms']:.0f} ms"
+        )
+        print(
+            f"    {r['window_m']:g} m window current  median {win['median_ms']:.1f} ms, p99 "
+            f"{win['p99_ms']:.1f} ms, max {win['max_ms']:.0f} ms"
+        )
+    if snap["count"]:
+        print(
+            f"    {snap['count']} snapshots every {snap['every_s']:g} s of log time, median "
+            f"{snap['median_ms'] / 1e3:.2f} s"
+        )
+    rtf = r["realtime_factor"]
+    speed = (
+        f"real-time factor {rtf:.2f}" if rtf is not None else "no timestamps: no real-time factor"
+    )
+    print(f"    {r['log_seconds']:.0f} s of log in {r['replay_seconds']:.0f} s: {speed}")
 
 
 def _query(args: argparse.Namespace) -> int:
@@ -468,6 +528,7 @@ examples:
   gpom map killian.g2o.zip --out killian --poses corrected --resolution 0.2
   gpom map run.bag --out run --set reader.scan_topic=/scan --workers 4
   gpom query killian/model.pkl --region 10,-5,30,10 --resolution 0.05 --out detail
+  gpom replay freiburg-079-corrected.log.gz --out replay --every 30
   gpom demo street --out street-demo
 
 'gpom COMMAND --help' tells each command's options."""
@@ -488,6 +549,18 @@ the same command is started again: finished tiles are kept in OUT/tiles/.
 
 every setting has a key in the --config YAML file (flags override it); 'gpom map --set
 KEY=VALUE' sets any of them, e.g. --set model.margin=1.5 --set odometry_noise.trans=0.1."""
+
+REPLAY_EXAMPLES = """\
+examples:
+  gpom replay freiburg-079-corrected.log.gz --out replay --every 30
+  gpom replay robot.log --out lab --window 20 --fit-scans 300 --animation mp4
+
+outputs (in --out): snapshots/map_<t>s.yaml + .pgm + .png (the whole map every --every seconds
+of log time), animation.gif (or .mp4), replay.json (each scan's update and window
+milliseconds, their median and 99th percentile, the real-time factor, the model's growth),
+growth.png, and the final map as gpom map writes it (map.yaml + map.pgm, map.npz, GeoTIFFs,
+figures, config.yaml, summary.json; model.pkl with --save-model). Scans without timestamps
+are replayed in the log's order, one second a scan."""
 
 QUERY_EXAMPLES = """\
 examples:
@@ -564,8 +637,33 @@ def _add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
     )
 
 
+def _add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
+    """Flags that map and replay share."""
+    p.add_argument("log", nargs="?", metavar="LOG", help="the log file or ROS 2 bag folder")
+    p.add_argument("--format", metavar="NAME", help=_help(cls, "format"))
+    p.add_argument("--poses", metavar="SOURCE", help=_help(cls, "poses"))
+    p.add_argument("--pose-covariance", metavar="KIND", help=_help(cls, "pose_covariance"))
+    p.add_argument(
+        "--sensor",
+        metavar="KEY=V,...",
+        help="sensor noise and limits, of range_std, bearing_std, max_range, min_range, "
+        "no_return_range "
+        "(default: what the log says)",
+    )
+    p.add_argument("--stride", metavar="N", help=_help(cls, "stride"))
+    p.add_argument("--max-scans", metavar="N", help=_help(cls, "max_scans"))
+    p.add_argument("--tile-size", metavar="M", help=_help(cls, "model.tile_size"))
+    p.add_argument("--max-points", metavar="N", help=_help(cls, "model.max_points"))
+    p.add_argument("--seed", metavar="N", help=_help(cls, "model.seed"))
+    p.add_argument(
+        "--save-model", action="store_const", const="true", help=_help(cls, "save_model")
+    )
+    p.add_argument("--prior", metavar="MODEL.pkl", help=_help(cls, "prior"))
+    _add_run_flags(p, cls)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from gpom.config import MapConfig, QueryConfig
+    from gpom.config import MapConfig, QueryConfig, ReplayConfig
 
     common = _common()
     parser = argparse.ArgumentParser(
@@ -588,32 +686,33 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=MAP_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    m.add_argument("log", nargs="?", metavar="LOG", help="the log file or ROS 2 bag folder")
-    m.add_argument("--format", metavar="NAME", help=_help(MapConfig, "format"))
-    m.add_argument("--poses", metavar="SOURCE", help=_help(MapConfig, "poses"))
-    m.add_argument("--pose-covariance", metavar="KIND", help=_help(MapConfig, "pose_covariance"))
-    m.add_argument(
-        "--sensor",
-        metavar="KEY=V,...",
-        help="sensor noise and limits, of range_std, bearing_std, max_range, min_range, "
-        "no_return_range "
-        "(default: what the log says)",
-    )
-    m.add_argument("--stride", metavar="N", help=_help(MapConfig, "stride"))
-    m.add_argument("--max-scans", metavar="N", help=_help(MapConfig, "max_scans"))
+    _add_log_flags(m, MapConfig)
     m.add_argument("--hold-out", metavar="N", help=_help(MapConfig, "hold_out"))
     m.add_argument(
         "--hold-out-protocol", metavar="NAME", help=_help(MapConfig, "hold_out_protocol")
     )
-    m.add_argument("--tile-size", metavar="M", help=_help(MapConfig, "model.tile_size"))
-    m.add_argument("--max-points", metavar="N", help=_help(MapConfig, "model.max_points"))
-    m.add_argument("--seed", metavar="N", help=_help(MapConfig, "model.seed"))
-    m.add_argument(
-        "--save-model", action="store_const", const="true", help=_help(MapConfig, "save_model")
-    )
-    m.add_argument("--prior", metavar="MODEL.pkl", help=_help(MapConfig, "prior"))
-    _add_run_flags(m, MapConfig)
     m.set_defaults(func=_map)
+
+    r = sub.add_parser(
+        "replay",
+        parents=[common],
+        help="feed a log's scans one at a time: the map around the robot, snapshots, latency",
+        description="Replay a log in time order as a robot lives it: fit on its first "
+        "--fit-scans scans, then add each later scan (GPOccupancyMap.update) and bring the "
+        "--window around the robot up to date; every --every seconds of log time write a "
+        "whole-map snapshot (OUT/snapshots/map_<t>s.yaml + .pgm, .png); at the end the "
+        "animation of the map growing, replay.json (latencies, growth of the model), "
+        "growth.png and the final map's outputs, as gpom map writes them.",
+        epilog=REPLAY_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_log_flags(r, ReplayConfig)
+    r.add_argument("--every", metavar="SECONDS", help=_help(ReplayConfig, "every"))
+    r.add_argument("--window", metavar="M", help=_help(ReplayConfig, "window"))
+    r.add_argument("--fit-scans", metavar="N", help=_help(ReplayConfig, "fit_scans"))
+    r.add_argument("--refit-share", metavar="X", help=_help(ReplayConfig, "refit_share"))
+    r.add_argument("--animation", metavar="KIND", help=_help(ReplayConfig, "animation"))
+    r.set_defaults(func=_replay)
 
     mg = sub.add_parser(
         "merge",

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.tiling import Tiling
+from gpom.tiling import Tiling, _unique_indices
 from gpom.training import TrainingSet, merge, merge_keys
 
 __all__ = ["TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
@@ -86,7 +86,13 @@ class MapState:
     merge_resolution, anchor : the merge lattice (None: points are never merged).
     seed : the seed of the points' priorities.
     cache : fitted tile GPs kept at most (0: none).
+    tolerance : a cached tile GP is dropped when the observations added to its data region
+        since it was fitted exceed this share of those it was fitted on; 0 (the default):
+        at any change, so queries give the map of the current points exactly. A replay keeps
+        the map around the robot current with a small share (:mod:`gpom.replay`).
     """
+
+    tolerance = 0.0  # (states pickled before it existed)
 
     def __init__(
         self,
@@ -96,6 +102,7 @@ class MapState:
         anchor: np.ndarray,
         seed: int = 0,
         cache: int = TILE_CACHE,
+        tolerance: float = 0.0,
     ) -> None:
         self.tiling = tiling
         self.margin = float(margin)
@@ -103,6 +110,7 @@ class MapState:
         self.anchor = np.asarray(anchor, dtype=float)
         self.seed = int(seed)
         self.cache = int(cache)
+        self.tolerance = float(tolerance)
         self.n = 0
         self._mean = np.zeros((0, 2))
         self._cov = np.zeros((0, 2, 2))
@@ -115,7 +123,8 @@ class MapState:
         self._sorted = np.zeros(0, dtype=np.int64)  # rows in key order
         self._buckets: dict[TileIndex, np.ndarray] = {}
         self.counts: dict[str, int] = {}
-        self._gps: OrderedDict[TileIndex, Any] = OrderedDict()
+        # tile -> [its GP, observations it was fitted on, observations added since]
+        self._gps: OrderedDict[TileIndex, list] = OrderedDict()
         self._tree: cKDTree | None = None
         #: how far a point reaches: the tiles within this many steps of its own see it
         self.reach = int(np.floor(1.0 + self.margin / tiling.size))
@@ -161,6 +170,24 @@ class MapState:
         return self._key[: self.n]
 
     @property
+    def observations(self) -> float:
+        """Observations the points stand for (the sum of their weights)."""
+        return float(self._weight[: self.n].sum())
+
+    @property
+    def n_tiles(self) -> int:
+        """Tiles holding points: the area the map has seen, in tiles."""
+        return len(self._buckets)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of the points' arrays (their capacity) and tile buckets, the tile GPs apart."""
+        arrays = ("_mean", "_cov", "_y", "_scan", "_weight", "_key", "_e", "_priority", "_sorted")
+        return sum(getattr(self, a).nbytes for a in arrays) + sum(
+            b.nbytes for b in self._buckets.values()
+        )
+
+    @property
     def tree(self) -> cKDTree:
         """A KD-tree over the points' means (built when first asked for after a change)."""
         if self._tree is None:
@@ -200,9 +227,11 @@ class MapState:
             found = sorted_keys[pos] == keys
             rows = self._sorted[pos[found]]
         changed = [self._mean[rows]]  # where the updated points were...
+        added = [np.zeros(rows.size)]  # (the move counts where the points are now)
         if rows.size:
             self._fold(rows, training.subset(found))
         changed.append(self._mean[rows])  # ...and are
+        added.append(training.weight[found])
         fresh = np.flatnonzero(~found)
         if fresh.size:
             self._grow(fresh.size)
@@ -222,8 +251,9 @@ class MapState:
             self._sorted = np.insert(self._sorted, at, np.arange(n, self.n)[by_key])
             self._bucket(np.arange(n, self.n))
             changed.append(self._mean[new])
+            added.append(training.weight[fresh])
         self._tree = None
-        return self._invalidate(np.concatenate(changed))
+        return self._invalidate(np.concatenate(changed), np.concatenate(added))
 
     def _fold(self, rows: np.ndarray, new: TrainingSet) -> None:
         """Fold ``new``'s points into the points at ``rows`` (the batch merge's arithmetic)."""
@@ -255,17 +285,34 @@ class MapState:
             old = self._buckets.get(key)
             self._buckets[key] = part if old is None else np.concatenate([old, part])
 
-    def _invalidate(self, points: np.ndarray) -> np.ndarray:
-        """The tiles whose data region holds any of ``points``; their cached GPs dropped."""
+    def _invalidate(self, points: np.ndarray, added: np.ndarray | None = None) -> np.ndarray:
+        """The tiles whose data region holds any of ``points``; their cached GPs dropped (with
+        a ``tolerance``: once the observations ``added [len(points)]`` there since the fit
+        exceed that share of those it was fitted on)."""
         if len(points) == 0:
             return np.zeros((0, 2), dtype=np.int64)
-        base = np.unique(self.tiling.index_of(points), axis=0)
+        base, inverse = _unique_indices(self.tiling.index_of(points))
         r = np.arange(-self.reach, self.reach + 1)
         steps = np.stack(np.meshgrid(r, r, indexing="ij"), axis=-1).reshape(-1, 2)
-        dirty = np.unique((base[:, None, :] + steps[None]).reshape(-1, 2), axis=0)
-        if self._gps:
+        near = (base[:, None, :] + steps[None]).reshape(-1, 2)
+        dirty, which = _unique_indices(near)
+        if not self._gps:
+            return dirty
+        if self.tolerance <= 0 or added is None:
             for t in map(tuple, dirty.tolist()):
                 self._gps.pop(t, None)
+            return dirty
+        per_base = np.bincount(inverse.ravel(), weights=added, minlength=len(base))
+        per_tile = np.bincount(
+            which.ravel(), weights=np.repeat(per_base, len(steps)), minlength=len(dirty)
+        )
+        for t, more in zip(map(tuple, dirty.tolist()), per_tile.tolist(), strict=True):
+            entry = self._gps.get(t)
+            if entry is None:
+                continue
+            entry[2] += more
+            if entry[2] > self.tolerance * entry[1]:
+                del self._gps[t]
         return dirty
 
     def neighbours(self, tile: np.ndarray) -> np.ndarray:
@@ -297,15 +344,17 @@ class MapState:
         """The value kept for ``tile`` by :meth:`keep`, or None."""
         key = (int(tile[0]), int(tile[1]))
         found = self._gps.get(key)
-        if found is not None:
-            self._gps.move_to_end(key)
-        return found
+        if found is None:
+            return None
+        self._gps.move_to_end(key)
+        return found[0]
 
-    def keep(self, tile: np.ndarray, value: Any) -> None:
-        """Keep ``value`` (a tile's fitted GP) until the tile's data change."""
+    def keep(self, tile: np.ndarray, value: Any, observations: float = 0.0) -> None:
+        """Keep ``value`` (a tile's fitted GP, fitted on ``observations``) until the tile's
+        data change (by more than ``tolerance`` of them)."""
         if self.cache <= 0:
             return
-        self._gps[(int(tile[0]), int(tile[1]))] = value
+        self._gps[(int(tile[0]), int(tile[1]))] = [value, float(observations), 0.0]
         while len(self._gps) > self.cache:
             self._gps.popitem(last=False)
 

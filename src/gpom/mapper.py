@@ -27,6 +27,7 @@ from gpom.scan import Scan
 from gpom.tiling import Tiling, stratified_subsample
 from gpom.training import (
     TrainingSet,
+    check_heading_spread,
     combine,
     merge_anchor,
     training_point_sets,
@@ -333,10 +334,13 @@ class GPOccupancyMap:
         scans = list(scans)
         if not scans:
             return self
+        if not getattr(self, "heading_warned_", False):  # once a model, not once a scan
+            self.heading_warned_ = check_heading_spread(scans)
         (training,) = training_point_sets(
             scans,
             np.zeros(len(scans), dtype=np.int64),
             progress=progress,
+            check_spread=False,
             **self._point_settings(),
         )
         self._add(training, len(scans))
@@ -677,10 +681,10 @@ class GPOccupancyMap:
         if found is not None:
             return found
         idx = state.neighbours(tile)
+        training = self.training_
         if idx.size == 0:
             found = (None, "empty_tiles")
         else:
-            training = self.training_
             keep = stratified_subsample(
                 training.y[idx], self.priority_[idx], int(self.max_points), self.max_hit_fraction
             )
@@ -688,7 +692,7 @@ class GPOccupancyMap:
             gp = LocalGP(self.kernel_, self.noise_, self.quadrature_)
             gp.fit(data.mean, data.cov, data.y)
             found = (gp, "single_class_tiles" if data.y.min() == data.y.max() else None)
-        state.keep(tile, found)
+        state.keep(tile, found, observations=float(training.weight[idx].sum()))
         return found
 
     def predict(self, X: np.ndarray, progress: Progress | None = None):

@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from gpom.errors import GpomError
 
 __all__ = [
+    "save_animation",
     "save_grid_figures",
+    "save_growth",
     "save_histogram",
     "save_map_figures",
     "save_maps_with_reliability",
+    "save_probability_png",
     "save_raster",
     "save_reliability",
     "save_roc",
@@ -352,4 +356,106 @@ def save_histogram(
     ax.legend(loc="upper center")
     _save(fig, path)
     plt.close(fig)
+    return path
+
+
+# -- replays (gpom.replay) -------------------------------------------------------------------------
+def save_probability_png(path: Path, grid) -> Path:
+    """P(occupied) of ``grid`` as a bare image, one pixel a cell (white free, black occupied,
+    north up), written atomically: a replay's snapshot."""
+    plt = _plt()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    plt.imsave(tmp, grid.probability[::-1], cmap="gray_r", vmin=0.0, vmax=1.0)
+    tmp.replace(path)
+    return path
+
+
+def save_growth(path: Path, growth: list[list[float]], columns: list[str], title: str) -> Path:
+    """The model against the scans fed to it (rows of ``columns``: ``scans``, ``points``,
+    ``observations``, ``tiles``, ``state_mb``, ``rss_mb``): points and tiles with data (the
+    area seen) on the left, memory on the right."""
+    plt = _plt()
+    g = {name: np.array([row[k] for row in growth], dtype=float) for k, name in enumerate(columns)}
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8))
+    left.plot(g["scans"], g["observations"] / 1e3, color="0.6", label="observations (k)")
+    left.plot(g["scans"], g["points"] / 1e3, color="tab:blue", lw=2, label="training points (k)")
+    left.set_xlabel("scans")
+    left.set_ylabel("thousands")
+    left.set_yscale("log")
+    area = left.twinx()
+    area.plot(g["scans"], g["tiles"], color="tab:green", ls="--", label="tiles with data")
+    area.set_ylabel("tiles with data (area seen)")
+    lines = left.get_lines() + area.get_lines()
+    left.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
+    left.set_title("points grow with the area seen", fontsize=10)
+    right.plot(g["scans"], g["rss_mb"], color="tab:red", label="process resident memory")
+    right.plot(g["scans"], g["state_mb"], color="tab:blue", label="map state (points, buckets)")
+    right.set_xlabel("scans")
+    right.set_ylabel("MB")
+    right.legend(loc="upper left", fontsize=8)
+    right.set_title("memory", fontsize=10)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, Path(path))
+    plt.close(fig)
+    return Path(path)
+
+
+def save_animation(path: Path, frames: list, trajectory: np.ndarray, times: np.ndarray) -> Path:
+    """The map growing: one frame per :class:`~gpom.replay.Frame` (P(occupied) on its own
+    extent), all on the extent of the last, with the trajectory driven so far; GIF (pillow) or
+    MP4 (ffmpeg) by the suffix of ``path``, written atomically."""
+    plt = _plt()
+    from matplotlib import animation
+
+    path = Path(path)
+    last = frames[-1]
+    h, w = last.image.shape
+    x0, y0 = last.origin
+    x1, y1 = x0 + w * last.resolution, y0 + h * last.resolution
+    for f in frames:  # the union of every frame's extent
+        fh, fw = f.image.shape
+        x0, y0 = min(x0, f.origin[0]), min(y0, f.origin[1])
+        x1 = max(x1, f.origin[0] + fw * f.resolution)
+        y1 = max(y1, f.origin[1] + fh * f.resolution)
+    fig, ax = plt.subplots(figsize=_figsize((x0, x1, y0, y1)))
+    ax.set_facecolor("#cdcdcd")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    image = ax.imshow(
+        frames[0].image, origin="lower", cmap="gray_r", vmin=0, vmax=255, interpolation="nearest"
+    )
+    (track,) = ax.plot([], [], color="tab:red", lw=0.8)
+    (robot,) = ax.plot([], [], "o", color="tab:red", ms=4)
+    title = ax.set_title("")
+    xy = np.asarray(trajectory, dtype=float)[:, :2]
+
+    def draw(k: int):
+        f = frames[k]
+        fh, fw = f.image.shape
+        image.set_data(f.image)
+        (fx, fy), r = f.origin, f.resolution
+        image.set_extent((fx, fx + fw * r, fy, fy + fh * r))
+        done = xy[: max(1, f.scans)]
+        track.set_data(done[:, 0], done[:, 1])
+        robot.set_data(done[-1:, 0], done[-1:, 1])
+        title.set_text(f"{f.t:.0f} s of log time, {f.scans} scans: P(occupied)")
+        return image, track, robot, title
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    fps = max(1.0, min(8.0, len(frames) / 8.0))
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    if path.suffix == ".mp4":
+        writer: Any = animation.FFMpegWriter(fps=fps)
+    else:
+        writer = animation.PillowWriter(fps=fps)
+    try:
+        anim.save(tmp, writer=writer, dpi=80)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+        plt.close(fig)
     return path

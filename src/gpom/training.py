@@ -32,6 +32,7 @@ from gpom.uncertainty import HEADING_STD_LIMIT, UnscentedTransform
 
 __all__ = [
     "TrainingSet",
+    "check_heading_spread",
     "combine",
     "merge",
     "merge_anchor",
@@ -288,11 +289,13 @@ def training_point_sets(
     scans_per_chunk: int = 200,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    check_spread: bool = True,
 ) -> list[TrainingSet]:
     """:func:`training_points` of each group of ``scans`` (``group [n_scans]``: labels 0, 1,
     ...), made together (one pool of workers) and merged apart, on one lattice (so
     :func:`combine` can merge them into what all the scans give); ``scan`` indexes ``scans``.
-    A group may come out empty (no usable beams)."""
+    A group may come out empty (no usable beams). ``check_spread``: warn when some scans'
+    angular spread is beyond the unscented transform's regime (:func:`check_heading_spread`)."""
     if free_spacing <= 0 or free_offset < 0 or any(d <= 0 for d in near_hit_offsets):
         raise InputError(
             "training points: free_spacing must be > 0, free_offset >= 0, near_hit_offsets > 0"
@@ -309,7 +312,8 @@ def training_point_sets(
     if group.shape != (len(scans),) or group.min() < 0:
         raise InputError(f"group: expected {len(scans)} labels >= 0, got shape {group.shape}")
     ut = unscented or UnscentedTransform()
-    _check_heading_spread(scans)
+    if check_spread:
+        check_heading_spread(scans)
     anchor = None if merge_resolution is None else merge_anchor(scans, merge_resolution)
     settings = dict(
         free_spacing=free_spacing,
@@ -376,9 +380,9 @@ def training_point_sets(
     return sets
 
 
-def _check_heading_spread(scans: Sequence[Scan]) -> None:
+def check_heading_spread(scans: Sequence[Scan]) -> bool:
     """One warning when some beams' angular spread is beyond the unscented transform's regime
-    (:data:`gpom.uncertainty.HEADING_STD_LIMIT`)."""
+    (:data:`gpom.uncertainty.HEADING_STD_LIMIT`); whether it warned."""
     spread = np.array(
         [
             np.sqrt(max(float(s.pose_cov[2, 2]), 0.0) + s.sensor.bearing_std**2)
@@ -398,6 +402,7 @@ def _check_heading_spread(scans: Sequence[Scan]) -> None:
             spread.max(),
             int(np.argmax(spread)),
         )
+    return bool(beyond.size)
 
 
 def _chunk(chunk: tuple[list[Scan], np.ndarray], job: tuple[dict, float | None, np.ndarray | None]):

@@ -110,7 +110,11 @@ class UnscentedTransform:
         wm, wc, _ = self.weights(5)
         m = np.einsum("k,nkd->nd", wm, pts)
         dev = pts - m[:, None, :]
-        c = np.einsum("k,nkd,nke->nde", wc, dev, dev)
+        w = dev * wc[None, :, None]
+        # the three entries of each symmetric 2x2 (a three-operand einsum is 5x slower)
+        xy = np.einsum("nk,nk->n", w[..., 0], dev[..., 1])
         mu[noisy] = m
-        cov[noisy] = 0.5 * (c + c.swapaxes(-1, -2))
+        cov[noisy, 0, 0] = np.einsum("nk,nk->n", w[..., 0], dev[..., 0])
+        cov[noisy, 1, 1] = np.einsum("nk,nk->n", w[..., 1], dev[..., 1])
+        cov[noisy, 0, 1] = cov[noisy, 1, 0] = xy
         return mu, cov

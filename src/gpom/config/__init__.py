@@ -20,6 +20,7 @@ from gpom.config.layers import (
     validate,
 )
 from gpom.config.settings import (
+    ANIMATIONS,
     HOLD_OUT_PROTOCOLS,
     OUTPUTS,
     POSE_COVARIANCES,
@@ -28,10 +29,12 @@ from gpom.config.settings import (
     ModelSettings,
     OdometryNoise,
     QueryConfig,
+    ReplayConfig,
     SensorSettings,
 )
 
 __all__ = [
+    "ANIMATIONS",
     "HOLD_OUT_PROTOCOLS",
     "OUTPUTS",
     "POSES",
@@ -41,6 +44,7 @@ __all__ = [
     "ModelSettings",
     "OdometryNoise",
     "QueryConfig",
+    "ReplayConfig",
     "SensorSettings",
     "dump_config",
     "load_yaml",

@@ -481,3 +481,57 @@ class QueryConfig:
     executor: str = _executor()
     scheduler: str | None = _scheduler()
     keep_tiles: bool = _keep_tiles()
+
+
+ANIMATIONS = ("gif", "mp4", "none")
+
+
+@dataclass
+class ReplayConfig(MapConfig):
+    """``gpom replay``: a log's scans fed to the map one at a time, in time order (every
+    setting of ``gpom map``, and these)."""
+
+    every: float = field(
+        default=30.0,
+        metadata=doc(
+            "[s] of log time between whole-map snapshots (map_server + PNG) (0: none)",
+            check=_non_negative,
+            flag="--every",
+        ),
+    )
+    window: float = field(
+        default=10.0,
+        metadata=doc(
+            "side of the square map around the robot kept current after each scan [m]",
+            check=_positive,
+            flag="--window",
+        ),
+    )
+    fit_scans: int = field(
+        default=200,
+        metadata=doc(
+            "the hyperparameters and the PLSC are fitted on the log's first this many scans, "
+            "the rest are added by updates (ignored with --prior)",
+            check=_at_least(1),
+            flag="--fit-scans",
+        ),
+    )
+    refit_share: float = field(
+        default=0.1,
+        metadata=doc(
+            "while the log plays, a tile's GP is refitted once the observations added near it "
+            "pass this share of those it was fitted on (0: after every change); the final map "
+            "refits every changed tile",
+            check=_non_negative,
+            flag="--refit-share",
+        ),
+    )
+    animation: str = field(
+        default="gif",
+        metadata=doc(
+            "the map growing, one frame a snapshot: animation.gif, animation.mp4 (needs "
+            "ffmpeg) or none (needs figures)",
+            choices=ANIMATIONS,
+            flag="--animation",
+        ),
+    )

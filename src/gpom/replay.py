@@ -1,0 +1,487 @@
+"""Replaying a log as a robot would live it: ``gpom replay LOG --out DIR``.
+
+The scans go to the map one at a time, in the order of their timestamps: the first
+``fit_scans`` fit it (hyperparameters, PLSC: :meth:`~gpom.mapper.GPOccupancyMap.fit`), every
+later one is added by :meth:`~gpom.mapper.GPOccupancyMap.update`, and after each the square of
+``window`` metres around the robot is brought up to date (:class:`LocalWindow`). Every ``every``
+seconds of log time the whole map is written as a snapshot (``snapshots/map_<t>s.yaml`` + PGM,
+and a PNG); at the end the snapshots make an animation of the map growing and the final map is
+written as ``gpom map`` writes it (the same files). What the replay measured goes to
+``summary.json`` (``replay``) and ``replay.json``: each scan's update and window seconds, their
+medians and 99th percentiles, the real-time factor (log seconds over replay seconds) and the
+growth of the model against the scans (points, tiles with data, state and resident memory),
+drawn in ``growth.png``.
+
+While the log plays, a tile's GP is refitted only once the observations added near it pass
+``refit_share`` of those it was fitted on (:attr:`gpom.map_state.MapState.tolerance`): one more
+sighting of a wall seen a hundred times does not refit its tiles. The final map refits every
+tile whose data changed: it is the map of the fit updated with every scan.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpom.config import ReplayConfig, to_dict, validate
+from gpom.errors import InputError
+from gpom.grid import OccupancyGrid, grid_points
+from gpom.io import Log
+from gpom.io._atomic import write_text
+from gpom.io.map_server import write_map_server
+from gpom.io.model import load_model, save_model
+from gpom.io.outputs import resolve_outputs
+from gpom.tiling import BLEND
+
+__all__ = [
+    "Frame",
+    "LocalWindow",
+    "latency",
+    "log_times",
+    "replay_log",
+    "replay_scans",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Growth samples taken over a replay (one every ``len(scans) // GROWTH_SAMPLES`` scans).
+GROWTH_SAMPLES = 400
+#: An animation frame holds at most this many cells (larger snapshots are thinned).
+FRAME_CELLS = 1_000_000
+
+
+def log_times(log: Log) -> tuple[np.ndarray, np.ndarray, str]:
+    """The scans' log times ``[N]`` [s] from the first, in time order, the order ``[N]`` that
+    sorts the scans so, and where the times come from: ``"timestamps"``, or ``"scan index"``
+    (one second a scan, with a warning) when some scan has none."""
+    n = len(log)
+    if n == 0:
+        raise InputError(f"{log.source}: the log has no scans")
+    t = log.timestamps
+    if np.isnan(t).any():
+        logger.warning(
+            "%s: %d of %d scans carry no timestamp: log time is the scan index (one second a "
+            "scan), in the log's order",
+            log.source,
+            int(np.isnan(t).sum()),
+            n,
+        )
+        return np.arange(n, dtype=float), np.arange(n), "scan index"
+    order = np.argsort(t, kind="stable")
+    if np.any(order != np.arange(n)):
+        logger.warning("%s: scans are not in time order: replayed sorted by timestamp", log.source)
+    t = t[order]
+    return t - t[0], order, "timestamps"
+
+
+def latency(seconds: np.ndarray) -> dict[str, float]:
+    """Median, 99th percentile, mean and largest of ``seconds``, in milliseconds."""
+    ms = 1e3 * np.asarray(seconds, dtype=float)
+    if ms.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(ms.size),
+        "median_ms": round(float(np.median(ms)), 3),
+        "p99_ms": round(float(np.percentile(ms, 99)), 3),
+        "mean_ms": round(float(ms.mean()), 3),
+        "max_ms": round(float(ms.max()), 3),
+    }
+
+
+class LocalWindow:
+    """The map in a square of side ``side`` [m] around a point, at ``resolution``, kept current
+    as the map grows.
+
+    Its cells lie on the lattice of ``resolution`` through the world origin, so a tile's
+    predictions on its cells (every cell of its blend region) are the same wherever the window
+    is: they are kept as long as the map keeps the tile's GP
+    (:meth:`gpom.map_state.MapState.cached`), and a window after an update predicts only the
+    tiles whose GP was refitted. :meth:`around` gives what :meth:`GPOccupancyMap.grid
+    <gpom.mapper.GPOccupancyMap.grid>` gives on the same bounds.
+    """
+
+    def __init__(self, model: Any, side: float, resolution: float) -> None:
+        if not side > 0 or not resolution > 0:
+            raise InputError(f"window: need side and resolution > 0, got {side}, {resolution}")
+        self.model, self.side, self.resolution = model, float(side), float(resolution)
+        self.n = max(1, round(self.side / self.resolution))
+        self._blocks: dict[tuple[int, int], tuple] = {}
+        self.predicted = 0  # tiles predicted (not reused) so far
+
+    @property
+    def tiles(self) -> int:
+        """Tiles a window meets at most (its blend ring included)."""
+        return (math.ceil(self.n * self.resolution / self.model.tile_size) + 2) ** 2
+
+    def bounds(self, centre: np.ndarray) -> tuple[float, float, float, float]:
+        """The window's bounds around ``centre [2]``, on whole cells of the lattice."""
+        r = self.resolution
+        i0 = np.floor(np.asarray(centre, dtype=float)[:2] / r - self.n / 2).astype(np.int64)
+        return (i0[0] * r, i0[1] * r, (i0[0] + self.n) * r, (i0[1] + self.n) * r)
+
+    def around(self, centre: np.ndarray) -> OccupancyGrid:
+        """The :class:`~gpom.grid.OccupancyGrid` of the window centred on ``centre [2]``."""
+        model, r, n = self.model, self.resolution, self.n
+        tiling = model.tiling_
+        i0 = np.floor(np.asarray(centre, dtype=float)[:2] / r - n / 2).astype(np.int64)
+        bounds = (i0[0] * r, i0[1] * r, (i0[0] + n) * r, (i0[1] + n) * r)
+        X, shape, origin = grid_points(bounds, r)
+        ny, nx = shape
+        cx = i0[0] + np.tile(np.arange(nx), ny)  # each cell's lattice index
+        cy = i0[1] + np.repeat(np.arange(ny), nx)
+        mean, second = np.zeros(len(X)), np.zeros(len(X))
+        used = {}
+        for tile, rows in tiling.blend_groups(X):
+            key = (int(tile[0]), int(tile[1]))
+            bx, by, m, v, _ = block = self._block(key, tile)
+            mm, vv = m[cy[rows] - by, cx[rows] - bx], v[cy[rows] - by, cx[rows] - bx]
+            w = tiling.blend_weights(X[rows], tile)
+            mean[rows] += w * mm
+            second[rows] += w * (vv + mm * mm)
+            used[key] = block
+        self._blocks = used
+        var = np.clip(second - mean * mean, 0.0, None)
+        return model.grid_from_latent(mean, var, shape, origin, r, info={"tiles": len(used)})
+
+    def _block(self, key: tuple[int, int], tile: np.ndarray) -> tuple:
+        """``(first cell x, first cell y, mean [h, w], variance [h, w], the GP they are of)``
+        on the cells of ``tile``'s blend region; reused while the map keeps that GP."""
+        state = self.model.state_
+        gp = state.cached(tile)
+        old = self._blocks.get(key)
+        if old is not None and gp is not None and old[4] is gp:
+            return old
+        r, tiling = self.resolution, self.model.tiling_
+        c, h = tiling.centre(tile), (0.5 + BLEND) * tiling.size
+        lo = np.floor((c - h) / r - 0.5).astype(np.int64)
+        hi = np.ceil((c + h) / r - 0.5).astype(np.int64)
+        xs = (np.arange(lo[0], hi[0] + 1) + 0.5) * r
+        ys = (np.arange(lo[1], hi[1] + 1) + 0.5) * r
+        gx, gy = np.meshgrid(xs, ys)
+        m, v, _ = self.model._predict_tile(tile, np.column_stack([gx.ravel(), gy.ravel()]))
+        self.predicted += 1
+        m, v = m.reshape(gx.shape), v.reshape(gx.shape)
+        return (int(lo[0]), int(lo[1]), m, v, state.cached(tile))
+
+
+@dataclass
+class Frame:
+    """One snapshot of the map for the animation: P(occupied) as ``uint8`` (0-255) on a grid
+    with lower-left corner ``origin`` and cells of ``resolution``, at log time ``t`` after
+    ``scans`` scans."""
+
+    t: float
+    scans: int
+    image: np.ndarray
+    origin: np.ndarray
+    resolution: float
+
+
+def _rss_mb() -> float:
+    from gpom.benchmark import _rss_mb as rss
+
+    return rss()
+
+
+def replay_scans(
+    model: Any,
+    scans: list,
+    times: np.ndarray,
+    *,
+    window: float = 10.0,
+    resolution: float = 0.1,
+    every: float = 30.0,
+    refit_share: float = 0.1,
+    snapshot=None,
+    last_snapshot: float | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Feed ``scans`` (log times ``times [N]`` [s]) one at a time to the fitted ``model``:
+    :meth:`update`, then the window of side ``window`` around the robot
+    (:class:`LocalWindow`); ``snapshot(t, scans done)`` is called every ``every`` seconds of
+    log time (0: never), counted from ``last_snapshot`` (default: the first scan's time).
+    Returns the per-scan seconds (``update``, ``window``), the tiles the
+    windows predicted, and the growth samples (``growth``: scans, points, observations, tiles
+    with data, state MB, resident MB)."""
+    n = len(scans)
+    state = model.state_
+    state.tolerance = float(refit_share)
+    win = LocalWindow(model, window, resolution)
+    if 0 < state.cache < 2 * win.tiles:  # the window's tiles and those it is moving into
+        state.cache = model.tile_cache = 2 * win.tiles
+    model.n_jobs = 1  # one scan at a time: no pool of processes
+    update_s, window_s = np.zeros(n), np.zeros(n)
+    step = max(1, n // GROWTH_SAMPLES)
+    growth: list[list[float]] = []
+    if last_snapshot is None:
+        last_snapshot = float(times[0]) if n else 0.0
+    next_snapshot = last_snapshot + every if every > 0 else math.inf
+    seen = [0]
+
+    def sample(done: int) -> None:
+        growth.append(
+            [
+                seen[0] + done,
+                len(state),
+                float(state.observations),
+                state.n_tiles,
+                round(state.nbytes / 2**20, 3),
+                round(_rss_mb(), 1),
+            ]
+        )
+
+    seen[0] = int(model.n_scans_)
+    sample(0)
+    clock = time.perf_counter
+    for k, scan in enumerate(scans):
+        a = clock()
+        model.update([scan])
+        b = clock()
+        win.around(scan.pose[:2])
+        update_s[k], window_s[k] = b - a, clock() - b
+        if snapshot is not None and times[k] >= next_snapshot:
+            snapshot(float(times[k]), seen[0] + k + 1)
+            while next_snapshot <= times[k]:
+                next_snapshot += every
+        if (k + 1) % step == 0 or k == n - 1:
+            sample(k + 1)
+        if progress is not None:
+            progress(k + 1, n)
+    return {
+        "update": update_s,
+        "window": window_s,
+        "window_tiles_predicted": win.predicted,
+        "window_tiles": win.tiles,
+        "growth": growth,
+    }
+
+
+GROWTH_COLUMNS = ["scans", "points", "observations", "tiles", "state_mb", "rss_mb"]
+
+
+def _frame(grid: OccupancyGrid, t: float, scans: int) -> Frame:
+    step = max(1, math.ceil(math.sqrt(grid.probability.size / FRAME_CELLS)))
+    image = np.round(255 * grid.probability[::step, ::step]).astype(np.uint8)
+    return Frame(t, scans, image, np.asarray(grid.origin, dtype=float), grid.resolution * step)
+
+
+def _clear_snapshots(folder: Path) -> None:
+    """Remove an earlier replay's snapshots from ``folder`` (a folder shows one run's)."""
+    for pattern in ("map_*s.yaml", "map_*s.pgm", "map_*s.png"):
+        for path in folder.glob(pattern):
+            path.unlink()
+
+
+def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
+    """Replay a log as ``config`` says (see the module notes); write the snapshots, the
+    animation, ``replay.json``, ``growth.png`` and the final map's outputs into ``config.out``.
+    ``log``: the log already read and prepared (poses chosen, scans thinned...), instead of
+    reading ``config.log`` (which still names it).
+
+    Returns a :class:`~gpom.mapping.MapResult` whose ``counts["replay"]`` holds the figures the
+    command prints (latencies, real-time factor, snapshots)."""
+    from gpom import __version__
+    from gpom.execution import single_blas_thread
+    from gpom.mapper import GPOccupancyMap
+    from gpom.mapping import (
+        MapResult,
+        _finish,
+        _fit_progress,
+        _prepared_log,
+        _sample_and_write,
+        _updates,
+        available_cores,
+        check_writable,
+        default_bounds,
+    )
+
+    config = validate(copy.deepcopy(config))
+    config.workers = config.workers or available_cores()
+    if not config.log:
+        raise InputError("log: no log given (gpom replay LOG)")
+    if config.hold_out:
+        raise InputError("hold_out: not with gpom replay (score a map with gpom map --hold-out)")
+    log_path = Path(config.log).expanduser().resolve()
+    if not log_path.exists():
+        raise InputError(f"{log_path}: no such file or folder")
+    name = log_path.name.split(".")[0] or "log"
+    out = Path(config.out or f"gpom-replay-{name}").expanduser().resolve()
+    config.log, config.out = str(log_path), str(out)
+    config.outputs = resolve_outputs(config.outputs)
+    figures = "figures" in config.outputs
+    if config.animation != "none" and not figures:
+        raise InputError(
+            f"animation: {config.animation} needs the figures output (--outputs ...,figures, or "
+            "--animation none)"
+        )
+    if config.animation == "mp4":
+        from matplotlib import animation
+
+        if not animation.writers.is_available("ffmpeg"):
+            raise InputError("animation: mp4 needs ffmpeg on the PATH (or --animation gif)")
+    check_writable(out)
+    seconds: dict[str, float] = {}
+    if log is None:
+        log = _prepared_log(config, progress, seconds)
+    times, order, time_source = log_times(log)
+    scans = [log.scans[i] for i in order]
+    trajectory = np.array([s.pose[:2] for s in scans])
+    snapshots = out / "snapshots"
+    snapshots.mkdir(parents=True, exist_ok=True)
+    _clear_snapshots(snapshots)
+    resolution = float(config.resolution)
+    frames: list[Frame] = []
+    snapshot_s: list[float] = []
+    free, occ = config.thresholds
+
+    with single_blas_thread():
+        start = time.perf_counter()
+        if config.prior:
+            model = load_model(Path(config.prior).expanduser()).model
+            model.refresh_every = config.model.refresh_every
+            n_fit = 0
+        else:
+            n_fit = min(int(config.fit_scans), len(scans))
+            model = GPOccupancyMap(
+                **config.model.mapper_kwargs(),
+                free_threshold=free,
+                occupied_threshold=occ,
+                n_jobs=config.workers,
+            ).fit(scans[:n_fit], progress=_fit_progress(progress))
+            if progress is not None:
+                progress("fit", 1, 1)
+        seconds["fit"] = time.perf_counter() - start
+        if n_fit == len(scans):
+            logger.warning(
+                "%s: all %d scans went into the fit (fit_scans %d): nothing left to replay",
+                log_path.name,
+                len(scans),
+                config.fit_scans,
+            )
+
+        def snapshot(t: float, done: int) -> None:
+            a = time.perf_counter()
+            grid = model.grid(default_bounds(model, resolution), resolution)
+            stem = f"map_{round(t):06d}s"
+            comment = f"gpom {__version__} replay of {log_path.name}: {done} scans, {t:.1f} s"
+            write_map_server(
+                snapshots / f"{stem}.yaml", grid.classes, grid.origin, resolution, comment=comment
+            )
+            if figures:
+                from gpom.plotting import save_probability_png
+
+                save_probability_png(snapshots / f"{stem}.png", grid)
+            frames.append(_frame(grid, t, done))
+            snapshot_s.append(time.perf_counter() - a)
+
+        fitted_at = float(times[n_fit - 1]) if n_fit else 0.0
+        if config.every > 0:
+            snapshot(fitted_at, n_fit)
+        stage = None if progress is None else (lambda d, t: progress("replay", d, t))
+        played = replay_scans(
+            model,
+            scans[n_fit:],
+            times[n_fit:],
+            window=config.window,
+            resolution=resolution,
+            every=config.every,
+            refit_share=config.refit_share,
+            snapshot=snapshot if config.every > 0 else None,
+            last_snapshot=fitted_at,
+            progress=stage,
+        )
+        replay_seconds = time.perf_counter() - start
+    log_seconds = float(times[-1] - times[0])
+    seconds["replay"] = replay_seconds - seconds["fit"]
+
+    # the final map: every changed tile refitted, written as gpom map writes it
+    model.state_.tolerance = 0.0
+    model.state_.forget()
+    tiles = out / "tiles"
+    tiles.mkdir(parents=True, exist_ok=True)
+    info = {
+        "log": str(log_path),
+        "format": log.format,
+        "poses": config.poses,
+        "updates": _updates(model),
+        "trajectory": trajectory,
+        "no_return": None if log.no_return is None else log.no_return._asdict(),
+    }
+    model_file = save_model(tiles / "model.pkl", model, info)
+    bounds = config.region or default_bounds(model, resolution)
+    config.region = tuple(bounds)
+    title = f"{log_path.name} ({config.poses} poses, replayed)"
+    grid, files = _sample_and_write(
+        model, config, out, model_file, trajectory, title, progress, seconds
+    )
+    if config.save_model:
+        saved = dict(info, bounds=list(bounds), resolution=resolution, config=to_dict(config))
+        files["model"] = [save_model(out / "model.pkl", model, saved)]
+    frames.append(_frame(grid, float(times[-1]), len(scans)))
+
+    summary = {
+        "scans": len(scans),
+        "fit_scans": n_fit,
+        "time": time_source,
+        "log_seconds": round(log_seconds, 3),
+        "replay_seconds": round(replay_seconds, 3),
+        "realtime_factor": round(log_seconds / replay_seconds, 3) if replay_seconds > 0 else None,
+        "fit_seconds": round(seconds["fit"], 3),
+        "update": latency(played["update"]),
+        "window": latency(played["window"]),
+        "window_m": config.window,
+        "window_tiles_predicted": played["window_tiles_predicted"],
+        "refit_share": config.refit_share,
+        "snapshots": {
+            "count": len(snapshot_s),
+            "every_s": config.every,
+            **{k: v for k, v in latency(np.array(snapshot_s)).items() if k != "n"},
+        },
+    }
+    if time_source != "timestamps":
+        summary["realtime_factor"] = None  # no log time to compare with
+    detail = {
+        **summary,
+        "update_ms": np.round(1e3 * played["update"], 3).tolist(),
+        "window_ms": np.round(1e3 * played["window"], 3).tolist(),
+        "growth_columns": GROWTH_COLUMNS,
+        "growth": played["growth"],
+    }
+    write_text(out / "replay.json", json.dumps(detail) + "\n")
+    files["replay"] = [out / "replay.json"]
+    if figures:
+        from gpom import plotting
+
+        files["replay"].append(
+            plotting.save_growth(out / "growth.png", played["growth"], GROWTH_COLUMNS, title)
+        )
+        if config.animation != "none":
+            path = out / f"animation.{config.animation}"
+            files["replay"].append(plotting.save_animation(path, frames, trajectory, times))
+    files["snapshots"] = [snapshots]
+    counts = {
+        "command": "replay",
+        "log": str(log_path),
+        "format": log.format,
+        "poses": config.poses,
+        "scans": len(scans),
+        "training_points": len(model.training_),
+        "model": info["updates"],
+        "replay": summary,
+    }
+    if info["no_return"]:
+        counts["no_return"] = info["no_return"]
+    result = MapResult(grid, config, out, files, counts, seconds)
+    header = (
+        f"gpom {__version__}: the resolved configuration of this replay (defaults < --config "
+        "file < flags).\nRepeat it with: gpom replay --config config.yaml"
+    )
+    return _finish(result, out, config, header, tiles, config.keep_tiles)

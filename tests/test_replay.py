@@ -1,0 +1,167 @@
+"""Replaying a log: the window around the robot, tile refits with a tolerance, ``gpom replay``."""
+
+import json
+import logging
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gpom import GPOccupancyMap
+from gpom.cli import main
+from gpom.io import Log
+from gpom.io.model import load_model
+from gpom.io.outputs import load_npz
+from gpom.replay import LocalWindow, latency, log_times, replay_scans
+from scenes import room_scans
+from tiny_logs import FAST_YAML, write_room_carmen
+
+FAST = dict(optimize=False, quadrature_points=2, max_points=80, n_restarts=0, free_spacing=0.6)
+
+
+@pytest.fixture(scope="module")
+def scans():
+    return room_scans(n_poses=10, n_beams=60, seed=2, pose_std=(0.02, 0.02, 0.01))
+
+
+def _window_equals_grid(model, window, centre):
+    got = window.around(centre)
+    want = model.grid(window.bounds(centre), window.resolution)
+    assert got.shape == want.shape == (window.n, window.n)
+    np.testing.assert_allclose(got.origin, want.origin, atol=1e-12)
+    np.testing.assert_allclose(got.mean, want.mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.variance, want.variance, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.probability, want.probability, rtol=0, atol=1e-9)
+    return got
+
+
+def test_the_window_is_the_grid_of_its_bounds_and_reuses_unchanged_tiles(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:4])
+    window = LocalWindow(model, 7.0, 0.25)
+    _window_equals_grid(model, window, np.array([0.3, -0.2]))
+    assert window.predicted > 0
+    before = window.predicted
+    window.around(np.array([0.3, -0.2]))
+    assert window.predicted == before  # nothing changed: every tile's cells reused
+    window.around(np.array([0.35, -0.1]))  # moved within the same tiles
+    assert window.predicted == before
+    model.update(scans[4:6])  # tolerance 0: the tiles the scans touched are predicted again
+    got = _window_equals_grid(model, window, np.array([0.35, -0.1]))
+    assert window.predicted > before
+    assert np.ptp(got.probability) > 0.5  # a map, not the prior
+
+
+def test_a_refit_share_keeps_tile_gps_until_enough_is_added(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:6])
+    model.state_.tolerance = 1e9  # never refit: the cached GPs stay
+    X = np.random.default_rng(0).uniform(-2.5, 2.5, size=(300, 2))
+    p0 = model.predict_proba(X)
+    cached = list(model.state_._gps)
+    model.update(scans[6:])
+    assert list(model.state_._gps) == cached
+    np.testing.assert_array_equal(model.predict_proba(X), p0)  # stale on purpose
+    model.state_.tolerance = 0.01  # a small share: the next sighting drops them
+    model.update(scans[:1])
+    assert len(model.state_._gps) < len(cached)
+    model.state_.tolerance = 0.0
+    model.state_.forget()
+    batch = GPOccupancyMap(**FAST).fit(scans[:6]).update(scans[6:]).update(scans[:1])
+    np.testing.assert_allclose(model.predict_proba(X), batch.predict_proba(X), atol=1e-12)
+
+
+def test_replay_scans_measures_each_scan_and_the_growth(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:3])
+    seen = []
+    times = np.arange(3.0, 10.0)
+    out = replay_scans(
+        model,
+        scans[3:],
+        times,
+        window=3.0,
+        resolution=0.25,
+        every=2.0,
+        snapshot=lambda t, n: seen.append((t, n)),
+        last_snapshot=2.0,
+    )
+    assert model.n_scans_ == 10 and model.updates_["updated_scans"] == 7
+    assert len(out["update"]) == len(out["window"]) == 7 and (out["window"] > 0).all()
+    assert seen == [(4.0, 5), (6.0, 7), (8.0, 9)]
+    growth = np.array(out["growth"])
+    assert growth[0, 0] == 3 and growth[-1, 0] == 10
+    assert np.all(np.diff(growth[:, 1]) >= 0)  # points never shrink
+    # the same room over and over: the observations grow faster than the points
+    assert growth[-1, 2] / growth[0, 2] > growth[-1, 1] / growth[0, 1]
+    assert latency(out["update"])["n"] == 7 and latency(np.zeros(0)) == {"n": 0}
+
+
+def test_log_times_sort_by_timestamp_or_fall_back_to_the_scan_index(scans, caplog):
+    stamped = [
+        replace(s, timestamp=t) for s, t in zip(scans[:4], (5.0, 6.0, 5.5, 9.0), strict=True)
+    ]
+    t, order, source = log_times(Log(stamped, source="x.log", format="carmen"))
+    assert source == "timestamps" and list(order) == [0, 2, 1, 3]
+    np.testing.assert_array_equal(t, [0.0, 0.5, 1.0, 4.0])
+    assert "not in time order" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        t, order, source = log_times(Log(list(scans[:4]), source="y.log", format="g2o"))
+    assert source == "scan index" and list(t) == [0, 1, 2, 3]
+    assert "y.log: 4 of 4 scans carry no timestamp" in caplog.text
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    (tmp_path / "fast.yaml").write_text(FAST_YAML)
+    write_room_carmen(tmp_path / "room.log", n_poses=9, n_beams=40)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_gpom_replay_on_a_tiny_log(work, capsys):
+    flags = ["--config", "fast.yaml", "--fit-scans", "3", "--every", "2", "--window", "4"]
+    assert main(["replay", "room.log", "--out", "r", "--save-model", *flags]) == 0
+    printed = capsys.readouterr().out
+    assert "update of one scan" in printed and "real-time factor" in printed
+    summary = json.loads((work / "r" / "summary.json").read_text())
+    r = summary["replay"]
+    assert r["scans"] == 9 and r["fit_scans"] == 3 and r["time"] == "timestamps"
+    assert r["update"]["n"] == r["window"]["n"] == 6
+    assert r["log_seconds"] == 8.0 and r["realtime_factor"] > 0
+    assert r["snapshots"]["count"] == 4  # after the fit (2 s), then at 4, 6 and 8 s
+    snaps = sorted(p.name for p in (work / "r" / "snapshots").iterdir())
+    assert snaps[:3] == ["map_000002s.pgm", "map_000002s.png", "map_000002s.yaml"]
+    assert len(snaps) == 12
+    detail = json.loads((work / "r" / "replay.json").read_text())
+    assert len(detail["update_ms"]) == 6 and detail["growth"][-1][0] == 9
+    for name in ("animation.gif", "growth.png"):
+        assert (work / "r" / name).stat().st_size > 0
+    # the final outputs are gpom map's
+    assert main(["-q", "map", "room.log", "--out", "m", "--config", "fast.yaml"]) == 0
+    mapped = {p.name for p in (work / "m").iterdir()}
+    replayed = {p.name for p in (work / "r").iterdir()}
+    assert mapped <= replayed
+    assert replayed - mapped == {
+        "replay.json",
+        "growth.png",
+        "animation.gif",
+        "snapshots",
+        "model.pkl",
+    }
+    # and the final map is the fit on the first scans updated with the rest, every tile refitted
+    saved = load_model(work / "r" / "model.pkl").model
+    assert saved.updates_["fitted_scans"] == 3 and saved.updates_["updated_scans"] == 6
+    grid = load_npz(work / "r" / "map.npz")
+    x0, y0, x1, y1 = grid.extent
+    saved.state_.forget()
+    again = saved.grid((x0, y0, x1, y1), grid.resolution)
+    np.testing.assert_allclose(grid.probability, again.probability, atol=1e-9)
+
+
+def test_gpom_replay_refuses_what_it_cannot_do(work, capsys):
+    base = ["replay", "room.log", "--config", "fast.yaml", "--out", "r"]
+    assert main([*base, "--set", "hold_out=5"]) == 2
+    assert "hold_out: not with gpom replay" in capsys.readouterr().err
+    assert main([*base, "--fit-scans", "0"]) == 2
+    assert "fit_scans" in capsys.readouterr().err
+    assert main([*base, "--outputs", "npz", "--animation", "gif"]) == 2
+    assert "needs the figures output" in capsys.readouterr().err
