@@ -361,6 +361,11 @@ def add_arguments(parser) -> None:
         "scans after the fit (300; 0: not)",
     )
     parser.add_argument(
+        "--replay-out",
+        type=Path,
+        help="online: keep the replay's outputs here (snapshots, animation.gif, growth.png)",
+    )
+    parser.add_argument(
         "--logs",
         type=Path,
         default=LOGS_FOLDER,
@@ -392,6 +397,7 @@ def main(args) -> int:
             Path(args.logs) / f"{ONLINE_LOG}-corrected.log.gz",
             workers=args.workers,
             exact_scans=max(0, args.exact_scans),
+            out=args.replay_out,
             json_path=args.json,
         )
         print(format_online(online))

@@ -61,10 +61,13 @@ def run_online(
     exact_scans: int = 0,
     workers: int | None = None,
     model: dict[str, Any] | None = None,
+    out: Path | None = None,
     json_path: Path | None = None,
 ) -> dict[str, Any]:
     """Replay the log at ``path`` and time it (see the module notes); ``model``: settings of
-    :class:`~gpom.config.ModelSettings` to change (default: none, gpom's defaults)."""
+    :class:`~gpom.config.ModelSettings` to change (default: none, gpom's defaults); ``out``:
+    keep the replay's outputs there (snapshots, ``animation.gif``, ``growth.png``, the map;
+    default: a temporary folder)."""
     from gpom.benchmark import _measure, machine
     from gpom.config import ReplayConfig, validate
     from gpom.replay import replay_log
@@ -72,7 +75,8 @@ def run_online(
     source = read_log(path)
     thinned = thin_beams(source, beams)
     n_beams = int(np.median([s.n_beams for s in thinned.scans]))
-    with tempfile.TemporaryDirectory() as out:
+    with tempfile.TemporaryDirectory() as scratch:
+        out = str(out or scratch)
         config = validate(
             ReplayConfig(
                 log=str(path),

@@ -371,30 +371,32 @@ def save_probability_png(path: Path, grid) -> Path:
     return path
 
 
-def save_growth(path: Path, growth: list[list[float]], columns: list[str], title: str) -> Path:
+def save_growth(
+    path: Path, growth: list[list[float]], columns: list[str], title: str, tile_area: float = 4.0
+) -> Path:
     """The model against the scans fed to it (rows of ``columns``: ``scans``, ``points``,
-    ``observations``, ``tiles``, ``state_mb``, ``rss_mb``): points and tiles with data (the
-    area seen) on the left, memory on the right."""
+    ``observations``, ``tiles``, ``state_mb``, ``rss_mb``): observations and training points,
+    the area seen (tiles with data times ``tile_area`` [m^2]) and memory."""
     plt = _plt()
     g = {name: np.array([row[k] for row in growth], dtype=float) for k, name in enumerate(columns)}
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8))
-    left.plot(g["scans"], g["observations"] / 1e3, color="0.6", label="observations (k)")
-    left.plot(g["scans"], g["points"] / 1e3, color="tab:blue", lw=2, label="training points (k)")
-    left.set_xlabel("scans")
-    left.set_ylabel("thousands")
-    left.set_yscale("log")
-    area = left.twinx()
-    area.plot(g["scans"], g["tiles"], color="tab:green", ls="--", label="tiles with data")
-    area.set_ylabel("tiles with data (area seen)")
-    lines = left.get_lines() + area.get_lines()
-    left.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
-    left.set_title("points grow with the area seen", fontsize=10)
-    right.plot(g["scans"], g["rss_mb"], color="tab:red", label="process resident memory")
-    right.plot(g["scans"], g["state_mb"], color="tab:blue", label="map state (points, buckets)")
-    right.set_xlabel("scans")
-    right.set_ylabel("MB")
-    right.legend(loc="upper left", fontsize=8)
-    right.set_title("memory", fontsize=10)
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(12, 3.6), layout="constrained")
+    a.plot(g["scans"], g["observations"] / 1e3, color="0.55", label="observations")
+    a.plot(g["scans"], g["points"] / 1e3, color="tab:blue", lw=2, label="training points")
+    a.set_ylabel("thousands")
+    a.set_title("observations and the points that carry them", fontsize=10)
+    b.plot(g["scans"], g["tiles"] * tile_area, color="tab:green", lw=2)
+    b.set_ylabel("m$^2$")
+    b.set_title("area seen (tiles with data)", fontsize=10)
+    c.plot(g["scans"], g["rss_mb"], color="tab:red", label="process resident memory")
+    c.plot(g["scans"], g["state_mb"], color="tab:blue", label="map state (points, buckets)")
+    c.set_ylabel("MB")
+    c.set_title("memory", fontsize=10)
+    for ax in (a, b, c):
+        ax.set_xlabel("scans")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    a.legend(loc="upper left", fontsize=8)
+    c.legend(loc="center right", fontsize=8)
     fig.suptitle(title, fontsize=10)
     _save(fig, Path(path))
     plt.close(fig)

@@ -33,6 +33,7 @@ import numpy as np
 
 from gpom.config import ReplayConfig, to_dict, validate
 from gpom.errors import InputError
+from gpom.gp import jitter_reported
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.io import Log
 from gpom.io._atomic import write_text
@@ -241,20 +242,21 @@ def replay_scans(
     seen[0] = int(model.n_scans_)
     sample(0)
     clock = time.perf_counter
-    for k, scan in enumerate(scans):
-        a = clock()
-        model.update([scan])
-        b = clock()
-        win.around(scan.pose[:2])
-        update_s[k], window_s[k] = b - a, clock() - b
-        if snapshot is not None and times[k] >= next_snapshot:
-            snapshot(float(times[k]), seen[0] + k + 1)
-            while next_snapshot <= times[k]:
-                next_snapshot += every
-        if (k + 1) % step == 0 or k == n - 1:
-            sample(k + 1)
-        if progress is not None:
-            progress(k + 1, n)
+    with jitter_reported("replay"):  # once for the whole replay, not once a tile
+        for k, scan in enumerate(scans):
+            a = clock()
+            model.update([scan])
+            b = clock()
+            win.around(scan.pose[:2])
+            update_s[k], window_s[k] = b - a, clock() - b
+            if snapshot is not None and times[k] >= next_snapshot:
+                snapshot(float(times[k]), seen[0] + k + 1)
+                while next_snapshot <= times[k]:
+                    next_snapshot += every
+            if (k + 1) % step == 0 or k == n - 1:
+                sample(k + 1)
+            if progress is not None:
+                progress(k + 1, n)
     return {
         "update": update_s,
         "window": window_s,
@@ -461,7 +463,13 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
         from gpom import plotting
 
         files["replay"].append(
-            plotting.save_growth(out / "growth.png", played["growth"], GROWTH_COLUMNS, title)
+            plotting.save_growth(
+                out / "growth.png",
+                played["growth"],
+                GROWTH_COLUMNS,
+                title,
+                tile_area=float(model.tile_size) ** 2,
+            )
         )
         if config.animation != "none":
             path = out / f"animation.{config.animation}"
