@@ -165,3 +165,25 @@ def test_gpom_replay_refuses_what_it_cannot_do(work, capsys):
     assert "fit_scans" in capsys.readouterr().err
     assert main([*base, "--outputs", "npz", "--animation", "gif"]) == 2
     assert "needs the figures output" in capsys.readouterr().err
+
+
+def test_updates_warn_once_a_model_about_a_wide_heading_spread(caplog):
+    wide = room_scans(n_poses=6, n_beams=30, seed=4, pose_std=(0.02, 0.02, 0.3))
+    model = GPOccupancyMap(**FAST).fit(wide[:2])
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        for s in wide[2:]:
+            model.update([s])
+    assert caplog.text.count("angular standard deviation above") == 1
+
+
+def test_gpom_replay_continues_a_saved_model(work):
+    fast = ["--config", "fast.yaml"]
+    assert main(["-q", "map", "room.log", "--out", "m", "--save-model", *fast]) == 0
+    flags = ["--prior", "m/model.pkl", "--every", "0", "--save-model", *fast]
+    assert main(["-q", "replay", "room.log", "--out", "r", *flags]) == 0
+    r = json.loads((work / "r" / "summary.json").read_text())
+    assert r["replay"]["fit_scans"] == 0 and r["replay"]["update"]["n"] == 9
+    assert r["replay"]["snapshots"]["count"] == 0 and not any((work / "r" / "snapshots").iterdir())
+    saved = load_model(work / "r" / "model.pkl").model
+    assert saved.updates_["fitted_scans"] == 9 and saved.updates_["updated_scans"] == 9
