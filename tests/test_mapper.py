@@ -78,12 +78,11 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
             t[i] = np.clip(t[i] + step, *bounds[i])
             assert lml(t) <= m.log_marginal_likelihood_ + 1e-4 * abs(m.log_marginal_likelihood_)
     # the PLSC: no neighbouring offset or scale gives its predictions a higher likelihood
-    c, s, prior = m.classifier_.offset_, m.classifier_.scale_, m.classifier_.prior_variance
-    assert prior == pytest.approx(m.kernel_.diag(np.zeros((1, 2)))[0])
-    top = plsc_objective_naive(c, s, *seen["plsc"], prior)
+    c, s = m.classifier_.offset_, m.classifier_.scale_
+    top = plsc_objective_naive(c, s, *seen["plsc"])
     for dc, ds in [(-0.02, 0), (0.02, 0), (0, -0.02), (0, 0.02)]:
         if s + ds >= 0:  # scale >= 0 is the domain
-            assert plsc_objective_naive(c + dc, s + ds, *seen["plsc"], prior) <= top + 1e-6
+            assert plsc_objective_naive(c + dc, s + ds, *seen["plsc"]) <= top + 1e-6
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):

@@ -293,14 +293,13 @@ class GPOccupancyMap:
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
             source, plsc = "held-out", None
-            prior = self._prior_variance()
             labelled = None
             if calibration is not None:
                 labelled = self._held_out_predictions(*calibration, rng)
             if labelled is not None:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always", ConvergenceWarning)
-                    plsc = PLSC(prior_variance=prior).fit(*labelled)
+                    plsc = PLSC().fit(*labelled)
                 if caught:  # e.g. the held-out scans saw only what no other scan did
                     log.warning(
                         "calibration on held-out scans failed (%s): leave-one-out instead",
@@ -309,7 +308,7 @@ class GPOccupancyMap:
                     plsc = None
             if plsc is None:
                 source, labelled = "leave-one-out", self._loo_predictions(regions)
-                plsc = PLSC(prior_variance=prior).fit(*labelled)
+                plsc = PLSC().fit(*labelled)
             self.classifier_ = plsc
         self.calibration_ = source
         log.info(
@@ -391,7 +390,7 @@ class GPOccupancyMap:
             start = copy.deepcopy(self.kernel_)
             self._fit_hyperparameters(start, regions, rng, noise=self.noise_, n_restarts=0)
             labelled = self._loo_predictions(regions)
-            self.classifier_ = PLSC(prior_variance=self._prior_variance()).fit(*labelled)
+            self.classifier_ = PLSC().fit(*labelled)
         self.calibration_ = "leave-one-out"
         self.state_.forget()
         self.updates_["hyperparameters"] = "refreshed"
@@ -501,10 +500,6 @@ class GPOccupancyMap:
             noise, lml = float(noise), None
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
-
-    def _prior_variance(self) -> float:
-        """The GP's prior variance at a tile's centre (the PLSC's offset fades towards it)."""
-        return float(self.kernel_.diag(np.zeros((1, 2)))[0])
 
     def _loo_predictions(self, regions: list[tuple[TrainingSet, np.ndarray]]):
         """Latent leave-one-out means and variances of the fit regions' points, and their
