@@ -352,3 +352,27 @@ def test_default_hyperparameters_end_inside_their_bounds():
     ]
     assert np.all(theta > bounds[:, 0] + 0.05) and np.all(theta < bounds[:, 1] - 0.05)
     assert m.kernel_.bias == default_kernel().bias == 10.0
+
+
+def test_held_out_predictions_need_only_the_points_near_them():
+    # the second map is built of the points the held-out points' tiles can see: the same
+    # predictions as a map of all the points
+    import copy
+
+    from gpom.evaluation import uniform_held_out_points
+    from gpom.training import training_points
+
+    far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
+    near = room_scans(n_poses=38, seed=2, pose_std=(0.05, 0.05, 0.01))
+    scans = far + near
+    m = GPOccupancyMap(**FAST).fit(scans)
+    rest = training_points(scans[4:], merge_resolution=m.merge_resolution, free_spacing=0.6)
+    points = uniform_held_out_points(scans[:4], seed=0)
+    mean, var, y = m._held_out_predictions(rest, points, np.random.default_rng(1))
+    whole = copy.copy(m)
+    whole.state_ = m._new_state(rest)
+    all_mean, all_var, _ = whole._latent(points.points)
+    informed = all_mean != 0
+    np.testing.assert_array_equal(mean, all_mean[informed])
+    np.testing.assert_array_equal(var, all_var[informed])
+    np.testing.assert_array_equal(y, np.where(points.occupied[informed], 1.0, -1.0))

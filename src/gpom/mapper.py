@@ -91,6 +91,11 @@ def default_kernel() -> NeuralNetworkKernel:
     return NeuralNetworkKernel(bias=10.0, bias_bounds="fixed", variance_bounds=(0.1, 100.0))
 
 
+def _tile_code(tiles: np.ndarray) -> np.ndarray:
+    """One integer per tile index ``[K, 2]`` (for set operations on tiles)."""
+    return (tiles[:, 0].astype(np.int64) << 32) + (tiles[:, 1].astype(np.int64) & 0xFFFFFFFF)
+
+
 def _calibration_scans(n_scans: int) -> np.ndarray | None:
     """Which of ``n_scans`` consecutive scans calibrate the PLSC (a boolean mask; None when
     too few to spare any): every :data:`CALIBRATION_EVERY`-th block, from the first."""
@@ -521,8 +526,16 @@ class GPOccupancyMap:
         _, first, which = np.unique(tile, axis=0, return_index=True, return_inverse=True)
         rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
         pick = np.sort(order[rank[which.ravel()] < CALIBRATION_TILES][:CALIBRATION_POINTS])
+        # the second map needs only the points the picked points' tiles can see (a point's
+        # priority depends on the point alone, so those tiles come out as in the whole map)
+        reach = self.state_.reach
+        picked = np.unique(self.tiling_.index_of(points.points[pick]), axis=0)
+        steps = np.arange(-reach, reach + 1)
+        near = (picked[:, None, None, :] + np.stack(np.meshgrid(steps, steps), -1)).reshape(-1, 2)
+        seen = self.tiling_.index_of(rest.mean)
+        keep = np.isin(_tile_code(seen), _tile_code(near))
         other = copy.copy(self)
-        other.state_ = self._new_state(rest)
+        other.state_ = self._new_state(rest.subset(keep))
         mean, var, stats = other._latent(points.points[pick])
         y = np.where(points.occupied[pick], 1.0, -1.0)
         informed = mean != 0.0  # exactly 0: no data near the point, the prior
