@@ -11,6 +11,8 @@ expected calibration error). ``python benchmarks/experiments/calibration.py [LOG
   knows nothing).
 - ``leave-one-out``: the PLSC fitted on leave-one-out predictions of the fit regions (the
   fallback for fewer than 20 scans, and the paper's method).
+- ``on the test points``: the PLSC fitted on the held-out test points themselves, which no map
+  can do: how well the probit of mean and variance can be calibrated at all.
 
 Measured on the 2-core development machine (``python benchmarks/experiments/calibration.py``):
 
@@ -83,6 +85,8 @@ def run(name: str, workers: int = 2) -> dict:
     finally:
         gpom.mapper._calibration_scans = blocks
     out["held-out scans"] = scores(points, every.proba_from_latent(mean, var))
+    y = np.where(points.occupied, 1.0, -1.0)
+    out["on the test points"] = scores(points, PLSC().fit(mean, var, y).predict_proba(mean, var))
     out["plsc"] = [round(model.classifier_.offset_, 4), round(model.classifier_.scale_, 4)]
     return out
 
