@@ -356,9 +356,9 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--exact-scans",
         type=int,
-        default=300,
+        default=100,
         help="online: also time the window with every changed tile refitted on this many "
-        "scans after the fit (300; 0: not)",
+        "scans after the fit (100; 0: not)",
     )
     parser.add_argument(
         "--replay-out",

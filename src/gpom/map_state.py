@@ -121,6 +121,7 @@ class MapState:
         self._e = np.zeros(0)  # exponential key of each point
         self._priority = np.zeros(0)
         self._sorted = np.zeros(0, dtype=np.int64)  # rows in key order
+        self._sorted_keys = np.zeros(0, dtype=np.int64)  # their keys (no gather per add)
         self._buckets: dict[TileIndex, np.ndarray] = {}
         self.counts: dict[str, int] = {}
         # tile -> [its GP, observations it was fitted on, observations added since]
@@ -170,6 +171,13 @@ class MapState:
         return self._key[: self.n]
 
     @property
+    def sorted_keys(self) -> np.ndarray:
+        """The points' keys in key order (``keys[_sorted]``, kept beside it)."""
+        if len(getattr(self, "_sorted_keys", ())) != len(self._sorted):  # an older pickle
+            self._sorted_keys = self._key[self._sorted]
+        return self._sorted_keys
+
+    @property
     def observations(self) -> float:
         """Observations the points stand for (the sum of their weights)."""
         return float(self._weight[: self.n].sum())
@@ -182,7 +190,8 @@ class MapState:
     @property
     def nbytes(self) -> int:
         """Memory of the points' arrays (their capacity) and tile buckets, the tile GPs apart."""
-        arrays = ("_mean", "_cov", "_y", "_scan", "_weight", "_key", "_e", "_priority", "_sorted")
+        arrays = ("_mean", "_cov", "_y", "_scan", "_weight", "_key", "_e", "_priority")
+        arrays += ("_sorted", "_sorted_keys")
         return sum(getattr(self, a).nbytes for a in arrays) + sum(
             b.nbytes for b in self._buckets.values()
         )
@@ -222,7 +231,7 @@ class MapState:
         found = np.zeros(len(keys), dtype=bool)
         rows = np.zeros(0, dtype=np.int64)
         if n and res is not None:
-            sorted_keys = self._key[self._sorted]
+            sorted_keys = self.sorted_keys
             pos = np.minimum(np.searchsorted(sorted_keys, keys), n - 1)
             found = sorted_keys[pos] == keys
             rows = self._sorted[pos[found]]
@@ -247,8 +256,10 @@ class MapState:
             self.n = n + fresh.size
             # the new rows into the key order: one O(N) insert, no sort of the whole map
             by_key = np.argsort(keys[fresh], kind="stable")
-            at = np.searchsorted(self._key[self._sorted], keys[fresh][by_key])
+            new_keys = keys[fresh][by_key]
+            at = np.searchsorted(self.sorted_keys, new_keys)
             self._sorted = np.insert(self._sorted, at, np.arange(n, self.n)[by_key])
+            self._sorted_keys = np.insert(self._sorted_keys, at, new_keys)
             self._bucket(np.arange(n, self.n))
             changed.append(self._mean[new])
             added.append(training.weight[fresh])

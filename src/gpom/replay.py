@@ -200,7 +200,7 @@ def replay_scans(
     window: float = 10.0,
     resolution: float = 0.1,
     every: float = 30.0,
-    refit_share: float = 0.1,
+    refit_share: float = 0.5,
     snapshot=None,
     last_snapshot: float | None = None,
     progress=None,

@@ -517,7 +517,7 @@ class ReplayConfig(MapConfig):
         ),
     )
     refit_share: float = field(
-        default=0.1,
+        default=0.5,
         metadata=doc(
             "while the log plays, a tile's GP is refitted once the observations added near it "
             "pass this share of those it was fitted on (0: after every change); the final map "
