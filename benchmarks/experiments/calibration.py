@@ -16,21 +16,23 @@ expected calibration error). ``python benchmarks/experiments/calibration.py [LOG
 
 Measured on the 2-core development machine (``python benchmarks/experiments/calibration.py``):
 
-AUC / FPR at TPR 0.95 / log loss / ECE:
+AUC / FPR at TPR 0.95 / log loss / ECE, in the order held-out blocks; held-out scans; offset
+0; leave-one-out; on the test points:
 
-- aces: held-out blocks 0.883 / 0.376 / 0.521 / 0.158; held-out scans 0.897 / 0.308 / 1.223 /
-  0.310; offset 0 0.885 / 0.375 / 0.646 / 0.246; leave-one-out 0.892 / 0.341 / 0.822 / 0.294.
-- csail: 0.983 / 0.079 / 0.172 / 0.028; 0.983 / 0.072 / 0.170 / 0.037; 0.983 / 0.078 / 0.171 /
-  0.029; 0.983 / 0.068 / 0.177 / 0.051.
-- orebro: 0.968 / 0.113 / 0.233 / 0.049; 0.968 / 0.112 / 0.225 / 0.040; 0.969 / 0.112 / 0.222 /
-  0.033; 0.963 / 0.112 / 0.271 / 0.093.
-- freiburg-079: 0.964 / 0.144 / 0.239 / 0.012; 0.965 / 0.140 / 0.240 / 0.020; 0.966 / 0.139 /
-  0.242 / 0.029; 0.962 / 0.140 / 0.278 / 0.081.
+- aces: 0.881 / 0.420 / 0.542 / 0.167; 0.891 / 0.381 / 0.936 / 0.296; 0.883 / 0.419 / 0.684 /
+  0.252; 0.887 / 0.400 / 0.865 / 0.308; 0.875 / 0.431 / 0.484 / 0.098.
+- csail: 0.981 / 0.096 / 0.191 / 0.042; 0.982 / 0.077 / 0.176 / 0.035; 0.981 / 0.087 / 0.177 /
+  0.031; 0.981 / 0.081 / 0.219 / 0.091; 0.982 / 0.081 / 0.175 / 0.030.
+- orebro: 0.956 / 0.147 / 0.291 / 0.075; 0.956 / 0.145 / 0.281 / 0.071; 0.957 / 0.146 / 0.280
+  / 0.064; 0.953 / 0.150 / 0.348 / 0.115; 0.958 / 0.141 / 0.261 / 0.048.
+- freiburg-079: 0.967 / 0.135 / 0.239 / 0.030; 0.966 / 0.138 / 0.235 / 0.014; 0.967 / 0.135 /
+  0.239 / 0.032; 0.964 / 0.145 / 0.243 / 0.027; 0.966 / 0.139 / 0.235 / 0.013.
 
-Held-out blocks (adopted) have the lowest log loss on aces and freiburg-079 and are within 0.011
-of the lowest on the others; leave-one-out is the worst calibrated on every log. Fixing the
-offset at 0 does as well on three logs but not on aces, where held-out blocks see corridors the
-rest of the log hardly saw and their hits lie where the map leans free.
+Held-out blocks (adopted) have by far the lowest log loss of the methods a map can use on aces,
+whose held-out blocks walk corridors the rest of the log hardly saw; on the other three logs
+every 10th scan or the offset fixed at 0 are lower by 0.004-0.015. Leave-one-out is the worst
+calibrated on aces, csail and orebro. Even fitted on the test points themselves the probit of
+mean and variance leaves ECE 0.098 on aces and 0.048 on orebro.
 """
 
 import json

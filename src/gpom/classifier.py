@@ -103,8 +103,12 @@ class PLSC:
         from scipy.optimize import minimize  # here: tile workers never fit, nor import it
 
         bounds = [self.offset_bounds, self.scale_bounds]
-        start = np.clip([0.0, 1.0], *np.array(bounds).T)  # the paper's a = 1, b = 0
-        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+        # the likelihood is not convex in (offset, scale): from the paper's a = 1, b = 0 and from
+        # a sharp and a flat start, the best wins
+        lo, hi = np.array(bounds).T
+        starts = [np.clip([0.0, s], lo, hi) for s in (1.0, 0.1, 10.0)]
+        found = [minimize(objective, x, jac=True, method="L-BFGS-B", bounds=bounds) for x in starts]
+        res = min(found, key=lambda r: r.fun if np.isfinite(r.fun) else np.inf)
         if not res.success:
             warnings.warn(
                 f"PLSC fit did not converge ({res.message}); using offset {res.x[0]:.4g}, "
