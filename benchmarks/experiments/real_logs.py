@@ -2,7 +2,10 @@
 protocol: the middle block of 40 scans in each 400 held out, free points uniform along each
 held-out beam up to 0.1 m short of the hit), the GP queried at the held-out points and a
 log-odds grid at 0.1 m; AUC / FPR at TPR 0.95. Measured on the 2-core development machine
-(defaults otherwise; ``python benchmarks/experiments/real_logs.py SETTING VALUES...``).
+(defaults otherwise; ``python benchmarks/experiments/real_logs.py SETTING VALUES...``). Measured
+when the PLSC was fitted on leave-one-out predictions, before the kernel's bias was fixed and
+before the map's lattices were anchored at the first scan: the comparisons stand, today's
+absolute scores differ (README, "Real logs").
 
 ``no_return_range`` (how far a no-return reading is free; the readers' NO_RETURN_RANGE), GP then
 grid:
