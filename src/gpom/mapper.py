@@ -30,6 +30,7 @@ from gpom.training import (
     check_heading_spread,
     combine,
     merge_anchor,
+    require_points,
     training_point_sets,
 )
 
@@ -243,11 +244,7 @@ class GPOccupancyMap:
             )
             usable = len(rest) > 0 and np.unique(points.occupied).size == 2
             calibration = (rest, points) if usable else None
-        if len(training) == 0:
-            raise InputError(
-                "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
-            )
-        self.fit_training(training, calibration=calibration, anchor=anchor)
+        self.fit_training(require_points(training), calibration=calibration, anchor=anchor)
         self.n_scans_ = len(scans)
         self.updates_["fitted_scans"] = len(scans)
         return self
@@ -522,14 +519,14 @@ class GPOccupancyMap:
         most :data:`CALIBRATION_TILES` tiles) that have data near them, and their labels; None
         when fewer than :data:`MIN_CALIBRATION_POINTS` of them (or of one class only)."""
         order = rng.permutation(len(points))
-        tile = self.tiling_.index_of(points.points[order])
-        _, first, which = np.unique(tile, axis=0, return_index=True, return_inverse=True)
+        tiles = self.tiling_.index_of(points.points)
+        _, first, which = np.unique(tiles[order], axis=0, return_index=True, return_inverse=True)
         rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
         pick = np.sort(order[rank[which.ravel()] < CALIBRATION_TILES][:CALIBRATION_POINTS])
         # the second map needs only the points the picked points' tiles can see (a point's
         # priority depends on the point alone, so those tiles come out as in the whole map)
         reach = self.state_.reach
-        picked = np.unique(self.tiling_.index_of(points.points[pick]), axis=0)
+        picked = np.unique(tiles[pick], axis=0)
         steps = np.arange(-reach, reach + 1)
         near = (picked[:, None, None, :] + np.stack(np.meshgrid(steps, steps), -1)).reshape(-1, 2)
         seen = self.tiling_.index_of(rest.mean)

@@ -37,6 +37,7 @@ __all__ = [
     "merge",
     "merge_anchor",
     "merge_keys",
+    "require_points",
     "training_point_sets",
     "training_points",
 ]
@@ -269,6 +270,11 @@ def training_points(
         workers=workers,
         progress=progress,
     )
+    return require_points(training)
+
+
+def require_points(training: TrainingSet) -> TrainingSet:
+    """``training``, unless it is empty: then the scans had no usable beams (an InputError)."""
     if len(training) == 0:
         raise InputError(
             "scans: no usable beams (all empty, invalid or max-range-free of length 0)"
