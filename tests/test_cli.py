@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from gpom.cli import _Bar, main
-from gpom.execution import stored_tiles
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
+from gpom.tile_store import stored_tiles
 from tiny_logs import FAST_YAML, write_room_bag, write_room_carmen, write_room_g2o
 
 pytest.importorskip("yaml")

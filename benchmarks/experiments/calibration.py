@@ -41,12 +41,13 @@ import sys
 import numpy as np
 
 import gpom.mapper
+from gpom.backends import single_blas_thread
 from gpom.benchmark import LOGS, LOGS_FOLDER
 from gpom.classifier import PLSC
 from gpom.evaluation import hold_out, score_points
-from gpom.execution import predict_tiles, single_blas_thread
 from gpom.io import read_log
 from gpom.mapper import GPOccupancyMap
+from gpom.tile_query import predict_tiles
 
 CAPTURED = {}
 

@@ -9,9 +9,9 @@ python benchmarks/experiments/kernel.py
 import time
 
 from gpom.benchmark import SCENES
-from gpom.execution import predict_grid
 from gpom.kernels import _arcsine, neural_network
 from gpom.mapper import GPOccupancyMap
+from gpom.tile_query import predict_grid
 
 if __name__ == "__main__":
     if not _arcsine.COMPILED:

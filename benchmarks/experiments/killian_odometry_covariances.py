@@ -14,9 +14,9 @@ import numpy as np
 from gpom import datasets
 from gpom.demos.killian import HYPER_STRIDE, KILLIAN_MAPPER, _exact
 from gpom.evaluation import held_out_points, score_points, split_held_out
-from gpom.execution import predict_tiles
 from gpom.mapper import GPOccupancyMap
 from gpom.poses import conditional_covariances, first_visit_anchors, graph_dead_reckoning
+from gpom.tile_query import predict_tiles
 
 
 def main() -> None:

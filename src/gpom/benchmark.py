@@ -192,7 +192,7 @@ def dask_vs_processes(
     model: GPOccupancyMap, bounds: tuple[float, ...], resolution: float, workers: int = 2
 ) -> dict:
     """The grid sampled by ``workers`` processes and by a Dask local cluster of as many."""
-    from gpom.execution import predict_grid
+    from gpom.tile_query import predict_grid
 
     t0 = time.perf_counter()
     pooled = predict_grid(model, bounds, resolution, workers=workers, executor="process")
@@ -224,8 +224,8 @@ def run_scene(
     scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool = False, workers: int = 1
 ) -> dict:
     """Benchmark one scene; see the module notes. ``workers``: processes for gpom's tiles."""
-    from gpom.execution import predict_grid
     from gpom.mapping import default_bounds
+    from gpom.tile_query import predict_grid
 
     (scans, bounds), load_s, _ = _measure(scene.load)
     params = {"random_state": seed, **scene.mapper}

@@ -130,7 +130,7 @@ def _octomap(scans: list, resolution: float) -> dict[str, Any] | None:
 
 def _exact_window(thinned: Log, config: Any, n: int) -> dict[str, Any]:
     """The window's latency with ``refit_share`` 0 on ``n`` scans after the fit."""
-    from gpom.execution import single_blas_thread
+    from gpom.backends import single_blas_thread
     from gpom.mapper import GPOccupancyMap
     from gpom.replay import latency, log_times, replay_scans
 

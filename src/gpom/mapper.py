@@ -141,7 +141,7 @@ class GPOccupancyMap:
         :meth:`classify` says free / occupied.
     random_state : seed of every random choice (subsamples, restarts).
     n_jobs : processes building the training points in :meth:`fit` (the same points either
-        way; tiles are spread by :mod:`gpom.execution`).
+        way; tiles are spread by :mod:`gpom.backends`).
     refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
         current ones) and the PLSC (leave-one-out) after every this many new scans; None (the
         default) keeps those of :meth:`fit`. ``updates_`` records which.

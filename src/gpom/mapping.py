@@ -2,7 +2,7 @@
 
 :func:`map_log` reads a log, picks its poses (given, dead reckoning, or loop-closed), applies the
 sensor settings, fits a :class:`~gpom.mapper.GPOccupancyMap`, samples it tile by tile
-(:mod:`gpom.execution`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
+(:mod:`gpom.tile_query`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
 configuration (``config.yaml``) and a ``summary.json``. :func:`query_model` re-samples a saved
 model at another resolution or region without refitting.
 
@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from gpom.backends import single_blas_thread
 from gpom.config import (
     POSE_COVARIANCES,
     POSES,
@@ -41,12 +42,13 @@ from gpom.config import (
 )
 from gpom.errors import InputError
 from gpom.evaluation import hold_out
-from gpom.execution import predict_grid, remove_tiles, single_blas_thread
 from gpom.grid import OccupancyGrid
 from gpom.io import READERS, Log, guess_format, read_log
 from gpom.io._atomic import write_text
 from gpom.io.model import load_model, save_model
 from gpom.io.outputs import resolve_outputs, write_outputs
+from gpom.tile_query import predict_grid
+from gpom.tile_store import remove_tiles
 
 __all__ = [
     "MapResult",
@@ -453,7 +455,7 @@ def score_map(
     points' tiles."""
     from gpom.baseline import OccupancyGridMap
     from gpom.evaluation import calibration_curve, roc_curve, score_points
-    from gpom.execution import predict_tiles
+    from gpom.tile_query import predict_tiles
 
     mean, var, _ = predict_tiles(
         model,
@@ -742,7 +744,7 @@ def query_points(
     """Predict a saved model (``gpom map --save-model``) at the points of a CSV file.
 
     Reads ``x, y`` from ``points_file`` (:func:`gpom.io.points.read_points`), predicts tile by
-    tile (:func:`gpom.execution.predict_tiles`, ``workers`` processes, None: all cores) and
+    tile (:func:`gpom.tile_query.predict_tiles`, ``workers`` processes, None: all cores) and
     writes ``x,y,p,variance,class`` to ``out_file``, atomically
     (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
     ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
@@ -754,8 +756,8 @@ def query_points(
     """
     from gpom.classifier import classify
     from gpom.config.settings import EXECUTORS
-    from gpom.execution import predict_tiles
     from gpom.io.points import read_points, write_point_predictions
+    from gpom.tile_query import predict_tiles
 
     if executor not in EXECUTORS:
         raise InputError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")

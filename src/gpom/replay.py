@@ -291,7 +291,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     Returns a :class:`~gpom.mapping.MapResult` whose ``counts["replay"]`` holds the figures the
     command prints (latencies, real-time factor, snapshots)."""
     from gpom import __version__
-    from gpom.execution import single_blas_thread
+    from gpom.backends import single_blas_thread
     from gpom.mapper import GPOccupancyMap
     from gpom.mapping import (
         MapResult,

@@ -354,7 +354,7 @@ def training_point_sets(
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")
-        from gpom.execution import exit_with_parent
+        from gpom.backends import exit_with_parent
 
         with ProcessPoolExecutor(
             min(workers, len(chunks)),

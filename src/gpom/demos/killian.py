@@ -141,7 +141,7 @@ def _tile_progress(progress: ProgressFactory | None, label: str):
 
 
 def _predict(gp: GPOccupancyMap, points: np.ndarray, workers: int, progress):
-    from gpom.execution import predict_tiles
+    from gpom.tile_query import predict_tiles
 
     mean, var, info = predict_tiles(gp, points, workers=workers, progress=progress)
     return mean, var, info

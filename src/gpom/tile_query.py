@@ -1,0 +1,262 @@
+"""A map query run tile by tile: a fitted model sampled on a grid (:func:`predict_grid`, in
+bands of rows) or at points (:func:`predict_tiles`), on a backend (:mod:`gpom.backends`), each
+finished tile kept in a :class:`~gpom.tile_store.TileStore` so that a run that was stopped
+resumes where it was.
+
+Tiles are independent units of work (:meth:`gpom.mapper.GPOccupancyMap.tiles`,
+:meth:`~gpom.mapper.GPOccupancyMap.predict_tile`): a tile's result depends only on the fitted
+model and its query points. Every tile is computed with one BLAS thread (parallelism is across
+tiles), so its bits do not depend on the backend or the number of workers either; a map
+assembled from tiles computed by a killed run and by its restart is the map of an uninterrupted
+run, bit for bit.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, closing, nullcontext
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpom.backends import Runner, Task, choose_backend
+from gpom.grid import OccupancyGrid, grid_shape
+from gpom.tile_store import TileStore, grid_key, model_digest
+
+__all__ = [
+    "predict_grid",
+    "predict_tiles",
+]
+
+logger = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int | None], None]
+"""``progress(stage, done, total)``; here the stage is ``"tiles"``."""
+
+
+BAND_CELLS = 2_000_000
+"""Cells of a grid query computed together (whole rows of cells): the query points, tile groups
+and tile results held at once are bounded by a band, not by the map. A tile whose blend band
+crosses a band border is computed for each band's points (its factorisation twice); each band's
+tile groups are made twice, once to count them (progress, the backend's share) and once to run."""
+
+
+def _query(
+    model: Any,
+    bands: Sequence[Callable[[], np.ndarray]],
+    finish: Callable[[int, np.ndarray, np.ndarray], None],
+    *,
+    workers: int,
+    executor: str,
+    store: TileStore | None,
+    model_file: str | Path | None,
+    scheduler: str | None,
+    progress: Progress | None,
+) -> dict:
+    """Predict the query points of each band (``bands[b]()`` makes them) tile by tile on one
+    backend; ``finish(b, mean, var)`` receives each band's blended latent mean and variance as
+    soon as its last tile is in. Returns the run's counts (see :func:`predict_tiles`)."""
+    start = time.perf_counter()
+    name, backend = choose_backend(executor, workers, scheduler)
+    model_file = None if model_file is None else Path(model_file)
+    with ExitStack() as stack:
+
+        def launch(n: int) -> Runner:
+            return stack.enter_context(backend(model, n, model_file, scheduler))
+
+        # a fresh query starts its workers first: they boot while the tiles are counted
+        run = launch(int(workers)) if store is None or len(store) == 0 else None
+        first: list | None = None
+        total = todo = 0
+        for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
+            groups = model.tiles(make())
+            total += len(groups)
+            todo += sum(
+                1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
+            )
+            first = groups if len(bands) == 1 else None
+        done = total - todo
+        if done:
+            logger.info("%d of %d tiles found in %s", done, total, store.folder)
+        if progress is not None:
+            progress("tiles", done, total)
+        if run is None and todo:
+            run = launch(max(1, min(int(workers), todo)))
+
+        live: dict[int, dict] = {}  # band -> its points, groups, results and tiles still to come
+        owner: dict[int, tuple[int, int]] = {}  # task number -> (band, group)
+
+        def close(b: int) -> None:
+            band = live.pop(b)
+            # blended in the order of the tiles, whatever order they finished in: the same bits
+            finish(b, *model.combine(band["points"], band["groups"], band["results"]))
+
+        def tasks() -> Iterator[Task]:
+            k = 0
+            for b, make in enumerate(bands):
+                points = make()
+                groups = first if first is not None else model.tiles(points)
+                band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
+                band["left"] = len(groups)
+                for g, (tile, rows) in enumerate(groups):
+                    found = store.load(tile, len(rows), b) if store is not None else None
+                    if found is not None:
+                        band["results"][g] = found
+                        band["left"] -= 1
+                        continue
+                    owner[k] = (b, g)
+                    k += 1
+                    yield tile, points[rows]
+                if b in live and band["left"] == 0:  # every tile stored (or back already)
+                    close(b)
+
+        queue = tasks()
+        with closing(run(queue, todo)) if todo else nullcontext(()) as finished:
+            for k, m, v in finished:
+                b, g = owner.pop(k)
+                band = live[b]
+                band["results"][g] = (m, v)
+                if store is not None:
+                    store.save(band["groups"][g][0], m, v, b)
+                band["left"] -= 1
+                done += 1
+                if progress is not None:
+                    progress("tiles", done, total)
+                if band["left"] == 0:
+                    close(b)
+        for _ in queue:  # bands whose tiles were all stored (no backend asked for them)
+            raise AssertionError("a tile was left out")
+    return dict(
+        tiles=total,
+        reused=total - todo,
+        computed=todo,
+        backend=name,
+        workers=int(workers) if name != "serial" else 1,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def predict_tiles(
+    model: Any,
+    points: np.ndarray,
+    *,
+    workers: int = 1,
+    executor: str = "auto",
+    store: TileStore | None = None,
+    model_file: str | Path | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Latent mean and variance ``[M]`` of a fitted model at ``points [M, 2]``, tile by tile.
+
+    Parameters
+    ----------
+    model : a fitted :class:`~gpom.mapper.GPOccupancyMap`.
+    points : query points ``[M, 2]``.
+    workers, executor : how many processes, and which backend (``auto``: ``dask`` when a
+        ``scheduler`` is given, ``process`` when ``workers > 1``, else ``serial``).
+    store : where finished tiles are kept and found again (None: nowhere).
+    model_file : a model file of ``model`` (:func:`gpom.io.model.save_model`) that worker
+        processes load instead of receiving the model's pickle.
+    scheduler : the address of a Dask scheduler (``tcp://host:8786``) for executor ``dask``
+        (None: a local cluster of ``workers`` processes).
+    progress : called as ``progress("tiles", done, total)``.
+
+    Returns
+    -------
+    (mean, var, info) : ``info`` counts ``tiles``, ``reused`` (found in the store) and
+        ``computed``, and gives ``backend`` and ``seconds``.
+    """
+    points = np.asarray(points, dtype=float)
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    info = _query(
+        model,
+        [lambda: points],
+        lambda b, m, v: out.__setitem__(b, (m, v)),
+        workers=workers,
+        executor=executor,
+        store=store,
+        model_file=model_file,
+        scheduler=scheduler,
+        progress=progress,
+    )
+    mean, var = out[0]
+    return mean, var, info
+
+
+def predict_grid(
+    model: Any,
+    bounds: Sequence[float],
+    resolution: float,
+    *,
+    thresholds: tuple[float, float] | None = None,
+    workers: int = 1,
+    executor: str = "auto",
+    tile_dir: str | Path | None = None,
+    keep_tiles: bool = True,
+    digest: str | None = None,
+    model_file: str | Path | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+) -> OccupancyGrid:
+    """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
+    :meth:`~gpom.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
+    tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
+    in bands of whole rows (:data:`BAND_CELLS`), so memory beyond the grid's own arrays is
+    bounded by a band.
+
+    Parameters
+    ----------
+    thresholds : ``(free, occupied)`` probabilities of the classes (default: the model's).
+    tile_dir : where finished tiles are kept (None: nowhere).
+    keep_tiles : keep ``tile_dir``'s tiles once the grid is complete (else remove them).
+    digest : the model's :func:`model_digest` (or any string that changes with the model), for
+        the tile store's key; computed if None.
+    Other parameters as :func:`predict_tiles`.
+    """
+    shape, origin = grid_shape(tuple(bounds), resolution)
+    ny, nx = shape
+    rows = max(1, BAND_CELLS // nx)
+    starts = list(range(0, ny, rows))
+    xs = origin[0] + (np.arange(nx) + 0.5) * resolution
+    ys = origin[1] + (np.arange(ny) + 0.5) * resolution
+
+    def band(r0: int) -> Callable[[], np.ndarray]:
+        def points() -> np.ndarray:
+            gx, gy = np.meshgrid(xs, ys[r0 : r0 + rows])
+            return np.column_stack([gx.ravel(), gy.ravel()])
+
+        return points
+
+    mean, var = np.empty(ny * nx), np.empty(ny * nx)
+
+    def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
+        lo = starts[b] * nx
+        mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
+
+    store = None
+    if tile_dir is not None:
+        key = grid_key(digest or model_digest(model), bounds, resolution, rows)
+        store = TileStore(tile_dir, key)
+    try:
+        info = _query(
+            model,
+            [band(r0) for r0 in starts],
+            finish,
+            workers=workers,
+            executor=executor,
+            store=store,
+            model_file=model_file,
+            scheduler=scheduler,
+            progress=progress,
+        )
+    finally:
+        if store is not None:
+            store.close()
+    if store is not None and not keep_tiles:
+        store.remove()
+    info["bands"] = len(starts)
+    return model.grid_from_latent(mean, var, shape, origin, resolution, thresholds, info)

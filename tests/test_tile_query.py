@@ -1,0 +1,76 @@
+"""Tile queries: a grid sampled tile by tile is the mapper's; in bands of rows it is the map of
+one band, resumes, and holds memory to a band."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpom import tile_query
+from gpom.tile_query import predict_grid
+from gpom.tile_store import stored_tiles
+from tile_fixtures import BOUNDS, assert_same, fit_room_model
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fit_room_model()
+
+
+def test_serial_grid_is_the_mappers(model):
+    g = predict_grid(model, BOUNDS, 0.5)
+    ref = model.grid(BOUNDS, 0.5)
+    np.testing.assert_allclose(g.mean, ref.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(g.probability, ref.probability, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(g.origin, ref.origin)
+    assert g.thresholds == (model.free_threshold, model.occupied_threshold)
+    n = len(model.tiles(g.cell_centres()))
+    assert g.info["tiles"] == g.info["computed"] == n > 4 and g.info["reused"] == 0
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_bands_give_the_map_of_one_band_and_resume(model, tmp_path, monkeypatch, workers):
+    whole = predict_grid(model, BOUNDS, 0.25)  # 32 x 32 cells: one band
+    assert whole.info["bands"] == 1
+    monkeypatch.setattr(tile_query, "BAND_CELLS", 32 * 5)  # 5 rows of cells a band
+    banded = predict_grid(model, BOUNDS, 0.25, workers=workers)
+    assert banded.info["bands"] == 7 and banded.info["tiles"] > whole.info["tiles"]
+    for name in ("mean", "variance", "probability"):  # tiles split across bands: same maths
+        np.testing.assert_allclose(getattr(banded, name), getattr(whole, name), atol=1e-12)
+    np.testing.assert_array_equal(banded.classes, whole.classes)
+
+    tiles = tmp_path / "tiles"
+
+    def stop(stage, done, total):
+        if done == total // 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        predict_grid(model, BOUNDS, 0.25, tile_dir=tiles, progress=stop, workers=workers)
+    assert 0 < stored_tiles(tiles) < banded.info["tiles"]
+    resumed = predict_grid(model, BOUNDS, 0.25, tile_dir=tiles, workers=workers)
+    assert resumed.info["reused"] > 0
+    assert_same(banded, resumed)
+
+
+def test_memory_is_bounded_by_the_band(model, monkeypatch):
+    import tracemalloc
+
+    def peak_mb(band_cells, resolution):
+        monkeypatch.setattr(tile_query, "BAND_CELLS", band_cells)
+        tracemalloc.start()
+        try:
+            g = predict_grid(model, BOUNDS, resolution)
+            return tracemalloc.get_traced_memory()[1] / 2**20, g
+        finally:
+            tracemalloc.stop()
+
+    map_mb = 200 * 200 * 8 / 2**20  # one float64 map of 200 x 200 cells
+    whole_mb, whole = peak_mb(10**9, 0.04)
+    banded_mb, banded = peak_mb(4000, 0.04)
+    finer_mb, _ = peak_mb(4000, 0.02)  # 4 times the cells
+    np.testing.assert_allclose(banded.probability, whole.probability, atol=1e-12)
+    # one band holds the points, tile rows, point copies and results of every cell (> 20 maps)
+    assert whole_mb > 20 * map_mb, whole_mb
+    # in bands, more cells add only the grid's own arrays (mean, variance, probability, classes)
+    assert finer_mb - banded_mb < 6 * 3 * map_mb, (banded_mb, finer_mb)
