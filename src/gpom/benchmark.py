@@ -62,7 +62,7 @@ Bounds = tuple[float, float, float, float]
 @dataclass(frozen=True)
 class Scene:
     """A named benchmark scene: how to get its scans and the region to map (None: the data's
-    extent, :func:`gpom.mapping.default_bounds`), and the mapper's settings for it."""
+    extent, :func:`gpom.pipeline.default_bounds`), and the mapper's settings for it."""
 
     name: str
     resolution: float
@@ -82,7 +82,7 @@ def _killian() -> tuple[list[Scan], None]:
     """Killian Court after loop closure: GTSAM poses with relative covariances, as
     ``gpom map killian.g2o.zip --poses corrected`` makes them."""
     from gpom import datasets
-    from gpom.mapping import select_poses
+    from gpom.pipeline import select_poses
 
     return select_poses(datasets.killian(), "corrected").scans, None
 
@@ -224,7 +224,7 @@ def run_scene(
     scene: Scene, naive_sample: int = 200, seed: int = 0, dask: bool = False, workers: int = 1
 ) -> dict:
     """Benchmark one scene; see the module notes. ``workers``: processes for gpom's tiles."""
-    from gpom.mapping import default_bounds
+    from gpom.pipeline import default_bounds
     from gpom.tile_query import predict_grid
 
     (scans, bounds), load_s, _ = _measure(scene.load)
@@ -440,7 +440,7 @@ def run_logs(
     import tempfile
 
     from gpom.config import MapConfig, validate
-    from gpom.mapping import map_log
+    from gpom.pipeline import map_log
 
     result = {"machine": machine(), "hold_out": hold_out, "logs": []}
     for name in names:
@@ -477,7 +477,7 @@ def run_logs(
 
 def format_logs(result: dict) -> str:
     """The real-logs benchmark as a text table (AUC / FPR at TPR 0.95)."""
-    from gpom.mapping import SCORED
+    from gpom.pipeline import SCORED
 
     head = f"{'log':16s} {'scans':>5s} {'cells':>9s} {'seconds':>7s} {'peak MB':>7s}"
     head += "".join(f" {SCORED[k][:17]:>17s}" for k in SCORED)

@@ -1,8 +1,8 @@
 """The ``gpom`` command line: parses options, calls the library, prints.
 
-``gpom map`` (:func:`gpom.mapping.map_log`), ``gpom replay`` (:func:`gpom.replay.replay_log`),
-``gpom query`` (:func:`gpom.mapping.query_model`;
-``--points``: :func:`gpom.mapping.query_points`),
+``gpom map`` (:func:`gpom.pipeline.map_log`), ``gpom replay`` (:func:`gpom.replay.replay_log`),
+``gpom query`` (:func:`gpom.pipeline.query_model`;
+``--points``: :func:`gpom.pipeline.query_points`),
 ``gpom demo`` (:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.benchmark`). Errors
 are one line on stderr, no traceback (``-v`` shows it for internal errors), and a non-zero exit:
 2 for bad input, 1 for a failure of the system (a full disk...), 130 for an interruption.
@@ -320,7 +320,7 @@ def _print_summary(result, command: str) -> None:
     x0, y0, x1, y1 = g["extent"]
     print(f"  extent x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
     if "score" in s:
-        from gpom.mapping import SCORED
+        from gpom.pipeline import SCORED
 
         sc = s["score"]
         n = sc["n_held_out_scans"]
@@ -350,13 +350,13 @@ def _run(args: argparse.Namespace, command: str) -> int:
     display = _Display(_flag(args, "quiet"), "reading log" if command == "map" else "loading")
     _setup_logging(args, display)
     try:
-        from gpom.mapping import map_log, query_model
+        from gpom.pipeline import map_log, query_model
 
         run = map_log if command == "map" else query_model
         result = run(config, progress=display)
     except KeyboardInterrupt:
         display.close()
-        from gpom.mapping import output_folder
+        from gpom.pipeline import output_folder
 
         print(
             f"gpom: interrupted; finished work is kept in {_show_path(output_folder(config))}"
@@ -435,7 +435,7 @@ _GRID_FLAGS = ("region", "resolution", "outputs", "keep_tiles")  # not with --po
 
 
 def _query_points(args: argparse.Namespace) -> int:
-    """``gpom query MODEL --points IN.csv --out OUT.csv``: :func:`gpom.mapping.query_points`."""
+    """``gpom query MODEL --points IN.csv --out OUT.csv``: :func:`gpom.pipeline.query_points`."""
     from gpom.config import QueryConfig
 
     grid = [f"--{d.replace('_', '-')}" for d in _GRID_FLAGS if getattr(args, d, None) is not None]
@@ -451,7 +451,7 @@ def _query_points(args: argparse.Namespace) -> int:
     display = _Display(_flag(args, "quiet"), "loading")
     _setup_logging(args, display)
     try:
-        from gpom.mapping import query_points
+        from gpom.pipeline import query_points
 
         result = query_points(
             config.model_file,
@@ -484,7 +484,7 @@ def _query_points(args: argparse.Namespace) -> int:
 
 
 def _merge(args: argparse.Namespace) -> int:
-    from gpom.mapping import merge_models
+    from gpom.pipeline import merge_models
 
     path, info = merge_models([Path(p) for p in args.models], Path(args.out))
     if not _flag(args, "quiet"):

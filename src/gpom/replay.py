@@ -288,21 +288,21 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     ``log``: the log already read and prepared (poses chosen, scans thinned...), instead of
     reading ``config.log`` (which still names it).
 
-    Returns a :class:`~gpom.mapping.MapResult` whose ``counts["replay"]`` holds the figures the
+    Returns a :class:`~gpom.pipeline.MapResult` whose ``counts["replay"]`` holds the figures the
     command prints (latencies, real-time factor, snapshots)."""
     from gpom import __version__
     from gpom.backends import single_blas_thread
     from gpom.mapper import GPOccupancyMap
-    from gpom.mapping import (
+    from gpom.pipeline import (
         MapResult,
-        _finish,
-        _fit_progress,
-        _prepared_log,
-        _sample_and_write,
-        _updates,
         available_cores,
         check_writable,
         default_bounds,
+        finish_run,
+        fit_progress,
+        model_updates,
+        prepared_log,
+        sample_and_write,
     )
 
     config = validate(copy.deepcopy(config))
@@ -332,7 +332,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     check_writable(out)
     seconds: dict[str, float] = {}
     if log is None:
-        log = _prepared_log(config, progress, seconds)
+        log = prepared_log(config, progress, seconds)
     times, order, time_source = log_times(log)
     scans = [log.scans[i] for i in order]
     trajectory = np.array([s.pose[:2] for s in scans])
@@ -357,7 +357,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
                 free_threshold=free,
                 occupied_threshold=occ,
                 n_jobs=config.workers,
-            ).fit(scans[:n_fit], progress=_fit_progress(progress))
+            ).fit(scans[:n_fit], progress=fit_progress(progress))
             if progress is not None:
                 progress("fit", 1, 1)
         seconds["fit"] = time.perf_counter() - start
@@ -413,7 +413,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
         "log": str(log_path),
         "format": log.format,
         "poses": config.poses,
-        "updates": _updates(model),
+        "updates": model_updates(model),
         "trajectory": trajectory,
         "no_return": None if log.no_return is None else log.no_return._asdict(),
     }
@@ -421,7 +421,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     bounds = config.region or default_bounds(model, resolution)
     config.region = tuple(bounds)
     title = f"{log_path.name} ({config.poses} poses, replayed)"
-    grid, files = _sample_and_write(
+    grid, files = sample_and_write(
         model, config, out, model_file, trajectory, title, progress, seconds
     )
     if config.save_model:
@@ -492,4 +492,4 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
         f"gpom {__version__}: the resolved configuration of this replay (defaults < --config "
         "file < flags).\nRepeat it with: gpom replay --config config.yaml"
     )
-    return _finish(result, out, config, header, tiles, config.keep_tiles)
+    return finish_run(result, out, config, header, tiles, config.keep_tiles)

@@ -304,7 +304,7 @@ def test_non_finite_pose_is_an_error(tmp_path, lineno, text, message):
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_mapping_a_log_with_bad_values(tmp_path, caplog):
-    from gpom.mapping import map_log
+    from gpom.pipeline import map_log
     from tiny_logs import config_for, write_room_carmen
 
     path = write_room_carmen(tmp_path / "room.log", n_poses=4)

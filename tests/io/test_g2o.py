@@ -313,7 +313,7 @@ def test_bad_graph_pose_is_an_error(tmp_path, lineno, text, message):
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_mapping_a_graph_with_bad_values(tmp_path, caplog):
-    from gpom.mapping import map_log
+    from gpom.pipeline import map_log
     from tiny_logs import config_for, write_room_g2o
 
     path = write_room_g2o(tmp_path / "room.g2o", n_poses=4)

@@ -108,8 +108,8 @@ def killian_poses(
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The two pose estimates of a Killian log, per scan: ``{"odometry": (poses [N, 3], covs
     [N, 3, 3]), "loop_closed": (...)}`` (``covariance``: ``"relative"`` or ``"marginal"``, see
-    :func:`gpom.mapping.select_poses`, which makes them)."""
-    from gpom.mapping import select_poses
+    :func:`gpom.pipeline.select_poses`, which makes them)."""
+    from gpom.pipeline import select_poses
 
     out = {}
     for case, poses in (("odometry", "odometry"), ("loop_closed", "corrected")):

@@ -246,7 +246,7 @@ def check_writable(out: Path) -> None:
         raise InputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
 
 
-def _fit_progress(progress: Progress | None) -> Callable[[int, int], None] | None:
+def fit_progress(progress: Progress | None) -> Callable[[int, int], None] | None:
     """The fit as the display sees it: stage ``training`` counts scans, then stage ``fit``."""
     if progress is None:
         return None
@@ -345,9 +345,12 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _finish(
+def finish_run(
     result: MapResult, out: Path, config: Any, header: str, tiles: Path, keep_tiles: bool
 ) -> MapResult:
+    """The last step of a run (``gpom map``, ``gpom query``, ``gpom replay``): write the resolved
+    ``config`` (``OUT/config.yaml``, under ``header``) and ``OUT/summary.json``, remove the files an
+    earlier run left, and the tiles and cached model unless ``keep_tiles``."""
     from gpom.config import dump_config
 
     with _stage(None, "write", result.seconds):
@@ -393,7 +396,7 @@ def output_folder(config: MapConfig | QueryConfig) -> Path:
     return Path(f"gpom-query-{name}").resolve()
 
 
-def _prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -> Log:
+def prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -> Log:
     """The log read, with the poses, sensor settings, stride and scan limit of ``config``."""
     with _stage(progress, "read", seconds):
         log = _read(config)
@@ -512,7 +515,7 @@ def score_map(
     return score, files, seconds
 
 
-def _sample_and_write(
+def sample_and_write(
     model: Any,
     config: MapConfig | QueryConfig,
     out: Path,
@@ -577,7 +580,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         model, info = cached
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
-        log = _prepared_log(config, progress, seconds)
+        log = prepared_log(config, progress, seconds)
         split = _split(log, config)
         fit_scans = split[0]
         trajectory = log.poses[:, :2].copy()
@@ -588,7 +591,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
                 model = prior.model  # its settings kept, but for how it is refreshed
                 model.n_jobs = config.workers
                 model.refresh_every = config.model.refresh_every
-                model.update(fit_scans, progress=_fit_progress(progress))
+                model.update(fit_scans, progress=fit_progress(progress))
                 before = prior.info.get("trajectory")
                 if before is not None:
                     trajectory = np.concatenate([np.asarray(before), trajectory])
@@ -598,7 +601,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
                     free_threshold=free,
                     occupied_threshold=occ,
                     n_jobs=config.workers,
-                ).fit(fit_scans, progress=_fit_progress(progress))
+                ).fit(fit_scans, progress=fit_progress(progress))
         if progress is not None:
             progress("fit", 1, 1)
         counts = dict(model.training_.counts)
@@ -607,7 +610,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             "log": str(log_path),
             "format": log.format,
             "poses": config.poses,
-            "updates": _updates(model),
+            "updates": model_updates(model),
             "trajectory": trajectory,
             "no_return": None if log.no_return is None else log.no_return._asdict(),
             "counts": {
@@ -622,7 +625,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     bounds = config.region or default_bounds(model, config.resolution)
     config.region = tuple(bounds)  # resolved: the run repeats exactly whatever the default does
     title = f"{log_path.name} ({config.poses} poses)"
-    grid, files = _sample_and_write(
+    grid, files = sample_and_write(
         model, config, out, cache, info.get("trajectory"), title, progress, seconds
     )
     if config.save_model:
@@ -639,7 +642,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         counts["model"] = info["updates"]
     if config.hold_out:
         if split is None:  # resumed: the held-out scans were not read this time
-            split = _split(_prepared_log(config, progress, seconds), config)
+            split = _split(prepared_log(config, progress, seconds), config)
         start = time.perf_counter()
         score, score_files, classic = score_map(model, *split, grid, config, out, progress)
         seconds["score"] = time.perf_counter() - start
@@ -651,10 +654,10 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         f"gpom {__version__}: the resolved configuration of this map (defaults < --config file "
         "< flags).\nRepeat the run with: gpom map --config config.yaml"
     )
-    return _finish(result, out, config, header, tiles, config.keep_tiles)
+    return finish_run(result, out, config, header, tiles, config.keep_tiles)
 
 
-def _updates(model: Any) -> dict[str, Any]:
+def model_updates(model: Any) -> dict[str, Any]:
     """How a model was made, for the map's metadata: scans fitted, updated and merged, and
     whether the hyperparameters and PLSC are those of the fit or were refreshed online."""
     u = dict(getattr(model, "updates_", {}))
@@ -686,7 +689,7 @@ def merge_models(paths: list[Path], out: Path) -> tuple[Path, dict[str, Any]]:
         b = np.asarray(bounds, dtype=float)
         info["bounds"] = [*b[:, :2].min(axis=0).tolist(), *b[:, 2:].max(axis=0).tolist()]
     info["merged_from"] = [str(p) for p in paths]
-    info["updates"] = _updates(model)
+    info["updates"] = model_updates(model)
     info["scans"] = int(model.n_scans_)
     info["training_points"] = len(model.training_)
     return save_model(out, model, info), info
@@ -718,7 +721,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
     check_writable(out)
     tiles = out / "tiles"
     title = f"{Path(str(info.get('log', path))).name} (query)"
-    grid, files = _sample_and_write(
+    grid, files = sample_and_write(
         model, config, out, path, info.get("trajectory"), title, progress, seconds
     )
     counts = {"command": "query", "model": str(path), "log": info.get("log")}
@@ -728,7 +731,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         f"gpom {__version__}: the resolved configuration of this query.\n"
         "Repeat it with: gpom query --config config.yaml"
     )
-    return _finish(result, out, config, header, tiles, config.keep_tiles)
+    return finish_run(result, out, config, header, tiles, config.keep_tiles)
 
 
 def query_points(

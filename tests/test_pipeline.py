@@ -12,7 +12,7 @@ from gpom.errors import InputError
 from gpom.io import read_log
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
-from gpom.mapping import apply_sensor, default_bounds, map_log, query_model, select_poses
+from gpom.pipeline import apply_sensor, default_bounds, map_log, query_model, select_poses
 from gpom.tile_store import stored_tiles
 from tiny_logs import config_for, room_log, write_room_carmen, write_room_g2o
 
