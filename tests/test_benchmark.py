@@ -57,8 +57,8 @@ def test_measure_sees_memory_without_slowing_down():
         time.sleep(0.15)
         return a.sum()
 
-    _, seconds, peak = benchmark._measure(lambda: None)
-    out, seconds, peak_big = benchmark._measure(hold)
+    _, seconds, peak = benchmark.measure(lambda: None)
+    out, seconds, peak_big = benchmark.measure(hold)
     assert out == 50_000_000 // 8 * 8 and seconds >= 0.15
     assert peak_big > peak + 300  # MB
 

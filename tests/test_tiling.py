@@ -50,11 +50,11 @@ def test_overlapping_tiles_keep_the_same_points_where_they_overlap():
 
 
 def test_unique_indices_and_lowest_match_numpy():
-    from gpom.tiling import _lowest, _unique_indices
+    from gpom.tiling import _lowest, unique_indices
 
     rng = np.random.default_rng(5)
     idx = rng.integers(-7, 9, size=(5000, 2))
-    tiles, inverse = _unique_indices(idx)
+    tiles, inverse = unique_indices(idx)
     ref, ref_inv = np.unique(idx, axis=0, return_inverse=True)
     np.testing.assert_array_equal(tiles, ref)
     np.testing.assert_array_equal(inverse, ref_inv.ravel())

@@ -110,7 +110,7 @@ def available(scene: Scene) -> bool:
     return scene.needs is None or _installed(scene.needs)
 
 
-def _rss_mb() -> float:
+def rss_mb() -> float:
     """This process's resident memory now [MB] (Linux ``/proc``), else its peak so far."""
     try:
         with open("/proc/self/statm") as f:
@@ -121,15 +121,15 @@ def _rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10  # KiB on Linux
 
 
-def _measure(fn: Callable[[], object]) -> tuple[object, float, float]:
+def measure(fn: Callable[[], object]) -> tuple[object, float, float]:
     """``fn()``, its wall seconds and the process's peak resident memory while it ran [MB]
     (sampled every 20 ms by a thread: unlike ``tracemalloc`` it does not slow ``fn`` down)."""
-    peak = [_rss_mb()]
+    peak = [rss_mb()]
     done = threading.Event()
 
     def sample() -> None:
         while not done.wait(0.02):
-            peak[0] = max(peak[0], _rss_mb())
+            peak[0] = max(peak[0], rss_mb())
 
     thread = threading.Thread(target=sample, daemon=True)
     thread.start()
@@ -140,7 +140,7 @@ def _measure(fn: Callable[[], object]) -> tuple[object, float, float]:
     finally:
         done.set()
         thread.join()
-    return out, seconds, max(peak[0], _rss_mb())
+    return out, seconds, max(peak[0], rss_mb())
 
 
 def naive_per_cell(model: GPOccupancyMap, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,7 +176,7 @@ def _naive(model: GPOccupancyMap, cells: np.ndarray, sample: int, seed: int) -> 
         if rows.size == 0:
             continue
         take = rng.choice(rows, min(sample, rows.size), replace=False)
-        _, s, p = _measure(lambda take=take: naive_per_cell(model, cells[take]))
+        _, s, p = measure(lambda take=take: naive_per_cell(model, cells[take]))
         seconds += s * rows.size / take.size
         peak = max(peak, p)
     extrapolated = bool(with_data.sum() > sample or (~with_data).sum() > sample)
@@ -227,13 +227,13 @@ def run_scene(
     from gpom.pipeline import default_bounds
     from gpom.tile_query import predict_grid
 
-    (scans, bounds), load_s, _ = _measure(scene.load)
+    (scans, bounds), load_s, _ = measure(scene.load)
     params = {"random_state": seed, **scene.mapper}
-    model, fit_s, fit_mb = _measure(lambda: GPOccupancyMap(**params, n_jobs=workers).fit(scans))
+    model, fit_s, fit_mb = measure(lambda: GPOccupancyMap(**params, n_jobs=workers).fit(scans))
     bounds = bounds if bounds is not None else default_bounds(model, scene.resolution)
     cells, _, _ = grid_points(bounds, scene.resolution)
     n = len(cells)
-    _, grid_s, grid_mb = _measure(
+    _, grid_s, grid_mb = measure(
         lambda: predict_grid(model, bounds, scene.resolution, workers=workers)
     )
     gpom = {
@@ -247,7 +247,7 @@ def run_scene(
         g = OccupancyGridMap(resolution=scene.resolution).fit(scans, bounds=bounds)
         return g.predict_proba(cells)
 
-    _, b_s, b_mb = _measure(baseline)
+    _, b_s, b_mb = measure(baseline)
     grid = {"seconds": b_s, "peak_mb": b_mb}
     naive = _naive(model, cells, naive_sample, seed)
     naive["seconds"] += fit_s  # the naive method needs the same hyperparameters
@@ -450,7 +450,7 @@ def run_logs(
             continue
         with tempfile.TemporaryDirectory() as out:
             config = validate(MapConfig(log=str(path), out=out, hold_out=hold_out, workers=workers))
-            run, _, peak = _measure(lambda c=config: map_log(c))
+            run, _, peak = measure(lambda c=config: map_log(c))
         sec = run.seconds
         score = run.counts["score"]
         row = {

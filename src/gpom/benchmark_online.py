@@ -68,7 +68,7 @@ def run_online(
     :class:`~gpom.config.ModelSettings` to change (default: none, gpom's defaults); ``out``:
     keep the replay's outputs there (snapshots, ``animation.gif``, ``growth.png``, the map;
     default: a temporary folder)."""
-    from gpom.benchmark import _measure, machine
+    from gpom.benchmark import machine, measure
     from gpom.config import ReplayConfig, validate
     from gpom.replay import replay_log
 
@@ -91,7 +91,7 @@ def run_online(
             )
         )
         config.model = replace(config.model, **(model or {}))
-        run, seconds, peak = _measure(lambda: replay_log(config, log=thinned))
+        run, seconds, peak = measure(lambda: replay_log(config, log=thinned))
         detail = json.loads((Path(out) / "replay.json").read_text())
     r = run.counts["replay"]
     result: dict[str, Any] = {

@@ -581,7 +581,7 @@ The model comes from 'gpom map ... --save-model'. Model files are pickles: load 
 def _help(cls: type, key: str) -> str:
     from dataclasses import fields
 
-    from gpom.config.layers import _show
+    from gpom.config.layers import show_value
 
     obj, parts = cls(), key.split(".")
     for part in parts[:-1]:
@@ -593,7 +593,7 @@ def _help(cls: type, key: str) -> str:
         text += f" ({', '.join(f.metadata['choices'])})"
     if "default" in text or isinstance(default, bool):
         return text
-    return f"{text} (default: {'none' if default is None else _show(default)})"
+    return f"{text} (default: {'none' if default is None else show_value(default)})"
 
 
 def _common() -> argparse.ArgumentParser:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.tiling import Tiling, _unique_indices
+from gpom.tiling import Tiling, unique_indices
 from gpom.training import TrainingSet, merge, merge_keys
 
 __all__ = ["TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
@@ -309,11 +309,11 @@ class MapState:
         exceed that share of those it was fitted on)."""
         if len(points) == 0:
             return np.zeros((0, 2), dtype=np.int64)
-        base, inverse = _unique_indices(self.tiling.index_of(points))
+        base, inverse = unique_indices(self.tiling.index_of(points))
         r = np.arange(-self.reach, self.reach + 1)
         steps = np.stack(np.meshgrid(r, r, indexing="ij"), axis=-1).reshape(-1, 2)
         near = (base[:, None, :] + steps[None]).reshape(-1, 2)
-        dirty, which = _unique_indices(near)
+        dirty, which = unique_indices(near)
         if not self._gps:
             return dirty
         if self.tolerance <= 0 or added is None:

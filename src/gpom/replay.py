@@ -187,7 +187,7 @@ class Frame:
 
 
 def _rss_mb() -> float:
-    from gpom.benchmark import _rss_mb as rss
+    from gpom.benchmark import rss_mb as rss
 
     return rss()
 

@@ -49,7 +49,7 @@ class Tiling:
     def group(self, points: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """Yield ``(tile index [2], indices of the points in that tile)``, tiles in raster order."""
         idx = self.index_of(points)
-        tiles, inverse = _unique_indices(idx)
+        tiles, inverse = unique_indices(idx)
         order = np.argsort(inverse, kind="stable")
         bounds = np.searchsorted(inverse[order], np.arange(len(tiles) + 1))
         for t, tile in enumerate(tiles):
@@ -94,7 +94,7 @@ class Tiling:
         return np.sort(np.asarray(found, dtype=np.int64))
 
 
-def _unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``np.unique(idx, axis=0, return_inverse=True)`` for tile indices ``[M, 2]`` (rows sorted
     lexicographically), through one integer key per row: a flat sort instead of a sort of rows."""
     if len(idx) == 0:

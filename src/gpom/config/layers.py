@@ -161,12 +161,13 @@ def _set(config: Any, key: str, value: Any, where: str) -> None:
             )
         problem = meta["check"](value) if meta.get("check") else None
         if problem:
-            raise InputError(f"{where}: key {key!r}: {problem}, got {_show(value)}")
+            raise InputError(f"{where}: key {key!r}: {problem}, got {show_value(value)}")
         setattr(obj, name, value)
         return
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
+    """A setting's value as a flag or a message writes it (``true``, ``a,b``...)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, tuple | list):
@@ -345,7 +346,7 @@ def options_table(cls: type = MapConfig) -> str:
             meta = f.metadata
             flag = meta.get("flag") or ""
             default = getattr(instance, f.name)
-            shown = "null" if default is None else _show(default) if default != {} else "{}"
+            shown = "null" if default is None else show_value(default) if default != {} else "{}"
             meaning = meta.get("help", "")
             if meta.get("choices"):
                 meaning += f" ({' / '.join(meta['choices'])})"

@@ -19,7 +19,7 @@ import logging
 
 import numpy as np
 
-from gpom.sim.worlds import Rect, World, _overlaps
+from gpom.sim.worlds import Rect, World, overlaps
 
 __all__ = ["street", "town"]
 
@@ -102,7 +102,7 @@ def _cars_along(
             else:
                 cx0 = x0 + off if side < 0 else x1 - off - width
                 car = (cx0, s, cx0 + width, s + length)
-            if not any(_overlaps(car, k, margin=1.0) for k in keep_out):
+            if not any(overlaps(car, k, margin=1.0) for k in keep_out):
                 cars.append(car)
                 s += length + rng.uniform(0.8, 2.5)
                 continue
@@ -277,7 +277,7 @@ _SIDE_SIDEWALK = 1.0  # along the side streets
 
 def _minus(rect: Rect, cut: Rect) -> list[Rect]:
     """``rect`` without ``cut``: up to four rectangles (below, above, left, right of it)."""
-    if not _overlaps(rect, cut):
+    if not overlaps(rect, cut):
         return [rect]
     x0, y0, x1, y1 = rect
     cx0, cy0, cx1, cy1 = max(cut[0], x0), max(cut[1], y0), min(cut[2], x1), min(cut[3], y1)

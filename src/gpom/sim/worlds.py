@@ -219,7 +219,8 @@ def _path_samples(paths: list[np.ndarray], step: float = 0.25) -> np.ndarray:
     return np.concatenate(out)
 
 
-def _overlaps(a: Rect, b: Rect, margin: float = 0.0) -> bool:
+def overlaps(a: Rect, b: Rect, margin: float = 0.0) -> bool:
+    """Whether rectangles ``a`` and ``b`` overlap once grown by ``margin``."""
     return (
         a[0] < b[2] + margin
         and b[0] < a[2] + margin
@@ -304,7 +305,7 @@ def two_platform(seed: int = 0, resolution: float = 0.05) -> World:
             x0 = rng.uniform(ax0 + 0.5, ax1 - 0.5 - w)
             y0 = rng.uniform(ay0 + 0.5, ay1 - 0.5 - h)
             rect = (x0, y0, x0 + w, y0 + h)
-            if _any_inside(samples, rect, 1.5) or any(_overlaps(rect, o, 1.0) for o in placed):
+            if _any_inside(samples, rect, 1.5) or any(overlaps(rect, o, 1.0) for o in placed):
                 continue
             placed.append(rect)
             kinds.append(str(kind))
