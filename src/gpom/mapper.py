@@ -115,7 +115,9 @@ class GPOccupancyMap:
         starting point of the hyperparameter search (or are used as they are if ``optimize`` is
         False); its bounds say what may change.
     noise, noise_bounds : observation noise std of the targets ``y = +-1``; bounds or "fixed".
-    quadrature_points : Gauss-Hermite nodes per axis for expected kernels without a closed form.
+    quadrature_points : the fewest Gauss-Hermite nodes per axis of an input that is not a point,
+        for expected kernels without a closed form; inputs spread widely against the kernel's
+        length scale get more (:class:`~gpom.kernels.quadrature.GaussHermite`).
     free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.training.training_points`).

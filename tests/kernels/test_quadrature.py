@@ -35,14 +35,25 @@ def test_gauss_hermite_equals_closed_form_se(data, lengthscale):
     np.testing.assert_allclose(dK_gh, dK_cf, atol=1e-6)
 
 
+def _own_rule(mu, S, n):
+    """Each input's own n x n Gauss-Hermite nodes [N, Q, 2] and weights [Q], made here."""
+    from numpy.polynomial.hermite_e import hermegauss
+
+    xi, w = hermegauss(n)
+    w = w / w.sum()
+    grid = np.stack(np.meshgrid(xi, xi, indexing="ij"), -1).reshape(-1, 2)
+    return mu[:, None, :] + np.einsum("kij,qj->kqi", np.linalg.cholesky(S), grid), np.outer(
+        w, w
+    ).ravel()
+
+
 def test_diagonal_is_the_single_expectation(data):
     (mu, S), _, _ = data
     nn = NeuralNetworkKernel(1.0, 0.8, 0.6)
-    gh = GaussHermite(8)
-    K = gh.expectation(nn, mu, S)
-    nodes = gh.nodes_of(mu, S)
-    single = np.bincount(nodes.owner, nodes.w * nn.diag(nodes.X))
-    double = np.diag(gh.expectation(nn, mu, S, mu, S))
+    K = GaussHermite(8, max_points=8).expectation(nn, mu, S)
+    X, w = _own_rule(mu, S, 8)
+    single = np.array([w @ nn.diag(x) for x in X])
+    double = np.diag(GaussHermite(8, max_points=8).expectation(nn, mu, S, mu, S))
     np.testing.assert_allclose(np.diag(K), single, rtol=1e-12)
     assert np.all(single > double + 1e-4)  # the double expectation is the classic bug
     np.testing.assert_allclose(np.diag(se_k := SquaredExponentialKernel().expected(mu, S)), 1.0)
@@ -62,7 +73,8 @@ def test_quadrature_converges_for_the_nn_kernel(data):
     (mu, S), _, Xq = data
     nn = NeuralNetworkKernel(1.0, 0.5, 0.8)
     exact = GaussHermite(30).expectation(nn, mu, S, Xq)
-    errors = [np.abs(GaussHermite(n).expectation(nn, mu, S, Xq) - exact).max() for n in (2, 3, 5)]
+    fixed = [GaussHermite(n, max_points=n) for n in (2, 3, 5)]
+    errors = [np.abs(gh.expectation(nn, mu, S, Xq) - exact).max() for gh in fixed]
     assert errors[0] > errors[1] > errors[2]
     assert errors[1] < 1e-2
 
@@ -74,44 +86,138 @@ def test_expected_gram_is_psd(data):
         assert np.linalg.eigvalsh(K).min() > -1e-10
 
 
-def test_near_point_inputs_take_one_node_with_bounded_error(data):
-    (mu, S), _, Xq = data
-    tiny = S * (0.9e-3**2 / np.linalg.eigvalsh(S).max(axis=1))[:, None, None]  # std < 1 mm
-    mixed = S.copy()
-    mixed[::2] = tiny[::2]
-    nn = NeuralNetworkKernel(1.0, 0.8, 0.5)
-    fast, full = GaussHermite(3), GaussHermite(3, point_std=0.0)
-    assert len(fast.nodes_of(mu, mixed).w) == 4 * 1 + 3 * 9
-    assert len(full.nodes_of(mu, mixed).w) == 7 * 9
-    # treating a 1 mm input as a point errs by O((1 mm / l)^2) of the kernel's scale
-    for args in [(mu, mixed), (mu, mixed, Xq)]:
+def _spread_inputs(rng, n, sd, centre=2.0):
+    """n Gaussians in a tile's frame, widest std ``sd`` each, random shape and heading."""
+    mu = rng.uniform(-centre, centre, (n, 2))
+    ang = rng.uniform(0, np.pi, n)
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    D = np.zeros((n, 2, 2))
+    D[:, 0, 0] = sd**2
+    D[:, 1, 1] = (sd * rng.uniform(0.1, 1.0, n)) ** 2
+    return mu, R @ D @ R.swapaxes(1, 2)
+
+
+def _nn_pairs(kernel, x, y):
+    """R&W eq. 4.29 written out for pairs of rows ``x[m], y[m]`` (the oracle's own kernel)."""
+    p = np.array([kernel.bias**2, kernel.lengthscale**-2, kernel.lengthscale**-2])
+    xt = np.column_stack([np.ones(len(x)), x])
+    yt = np.column_stack([np.ones(len(y)), y])
+    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
+    den = np.sqrt(
+        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
+    )
+    return kernel.variance * 2 / np.pi * np.arcsin(num / den)
+
+
+def test_node_counts_follow_the_spread_against_the_length_scale():
+    from gpom.kernels.quadrature import POINT_SPREAD, SPREAD_LIMITS
+
+    nn = NeuralNetworkKernel(1.0, 10.0, 0.05)  # quadrature scale 0.71 m
+    scale = nn.quadrature_scale()
+    np.testing.assert_allclose(scale, 0.05 * np.sqrt(201))
+    rho = np.array([0.0, POINT_SPREAD, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.7])
+    S = np.zeros((len(rho), 2, 2))
+    S[:, 0, 0] = (rho * scale) ** 2
+    S[:, 1, 1] = 0.25 * S[:, 0, 0]
+    counts = GaussHermite(2).node_counts(S, scale)
+    np.testing.assert_array_equal(counts, [1, 1, 2, 2, 4, 4, 6, 8, 8])
+    assert sorted(SPREAD_LIMITS) == [2, 4, 6, 8]
+    np.testing.assert_array_equal(
+        GaussHermite(3).node_counts(S, scale), [1, 1, 3, 3, 4, 4, 6, 8, 8]
+    )
+    np.testing.assert_array_equal(GaussHermite(2, max_points=2).node_counts(S, scale)[2:], 2)
+    np.testing.assert_array_equal(GaussHermite(2).node_counts(S, None), [1] + [2] * 8)
+
+
+@pytest.mark.parametrize("lengthscale, bias", [(0.05, 10.0), (0.2, 10.0), (0.5, 1.0)])
+def test_chosen_rule_bounds_the_error_at_large_spread(lengthscale, bias):
+    # dead-reckoned inputs reach 0.5 m; against a Monte Carlo estimate of E[k(x_i, x_j)] the
+    # chosen rule errs below 1% of the kernel's variance up to the last spread limit, where a
+    # fixed 2 x 2 rule errs by several per cent
+    rng = np.random.default_rng(7)
+    nn = NeuralNetworkKernel(1.0, bias, lengthscale)
+    scale = nn.quadrature_scale()
+    fixed_errors = []
+    for rho in (0.1, 0.2, 0.3, 0.4):
+        mu, S = _spread_inputs(rng, 6, rho * scale, centre=0.5)
+        mu[1] = mu[0] + 0.5 * rho * scale  # overlapping inputs: where the kink costs most
+        draws = 200_000
+        xa = mu[:, None] + np.einsum(
+            "nij,mj->nmi", np.linalg.cholesky(S), rng.normal(size=(draws, 2))
+        )
+        xb = mu[:, None] + np.einsum(
+            "nij,mj->nmi", np.linalg.cholesky(S), rng.normal(size=(draws, 2))
+        )
+        pairs = [(0, 1), (0, 2), (2, 3), (4, 5)]
+        mc = np.array([_nn_pairs(nn, xa[i], xb[j]).mean() for i, j in pairs])
+        chosen = GaussHermite(2).expectation(nn, mu, S)
+        two = GaussHermite(2, max_points=2).expectation(nn, mu, S)
+        got = np.array([chosen[i, j] for i, j in pairs])
+        np.testing.assert_allclose(got, mc, atol=0.01 * nn.variance)
+        fixed_errors.append(np.abs(np.array([two[i, j] for i, j in pairs]) - mc).max())
+    assert max(fixed_errors) > 0.01 * nn.variance
+
+
+def test_point_like_inputs_take_one_node_with_bounded_error(data):
+    from gpom.kernels.quadrature import POINT_SPREAD
+
+    rng = np.random.default_rng(2)
+    nn = NeuralNetworkKernel(1.0, 10.0, 0.26)  # a real log's fit
+    scale = nn.quadrature_scale()
+    mu, S = _spread_inputs(rng, 12, POINT_SPREAD * scale)
+    S[::2] *= 10.0  # half of them spread beyond the point limit
+    counts = GaussHermite(2).node_counts(S, scale)
+    np.testing.assert_array_equal(counts, np.tile([2, 1], 6))
+    Xq = rng.uniform(-2, 2, (5, 2))
+    for args in [(mu, S), (mu, S, Xq)]:
         np.testing.assert_allclose(
-            fast.expectation(nn, *args), full.expectation(nn, *args), atol=4 * (1e-3 / 0.5) ** 2
+            GaussHermite(2).expectation(nn, *args),
+            GaussHermite(30).expectation(nn, *args),
+            atol=0.002 * nn.variance,
         )
 
 
 @pytest.mark.parametrize("symmetric", [True, False])
-def test_uniform_node_layout_equals_the_sparse_product(symmetric):
-    # the reshape path (every input with the same nodes) against the general sparse product,
-    # forced by laying the same nodes out in another order
-    from gpom.kernels.quadrature import NodeSet
-
+def test_mixed_node_counts_equal_each_pairs_own_double_sum(symmetric):
+    # groups of inputs with 1, 2, 4, 6 and 8 nodes per axis against a loop over pairs, each
+    # with its own rule, gradients included
     rng = np.random.default_rng(3)
-    mu = rng.uniform(-1, 1, (40, 2))
-    A = rng.normal(size=(40, 2, 2)) * 0.1
-    S = A @ A.swapaxes(1, 2)
-    gh = GaussHermite(3)
-    kernel = NeuralNetworkKernel(lengthscale=0.4)
-    a = gh.nodes_of(mu, S)
-    assert a.per_input == 9
-    perm = rng.permutation(len(a.w))
-    shuffled = NodeSet(a.X[perm], a.w[perm], a.owner[perm], a.n)
-    assert shuffled.per_input == 0
-    b = a if symmetric else NodeSet.points(rng.uniform(-1, 1, (25, 2)))
-    b_shuffled = shuffled if symmetric else b
-    for grad in (False, True):
-        K, dK = GaussHermite._reduce(kernel, a, b, grad)
-        K2, dK2 = GaussHermite._reduce(kernel, shuffled, b_shuffled, grad)
-        np.testing.assert_allclose(K, K2, rtol=1e-12, atol=1e-13)
-        if grad:
-            np.testing.assert_allclose(dK, dK2, rtol=1e-12, atol=1e-13)
+    nn = NeuralNetworkKernel(1.3, 2.0, 0.4)
+    scale = nn.quadrature_scale()
+    rho = np.repeat([0.005, 0.05, 0.15, 0.25, 0.35], 4)
+    mu, S = _spread_inputs(rng, len(rho), 1.0, centre=1.0)
+    S *= ((rho * scale) ** 2)[:, None, None]
+    gh = GaussHermite(2)
+    counts = gh.node_counts(S, scale)
+    np.testing.assert_array_equal(np.unique(counts), [1, 2, 4, 6, 8])
+    perm = rng.permutation(len(rho))  # groups interleaved in the input order
+    mu, S, counts = mu[perm], S[perm], counts[perm]
+    if symmetric:
+        mu2, S2, counts2 = mu, S, counts
+    else:
+        mu2, S2 = _spread_inputs(rng, 7, 0.1 * scale)
+        counts2 = gh.node_counts(S2, scale)
+    rules = [
+        _own_rule(m[None], s[None] + 1e-30 * np.eye(2), c)
+        for m, s, c in zip(mu, S, counts, strict=True)
+    ]
+    rules2 = [
+        _own_rule(m[None], s[None] + 1e-30 * np.eye(2), c)
+        for m, s, c in zip(mu2, S2, counts2, strict=True)
+    ]
+    P = len(nn.theta)
+    ref, dref = np.zeros((len(mu), len(mu2))), np.zeros((len(mu), len(mu2), P))
+    for i, (Xa, wa) in enumerate(rules):
+        for j, (Xb, wb) in enumerate(rules2):
+            if symmetric and i == j:  # the single expectation
+                d, dd = nn.diag(Xa[0], eval_gradient=True)
+                ref[i, j], dref[i, j] = wa @ d, wa @ dd
+                continue
+            k, dk = nn(Xa[0], Xb[0], eval_gradient=True)
+            ref[i, j], dref[i, j] = wa @ k @ wb, np.einsum("a,abp,b->p", wa, dk, wb)
+    args = (mu, S) if symmetric else (mu, S, mu2, S2)
+    K, dK = gh.expectation(nn, *args, eval_gradient=True)
+    np.testing.assert_allclose(K, ref, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(dK, dref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(gh.expectation(nn, *args), ref, rtol=1e-11, atol=1e-13)

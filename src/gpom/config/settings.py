@@ -186,7 +186,10 @@ class ModelSettings:
     )
     quadrature_points: int = field(
         default=_MAPPER["quadrature_points"],
-        metadata=doc("Gauss-Hermite nodes per axis (expected kernels)", check=_at_least(1)),
+        metadata=doc(
+            "fewest Gauss-Hermite nodes per axis of a spread input (more for wider spreads)",
+            check=_at_least(1),
+        ),
     )
     free_spacing: float = field(
         default=_MAPPER["free_spacing"],

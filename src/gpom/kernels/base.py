@@ -137,6 +137,11 @@ class Kernel:
         return d, dd[..., self._free_mask()]
 
     # -- expectations over Gaussian inputs (Girard) -------------------------------------------
+    def quadrature_scale(self) -> float | None:
+        """The length [m] against which an input's spread chooses its quadrature nodes
+        (:class:`~gpom.kernels.quadrature.GaussHermite`); None: unknown, a fixed rule."""
+        return None
+
     def expected(
         self,
         mu1: np.ndarray,

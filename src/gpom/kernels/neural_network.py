@@ -52,6 +52,11 @@ class NeuralNetworkKernel(Kernel):
         p[1:] = 1.0 / np.asarray(self.lengthscale, dtype=float) ** 2
         return p
 
+    def quadrature_scale(self) -> float:
+        """``min(l) sqrt(1 + 2 bias^2)``: near its frame's origin the kernel's correlation between
+        ``x`` and ``x + d`` falls with ``|d|^2 / (l^2 (1 + 2 bias^2))``."""
+        return float(np.min(self.lengthscale) * np.sqrt(1.0 + 2.0 * self.bias**2))
+
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
         p = self._p()
         Xs, Ys = X * np.sqrt(p[1:]), Y * np.sqrt(p[1:])

@@ -4,16 +4,18 @@ For ``x ~ N(mu, S)`` in 2D, ``E[g(x)] ~= sum_q w_q g(mu + chol(S) xi_q)`` with t
 product of probabilists' Hermite nodes ``xi_q`` and weights normalised to sum to one. The
 expected kernel between two independent Gaussian inputs is the double sum over both node sets.
 
-Inputs whose standard deviation is at most ``point_std`` along every axis are treated as points
-(one node, weight 1): the rule's error for them is ``O(point_std^2 / l^2)`` relative, and exactly
-zero for a zero covariance. Accurate sensors with well-known poses give many such inputs, and each
-costs one node instead of ``n_points^2``, where they are most of a set; where most inputs are
-spread, every input gets the full rule, so that all have the same nodes and the expectation is a
-reshape and two weighted sums instead of a sparse product.
+How many nodes an input needs depends on its spread against the kernel's length scale,
+``rho = sqrt(largest eigenvalue of S) / kernel.quadrature_scale()``: the neural-network kernel
+has a kink where its two inputs meet, so the rule's error falls slowly with the node count once
+two spread inputs overlap. :data:`SPREAD_LIMITS` lists, for each count of nodes per axis, the
+largest ``rho`` it serves with an error below 1% of the kernel's variance (measured against a
+30-point rule over several length scales and biases, ``docs/quadrature.md``); an input with
+``rho`` at most :data:`POINT_SPREAD` is a point (one node). SLAM-corrected poses give points
+almost everywhere; dead-reckoned ones need up to 8 x 8 nodes.
 
-All nodes of a set are laid out flat, ``X [T, 2]`` with weights ``w [T]`` and the index of the
-input each belongs to, ``owner [T]``; with the sparse ``W[t, owner_t] = w_t``, the expected Gram
-matrix is ``W1^T k(X1, X2) W2``, evaluated in row blocks to bound memory.
+Inputs are grouped by their node count. Within a group every input has the same nodes, so the
+expected Gram block between two groups is a reshape and two weighted sums of the kernel at the
+nodes, ``[n_a, q_a] x [n_b, q_b]``, evaluated in row blocks to bound memory.
 """
 
 from __future__ import annotations
@@ -24,14 +26,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
-from scipy import sparse
 
 if TYPE_CHECKING:
     from gpom.kernels.base import Kernel
 
-__all__ = ["GaussHermite", "NodeSet", "chol2"]
+__all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "chol2", "spread"]
 
 _BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at once
+
+#: Nodes per axis -> the largest spread ``rho`` (input std / kernel length scale) for which the
+#: rule's error stays below 1% of the kernel's variance (``docs/quadrature.md``).
+SPREAD_LIMITS: dict[int, float] = {2: 0.1, 4: 0.2, 6: 0.3, 8: 0.4}
+
+#: Inputs with a spread ``rho`` at most this are points: one node (error below 0.2% of the
+#: kernel's variance).
+POINT_SPREAD = 0.01
 
 
 def chol2(S: np.ndarray) -> np.ndarray:
@@ -48,6 +57,12 @@ def chol2(S: np.ndarray) -> np.ndarray:
     return L
 
 
+def spread(S: np.ndarray) -> np.ndarray:
+    """Standard deviation ``[N]`` of each 2x2 covariance ``S [N, 2, 2]`` along its widest axis."""
+    tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+    return np.sqrt(np.clip(0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None)), 0.0, None))
+
+
 @functools.lru_cache(maxsize=16)
 def _rule(n_points: int) -> tuple[np.ndarray, np.ndarray]:
     xi, w = hermegauss(n_points)
@@ -60,79 +75,66 @@ def _rule(n_points: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class NodeSet:
-    """Quadrature nodes of a set of ``n`` Gaussian inputs, laid out flat."""
+class NodeGroup:
+    """Inputs ``index [n]`` of a set that share one rule of ``q`` nodes: ``X [n * q, 2]``
+    (each input's nodes in a row), weights ``w [q]``."""
 
-    X: np.ndarray  # [T, 2]
-    w: np.ndarray  # [T]
-    owner: np.ndarray  # [T], input index of each node
-    n: int
-
-    def weights_matrix(self) -> sparse.csr_matrix:
-        """``W [T, n]`` with ``W[t, owner_t] = w_t``."""
-        T = len(self.w)
-        return sparse.csr_matrix((self.w, (np.arange(T), self.owner)), shape=(T, self.n))
+    index: np.ndarray
+    X: np.ndarray
+    w: np.ndarray
 
     @property
-    def per_input(self) -> int:
-        """``Q`` when every input has the same ``Q`` nodes, in input order (``owner`` is
-        ``repeat(arange(n), Q)`` and the weights repeat), else 0."""
-        T = len(self.w)
-        if self.n == 0 or T % self.n:
-            return 0
-        q = T // self.n
-        if not np.array_equal(self.owner, np.repeat(np.arange(self.n), q)):
-            return 0
-        if q > 1 and not np.array_equal(self.w, np.tile(self.w[:q], self.n)):
-            return 0
-        return q
+    def n(self) -> int:
+        return len(self.index)
 
     @property
-    def is_points(self) -> bool:
-        """True when every input is its own single node, in order (``W`` is the identity)."""
-        return len(self.w) == self.n and bool(np.all(self.owner == np.arange(self.n)))
-
-    @classmethod
-    def points(cls, X: np.ndarray) -> NodeSet:
-        """Deterministic inputs: one node each."""
-        return cls(X, np.ones(len(X)), np.arange(len(X)), len(X))
+    def q(self) -> int:
+        return len(self.w)
 
 
 @dataclass(frozen=True)
 class GaussHermite:
-    """Tensor-product Gauss-Hermite rule, ``n_points`` nodes per axis (``n_points**2`` in 2D).
+    """Tensor-product Gauss-Hermite rule with the node count of each input chosen from its
+    spread against the kernel's length scale (:data:`SPREAD_LIMITS`).
 
-    ``point_std``: inputs with a standard deviation at most this along every axis [m] are
-    treated as points (one node).
+    ``n_points``: the fewest nodes per axis of an input that is not a point; ``max_points``: the
+    most (spreads beyond the last limit get these, with errors above 1%). Kernels without a
+    :meth:`~gpom.kernels.base.Kernel.quadrature_scale` give every input with a nonzero
+    covariance ``n_points`` nodes per axis.
     """
 
-    n_points: int = 3
-    point_std: float = 1e-3
+    n_points: int = 2
+    max_points: int = 8
 
-    def rule(self) -> tuple[np.ndarray, np.ndarray]:
-        """Nodes ``[Q, 2]`` and weights ``[Q]`` (summing to 1) for a standard 2D normal."""
-        return _rule(self.n_points)
+    def node_counts(self, S: np.ndarray, scale: float | None) -> np.ndarray:
+        """Nodes per axis ``[N]`` of inputs with covariances ``S [N, 2, 2]``."""
+        sd = spread(np.asarray(S, dtype=float))
+        most = max(self.n_points, self.max_points)
+        if scale is None:
+            return np.where(sd > 0, self.n_points, 1)
+        rho = sd / scale
+        counts = np.full(len(sd), most)
+        for q, limit in sorted(SPREAD_LIMITS.items(), reverse=True):
+            counts[rho <= limit] = q
+        counts = np.clip(counts, self.n_points, most)
+        counts[rho <= POINT_SPREAD] = 1
+        return counts
 
-    def nodes_of(self, mu: np.ndarray, S: np.ndarray) -> NodeSet:
-        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``."""
+    def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
+        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``, grouped by count."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
-        n = len(mu)
-        # largest eigenvalue of each 2x2 covariance
-        tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
-        lam_max = 0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None))
-        spread = np.flatnonzero(lam_max > self.point_std**2)
-        if spread.size == 0:  # every input a point (accurate sensors, known poses)
-            return NodeSet.points(mu)
-        point = np.flatnonzero(lam_max <= self.point_std**2)
-        if point.size <= spread.size:  # mostly spread: every input its full rule, laid out
-            spread, point = np.arange(n), point[:0]  # uniformly (a point's nodes coincide)
-        xi, w = self.rule()
-        L = chol2(S[spread])  # [K, 2, 2]
-        Xs = mu[spread][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
-        X = np.concatenate([mu[point], Xs.reshape(-1, 2)])
-        weights = np.concatenate([np.ones(len(point)), np.tile(w, len(spread))])
-        owner = np.concatenate([point, np.repeat(spread, len(w))])
-        return NodeSet(X, weights, owner, n)
+        counts = self.node_counts(S, scale)
+        out = []
+        for q in np.unique(counts):
+            index = np.flatnonzero(counts == q)
+            if q == 1:
+                out.append(NodeGroup(index, mu[index], np.ones(1)))
+                continue
+            xi, w = _rule(int(q))
+            L = chol2(S[index])  # [K, 2, 2]
+            X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
+            out.append(NodeGroup(index, X.reshape(-1, 2), w))
+        return out
 
     def expectation(
         self,
@@ -145,94 +147,78 @@ class GaussHermite:
         eval_gradient: bool = False,
     ):
         """See :meth:`gpom.kernels.base.Kernel.expected`."""
-        a = self.nodes_of(mu1, S1)
+        scale = kernel.quadrature_scale()
+        a = self.groups(mu1, S1, scale)
+        n_a = len(mu1)
         if mu2 is None:
-            b = a
-        elif S2 is None:
-            b = NodeSet.points(np.asarray(mu2, dtype=float))
+            b, n_b = a, n_a
         else:
-            b = self.nodes_of(mu2, S2)
-        K, dK = self._reduce(kernel, a, b, eval_gradient)
-        if mu2 is None:
+            mu2 = np.asarray(mu2, dtype=float)
+            S2 = np.zeros((len(mu2), 2, 2)) if S2 is None else S2
+            b, n_b = self.groups(mu2, S2, scale), len(mu2)
+        n_par = len(kernel.theta) if eval_gradient else 0
+        K = np.zeros((n_a, n_b))
+        dK = np.zeros((n_a, n_b, n_par)) if eval_gradient else None
+        symmetric = mu2 is None
+        for i, ga in enumerate(a):
+            for j, gb in enumerate(b):
+                if symmetric and j < i:
+                    continue  # the mirror of a block already done
+                Kb, dKb = _block(kernel, ga, gb, symmetric and i == j, n_par)
+                rows, cols = np.ix_(ga.index, gb.index)
+                K[rows, cols] = Kb
+                if eval_gradient:
+                    dK[rows, cols] = dKb
+                if symmetric and j > i:
+                    K[cols.T, rows.T] = Kb.T
+                    if eval_gradient:
+                        dK[cols.T, rows.T] = dKb.transpose(1, 0, 2)
+        if symmetric:
             # The diagonal is the single expectation E[k(x_i, x_i)] of one variable (DESIGN.md).
-            idx = np.arange(a.n)
-            if eval_gradient:
-                K[idx, idx], dK[idx, idx, :] = self.expectation_diag(kernel, a, True)
-            else:
-                K[idx, idx] = self.expectation_diag(kernel, a)
+            for g in a:
+                d = _diag(kernel, g, eval_gradient)
+                if eval_gradient:
+                    K[g.index, g.index], dK[g.index, g.index, :] = d
+                else:
+                    K[g.index, g.index] = d
         return (K, dK) if eval_gradient else K
 
-    @staticmethod
-    def _reduce(kernel: Kernel, a: NodeSet, b: NodeSet, eval_gradient: bool):
-        """``W_a^T k(X_a, X_b) W_b`` (and the same for each gradient component).
 
-        When ``a is b`` only the blocks on and above the diagonal are evaluated: the rest is
-        their transpose.
-        """
-        if a.is_points and b.is_points:  # deterministic inputs: the plain kernel
-            out = kernel(a.X, b.X, eval_gradient=eval_gradient)
-            return out if eval_gradient else (out, None)
-        symmetric = a is b
-        n_par = len(kernel.theta) if eval_gradient else 0
-        qa, qb = a.per_input, b.per_input
-        if qa and qb:  # the same nodes for every input: sums over a reshape, no sparse product
-            return GaussHermite._reduce_uniform(kernel, a, b, qa, qb, symmetric, n_par)
-        Wa, Wb = a.weights_matrix(), b.weights_matrix()
-        K = np.zeros((a.n, b.n))
-        dK = np.zeros((a.n, b.n, n_par)) if eval_gradient else None
-        rows = max(1, _BLOCK // (len(b.w) * (1 + n_par)))
-        for lo in range(0, len(a.w), rows):
-            hi = lo + rows
-            start = lo if symmetric else 0
-            out = kernel(a.X[lo:hi], b.X[start:], eval_gradient=eval_gradient)
-            parts = [out[0] if eval_gradient else out]
-            parts += [out[1][..., p] for p in range(n_par)]
-            left, right = Wa[lo:hi].T, Wb[start:].T  # [n_a, rows], [n_b, T_b - start]
-            for target, k in zip([K] + [dK[..., p] for p in range(n_par)], parts, strict=True):
-                block = left @ (right @ k.T).T
-                if symmetric:  # the block's own square counts once, the rest twice
-                    off = block - left @ (Wb[lo:hi].T @ k[:, : hi - lo].T).T
-                    block = block + off.T
-                target += block
-        return K, dK
+def _block(kernel: Kernel, a: NodeGroup, b: NodeGroup, symmetric: bool, n_par: int):
+    """``E[k(x_i, x_j)]`` ``[n_a, n_b]`` (and its gradient ``[n_a, n_b, P]``) between two
+    groups; ``symmetric`` when ``a`` is ``b`` (the blocks below the diagonal mirrored)."""
+    qa, qb = a.q, b.q
+    if qa == 1 and qb == 1:  # points: the plain kernel
+        out = kernel(a.X, b.X, eval_gradient=n_par > 0)
+        return out if n_par else (out, None)
+    K = np.zeros((a.n, b.n))
+    dK = np.zeros((a.n, b.n, n_par)) if n_par else None
+    step = max(1, _BLOCK // (len(b.X) * (1 + n_par) * qa))  # inputs of a per block
+    for i0 in range(0, a.n, step):
+        i1 = min(i0 + step, a.n)
+        j0 = i0 if symmetric else 0
+        out = kernel(a.X[i0 * qa : i1 * qa], b.X[j0 * qb :], eval_gradient=n_par > 0)
+        parts = [out[0] if n_par else out]
+        parts += [out[1][..., p] for p in range(n_par)]
+        targets = [K] + [dK[..., p] for p in range(n_par)]
+        for target, k in zip(targets, parts, strict=True):
+            if k.flags.f_contiguous:  # the compiled kernel's column order: no copy
+                kt = k.T.reshape(-1, qb, i1 - i0, qa) @ a.w  # [B, qb, A]
+                block = np.einsum("bra,r->ab", kt, b.w)
+            else:
+                kk = np.ascontiguousarray(k).reshape(i1 - i0, qa, -1, qb) @ b.w  # [A, qa, B]
+                block = np.einsum("aqb,q->ab", kk, a.w)
+            target[i0:i1, j0:] += block
+            if symmetric:  # the block's own square counts once; mirror the rest
+                target[i1:, i0:i1] += block[:, i1 - i0 :].T
+    return K, dK
 
-    @staticmethod
-    def _reduce_uniform(
-        kernel: Kernel, a: NodeSet, b: NodeSet, qa: int, qb: int, symmetric: bool, n_par: int
-    ):
-        """:meth:`_reduce` for node sets with ``qa`` and ``qb`` nodes per input."""
-        wa, wb = a.w[:qa], b.w[:qb]
-        K = np.zeros((a.n, b.n))
-        dK = np.zeros((a.n, b.n, n_par)) if n_par else None
-        step = max(1, _BLOCK // (len(b.w) * (1 + n_par) * qa))  # inputs of a per block
-        for i0 in range(0, a.n, step):
-            i1 = min(i0 + step, a.n)
-            j0 = i0 if symmetric else 0
-            out = kernel(a.X[i0 * qa : i1 * qa], b.X[j0 * qb :], eval_gradient=n_par > 0)
-            parts = [out[0] if n_par else out]
-            parts += [out[1][..., p] for p in range(n_par)]
-            targets = [K] + [dK[..., p] for p in range(n_par)]
-            for target, k in zip(targets, parts, strict=True):
-                if k.flags.f_contiguous:  # the compiled kernel's column order: no copy
-                    kt = k.T.reshape(-1, qb, i1 - i0, qa) @ wa  # [B, qb, A]
-                    block = np.einsum("bra,r->ab", kt, wb)
-                else:
-                    kk = np.ascontiguousarray(k).reshape(i1 - i0, qa, -1, qb) @ wb  # [A, qa, B]
-                    block = np.einsum("aqb,q->ab", kk, wa)
-                target[i0:i1, j0:] += block
-                if symmetric:  # the block's own square counts once; mirror the rest
-                    target[i1:, i0:i1] += block[:, i1 - i0 :].T
-        return K, dK
 
-    @staticmethod
-    def expectation_diag(kernel: Kernel, nodes: NodeSet, eval_gradient: bool = False):
-        """``E[k(x_i, x_i)]`` ``[n]`` of each input, from its own nodes."""
-        if not eval_gradient:
-            return np.bincount(nodes.owner, nodes.w * kernel.diag(nodes.X), minlength=nodes.n)
-        d, dd = kernel.diag(nodes.X, eval_gradient=True)
-        out = np.bincount(nodes.owner, nodes.w * d, minlength=nodes.n)
-        grads = [
-            np.bincount(nodes.owner, nodes.w * dd[:, p], minlength=nodes.n)
-            for p in range(dd.shape[1])
-        ]
-        return out, np.column_stack(grads) if grads else np.zeros((nodes.n, 0))
+def _diag(kernel: Kernel, g: NodeGroup, eval_gradient: bool):
+    """``E[k(x_i, x_i)]`` ``[n]`` of each input of a group, from its own nodes."""
+    if not eval_gradient:
+        return kernel.diag(g.X).reshape(g.n, g.q) @ g.w
+    d, dd = kernel.diag(g.X, eval_gradient=True)
+    out = d.reshape(g.n, g.q) @ g.w
+    grads = np.einsum("nqp,q->np", dd.reshape(g.n, g.q, -1), g.w)
+    return out, grads

@@ -39,6 +39,10 @@ class SquaredExponentialKernel(Kernel):
         self.variance_bounds = variance_bounds
         self.lengthscale_bounds = lengthscale_bounds
 
+    def quadrature_scale(self) -> float:
+        """The shortest length scale (quadrature is only a check here: the closed form is exact)."""
+        return float(np.min(self.lengthscale))
+
     def _lam(self) -> np.ndarray:
         return np.broadcast_to(np.asarray(self.lengthscale, dtype=float) ** 2, (2,))
 

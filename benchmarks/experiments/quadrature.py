@@ -1,0 +1,84 @@
+"""The Gauss-Hermite rule's error against the input's spread, behind
+:data:`gpom.kernels.quadrature.SPREAD_LIMITS` and ``POINT_SPREAD``.
+
+For neural-network kernels of several length scales and biases (variance 1), inputs in a
+tile's frame (+-2 m, a fifth of them near its origin) with covariances of widest standard
+deviation ``rho * kernel.quadrature_scale()`` (random shape and heading): the largest error of a
+fixed ``q x q`` rule against a 30 x 30 rule, over the Girard Gram of the inputs and their
+expected kernel at 40 test points. The 30-point reference is checked against Monte Carlo
+(400,000 draws a pair) on overlapping pairs, where the kernel's kink makes the rule converge
+slowest. ``python benchmarks/experiments/quadrature.py``.
+"""
+
+import numpy as np
+
+from gpom.kernels.neural_network import NeuralNetworkKernel
+from gpom.kernels.quadrature import GaussHermite
+
+KERNELS = [(10.0, 0.05), (10.0, 0.2), (10.0, 1.0), (1.0, 0.5), (1.0, 2.0), (3.0, 0.3)]
+SPREADS = [0.005, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.7]
+COUNTS = [1, 2, 4, 6, 8, 10]
+
+
+def inputs(rng, n, sd):
+    mu = rng.uniform(-2, 2, (n, 2))
+    mu[: n // 5] = rng.uniform(-0.3, 0.3, (n // 5, 2))
+    mu[1] = mu[0] + 0.5 * sd  # overlapping
+    ang = rng.uniform(0, np.pi, n)
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    D = np.zeros((n, 2, 2))
+    D[:, 0, 0] = sd**2
+    D[:, 1, 1] = (sd * rng.uniform(0.1, 1, n)) ** 2
+    return mu, R @ D @ R.swapaxes(1, 2)
+
+
+def monte_carlo(kernel, mu, S, i, j, rng, draws=400_000):
+    La, Lb = np.linalg.cholesky(S[i]), np.linalg.cholesky(S[j])
+    xa = mu[i] + rng.normal(size=(draws, 2)) @ La.T
+    xb = mu[j] + rng.normal(size=(draws, 2)) @ Lb.T
+    p = np.array([kernel.bias**2, kernel.lengthscale**-2, kernel.lengthscale**-2])
+    xt = np.column_stack([np.ones(draws), xa])
+    yt = np.column_stack([np.ones(draws), xb])
+    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
+    den = np.sqrt(
+        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
+    )
+    k = 2 / np.pi * np.arcsin(num / den)
+    return k.mean(), k.std() / np.sqrt(draws)
+
+
+def main() -> None:
+    rng = np.random.default_rng(0)
+    worst = {q: {} for q in COUNTS}
+    reference_gap = 0.0
+    for bias, lengthscale in KERNELS:
+        kernel = NeuralNetworkKernel(1.0, bias, lengthscale)
+        scale = kernel.quadrature_scale()
+        print(f"bias {bias}, length scale {lengthscale} (quadrature scale {scale:.2f} m)")
+        for rho in SPREADS:
+            mu, S = inputs(rng, 50, rho * scale)
+            X = rng.uniform(-2, 2, (40, 2))
+            ref = GaussHermite(30).expectation(kernel, mu, S, X)
+            ref_gram = GaussHermite(30).expectation(kernel, mu, S)
+            mc, se = monte_carlo(kernel, mu, S, 0, 1, rng)
+            reference_gap = max(reference_gap, abs(ref_gram[0, 1] - mc) - 3 * se)
+            row = []
+            for q in COUNTS:
+                gh = GaussHermite(q, max_points=q)
+                err = max(  # one node: each input as a point at its mean
+                    np.abs(gh.expectation(kernel, mu, S, X) - ref).max(),
+                    np.abs(gh.expectation(kernel, mu, S) - ref_gram).max(),
+                )
+                worst[q][rho] = max(worst[q].get(rho, 0.0), err)
+                row.append(f"{q}: {err:.4f}")
+            print(f"  rho {rho:<5} " + "  ".join(row))
+    print("\nlargest error over the kernels, nodes per axis against rho:")
+    print("rho     " + "  ".join(f"{rho:>6}" for rho in SPREADS))
+    for q in COUNTS:
+        print(f"{q:>2} nodes " + "  ".join(f"{worst[q][rho]:.4f}" for rho in SPREADS))
+    print(f"30-point reference beyond 3 Monte Carlo standard errors by at most {reference_gap:.5f}")
+
+
+if __name__ == "__main__":
+    main()
