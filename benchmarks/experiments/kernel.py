@@ -1,7 +1,7 @@
 """The compiled neural-network kernel (``gpom[fast]``) against numpy's: the 0.1 m benchmark
 street's tiles on one process, each way twice.
 
-Measured (session 3, development machine): compiled 14.3 s, 13.8 s; numpy 21.0 s, 21.0 s.
+Measured (2-core development machine): compiled 14.3 s, 13.8 s; numpy 21.0 s, 21.0 s.
 
 python benchmarks/experiments/kernel.py
 """

@@ -3,7 +3,7 @@ tiles (the model of seed 0), per ``tile_size, margin, max_points, BLEND`` settin
 
 Per query row, a tile costs ~``n`` kernel entries and ~``n^2`` flops of triangular solve, and a
 map has ``(1 + 2 BLEND)^2`` rows per cell; so at equal point density smaller tiles with fewer
-points might serve the same cells for less. Measured (session 3, compiled kernel; GP AUC / FPR
+points might serve the same cells for less. Measured (compiled kernel; GP AUC / FPR
 at TPR 0.95, dense then sparse; seconds of the 0.1 m tiles):
 
 - 2, 1, 300, 0.25 (the defaults before): seed 0 0.862 / 0.366, 0.679 / 0.545; seed 1 0.886 /

@@ -282,6 +282,8 @@ class GPOccupancyMap:
             anchor = low if res is None else res * np.round(low / res) - 0.5 * res
         self.anchor_ = np.asarray(anchor, dtype=float)
         self.state_ = self._new_state(training)
+        # the nodes of each input from its spread against the fitted kernel's length scale
+        # (fixed at the starting kernel's while the hyperparameters are fitted)
         self.quadrature_ = GaussHermite(self.quadrature_points)
         self.n_scans_ = int(training.scan.max()) + 1
         self.updates_ = dict(
@@ -496,7 +498,7 @@ class GPOccupancyMap:
                 noise,
                 self.noise_bounds,
                 fit,
-                quadrature=self.quadrature_,
+                quadrature=GaussHermite(self.quadrature_points).for_kernel(kernel),
                 n_restarts=self.n_restarts if n_restarts is None else n_restarts,
                 rng=rng,
             )

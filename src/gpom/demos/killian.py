@@ -85,9 +85,10 @@ logger = logging.getLogger(__name__)
 #: scored as 3 x 3 (AUC 0.974 both) in a third of the time; every observation kept and 150-300
 #: drawn per tile (thinning to one point per class and 0.1 m cell threw away how often a place
 #: was seen: AUC 0.965 against 0.975). On the whole log, 200 points a tile gave the loop-closed
-#: GP AUC 0.954 / FPR 0.123 in 668 s on two busy cores, 150 points 0.950 / 0.148 in 520 s (session
-#: 1). With the compiled kernel (session 3) the demo takes 199 s (0.954 / 0.139), and 150 points
-#: also keep the Killian benchmark scene under 2 minutes.
+#: GP AUC 0.954 / FPR 0.123 in 668 s on two busy cores, 150 points 0.950 / 0.148 in 520 s (with
+#: the numpy kernel). With the compiled kernel the demo took 199 s (0.954 / 0.139), and 150 points
+#: also keep the Killian benchmark scene under 2 minutes. ``quadrature_points`` is the floor: the
+#: dead-reckoned inputs get up to 8 x 8 nodes (``docs/quadrature.md``).
 KILLIAN_MAPPER = {"quadrature_points": 2, "max_points": 150, "n_restarts": 0}
 
 #: The hyperparameters are learned from every this many-th training scan (a quarter of the

@@ -21,7 +21,7 @@ nodes, ``[n_a, q_a] x [n_b, q_b]``, evaluated in row blocks to bound memory.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -98,13 +98,21 @@ class GaussHermite:
     spread against the kernel's length scale (:data:`SPREAD_LIMITS`).
 
     ``n_points``: the fewest nodes per axis of an input that is not a point; ``max_points``: the
-    most (spreads beyond the last limit get these, with errors above 1%). Kernels without a
-    :meth:`~gpom.kernels.base.Kernel.quadrature_scale` give every input with a nonzero
-    covariance ``n_points`` nodes per axis.
+    most (spreads beyond the last limit get these, with errors above 1%). ``scale``: the length
+    the spreads are measured against; None: the kernel's own
+    :meth:`~gpom.kernels.base.Kernel.quadrature_scale` at each call. A hyperparameter fit holds
+    it fixed (:meth:`for_kernel` of the starting kernel), so the node counts, and with them the
+    objective, do not jump as the length scale moves. Kernels without a scale give every input
+    with a nonzero covariance ``n_points`` nodes per axis.
     """
 
     n_points: int = 2
     max_points: int = 8
+    scale: float | None = None
+
+    def for_kernel(self, kernel: Kernel) -> GaussHermite:
+        """This rule with its ``scale`` fixed at ``kernel``'s."""
+        return replace(self, scale=kernel.quadrature_scale())
 
     def node_counts(self, S: np.ndarray, scale: float | None) -> np.ndarray:
         """Nodes per axis ``[N]`` of inputs with covariances ``S [N, 2, 2]``."""
@@ -147,7 +155,7 @@ class GaussHermite:
         eval_gradient: bool = False,
     ):
         """See :meth:`gpom.kernels.base.Kernel.expected`."""
-        scale = kernel.quadrature_scale()
+        scale = kernel.quadrature_scale() if self.scale is None else self.scale
         a = self.groups(mu1, S1, scale)
         n_a = len(mu1)
         if mu2 is None:
