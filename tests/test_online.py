@@ -166,3 +166,22 @@ def test_an_update_without_usable_beams_changes_nothing(scans, batch):
     assert model.n_scans_ == len(scans) + 1
     _assert_same_points(model, batch)
     assert model.training_.counts["invalid_beams"] == 3 + batch.training_.counts["invalid_beams"]
+
+
+def test_a_coarser_free_lattice_keeps_updates_and_merges_exact(scans):
+    coarse = dict(FAST, free_merge_resolution=0.2)
+    batch = GPOccupancyMap(**coarse).fit(scans)
+    online = GPOccupancyMap(**coarse).fit(scans[:9]).update(scans[9:15]).update(scans[15:])
+    _assert_same_points(_same_fit(online, batch), batch)
+    assert np.max(np.abs(online.predict_proba(X) - batch.predict_proba(X))) <= 1e-9
+    other = room_scans(n_poses=10, n_beams=90, seed=5, shift=(4.0, 1.0), **NOISY)
+    both = GPOccupancyMap(**coarse).fit(scans + other)
+    merged = GPOccupancyMap(**coarse).fit(scans).merge(GPOccupancyMap(**coarse).fit(other))
+    _assert_same_points(merged, both)
+    fine = GPOccupancyMap(**FAST).fit(scans).training_
+    free = batch.training_.y < 0
+    assert free.sum() < 0.5 * (fine.y < 0).sum()  # fewer free points...
+    np.testing.assert_array_equal(batch.training_.mean[~free], fine.mean[fine.y > 0])  # same hits
+    assert batch.training_.weight.sum() == fine.weight.sum()  # ...carrying every observation
+    with pytest.raises(InputError, match="free_merge_resolution"):
+        GPOccupancyMap(**dict(FAST, free_merge_resolution=0.07)).fit(scans[:4])

@@ -112,6 +112,24 @@ def test_merging_keeps_every_observation_in_one_point_a_cell():
         training_points([a], merge_resolution=0.0)
 
 
+def test_free_points_may_merge_on_cells_of_their_own():
+    from gpom.training import merge
+
+    scans = room_scans(n_poses=6, n_beams=60, seed=2, pose_std=(0.02, 0.02, 0.005))
+    full = training_points(scans, free_spacing=0.5)
+    anchor = merge_anchor(scans, (0.05, 0.2))
+    merged = merge(full, (0.05, 0.2), anchor)
+    for y, side in ((1, 0.05), (-1, 0.2)):
+        sel = full.y == y
+        cell = np.floor((full.mean[sel] - anchor) / side).astype(int)
+        level = _spread_level(full.cov[sel])
+        groups = {(*c, lv) for c, lv in zip(cell.tolist(), level.tolist(), strict=True)}
+        assert np.sum(merged.y == y) == len(groups)
+        assert merged.weight[merged.y == y].sum() == sel.sum()
+    # the corner lies on both lattices: half a fine cell off the free cells' world-fixed lattice
+    np.testing.assert_allclose((anchor + 0.025) / 0.2, np.round((anchor + 0.025) / 0.2), atol=1e-9)
+
+
 def test_worker_processes_give_the_same_points():
     from scenes import room_scans
 

@@ -26,7 +26,9 @@ from gpom.map_state import TILE_CACHE, MapState
 from gpom.scan import Scan
 from gpom.tiling import Tiling, stratified_subsample
 from gpom.training import (
+    Lattice,
     TrainingSet,
+    cell_sizes,
     check_heading_spread,
     combine,
     merge_anchor,
@@ -126,6 +128,10 @@ class GPOccupancyMap:
         become one point whose weight counts them; a tile's capped draw picks points in
         proportion to their weights, as it would pick from the unmerged points. None keeps
         every point.
+    free_merge_resolution : the cell size [m] free points merge on, a whole multiple of
+        ``merge_resolution`` (None: the same). Coarser cells bound a long log's points by the
+        area it saw with fewer points a square metre (``docs/growth.md``: 0.2 m keeps a fifth
+        of the development logs' points at similar scores, and loses where scans are sparse).
     tile_size, margin : side of a square inference tile and the margin of training data around
         it [m].
     max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
@@ -176,6 +182,7 @@ class GPOccupancyMap:
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
         free_noise_margin: float = 2.0,
         merge_resolution: float | None = 0.05,
+        free_merge_resolution: float | None = None,
         tile_size: float = 2.0,
         margin: float = 1.0,
         max_points: int = 300,
@@ -201,6 +208,7 @@ class GPOccupancyMap:
         self.near_hit_offsets = near_hit_offsets
         self.free_noise_margin = free_noise_margin
         self.merge_resolution = merge_resolution
+        self.free_merge_resolution = free_merge_resolution
         self.tile_size = tile_size
         self.margin = margin
         self.max_points = max_points
@@ -230,7 +238,7 @@ class GPOccupancyMap:
         held = _calibration_scans(len(scans))
         if len(scans) == 0:
             raise InputError("scans: no scans given")
-        res = self.merge_resolution
+        res = self._lattice()
         first = np.asarray(scans[0].pose[:2], dtype=float)
         anchor = first if res is None else merge_anchor(scans, res)  # the sets' lattice
         if held is None:  # too few scans to keep any out: leave-one-out
@@ -278,8 +286,12 @@ class GPOccupancyMap:
         # identities, so a map updated scan by scan draws as the batch map (gpom.map_state)
         if anchor is None:
             low = training.mean.min(axis=0)
-            res = self.merge_resolution
-            anchor = low if res is None else res * np.round(low / res) - 0.5 * res
+            lattice = self._lattice()
+            if lattice is None:
+                anchor = low
+            else:
+                res, free = cell_sizes(lattice)
+                anchor = free * np.round(low / free) - 0.5 * res  # as merge_anchor
         self.anchor_ = np.asarray(anchor, dtype=float)
         self.state_ = self._new_state(training)
         # the nodes of each input from its spread against the fitted kernel's length scale
@@ -367,6 +379,7 @@ class GPOccupancyMap:
         other._check_fitted()
         shaping = (
             "merge_resolution",
+            "free_merge_resolution",
             "tile_size",
             "margin",
             "max_points",
@@ -374,9 +387,9 @@ class GPOccupancyMap:
             "random_state",
         )
         differ = [k for k in shaping if getattr(self, k) != getattr(other, k)]
-        res = self.merge_resolution
-        if res is not None and not differ:
-            step = (other.anchor_ - self.anchor_) / res
+        lattice = self._lattice()
+        if lattice is not None and not differ:
+            step = (other.anchor_ - self.anchor_) / max(cell_sizes(lattice))  # both lattices
             if not np.allclose(step, np.round(step), atol=1e-6):
                 differ.append("merge lattice")
         if differ:
@@ -409,7 +422,7 @@ class GPOccupancyMap:
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
-            merge_resolution=self.merge_resolution,
+            merge_resolution=self._lattice(),
             workers=self.n_jobs,
         )
 
@@ -433,7 +446,7 @@ class GPOccupancyMap:
             training,
             tiling=Tiling(anchor, float(self.tile_size)),  # on the merge lattice
             margin=float(self.margin),
-            merge_resolution=self.merge_resolution,
+            merge_resolution=self._lattice(),
             anchor=anchor,
             seed=self.random_state,
             cache=int(self.tile_cache),
@@ -569,6 +582,21 @@ class GPOccupancyMap:
         if not 0 < self.max_hit_fraction <= 1:
             raise InputError(f"max_hit_fraction: must be in (0, 1], got {self.max_hit_fraction}")
         classify(np.zeros(0), self.free_threshold, self.occupied_threshold)  # validates
+        free, res = self.free_merge_resolution, self.merge_resolution
+        if free is not None:
+            ratio = free / res if res else 0.0
+            if not (ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
+                raise InputError(
+                    f"free_merge_resolution: must be a whole multiple of merge_resolution "
+                    f"({res}), got {free}"
+                )
+
+    def _lattice(self) -> Lattice | None:
+        """The merge lattice of the points: None, one cell size, or ``(hits, free)``."""
+        res, free = self.merge_resolution, self.free_merge_resolution
+        if res is None or free is None or free == res:
+            return res
+        return (float(res), float(free))
 
     def _choose_regions(self) -> list[tuple[float, float, float, float]]:
         """The user's ``fit_region``, or the ``n_fit_regions`` windows of one tile plus margins,

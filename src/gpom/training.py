@@ -32,6 +32,7 @@ from gpom.uncertainty import HEADING_STD_LIMIT, UnscentedTransform
 
 __all__ = [
     "TrainingSet",
+    "cell_sizes",
     "check_heading_spread",
     "combine",
     "merge",
@@ -91,7 +92,7 @@ class TrainingSet:
 
 def combine(
     parts: Sequence[TrainingSet],
-    merge_resolution: float | None = None,
+    merge_resolution: Lattice | None = None,
     anchor: np.ndarray | None = None,
 ) -> TrainingSet:
     """One training set of ``parts`` in order (merged again by :func:`merge` on the lattice at
@@ -119,14 +120,28 @@ def combine(
     return training
 
 
-def merge_anchor(scans: Sequence[Scan], resolution: float) -> np.ndarray:
+Lattice = float | tuple[float, float]
+"""A merge lattice's cell size [m]: one for both classes, or ``(hits, free)``; the free cells a
+whole multiple of the hits' on the same corner."""
+
+
+def cell_sizes(resolution: Lattice) -> tuple[float, float]:
+    """``(hits, free)`` cell sizes of a merge lattice."""
+    if isinstance(resolution, tuple | list):
+        return float(resolution[0]), float(resolution[1])
+    return float(resolution), float(resolution)
+
+
+def merge_anchor(scans: Sequence[Scan], resolution: Lattice) -> np.ndarray:
     """The corner of the merge lattice of ``scans``: the corner, on a world-fixed lattice (cell
     centres at whole multiples of ``resolution``), nearest the first pose less half a cell. Exact
     data at whole cells (simulated ranges, round poses) lie mid-cell, not on an edge; the lattice
     moves with a shifted scene; and every log in one frame merges on the same cells, so a map
-    continued with new scans, or two robots' maps merged, merge as one fit on all the scans."""
-    res = float(resolution)
-    return res * np.round(np.asarray(scans[0].pose[:2], dtype=float) / res) - 0.5 * res
+    continued with new scans, or two robots' maps merged, merge as one fit on all the scans.
+    With free cells of their own (``(hits, free)``) the corner is the nearest such corner on the
+    free cells' world-fixed lattice, so that it is on both."""
+    res, free = cell_sizes(resolution)  # the free cells' corners on a world-fixed lattice too
+    return free * np.round(np.asarray(scans[0].pose[:2], dtype=float) / free) - 0.5 * res
 
 
 def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
@@ -156,15 +171,17 @@ _CELL_BITS = 28
 _LEVEL_OFFSET = 32
 
 
-def merge_keys(training: TrainingSet, resolution: float, anchor: np.ndarray) -> np.ndarray:
+def merge_keys(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -> np.ndarray:
     """The identity of each point's merge group, one ``int64 [N]``: its cell on the lattice
     (``resolution``, corner ``anchor``), class and band of input spread. Points of one key are
     repeated observations of one place (:func:`merge`); a merged point keeps its members' key."""
-    cell = np.floor((training.mean - anchor) / resolution)
+    hits, free = cell_sizes(resolution)
+    side = hits if hits == free else np.where(training.y > 0, hits, free)[:, None]
+    cell = np.floor((training.mean - anchor) / side)
     half = 2.0 ** (_CELL_BITS - 1)
     if cell.size and not np.all(np.abs(cell) < half):
         raise InputError(
-            f"training points: more than {half * resolution:.3g} m from the map's origin "
+            f"training points: more than {half * hits:.3g} m from the map's origin "
             "(a frame with a far origin: subtract an offset from the poses)"
         )
     cell = cell.astype(np.int64) + (1 << (_CELL_BITS - 1))
@@ -177,8 +194,9 @@ def merge_keys(training: TrainingSet, resolution: float, anchor: np.ndarray) -> 
     )
 
 
-def merge(training: TrainingSet, resolution: float, anchor: np.ndarray) -> TrainingSet:
-    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``),
+def merge(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -> TrainingSet:
+    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``;
+    ``(hits, free)``: free points on cells of their own size),
     for each class and each band of input spread (:data:`MERGE_SPREAD_FLOOR`), the points into
     one that carries them all.
 
@@ -242,7 +260,7 @@ def training_points(
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
     free_noise_margin: float = 2.0,
-    merge_resolution: float | None = None,
+    merge_resolution: Lattice | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
     workers: int = 1,
@@ -290,7 +308,7 @@ def training_point_sets(
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
     free_noise_margin: float = 2.0,
-    merge_resolution: float | None = None,
+    merge_resolution: Lattice | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
     workers: int = 1,
@@ -308,7 +326,7 @@ def training_point_sets(
         )
     if not free_noise_margin >= 0:
         raise InputError(f"free_noise_margin: must be >= 0, got {free_noise_margin}")
-    if merge_resolution is not None and not merge_resolution > 0:
+    if merge_resolution is not None and not min(cell_sizes(merge_resolution)) > 0:
         raise InputError(f"merge_resolution: must be > 0 or None, got {merge_resolution}")
     if len(scans) == 0:
         raise InputError("scans: no scans given")

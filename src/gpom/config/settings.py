@@ -216,6 +216,14 @@ class ModelSettings:
             check=_positive,
         ),
     )
+    free_merge_resolution: float | None = field(
+        default=_MAPPER["free_merge_resolution"],
+        metadata=doc(
+            "free points merge per cell of this size, a multiple of merge_resolution "
+            "(empty: the same) [m]",
+            check=_positive,
+        ),
+    )
     tile_size: float = field(
         default=_MAPPER["tile_size"],
         metadata=doc("side of an inference tile [m]", check=_positive, flag="--tile-size"),
@@ -275,6 +283,7 @@ class ModelSettings:
             near_hit_offsets=tuple(self.near_hit_offsets),
             free_noise_margin=self.free_noise_margin,
             merge_resolution=self.merge_resolution,
+            free_merge_resolution=self.free_merge_resolution,
             tile_size=self.tile_size,
             margin=self.margin,
             max_points=self.max_points,
