@@ -4,8 +4,8 @@ score (``gpom map LOG --hold-out 10``'s protocol, the GP at the points) against
 draws (``random_state``).
 
 ``python benchmarks/experiments/free_merge.py FREE SEED [LOG ...]`` (FREE in metres, ``none``:
-the default; default logs: every log in ``../shared/data/logs``); one JSON line a log. Results:
-``docs/growth.md``.
+the default; default logs: every log in ``../shared/data/logs``; ``street``: the street demo,
+scored on every cell); one JSON line a log. Results: ``docs/growth.md``.
 """
 
 import json
@@ -47,12 +47,29 @@ def run(path: Path, free: float | None, seed: int) -> dict:
     }
 
 
+def street(free: float | None, seed: int) -> dict:
+    import tempfile
+
+    from gpom.demos.street import run_street
+
+    with tempfile.TemporaryDirectory() as out:
+        params = {"free_merge_resolution": free}
+        m = run_street(Path(out), seed=seed, figures=False, mapper_params=params)
+    out = {"log": "street", "free_merge_resolution": free, "seed": seed}
+    for regime in ("dense", "sparse"):
+        gp = m[regime]["gp"]
+        out[regime] = {k: round(float(gp[k]), 4) for k in ("auc", "fpr_at_tpr95", "nll", "ece")}
+        out[regime]["points"] = m[regime]["n_training_points"]
+    return out
+
+
 def main() -> None:
     free = None if sys.argv[1] == "none" else float(sys.argv[1])
     seed = int(sys.argv[2])
     paths = [Path(p) for p in sys.argv[3:]] or sorted(LOGS.glob("*.gz"))
     for path in paths:
-        print(json.dumps(run(path, free, seed)), flush=True)
+        result = street(free, seed) if str(path) == "street" else run(path, free, seed)
+        print(json.dumps(result), flush=True)
 
 
 if __name__ == "__main__":
