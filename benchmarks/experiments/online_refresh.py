@@ -4,12 +4,12 @@ development log.
 
 ``batch``: :meth:`~gpom.mapper.GPOccupancyMap.fit` on the training scans. ``online``: ``fit``
 on the first ``FIT_SCANS`` (``gpom replay``'s default ``--fit-scans``), then ``update`` in
-steps of ``STEP`` scans with ``refresh_every=REFRESH`` (hyperparameters relearnt warm-started,
-the PLSC on leave-one-out predictions: :meth:`~gpom.mapper.GPOccupancyMap.refresh`), a final
-refresh after the last update. ``as fitted``: the same updates with the hyperparameters and
-PLSC of the first scans kept. AUC, FPR at TPR 0.95, log loss and ECE at the held-out points.
+steps of ``STEP`` scans with ``refresh_every=REFRESH`` (hyperparameters relearnt
+warm-started, the PLSC calibrated on the update's scans before they go in: the map's own
+held-out scans). ``as fitted``: the same updates with the hyperparameters and PLSC of the first
+scans kept. AUC, FPR at TPR 0.95, log loss and ECE at the held-out points.
 ``python benchmarks/experiments/online_refresh.py [LOG ...]`` (default: every log in
-``../shared/data/logs``).
+``../shared/data/logs``); results in the README ("Growing a map").
 """
 
 import json
@@ -24,7 +24,7 @@ from gpom.tile_query import predict_tiles
 
 FIT_SCANS = 200
 STEP = 50
-REFRESH = 500
+REFRESH = 200
 LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 
 
@@ -47,8 +47,6 @@ def run(path: Path) -> dict:
         model = GPOccupancyMap(n_jobs=2, refresh_every=every).fit(train[:FIT_SCANS])
         for lo in range(FIT_SCANS, len(train), STEP):
             model.update(train[lo : lo + STEP])
-        if every is not None:
-            model.refresh()
         out[name] = _score(model, points)
         out[f"{name}_seconds"] = round(time.perf_counter() - start, 1)
         out[f"{name}_refreshes"] = len(model.updates_["refreshed_at"])

@@ -151,8 +151,11 @@ class GPOccupancyMap:
     n_jobs : processes building the training points in :meth:`fit` (the same points either
         way; tiles are spread by :mod:`gpom.backends`).
     refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
-        current ones) and the PLSC (leave-one-out) after every this many new scans; None (the
-        default) keeps those of :meth:`fit`. ``updates_`` records which.
+        current ones) and the PLSC once this many new scans have come, in the update that
+        brings them, before its scans go in: the PLSC is calibrated on the map's predictions
+        at those scans' test points, scans the map has not seen (leave-one-out when too few of
+        their points lie near its data). None (the default) keeps those of :meth:`fit`.
+        ``updates_`` records which.
     tile_cache : fitted tile GPs kept between queries (0: none); :meth:`update` drops those
         whose data changed, so a query after an update refits only those tiles.
 
@@ -310,25 +313,35 @@ class GPOccupancyMap:
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else default_kernel()
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
-            source, plsc = "held-out", None
-            labelled = None
-            if calibration is not None:
-                labelled = self._held_out_predictions(*calibration, rng)
-            if labelled is not None:
-                with warnings.catch_warnings(record=True) as caught:
-                    warnings.simplefilter("always", ConvergenceWarning)
-                    plsc = PLSC().fit(*labelled)
-                if caught:  # e.g. the held-out scans saw only what no other scan did
-                    log.warning(
-                        "calibration on held-out scans failed (%s): leave-one-out instead",
-                        caught[0].message,
-                    )
-                    plsc = None
-            if plsc is None:
-                source, labelled = "leave-one-out", self._loo_predictions(regions)
+            self._calibrate(regions, calibration, rng)
+        return self
+
+    def _calibrate(
+        self,
+        regions: list[tuple[TrainingSet, np.ndarray]],
+        calibration: tuple[TrainingSet, HeldOutPoints] | None,
+        rng,
+    ) -> None:
+        """Fit the PLSC on the predictions of a map of ``calibration``'s training set at its
+        held-out points (:meth:`_held_out_predictions`), or, without them or when that fails,
+        on the fit regions' leave-one-out predictions; sets ``classifier_``, ``calibration_``."""
+        source, plsc, labelled = "held-out", None, None
+        if calibration is not None:
+            labelled = self._held_out_predictions(*calibration, rng)
+        if labelled is not None:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ConvergenceWarning)
                 plsc = PLSC().fit(*labelled)
-            self.classifier_ = plsc
-        self.calibration_ = source
+            if caught:  # e.g. the held-out scans saw only what no other scan did
+                log.warning(
+                    "calibration on held-out scans failed (%s): leave-one-out instead",
+                    caught[0].message,
+                )
+                plsc = None
+        if plsc is None:
+            source, labelled = "leave-one-out", self._loo_predictions(regions)
+            plsc = PLSC().fit(*labelled)
+        self.classifier_, self.calibration_ = plsc, source
         log.info(
             "PLSC offset %.4g scale %.4g (on %d %s predictions)",
             plsc.offset_,
@@ -336,7 +349,6 @@ class GPOccupancyMap:
             len(labelled[0]),
             source,
         )
-        return self
 
     # -- growing a fitted map ---------------------------------------------------------------
     def update(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
@@ -360,14 +372,15 @@ class GPOccupancyMap:
             check_spread=False,
             **self._point_settings(),
         )
+        every, refreshed = self.refresh_every, self.updates_["refreshed_at"]
+        since = self.n_scans_ - (refreshed[-1] if refreshed else self.updates_["fitted_scans"])
+        due = every is not None and since + len(scans) >= int(every)
+        if due:  # before the scans go in: they are the calibration's held-out scans
+            self._refresh(scans)
         self._add(training, len(scans))
         self.updates_["updated_scans"] += len(scans)
-        every = self.refresh_every
-        if every is not None:
-            last = self.updates_["refreshed_at"][-1] if self.updates_["refreshed_at"] else None
-            since = self.n_scans_ - (last if last is not None else self.updates_["fitted_scans"])
-            if since >= int(every):
-                self.refresh()
+        if due:
+            refreshed.append(self.n_scans_)
         return self
 
     def merge(self, other: GPOccupancyMap) -> GPOccupancyMap:
@@ -401,20 +414,30 @@ class GPOccupancyMap:
     def refresh(self) -> GPOccupancyMap:
         """Relearn the hyperparameters on the map's current fit regions, starting from the
         current ones (no restarts), and the PLSC on those regions' leave-one-out predictions;
-        every cached tile GP is dropped."""
+        every cached tile GP is dropped. (A refresh on the ``refresh_every`` schedule of
+        :meth:`update` calibrates the PLSC on the new scans instead, held out.)"""
         self._check_fitted()
+        self._refresh(None)
+        self.updates_["refreshed_at"].append(self.n_scans_)
+        return self
+
+    def _refresh(self, held_out: Sequence[Scan] | None) -> None:
+        """:meth:`refresh`, with the PLSC calibrated on the predictions of the map as it is at
+        the test points of ``held_out`` scans not in it yet (leave-one-out without them, or
+        when too few of their points lie near the map's data)."""
         rng = np.random.default_rng([self.random_state, self.n_scans_])
         regions = self._regions()
+        calibration = None
+        if held_out:
+            points = uniform_held_out_points(list(held_out), seed=self.random_state)
+            if np.unique(points.occupied).size == 2:
+                calibration = (self.training_, points)
         with _one_blas_thread(), jitter_reported("GPOccupancyMap.refresh"):
             start = copy.deepcopy(self.kernel_)
             self._fit_hyperparameters(start, regions, rng, noise=self.noise_, n_restarts=0)
-            labelled = self._loo_predictions(regions)
-            self.classifier_ = PLSC().fit(*labelled)
-        self.calibration_ = "leave-one-out"
+            self._calibrate(regions, calibration, rng)
         self.state_.forget()
         self.updates_["hyperparameters"] = "refreshed"
-        self.updates_["refreshed_at"].append(self.n_scans_)
-        return self
 
     def _point_settings(self) -> dict:
         return dict(

@@ -253,7 +253,7 @@ class ModelSettings:
         default=_MAPPER["refresh_every"],
         metadata=doc(
             "when a model is continued (--prior): relearn the hyperparameters (warm-started) "
-            "and the PLSC (leave-one-out) after every this many new scans (null: keep the fit's)",
+            "and the PLSC (on new scans, held out) after every this many (null: keep the fit's)",
             check=_at_least(1),
         ),
     )
