@@ -150,10 +150,9 @@ def test_refresh_on_a_schedule_is_warm_started_and_recorded(scans):
     model.update(scans[10:12])
     assert model.updates_["refreshed_at"] == [12]
     assert model.updates_["hyperparameters"] == "refreshed"
-    assert model.calibration_ == "held-out"  # on the update's two scans, before they went in
+    assert model.calibration_ == "leave-one-out"  # two scans: too few to hold out
     model.update(scans[12:])
     assert model.updates_["refreshed_at"] == [12, 24]
-    assert model.calibration_ == "held-out"
     p = model.predict_proba(X)
     assert np.all((p >= 0) & (p <= 1)) and np.ptp(p) > 0.5
     model.refresh()  # an explicit refresh has no scans to hold out
@@ -164,14 +163,14 @@ def test_a_scheduled_refresh_calibrates_on_the_scans_it_has_not_seen(scans):
     from gpom.classifier import PLSC
     from gpom.evaluation import uniform_held_out_points
 
-    model = GPOccupancyMap(refresh_every=8, **FAST).fit(scans[:12])
-    twin = GPOccupancyMap(refresh_every=8, **FAST).fit(scans[:12])
-    model.update(scans[12:])
-    assert model.calibration_ == "held-out"
+    model = GPOccupancyMap(refresh_every=8, **FAST).fit(scans[:4])
+    twin = GPOccupancyMap(refresh_every=8, **FAST).fit(scans[:4])
+    model.update(scans[4:])  # 20 scans: held out, as fit would
+    assert model.calibration_ == "held-out" and model.updates_["refreshed_at"] == [24]
     # the same hyperparameters on the map before the update, predicted at the new scans'
     # test points: the PLSC fitted on those predictions is the refreshed map's
     twin.kernel_, twin.noise_ = model.kernel_, model.noise_
-    points = uniform_held_out_points(scans[12:], seed=twin.random_state)
+    points = uniform_held_out_points(scans[4:], seed=twin.random_state)
     mean, var = twin.predict(points.points)
     informed = mean != 0.0
     y = np.where(points.occupied, 1.0, -1.0)[informed]

@@ -153,8 +153,9 @@ class GPOccupancyMap:
     refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
         current ones) and the PLSC once this many new scans have come, in the update that
         brings them, before its scans go in: the PLSC is calibrated on the map's predictions
-        at those scans' test points, scans the map has not seen (leave-one-out when too few of
-        their points lie near its data). None (the default) keeps those of :meth:`fit`.
+        at those scans' test points, scans the map has not seen (leave-one-out for updates of
+        fewer than 20 scans, as :meth:`fit` decides, or when too few of their points lie near
+        its data). None (the default) keeps those of :meth:`fit`.
         ``updates_`` records which.
     tile_cache : fitted tile GPs kept between queries (0: none); :meth:`update` drops those
         whose data changed, so a query after an update refits only those tiles.
@@ -423,12 +424,13 @@ class GPOccupancyMap:
 
     def _refresh(self, held_out: Sequence[Scan] | None) -> None:
         """:meth:`refresh`, with the PLSC calibrated on the predictions of the map as it is at
-        the test points of ``held_out`` scans not in it yet (leave-one-out without them, or
-        when too few of their points lie near the map's data)."""
+        the test points of ``held_out`` scans not in it yet (leave-one-out without them, with
+        fewer than ``2 * CALIBRATION_EVERY`` of them, as :meth:`fit` decides, or when too few of
+        their points lie near the map's data)."""
         rng = np.random.default_rng([self.random_state, self.n_scans_])
         regions = self._regions()
         calibration = None
-        if held_out:
+        if held_out is not None and len(held_out) >= 2 * CALIBRATION_EVERY:  # as fit's rule
             points = uniform_held_out_points(list(held_out), seed=self.random_state)
             if np.unique(points.occupied).size == 2:
                 calibration = (self.training_, points)
