@@ -27,7 +27,8 @@ TWO_PLATFORM_POSE_STD = {"platform_1": (0.02, 0.02, 0.002), "platform_2": (0.15,
 #: Mapper settings of the two-platform demo: Platform II's noisy inputs take the full
 #: quadrature, so 2 x 2 nodes keep the four runs to a few minutes on two cores (3 x 3 nodes with
 #: 500 points a tile took ~0.5 s a tile, ~30 minutes; measured AUC of the fused map, before the
-#: free-sample noise margin: 0.9348 with 3 x 3 nodes and 300 points, 0.9353 with 2 x 2).
+#: free-sample noise margin: 0.9348 with 3 x 3 nodes and 300 points, 0.9353 with 2 x 2). Now the
+#: floor: inputs spread widely against the kernel's length scale get more (docs/quadrature.md).
 TWO_PLATFORM_MAPPER = {"quadrature_points": 2}
 
 
