@@ -607,12 +607,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         counts = dict(model.training_.counts)
         info = {
             "fit_key": key,
-            "log": str(log_path),
-            "format": log.format,
-            "poses": config.poses,
-            "updates": model_updates(model),
-            "trajectory": trajectory,
-            "no_return": None if log.no_return is None else log.no_return._asdict(),
+            **model_info(log, log_path, config.poses, model, trajectory),
             "counts": {
                 "scans": len(fit_scans),
                 "training_points": len(model.training_),
@@ -664,6 +659,20 @@ def model_updates(model: Any) -> dict[str, Any]:
     u["refreshed_at"] = list(u.get("refreshed_at", []))
     u["calibration"] = getattr(model, "calibration_", None)
     return u
+
+
+def model_info(log: Log, log_path: Path, poses: str, model: Any, trajectory) -> dict[str, Any]:
+    """What a saved model says of the log it was made from (``gpom map`` and ``gpom replay``):
+    the log, its format, which poses, how the model grew, the trajectory and the no-return
+    marker."""
+    return {
+        "log": str(log_path),
+        "format": log.format,
+        "poses": poses,
+        "updates": model_updates(model),
+        "trajectory": trajectory,
+        "no_return": None if log.no_return is None else log.no_return._asdict(),
+    }
 
 
 def merge_models(paths: list[Path], out: Path) -> tuple[Path, dict[str, Any]]:

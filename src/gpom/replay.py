@@ -300,7 +300,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
         default_bounds,
         finish_run,
         fit_progress,
-        model_updates,
+        model_info,
         prepared_log,
         sample_and_write,
     )
@@ -409,14 +409,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     model.state_.forget()
     tiles = out / "tiles"
     tiles.mkdir(parents=True, exist_ok=True)
-    info = {
-        "log": str(log_path),
-        "format": log.format,
-        "poses": config.poses,
-        "updates": model_updates(model),
-        "trajectory": trajectory,
-        "no_return": None if log.no_return is None else log.no_return._asdict(),
-    }
+    info = model_info(log, log_path, config.poses, model, trajectory)
     model_file = save_model(tiles / "model.pkl", model, info)
     bounds = config.region or default_bounds(model, resolution)
     config.region = tuple(bounds)
