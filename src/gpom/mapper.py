@@ -31,6 +31,7 @@ from gpom.training import (
     cell_sizes,
     check_heading_spread,
     combine,
+    lattice_corner,
     merge_anchor,
     require_points,
     training_point_sets,
@@ -289,13 +290,8 @@ class GPOccupancyMap:
         # observations a (merged) point carries; the priorities are functions of the points'
         # identities, so a map updated scan by scan draws as the batch map (gpom.map_state)
         if anchor is None:
-            low = training.mean.min(axis=0)
-            lattice = self._lattice()
-            if lattice is None:
-                anchor = low
-            else:
-                res, free = cell_sizes(lattice)
-                anchor = free * np.round(low / free) - 0.5 * res  # as merge_anchor
+            low, lattice = training.mean.min(axis=0), self._lattice()
+            anchor = low if lattice is None else lattice_corner(low, lattice)
         self.anchor_ = np.asarray(anchor, dtype=float)
         self.state_ = self._new_state(training)
         # the nodes of each input from its spread against the fitted kernel's length scale

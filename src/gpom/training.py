@@ -140,8 +140,14 @@ def merge_anchor(scans: Sequence[Scan], resolution: Lattice) -> np.ndarray:
     continued with new scans, or two robots' maps merged, merge as one fit on all the scans.
     With free cells of their own (``(hits, free)``) the corner is the nearest such corner on the
     free cells' world-fixed lattice, so that it is on both."""
-    res, free = cell_sizes(resolution)  # the free cells' corners on a world-fixed lattice too
-    return free * np.round(np.asarray(scans[0].pose[:2], dtype=float) / free) - 0.5 * res
+    return lattice_corner(np.asarray(scans[0].pose[:2], dtype=float), resolution)
+
+
+def lattice_corner(point: np.ndarray, resolution: Lattice) -> np.ndarray:
+    """The merge lattice's corner nearest ``point [2]`` less half a (hit) cell, on the free
+    cells' world-fixed lattice too (:func:`merge_anchor`)."""
+    res, free = cell_sizes(resolution)
+    return free * np.round(np.asarray(point, dtype=float) / free) - 0.5 * res
 
 
 def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
