@@ -215,6 +215,7 @@ _MAP_FLAGS = {
     "max_scans": "max_scans",
     "tile_size": "model.tile_size",
     "max_points": "model.max_points",
+    "split_points": "model.split_points",
     "seed": "model.seed",
     "outputs": "outputs",
     "keep_tiles": "keep_tiles",
@@ -654,6 +655,7 @@ def _add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
     p.add_argument("--max-scans", metavar="N", help=_help(cls, "max_scans"))
     p.add_argument("--tile-size", metavar="M", help=_help(cls, "model.tile_size"))
     p.add_argument("--max-points", metavar="N", help=_help(cls, "model.max_points"))
+    p.add_argument("--split-points", metavar="N", help=_help(cls, "model.split_points"))
     p.add_argument("--seed", metavar="N", help=_help(cls, "model.seed"))
     p.add_argument(
         "--save-model", action="store_const", const="true", help=_help(cls, "save_model")

@@ -24,7 +24,8 @@ from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.map_state import TILE_CACHE, MapState
 from gpom.scan import Scan
-from gpom.tiling import Tiling, stratified_subsample
+from gpom.quadtree import build_tile_tree
+from gpom.tiling import Tiling, blend, stratified_subsample
 from gpom.training import (
     Lattice,
     TrainingSet,
@@ -191,6 +192,8 @@ class GPOccupancyMap:
         tile_size: float = 2.0,
         margin: float = 1.0,
         max_points: int = 300,
+        split_points: int | None = 300,
+        min_tile_size: float = 0.5,
         max_hit_fraction: float = 0.5,
         fit_points: int = 150,
         optimize: bool = True,
@@ -217,6 +220,8 @@ class GPOccupancyMap:
         self.tile_size = tile_size
         self.margin = margin
         self.max_points = max_points
+        self.split_points = split_points
+        self.min_tile_size = min_tile_size
         self.max_hit_fraction = max_hit_fraction
         self.fit_points = fit_points
         self.optimize = optimize
@@ -693,12 +698,8 @@ class GPOccupancyMap:
         return self._blend(self._check_points(X), tiles, results)
 
     def _blend(self, X, tiles, results) -> tuple[np.ndarray, np.ndarray]:
-        mean, second = np.zeros(len(X)), np.zeros(len(X))
-        for (tile, rows), (m, v) in zip(tiles, results, strict=True):
-            w = self.tiling_.blend_weights(X[rows], tile)
-            mean[rows] += w * m
-            second[rows] += w * (v + m * m)
-        return mean, np.clip(second - mean * mean, 0.0, None)
+        weights = [(rows, self.tiling_.blend_weights(X[rows], tile)) for tile, rows in tiles]
+        return blend(len(X), weights, results)
 
     def _predict(self, X: np.ndarray, progress: Progress | None = None):
         return self._latent(self._check_points(X), progress)
@@ -747,15 +748,29 @@ class GPOccupancyMap:
         if idx.size == 0:
             found = (None, "empty_tiles")
         else:
-            keep = stratified_subsample(
-                training.y[idx], self.priority_[idx], int(self.max_points), self.max_hit_fraction
+            data = training.subset(idx)
+            tree = build_tile_tree(
+                data.mean,
+                data.cov,
+                data.y,
+                self.priority_[idx],
+                centre=self.tiling_.centre(tile),
+                size=float(self.tile_size),
+                margin=float(self.margin),
+                kernel=self.kernel_,
+                fit_gp=self._fit_gp,
+                max_points=int(self.max_points),
+                max_hit_fraction=self.max_hit_fraction,
+                split_points=self.split_points,
+                min_size=float(self.min_tile_size),
             )
-            data = training.subset(idx[keep]).shifted(self.tiling_.centre(tile))
-            gp = LocalGP(self.kernel_, self.noise_, self.quadrature_)
-            gp.fit(data.mean, data.cov, data.y)
-            found = (gp, "single_class_tiles" if data.y.min() == data.y.max() else None)
+            found = (tree, "single_class_tiles" if data.y.min() == data.y.max() else None)
         state.keep(tile, found, observations=float(training.weight[idx].sum()))
         return found
+
+    def _fit_gp(self, mean: np.ndarray, cov: np.ndarray, y: np.ndarray) -> LocalGP:
+        """A tile's (or a part's) GP on points in its own frame, with the fitted kernel."""
+        return LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(mean, cov, y)
 
     def predict(self, X: np.ndarray, progress: Progress | None = None):
         """Latent GP mean and variance ``[M]`` at points ``X [M, 2]``."""

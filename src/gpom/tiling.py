@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["BLEND", "Tiling", "stratified_subsample"]
+__all__ = ["BLEND", "Tiling", "blend", "stratified_subsample"]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
@@ -92,6 +92,23 @@ class Tiling:
         """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""
         found = tree.query_ball_point(self.centre(index), 0.5 * self.size + margin, p=np.inf)
         return np.sort(np.asarray(found, dtype=np.int64))
+
+
+def blend(
+    n: int,
+    weights: list[tuple[np.ndarray, np.ndarray]],
+    results: list[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Blend GPs' predictions into the latent mean and variance ``[n]``: ``weights[k]`` is
+    ``(rows, w)``, where the ``k``-th GP's ``results[k] = (mean, var)`` at those rows weigh
+    (weights summing to 1 at every row). The blend is a mixture, so its variance includes the
+    GPs' disagreement; the sum runs in list order (the bits do not depend on where or when the
+    GPs were computed)."""
+    mean, second = np.zeros(n), np.zeros(n)
+    for (rows, w), (m, v) in zip(weights, results, strict=True):
+        mean[rows] += w * m
+        second[rows] += w * (v + m * m)
+    return mean, np.clip(second - mean * mean, 0.0, None)
 
 
 def unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

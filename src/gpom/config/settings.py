@@ -236,6 +236,19 @@ class ModelSettings:
         default=_MAPPER["max_points"],
         metadata=doc("training points per tile at most", check=_at_least(2), flag="--max-points"),
     )
+    split_points: int | None = field(
+        default=_MAPPER["split_points"],
+        metadata=doc(
+            "a tile whose window holds more training points than this is split in four "
+            "(null: never)",
+            check=_at_least(2),
+            flag="--split-points",
+        ),
+    )
+    min_tile_size: float = field(
+        default=_MAPPER["min_tile_size"],
+        metadata=doc("smallest side a tile is split to [m]", check=_positive),
+    )
     fit_points: int = field(
         default=_MAPPER["fit_points"],
         metadata=doc(
@@ -287,6 +300,8 @@ class ModelSettings:
             tile_size=self.tile_size,
             margin=self.margin,
             max_points=self.max_points,
+            split_points=self.split_points,
+            min_tile_size=self.min_tile_size,
             max_hit_fraction=self.max_hit_fraction,
             fit_points=self.fit_points,
             random_state=self.seed,

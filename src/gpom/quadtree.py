@@ -1,0 +1,143 @@
+"""Tiles that split where the data are dense: a quadtree of local GPs inside each tile.
+
+A tile's GP sees at most ``max_points`` training points, drawn from the tile plus its margin.
+Where scans pile up on the same walls, the window holds many more, and a capped draw spreads
+them over the whole window: finer than the draw's spacing a wall cannot be drawn. So a tile
+whose window holds more than ``split_points`` points is served by four children of half its
+size and half its margin, each with its own window and cap, recursively down to ``min_size``:
+the points per square metre a GP sees grow with the data, while each GP stays small (its cost
+is cubic in its points, not in the tile's). Sparse tiles stay whole and keep their wide
+context. Children are blended as the tiles of the lattice are (:func:`gpom.tiling.blend`),
+with weights that fall across a band of ``BLEND`` child widths around the borders between
+children and stay whole at the tile's own borders (the lattice blends those), so the map is
+continuous across children and tiles alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpom.gp import LocalGP
+from gpom.kernels import Kernel
+from gpom.tiling import BLEND, blend, stratified_subsample
+
+__all__ = ["CHILD_SIGNS", "TileTree", "build_tile_tree", "child_weights"]
+
+#: The four children of a node, as signs of their offsets (a quarter of the node's side) from
+#: its centre: lower-left, lower-right, upper-left, upper-right.
+CHILD_SIGNS = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], dtype=float)
+
+FitGP = Callable[[np.ndarray, np.ndarray, np.ndarray], LocalGP]
+
+
+@dataclass(frozen=True)
+class TileTree:
+    """The GP of a tile (or of a part of it): one :class:`~gpom.gp.LocalGP` (a leaf; None when
+    its window holds no data: the prior), or four children blended.
+
+    ``offset [2]`` is the node's centre in its tile's frame, ``size`` its side [m]; every leaf
+    works in its own frame (the neural-network kernel is not translation invariant).
+    """
+
+    offset: np.ndarray
+    size: float
+    kernel: Kernel
+    gp: LocalGP | None = None
+    children: tuple[TileTree, ...] = ()
+    n_points: int = 0
+
+    @property
+    def n_leaves(self) -> int:
+        """Leaf GPs under this node (1 for a leaf)."""
+        return sum(c.n_leaves for c in self.children) if self.children else 1
+
+    @property
+    def depth(self) -> int:
+        """Levels of splits below this node (0 for a leaf)."""
+        return 1 + max(c.depth for c in self.children) if self.children else 0
+
+    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latent mean and variance ``[M]`` at points ``X [M, 2]`` in the tile's frame."""
+        if not self.children:
+            local = X - self.offset
+            if self.gp is None:
+                return np.zeros(len(X)), self.kernel.diag(local)
+            return self.gp.predict(local)
+        w = child_weights(X - self.offset, self.size)  # [M, 4]
+        weights, results = [], []
+        for k, child in enumerate(self.children):
+            rows = np.flatnonzero(w[:, k] > 0.0)
+            if rows.size:
+                weights.append((rows, w[rows, k]))
+                results.append(child.predict(X[rows]))
+        return blend(len(X), weights, results)
+
+
+def child_weights(X: np.ndarray, size: float) -> np.ndarray:
+    """Blend weights ``[M, 4]`` of a node's children (:data:`CHILD_SIGNS` order) at points
+    ``X [M, 2]`` relative to the node's centre; rows sum to 1.
+
+    Along each axis the weight moves from the lower child to the upper across a band of
+    ``2 * BLEND`` child widths centred on the node's centre line, as the lattice's tents do
+    between tiles; beyond the children's centres it stays with the nearer child (the tile's
+    own borders are blended by the lattice, between whole tiles).
+    """
+    half = 0.5 * size  # a child's side
+    u = np.clip((X + 0.5 * half) / half, 0.0, 1.0)  # 0 at the lower child's centre, 1 the upper's
+    upper = np.clip((u - 0.5 + BLEND) / (2 * BLEND), 0.0, 1.0)  # [M, 2]
+    lower = 1.0 - upper
+    wx = np.where(CHILD_SIGNS[:, 0] > 0, upper[:, :1], lower[:, :1])  # [M, 4]
+    wy = np.where(CHILD_SIGNS[:, 1] > 0, upper[:, 1:], lower[:, 1:])
+    return wx * wy
+
+
+def build_tile_tree(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    y: np.ndarray,
+    priority: np.ndarray,
+    *,
+    centre: np.ndarray,
+    size: float,
+    margin: float,
+    kernel: Kernel,
+    fit_gp: FitGP,
+    max_points: int,
+    max_hit_fraction: float,
+    split_points: int | None,
+    min_size: float,
+) -> TileTree:
+    """The :class:`TileTree` of the tile centred at ``centre [2]`` (world) from the training
+    points of its window (``mean [N, 2]`` world, ``cov [N, 2, 2]``, ``y [N]``, draw
+    ``priority [N]``).
+
+    A node whose window (its square grown by its margin) holds more than ``split_points``
+    points is split into four of half its side and half its margin, down to ``min_size``; None
+    never splits. A leaf draws at most ``max_points`` of its window's points
+    (:func:`~gpom.tiling.stratified_subsample`, by the global priorities: overlapping leaves
+    share the points they overlap on) and ``fit_gp(mean, cov, y)`` fits its GP in its frame.
+    """
+    centre = np.asarray(centre, dtype=float)
+
+    def node(rows: np.ndarray, offset: np.ndarray, side: float, pad: float) -> TileTree:
+        splits = split_points is not None and len(rows) > split_points
+        if splits and 0.5 * side >= min_size * (1.0 - 1e-9):
+            children = []
+            for sign in CHILD_SIGNS:
+                at = offset + 0.25 * side * sign
+                d = np.abs(mean[rows] - (centre + at))
+                inside = rows[np.all(d <= 0.25 * side + 0.5 * pad, axis=1)]
+                children.append(node(inside, at, 0.5 * side, 0.5 * pad))
+            return TileTree(offset, side, kernel, children=tuple(children), n_points=len(rows))
+        if rows.size == 0:
+            return TileTree(offset, side, kernel)
+        keep = rows[stratified_subsample(y[rows], priority[rows], max_points, max_hit_fraction)]
+        gp = fit_gp(mean[keep] - (centre + offset), cov[keep], y[keep])
+        return TileTree(offset, side, kernel, gp=gp, n_points=len(rows))
+
+    d = np.abs(mean - centre)
+    rows = np.flatnonzero(np.all(d <= 0.5 * size + margin, axis=1))
+    return node(rows, np.zeros(2), float(size), float(margin))
