@@ -115,3 +115,46 @@ def test_classify_thresholds():
     np.testing.assert_array_equal(classify(p, 0.3, 0.7), expected)
     with pytest.raises(InputError, match="thresholds"):
         classify(p, 0.7, 0.3)
+
+
+def test_beta_calibration_is_the_logistic_regression_of_scikit_learn():
+    from sklearn.linear_model import LogisticRegression
+
+    from gpom.classifier import beta_calibration, beta_features
+
+    rng = np.random.default_rng(3)
+    q = rng.beta(0.7, 0.7, 5000)
+    truth = 1 / (1 + np.exp(-(2.2 * np.log(q) - 0.6 * np.log1p(-q) + 0.4)))
+    occupied = rng.random(5000) < truth
+    a, b, c = beta_calibration(q, occupied)
+    ref = LogisticRegression(C=np.inf, tol=1e-10, max_iter=10_000)
+    ref.fit(beta_features(q)[:, :2], occupied)
+    np.testing.assert_allclose([a, b, c], [*ref.coef_[0], ref.intercept_[0]], rtol=1e-3)
+
+
+def test_plsc_recalibration_mends_an_s_shaped_probit_and_keeps_the_ranking():
+    from gpom.evaluation import calibration_scores, roc_auc_score
+
+    rng = np.random.default_rng(4)
+
+    def draw(n):  # occupancy far sharper than the probit of mean and variance can say
+        mean, var = rng.normal(0, 1.0, n), rng.uniform(0.01, 0.5, n)
+        q = ndtr(mean / np.sqrt(0.3 + var))
+        p = 1 / (1 + np.exp(-3.0 * (np.log(q) - np.log1p(-q)) - 0.8))
+        return mean, var, np.where(rng.random(n) < p, 1.0, -1.0)
+
+    fit_on, test = draw(4000), draw(20_000)
+    plain = PLSC(recalibrate=False).fit(*fit_on)
+    beta = PLSC().fit(*fit_on)
+    assert not np.allclose(beta.beta_, [1, 1, 0])
+    occupied = test[2] > 0
+    p_plain, p_beta = plain.predict_proba(*test[:2]), beta.predict_proba(*test[:2])
+    ece_plain = calibration_scores(occupied, p_plain)["ece"]
+    ece_beta = calibration_scores(occupied, p_beta)["ece"]
+    assert ece_beta < 0.02 < ece_plain
+    assert roc_auc_score(occupied, p_beta) == pytest.approx(roc_auc_score(occupied, p_plain))
+    # on data the probit fits, the recalibration stays near the identity
+    mean, var = rng.normal(0, 1.5, 20_000), rng.uniform(0.01, 1.0, 20_000)
+    p = ndtr((mean - 0.2) / np.sqrt(0.16 + var))
+    y = np.where(rng.random(20_000) < p, 1.0, -1.0)
+    np.testing.assert_allclose(PLSC().fit(mean, var, y).beta_, [1, 1, 0], atol=0.1)

@@ -17,6 +17,13 @@ p = 0.5 (unsure), whatever the labelled predictions' mix of classes there.
 map's predictions at the points of scans it was not fitted on
 (:class:`gpom.mapper.GPOccupancyMap`), or leave-one-out predictions. Two thresholds then label
 space free, occupied or unsure.
+
+The probit of mean and variance has one shape; held-out predictions of real logs are not
+always of that shape (their reliability curves are S-shaped). With ``recalibrate`` the probit's
+probability ``q`` is then mapped by a beta calibration (Kull, Silva Filho & Flach 2017),
+``p = sigmoid(a log q - b log(1 - q) + c)`` with ``a, b >= 0``, fitted by maximum likelihood
+on the same labelled predictions: a monotone map (the ranking is kept) whose family holds the
+identity (``a = b = 1``, ``c = 0``), shifts of the odds, and S-shapes either way.
 """
 
 from __future__ import annotations
@@ -25,15 +32,54 @@ import warnings
 from enum import IntEnum
 
 import numpy as np
-from scipy.special import log_ndtr, ndtr
+from scipy.special import expit, log_ndtr, ndtr
 
 from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 
-__all__ = ["PLSC", "Occupancy", "classify"]
+__all__ = ["PLSC", "Occupancy", "beta_calibration", "beta_features", "classify"]
 
 #: Floor on ``scale^2 + s^2``: a point predicted with zero variance by a step (``scale = 0``)
 #: would otherwise have a probability of exactly 0 or 1.
 _VARIANCE_FLOOR = 1e-12
+
+
+#: Probabilities are kept this far from 0 and 1 before a beta calibration takes their logs.
+_BETA_CLIP = 1e-12
+#: Bound on the beta calibration's parameters (separable predictions would take them to
+#: infinity, as they take the probit's slope).
+BETA_LIMIT = 100.0
+
+
+def beta_features(q: np.ndarray) -> np.ndarray:
+    """``[log q, -log(1 - q), 1]`` ``[N, 3]`` of probabilities ``q [N]``: a beta calibration
+    is a logistic regression on these."""
+    q = np.clip(np.asarray(q, dtype=float), _BETA_CLIP, 1.0 - _BETA_CLIP)
+    return np.column_stack([np.log(q), -np.log1p(-q), np.ones_like(q)])
+
+
+def beta_calibration(q: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """The beta calibration ``(a, b, c)`` of probabilities ``q [N]`` against labels
+    ``occupied [N]`` (bool): the maximum-likelihood logistic regression on
+    :func:`beta_features`, with ``a, b >= 0`` (monotone) and every parameter within
+    :data:`BETA_LIMIT`, from the identity."""
+    from scipy.optimize import minimize  # here: tile workers never fit, nor import it
+
+    F, t = beta_features(q), np.asarray(occupied, dtype=float)
+
+    def objective(theta):
+        s = F @ theta  # log-odds
+        nll = np.sum(t * np.logaddexp(0.0, -s) + (1.0 - t) * np.logaddexp(0.0, s))
+        return nll, F.T @ (expit(s) - t)
+
+    bounds = [(0.0, BETA_LIMIT), (0.0, BETA_LIMIT), (-BETA_LIMIT, BETA_LIMIT)]
+    res = minimize(objective, [1.0, 1.0, 0.0], jac=True, method="L-BFGS-B", bounds=bounds)
+    if not res.success:
+        warnings.warn(
+            f"beta calibration did not converge ({res.message}); using {res.x}",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    return np.asarray(res.x, dtype=float)
 
 
 class Occupancy(IntEnum):
@@ -53,10 +99,14 @@ class PLSC:
     offset_bounds, scale_bounds : where ``offset`` and ``scale`` may lie; ``scale = 0`` (the
         paper's ``a -> infinity``) is allowed. An optimum on any other bound is reported by a
         :class:`~gpom.errors.ConvergenceWarning`, as is an optimiser that fails.
+    recalibrate : map the probit's probabilities by a beta calibration fitted on the same
+        predictions (module notes); False, or with ``prior_variance`` (whose p = 0.5 where no
+        data inform a shift of the odds would move): the probit alone.
 
     Attributes
     ----------
     offset_, scale_ : the fitted parameters.
+    beta_ : ``(a, b, c)`` of the beta calibration (``(1, 1, 0)``, the identity, without it).
     a_, b_ : the same as the paper's slope and offset (``a_`` is ``inf`` where ``scale_ = 0``).
     """
 
@@ -65,10 +115,12 @@ class PLSC:
         prior_variance: float | None = None,
         offset_bounds: tuple[float, float] = (-10.0, 10.0),
         scale_bounds: tuple[float, float] = (0.0, 1e3),
+        recalibrate: bool = True,
     ) -> None:
         self.prior_variance = prior_variance
         self.offset_bounds = offset_bounds
         self.scale_bounds = scale_bounds
+        self.recalibrate = recalibrate
 
     def fit(self, mean: np.ndarray, var: np.ndarray, y: np.ndarray) -> PLSC:
         """Fit on latent means and variances ``[N]`` of labelled predictions and their targets
@@ -133,6 +185,9 @@ class PLSC:
                 stacklevel=2,
             )
         self.offset_, self.scale_ = offset, scale
+        self.beta_ = np.array([1.0, 1.0, 0.0])
+        if self.recalibrate and self.prior_variance is None:
+            self.beta_ = beta_calibration(self._probit(mean, var), y > 0)
         return self
 
     @property
@@ -159,11 +214,18 @@ class PLSC:
         if not hasattr(self, "offset_"):
             raise NotFittedError("PLSC is not fitted yet: call fit first")
 
+    def _probit(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        shift = self._informed(var) * self.offset_
+        return ndtr((mean - shift) / np.sqrt(self.scale_**2 + var + _VARIANCE_FLOOR))
+
     def predict_proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
         """Probability of occupancy for latent GP means and variances."""
         self._check_fitted()
-        shift = self._informed(var) * self.offset_
-        return ndtr((mean - shift) / np.sqrt(self.scale_**2 + var + _VARIANCE_FLOOR))
+        q = self._probit(np.asarray(mean, dtype=float), np.asarray(var, dtype=float))
+        beta = getattr(self, "beta_", None)  # models saved before the beta calibration
+        if beta is None or np.array_equal(beta, [1.0, 1.0, 0.0]):
+            return q
+        return expit(beta_features(q.ravel()) @ beta).reshape(q.shape)
 
 
 def classify(proba: np.ndarray, free_threshold: float, occupied_threshold: float) -> np.ndarray:

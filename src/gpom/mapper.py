@@ -23,8 +23,8 @@ from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.map_state import TILE_CACHE, MapState
-from gpom.scan import Scan
 from gpom.quadtree import build_tile_tree
+from gpom.scan import Scan
 from gpom.tiling import Tiling, blend, stratified_subsample
 from gpom.training import (
     Lattice,
@@ -193,7 +193,7 @@ class GPOccupancyMap:
         margin: float = 1.0,
         max_points: int = 300,
         split_points: int | None = 300,
-        min_tile_size: float = 0.5,
+        min_tile_size: float = 0.25,
         max_hit_fraction: float = 0.5,
         fit_points: int = 150,
         optimize: bool = True,
@@ -691,9 +691,9 @@ class GPOccupancyMap:
         into the latent mean and variance ``[M]`` at ``X``.
 
         Weights falling linearly across a band around each tile border make the blend
-        continuous; the blend is a mixture, so its variance includes the tiles' disagreement.
-        The sum runs in
-        the order of ``tiles``, so the bits do not depend on where or when tiles were computed.
+        continuous; the tiles' precisions add with those weights
+        (:func:`gpom.tiling.blend`, a generalised product of experts). The sum runs in the
+        order of ``tiles``, so the bits do not depend on where or when tiles were computed.
         """
         return self._blend(self._check_points(X), tiles, results)
 

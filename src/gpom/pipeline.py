@@ -435,6 +435,26 @@ SCORED = {
 }
 
 
+#: The settings each classic map is scored at, the best (by AUC at the test points) kept:
+#: how far a no-return beam is free (None: the log's, as gpom maps it; 8 m: octomap_server's
+#: usual ``max_range``) and the log-odds of a miss (OctoMap's default ``prob_miss`` 0.4, and a
+#: gentler 0.475): every baseline judged at its own best, not at gpom's choices.
+BASELINE_SETTINGS = tuple(
+    (length, miss) for length in (None, 8.0) for miss in (float(np.log(0.4 / 0.6)), -0.1)
+)
+
+
+def with_no_return_range(scans: list, length: float) -> list:
+    """``scans`` with every sensor's no-return beams free for ``length`` metres."""
+    made: dict[int, Any] = {}
+    out = []
+    for s in scans:
+        if id(s.sensor) not in made:
+            made[id(s.sensor)] = replace(s.sensor, no_return_range=float(length))
+        out.append(replace(s, sensor=made[id(s.sensor)]))
+    return out
+
+
 def score_map(
     model: Any,
     train: list,
@@ -450,12 +470,13 @@ def score_map(
     the model queried at the points themselves, its raster ``grid`` (the cell holding each
     point), and the classic maps of the same scans at the raster's cells and resolution: the
     log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`) and, with ``gpom[octomap]``,
-    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`): ranking (AUC, FPR at TPR 0.95)
-    and calibration (log loss, Brier score, ECE; :func:`~gpom.evaluation.score_points`). Writes
-    ``score.json`` (and, with figures, ``roc.png`` and the reliability diagram
-    ``reliability.png``) into ``out``; returns the score, the files and the seconds the classic
-    maps took to build (``grid``, ``octomap``). ``progress("score", done, total)`` follows the
-    points' tiles."""
+    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`), each at the best of
+    :data:`BASELINE_SETTINGS` (``score["baseline_settings"]`` says which): ranking (AUC, FPR
+    at TPR 0.95) and calibration (log loss, Brier score, ECE;
+    :func:`~gpom.evaluation.score_points`). Writes ``score.json`` (and, with figures,
+    ``roc.png`` and the reliability diagram ``reliability.png``) into ``out``; returns the
+    score, the files and the seconds the classic maps took to build (``grid``, ``octomap``,
+    at their best settings). ``progress("score", done, total)`` follows the points' tiles."""
     from gpom.baseline import OccupancyGridMap
     from gpom.evaluation import calibration_curve, roc_curve, score_points
     from gpom.tile_query import predict_tiles
@@ -472,26 +493,35 @@ def score_map(
         "gp_points": model.proba_from_latent(mean, var),
         "gp_raster": grid.probability_at(points.points),
     }
-    bounds, seconds = grid.extent, {}
-    start = time.perf_counter()
-    baseline = OccupancyGridMap(resolution=config.resolution).fit(train, bounds=bounds)
-    probability["grid"] = baseline.predict_proba(points.points)
-    seconds["grid"] = time.perf_counter() - start
+    bounds, seconds, settings = grid.extent, {}, {}
+    baselines = [("grid", lambda miss: OccupancyGridMap(config.resolution, l_free=miss))]
     try:
         from gpom.octomap_baseline import OctoMapBaseline
 
-        start = time.perf_counter()
-        octo = OctoMapBaseline(resolution=config.resolution).fit(train, bounds=bounds)
-        probability["octomap"] = octo.predict_proba(points.points)
-        seconds["octomap"] = time.perf_counter() - start
+        def octomap(miss: float) -> Any:
+            return OctoMapBaseline(config.resolution, prob_miss=1.0 / (1.0 + np.exp(-miss)))
+
+        baselines.append(("octomap", octomap))
     except ImportError:
         logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
+    for name, make in baselines:  # each at its own best setting of BASELINE_SETTINGS
+        best = None
+        for length, miss in BASELINE_SETTINGS:
+            start = time.perf_counter()
+            scans = train if length is None else with_no_return_range(train, length)
+            p = make(miss).fit(scans, bounds=bounds).predict_proba(points.points)
+            took = time.perf_counter() - start
+            auc = score_points(points, p)["auc"]
+            if best is None or auc > best[0]:
+                best = (auc, p, took, {"no_return_range": length, "free_log_odds": miss})
+        _, probability[name], seconds[name], settings[name] = best
     score: dict[str, Any] = {
         "hold_out": config.hold_out,
         "protocol": config.hold_out_protocol,
         "n_held_out_scans": len(held),
         "n_fit_scans": len(train),
         **{k: score_points(points, p) for k, p in probability.items()},
+        "baseline_settings": settings,
     }
     files = {"score": [out / "score.json"]}
     write_text(out / "score.json", json.dumps(score, indent=2) + "\n")

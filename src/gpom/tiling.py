@@ -29,6 +29,9 @@ __all__ = ["BLEND", "Tiling", "blend", "stratified_subsample"]
 #: kernel; 16.1 s (0.25), 14.4-15.3 s (0.2), 12.9-13.0 s (0.15) with it. Without blending
 #: tile seams showed (dense AUC 0.859).
 BLEND = 0.2
+#: Floor on a GP's latent variance in :func:`blend` (a GP exactly sure of a point would
+#: otherwise divide by zero).
+VARIANCE_FLOOR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -101,14 +104,21 @@ def blend(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Blend GPs' predictions into the latent mean and variance ``[n]``: ``weights[k]`` is
     ``(rows, w)``, where the ``k``-th GP's ``results[k] = (mean, var)`` at those rows weigh
-    (weights summing to 1 at every row). The blend is a mixture, so its variance includes the
-    GPs' disagreement; the sum runs in list order (the bits do not depend on where or when the
-    GPs were computed)."""
-    mean, second = np.zeros(n), np.zeros(n)
+    (weights summing to 1 at every row).
+
+    A generalised product of experts (Cao & Fleet 2014): precisions add with the weights,
+    ``1 / var = sum_k w_k / var_k``, and the mean is their precision-weighted average, so a GP
+    that has data near a point outweighs one extrapolating from afar, and the blend's variance
+    lies between the GPs' own (never above the prior; no stripes where two tiles disagree
+    far from their data). Weights continuous in space make the map continuous. The sum runs in
+    list order (the bits do not depend on where or when the GPs were computed).
+    """
+    num, precision = np.zeros(n), np.zeros(n)
     for (rows, w), (m, v) in zip(weights, results, strict=True):
-        mean[rows] += w * m
-        second[rows] += w * (v + m * m)
-    return mean, np.clip(second - mean * mean, 0.0, None)
+        p = w / np.maximum(v, VARIANCE_FLOOR)
+        num[rows] += p * m
+        precision[rows] += p
+    return num / precision, 1.0 / precision
 
 
 def unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -162,9 +162,14 @@ class GaussHermite:
             b, n_b = a, n_a
         else:
             mu2 = np.asarray(mu2, dtype=float)
-            S2 = np.zeros((len(mu2), 2, 2)) if S2 is None else S2
-            b, n_b = self.groups(mu2, S2, scale), len(mu2)
+            n_b = len(mu2)
+            if S2 is None:  # deterministic points: one node each
+                b = [NodeGroup(np.arange(n_b), mu2, np.ones(1))]
+            else:
+                b = self.groups(mu2, S2, scale)
         n_par = len(kernel.theta) if eval_gradient else 0
+        if len(a) == 1 and len(b) == 1 and a[0].q == 1 and b[0].q == 1:
+            return _points(kernel, a[0].X, None if mu2 is None else b[0].X, eval_gradient)
         K = np.zeros((n_a, n_b))
         dK = np.zeros((n_a, n_b, n_par)) if eval_gradient else None
         symmetric = mu2 is None
@@ -190,6 +195,21 @@ class GaussHermite:
                 else:
                     K[g.index, g.index] = d
         return (K, dK) if eval_gradient else K
+
+
+def _points(kernel: Kernel, X: np.ndarray, Y: np.ndarray | None, eval_gradient: bool):
+    """Every input a point: the plain kernel (its diagonal from ``diag``, as the general path
+    writes it), without the grouping's copies."""
+    out = kernel(X, Y, eval_gradient=eval_gradient)
+    if Y is not None:
+        return out
+    K, dK = out if eval_gradient else (out, None)
+    idx = np.arange(len(X))
+    if eval_gradient:
+        K[idx, idx], dK[idx, idx, :] = kernel.diag(X, eval_gradient=True)
+        return K, dK
+    K[idx, idx] = kernel.diag(X)
+    return K
 
 
 def _block(kernel: Kernel, a: NodeGroup, b: NodeGroup, symmetric: bool, n_par: int):

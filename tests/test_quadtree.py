@@ -1,0 +1,114 @@
+"""Tiles split where the data are dense: weights, limits, and against the exact GP."""
+
+import numpy as np
+import pytest
+
+from gpom.gp import LocalGP
+from gpom.kernels import NeuralNetworkKernel
+from gpom.quadtree import CHILD_SIGNS, build_tile_tree, child_weights
+from gpom.tiling import BLEND, stratified_subsample
+
+KERNEL = NeuralNetworkKernel(variance=5.0, bias=10.0, lengthscale=0.15)
+NOISE = 0.3
+
+
+def fit_gp(mean, cov, y):
+    return LocalGP(KERNEL, NOISE).fit(mean, cov, y)
+
+
+def wall_scene(n_wall=400, n_free=1400, seed=0):
+    """A dense wall along y = 0.3 through a 2 m tile centred at (10, 20), free space below it,
+    as many scans of the same wall leave: far more points than one GP's cap."""
+    rng = np.random.default_rng(seed)
+    centre = np.array([10.0, 20.0])
+    hits = np.column_stack([rng.uniform(-2, 2, n_wall), 0.3 + rng.normal(0, 0.01, n_wall)])
+    free = np.column_stack([rng.uniform(-2, 2, n_free), rng.uniform(-2, 0.25, n_free)])
+    mean = np.vstack([hits, free]) + centre
+    y = np.r_[np.ones(n_wall), -np.ones(n_free)]
+    cov = np.zeros((len(y), 2, 2))
+    priority = rng.exponential(size=len(y))
+    return mean, cov, y, priority, centre
+
+
+def tree_of(mean, cov, y, priority, centre, **kw):
+    settings = dict(
+        centre=centre,
+        size=2.0,
+        margin=1.0,
+        kernel=KERNEL,
+        fit_gp=fit_gp,
+        max_points=300,
+        max_hit_fraction=0.5,
+        split_points=300,
+        min_size=0.25,
+    )
+    return build_tile_tree(mean, cov, y, priority, **(settings | kw))
+
+
+def test_child_weights_are_a_partition_of_unity_clamped_at_the_tile():
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1.5, 1.5, size=(2000, 2))  # past the tile's borders too
+    w = child_weights(X, 2.0)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-12)
+    assert np.all(w >= 0)
+    # deep in a child's quarter (and beyond the tile's border) only that child weighs
+    for k, sign in enumerate(CHILD_SIGNS):
+        far = sign * np.array([[0.5 + BLEND + 0.01, 0.5 + BLEND + 0.01], [1.4, 1.2]]) * 0.9
+        np.testing.assert_allclose(child_weights(far, 2.0)[:, k], 1.0)
+    # on the centre lines the two sides weigh the same, and the band is 2 BLEND child widths
+    np.testing.assert_allclose(child_weights(np.array([[0.0, -0.6]]), 2.0)[0, :2], 0.5)
+    edge = BLEND * 1.0  # one child is 1 m wide
+    assert child_weights(np.array([[edge, -0.6]]), 2.0)[0, 1] == pytest.approx(1.0)
+    assert child_weights(np.array([[edge - 0.05, -0.6]]), 2.0)[0, 1] < 1.0
+
+
+def test_a_tile_that_does_not_split_is_one_capped_gp():
+    mean, cov, y, priority, centre = wall_scene()
+    tree = tree_of(mean, cov, y, priority, centre, split_points=None)
+    assert tree.n_leaves == 1 and tree.depth == 0
+    keep = stratified_subsample(y, priority, 300, 0.5)
+    gp = fit_gp(mean[keep] - centre, cov[keep], y[keep])
+    X = np.random.default_rng(2).uniform(-1.2, 1.2, size=(50, 2))
+    for a, b in zip(tree.predict(X), gp.predict(X), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_splitting_stops_at_the_smallest_side_and_where_data_are_sparse():
+    mean, cov, y, priority, centre = wall_scene()
+    deep = tree_of(mean, cov, y, priority, centre, min_size=0.25)
+    shallow = tree_of(mean, cov, y, priority, centre, min_size=1.0)
+    assert shallow.depth == 1 and deep.depth >= 2
+    sparse = tree_of(mean[::20], cov[::20], y[::20], priority[::20], centre)
+    assert sparse.n_leaves == 1  # 90 points: no split
+
+
+def test_split_tile_is_closer_to_the_exact_gp_than_one_capped_gp():
+    """The oracle: one exact GP on every point of the window (1,800 points, feasible here)."""
+    mean, cov, y, priority, centre = wall_scene()
+    window = np.all(np.abs(mean - centre) <= 2.0, axis=1)
+    exact = fit_gp(mean[window] - centre, cov[window], y[window])
+    capped = tree_of(mean, cov, y, priority, centre, split_points=None)
+    split = tree_of(mean, cov, y, priority, centre)
+    assert split.n_leaves >= 4
+    # in front of and across the wall, where the data are, the latent mean's error against the
+    # exact GP (behind the wall, unobserved, each GP extrapolates its own way)
+    gx, gy = np.meshgrid(np.linspace(-0.95, 0.95, 39), np.linspace(-0.9, 0.4, 27))
+    X = np.column_stack([gx.ravel(), gy.ravel()])
+    m_exact, v_exact = exact.predict(X)
+    err_split = np.abs(split.predict(X)[0] - m_exact)
+    err_capped = np.abs(capped.predict(X)[0] - m_exact)
+    assert err_split.mean() < 0.5 * err_capped.mean()
+    assert np.percentile(err_split, 95) < 0.1
+    # and the variance: the capped GP, seeing a sixth of the points, is far less sure
+    v_split = split.predict(X)[1]
+    assert np.abs(v_split - v_exact).mean() < 0.5 * np.abs(capped.predict(X)[1] - v_exact).mean()
+
+
+def test_split_tile_is_continuous_across_its_children():
+    mean, cov, y, priority, centre = wall_scene()
+    tree = tree_of(mean, cov, y, priority, centre)
+    t = np.linspace(-1.4, 1.4, 28_001)  # 0.1 mm apart, across both centre lines and past
+    for X in (np.column_stack([t, np.full_like(t, 0.1)]), np.column_stack([np.zeros_like(t), t])):
+        m, v = tree.predict(X)
+        assert np.max(np.abs(np.diff(m))) < 0.01
+        assert np.max(np.abs(np.diff(v))) < 0.01
