@@ -37,3 +37,24 @@ def room_scans(
         world_pose = pose + np.array([*shift, 0.0])
         scans.append(Scan(world_pose, r, bearings, np.diag(np.square(pose_std)), sensor))
     return scans
+
+
+def thin_wall_scans(spacing: float = 0.2):
+    """A 12 m x 8 m hall cut by a thin wall (0.1 m, at y = 3.95-4.05 from x = 1 to 11), both
+    its faces scanned from corridors at y = 2 and y = 6, each driven both ways: the dense,
+    repeated scans of one wall that indoor SLAM logs are made of (range noise 0.02 m)."""
+    from gpom.sim.laser import poses_along, simulate_scans
+    from gpom.sim.worlds import World
+
+    world = World.empty((0, 0, 12, 8), 0.02)
+    for rect in [(0, 0, 12, 0.1), (0, 7.9, 12, 8), (0, 0, 0.1, 8), (11.9, 0, 12, 8)]:
+        world.fill_rectangle(*rect)
+    world.fill_rectangle(1, 3.95, 11, 4.05)
+    legs = [
+        poses_along(np.array(path), spacing)
+        for y in (2.0, 6.0)
+        for path in ([[1.0, y], [11.0, y]], [[11.0, y], [1.0, y]])
+    ]
+    sensor = SensorModel(range_std=0.02, bearing_std=0.001, max_range=10.0)
+    noise = np.diag([1e-4, 1e-4, 1e-5])
+    return simulate_scans(world, np.vstack(legs), sensor, 181, np.pi, noise, rng=0)

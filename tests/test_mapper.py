@@ -122,7 +122,10 @@ def test_jitter_is_logged_once_per_fit_and_per_prediction_not_per_tile(caplog):
     jitter = [r.getMessage() for r in caplog.records if "jitter" in r.getMessage()]
     assert len(jitter) == 2, jitter
     assert jitter[0].startswith("GPOccupancyMap.fit: ")
-    assert jitter[1].startswith(f"GPOccupancyMap.predict: {g.info['tiles']} covariance matrices")
+    # one line for every GP of every tile (split tiles have several)
+    head = jitter[1].split(" covariance matrices")[0]
+    assert head.startswith("GPOccupancyMap.predict: ")
+    assert int(head.split(": ")[1]) >= g.info["tiles"]
 
 
 def test_tiled_prediction_equals_one_global_gp(room):
@@ -169,17 +172,18 @@ def test_grid_over_unscanned_space_uses_the_prior_and_counts_it(fitted):
     assert g.info["empty_tiles"] == g.info["tiles"] > 0
     assert np.all(np.isfinite(g.probability)) and np.all(g.mean == 0)
     # the prior variance k(x, x) in each tile's local frame (R&W eq. 4.29 written out in
-    # tests/reference.py), blended across tile borders like any prediction
+    # tests/reference.py), blended across tile borders like any prediction: precisions add
+    # with the blend weights
     from reference import nn_kernel_naive
 
     k = fitted.kernel_
     centres = g.cell_centres()
-    expected = np.zeros(len(centres))
+    precision = np.zeros(len(centres))
     for tile, rows in fitted.tiles(centres):
         local = centres[rows] - fitted.tiling_.centre(tile)
         prior = [nn_kernel_naive(x, x, k.variance, k.bias, k.lengthscale) for x in local]
-        expected[rows] += fitted.tiling_.blend_weights(centres[rows], tile) * np.array(prior)
-    np.testing.assert_allclose(g.variance.ravel(), expected, rtol=1e-10)
+        precision[rows] += fitted.tiling_.blend_weights(centres[rows], tile) / np.array(prior)
+    np.testing.assert_allclose(g.variance.ravel(), 1.0 / precision, rtol=1e-10)
     # far from the origin: in global coordinates the prior would be another
     far = nn_kernel_naive(centres[0], centres[0], k.variance, k.bias, k.lengthscale)
     assert abs(far - g.variance.ravel()[0]) > 1e-3 * k.variance
@@ -376,3 +380,42 @@ def test_held_out_predictions_need_only_the_points_near_them():
     np.testing.assert_array_equal(mean, all_mean[informed])
     np.testing.assert_array_equal(var, all_var[informed])
     np.testing.assert_array_equal(y, np.where(points.occupied[informed], 1.0, -1.0))
+
+
+@pytest.fixture(scope="module")
+def thin_wall():
+    from scenes import thin_wall_scans
+
+    return GPOccupancyMap().fit(thin_wall_scans())
+
+
+def test_a_densely_scanned_wall_is_as_thin_as_the_sensor_noise(thin_wall):
+    # the wall is 0.1 m thick and each face is seen with 0.02 m range noise: occupied across
+    # it for no more than the wall and two standard deviations a side (0.3 m); one GP per
+    # tile, its draw spread over the whole window, drew it 0.4-0.6 m thick
+    g = thin_wall.grid((3, 3, 9, 5), 0.05)
+    thickness = (g.classes == Occupancy.OCCUPIED).sum(axis=0) * 0.05
+    assert np.median(thickness) <= 0.25 + 1e-9
+    assert thickness.max() <= 0.3 + 1e-9
+    assert thickness.min() >= 0.1 - 1e-9  # and the wall is there along its whole length
+    # split tiles did the work: the wall's tiles are served by many small GPs
+    tree, _ = thin_wall._tile_gp(thin_wall.tiling_.index_of(np.array([[6.0, 4.0]]))[0])
+    assert tree.n_leaves >= 4
+
+
+def test_variance_is_low_where_seen_and_rises_smoothly_to_the_prior(thin_wall):
+    """The paper's Fig. 3(c): no tile outline nor stripe where tiles disagree far from data."""
+    g = thin_wall.grid((-3, -3, 15, 11), 0.05)
+    var = g.variance
+    # a tile's variance is at most its prior, which for the NN kernel grows from the tile's
+    # centre; the blend (a product of experts) never exceeds the GPs it blends
+    reach = 0.5 + 0.2  # a tile's GP serves points up to (0.5 + BLEND) tile widths off centre
+    prior_max = thin_wall.kernel_.diag(np.full((1, 2), reach * thin_wall.tile_size))[0]
+    assert var.max() <= prior_max * (1 + 1e-9)
+    centres = g.cell_centres()
+    inside = (np.abs(centres[:, 0] - 6) < 4.5) & (np.abs(centres[:, 1] - 4) < 3)
+    outside = (centres[:, 0] < -2) | (centres[:, 0] > 14) | (centres[:, 1] < -2)
+    assert np.median(var.ravel()[inside]) < 0.05 * np.median(var.ravel()[outside])
+    # smooth: neighbouring cells 5 cm apart differ by a small share of the prior
+    jumps = max(np.abs(np.diff(var, axis=0)).max(), np.abs(np.diff(var, axis=1)).max())
+    assert jumps < 0.15 * prior_max

@@ -419,7 +419,15 @@ def main(args) -> int:
 
 # -- real logs: gpom map --hold-out on each development log ----------------------------------------
 #: The development logs of ``gpom bench --scene logs`` (``NAME-corrected.log.gz`` in ``--logs``).
-LOGS = ("aces", "csail", "orebro", "freiburg-079", "freiburg-campus")
+LOGS = (
+    "aces",
+    "csail",
+    "orebro",
+    "fhw",
+    "freiburg-079",
+    "infinite-corridor",
+    "freiburg-campus",
+)
 #: The log ``--scene online`` replays.
 ONLINE_LOG = "freiburg-079"
 #: Where ``--logs`` looks by default: the project's shared data folder beside the checkout.

@@ -23,7 +23,13 @@ always of that shape (their reliability curves are S-shaped). With ``recalibrate
 probability ``q`` is then mapped by a beta calibration (Kull, Silva Filho & Flach 2017),
 ``p = sigmoid(a log q - b log(1 - q) + c)`` with ``a, b >= 0``, fitted by maximum likelihood
 on the same labelled predictions: a monotone map (the ranking is kept) whose family holds the
-identity (``a = b = 1``, ``c = 0``), shifts of the odds, and S-shapes either way.
+identity (``a = b = 1``, ``c = 0``), shifts of the odds, and S-shapes either way. Where the
+map knows nothing it should stay unsure, whatever the labelled predictions near walls say, so
+with ``unseen_variance`` (the GP's prior variance) the calibration applies in log-odds in
+proportion to the share of the prior variance the data explain,
+``p = sigmoid(rho (a log q - b log(1 - q) + c) + (1 - rho) logit q)``,
+``rho = clip(1 - s^2 / unseen_variance, 0, 1)``: a place no data reach keeps the probit's
+probability.
 """
 
 from __future__ import annotations
@@ -36,7 +42,14 @@ from scipy.special import expit, log_ndtr, ndtr
 
 from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 
-__all__ = ["PLSC", "Occupancy", "beta_calibration", "beta_features", "classify"]
+__all__ = [
+    "PLSC",
+    "Occupancy",
+    "beta_calibration",
+    "beta_features",
+    "beta_log_odds",
+    "classify",
+]
 
 #: Floor on ``scale^2 + s^2``: a point predicted with zero variance by a step (``scale = 0``)
 #: would otherwise have a probability of exactly 0 or 1.
@@ -48,6 +61,8 @@ _BETA_CLIP = 1e-12
 #: Bound on the beta calibration's parameters (separable predictions would take them to
 #: infinity, as they take the probit's slope).
 BETA_LIMIT = 100.0
+#: Probabilities recalibrated at a time (the temporaries of a large grid stay small).
+_CHUNK = 1 << 16
 
 
 def beta_features(q: np.ndarray) -> np.ndarray:
@@ -57,17 +72,23 @@ def beta_features(q: np.ndarray) -> np.ndarray:
     return np.column_stack([np.log(q), -np.log1p(-q), np.ones_like(q)])
 
 
-def beta_calibration(q: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+def beta_calibration(
+    q: np.ndarray, occupied: np.ndarray, informed: np.ndarray | float = 1.0
+) -> np.ndarray:
     """The beta calibration ``(a, b, c)`` of probabilities ``q [N]`` against labels
     ``occupied [N]`` (bool): the maximum-likelihood logistic regression on
     :func:`beta_features`, with ``a, b >= 0`` (monotone) and every parameter within
-    :data:`BETA_LIMIT`, from the identity."""
+    :data:`BETA_LIMIT`, from the identity. With ``informed [N]`` in ``[0, 1]`` the model is
+    :func:`beta_log_odds`: the calibration applies in proportion, ``q`` as it is for the rest."""
     from scipy.optimize import minimize  # here: tile workers never fit, nor import it
 
-    F, t = beta_features(q), np.asarray(occupied, dtype=float)
+    q = np.asarray(q, dtype=float)
+    informed = np.broadcast_to(np.asarray(informed, dtype=float), q.shape)
+    F, t = informed[:, None] * beta_features(q), np.asarray(occupied, dtype=float)
+    kept = (1.0 - informed) * _logit(q)
 
     def objective(theta):
-        s = F @ theta  # log-odds
+        s = F @ theta + kept  # log-odds
         nll = np.sum(t * np.logaddexp(0.0, -s) + (1.0 - t) * np.logaddexp(0.0, s))
         return nll, F.T @ (expit(s) - t)
 
@@ -80,6 +101,20 @@ def beta_calibration(q: np.ndarray, occupied: np.ndarray) -> np.ndarray:
             stacklevel=2,
         )
     return np.asarray(res.x, dtype=float)
+
+
+def beta_log_odds(beta: np.ndarray, q: np.ndarray, informed: np.ndarray | float = 1.0):
+    """Log-odds ``[N]`` of the beta calibration ``beta = (a, b, c)`` of probabilities
+    ``q [N]``, applied in proportion ``informed``: ``informed * (a log q - b log(1 - q) + c) +
+    (1 - informed) * logit(q)``."""
+    q = np.asarray(q, dtype=float)
+    informed = np.asarray(informed, dtype=float)
+    return informed * (beta_features(q) @ beta) + (1.0 - informed) * _logit(q)
+
+
+def _logit(q: np.ndarray) -> np.ndarray:
+    q = np.clip(q, _BETA_CLIP, 1.0 - _BETA_CLIP)
+    return np.log(q) - np.log1p(-q)
 
 
 class Occupancy(IntEnum):
@@ -100,8 +135,9 @@ class PLSC:
         paper's ``a -> infinity``) is allowed. An optimum on any other bound is reported by a
         :class:`~gpom.errors.ConvergenceWarning`, as is an optimiser that fails.
     recalibrate : map the probit's probabilities by a beta calibration fitted on the same
-        predictions (module notes); False, or with ``prior_variance`` (whose p = 0.5 where no
-        data inform a shift of the odds would move): the probit alone.
+        predictions (module notes); False: the probit alone.
+    unseen_variance : the GP's prior variance, against which the recalibration fades (module
+        notes; ``prior_variance`` when given); None: it applies everywhere.
 
     Attributes
     ----------
@@ -116,11 +152,13 @@ class PLSC:
         offset_bounds: tuple[float, float] = (-10.0, 10.0),
         scale_bounds: tuple[float, float] = (0.0, 1e3),
         recalibrate: bool = True,
+        unseen_variance: float | None = None,
     ) -> None:
         self.prior_variance = prior_variance
         self.offset_bounds = offset_bounds
         self.scale_bounds = scale_bounds
         self.recalibrate = recalibrate
+        self.unseen_variance = unseen_variance
 
     def fit(self, mean: np.ndarray, var: np.ndarray, y: np.ndarray) -> PLSC:
         """Fit on latent means and variances ``[N]`` of labelled predictions and their targets
@@ -186,8 +224,8 @@ class PLSC:
             )
         self.offset_, self.scale_ = offset, scale
         self.beta_ = np.array([1.0, 1.0, 0.0])
-        if self.recalibrate and self.prior_variance is None:
-            self.beta_ = beta_calibration(self._probit(mean, var), y > 0)
+        if self.recalibrate:
+            self.beta_ = beta_calibration(self._probit(mean, var), y > 0, self._seen(var))
         return self
 
     @property
@@ -221,11 +259,23 @@ class PLSC:
     def predict_proba(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
         """Probability of occupancy for latent GP means and variances."""
         self._check_fitted()
-        q = self._probit(np.asarray(mean, dtype=float), np.asarray(var, dtype=float))
+        mean, var = np.broadcast_arrays(np.asarray(mean, dtype=float), np.asarray(var, float))
         beta = getattr(self, "beta_", None)  # models saved before the beta calibration
-        if beta is None or np.array_equal(beta, [1.0, 1.0, 0.0]):
-            return q
-        return expit(beta_features(q.ravel()) @ beta).reshape(q.shape)
+        identity = beta is None or np.array_equal(beta, [1.0, 1.0, 0.0])
+        m, v, out = mean.ravel(), var.ravel(), np.empty(mean.size)
+        for i in range(0, mean.size, _CHUNK):  # a map's worth at a time: memory bounded
+            part = slice(i, i + _CHUNK)
+            q = self._probit(m[part], v[part])
+            out[part] = q if identity else expit(beta_log_odds(beta, q, self._seen(v[part])))
+        return out.reshape(mean.shape)
+
+    def _seen(self, var: np.ndarray) -> np.ndarray | float:
+        """The share of the prior variance the data explain, for the recalibration's fade
+        (1 without ``unseen_variance`` or ``prior_variance``)."""
+        prior = self.unseen_variance if self.prior_variance is None else self.prior_variance
+        if prior is None:
+            return 1.0
+        return np.clip(1.0 - np.asarray(var) / prior, 0.0, 1.0)
 
 
 def classify(proba: np.ndarray, free_threshold: float, occupied_threshold: float) -> np.ndarray:

@@ -333,7 +333,7 @@ class GPOccupancyMap:
         if labelled is not None:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ConvergenceWarning)
-                plsc = PLSC().fit(*labelled)
+                plsc = PLSC(unseen_variance=self._prior_variance()).fit(*labelled)
             if caught:  # e.g. the held-out scans saw only what no other scan did
                 log.warning(
                     "calibration on held-out scans failed (%s): leave-one-out instead",
@@ -342,7 +342,7 @@ class GPOccupancyMap:
                 plsc = None
         if plsc is None:
             source, labelled = "leave-one-out", self._loo_predictions(regions)
-            plsc = PLSC().fit(*labelled)
+            plsc = PLSC(unseen_variance=self._prior_variance()).fit(*labelled)
         self.classifier_, self.calibration_ = plsc, source
         log.info(
             "PLSC offset %.4g scale %.4g (on %d %s predictions)",
@@ -545,6 +545,10 @@ class GPOccupancyMap:
             noise, lml = float(noise), None
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
+
+    def _prior_variance(self) -> float:
+        """The fitted kernel's prior variance at a tile's centre (where no data inform)."""
+        return float(self.kernel_.diag(np.zeros((1, 2)))[0])
 
     def _loo_predictions(self, regions: list[tuple[TrainingSet, np.ndarray]]):
         """Latent leave-one-out means and variances of the fit regions' points, and their

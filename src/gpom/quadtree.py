@@ -24,7 +24,7 @@ from gpom.gp import LocalGP
 from gpom.kernels import Kernel
 from gpom.tiling import BLEND, blend, stratified_subsample
 
-__all__ = ["CHILD_SIGNS", "TileTree", "build_tile_tree", "child_weights"]
+__all__ = ["CHILD_SIGNS", "TileTree", "build_tile_tree", "child_weights", "window_half"]
 
 #: The four children of a node, as signs of their offsets (a quarter of the node's side) from
 #: its centre: lower-left, lower-right, upper-left, upper-right.
@@ -94,6 +94,19 @@ def child_weights(X: np.ndarray, size: float) -> np.ndarray:
     return wx * wy
 
 
+def window_half(distance: np.ndarray, half: float, widest: float, split_points: int) -> float:
+    """Half-side of a child's window: ``half`` (half its side plus half its parent's margin),
+    grown towards ``widest`` (its parent's window, which holds every point at these L-inf
+    ``distance``s) until it holds ``split_points // 2`` points: a child where its parent's
+    points are sparse keeps the context its parent had, one where they are dense draws its cap
+    from a small window."""
+    need = max(1, split_points // 2)
+    if np.count_nonzero(distance <= half) >= need or len(distance) == 0:
+        return half
+    reach = np.partition(distance, min(need, len(distance)) - 1)[min(need, len(distance)) - 1]
+    return float(min(max(half, reach), widest))
+
+
 def build_tile_tree(
     mean: np.ndarray,
     cov: np.ndarray,
@@ -115,8 +128,10 @@ def build_tile_tree(
     ``priority [N]``).
 
     A node whose window (its square grown by its margin) holds more than ``split_points``
-    points is split into four of half its side and half its margin, down to ``min_size``; None
-    never splits. A leaf draws at most ``max_points`` of its window's points
+    points is split into four of half its side and half its margin, down to ``min_size``;
+    None never splits. A child whose window would hold fewer than ``split_points // 2``
+    points grows it, up to its parent's window, until it holds that many
+    (:func:`window_half`). A leaf draws at most ``max_points`` of its window's points
     (:func:`~gpom.tiling.stratified_subsample`, by the global priorities: overlapping leaves
     share the points they overlap on) and ``fit_gp(mean, cov, y)`` fits its GP in its frame.
     """
@@ -128,9 +143,10 @@ def build_tile_tree(
             children = []
             for sign in CHILD_SIGNS:
                 at = offset + 0.25 * side * sign
-                d = np.abs(mean[rows] - (centre + at))
-                inside = rows[np.all(d <= 0.25 * side + 0.5 * pad, axis=1)]
-                children.append(node(inside, at, 0.5 * side, 0.5 * pad))
+                d = np.max(np.abs(mean[rows] - (centre + at)), axis=1)  # L-inf from its centre
+                half = window_half(d, 0.25 * side + 0.5 * pad, 0.5 * side + pad, split_points)
+                inside = rows[d <= half]
+                children.append(node(inside, at, 0.5 * side, half - 0.25 * side))
             return TileTree(offset, side, kernel, children=tuple(children), n_points=len(rows))
         if rows.size == 0:
             return TileTree(offset, side, kernel)

@@ -40,7 +40,7 @@ from gpom.io._atomic import write_text
 from gpom.io.map_server import write_map_server
 from gpom.io.model import load_model, save_model
 from gpom.io.outputs import resolve_outputs
-from gpom.tiling import BLEND
+from gpom.tiling import BLEND, blend
 
 __all__ = [
     "Frame",
@@ -138,18 +138,15 @@ class LocalWindow:
         ny, nx = shape
         cx = i0[0] + np.tile(np.arange(nx), ny)  # each cell's lattice index
         cy = i0[1] + np.repeat(np.arange(ny), nx)
-        mean, second = np.zeros(len(X)), np.zeros(len(X))
-        used = {}
+        used, weights, results = {}, [], []
         for tile, rows in tiling.blend_groups(X):
             key = (int(tile[0]), int(tile[1]))
             bx, by, m, v, _ = block = self._block(key, tile)
-            mm, vv = m[cy[rows] - by, cx[rows] - bx], v[cy[rows] - by, cx[rows] - bx]
-            w = tiling.blend_weights(X[rows], tile)
-            mean[rows] += w * mm
-            second[rows] += w * (vv + mm * mm)
+            results.append((m[cy[rows] - by, cx[rows] - bx], v[cy[rows] - by, cx[rows] - bx]))
+            weights.append((rows, tiling.blend_weights(X[rows], tile)))
             used[key] = block
         self._blocks = used
-        var = np.clip(second - mean * mean, 0.0, None)
+        mean, var = blend(len(X), weights, results)  # as the map blends its tiles
         return model.grid_from_latent(mean, var, shape, origin, r, info={"tiles": len(used)})
 
     def _block(self, key: tuple[int, int], tile: np.ndarray) -> tuple:
