@@ -112,3 +112,15 @@ def test_split_tile_is_continuous_across_its_children():
         m, v = tree.predict(X)
         assert np.max(np.abs(np.diff(m))) < 0.01
         assert np.max(np.abs(np.diff(v))) < 0.01
+
+
+def test_tiles_split_no_finer_than_the_inputs_resolve():
+    from gpom.quadtree import SPLIT_SPREAD
+
+    mean, cov, y, priority, centre = wall_scene()
+    sd = 0.3  # inputs 0.3 m wide: children 1 m wide (1.2 m needed) are already too fine
+    wide = np.broadcast_to(np.eye(2) * sd**2, cov.shape).copy()
+    assert 1.0 < SPLIT_SPREAD * sd
+    assert tree_of(mean, wide, y, priority, centre).n_leaves == 1
+    narrow = wide * (0.05 / sd) ** 2  # 5 cm: children of 0.5 m (0.2 m needed), not of 0.25 m
+    assert tree_of(mean, narrow, y, priority, centre).depth == 2

@@ -22,13 +22,27 @@ import numpy as np
 
 from gpom.gp import LocalGP
 from gpom.kernels import Kernel
+from gpom.kernels.quadrature import spread
 from gpom.tiling import BLEND, blend, stratified_subsample
 
-__all__ = ["CHILD_SIGNS", "TileTree", "build_tile_tree", "child_weights", "window_half"]
+__all__ = [
+    "CHILD_SIGNS",
+    "SPLIT_SPREAD",
+    "TileTree",
+    "build_tile_tree",
+    "child_weights",
+    "window_half",
+]
 
 #: The four children of a node, as signs of their offsets (a quarter of the node's side) from
 #: its centre: lower-left, lower-right, upper-left, upper-right.
 CHILD_SIGNS = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], dtype=float)
+
+#: A tile is split no finer than this many times its points' median input spread (standard
+#: deviation along the widest axis): detail below the inputs' own uncertainty cannot be
+#: drawn, and wide inputs are the costly ones (many quadrature nodes). Loop-closed logs'
+#: inputs spread about 1 cm; dead-reckoned ones metres, and their tiles stay whole.
+SPLIT_SPREAD = 4.0
 
 FitGP = Callable[[np.ndarray, np.ndarray, np.ndarray], LocalGP]
 
@@ -129,17 +143,22 @@ def build_tile_tree(
 
     A node whose window (its square grown by its margin) holds more than ``split_points``
     points is split into four of half its side and half its margin, down to ``min_size``;
-    None never splits. A child whose window would hold fewer than ``split_points // 2``
+    None never splits; nor does a node whose children would be narrower than
+    :data:`SPLIT_SPREAD` times its points' median input spread. A child whose window would
+    hold fewer than ``split_points // 2``
     points grows it, up to its parent's window, until it holds that many
     (:func:`window_half`). A leaf draws at most ``max_points`` of its window's points
     (:func:`~gpom.tiling.stratified_subsample`, by the global priorities: overlapping leaves
     share the points they overlap on) and ``fit_gp(mean, cov, y)`` fits its GP in its frame.
     """
     centre = np.asarray(centre, dtype=float)
+    sd = spread(cov) if len(cov) else np.zeros(0)
 
     def node(rows: np.ndarray, offset: np.ndarray, side: float, pad: float) -> TileTree:
         splits = split_points is not None and len(rows) > split_points
-        if splits and 0.5 * side >= min_size * (1.0 - 1e-9):
+        # no finer than the inputs resolve: a child is SPLIT_SPREAD of their spreads at least
+        resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
+        if resolved and 0.5 * side >= min_size * (1.0 - 1e-9):
             children = []
             for sign in CHILD_SIGNS:
                 at = offset + 0.25 * side * sign
