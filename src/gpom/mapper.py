@@ -138,6 +138,9 @@ class GPOccupancyMap:
         it [m].
     max_points, max_hit_fraction : cap on the training points of one tile, drawn stratified by
         class with at most this share of hits.
+    split_points, min_tile_size : a tile whose window holds more than ``split_points`` training
+        points is served by four GPs of half its side and margin, recursively down to
+        ``min_tile_size`` [m] (:mod:`gpom.quadtree`, ``docs/dense.md``); None: one GP a tile.
     fit_points : cap on the points of each fit region for the hyperparameters (the same
         stratified draw, a subset of the tile's): the marginal likelihood's cost grows with its
         cube, so the hyperparameters are learnt on a subsample and inference uses
@@ -147,6 +150,11 @@ class GPOccupancyMap:
     fit_region : ``(x0, y0, x1, y1)`` of the sub-region for hyperparameters and the PLSC;
         default: the tile-sized window (tile plus margins) with the most points of its rarer class.
     n_restarts : extra random starts of the hyperparameter optimiser.
+    recalibrate : map the PLSC's probability by a beta calibration fitted on the same
+        predictions, faded where no data inform (:class:`~gpom.classifier.PLSC`,
+        ``docs/dense.md``): lower calibration error at held-out points of real logs, but places
+        the data explain in part rank differently against unseen ones (the simulated street's
+        dense AUC 0.968 against 0.994), so off by default.
     free_threshold, occupied_threshold : probabilities at or below / at or above which
         :meth:`classify` says free / occupied.
     random_state : seed of every random choice (subsamples, restarts).
@@ -200,6 +208,7 @@ class GPOccupancyMap:
         fit_region: tuple[float, float, float, float] | None = None,
         n_fit_regions: int = 4,
         n_restarts: int = 1,
+        recalibrate: bool = False,
         free_threshold: float = 0.3,
         occupied_threshold: float = 0.7,
         random_state: int = 0,
@@ -228,6 +237,7 @@ class GPOccupancyMap:
         self.fit_region = fit_region
         self.n_fit_regions = n_fit_regions
         self.n_restarts = n_restarts
+        self.recalibrate = recalibrate
         self.free_threshold = free_threshold
         self.occupied_threshold = occupied_threshold
         self.random_state = random_state
@@ -333,7 +343,7 @@ class GPOccupancyMap:
         if labelled is not None:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ConvergenceWarning)
-                plsc = PLSC(unseen_variance=self._prior_variance()).fit(*labelled)
+                plsc = self._new_plsc().fit(*labelled)
             if caught:  # e.g. the held-out scans saw only what no other scan did
                 log.warning(
                     "calibration on held-out scans failed (%s): leave-one-out instead",
@@ -342,7 +352,7 @@ class GPOccupancyMap:
                 plsc = None
         if plsc is None:
             source, labelled = "leave-one-out", self._loo_predictions(regions)
-            plsc = PLSC(unseen_variance=self._prior_variance()).fit(*labelled)
+            plsc = self._new_plsc().fit(*labelled)
         self.classifier_, self.calibration_ = plsc, source
         log.info(
             "PLSC offset %.4g scale %.4g (on %d %s predictions)",
@@ -398,10 +408,12 @@ class GPOccupancyMap:
             "tile_size",
             "margin",
             "max_points",
+            "split_points",
+            "min_tile_size",
             "max_hit_fraction",
             "random_state",
         )
-        differ = [k for k in shaping if getattr(self, k) != getattr(other, k)]
+        differ = [k for k in shaping if getattr(self, k, None) != getattr(other, k, None)]
         lattice = self._lattice()
         if lattice is not None and not differ:
             step = (other.anchor_ - self.anchor_) / max(cell_sizes(lattice))  # both lattices
@@ -545,6 +557,12 @@ class GPOccupancyMap:
             noise, lml = float(noise), None
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
+
+    def _new_plsc(self) -> PLSC:
+        """The classifier to fit: the probit, and with ``recalibrate`` its beta calibration
+        faded where no data inform."""
+        recalibrate = bool(getattr(self, "recalibrate", False))
+        return PLSC(recalibrate=recalibrate, unseen_variance=self._prior_variance())
 
     def _prior_variance(self) -> float:
         """The fitted kernel's prior variance at a tile's centre (where no data inform)."""
@@ -765,8 +783,9 @@ class GPOccupancyMap:
                 fit_gp=self._fit_gp,
                 max_points=int(self.max_points),
                 max_hit_fraction=self.max_hit_fraction,
-                split_points=self.split_points,
-                min_size=float(self.min_tile_size),
+                # models saved before split tiles keep one GP a tile
+                split_points=getattr(self, "split_points", None),
+                min_size=float(getattr(self, "min_tile_size", self.tile_size)),
             )
             found = (tree, "single_class_tiles" if data.y.min() == data.y.max() else None)
         state.keep(tile, found, observations=float(training.weight[idx].sum()))

@@ -249,6 +249,10 @@ class ModelSettings:
         default=_MAPPER["min_tile_size"],
         metadata=doc("smallest side a tile is split to [m]", check=_positive),
     )
+    recalibrate: bool = field(
+        default=_MAPPER["recalibrate"],
+        metadata=doc("map the probit's probability by a beta calibration (docs/dense.md)"),
+    )
     fit_points: int = field(
         default=_MAPPER["fit_points"],
         metadata=doc(
@@ -302,6 +306,7 @@ class ModelSettings:
             max_points=self.max_points,
             split_points=self.split_points,
             min_tile_size=self.min_tile_size,
+            recalibrate=self.recalibrate,
             max_hit_fraction=self.max_hit_fraction,
             fit_points=self.fit_points,
             random_state=self.seed,
