@@ -145,7 +145,7 @@ def test_plsc_recalibration_mends_an_s_shaped_probit_and_keeps_the_ranking():
 
     fit_on, test = draw(4000), draw(20_000)
     plain = PLSC(recalibrate=False).fit(*fit_on)
-    beta = PLSC().fit(*fit_on)
+    beta = PLSC(recalibrate=True).fit(*fit_on)
     assert not np.allclose(beta.beta_, [1, 1, 0])
     occupied = test[2] > 0
     p_plain, p_beta = plain.predict_proba(*test[:2]), beta.predict_proba(*test[:2])
@@ -157,4 +157,29 @@ def test_plsc_recalibration_mends_an_s_shaped_probit_and_keeps_the_ranking():
     mean, var = rng.normal(0, 1.5, 20_000), rng.uniform(0.01, 1.0, 20_000)
     p = ndtr((mean - 0.2) / np.sqrt(0.16 + var))
     y = np.where(rng.random(20_000) < p, 1.0, -1.0)
-    np.testing.assert_allclose(PLSC().fit(mean, var, y).beta_, [1, 1, 0], atol=0.1)
+    np.testing.assert_allclose(PLSC(recalibrate=True).fit(mean, var, y).beta_, [1, 1, 0], atol=0.1)
+
+
+def test_recalibration_fades_where_no_data_inform():
+    rng = np.random.default_rng(5)
+    prior = 2.0
+    mean, var = rng.normal(0, 1.0, 4000), rng.uniform(0.01, 0.3, 4000)
+    q = ndtr(mean / np.sqrt(0.3 + var))
+    p = 1 / (1 + np.exp(-3.0 * (np.log(q) - np.log1p(-q)) - 1.5))  # middling: mostly hits
+    y = np.where(rng.random(4000) < p, 1.0, -1.0)
+    faded = PLSC(recalibrate=True, unseen_variance=prior).fit(mean, var, y)
+    everywhere = PLSC(recalibrate=True).fit(mean, var, y)
+    probit = PLSC().fit(mean, var, y)
+    unseen = (np.zeros(1), np.full(1, prior))
+    # where the data explain nothing the faded map keeps the probit's probability
+    assert faded.predict_proba(*unseen)[0] == pytest.approx(probit.predict_proba(*unseen)[0])
+    assert everywhere.predict_proba(*unseen)[0] > probit.predict_proba(*unseen)[0] + 0.1
+    # where they explain it all, the calibration applies in full
+    from scipy.special import expit
+
+    from gpom.classifier import beta_log_odds
+
+    seen = (np.full(1, faded.offset_), np.zeros(1))  # the probit says 0.5 here
+    full = expit(beta_log_odds(faded.beta_, np.array([0.5]), 1.0))[0]
+    assert faded.predict_proba(*seen)[0] == pytest.approx(full, rel=1e-9)
+    assert full > 0.55  # middling predictions are mostly hits: lifted

@@ -135,7 +135,7 @@ class PLSC:
         paper's ``a -> infinity``) is allowed. An optimum on any other bound is reported by a
         :class:`~gpom.errors.ConvergenceWarning`, as is an optimiser that fails.
     recalibrate : map the probit's probabilities by a beta calibration fitted on the same
-        predictions (module notes); False: the probit alone.
+        predictions (module notes); False (the default): the probit alone.
     unseen_variance : the GP's prior variance, against which the recalibration fades (module
         notes; ``prior_variance`` when given); None: it applies everywhere.
 
@@ -151,7 +151,7 @@ class PLSC:
         prior_variance: float | None = None,
         offset_bounds: tuple[float, float] = (-10.0, 10.0),
         scale_bounds: tuple[float, float] = (0.0, 1e3),
-        recalibrate: bool = True,
+        recalibrate: bool = False,
         unseen_variance: float | None = None,
     ) -> None:
         self.prior_variance = prior_variance
