@@ -22,6 +22,7 @@ from gpom.tile_query import predict_tiles
 VARIANTS = {
     "one GP per tile": dict(split_points=None),
     "split, down to 0.5 m": dict(min_tile_size=0.5),
+    "split, down to 0.125 m": dict(min_tile_size=0.125),
     "split at 600 points": dict(split_points=600),
     "default (split at 300, down to 0.25 m)": {},
 }
