@@ -770,11 +770,11 @@ class GPOccupancyMap:
         if idx.size == 0:
             found = (None, "empty_tiles")
         else:
-            data = training.subset(idx)
+            y = training.y[idx]
             tree = build_tile_tree(
-                data.mean,
-                data.cov,
-                data.y,
+                training.mean[idx],
+                training.cov[idx],
+                y,
                 self.priority_[idx],
                 centre=self.tiling_.centre(tile),
                 size=float(self.tile_size),
@@ -787,7 +787,7 @@ class GPOccupancyMap:
                 split_points=getattr(self, "split_points", None),
                 min_size=float(getattr(self, "min_tile_size", self.tile_size)),
             )
-            found = (tree, "single_class_tiles" if data.y.min() == data.y.max() else None)
+            found = (tree, "single_class_tiles" if y.min() == y.max() else None)
         state.keep(tile, found, observations=float(training.weight[idx].sum()))
         return found
 

@@ -61,6 +61,8 @@ __all__ = [
     "query_points",
     "score_map",
     "select_poses",
+    "sensor_replacer",
+    "with_no_return_range",
 ]
 
 logger = logging.getLogger(__name__)
@@ -186,6 +188,14 @@ def apply_sensor(log: Log, settings: SensorSettings) -> Log:
     changes = {k: v for k, v in to_dict(settings).items() if v is not None}
     if not changes:
         return log
+    new = sensor_replacer(changes)
+    scans = [replace(s, sensor=new(s.sensor)) for s in log.scans]
+    return replace(log, scans=scans, sensor=None if log.sensor is None else new(log.sensor))
+
+
+def sensor_replacer(changes: dict[str, Any]) -> Callable[[Any], Any]:
+    """``new(sensor)``: the sensor model with ``changes``, made once per sensor (scans of one
+    platform keep sharing one model)."""
     made: dict[int, Any] = {}
 
     def new(sensor):
@@ -196,8 +206,7 @@ def apply_sensor(log: Log, settings: SensorSettings) -> Log:
                 raise InputError(f"sensor: {exc}") from None
         return made[id(sensor)]
 
-    scans = [replace(s, sensor=new(s.sensor)) for s in log.scans]
-    return replace(log, scans=scans, sensor=None if log.sensor is None else new(log.sensor))
+    return new
 
 
 def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, float]:
@@ -444,15 +453,13 @@ BASELINE_SETTINGS = tuple(
 )
 
 
-def with_no_return_range(scans: list, length: float) -> list:
-    """``scans`` with every sensor's no-return beams free for ``length`` metres."""
-    made: dict[int, Any] = {}
-    out = []
-    for s in scans:
-        if id(s.sensor) not in made:
-            made[id(s.sensor)] = replace(s.sensor, no_return_range=float(length))
-        out.append(replace(s, sensor=made[id(s.sensor)]))
-    return out
+def with_no_return_range(scans: list, length: float | None) -> list:
+    """``scans`` with every sensor's no-return beams free for ``length`` metres (None: as
+    they are)."""
+    if length is None:
+        return scans
+    new = sensor_replacer({"no_return_range": float(length)})
+    return [replace(s, sensor=new(s.sensor)) for s in scans]
 
 
 def score_map(
@@ -504,23 +511,25 @@ def score_map(
         baselines.append(("octomap", octomap))
     except ImportError:
         logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
+    scores = {k: score_points(points, p) for k, p in probability.items()}
+    lengths = {length for length, _ in BASELINE_SETTINGS}
+    scans_at = {length: with_no_return_range(train, length) for length in lengths}
     for name, make in baselines:  # each at its own best setting of BASELINE_SETTINGS
         best = None
         for length, miss in BASELINE_SETTINGS:
             start = time.perf_counter()
-            scans = train if length is None else with_no_return_range(train, length)
-            p = make(miss).fit(scans, bounds=bounds).predict_proba(points.points)
+            p = make(miss).fit(scans_at[length], bounds=bounds).predict_proba(points.points)
             took = time.perf_counter() - start
-            auc = score_points(points, p)["auc"]
-            if best is None or auc > best[0]:
-                best = (auc, p, took, {"no_return_range": length, "free_log_odds": miss})
-        _, probability[name], seconds[name], settings[name] = best
+            scored = score_points(points, p)
+            if best is None or scored["auc"] > best[0]["auc"]:
+                best = (scored, p, took, {"no_return_range": length, "free_log_odds": miss})
+        scores[name], probability[name], seconds[name], settings[name] = best
     score: dict[str, Any] = {
         "hold_out": config.hold_out,
         "protocol": config.hold_out_protocol,
         "n_held_out_scans": len(held),
         "n_fit_scans": len(train),
-        **{k: score_points(points, p) for k, p in probability.items()},
+        **scores,
         "baseline_settings": settings,
     }
     files = {"score": [out / "score.json"]}

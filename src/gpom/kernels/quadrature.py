@@ -169,7 +169,7 @@ class GaussHermite:
                 b = self.groups(mu2, S2, scale)
         n_par = len(kernel.theta) if eval_gradient else 0
         if len(a) == 1 and len(b) == 1 and a[0].q == 1 and b[0].q == 1:
-            return _points(kernel, a[0].X, None if mu2 is None else b[0].X, eval_gradient)
+            return _points(kernel, a[0], None if mu2 is None else b[0], eval_gradient)
         K = np.zeros((n_a, n_b))
         dK = np.zeros((n_a, n_b, n_par)) if eval_gradient else None
         symmetric = mu2 is None
@@ -197,18 +197,19 @@ class GaussHermite:
         return (K, dK) if eval_gradient else K
 
 
-def _points(kernel: Kernel, X: np.ndarray, Y: np.ndarray | None, eval_gradient: bool):
-    """Every input a point: the plain kernel (its diagonal from ``diag``, as the general path
-    writes it), without the grouping's copies."""
-    out = kernel(X, Y, eval_gradient=eval_gradient)
-    if Y is not None:
+def _points(kernel: Kernel, a: NodeGroup, b: NodeGroup | None, eval_gradient: bool):
+    """Every input a point (one group of one node each; ``b`` None: ``a`` with itself): the
+    plain kernel, its diagonal as the general path writes it (:func:`_diag`), without the
+    grouping's copies."""
+    out = kernel(a.X, None if b is None else b.X, eval_gradient=eval_gradient)
+    if b is not None:
         return out
     K, dK = out if eval_gradient else (out, None)
-    idx = np.arange(len(X))
+    idx = np.arange(a.n)
     if eval_gradient:
-        K[idx, idx], dK[idx, idx, :] = kernel.diag(X, eval_gradient=True)
+        K[idx, idx], dK[idx, idx, :] = _diag(kernel, a, True)
         return K, dK
-    K[idx, idx] = kernel.diag(X)
+    K[idx, idx] = _diag(kernel, a, False)
     return K
 
 
