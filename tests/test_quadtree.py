@@ -124,3 +124,11 @@ def test_tiles_split_no_finer_than_the_inputs_resolve():
     assert tree_of(mean, wide, y, priority, centre).n_leaves == 1
     narrow = wide * (0.05 / sd) ** 2  # 5 cm: children of 0.5 m (0.2 m needed), not of 0.25 m
     assert tree_of(mean, narrow, y, priority, centre).depth == 2
+
+
+def test_a_tile_whose_gp_sees_every_point_does_not_split():
+    mean, cov, y, priority, centre = wall_scene()
+    # 1,800 points in the window: split where a 300-point cap thins them, not under a cap of
+    # 2,000 (one GP takes them all; four would each take as many)
+    assert tree_of(mean, cov, y, priority, centre).n_leaves > 1
+    assert tree_of(mean, cov, y, priority, centre, max_points=2000).n_leaves == 1

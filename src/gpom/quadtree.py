@@ -142,7 +142,8 @@ def build_tile_tree(
     ``priority [N]``).
 
     A node whose window (its square grown by its margin) holds more than ``split_points``
-    points is split into four of half its side and half its margin, down to ``min_size``;
+    points, and more than its cap ``max_points`` (else one GP sees them all), is split into
+    four of half its side and half its margin, down to ``min_size``;
     None never splits; nor does a node whose children would be narrower than
     :data:`SPLIT_SPREAD` times its points' median input spread. A child whose window would
     hold fewer than ``split_points // 2``
@@ -155,7 +156,8 @@ def build_tile_tree(
     sd = spread(cov) if len(cov) else np.zeros(0)
 
     def node(rows: np.ndarray, offset: np.ndarray, side: float, pad: float) -> TileTree:
-        splits = split_points is not None and len(rows) > split_points
+        # a split helps only where the cap would thin the window's points
+        splits = split_points is not None and len(rows) > max(split_points, max_points)
         # no finer than the inputs resolve: a child is SPLIT_SPREAD of their spreads at least
         resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
         if resolved and 0.5 * side >= min_size * (1.0 - 1e-9):
