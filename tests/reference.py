@@ -8,9 +8,9 @@ import numpy as np
 
 
 def nn_kernel_naive(x, y, variance, bias, lengthscale):
-    """Rasmussen & Williams eq. 4.29 for one pair, with Sigma = diag(bias^2, l1^-2, l2^-2)."""
-    ls = np.broadcast_to(np.asarray(lengthscale, dtype=float), (2,))
-    sigma = np.diag([bias**2, 1 / ls[0] ** 2, 1 / ls[1] ** 2])
+    """Rasmussen & Williams eq. 4.29 for one pair, with Sigma = diag(bias^2, l1^-2, ..., ld^-2)."""
+    ls = np.broadcast_to(np.asarray(lengthscale, dtype=float), (len(x),))
+    sigma = np.diag([bias**2, *(1 / ls**2)])
     xt, yt = np.array([1.0, *x]), np.array([1.0, *y])
     num = 2 * xt @ sigma @ yt
     den = math.sqrt((1 + 2 * xt @ sigma @ xt) * (1 + 2 * yt @ sigma @ yt))
@@ -97,4 +97,22 @@ def monte_carlo_beam_point(pose, pose_cov, r, phi, sr, sphi, mount, fraction, n,
     sy = p[:, 1] + s * mount[0] + c * mount[1]
     ang = p[:, 2] + mount[2] + ph
     pts = np.column_stack([sx + rr * np.cos(ang), sy + rr * np.sin(ang)])
+    return pts.mean(axis=0), np.cov(pts.T)
+
+
+def monte_carlo_beam_point_3d(pose, pose_cov, r, angles, sr, sa, mount, fraction, n, seed=0):
+    """Mean and covariance of a 3-D beam point by sampling the 9-D input ``n`` times (rotations
+    by scipy, independent of gpom's)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    p = rng.multivariate_normal(pose, pose_cov, size=n)
+    rr = fraction * (r + sr * rng.standard_normal(n))
+    az = angles[0] + sa * rng.standard_normal(n)
+    el = angles[1] + sa * rng.standard_normal(n)
+    u = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    robot = Rotation.from_euler("ZYX", p[:, 5:2:-1])
+    sensor = Rotation.from_euler("ZYX", mount[5:2:-1])
+    local = mount[:3] + sensor.apply(rr[:, None] * u)
+    pts = p[:, :3] + robot.apply(local)
     return pts.mean(axis=0), np.cov(pts.T)

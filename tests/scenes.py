@@ -58,3 +58,49 @@ def thin_wall_scans(spacing: float = 0.2):
     sensor = SensorModel(range_std=0.02, bearing_std=0.001, max_range=10.0)
     noise = np.diag([1e-4, 1e-4, 1e-5])
     return simulate_scans(world, np.vstack(legs), sensor, 181, np.pi, noise, rng=0)
+
+
+def cube_room_ranges(origin, directions, lo, hi):
+    """Distance from ``origin [3]`` along unit ``directions [N, 3]`` to the inside faces of the
+    box from corner ``lo [3]`` to ``hi [3]``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(
+            directions > 0,
+            (np.asarray(hi) - origin) / directions,
+            np.where(directions < 0, (np.asarray(lo) - origin) / directions, np.inf),
+        )
+    return t.min(axis=1)
+
+
+def cube_room_scans(
+    n_poses=3,
+    n_azimuth=36,
+    n_elevation=12,
+    lo=(-2.0, -2.0, 0.0),
+    hi=(2.0, 2.0, 2.5),
+    pose_std=0.0,
+    range_std=0.01,
+    max_range=10.0,
+    seed=0,
+):
+    """3-D scans of a closed box room (floor, ceiling and four walls) from ``n_poses`` sensor
+    positions inside, beams on an azimuth x elevation grid, ranges exact; poses
+    ``(x, y, z, 0, 0, yaw)``, with ``pose_std`` the standard deviation of each entry."""
+    from gpom.geometry import directions, rotation_matrix
+
+    rng = np.random.default_rng(seed)
+    az, el = np.meshgrid(
+        np.linspace(-np.pi, np.pi, n_azimuth, endpoint=False),
+        np.linspace(-1.2, 1.2, n_elevation),
+    )
+    angles = np.column_stack([az.ravel(), el.ravel()])
+    sensor = SensorModel(range_std=range_std, max_range=max_range)
+    scans = []
+    for k in range(n_poses):
+        xy = rng.uniform(-1.0, 1.0, 2)
+        pose = np.array([xy[0], xy[1], 1.0 + 0.2 * k, 0.0, 0.0, rng.uniform(-np.pi, np.pi)])
+        world = directions(angles) @ rotation_matrix(pose[3:]).T
+        r = cube_room_ranges(pose[:3], world, lo, hi)
+        cov = np.eye(6) * pose_std**2
+        scans.append(Scan(pose, r, angles, pose_cov=cov, sensor=sensor))
+    return scans

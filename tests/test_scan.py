@@ -22,7 +22,7 @@ def test_valid_scan_and_masks():
         (dict(pose=[0, 0]), "Scan.pose: expected shape"),
         (dict(pose=[0, np.nan, 0]), "Scan.pose: contains NaN"),
         (dict(ranges=[1.0, 2.0]), "lengths differ"),
-        (dict(bearings=[[0.0, 1.0, 2.0]]), "1-D"),
+        (dict(bearings=[[0.0, 1.0, 2.0]]), "bearings \\[n\\] for a 2-D pose"),
         (dict(bearings=[0.0, np.inf, 1.0]), "Scan.bearings"),
         (dict(pose_cov=np.eye(2)), "Scan.pose_cov: expected shape"),
         (dict(pose_cov=-np.eye(3)), "positive semi-definite"),

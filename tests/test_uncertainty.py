@@ -106,3 +106,58 @@ def test_training_points_warn_beyond_the_heading_limit(caplog):
         training_points([scan(0.1), scan(0.35), scan(0.3)])
     (record,) = caplog.records
     assert "2 of 3 scans" in record.getMessage() and "0.35 rad, scans[1]" in record.getMessage()
+
+
+CASES_3D = [
+    # pose, pose_cov diag, r, (azimuth, elevation), range std, angle std, mount, fraction
+    (
+        (1.0, -2.0, 0.5, 0.05, -0.1, 0.3),
+        (0.04, 0.02, 0.01, 0.002, 0.003, 0.004),
+        6.0,
+        (0.4, 0.2),
+        0.05,
+        0.01,
+        (0.2, 0.0, 0.3, 0.0, 0.1, 0.0),
+        1.0,
+    ),
+    (
+        (0.0, 0.0, 1.0, 0.0, 0.0, -1.2),
+        (0.01, 0.01, 0.0, 0.0, 0.0, 0.0004),
+        12.0,
+        (-1.0, -0.4),
+        0.1,
+        0.005,
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        0.5,
+    ),
+]
+
+
+@pytest.mark.parametrize("case", CASES_3D)
+def test_unscented_transform_3d_matches_monte_carlo(case):
+    from reference import monte_carlo_beam_point_3d
+
+    pose, cov_diag, r, angles, sr, sa, mount, frac = case
+    pose = np.array(pose)
+    pose_cov = np.diag(cov_diag)
+    pose_cov[0, 5] = pose_cov[5, 0] = 0.5 * np.sqrt(cov_diag[0] * cov_diag[5])
+    n = 200_000
+    mc_mean, mc_cov = monte_carlo_beam_point_3d(
+        pose, pose_cov, r, np.array(angles), sr, sa, np.array(mount), frac, n
+    )
+    mu, S = UnscentedTransform().transform_beam_points(
+        pose[None],
+        pose_cov[None],
+        np.array([r]),
+        np.array([angles]),
+        np.array([sr]),
+        np.array([sa]),
+        np.array([frac]),
+        np.array([mount]),
+    )
+    assert mu.shape == (1, 3) and S.shape == (1, 3, 3)
+    np.testing.assert_array_equal(S[0], S[0].T)
+    se = np.sqrt(np.diag(mc_cov) / n)
+    np.testing.assert_array_less(np.abs(mu[0] - mc_mean), 5 * se + 1e-3)
+    scale = np.sqrt(np.outer(np.diag(mc_cov), np.diag(mc_cov)))
+    np.testing.assert_array_less(np.abs(S[0] - mc_cov) / scale, 0.03)

@@ -537,7 +537,7 @@ def held_out_points(
         key = id(s.sensor)
         if key not in exact:
             exact[key] = replace(s.sensor, range_std=0.0, bearing_std=0.0)
-        plain.append(replace(s, pose_cov=np.zeros((3, 3)), sensor=exact[key]))
+        plain.append(replace(s, pose_cov=np.zeros_like(s.pose_cov), sensor=exact[key]))
     t = training_points(
         plain, free_spacing=free_spacing, free_offset=free_offset, near_hit_offsets=()
     )
@@ -565,12 +565,14 @@ def uniform_held_out_points(
         r, phi = s.ranges[hit], s.bearings[hit]
         t = rng.uniform(0.0, 1.0, r.size) * np.maximum(r - gap, 0.0)
         keep = t > 0
-        mount = np.asarray(s.sensor.mount)
+        mount = s.mount
         points += [beam_points(s.pose, mount, r, phi), beam_points(s.pose, mount, t, phi)[keep]]
         occupied += [np.ones(r.size, bool), np.zeros(int(keep.sum()), bool)]
         index.append(np.full(r.size + int(keep.sum()), k))
     return HeldOutPoints(
-        np.concatenate(points).reshape(-1, 2), np.concatenate(occupied), np.concatenate(index)
+        np.concatenate(points).reshape(-1, scans[0].dim),
+        np.concatenate(occupied),
+        np.concatenate(index),
     )
 
 

@@ -1,10 +1,82 @@
-"""SE(2) operations and beam geometry (pure functions, vectorised over leading axes)."""
+"""SE(2) operations and beam geometry in 2-D and 3-D (pure functions, vectorised over leading
+axes).
+
+A pose is ``(x, y, theta)`` in 2-D and ``(x, y, z, roll, pitch, yaw)`` in 3-D (the rotation
+``Rz(yaw) Ry(pitch) Rx(roll)``, as ROS's ``tf`` reads roll, pitch and yaw); a beam's direction in
+the sensor frame is its bearing in 2-D and ``(azimuth, elevation)`` in 3-D. The dimension is
+the pose's length: :func:`beam_points` serves both.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["beam_points", "compose", "inverse", "wrap_angle"]
+__all__ = [
+    "POSE_DIMS",
+    "beam_points",
+    "compose",
+    "directions",
+    "embed_pose",
+    "inverse",
+    "pose_dim",
+    "rotation_matrix",
+    "wrap_angle",
+]
+
+#: Length of a pose in each dimension of the map: ``(x, y, theta)`` and
+#: ``(x, y, z, roll, pitch, yaw)``.
+POSE_DIMS = {2: 3, 3: 6}
+
+
+def pose_dim(pose: np.ndarray) -> int:
+    """The map dimension (2 or 3) of poses ``[..., 3]`` or ``[..., 6]``."""
+    n = np.shape(pose)[-1]
+    for d, length in POSE_DIMS.items():
+        if n == length:
+            return d
+    raise ValueError(f"a pose has 3 (x, y, theta) or 6 (x, y, z, roll, pitch, yaw) entries: {n}")
+
+
+def embed_pose(pose: np.ndarray, dim: int) -> np.ndarray:
+    """A 2-D pose ``(x, y, theta)`` as a pose of dimension ``dim``: itself in 2-D,
+    ``(x, y, 0, 0, 0, theta)`` in 3-D (a 3-D pose is returned as it is)."""
+    pose = np.asarray(pose, dtype=float)
+    if dim == 2 or pose.shape[-1] == 6:
+        return pose
+    out = np.zeros(pose.shape[:-1] + (6,))
+    out[..., :2], out[..., 5] = pose[..., :2], pose[..., 2]
+    return out
+
+
+def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``[..., 3, 3]`` of ``(roll, pitch, yaw) [..., 3]``:
+    ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    rpy = np.asarray(rpy, dtype=float)
+    cr, sr = np.cos(rpy[..., 0]), np.sin(rpy[..., 0])
+    cp, sp = np.cos(rpy[..., 1]), np.sin(rpy[..., 1])
+    cy, sy = np.cos(rpy[..., 2]), np.sin(rpy[..., 2])
+    R = np.empty(rpy.shape[:-1] + (3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+def directions(angles: np.ndarray) -> np.ndarray:
+    """Unit vectors ``[..., 3]`` of beams at ``(azimuth, elevation) [..., 2]`` (azimuth
+    counter-clockwise from x in the x-y plane, elevation up from it)."""
+    angles = np.asarray(angles, dtype=float)
+    ce = np.cos(angles[..., 1])
+    return np.stack(
+        [ce * np.cos(angles[..., 0]), ce * np.sin(angles[..., 0]), np.sin(angles[..., 1])],
+        axis=-1,
+    )
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray:
@@ -42,15 +114,29 @@ def beam_points(
 ) -> np.ndarray:
     """World points at ``ranges`` along beams of a sensor at ``mount`` on a robot at ``pose``.
 
-    This is ``f(z)`` of DESIGN.md with the mounting offset:
-    ``p + R(theta) m_xy + r (cos(theta + m_theta + phi), sin(theta + m_theta + phi))``.
+    This is ``f(z)`` of DESIGN.md with the mounting offset. In 2-D
+    ``p + R(theta) m_xy + r (cos(theta + m_theta + phi), sin(theta + m_theta + phi))``:
     ``pose [..., 3]`` and ``mount [..., 3]`` broadcast against each other, and so do ``ranges``
-    and ``bearings`` against ``[...]``; returns ``[..., 2]``.
+    and ``bearings`` against ``[...]``; returns ``[..., 2]``. In 3-D (``pose [..., 6]``,
+    ``mount [..., 6]``, ``bearings [..., 2]`` the azimuth and elevation)
+    ``p + R(pose) (m_xyz + r R(mount) u(azimuth, elevation))``; returns ``[..., 3]``.
     """
     pose = np.asarray(pose, dtype=float)
     mount = np.asarray(mount, dtype=float)
+    if pose.shape[-1] == 6:
+        return _beam_points_3d(pose, mount, np.asarray(ranges, dtype=float), bearings)
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
     sx = pose[..., 0] + c * mount[..., 0] - s * mount[..., 1]
     sy = pose[..., 1] + s * mount[..., 0] + c * mount[..., 1]
     angle = pose[..., 2] + mount[..., 2] + bearings
     return np.stack([sx + ranges * np.cos(angle), sy + ranges * np.sin(angle)], axis=-1)
+
+
+def _beam_points_3d(
+    pose: np.ndarray, mount: np.ndarray, ranges: np.ndarray, angles: np.ndarray
+) -> np.ndarray:
+    local = np.asarray(ranges)[..., None] * np.einsum(
+        "...ij,...j->...i", rotation_matrix(mount[..., 3:]), directions(angles)
+    )
+    local = mount[..., :3] + local
+    return pose[..., :3] + np.einsum("...ij,...j->...i", rotation_matrix(pose[..., 3:]), local)

@@ -12,31 +12,36 @@ __all__ = ["OccupancyGrid", "grid_points", "grid_shape"]
 
 
 def grid_points(
-    bounds: tuple[float, float, float, float], resolution: float
-) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
+    bounds: tuple[float, ...], resolution: float
+) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
     """Cell centres ``[ny * nx, 2]`` (row-major, row 0 at the lowest y) of a grid covering
     ``bounds = (x0, y0, x1, y1)`` at ``resolution``; also the shape ``(ny, nx)`` and the lower-left
-    corner ``origin [2]``."""
-    (ny, nx), origin = grid_shape(bounds, resolution)
-    xs = origin[0] + (np.arange(nx) + 0.5) * resolution
-    ys = origin[1] + (np.arange(ny) + 0.5) * resolution
-    gx, gy = np.meshgrid(xs, ys)
-    return np.column_stack([gx.ravel(), gy.ravel()]), (ny, nx), origin
+    corner ``origin [2]``. In 3-D ``bounds = (x0, y0, z0, x1, y1, z1)``: voxel centres
+    ``[nz * ny * nx, 3]`` (x fastest, z slowest), the shape ``(nz, ny, nx)`` and ``origin [3]``."""
+    shape, origin = grid_shape(bounds, resolution)
+    axes = [origin[k] + (np.arange(n) + 0.5) * resolution for k, n in enumerate(shape[::-1])]
+    if len(axes) == 2:
+        gx, gy = np.meshgrid(*axes)
+        return np.column_stack([gx.ravel(), gy.ravel()]), shape, origin
+    grids = np.meshgrid(*axes[::-1], indexing="ij")  # z, y, x
+    return np.column_stack([g.ravel() for g in grids[::-1]]), shape, origin
 
 
-def grid_shape(
-    bounds: tuple[float, float, float, float], resolution: float
-) -> tuple[tuple[int, int], np.ndarray]:
-    """The shape ``(ny, nx)`` and lower-left corner ``origin [2]`` of :func:`grid_points`'
-    grid, without its points."""
-    x0, y0, x1, y1 = (float(b) for b in bounds)
-    if not (np.isfinite([x0, y0, x1, y1]).all() and x1 > x0 and y1 > y0):
-        raise InputError(f"bounds: need finite x0 < x1 and y0 < y1, got {bounds}")
+def grid_shape(bounds: tuple[float, ...], resolution: float) -> tuple[tuple[int, ...], np.ndarray]:
+    """The shape ``(ny, nx)`` (in 3-D ``(nz, ny, nx)``) and lower corner ``origin [d]`` of
+    :func:`grid_points`' grid, without its points."""
+    b = tuple(float(v) for v in bounds)
+    dim = len(b) // 2
+    if len(b) not in (4, 6):
+        raise InputError(f"bounds: need (x0, y0, x1, y1) or (x0, y0, z0, x1, y1, z1), got {bounds}")
+    lo, hi = np.array(b[:dim]), np.array(b[dim:])
+    if not (np.isfinite(b).all() and np.all(hi > lo)):
+        names = "x0 < x1 and y0 < y1" if dim == 2 else "x0 < x1, y0 < y1 and z0 < z1"
+        raise InputError(f"bounds: need finite {names}, got {bounds}")
     if not (np.isfinite(resolution) and resolution > 0):
         raise InputError(f"resolution: must be > 0, got {resolution}")
-    nx = max(1, int(np.ceil((x1 - x0) / resolution - 1e-9)))
-    ny = max(1, int(np.ceil((y1 - y0) / resolution - 1e-9)))
-    return (ny, nx), np.array([x0, y0])
+    counts = [max(1, int(np.ceil((hi[k] - lo[k]) / resolution - 1e-9))) for k in range(dim)]
+    return tuple(counts[::-1]), lo
 
 
 @dataclass(frozen=True)
@@ -45,7 +50,8 @@ class OccupancyGrid:
 
     ``probability``, ``variance`` (latent GP variance), ``mean`` (latent GP mean) and ``classes``
     (:class:`gpom.classifier.Occupancy` codes) are ``[ny, nx]`` arrays whose row 0 is the lowest
-    y; ``origin`` is the world position of the lower-left corner of cell ``[0, 0]``.
+    y; ``origin`` is the world position of the lower-left corner of cell ``[0, 0]``. A 3-D map's
+    arrays are ``[nz, ny, nx]`` voxels (layer 0 the lowest z) and its ``origin [3]``.
     """
 
     probability: np.ndarray
@@ -58,29 +64,36 @@ class OccupancyGrid:
     info: dict = field(default_factory=dict)
 
     @property
-    def shape(self) -> tuple[int, int]:
+    def shape(self) -> tuple[int, ...]:
         return self.probability.shape
 
     @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """``(x0, y0, x1, y1)`` of the grid's outer edges."""
-        ny, nx = self.shape
-        x0, y0 = self.origin
-        return (x0, y0, x0 + nx * self.resolution, y0 + ny * self.resolution)
+    def dim(self) -> int:
+        """2 or 3."""
+        return self.probability.ndim
+
+    @property
+    def extent(self) -> tuple[float, ...]:
+        """``(x0, y0, x1, y1)`` of the grid's outer edges (in 3-D ``(x0, y0, z0, x1, y1,
+        z1)``)."""
+        lo = [float(v) for v in self.origin]
+        hi = [o + n * self.resolution for o, n in zip(lo, self.shape[::-1], strict=True)]
+        return (*lo, *hi)
 
     def cell_centres(self) -> np.ndarray:
-        """Centres ``[ny * nx, 2]`` of the cells, row-major."""
+        """Centres ``[ny * nx, 2]`` of the cells, row-major (voxels ``[nz * ny * nx, 3]``)."""
         return grid_points(self.extent, self.resolution)[0]
 
     def probability_at(self, points: np.ndarray) -> np.ndarray:
-        """Probability ``[M]`` of the cell holding each of ``points [M, 2]``, as a raster map
+        """Probability ``[M]`` of the cell holding each of ``points [M, d]``, as a raster map
         answers (0.5 outside the grid)."""
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        ny, nx = self.shape
+        dim = self.dim
+        pts = np.asarray(points, dtype=float).reshape(-1, dim)
+        size = np.array(self.shape[::-1])  # nx, ny(, nz)
         with np.errstate(invalid="ignore"):
-            ix = np.floor((pts[:, 0] - self.origin[0]) / self.resolution)
-            iy = np.floor((pts[:, 1] - self.origin[1]) / self.resolution)
-            inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+            idx = np.floor((pts - self.origin) / self.resolution)
+            inside = np.all((idx >= 0) & (idx < size), axis=1)
         out = np.full(len(pts), 0.5)
-        out[inside] = self.probability[iy[inside].astype(np.intp), ix[inside].astype(np.intp)]
+        cell = idx[inside].astype(np.intp)
+        out[inside] = self.probability[tuple(cell[:, k] for k in range(dim - 1, -1, -1))]
         return out

@@ -22,6 +22,7 @@ points, not of the order they came in.
 from __future__ import annotations
 
 from collections import OrderedDict
+from itertools import product
 from typing import Any
 
 import numpy as np
@@ -32,7 +33,7 @@ from gpom.training import TrainingSet, merge, merge_keys
 
 __all__ = ["TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
 
-TileIndex = tuple[int, int]
+TileIndex = tuple[int, ...]
 
 #: Fitted tile GPs kept by default (least recently used out first): a 10 m x 10 m window of
 #: 2 m tiles and their blend ring is 49 tiles; a 300-point tile holds ~0.8 MB.
@@ -71,9 +72,15 @@ def point_keys(training: TrainingSet, resolution: float | None, anchor: np.ndarr
     with np.errstate(over="ignore"):
         bits = np.ascontiguousarray(training.mean, dtype=np.float64).view(np.uint64)
         h = _mix(training.scan.astype(np.int64).view(np.uint64) * _GOLDEN)
-        h = _mix(h ^ bits[:, 0])
-        h = _mix(h ^ bits[:, 1] ^ (training.y > 0).astype(np.uint64))
+        for k in range(bits.shape[1] - 1):
+            h = _mix(h ^ bits[:, k])
+        h = _mix(h ^ bits[:, -1] ^ (training.y > 0).astype(np.uint64))
     return h.view(np.int64)
+
+
+def _tile_key(tile: np.ndarray) -> TileIndex:
+    """A tile index ``[d]`` as the tuple that keys buckets and cached GPs."""
+    return tuple(int(t) for t in tile)
 
 
 class MapState:
@@ -227,8 +234,11 @@ class MapState:
         for k, v in training.counts.items():
             if k not in ("hits", "free", "observations"):
                 self.counts[k] = self.counts.get(k, 0) + int(v)
+        dim = training.mean.shape[1]
+        if self.n == 0 and self._mean.shape[1] != dim:  # the first points set the dimension
+            self._mean, self._cov = np.zeros((0, dim)), np.zeros((0, dim, dim))
         if len(training) == 0:
-            return np.zeros((0, 2), dtype=np.int64)
+            return np.zeros((0, dim), dtype=np.int64)
         res = self.merge_resolution
         keys = point_keys(training, res, self.anchor)
         if res is not None and np.unique(keys).size < len(keys):  # not merged yet
@@ -287,18 +297,18 @@ class MapState:
         tiles = self.tiling.index_of(old)
         now = self.tiling.index_of(self._mean[rows])
         for k in np.flatnonzero(np.any(tiles != now, axis=1)):  # a mean moved across a border
-            was, row = (int(tiles[k, 0]), int(tiles[k, 1])), rows[k]
+            was, row = _tile_key(tiles[k]), rows[k]
             self._buckets[was] = self._buckets[was][self._buckets[was] != row]
             self._bucket(np.array([row]))
 
     def _bucket(self, rows: np.ndarray) -> None:
         """Put ``rows`` in the buckets of the tiles their means fall in."""
         tiles = self.tiling.index_of(self._mean[rows])
-        order = np.lexsort((tiles[:, 1], tiles[:, 0]))
+        order = np.lexsort(tiles.T[::-1])
         tiles, rows = tiles[order], rows[order]
         starts = np.flatnonzero(np.r_[True, np.any(tiles[1:] != tiles[:-1], axis=1)])
         for lo, hi in zip(starts, np.r_[starts[1:], len(rows)], strict=True):
-            key = (int(tiles[lo, 0]), int(tiles[lo, 1]))
+            key = _tile_key(tiles[lo])
             part = rows[lo:hi]
             old = self._buckets.get(key)
             self._buckets[key] = part if old is None else np.concatenate([old, part])
@@ -307,12 +317,13 @@ class MapState:
         """The tiles whose data region holds any of ``points``; their cached GPs dropped (with
         a ``tolerance``: once the observations ``added [len(points)]`` there since the fit
         exceed that share of those it was fitted on)."""
+        dim = self._mean.shape[1]
         if len(points) == 0:
-            return np.zeros((0, 2), dtype=np.int64)
+            return np.zeros((0, dim), dtype=np.int64)
         base, inverse = unique_indices(self.tiling.index_of(points))
         r = np.arange(-self.reach, self.reach + 1)
-        steps = np.stack(np.meshgrid(r, r, indexing="ij"), axis=-1).reshape(-1, 2)
-        near = (base[:, None, :] + steps[None]).reshape(-1, 2)
+        steps = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
+        near = (base[:, None, :] + steps[None]).reshape(-1, dim)
         dirty, which = unique_indices(near)
         if not self._gps:
             return dirty
@@ -335,32 +346,30 @@ class MapState:
 
     def neighbours(self, tile: np.ndarray) -> np.ndarray:
         """Rows of the points in ``tile`` grown by the margin on each side, in key order."""
-        tx, ty = int(tile[0]), int(tile[1])
-        r = self.reach
-        parts = [
-            self._buckets[(tx + dx, ty + dy)]
-            for dx in range(-r, r + 1)
-            for dy in range(-r, r + 1)
-            if (tx + dx, ty + dy) in self._buckets
-        ]
+        here = _tile_key(tile)
+        r = range(-self.reach, self.reach + 1)
+        steps = product(r, repeat=len(here))
+        near = (tuple(t + s for t, s in zip(here, step, strict=True)) for step in steps)
+        parts = [self._buckets[t] for t in near if t in self._buckets]
         if not parts:
             return np.zeros(0, dtype=np.int64)
         rows = np.concatenate(parts)
         half = 0.5 * self.tiling.size + self.margin
-        d = np.abs(self._mean[rows] - self.tiling.centre(np.array([tx, ty])))
+        d = np.abs(self._mean[rows] - self.tiling.centre(np.array(here)))
         rows = rows[np.all(d <= half, axis=1)]
         return rows[np.argsort(self._key[rows], kind="stable")]
 
-    def inside(self, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
-        """Rows of the points inside the rectangle (borders included), in key order."""
+    def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Rows of the points inside the box from corner ``lo [d]`` to ``hi [d]`` (borders
+        included), in key order."""
         m = self._mean[: self.n]
-        rows = np.flatnonzero((m[:, 0] >= x0) & (m[:, 0] <= x1) & (m[:, 1] >= y0) & (m[:, 1] <= y1))
+        rows = np.flatnonzero(np.all((m >= lo) & (m <= hi), axis=1))
         return rows[np.argsort(self._key[rows], kind="stable")]
 
     # -- the tiles' GPs -----------------------------------------------------------------------
     def cached(self, tile: np.ndarray) -> Any:
         """The value kept for ``tile`` by :meth:`keep`, or None."""
-        key = (int(tile[0]), int(tile[1]))
+        key = _tile_key(tile)
         found = self._gps.get(key)
         if found is None:
             return None
@@ -372,7 +381,7 @@ class MapState:
         data change (by more than ``tolerance`` of them)."""
         if self.cache <= 0:
             return
-        self._gps[(int(tile[0]), int(tile[1]))] = [value, float(observations), 0.0]
+        self._gps[_tile_key(tile)] = [value, float(observations), 0.0]
         while len(self._gps) > self.cache:
             self._gps.popitem(last=False)
 

@@ -25,7 +25,7 @@ from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.map_state import TILE_CACHE, MapState
 from gpom.quadtree import build_tile_tree
 from gpom.scan import Scan
-from gpom.tiling import Tiling, blend, stratified_subsample
+from gpom.tiling import Tiling, blend, stratified_subsample, unique_indices
 from gpom.training import (
     Lattice,
     TrainingSet,
@@ -97,8 +97,15 @@ def default_kernel() -> NeuralNetworkKernel:
 
 
 def _tile_code(tiles: np.ndarray) -> np.ndarray:
-    """One integer per tile index ``[K, 2]`` (for set operations on tiles)."""
-    return (tiles[:, 0].astype(np.int64) << 32) + (tiles[:, 1].astype(np.int64) & 0xFFFFFFFF)
+    """One integer per tile index ``[K, d]`` (for set operations on tiles): 32 bits an axis in
+    2-D, 21 in 3-D."""
+    tiles = tiles.astype(np.int64)
+    if tiles.shape[1] == 2:
+        return (tiles[:, 0] << 32) + (tiles[:, 1] & 0xFFFFFFFF)
+    code = np.zeros(len(tiles), dtype=np.int64)
+    for k in range(tiles.shape[1]):
+        code = (code << 21) | (tiles[:, k] & 0x1FFFFF)
+    return code
 
 
 def _calibration_scans(n_scans: int) -> np.ndarray | None:
@@ -259,7 +266,7 @@ class GPOccupancyMap:
         if len(scans) == 0:
             raise InputError("scans: no scans given")
         res = self._lattice()
-        first = np.asarray(scans[0].pose[:2], dtype=float)
+        first = np.asarray(scans[0].pose[: scans[0].dim], dtype=float)
         anchor = first if res is None else merge_anchor(scans, res)  # the sets' lattice
         if held is None:  # too few scans to keep any out: leave-one-out
             (training,) = training_point_sets(
@@ -291,7 +298,7 @@ class GPOccupancyMap:
         (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`): the PLSC is
         fitted on the predictions at the points of a map of the first, with this map's
         hyperparameters. Without it, on the leave-one-out predictions of the fit regions.
-        ``anchor [2]`` is a corner of the merge and tile lattices (:func:`fit` passes the
+        ``anchor [d]`` is a corner of the merge and tile lattices (:func:`fit` passes the
         :func:`~gpom.training.merge_anchor` of its scans; default: the lattice corner nearest
         the data's lower-left corner).
         """
@@ -513,13 +520,13 @@ class GPOccupancyMap:
         self.fit_regions_ = self._choose_regions()
         training, priority = self.training_, self.priority_
         regions = []
-        for x0, y0, x1, y1 in self.fit_regions_:
-            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-            idx = self.state_.inside(x0, y0, x1, y1)
+        dim = training.mean.shape[1]
+        for region in self.fit_regions_:
+            lo, hi = np.array(region[:dim]), np.array(region[dim:])
+            centre = 0.5 * (lo + hi)
+            idx = self.state_.inside(lo, hi)
             if idx.size == 0 or np.unique(training.y[idx]).size < 2:
-                raise InputError(
-                    f"fit_region {(x0, y0, x1, y1)}: needs training points of both classes"
-                )
+                raise InputError(f"fit_region {region}: needs training points of both classes")
             keep = stratified_subsample(
                 training.y[idx], priority[idx], self.max_points, self.max_hit_fraction
             )
@@ -566,7 +573,7 @@ class GPOccupancyMap:
 
     def _prior_variance(self) -> float:
         """The fitted kernel's prior variance at a tile's centre (where no data inform)."""
-        return float(self.kernel_.diag(np.zeros((1, 2)))[0])
+        return float(self.kernel_.diag(np.zeros((1, self.dim_)))[0])
 
     def _loo_predictions(self, regions: list[tuple[TrainingSet, np.ndarray]]):
         """Latent leave-one-out means and variances of the fit regions' points, and their
@@ -593,7 +600,9 @@ class GPOccupancyMap:
         reach = self.state_.reach
         picked = np.unique(tiles[pick], axis=0)
         steps = np.arange(-reach, reach + 1)
-        near = (picked[:, None, None, :] + np.stack(np.meshgrid(steps, steps), -1)).reshape(-1, 2)
+        dim = picked.shape[1]
+        offsets = np.stack(np.meshgrid(*([steps] * dim)), -1).reshape(-1, dim)
+        near = (picked[:, None, :] + offsets[None]).reshape(-1, dim)
         seen = self.tiling_.index_of(rest.mean)
         keep = np.isin(_tile_code(seen), _tile_code(near))
         other = copy.copy(self)
@@ -646,29 +655,30 @@ class GPOccupancyMap:
             return res
         return (float(res), float(free))
 
-    def _choose_regions(self) -> list[tuple[float, float, float, float]]:
+    def _choose_regions(self) -> list[tuple[float, ...]]:
         """The user's ``fit_region``, or the ``n_fit_regions`` windows of one tile plus margins,
         on the tile lattice, holding the most points of their rarer class (walls and free space
-        together)."""
+        together); each ``(x0, y0, x1, y1)``, in 3-D ``(x0, y0, z0, x1, y1, z1)``."""
+        dim = self.training_.mean.shape[1]
         if self.fit_region is not None:
-            x0, y0, x1, y1 = (float(v) for v in self.fit_region)
-            if not (x1 > x0 and y1 > y0):
-                raise InputError(f"fit_region: need x0 < x1 and y0 < y1, got {self.fit_region}")
-            return [(x0, y0, x1, y1)]
+            region = tuple(float(v) for v in self.fit_region)
+            if len(region) != 2 * dim or not all(region[dim + k] > region[k] for k in range(dim)):
+                names = "x0, y0, x1, y1" if dim == 2 else "x0, y0, z0, x1, y1, z1"
+                raise InputError(
+                    f"fit_region: need ({names}) with each low below its high, "
+                    f"got {self.fit_region}"
+                )
+            return [region]
         side = self.tile_size + 2 * self.margin
         cell = np.floor((self.training_.mean - self.tiling_.origin) / side).astype(np.int64)
-        low = cell.min(axis=0)
-        cell -= low
-        ny = int(cell[:, 1].max()) + 1
-        keys, inverse = np.unique(cell[:, 0] * ny + cell[:, 1], return_inverse=True)
+        keys, inverse = unique_indices(cell)
         hits = np.bincount(inverse, weights=self.training_.y > 0, minlength=len(keys))
         free = np.bincount(inverse, minlength=len(keys)) - hits
-        keys = np.column_stack([keys // ny, keys % ny]) + low
         score = np.minimum(hits, free)
         best = np.argsort(-score, kind="stable")[: int(self.n_fit_regions)]
         best = best[score[best] > 0] if np.any(score[best] > 0) else best[:1]
         corners = self.tiling_.origin + keys[best] * side
-        return [(float(x), float(y), float(x + side), float(y + side)) for x, y in corners]
+        return [tuple(float(v) for v in (*c, *(c + side))) for c in corners]
 
     # -- prediction -----------------------------------------------------------------------
     def _check_fitted(self) -> None:
@@ -678,8 +688,9 @@ class GPOccupancyMap:
     def _check_points(self, X: np.ndarray) -> np.ndarray:
         self._check_fitted()
         X = np.asarray(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != 2:
-            raise InputError(f"points: expected shape [M, 2], got {X.shape}")
+        dim = self.dim_
+        if X.ndim != 2 or X.shape[1] != dim:
+            raise InputError(f"points: expected shape [M, {dim}] for a {dim}-D map, got {X.shape}")
         if not np.all(np.isfinite(X)):
             raise InputError("points: contain NaN or inf")
         return X
@@ -815,18 +826,24 @@ class GPOccupancyMap:
             self.predict_proba(X, progress), self.free_threshold, self.occupied_threshold
         )
 
+    @property
+    def dim_(self) -> int:
+        """The dimension of the map's space: 2 or 3 (its scans')."""
+        return int(self.training_.mean.shape[1])
+
     def grid(
         self,
-        bounds: tuple[float, float, float, float] | None = None,
+        bounds: tuple[float, ...] | None = None,
         resolution: float = 0.1,
         progress: Progress | None = None,
     ) -> OccupancyGrid:
-        """Sample the map on a regular grid over ``bounds`` (default: the training data's extent)
-        at any ``resolution``."""
+        """Sample the map on a regular grid over ``bounds`` (``(x0, y0, x1, y1)``, in 3-D
+        ``(x0, y0, z0, x1, y1, z1)``; default: the training data's extent) at any
+        ``resolution``."""
         self._check_fitted()
         if bounds is None:
             lo, hi = self.training_.mean.min(axis=0), self.training_.mean.max(axis=0)
-            bounds = (lo[0], lo[1], hi[0], hi[1])
+            bounds = (*lo, *hi)
         points, shape, origin = grid_points(bounds, resolution)
         mean, var, stats = self._predict(points, progress)
         return self.grid_from_latent(mean, var, shape, origin, resolution, info=stats)

@@ -2,10 +2,12 @@
 
 `OctoMap <https://octomap.github.io>`_ (Hornung et al., 2013) is the usual probabilistic
 occupancy map of robotics: an octree of voxels, each holding a clamped log-odds occupancy,
-updated by ray casting from the sensor to each measured end point. It is 3-D; here it runs
-through the ``octomap-python`` wheel (import name ``octomap``) on one layer of voxels.
+updated by ray casting from the sensor to each measured end point. It runs through the
+``octomap-python`` wheel (import name ``octomap``): in 3-D on the scans' point clouds as they
+are, and for planar scans on one layer of voxels.
 
-How a planar scan goes in: every point lies in the plane ``z = resolution / 2``, the middle of
+How a 3-D scan goes in: its sensor origin and beam end points, as they are. How a planar scan
+goes in: every point lies in the plane ``z = resolution / 2``, the middle of
 the voxel layer ``0 <= z < resolution``, and queries are made on the same plane. The sensor
 origin is the mount pose composed with the scan's pose *mean*. Each scan is one call of
 ``OcTree.insertPointCloud`` (no ``discretize``, as octomap_server inserts clouds): every voxel a
@@ -58,10 +60,11 @@ def _import_octomap() -> Any:
 
 
 class OctoMapBaseline:
-    """OctoMap occupancy octree built from planar scans, queried on the scan plane.
+    """OctoMap occupancy octree built from scans: 3-D ones as they are, planar ones on the scan
+    plane, where they are queried.
 
     Same interface as :class:`gpom.baseline.OccupancyGridMap`: ``fit(scans, bounds=None)``, then
-    ``predict_proba(points [M, 2]) -> [M]`` (0.5 where no voxel was observed). The defaults are
+    ``predict_proba(points [M, d]) -> [M]`` (0.5 where no voxel was observed). The defaults are
     OctoMap's (``OccupancyOcTreeBase``; octomap_server's ``sensor_model/min``/``max`` are 0.12
     and 0.97).
 
@@ -76,9 +79,11 @@ class OctoMapBaseline:
     Attributes (after ``fit``)
     --------------------------
     tree_ : the ``octomap.OcTree``.
-    z_ : height of the scan plane [m].
-    bounds_ : ``(x0, y0, x1, y1)``: the ``bounds`` given, else the box holding every sensor
-        position and beam end, snapped outwards to the resolution; 0.5 outside.
+    z_ : height of the scan plane [m] (planar scans).
+    dim_ : 2 (planar scans) or 3.
+    bounds_ : ``(x0, y0, x1, y1)`` (3-D: ``(x0, y0, z0, x1, y1, z1)``): the ``bounds`` given,
+        else the box holding every sensor position and beam end, snapped outwards to the
+        resolution; 0.5 outside.
     n_scans_, n_beams_, n_hits_, n_max_range_, n_invalid_ : counts of what was integrated.
     n_scratch_scans_ : scans whose update went through a scratch tree (see module notes).
     """
@@ -116,16 +121,17 @@ class OctoMapBaseline:
     def fit(
         self,
         scans: Sequence[Scan],
-        bounds: tuple[float, float, float, float] | None = None,
+        bounds: tuple[float, ...] | None = None,
     ) -> OctoMapBaseline:
         """Insert ``scans`` into a fresh octree, one point cloud per scan.
 
         Parameters
         ----------
-        scans : the scans (their pose means are used).
-        bounds : ``(x0, y0, x1, y1)`` of the map; predictions outside are 0.5. Whole beams are
-            inserted (the octree is unbounded; OctoMap's own bounding box would drop beams
-            ending outside it). Default: the box of the data, snapped outwards.
+        scans : the scans (their pose means are used), all 2-D or all 3-D.
+        bounds : ``(x0, y0, x1, y1)`` (3-D: ``(x0, y0, z0, x1, y1, z1)``) of the map;
+            predictions outside are 0.5. Whole beams are inserted (the octree is unbounded;
+            OctoMap's own bounding box would drop beams ending outside it). Default: the box
+            of the data, snapped outwards.
 
         Returns
         -------
@@ -139,10 +145,16 @@ class OctoMapBaseline:
         for i, scan in enumerate(scans):
             if not isinstance(scan, Scan):
                 raise InputError(f"scans[{i}]: expected a Scan, got {type(scan)}")
+        dim = scans[0].dim
+        if any(scan.dim != dim for scan in scans):
+            raise InputError("scans: mixes 2-D and 3-D scans")
         if bounds is not None:
-            x0, y0, x1, y1 = (float(b) for b in bounds)
-            if not (np.isfinite([x0, y0, x1, y1]).all() and x1 > x0 and y1 > y0):
-                raise InputError(f"bounds: need finite x0 < x1 and y0 < y1, got {bounds}")
+            b = tuple(float(v) for v in bounds)
+            if len(b) != 2 * dim or not (
+                np.isfinite(b).all() and all(b[dim + k] > b[k] for k in range(dim))
+            ):
+                names = "x0 < x1 and y0 < y1" if dim == 2 else "x0 < x1, y0 < y1 and z0 < z1"
+                raise InputError(f"bounds: need finite {names}, got {bounds}")
 
         z = 0.5 * res
         tree = octomap.OcTree(res)
@@ -152,7 +164,7 @@ class OctoMapBaseline:
         tree.setClampingThresMax(float(self.clamping_thres_max))
 
         n_hits = n_max_range = n_invalid = n_scratch = 0
-        lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+        lo, hi = np.full(dim, np.inf), np.full(dim, -np.inf)
         for scan in scans:
             valid = scan.valid_mask()
             hit = scan.hit_mask()
@@ -160,24 +172,27 @@ class OctoMapBaseline:
             n_invalid += int(valid.size - valid.sum())
             n_hits += int(hit.sum())
             n_max_range += int(no_ret.sum())
-            mount = np.asarray(scan.sensor.mount)
-            origin = beam_points(scan.pose, mount, 0.0, 0.0)
-            angle = scan.pose[2] + mount[2] + scan.bearings
-            direction = np.column_stack([np.cos(angle), np.sin(angle)])
+            origin, direction = _rays(scan)
             hits = origin + scan.ranges[hit, None] * direction[hit]
             free_length = scan.sensor.free_length
             no_ret_dir = direction[no_ret]
             ends = np.vstack([origin, hits, origin + free_length * no_ret_dir])
             lo, hi = np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0))
-            n_scratch += _insert_scan(octomap, tree, origin, hits, no_ret_dir, free_length, z)
+            if dim == 2:  # on the voxel layer's middle plane
+                origin, hits, no_ret_dir = (
+                    _lift(origin[None], z)[0],
+                    _lift(hits, z),
+                    _lift(no_ret_dir, 0.0),
+                )
+            n_scratch += _insert_scan(octomap, tree, origin, hits, no_ret_dir, free_length)
         tree.updateInnerOccupancy()  # insertion ran with lazy_eval
 
         if bounds is None:
-            x0, y0 = np.floor(lo / res) * res
-            x1, y1 = (np.floor(hi / res) + 1.0) * res
+            b = (*(np.floor(lo / res) * res), *((np.floor(hi / res) + 1.0) * res))
         self.tree_ = tree
         self.z_ = z
-        self.bounds_ = (float(x0), float(y0), float(x1), float(y1))
+        self.dim_ = dim
+        self.bounds_ = tuple(float(v) for v in b)
         self.n_scans_ = len(scans)
         self.n_beams_ = int(sum(scan.n_beams for scan in scans))
         self.n_hits_ = n_hits
@@ -197,41 +212,42 @@ class OctoMapBaseline:
             raise NotFittedError("OctoMapBaseline: call fit(scans) first")
 
     def predict_log_odds(self, points: np.ndarray) -> np.ndarray:
-        """Log-odds of the voxel at each of ``points [M, 2]`` (on the scan plane) -> ``[M]``;
-        0 where no voxel exists and outside ``bounds_``."""
+        """Log-odds of the voxel at each of ``points [M, d]`` (planar maps: on the scan plane)
+        -> ``[M]``; 0 where no voxel exists and outside ``bounds_``."""
         self._check_fitted()
         octomap = _import_octomap()
+        dim = getattr(self, "dim_", 2)
         pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2:
-            raise InputError(f"points: expected shape [N, 2], got {pts.shape}")
+        if pts.ndim != 2 or pts.shape[1] != dim:
+            raise InputError(f"points: expected shape [N, {dim}], got {pts.shape}")
         res = float(self.resolution)
-        x0, y0, x1, y1 = self.bounds_
+        b = np.array(self.bounds_)
         with np.errstate(invalid="ignore"):
-            ix = np.floor(pts[:, 0] / res)
-            iy = np.floor(pts[:, 1] / res)
-            inside = (
-                (pts[:, 0] >= x0)
-                & (pts[:, 0] < x1)
-                & (pts[:, 1] >= y0)
-                & (pts[:, 1] < y1)
-                & (np.abs(ix + 0.5) < _KEY_HALF)  # in the tree's key range (and not NaN)
-                & (np.abs(iy + 0.5) < _KEY_HALF)
+            idx = np.floor(pts / res)
+            inside = np.all(
+                (pts >= b[:dim])
+                & (pts < b[dim:])
+                & (np.abs(idx + 0.5) < _KEY_HALF),  # in the tree's key range (and not NaN)
+                axis=1,
             )
         out = np.zeros(pts.shape[0])
         if not inside.any():
             return out
         # one search per distinct voxel, at its centre
-        key = (ix[inside].astype(np.int64) + _KEY_HALF) << 16 | (
-            iy[inside].astype(np.int64) + _KEY_HALF
-        )
+        key = np.zeros(int(inside.sum()), dtype=np.int64)
+        for k in range(dim):
+            key = key << 16 | (idx[inside, k].astype(np.int64) + _KEY_HALF)
         voxels, inverse = np.unique(key, return_inverse=True)
-        cx = ((voxels >> 16) - _KEY_HALF + 0.5) * res
-        cy = ((voxels & 0xFFFF) - _KEY_HALF + 0.5) * res
+        centres = np.empty((voxels.size, 3))
+        centres[:, 2] = self.z_
+        for k in range(dim):
+            shift = 16 * (dim - 1 - k)
+            centres[:, k] = (((voxels >> shift) & 0xFFFF) - _KEY_HALF + 0.5) * res
         values = np.zeros(voxels.size)
-        search, z, missing = self.tree_.search, self.z_, octomap.NullPointerException
-        for j, (x, y) in enumerate(zip(cx.tolist(), cy.tolist(), strict=True)):
+        search, missing = self.tree_.search, octomap.NullPointerException
+        for j, c in enumerate(centres.tolist()):
             try:
-                values[j] = search((x, y, z)).getLogOdds()
+                values[j] = search(tuple(c)).getLogOdds()
             except missing:  # no node: never observed
                 pass
         out[inside] = values[inverse.ravel()]
@@ -245,8 +261,10 @@ class OctoMapBaseline:
 
     def probability_grid(self) -> GridProbability:
         """The map over ``bounds_`` on the voxel lattice: ``(probability [ny, nx], origin,
-        resolution)``, row 0 at the lowest y."""
+        resolution)``, row 0 at the lowest y (planar maps)."""
         self._check_fitted()
+        if getattr(self, "dim_", 2) != 2:
+            raise InputError("probability_grid: a planar map's; query a 3-D map's voxels instead")
         res = float(self.resolution)
         x0, y0, x1, y1 = self.bounds_
         gx0, gy0 = np.floor(x0 / res) * res, np.floor(y0 / res) * res
@@ -259,6 +277,20 @@ class OctoMapBaseline:
         return GridProbability(p, (float(gx0), float(gy0)), res)
 
 
+def _rays(scan: Scan) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's origin ``[d]`` (its mount on the pose mean) and the unit direction
+    ``[n, d]`` of each beam of ``scan``, in the world."""
+    origin = beam_points(scan.pose, scan.mount, 0.0, np.zeros_like(scan.bearings[:1]))[0]
+    if scan.dim == 2:
+        angle = scan.pose[2] + scan.mount[2] + scan.bearings
+        return origin, np.column_stack([np.cos(angle), np.sin(angle)])
+    return origin, beam_points(scan.pose, scan.mount, 1.0, scan.bearings) - origin
+
+
+def _lift(p: np.ndarray, z: float) -> np.ndarray:
+    return np.column_stack([p, np.full(p.shape[0], z)])
+
+
 def _insert_scan(
     octomap: Any,
     tree: Any,
@@ -266,27 +298,21 @@ def _insert_scan(
     hits: np.ndarray,
     no_ret_dir: np.ndarray,
     free_length: float,
-    z: float,
 ) -> int:
-    """Insert one scan: hit points ``[H, 2]`` and no-return directions ``[F, 2]`` from the sensor
-    at ``origin [2]``. Returns 1 when the scratch-tree path was taken, else 0."""
-    o3 = np.array([origin[0], origin[1], z])
-
-    def lift(p: np.ndarray) -> np.ndarray:
-        return np.column_stack([p, np.full(p.shape[0], z)])
-
+    """Insert one scan: hit points ``[H, 3]`` and no-return directions ``[F, 3]`` from the sensor
+    at ``origin [3]``. Returns 1 when the scratch-tree path was taken, else 0."""
     if no_ret_dir.shape[0] == 0 or free_length <= 0.0:  # only hits matter
         if hits.shape[0]:
-            tree.insertPointCloud(lift(hits), o3, -1.0, True, False)
+            tree.insertPointCloud(hits, origin, -1.0, True, False)
         return 0
     # no-return readings as points beyond free_length, truncated there by octomap's maxrange
     far = origin + (2.0 * free_length + 1.0) * no_ret_dir
     # the wheel passes float32 coordinates: compare the hit lengths it will see
     h32 = hits.astype(np.float32).astype(float) - origin.astype(np.float32)
-    if h32.shape[0] == 0 or np.hypot(h32[:, 0], h32[:, 1]).max() <= free_length * (
+    if h32.shape[0] == 0 or np.sqrt((h32**2).sum(axis=1)).max() <= free_length * (
         1.0 - _MAXRANGE_MARGIN
     ):
-        tree.insertPointCloud(lift(np.vstack([hits, far])), o3, free_length, True, False)
+        tree.insertPointCloud(np.vstack([hits, far]), origin, free_length, True, False)
         return 0
     # hits beyond free_length: build the scan's update in a scratch tree, hits whole and
     # no-returns truncated; the sign of a scratch voxel says occupied (a hit ended there, hit
@@ -294,11 +320,13 @@ def _insert_scan(
     scratch = octomap.OcTree(tree.getResolution())
     scratch.setProbHit(0.9)
     scratch.setProbMiss(0.4)
-    scratch.insertPointCloud(lift(hits), o3, -1.0, True, False)
-    scratch.insertPointCloud(lift(far), o3, free_length, True, False)
+    scratch.insertPointCloud(hits, origin, -1.0, True, False)
+    scratch.insertPointCloud(far, origin, free_length, True, False)
     occupied, free = [], []
-    for leaf in scratch.begin_leafs():  # one layer of voxels: never pruned, all at full depth
-        (occupied if leaf.getValue() > 0.0 else free).append((leaf.getX(), leaf.getY(), z))
+    for leaf in scratch.begin_leafs():  # lazy insertion never prunes: all at full depth
+        (occupied if leaf.getValue() > 0.0 else free).append(
+            (leaf.getX(), leaf.getY(), leaf.getZ())
+        )
     if free:
         tree.updateNodes(free, False, True)
     if occupied:

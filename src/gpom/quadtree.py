@@ -1,16 +1,17 @@
-"""Tiles that split where the data are dense: a quadtree of local GPs inside each tile.
+"""Tiles that split where the data are dense: a quadtree (in 3-D an octree) of local GPs inside
+each tile.
 
 A tile's GP sees at most ``max_points`` training points, drawn from the tile plus its margin.
 Where scans pile up on the same walls, the window holds many more, and a capped draw spreads
 them over the whole window: finer than the draw's spacing a wall cannot be drawn. So a tile
-whose window holds more than ``split_points`` points is served by four children of half its
-size and half its margin, each with its own window and cap, recursively down to ``min_size``:
-the points per square metre a GP sees grow with the data, while each GP stays small (its cost
-is cubic in its points, not in the tile's). Sparse tiles stay whole and keep their wide
-context. Children are blended as the tiles of the lattice are (:func:`gpom.tiling.blend`),
-with weights that fall across a band of ``BLEND`` child widths around the borders between
-children and stay whole at the tile's own borders (the lattice blends those), so the map is
-continuous across children and tiles alike.
+whose window holds more than ``split_points`` points is served by ``2^d`` children (four in 2-D,
+eight in 3-D) of half its size and half its margin, each with its own window and cap,
+recursively down to ``min_size``: the points per square metre a GP sees grow with the data,
+while each GP stays small (its cost is cubic in its points, not in the tile's). Sparse tiles
+stay whole and keep their wide context. Children are blended as the tiles of the lattice are
+(:func:`gpom.tiling.blend`), with weights that fall across a band of ``BLEND`` child widths
+around the borders between children and stay whole at the tile's own borders (the lattice blends
+those), so the map is continuous across children and tiles alike.
 """
 
 from __future__ import annotations
@@ -23,20 +24,27 @@ import numpy as np
 from gpom.gp import LocalGP
 from gpom.kernels import Kernel
 from gpom.kernels.quadrature import spread
-from gpom.tiling import BLEND, blend, stratified_subsample
+from gpom.tiling import BLEND, blend, corners, stratified_subsample
 
 __all__ = [
     "CHILD_SIGNS",
     "SPLIT_SPREAD",
     "TileTree",
     "build_tile_tree",
+    "child_signs",
     "child_weights",
     "window_half",
 ]
 
-#: The four children of a node, as signs of their offsets (a quarter of the node's side) from
-#: its centre: lower-left, lower-right, upper-left, upper-right.
-CHILD_SIGNS = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], dtype=float)
+
+def child_signs(dim: int) -> np.ndarray:
+    """The ``2^dim`` children of a node, as signs ``[2^dim, dim]`` of their offsets (a quarter
+    of the node's side) from its centre, the first axis fastest."""
+    return 2.0 * corners(dim) - 1.0
+
+
+#: The four children of a 2-D node: lower-left, lower-right, upper-left, upper-right.
+CHILD_SIGNS = child_signs(2)
 
 #: A tile is split no finer than this many times its points' median input spread (standard
 #: deviation along the widest axis): detail below the inputs' own uncertainty cannot be
@@ -50,9 +58,9 @@ FitGP = Callable[[np.ndarray, np.ndarray, np.ndarray], LocalGP]
 @dataclass(frozen=True)
 class TileTree:
     """The GP of a tile (or of a part of it): one :class:`~gpom.gp.LocalGP` (a leaf; None when
-    its window holds no data: the prior), or four children blended.
+    its window holds no data: the prior), or ``2^d`` children blended.
 
-    ``offset [2]`` is the node's centre in its tile's frame, ``size`` its side [m]; every leaf
+    ``offset [d]`` is the node's centre in its tile's frame, ``size`` its side [m]; every leaf
     works in its own frame (the neural-network kernel is not translation invariant).
     """
 
@@ -74,13 +82,13 @@ class TileTree:
         return 1 + max(c.depth for c in self.children) if self.children else 0
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent mean and variance ``[M]`` at points ``X [M, 2]`` in the tile's frame."""
+        """Latent mean and variance ``[M]`` at points ``X [M, d]`` in the tile's frame."""
         if not self.children:
             local = X - self.offset
             if self.gp is None:
                 return np.zeros(len(X)), self.kernel.diag(local)
             return self.gp.predict(local)
-        w = child_weights(X - self.offset, self.size)  # [M, 4]
+        w = child_weights(X - self.offset, self.size)  # [M, 2^d]
         weights, results = [], []
         for k, child in enumerate(self.children):
             rows = np.flatnonzero(w[:, k] > 0.0)
@@ -91,8 +99,8 @@ class TileTree:
 
 
 def child_weights(X: np.ndarray, size: float) -> np.ndarray:
-    """Blend weights ``[M, 4]`` of a node's children (:data:`CHILD_SIGNS` order) at points
-    ``X [M, 2]`` relative to the node's centre; rows sum to 1.
+    """Blend weights ``[M, 2^d]`` of a node's children (:func:`child_signs` order) at points
+    ``X [M, d]`` relative to the node's centre; rows sum to 1.
 
     Along each axis the weight moves from the lower child to the upper across a band of
     ``2 * BLEND`` child widths centred on the node's centre line, as the lattice's tents do
@@ -101,11 +109,13 @@ def child_weights(X: np.ndarray, size: float) -> np.ndarray:
     """
     half = 0.5 * size  # a child's side
     u = np.clip((X + 0.5 * half) / half, 0.0, 1.0)  # 0 at the lower child's centre, 1 the upper's
-    upper = np.clip((u - 0.5 + BLEND) / (2 * BLEND), 0.0, 1.0)  # [M, 2]
+    upper = np.clip((u - 0.5 + BLEND) / (2 * BLEND), 0.0, 1.0)  # [M, d]
     lower = 1.0 - upper
-    wx = np.where(CHILD_SIGNS[:, 0] > 0, upper[:, :1], lower[:, :1])  # [M, 4]
-    wy = np.where(CHILD_SIGNS[:, 1] > 0, upper[:, 1:], lower[:, 1:])
-    return wx * wy
+    signs = child_signs(X.shape[1])
+    w = np.where(signs[:, 0] > 0, upper[:, :1], lower[:, :1])  # [M, 2^d]
+    for k in range(1, X.shape[1]):
+        w = w * np.where(signs[:, k] > 0, upper[:, k : k + 1], lower[:, k : k + 1])
+    return w
 
 
 def window_half(distance: np.ndarray, half: float, widest: float, split_points: int) -> float:
@@ -137,13 +147,13 @@ def build_tile_tree(
     split_points: int | None,
     min_size: float,
 ) -> TileTree:
-    """The :class:`TileTree` of the tile centred at ``centre [2]`` (world) from the training
-    points of its window (``mean [N, 2]`` world, ``cov [N, 2, 2]``, ``y [N]``, draw
+    """The :class:`TileTree` of the tile centred at ``centre [d]`` (world) from the training
+    points of its window (``mean [N, d]`` world, ``cov [N, d, d]``, ``y [N]``, draw
     ``priority [N]``).
 
     A node whose window (its square grown by its margin) holds more than ``split_points``
     points, and more than its cap ``max_points`` (else one GP sees them all), is split into
-    four of half its side and half its margin, down to ``min_size``;
+    ``2^d`` of half its side and half its margin, down to ``min_size``;
     None never splits; nor does a node whose children would be narrower than
     :data:`SPLIT_SPREAD` times its points' median input spread. A child whose window would
     hold fewer than ``split_points // 2``
@@ -162,7 +172,7 @@ def build_tile_tree(
         resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
         if resolved and 0.5 * side >= min_size * (1.0 - 1e-9):
             children = []
-            for sign in CHILD_SIGNS:
+            for sign in child_signs(len(centre)):
                 at = offset + 0.25 * side * sign
                 d = np.max(np.abs(mean[rows] - (centre + at)), axis=1)  # L-inf from its centre
                 half = window_half(d, 0.25 * side + 0.5 * pad, 0.5 * side + pad, split_points)
@@ -177,4 +187,4 @@ def build_tile_tree(
 
     d = np.abs(mean - centre)
     rows = np.flatnonzero(np.all(d <= 0.5 * size + margin, axis=1))
-    return node(rows, np.zeros(2), float(size), float(margin))
+    return node(rows, np.zeros(len(centre)), float(size), float(margin))

@@ -1,15 +1,22 @@
 """Range scans and the sensor models of the platforms that took them.
 
-A :class:`Scan` is one sweep of a 2D range finder: the robot's pose (mean and 3x3 covariance) in
-the world frame, and the beams' ranges and bearings in the sensor frame. The :class:`SensorModel`
-of the platform gives the noise of each beam, the sensor's mounting pose on the robot and its
-range limits. Scans from several platforms, each with its own sensor model, can be mixed freely.
+A :class:`Scan` is one sweep of a range finder: the robot's pose (mean and covariance) in the
+world frame, and the beams' ranges and directions in the sensor frame. A 2-D scan (a planar
+laser) has a pose ``(x, y, theta)`` with a 3x3 covariance and one bearing per beam; a 3-D scan
+(a LiDAR or depth camera's point cloud) has a pose ``(x, y, z, roll, pitch, yaw)`` with a 6x6
+covariance and an ``(azimuth, elevation)`` per beam. The pose's length says which
+(:attr:`Scan.dim`), and every step after the scan reads the dimension from its data. The
+:class:`SensorModel` of the platform gives the noise of each beam, the sensor's mounting pose on
+the robot and its range limits. Scans from several platforms, each with its own sensor model,
+can be mixed freely.
 
-Conventions: poses are ``(x, y, theta)`` with theta in radians; bearings are measured in the
-sensor frame, counter-clockwise from its x axis; ranges in metres. A range that is ``inf`` or at
-least ``max_range`` is a *no-return* reading (no echo: no hit, free space along the beam up to
-the sensor's ``no_return_range``, by default ``max_range``); a range that is NaN, negative or below
-``min_range`` is *invalid* and is dropped (and counted) when training points are built.
+Conventions: poses are ``(x, y, theta)`` with theta in radians, or ``(x, y, z, roll, pitch,
+yaw)`` (:func:`gpom.geometry.rotation_matrix`); bearings are measured in the sensor frame,
+counter-clockwise from its x axis, elevations up from its x-y plane; ranges in metres. A range
+that is ``inf`` or at least ``max_range`` is a *no-return* reading (no echo: no hit, free space
+along the beam up to the sensor's ``no_return_range``, by default ``max_range``); a range that
+is NaN, negative or below ``min_range`` is *invalid* and is dropped (and counted) when training
+points are built.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gpom.errors import InputError
+from gpom.geometry import embed_pose
 
 __all__ = ["Scan", "SensorModel"]
 
@@ -52,7 +60,9 @@ class SensorModel:
         A real laser's no-echo reading says little beyond a few metres (glass, black or
         grazing surfaces return nothing either), so the log readers set it; a simulated sensor
         that sees everything within ``max_range`` keeps None.
-    mount : the sensor's pose ``(x, y, theta)`` in the robot frame.
+    mount : the sensor's pose in the robot frame: ``(x, y, theta)``, or
+        ``(x, y, z, roll, pitch, yaw)`` for 3-D scans (a 3-entry mount on a 3-D scan is
+        ``(x, y, 0, 0, 0, theta)``).
     name : a label for the platform (shown in logs and figures).
     """
 
@@ -60,7 +70,7 @@ class SensorModel:
     bearing_std: float = 0.0
     max_range: float = 30.0
     min_range: float = 0.0
-    mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount: tuple[float, ...] = (0.0, 0.0, 0.0)
     name: str = "laser"
     no_return_range: float | None = None
 
@@ -90,8 +100,8 @@ class SensorModel:
                 f"got {self.no_return_range}"
             )
         mount = tuple(float(v) for v in self.mount)
-        if len(mount) != 3 or not all(np.isfinite(mount)):
-            raise InputError(f"SensorModel.mount: expected 3 finite numbers, got {self.mount}")
+        if len(mount) not in (3, 6) or not all(np.isfinite(mount)):
+            raise InputError(f"SensorModel.mount: expected 3 or 6 finite numbers, got {self.mount}")
         object.__setattr__(self, "mount", mount)
 
 
@@ -101,10 +111,13 @@ class Scan:
 
     Parameters
     ----------
-    pose : robot pose mean ``(x, y, theta)`` in the world frame, shape ``[3]``.
+    pose : robot pose mean in the world frame: ``(x, y, theta)`` ``[3]`` (2-D), or
+        ``(x, y, z, roll, pitch, yaw)`` ``[6]`` (3-D).
     ranges : measured ranges, shape ``[n]`` (``inf`` = no return; see module notes).
-    bearings : beam bearings in the sensor frame, shape ``[n]``.
-    pose_cov : covariance of the pose, shape ``[3, 3]``; zeros for an exactly known pose.
+    bearings : beam directions in the sensor frame: bearings ``[n]`` (2-D), or
+        ``(azimuth, elevation)`` ``[n, 2]`` (3-D).
+    pose_cov : covariance of the pose, ``[3, 3]`` or ``[6, 6]``; zeros for an exactly known
+        pose (the default).
     sensor : the sensor model of the platform that took the scan.
     timestamp : seconds, optional.
     """
@@ -112,39 +125,64 @@ class Scan:
     pose: np.ndarray
     ranges: np.ndarray
     bearings: np.ndarray
-    pose_cov: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    pose_cov: np.ndarray | None = None
     sensor: SensorModel = field(default_factory=SensorModel)
     timestamp: float | None = None
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float)
-        if pose.shape != (3,):
-            raise InputError(f"Scan.pose: expected shape (3,), got {pose.shape}")
+        if pose.shape not in ((3,), (6,)):
+            raise InputError(
+                f"Scan.pose: expected shape (3,) (x, y, theta) or (6,) "
+                f"(x, y, z, roll, pitch, yaw), got {pose.shape}"
+            )
+        n_pose = pose.size
         if not np.all(np.isfinite(pose)):
             raise InputError(f"Scan.pose: contains NaN or inf: {pose}")
         ranges = np.asarray(self.ranges, dtype=float)
         bearings = np.asarray(self.bearings, dtype=float)
-        if ranges.ndim != 1 or bearings.ndim != 1:
+        if n_pose == 6 and bearings.ndim == 1 and bearings.size == 0:
+            bearings = bearings.reshape(0, 2)
+        want = 1 if n_pose == 3 else 2
+        if ranges.ndim != 1 or bearings.ndim != want or (want == 2 and bearings.shape[1] != 2):
+            shape = "[n]" if want == 1 else "[n, 2] (azimuth, elevation)"
             raise InputError(
-                f"Scan.ranges/bearings: expected 1-D arrays, got shapes {ranges.shape} "
-                f"and {bearings.shape}"
+                f"Scan.ranges/bearings: expected ranges [n] and bearings {shape} for a "
+                f"{'2' if want == 1 else '3'}-D pose, got shapes {ranges.shape} and "
+                f"{bearings.shape}"
             )
-        if ranges.shape != bearings.shape:
+        if ranges.shape[0] != bearings.shape[0]:
             raise InputError(
                 f"Scan.ranges/bearings: lengths differ ({ranges.size} ranges, "
-                f"{bearings.size} bearings)"
+                f"{bearings.shape[0]} bearings)"
             )
         if not np.all(np.isfinite(bearings)):
             raise InputError("Scan.bearings: contains NaN or inf")
         if not isinstance(self.sensor, SensorModel):
             raise InputError(f"Scan.sensor: expected a SensorModel, got {type(self.sensor)}")
-        pose_cov = _check_cov(self.pose_cov, (3, 3), "Scan.pose_cov")
+        if n_pose == 3 and len(self.sensor.mount) == 6:
+            raise InputError(
+                f"Scan.sensor.mount: a 3-D mount {self.sensor.mount} on a 2-D scan (pose "
+                "(x, y, theta)); give the scan a 6-entry pose"
+            )
+        pose_cov = np.zeros((n_pose, n_pose)) if self.pose_cov is None else self.pose_cov
+        pose_cov = _check_cov(pose_cov, (n_pose, n_pose), "Scan.pose_cov")
         object.__setattr__(self, "pose", pose)
         object.__setattr__(self, "ranges", ranges)
         object.__setattr__(self, "bearings", bearings)
         object.__setattr__(self, "pose_cov", pose_cov)
         if self.timestamp is not None:
             object.__setattr__(self, "timestamp", float(self.timestamp))
+
+    @property
+    def dim(self) -> int:
+        """The dimension of the space the scan maps: 2 or 3."""
+        return 2 if self.pose.size == 3 else 3
+
+    @property
+    def mount(self) -> np.ndarray:
+        """The sensor's mounting pose on the robot, as a pose of the scan's dimension."""
+        return embed_pose(np.asarray(self.sensor.mount, dtype=float), self.dim)
 
     @property
     def n_beams(self) -> int:

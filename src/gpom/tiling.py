@@ -1,5 +1,5 @@
-"""Local inference (paper step 7): query points grouped in square tiles, each tile served by the
-training points inside the tile plus a margin, gathered with scipy's KD-tree.
+"""Local inference (paper step 7): query points grouped in square tiles (cubes, in 3-D), each
+tile served by the training points inside the tile plus a margin, gathered with scipy's KD-tree.
 
 The tile lattice is anchored at a fixed ``origin`` (the fitted model's), so the same query point
 always falls in the same tile whatever else is queried with it, and shifting the whole scene
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["BLEND", "Tiling", "blend", "stratified_subsample"]
+__all__ = ["BLEND", "Tiling", "blend", "corners", "stratified_subsample"]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
@@ -36,21 +36,22 @@ VARIANCE_FLOOR = 1e-12
 
 @dataclass(frozen=True)
 class Tiling:
-    """A square lattice of tiles of side ``size`` with a corner at ``origin [2]``."""
+    """A square (cubic, in 3-D) lattice of tiles of side ``size`` with a corner at
+    ``origin [d]``."""
 
     origin: np.ndarray
     size: float
 
     def index_of(self, points: np.ndarray) -> np.ndarray:
-        """Integer tile indices ``[M, 2]`` of ``points [M, 2]``."""
+        """Integer tile indices ``[M, d]`` of ``points [M, d]``."""
         return np.floor((points - self.origin) / self.size).astype(np.int64)
 
     def centre(self, index: np.ndarray) -> np.ndarray:
-        """Centre ``[2]`` of the tile with integer ``index [2]`` (``[M, 2]`` for ``[M, 2]``)."""
+        """Centre ``[d]`` of the tile with integer ``index [d]`` (``[M, d]`` for ``[M, d]``)."""
         return self.origin + (np.asarray(index) + 0.5) * self.size
 
     def group(self, points: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        """Yield ``(tile index [2], indices of the points in that tile)``, tiles in raster order."""
+        """Yield ``(tile index [d], indices of the points in that tile)``, tiles in raster order."""
         idx = self.index_of(points)
         tiles, inverse = unique_indices(idx)
         order = np.argsort(inverse, kind="stable")
@@ -59,18 +60,19 @@ class Tiling:
             yield tile, order[bounds[t] : bounds[t + 1]]
 
     def blend_weights(self, points: np.ndarray, index: np.ndarray) -> np.ndarray:
-        """Blend weights ``[M]`` of the tile ``index`` at ``points [M, 2]``: 1 in the tile's core,
+        """Blend weights ``[M]`` of the tile ``index`` at ``points [M, d]``: 1 in the tile's core,
         falling linearly to 0 across a band of ``2 * BLEND`` tile widths centred on its border;
         the tiles around any point have weights summing to 1 (a partition of unity)."""
-        t = np.abs(points - self.centre(index)) / self.size  # [M, 2], in tile widths
+        t = np.abs(points - self.centre(index)) / self.size  # [M, d], in tile widths
         return np.prod(np.clip((0.5 + BLEND - t) / (2 * BLEND), 0.0, 1.0), axis=1)
 
     def blend_groups(self, points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """For every tile with a non-zero blend weight at some of ``points [M, 2]``:
-        ``(tile index [2], rows)``, tiles in raster order, rows ascending."""
+        """For every tile with a non-zero blend weight at some of ``points [M, d]``:
+        ``(tile index [d], rows)``, tiles in raster order, rows ascending."""
+        dim = points.shape[1]
         base = np.floor((points - self.origin) / self.size - 0.5).astype(np.int64)
         idx, rows = [], []
-        for d in ([0, 0], [1, 0], [0, 1], [1, 1]):  # the four tiles whose centres surround a point
+        for d in corners(dim):  # the 2^d tiles whose centres surround a point
             t = base + d
             # a weight is > 0 where the point is within 0.5 + BLEND tile widths of t's centre
             near = np.abs(points - self.centre(t)) / self.size  # as in blend_weights
@@ -81,14 +83,12 @@ class Tiling:
         if len(rows) == 0:
             return []
         # one sort by (tile, row): tiles in raster order, rows ascending within each
-        lo = idx.min(axis=0)
-        span = int(idx[:, 1].max() - lo[1]) + 1
-        key = (idx[:, 0] - lo[0]) * span + (idx[:, 1] - lo[1])
+        key, lo, span = _row_keys(idx)
         order = np.argsort(key * len(points) + rows)
         key, rows = key[order], rows[order]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         bounds = np.r_[starts, len(key)]
-        tiles = np.column_stack([key[starts] // span + lo[0], key[starts] % span + lo[1]])
+        tiles = _unkey(key[starts], lo, span)
         return [(tiles[t], rows[bounds[t] : bounds[t + 1]]) for t in range(len(starts))]
 
     def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
@@ -121,16 +121,41 @@ def blend(
     return num / precision, 1.0 / precision
 
 
+def corners(dim: int) -> np.ndarray:
+    """The ``2^dim`` offsets ``[2^dim, dim]`` of 0s and 1s, the first axis fastest (in 2-D
+    ``[0, 0], [1, 0], [0, 1], [1, 1]``)."""
+    grids = np.meshgrid(*([np.arange(2)] * dim), indexing="ij")
+    return np.column_stack([g.ravel(order="F") for g in grids])
+
+
+def _row_keys(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One integer per row of integer indices ``idx [M, d]`` that sorts as the rows do
+    (lexicographically), with the lowest index ``lo [d]`` and the spans ``[d]`` that undo it."""
+    lo = idx.min(axis=0)
+    span = idx.max(axis=0) - lo + 1
+    key = np.zeros(len(idx), dtype=np.int64)
+    for k in range(idx.shape[1]):
+        key = key * int(span[k]) + (idx[:, k] - lo[k])
+    return key, lo, span
+
+
+def _unkey(key: np.ndarray, lo: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """The rows ``[K, d]`` of :func:`_row_keys`' keys."""
+    cols = []
+    for k in range(len(span) - 1, -1, -1):
+        cols.append(key % int(span[k]) + lo[k])
+        key = key // int(span[k])
+    return np.column_stack(cols[::-1])
+
+
 def unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(idx, axis=0, return_inverse=True)`` for tile indices ``[M, 2]`` (rows sorted
+    """``np.unique(idx, axis=0, return_inverse=True)`` for tile indices ``[M, d]`` (rows sorted
     lexicographically), through one integer key per row: a flat sort instead of a sort of rows."""
     if len(idx) == 0:
-        return idx.reshape(0, 2), np.zeros(0, dtype=np.int64)
-    lo = idx.min(axis=0)
-    span = int(idx[:, 1].max() - lo[1]) + 1
-    keys = (idx[:, 0] - lo[0]) * span + (idx[:, 1] - lo[1])
+        return idx.reshape(0, idx.shape[1] if idx.ndim == 2 else 2), np.zeros(0, dtype=np.int64)
+    keys, lo, span = _row_keys(idx)
     uniq, inverse = np.unique(keys, return_inverse=True)
-    tiles = np.column_stack([uniq // span + lo[0], uniq % span + lo[1]])
+    tiles = _unkey(uniq, lo, span)
     return tiles.astype(idx.dtype, copy=False), inverse.ravel()
 
 

@@ -140,11 +140,11 @@ def merge_anchor(scans: Sequence[Scan], resolution: Lattice) -> np.ndarray:
     continued with new scans, or two robots' maps merged, merge as one fit on all the scans.
     With free cells of their own (``(hits, free)``) the corner is the nearest such corner on the
     free cells' world-fixed lattice, so that it is on both."""
-    return lattice_corner(np.asarray(scans[0].pose[:2], dtype=float), resolution)
+    return lattice_corner(np.asarray(scans[0].pose[: scans[0].dim], dtype=float), resolution)
 
 
 def lattice_corner(point: np.ndarray, resolution: Lattice) -> np.ndarray:
-    """The merge lattice's corner nearest ``point [2]`` less half a (hit) cell, on the free
+    """The merge lattice's corner nearest ``point [d]`` less half a (hit) cell, on the free
     cells' world-fixed lattice too (:func:`merge_anchor`)."""
     res, free = cell_sizes(resolution)
     return free * np.round(np.asarray(point, dtype=float) / free) - 0.5 * res
@@ -167,13 +167,14 @@ MERGE_SPREAD_FLOOR = 1e-3
 
 
 def _spread_level(cov: np.ndarray) -> np.ndarray:
-    spread = np.sqrt(np.clip(cov[:, 0, 0] + cov[:, 1, 1], 0.0, None))
+    spread = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0.0, None))
     return np.floor(np.log2(np.maximum(spread, MERGE_SPREAD_FLOOR))).astype(np.int64)
 
 
-#: Bits of each cell coordinate in a merge key (cells within +-2^27 of the lattice's corner:
-#: +-6,700 km at 0.05 m); one bit of class and six of spread band complete the 63.
-_CELL_BITS = 28
+#: Bits of each cell coordinate in a merge key, per dimension: in 2-D cells within +-2^27 of the
+#: lattice's corner (+-6,700 km at 0.05 m), in 3-D +-2^17 (+-6.5 km at 0.05 m); one bit of class
+#: and six of spread band complete the 63.
+_CELL_BITS = {2: 28, 3: 18}
 _LEVEL_OFFSET = 32
 
 
@@ -182,27 +183,27 @@ def merge_keys(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -
     (``resolution``, corner ``anchor``), class and band of input spread. Points of one key are
     repeated observations of one place (:func:`merge`); a merged point keeps its members' key."""
     hits, free = cell_sizes(resolution)
+    dim = training.mean.shape[1]
+    bits = _CELL_BITS[dim]
     side = hits if hits == free else np.where(training.y > 0, hits, free)[:, None]
     cell = np.floor((training.mean - anchor) / side)
-    half = 2.0 ** (_CELL_BITS - 1)
+    half = 2.0 ** (bits - 1)
     if cell.size and not np.all(np.abs(cell) < half):
         raise InputError(
             f"training points: more than {half * hits:.3g} m from the map's origin "
             "(a frame with a far origin: subtract an offset from the poses)"
         )
-    cell = cell.astype(np.int64) + (1 << (_CELL_BITS - 1))
+    cell = cell.astype(np.int64) + (1 << (bits - 1))
     level = np.clip(_spread_level(training.cov) + _LEVEL_OFFSET, 0, 63)
-    return (
-        (cell[:, 0] << (_CELL_BITS + 7))
-        | (cell[:, 1] << 7)
-        | ((training.y > 0).astype(np.int64) << 6)
-        | level
-    )
+    key = ((training.y > 0).astype(np.int64) << 6) | level
+    for k in range(dim):
+        key |= cell[:, k] << (7 + bits * (dim - 1 - k))
+    return key
 
 
 def merge(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -> TrainingSet:
-    """Merge, in each square cell of side ``resolution`` (a lattice with a corner at ``anchor``;
-    ``(hits, free)``: free points on cells of their own size),
+    """Merge, in each square (in 3-D cubic) cell of side ``resolution`` (a lattice with a
+    corner at ``anchor``; ``(hits, free)``: free points on cells of their own size),
     for each class and each band of input spread (:data:`MERGE_SPREAD_FLOOR`), the points into
     one that carries them all.
 
@@ -238,13 +239,14 @@ def merge(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -> Tra
     total = np.bincount(group, weights=w, minlength=g)
     # the mean about each group's first member: no cancellation for maps far from the origin
     d = training.mean - training.mean[first][group]
-    shift = np.stack([np.bincount(group, w * d[:, k], g) for k in range(2)], axis=1)
+    dim = training.mean.shape[1]
+    shift = np.stack([np.bincount(group, w * d[:, k], g) for k in range(dim)], axis=1)
     shift /= total[:, None]
+    pairs = [(i, j) for i in range(dim) for j in range(dim)]
     cov = (
         np.stack(
-            [np.bincount(group, w * training.cov[:, i, j], g) for i in range(2) for j in range(2)],
-            axis=1,
-        ).reshape(g, 2, 2)
+            [np.bincount(group, w * training.cov[:, i, j], g) for i, j in pairs], axis=1
+        ).reshape(g, dim, dim)
         / total[:, None, None]
     )
     cov = 0.5 * (cov + cov.swapaxes(-1, -2))
@@ -415,7 +417,7 @@ def check_heading_spread(scans: Sequence[Scan]) -> bool:
     (:data:`gpom.uncertainty.HEADING_STD_LIMIT`); whether it warned."""
     spread = np.array(
         [
-            np.sqrt(max(float(s.pose_cov[2, 2]), 0.0) + s.sensor.bearing_std**2)
+            np.sqrt(max(_rotation_variance(s), 0.0) + s.sensor.bearing_std**2)
             if isinstance(s, Scan)
             else 0.0
             for s in scans
@@ -433,6 +435,13 @@ def check_heading_spread(scans: Sequence[Scan]) -> bool:
             int(np.argmax(spread)),
         )
     return bool(beyond.size)
+
+
+def _rotation_variance(scan: Scan) -> float:
+    """The largest variance of a scan's pose angles: its heading (2-D), or its roll, pitch
+    and yaw (3-D)."""
+    cov = scan.pose_cov
+    return float(cov[2, 2]) if scan.dim == 2 else float(np.max(np.diag(cov)[3:]))
 
 
 def _chunk(chunk: tuple[list[Scan], np.ndarray], job: tuple[dict, float | None, np.ndarray | None]):
@@ -491,7 +500,7 @@ def _chunk_points(
     pose = np.stack([s.pose for s in scans])
     pose_cov = np.stack([s.pose_cov for s in scans])
     sphi = np.array([s.bearing_std for s in sensors])
-    mount = np.array([s.mount for s in sensors])
+    mount = np.stack([s.mount for s in scans])
     si = beam_scan[beam]
     # range noise only where a range was measured: not on max-range beams
     range_std = np.where(hit[beam], sr[si], 0.0)
@@ -506,5 +515,6 @@ def _chunk_points(
         means.append(m)
         covs.append(c)
     if not means:
-        return TrainingSet(np.zeros((0, 2)), np.zeros((0, 2, 2)), y, index[si], counts)
+        d = scans[0].dim if len(scans) else 2
+        return TrainingSet(np.zeros((0, d)), np.zeros((0, d, d)), y, index[si], counts)
     return TrainingSet(np.concatenate(means), np.concatenate(covs), y, index[si], counts)

@@ -5,7 +5,10 @@ range and ``0 < t <= 1`` (``t = 1`` for the hit itself). Its input is the 5-vect
 ``z = (px, py, theta, r, phi)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2)``; the
 world point is ``f(z) = p + R(theta) m_xy + t r (cos(theta + m_theta + phi), sin(...))``
 (DESIGN.md, "Uncertain inputs"). The unscented transform of ``f`` gives the point's mean
-``[2]`` and covariance ``[2, 2]``.
+``[2]`` and covariance ``[2, 2]``. In 3-D the input is the 9-vector ``(pose [6], r, azimuth,
+elevation)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2, s_phi^2)``, ``f`` is
+:func:`gpom.geometry.beam_points` in 3-D, and the point's mean is ``[3]``, its covariance
+``[3, 3]``.
 """
 
 from __future__ import annotations
@@ -81,39 +84,55 @@ class UnscentedTransform:
         mount: np.ndarray,
         scan: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Mean ``[N, 2]`` and covariance ``[N, 2, 2]`` of points at ``fraction * range`` on beams.
+        """Mean ``[N, d]`` and covariance ``[N, d, d]`` of points at ``fraction * range`` on
+        beams.
 
-        ``pose [S, 3]``, ``pose_cov [S, 3, 3]`` and ``mount [S, 3]`` are per scan and ``scan [N]``
-        says which scan each point is from (default: one scan per point); the other arguments
-        are ``[N]``. Points with no noise at all skip the transform: they are exact.
+        ``pose [S, P]``, ``pose_cov [S, P, P]`` and ``mount [S, P]`` are per scan (``P`` 3 in
+        2-D, 6 in 3-D) and ``scan [N]`` says which scan each point is from (default: one scan
+        per point); ``bearings`` are ``[N]`` (2-D) or ``[N, 2]`` (3-D: azimuth, elevation,
+        each with ``bearing_std``), the other arguments ``[N]``. Points with no noise at all
+        skip the transform: they are exact.
         """
         n_pts = ranges.shape[0]
+        n_pose = pose.shape[-1]
+        dim = 2 if n_pose == 3 else 3
         scan = np.arange(n_pts) if scan is None else scan
         pose_root = psd_sqrt(pose_cov)  # once per scan, not per point
         exact_scan = ~np.any(pose_cov != 0, axis=(1, 2))
         exact = exact_scan[scan] & (range_std == 0) & (bearing_std == 0)
         mu = beam_points(pose[scan], mount[scan], fraction * ranges, bearings)
-        cov = np.zeros((n_pts, 2, 2))
+        cov = np.zeros((n_pts, dim, dim))
         noisy = np.flatnonzero(~exact)
         if noisy.size == 0:
             return mu, cov
         sc = scan[noisy]
-        mean = np.column_stack([pose[sc], ranges[noisy], bearings[noisy]])  # [K, 5]
-        root = np.zeros((noisy.size, 5, 5))
-        root[:, :3, :3] = pose_root[sc]
-        root[:, 3, 3] = range_std[noisy]
-        root[:, 4, 4] = bearing_std[noisy]
-        sig = self.sigma_points(mean, root)  # [K, 11, 5]
+        angles = bearings[noisy].reshape(noisy.size, -1)  # [K, 1] or [K, 2]
+        n_in = n_pose + 1 + angles.shape[1]
+        mean = np.column_stack([pose[sc], ranges[noisy], angles])  # [K, n_in]
+        root = np.zeros((noisy.size, n_in, n_in))
+        root[:, :n_pose, :n_pose] = pose_root[sc]
+        root[:, n_pose, n_pose] = range_std[noisy]
+        for a in range(n_pose + 1, n_in):
+            root[:, a, a] = bearing_std[noisy]
+        sig = self.sigma_points(mean, root)  # [K, 2 n_in + 1, n_in]
+        direction = sig[..., n_pose + 1] if dim == 2 else sig[..., n_pose + 1 :]
         pts = beam_points(
-            sig[..., :3], mount[sc][:, None, :], fraction[noisy, None] * sig[..., 3], sig[..., 4]
+            sig[..., :n_pose],
+            mount[sc][:, None, :],
+            fraction[noisy, None] * sig[..., n_pose],
+            direction,
         )
-        wm, wc, _ = self.weights(5)
+        wm, wc, _ = self.weights(n_in)
         m = np.einsum("k,nkd->nd", wm, pts)
         dev = pts - m[:, None, :]
         w = dev * wc[None, :, None]
+        mu[noisy] = m
+        if dim == 3:
+            c = np.einsum("nki,nkj->nij", w, dev)
+            cov[noisy] = 0.5 * (c + c.swapaxes(1, 2))
+            return mu, cov
         # the three entries of each symmetric 2x2 (a three-operand einsum is 5x slower)
         xy = np.einsum("nk,nk->n", w[..., 0], dev[..., 1])
-        mu[noisy] = m
         cov[noisy, 0, 0] = np.einsum("nk,nk->n", w[..., 0], dev[..., 0])
         cov[noisy, 1, 1] = np.einsum("nk,nk->n", w[..., 1], dev[..., 1])
         cov[noisy, 0, 1] = cov[noisy, 1, 0] = xy

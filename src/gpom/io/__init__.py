@@ -7,6 +7,8 @@ g2o        2D g2o pose graph with ``ROBOTLASER1`` scans          :func:`read_g2o
 carmen     CARMEN log (``FLASER``, ``RLASER``, ``ROBOTLASER1``,  :func:`read_carmen`
            ``ODOM``)
 rosbag     ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` + poses)  :func:`read_rosbag`
+pcd        3-D point clouds: a ``.pcd`` file or a folder of      :func:`read_pcd_folder`
+           them (``VIEWPOINT`` the sensor's pose)
 =========  ==================================================  ====================
 
 Text formats may be plain, gzip or zip (holding one log) files; they are read as streams.
@@ -23,6 +25,7 @@ from gpom.io._text import GZIP_MAGIC, ZIP_MAGIC, open_text, text_lines
 from gpom.io.carmen import read_carmen, write_carmen
 from gpom.io.g2o import read_g2o, write_g2o
 from gpom.io.log import Edge, Log, PoseGraph
+from gpom.io.pcd import read_pcd, read_pcd_folder
 from gpom.io.rosbag import read_rosbag
 
 __all__ = [
@@ -34,6 +37,8 @@ __all__ = [
     "read_carmen",
     "read_g2o",
     "read_log",
+    "read_pcd",
+    "read_pcd_folder",
     "read_rosbag",
     "write_carmen",
     "write_g2o",
@@ -43,6 +48,7 @@ READERS: dict[str, Callable[..., Log]] = {
     "g2o": read_g2o,
     "carmen": read_carmen,
     "rosbag": read_rosbag,
+    "pcd": read_pcd_folder,
 }
 """Format name -> reader. Every reader takes the path first and returns a :class:`Log`."""
 
@@ -51,6 +57,7 @@ _CARMEN_TAGS = {"FLASER", "RLASER", "ODOM", "PARAM", "TRUEPOS", "SYNC"}
 _ROSBAG1_MAGIC = b"#ROSBAG V2.0"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
+_PCD_MAGIC = (b"# .PCD", b"VERSION")
 _SNIFF_LINES = 1000
 
 
@@ -58,14 +65,19 @@ def guess_format(path: str | Path) -> str:
     """The format of the log at ``path`` (a key of :data:`READERS`), judged by its content.
 
     A directory with ``metadata.yaml``, a ROS 1 bag, a ``.db3`` or ``.mcap`` file is ``rosbag``;
-    a text file (plain, gzip or zip) is ``g2o`` if its first lines hold ``VERTEX_SE2`` or
-    ``EDGE_SE2``, ``carmen`` if they hold CARMEN messages.
+    a PCD file (its header) or a directory of ``.pcd`` files is ``pcd``; a text file (plain,
+    gzip or zip) is ``g2o`` if its first lines hold ``VERTEX_SE2`` or ``EDGE_SE2``, ``carmen``
+    if they hold CARMEN messages.
     """
     path = Path(path)
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "rosbag"
-        raise InputError(f"{path}: a directory, but not a ROS 2 bag (no metadata.yaml)")
+        if any(p.suffix.lower() == ".pcd" for p in path.iterdir()):
+            return "pcd"
+        raise InputError(
+            f"{path}: a directory, but neither a ROS 2 bag (no metadata.yaml) nor PCD scans"
+        )
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     with path.open("rb") as fh:
@@ -74,6 +86,8 @@ def guess_format(path: str | Path) -> str:
         raise InputError(f"{path}: empty file")
     if head.startswith((_ROSBAG1_MAGIC, _SQLITE_MAGIC, _MCAP_MAGIC)):
         return "rosbag"
+    if head.startswith(_PCD_MAGIC):
+        return "pcd"
     if not head.startswith((ZIP_MAGIC, GZIP_MAGIC)) and b"\x00" in head:
         raise InputError(f"{path}: binary file of unknown format")
     carmen = False

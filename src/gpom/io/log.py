@@ -162,14 +162,21 @@ class Log:
         return len(self.scans)
 
     @property
+    def pose_size(self) -> int:
+        """The length of the scans' poses: 3 (2-D), 6 (3-D)."""
+        return int(self.scans[0].pose.size) if self.scans else 3
+
+    @property
     def poses(self) -> np.ndarray:
-        """The scans' poses, ``[N, 3]``."""
-        return np.array([s.pose for s in self.scans]).reshape(-1, 3)
+        """The scans' poses, ``[N, 3]`` (3-D: ``[N, 6]``)."""
+        n = self.pose_size
+        return np.array([s.pose for s in self.scans]).reshape(-1, n)
 
     @property
     def pose_covs(self) -> np.ndarray:
-        """The scans' pose covariances, ``[N, 3, 3]``."""
-        return np.array([s.pose_cov for s in self.scans]).reshape(-1, 3, 3)
+        """The scans' pose covariances, ``[N, 3, 3]`` (3-D: ``[N, 6, 6]``)."""
+        n = self.pose_size
+        return np.array([s.pose_cov for s in self.scans]).reshape(-1, n, n)
 
     @property
     def timestamps(self) -> np.ndarray:
@@ -179,22 +186,20 @@ class Log:
         )
 
     def with_poses(self, poses: np.ndarray, covs: np.ndarray | None = None) -> Log:
-        """A copy whose scans have new poses ``[N, 3]`` and covariances ``[N, 3, 3]``.
+        """A copy whose scans have new poses ``[N, P]`` and covariances ``[N, P, P]`` (``P`` the
+        poses' length, 3 or 6).
 
         ``covs=None`` keeps each scan's covariance. For a pose graph's result indexed by vertex,
         pass ``poses[log.scan_vertex]``.
         """
         poses = np.asarray(poses, dtype=float)
-        if poses.shape != (len(self.scans), 3):
-            raise InputError(
-                f"Log.with_poses: expected poses [{len(self.scans)}, 3], got {poses.shape}"
-            )
+        n, p = len(self.scans), self.pose_size
+        if poses.shape != (n, p):
+            raise InputError(f"Log.with_poses: expected poses [{n}, {p}], got {poses.shape}")
         if covs is not None:
             covs = np.asarray(covs, dtype=float)
-            if covs.shape != (len(self.scans), 3, 3):
-                raise InputError(
-                    f"Log.with_poses: expected covs [{len(self.scans)}, 3, 3], got {covs.shape}"
-                )
+            if covs.shape != (n, p, p):
+                raise InputError(f"Log.with_poses: expected covs [{n}, {p}, {p}], got {covs.shape}")
             covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
         scans = [
             replace(s, pose=poses[k], pose_cov=s.pose_cov if covs is None else covs[k])

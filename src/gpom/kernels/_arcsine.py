@@ -1,15 +1,15 @@
-"""The neural-network kernel's Gram matrix, and its gradient, as compiled loops: the hot paths
-of prediction and of the hyperparameter fit.
+"""The neural-network kernel's Gram matrix, and its gradient, as compiled loops: the hot paths of
+prediction and of the hyperparameter fit.
 
-``K[i, j] = scale * asin(clip((bias2 + a_i . b_j) * ra_i * rb_j, -1, 1))``, with ``a [N, 2]``,
-``b [M, 2]`` the inputs already divided by the length scales and ``ra``, ``rb`` the per-input
-normalisers. numpy's ``arcsin`` calls the C library once per entry (~20 ns here); with the
-optional ``numba`` (``pip install 'gpom[fast]'``) each entry is one pass of a compiled,
+``K[i, j] = scale * asin(clip((bias2 + a_i . b_j) * ra_i * rb_j, -1, 1))``, with ``a [N, d]``,
+``b [M, d]`` (d = 2 or 3) the inputs already divided by the length scales and ``ra``, ``rb`` the
+per-input normalisers. numpy's ``arcsin`` calls the C library once per entry (~20 ns here); with
+the optional ``numba`` (``pip install 'gpom[fast]'``) each entry is one pass of a compiled,
 vectorised loop with a branch-free arcsine (the FreeBSD msun / musl rational approximation,
 within 2.3e-16 of the C library's): a 300 x 900 Gram took 7.2 ms in numpy and 1.25 ms compiled
-on the development machine. The loops are compiled on first use (~2.5 s) and cached beside
-this module (or in ``NUMBA_CACHE_DIR``); a cached load takes ~0.3 s a process. Without numba
-the numpy code runs; tests hold the two to each other.
+on the development machine. The loops are compiled on first use (~2.5 s) and cached beside this
+module (or in ``NUMBA_CACHE_DIR``); a cached load takes ~0.3 s a process. Without numba the
+numpy code runs; tests hold the two to each other.
 """
 
 from __future__ import annotations
@@ -98,6 +98,23 @@ if COMPILED:
         return Kt
 
     @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    def _gram_t3(a0, a1, a2, b, bias2, ra, rb, scale, symmetric):  # pragma: no cover - compiled
+        """:func:`_gram_t` of 3-D inputs."""
+        n, m = a0.shape[0], b.shape[0]
+        Kt = np.empty((m, n))
+        for j in range(m):
+            b0, b1, b2, r = b[j, 0], b[j, 1], b[j, 2], rb[j]
+            row = Kt[j]
+            for i in range(j if symmetric else 0, n):
+                u = (bias2 + a0[i] * b0 + a1[i] * b1 + a2[i] * b2) * (ra[i] * r)
+                row[i] = scale * _asin(min(1.0, max(-1.0, u)))
+        if symmetric:
+            for j in range(m):
+                for i in range(j):
+                    Kt[j, i] = Kt[i, j]
+        return Kt
+
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
     def _gradient(a, b, bias2, variance, per_axis, symmetric):  # pragma: no cover - compiled
         """``K [N, M]`` and ``dK/dlog(variance, bias, lengthscale[s])`` as ``[P, N, M]``."""
         n, m = a.shape[0], b.shape[0]
@@ -164,9 +181,19 @@ def arcsine_gram(
     """The Gram matrix ``[N, M]``, in column order (see the module notes). ``symmetric``: the
     matrix is (``b`` is ``a`` and ``ra`` a multiple of ``rb``): one triangle is evaluated and
     mirrored."""
-    if not COMPILED:
-        return arcsine_gram_numpy(a, b, bias2, ra, rb, scale, symmetric)
     a = np.asarray(a, dtype=float)
+    if not COMPILED or a.shape[1] not in (2, 3):
+        return arcsine_gram_numpy(a, b, bias2, ra, rb, scale, symmetric)
+    if a.shape[1] == 3:
+        return _gram_t3(
+            *(np.ascontiguousarray(a[:, k]) for k in range(3)),
+            np.ascontiguousarray(b, dtype=float),
+            float(bias2),
+            np.ascontiguousarray(ra, dtype=float),
+            np.ascontiguousarray(rb, dtype=float),
+            float(scale),
+            bool(symmetric),
+        ).T
     return _gram_t(
         np.ascontiguousarray(a[:, 0]),
         np.ascontiguousarray(a[:, 1]),

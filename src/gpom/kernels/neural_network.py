@@ -1,9 +1,9 @@
 """The neural-network covariance function (Williams 1998; Rasmussen & Williams eq. 4.29).
 
 ``k(x, x') = variance * (2/pi) * asin(2 xt^T P xt' / sqrt((1 + 2 xt^T P xt)(1 + 2 xt'^T P xt')))``
-with ``xt = (1, x)`` and ``P = diag(bias^2, 1/l_1^2, 1/l_2^2)``. It is not translation
-invariant: gpom evaluates it in coordinates local to each tile's centre. It has no closed-form
-expectation over Gaussian inputs, so :meth:`expected` uses Gauss-Hermite quadrature.
+with ``xt = (1, x)`` and ``P = diag(bias^2, 1/l_1^2, ..., 1/l_d^2)`` (d = 2 or 3). It is not
+translation invariant: gpom evaluates it in coordinates local to each tile's centre. It has no
+closed-form expectation over Gaussian inputs, so :meth:`expected` uses Gauss-Hermite quadrature.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ __all__ = ["NeuralNetworkKernel"]
 
 
 class NeuralNetworkKernel(Kernel):
-    """Non-stationary neural-network (arcsine) kernel on 2D inputs.
+    """Non-stationary neural-network (arcsine) kernel on 2-D or 3-D inputs.
 
     Parameters
     ----------
     variance : signal variance ``sf^2``.
     bias : standard deviation ``s0`` of the bias weight (``P[0, 0] = bias^2``).
-    lengthscale : length scale ``l`` (a float, or one per axis ``[2]``) [m].
+    lengthscale : length scale ``l`` (a float, or one per axis ``[d]``) [m].
     *_bounds : ``(low, high)`` for the optimiser, or ``"fixed"``.
     """
 
@@ -45,9 +45,9 @@ class NeuralNetworkKernel(Kernel):
         self.bias_bounds = bias_bounds
         self.lengthscale_bounds = lengthscale_bounds
 
-    def _p(self) -> np.ndarray:
-        """``diag(P) [3]``: bias^2, then 1 / l^2 per axis."""
-        p = np.empty(3)
+    def _p(self, dim: int = 2) -> np.ndarray:
+        """``diag(P) [1 + dim]``: bias^2, then 1 / l^2 per axis."""
+        p = np.empty(1 + dim)
         p[0] = self.bias**2
         p[1:] = 1.0 / np.asarray(self.lengthscale, dtype=float) ** 2
         return p
@@ -58,11 +58,11 @@ class NeuralNetworkKernel(Kernel):
         return float(np.min(self.lengthscale) * np.sqrt(1.0 + 2.0 * self.bias**2))
 
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
-        p = self._p()
+        p = self._p(X.shape[1])
         Xs, Ys = X * np.sqrt(p[1:]), Y * np.sqrt(p[1:])
         if eval_gradient:
             per_axis = np.ndim(self.lengthscale) > 0
-            if COMPILED:
+            if COMPILED and X.shape[1] == 2:
                 return arcsine_gram_gradient(Xs, Ys, p[0], self.variance, per_axis, Y is X)
             return _gradient_numpy(Xs, Ys, p[0], self.variance, per_axis)
         # prediction's hot path: one [N, M] array, compiled if it can be
@@ -72,7 +72,7 @@ class NeuralNetworkKernel(Kernel):
         return arcsine_gram(Xs, Ys, p[0], 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by), scale, Y is X)
 
     def _diag(self, X: np.ndarray, eval_gradient: bool):
-        p = self._p()
+        p = self._p(X.shape[1])
         b = p[0] + (X * X) @ p[1:]  # xt^T P xt
         u = 2.0 * b / (1.0 + 2.0 * b)
         d = self.variance * (2.0 / np.pi) * np.arcsin(u)
@@ -115,7 +115,7 @@ def _gradient_numpy(Xs: np.ndarray, Ys: np.ndarray, bias2: float, variance: floa
         grads = [K, 2.0 * dk_du * dlog_p0, -2.0 * dk_du * dlog_pl]
     else:
         grads = [K, 2.0 * dk_du * dlog_p0]
-        for d in range(2):
+        for d in range(Xs.shape[1]):
             du = 2.0 * np.outer(Xs[:, d], Ys[:, d]) * inv_sqrt_d - u * np.add.outer(
                 Xs[:, d] ** 2 * ix, Ys[:, d] ** 2 * iy
             )

@@ -1,7 +1,8 @@
 """Gauss-Hermite quadrature of kernel expectations over Gaussian inputs (paper step 5).
 
-For ``x ~ N(mu, S)`` in 2D, ``E[g(x)] ~= sum_q w_q g(mu + chol(S) xi_q)`` with the tensor
-product of probabilists' Hermite nodes ``xi_q`` and weights normalised to sum to one. The
+For ``x ~ N(mu, S)`` in d dimensions (2 or 3), ``E[g(x)] ~= sum_q w_q g(mu + chol(S) xi_q)``
+with the tensor product of probabilists' Hermite nodes ``xi_q`` (``n^d`` nodes for ``n`` per
+axis) and weights normalised to sum to one. The
 expected kernel between two independent Gaussian inputs is the double sum over both node sets.
 
 How many nodes an input needs depends on its spread against the kernel's length scale,
@@ -44,7 +45,10 @@ POINT_SPREAD = 0.01
 
 
 def chol2(S: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors ``[..., 2, 2]`` of 2x2 PSD matrices, zero-safe (singular allowed)."""
+    """Lower Cholesky factors ``[..., d, d]`` of PSD matrices, zero-safe (singular allowed):
+    2x2 in closed form, 3x3 by the same column recursion."""
+    if S.shape[-1] == 3:
+        return _chol3(S)
     s11 = np.clip(S[..., 0, 0], 0.0, None)
     l11 = np.sqrt(s11)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -57,26 +61,40 @@ def chol2(S: np.ndarray) -> np.ndarray:
     return L
 
 
+def _chol3(S: np.ndarray) -> np.ndarray:
+    L = np.zeros(S.shape)
+    for j in range(3):
+        d = S[..., j, j] - np.sum(L[..., j, :j] ** 2, axis=-1)
+        L[..., j, j] = ljj = np.sqrt(np.clip(d, 0.0, None))
+        for i in range(j + 1, 3):
+            off = S[..., i, j] - np.sum(L[..., i, :j] * L[..., j, :j], axis=-1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                L[..., i, j] = np.where(ljj > 0, off / np.where(ljj > 0, ljj, 1.0), 0.0)
+    return L
+
+
 def spread(S: np.ndarray) -> np.ndarray:
-    """Standard deviation ``[N]`` of each 2x2 covariance ``S [N, 2, 2]`` along its widest axis."""
+    """Standard deviation ``[N]`` of each covariance ``S [N, d, d]`` along its widest axis."""
+    if S.shape[-1] != 2:
+        return np.sqrt(np.clip(np.linalg.eigvalsh(S)[..., -1], 0.0, None))
     tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
     return np.sqrt(np.clip(0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None)), 0.0, None))
 
 
 @functools.lru_cache(maxsize=16)
-def _rule(n_points: int) -> tuple[np.ndarray, np.ndarray]:
+def _rule(n_points: int, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
     xi, w = hermegauss(n_points)
     w = w / w.sum()
-    gx, gy = np.meshgrid(xi, xi, indexing="ij")
-    nodes = np.column_stack([gx.ravel(), gy.ravel()])
-    weights = np.outer(w, w).ravel()
+    grids = np.meshgrid(*([xi] * dim), indexing="ij")
+    nodes = np.column_stack([g.ravel() for g in grids])
+    weights = functools.reduce(np.multiply.outer, [w] * dim).ravel()
     nodes.flags.writeable = weights.flags.writeable = False  # shared: read only
     return nodes, weights
 
 
 @dataclass(frozen=True)
 class NodeGroup:
-    """Inputs ``index [n]`` of a set that share one rule of ``q`` nodes: ``X [n * q, 2]``
+    """Inputs ``index [n]`` of a set that share one rule of ``q`` nodes: ``X [n * q, d]``
     (each input's nodes in a row), weights ``w [q]``."""
 
     index: np.ndarray
@@ -115,7 +133,7 @@ class GaussHermite:
         return replace(self, scale=kernel.quadrature_scale())
 
     def node_counts(self, S: np.ndarray, scale: float | None) -> np.ndarray:
-        """Nodes per axis ``[N]`` of inputs with covariances ``S [N, 2, 2]``."""
+        """Nodes per axis ``[N]`` of inputs with covariances ``S [N, d, d]``."""
         sd = spread(np.asarray(S, dtype=float))
         most = max(self.n_points, self.max_points)
         if scale is None:
@@ -129,7 +147,7 @@ class GaussHermite:
         return counts
 
     def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
-        """The quadrature nodes of Gaussians ``mu [N, 2]``, ``S [N, 2, 2]``, grouped by count."""
+        """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]``, grouped by count."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
         counts = self.node_counts(S, scale)
         out = []
@@ -138,10 +156,11 @@ class GaussHermite:
             if q == 1:
                 out.append(NodeGroup(index, mu[index], np.ones(1)))
                 continue
-            xi, w = _rule(int(q))
-            L = chol2(S[index])  # [K, 2, 2]
-            X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, 2]
-            out.append(NodeGroup(index, X.reshape(-1, 2), w))
+            dim = mu.shape[1]
+            xi, w = _rule(int(q), dim)
+            L = chol2(S[index])  # [K, d, d]
+            X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, d]
+            out.append(NodeGroup(index, X.reshape(-1, dim), w))
         return out
 
     def expectation(

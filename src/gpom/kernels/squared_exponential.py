@@ -16,12 +16,12 @@ __all__ = ["SquaredExponentialKernel"]
 
 
 class SquaredExponentialKernel(Kernel):
-    """Stationary squared-exponential (RBF) kernel on 2D inputs.
+    """Stationary squared-exponential (RBF) kernel on 2-D or 3-D inputs.
 
     Parameters
     ----------
     variance : signal variance ``sf^2``.
-    lengthscale : length scale ``l`` (a float, or one per axis ``[2]``) [m].
+    lengthscale : length scale ``l`` (a float, or one per axis ``[d]``) [m].
     *_bounds : ``(low, high)`` for the optimiser, or ``"fixed"``.
     """
 
@@ -43,16 +43,16 @@ class SquaredExponentialKernel(Kernel):
         """The shortest length scale (quadrature is only a check here: the closed form is exact)."""
         return float(np.min(self.lengthscale))
 
-    def _lam(self) -> np.ndarray:
-        return np.broadcast_to(np.asarray(self.lengthscale, dtype=float) ** 2, (2,))
+    def _lam(self, dim: int = 2) -> np.ndarray:
+        return np.broadcast_to(np.asarray(self.lengthscale, dtype=float) ** 2, (dim,))
 
     def _reduce_lengthscale(self, g: np.ndarray) -> np.ndarray:
-        """Per-axis log-lengthscale gradients ``[..., 2]`` -> the declared shape."""
+        """Per-axis log-lengthscale gradients ``[..., d]`` -> the declared shape."""
         return g.sum(axis=-1, keepdims=True) if np.ndim(self.lengthscale) == 0 else g
 
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
-        lam = self._lam()
-        diff2 = (X[:, None, :] - Y[None, :, :]) ** 2 / lam  # [N, M, 2]
+        lam = self._lam(X.shape[1])
+        diff2 = (X[:, None, :] - Y[None, :, :]) ** 2 / lam  # [N, M, d]
         K = self.variance * np.exp(-0.5 * diff2.sum(axis=-1))
         if not eval_gradient:
             return K
@@ -76,8 +76,11 @@ class SquaredExponentialKernel(Kernel):
         if symmetric:
             mu2, S2 = mu1, S1
         mu2 = np.asarray(mu2, dtype=float)
-        S2 = np.zeros((len(mu2), 2, 2)) if S2 is None else np.asarray(S2, dtype=float)
-        lam = self._lam()
+        dim = mu1.shape[1]
+        S2 = np.zeros((len(mu2), dim, dim)) if S2 is None else np.asarray(S2, dtype=float)
+        lam = self._lam(dim)
+        if dim != 2:
+            return self._expected_nd(mu1, S1, mu2, S2, lam, symmetric, eval_gradient)
         # M = L + S_i + S_j, explicit 2x2 inverse and determinant
         m11 = lam[0] + S1[:, None, 0, 0] + S2[None, :, 0, 0]
         m22 = lam[1] + S1[:, None, 1, 1] + S2[None, :, 1, 1]
@@ -98,6 +101,26 @@ class SquaredExponentialKernel(Kernel):
         g = np.stack(
             [1.0 - lam[0] * i11 + lam[0] * vx**2, 1.0 - lam[1] * i22 + lam[1] * vy**2], axis=-1
         )
+        if symmetric:
+            idx = np.arange(len(mu1))
+            g[idx, idx, :] = 0.0
+        dK = np.concatenate([K[..., None], self._reduce_lengthscale(K[..., None] * g)], axis=-1)
+        return K, dK[..., self._free_mask()]
+
+    def _expected_nd(self, mu1, S1, mu2, S2, lam, symmetric, eval_gradient):
+        """The closed form in any dimension, by batched inverses (3-D)."""
+        M = np.diag(lam) + S1[:, None] + S2[None, :]  # [N, M, d, d]
+        inv = np.linalg.inv(M)
+        d = mu1[:, None, :] - mu2[None, :, :]
+        v = np.einsum("nmij,nmj->nmi", inv, d)
+        q = np.einsum("nmi,nmi->nm", d, v)
+        K = self.variance * np.sqrt(np.prod(lam) / np.linalg.det(M)) * np.exp(-0.5 * q)
+        if symmetric:
+            np.fill_diagonal(K, self.variance)
+        if not eval_gradient:
+            return K
+        diag_inv = np.diagonal(inv, axis1=-2, axis2=-1)
+        g = 1.0 - lam * diag_inv + lam * v**2
         if symmetric:
             idx = np.arange(len(mu1))
             g[idx, idx, :] = 0.0
