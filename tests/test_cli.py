@@ -255,7 +255,10 @@ def test_malformed_inputs_give_one_line_and_no_output(work):
         "format": (["room.log", "--format", "g2o"], r"room.log:\d+: ROBOTLASER1 comes before"),
         "config": (["room.g2o", "--config", "bad.yaml"], r"bad.yaml:3: unknown key 'model.tile_s"),
         "folder": (["room.g2o", "--out", "blocker/out"], r"blocker is not a folder"),
-        "flag": (["room.g2o", "--region", "1,2,3"], r"--region: key 'region': expected 4"),
+        "flag": (
+            ["room.g2o", "--region", "1,2,3"],
+            r"--region: key 'region': need 4 numbers x0,y0,x1,y1",
+        ),
     }
     if os.geteuid() != 0:  # root writes anywhere: a read-only folder stops only others
         (work / "locked").mkdir(mode=0o555)

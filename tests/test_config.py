@@ -90,7 +90,7 @@ def test_dump_and_load_round_trip(tmp_path):
             r"run.yaml:2: key 'model.tile_size': expected a number, got 'abc'",
         ),
         ("model: 3", r"run.yaml:2: key 'model' is a section"),
-        ("region: [1, 2]", r"run.yaml:2: key 'region': expected 4 numbers x0,y0,x1,y1"),
+        ("region: [1, 2]", r"run.yaml:2: key 'region': need 4 numbers x0,y0,x1,y1"),
         ("region: [1, 2, 0, 3]", r"run.yaml:2: key 'region': need x0 < x1"),
         ("thresholds: [0.8, 0.2]", r"run.yaml:2: key 'thresholds': need 0 <= free < occupied"),
         ("poses: slam", r"run.yaml:2: key 'poses': expected one of given, odometry, corrected"),
@@ -112,7 +112,7 @@ def test_file_errors_name_file_line_and_key(tmp_path, text, message):
 
 
 def test_flag_errors_name_the_flag(tmp_path):
-    with pytest.raises(InputError, match=r"--region: key 'region': expected 4 numbers"):
+    with pytest.raises(InputError, match=r"--region: key 'region': need 4 numbers"):
         resolve(MapConfig, {"region": ("1,2,3", "--region")})
     with pytest.raises(InputError, match=r"--set model.margn: unknown key 'model.margn'"):
         resolve(MapConfig, {"model.margn": ("1", "--set model.margn")})

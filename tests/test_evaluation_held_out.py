@@ -207,3 +207,14 @@ def test_calibration_scores_are_the_functions_values():
                    "max_calibration_gap": gap}  # fmt: skip
     with_nan = calibration_scores(y, np.where(np.arange(500) < 10, np.nan, p))
     assert with_nan["brier"] == brier_score(y, np.where(np.arange(500) < 10, 0.5, p))
+
+
+def test_scans_protocol_holds_out_every_nth_scan_with_uniform_points():
+    from gpom.evaluation import hold_out, uniform_held_out_points
+    from scenes import room_scans
+
+    scans = room_scans(n_poses=12, seed=5)
+    train, held, points = hold_out(scans, 4, "scans")
+    assert [scans.index(s) for s in held] == [3, 7, 11] and len(train) == 9
+    want = uniform_held_out_points(held)
+    np.testing.assert_array_equal(points.points, want.points)

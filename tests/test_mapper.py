@@ -337,7 +337,31 @@ def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_ne
         m = GPOccupancyMap(**FAST).fit(scans)
     assert m.calibration_ == "leave-one-out"
     assert any("leave-one-out instead" in r.getMessage() for r in caplog.records)
-    assert GPOccupancyMap(**FAST).fit(scans[2:]).calibration_ == "leave-one-out"  # 18 scans
+    assert GPOccupancyMap(**FAST).fit(scans[2:5]).calibration_ == "leave-one-out"  # 3 scans
+
+
+def test_short_logs_are_calibrated_by_cross_fitted_folds(monkeypatch):
+    import gpom.mapper
+    from gpom.classifier import PLSC
+    from gpom.mapper import _calibration_folds
+
+    np.testing.assert_array_equal(_calibration_folds(9), [1, 2, 3, 4, 1, 2, 3, 4, 1])
+    np.testing.assert_array_equal(_calibration_folds(5), [1, 2, 1, 2, 1])
+    assert _calibration_folds(3) is None
+    np.testing.assert_array_equal(_calibration_folds(20), [1, 1] + [0] * 18)  # one block
+    seen = {}
+
+    class SpyPLSC(PLSC):
+        def fit(self, mean, var, y):
+            seen["n"] = len(y)
+            return super().fit(mean, var, y)
+
+    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    scans = room_scans(n_poses=8, seed=3)
+    m = GPOccupancyMap(**FAST).fit(scans)
+    assert m.calibration_ == "held-out"
+    # every scan was held out once: the PLSC saw points of all four folds, up to its budget
+    assert seen["n"] > 4 * gpom.mapper.MIN_CALIBRATION_POINTS
 
 
 def test_default_hyperparameters_end_inside_their_bounds():

@@ -220,3 +220,24 @@ def test_errors(monkeypatch):
     with pytest.raises(GpomError, match=r"pip install 'gpom\[octomap\]'") as info:
         OctoMapBaseline().fit([_scan([1.0], [0.0])])
     assert isinstance(info.value, ImportError)
+
+
+def test_3d_scans_go_in_as_clouds():
+    from scenes import cube_room_scans
+
+    scans = cube_room_scans(n_poses=2)
+    om = OctoMapBaseline(0.1).fit(scans)
+    assert om.dim_ == 3 and len(om.bounds_) == 6
+    # a voxel on a ray short of its hit is free, the hit's voxel occupied, one behind unknown
+    s = scans[0]
+    from gpom.geometry import beam_points
+
+    hit = beam_points(s.pose, s.mount, s.ranges[:50], s.bearings[:50])
+    mid = beam_points(s.pose, s.mount, 0.5 * s.ranges[:50], s.bearings[:50])
+    assert np.mean(om.predict_proba(hit) > 0.5) > 0.9
+    assert np.all(om.predict_proba(mid) < 0.5)
+    np.testing.assert_array_equal(om.predict_proba(np.array([[30.0, 0.0, 0.0]])), 0.5)
+    with pytest.raises(InputError, match=r"\[N, 3\]"):
+        om.predict_proba(np.zeros((1, 2)))
+    with pytest.raises(InputError, match="probability_grid"):
+        om.probability_grid()

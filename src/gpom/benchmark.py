@@ -348,10 +348,11 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=[*SCENES, "logs", "online"],
+        choices=[*SCENES, "logs", "online", "3d"],
         help="repeatable; default: every scene whose data are installed; logs: gpom map "
         "--hold-out 10 on each development log in --logs; online: freiburg-079 of --logs "
-        "replayed scan by scan, 180 beams (gpom.benchmark_online; neither is a default scene)",
+        "replayed scan by scan, 180 beams (gpom.benchmark_online); 3d: gpom map --hold-out 4 "
+        "--hold-out-protocol scans on la3dm's scans in --data-3d (none is a default scene)",
     )
     parser.add_argument(
         "--exact-scans",
@@ -370,6 +371,12 @@ def add_arguments(parser) -> None:
         type=Path,
         default=LOGS_FOLDER,
         help=f"folder of the development logs for --scene logs ({LOGS_FOLDER})",
+    )
+    parser.add_argument(
+        "--data-3d",
+        type=Path,
+        default=DATA_3D,
+        help=f"folder of la3dm's 3-D scan folders for --scene 3d ({DATA_3D})",
     )
     parser.add_argument("--json", type=Path, help="write the result here (after each scene)")
     parser.add_argument(
@@ -404,6 +411,12 @@ def main(args) -> int:
         scenes = [s for s in scenes if s != "online"]
         if not scenes:
             return 0
+    if scenes and "3d" in scenes:
+        sets = run_3d(args.data_3d, workers=args.workers, json_path=args.json)
+        print(format_logs(sets))
+        scenes = [s for s in scenes if s != "3d"]
+        if not scenes:
+            return 0
     if scenes and "logs" in scenes:
         logs = run_logs(args.logs, workers=args.workers, json_path=args.json)
         print(format_logs(logs))
@@ -434,6 +447,42 @@ ONLINE_LOG = "freiburg-079"
 LOGS_FOLDER = Path("../shared/data/logs")
 
 
+#: la3dm's 3-D scan folders of ``gpom bench --scene 3d`` (in ``--data-3d``), and the maximum
+#: range of their sensor (la3dm's dataset configs).
+SETS_3D = ("sim_structured", "sim_structured_long_term")
+DATA_3D = Path("../shared/data/3d")
+RANGE_3D = 8.0
+
+
+def run_3d(
+    folder: Path = DATA_3D,
+    names: tuple[str, ...] = SETS_3D,
+    hold_out: int = 4,
+    workers: int | None = None,
+    json_path: Path | None = None,
+) -> dict:
+    """``gpom map DIR --sensor max_range=8 --hold-out 4 --hold-out-protocol scans`` with the
+    defaults at 0.1 m on each of la3dm's scan folders: as :func:`run_logs`, against OctoMap and
+    BGKOctoMap."""
+
+    def config(name: str, out: str):
+        from gpom.config import MapConfig, SensorSettings
+
+        path = Path(folder) / name
+        if not path.is_dir():
+            return None
+        return MapConfig(
+            log=str(path),
+            out=out,
+            hold_out=hold_out,
+            hold_out_protocol="scans",
+            sensor=SensorSettings(max_range=RANGE_3D),
+            workers=workers,
+        )
+
+    return _run_maps(names, config, hold_out, json_path)
+
+
 def run_logs(
     folder: Path = LOGS_FOLDER,
     names: tuple[str, ...] = LOGS,
@@ -445,19 +494,33 @@ def run_logs(
     missing one is skipped with a warning): its scores (the GP at the held-out points and on
     its raster, the occupancy grid, OctoMap), the whole run's seconds (read, fit, map, write;
     the scoring apart) and the process's peak resident memory."""
+
+    def config(name: str, out: str):
+        from gpom.config import MapConfig
+
+        path = Path(folder) / f"{name}-corrected.log.gz"
+        if not path.is_file():
+            return None
+        return MapConfig(log=str(path), out=out, hold_out=hold_out, workers=workers)
+
+    return _run_maps(names, config, hold_out, json_path)
+
+
+def _run_maps(names, make_config, hold_out: int, json_path: Path | None) -> dict:
+    """Each of ``names`` mapped by ``map_log(make_config(name, out))`` (None: skipped)."""
     import tempfile
 
-    from gpom.config import MapConfig, validate
+    from gpom.config import validate
     from gpom.pipeline import map_log
 
     result = {"machine": machine(), "hold_out": hold_out, "logs": []}
     for name in names:
-        path = Path(folder) / f"{name}-corrected.log.gz"
-        if not path.is_file():
-            log.warning("benchmark: log %s skipped (no %s)", name, path)
-            continue
         with tempfile.TemporaryDirectory() as out:
-            config = validate(MapConfig(log=str(path), out=out, hold_out=hold_out, workers=workers))
+            config = make_config(name, out)
+            if config is None:
+                log.warning("benchmark: %s skipped (not found)", name)
+                continue
+            config = validate(config)
             run, _, peak = measure(lambda c=config: map_log(c))
         sec = run.seconds
         score = run.counts["score"]
@@ -471,6 +534,7 @@ def run_logs(
             "tiles_seconds": round(sec.get("tiles", 0.0), 2),
             "grid_seconds": round(sec.get("score_grid", float("nan")), 2),
             "octomap_seconds": round(sec.get("score_octomap", float("nan")), 2),
+            "bgk_seconds": round(sec.get("score_bgk", float("nan")), 2),
             "peak_mb": round(peak),
             "training_points": run.counts["training_points"],
             "no_return": run.counts.get("no_return"),
@@ -484,17 +548,22 @@ def run_logs(
 
 
 def format_logs(result: dict) -> str:
-    """The real-logs benchmark as a text table (AUC / FPR at TPR 0.95)."""
+    """The real-logs (or 3-D) benchmark as a text table: AUC / FPR at TPR 0.95 of each map,
+    gpom's whole run and each baseline's build-and-query seconds at its best setting."""
     from gpom.pipeline import SCORED
 
-    head = f"{'log':16s} {'scans':>5s} {'cells':>9s} {'seconds':>7s} {'peak MB':>7s}"
+    head = f"{'log':24s} {'scans':>5s} {'cells':>9s} {'seconds':>7s} {'peak MB':>7s}"
     head += "".join(f" {SCORED[k][:17]:>17s}" for k in SCORED)
+    head += "".join(f" {k + ' s':>9s}" for k in ("grid", "octomap", "bgk"))
     lines = [result["machine"], f"held out: 1/{result['hold_out']} of the scans, AUC / FPR95", head]
     for r in result["logs"]:
-        text = f"{r['log']:16s} {r['scans']:5d} {r['cells']:9d} {r['seconds']:7.1f} "
+        text = f"{r['log']:24s} {r['scans']:5d} {r['cells']:9d} {r['seconds']:7.1f} "
         text += f"{r['peak_mb']:7d}"
         for k in SCORED:
             s = r["score"].get(k)
             text += f" {s['auc']:9.3f} {s['fpr_at_tpr95']:7.3f}" if s else f" {'-':>17s}"
+        for k in ("grid", "octomap", "bgk"):
+            v = r.get(f"{k}_seconds", float("nan"))
+            text += f" {v:9.1f}" if v == v else f" {'-':>9s}"
         lines.append(text)
     return "\n".join(lines)

@@ -291,13 +291,14 @@ def _show_path(path: Path) -> str:
 def _print_summary(result, command: str) -> None:
     s = result.summary()
     g = s["grid"]
-    ny, nx = g["shape"]
+    size = " x ".join(str(n) for n in g["shape"][::-1])
+    kind = "cells" if len(g["shape"]) == 2 else "voxels"
     tiles = s["tiles"]
     head = f"gpom {command}: "
     if command in ("map", "replay"):
         head += f"{s['scans']:,} scans, {s['training_points']:,} training points -> "
     head += (
-        f"{nx} x {ny} cells at {g['resolution']:g} m ({g['cells']:,} cells), "
+        f"{size} {kind} at {g['resolution']:g} m ({g['cells']:,} {kind}), "
         f"{tiles['tiles']:,} tiles in {s['seconds']['total']:.1f} s"
     )
     print(head)
@@ -318,8 +319,9 @@ def _print_summary(result, command: str) -> None:
         f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
         f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
     )
-    x0, y0, x1, y1 = g["extent"]
-    print(f"  extent x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
+    ext, d = g["extent"], len(g["shape"])
+    spans = ", ".join(f"{a} {ext[k]:g} .. {ext[d + k]:g} m" for k, a in enumerate("xyz"[:d]))
+    print(f"  extent {spans}")
     if "score" in s:
         from gpom.pipeline import SCORED
 

@@ -475,7 +475,7 @@ class HeldOutPoints:
 #: Bayesian Hilbert maps: blocks of consecutive scans held out, free points uniform along each
 #: beam up to just short of its hit), and ``every``, every N-th scan with free points at fixed
 #: spacing from 0.25 m short of the hit (easier on walls).
-HOLD_OUT_PROTOCOLS = ("blocks", "every")
+HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")
 #: Consecutive scans in a held-out block (protocol ``blocks``).
 HOLD_OUT_BLOCK = 40
 #: Free test points of protocol ``blocks`` stop this far short of the hit [m].
@@ -586,7 +586,9 @@ def hold_out(
     log of under ``every`` such blocks: ``len(scans) // every``), from the middle block of the
     first ``every`` (so the first scans are fitted on), scored on
     :func:`uniform_held_out_points`. ``every``: every ``every``-th scan, scored on
-    :func:`held_out_points`.
+    :func:`held_out_points`. ``scans``: every ``every``-th scan (the ``every``-th, the
+    ``2 every``-th, ...), scored on :func:`uniform_held_out_points`: the protocol of sparse 3-D
+    keyframes (la3dm's sequences: twelve scans, every fourth held out).
     """
     if protocol not in HOLD_OUT_PROTOCOLS:
         raise InputError(
@@ -595,6 +597,9 @@ def hold_out(
     if protocol == "every":
         train, held = split_held_out(scans, every)
         return train, held, held_out_points(held) if held else None
+    if protocol == "scans":
+        train, held = split_held_out(scans, every, start=int(every) - 1)
+        return train, held, uniform_held_out_points(held) if held else None
     every = int(every)
     block = min(HOLD_OUT_BLOCK, max(1, len(scans) // every))
     train, held = split_held_out(scans, every, start=every // 2, block=block)

@@ -249,8 +249,13 @@ class LocalGP:
         self.y_ = y
         return self
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the fitted arrays (the factor dominates: 8 n^2)."""
+        return sum(getattr(self, a).nbytes for a in ("mu_", "S_", "L_", "alpha_", "y_"))
+
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent mean and variance ``[M]`` at deterministic points ``X [M, 2]`` (lines 4-6)."""
+        """Latent mean and variance ``[M]`` at deterministic points ``X [M, d]`` (lines 4-6)."""
         Ks = self.kernel.expected(self.mu_, self.S_, X, quadrature=self.quadrature)  # [N, M]
         mean = Ks.T @ self.alpha_
         v = solve_triangular(self.L_, Ks, lower=True, check_finite=False)

@@ -31,13 +31,16 @@ from scipy.spatial import cKDTree
 from gpom.tiling import Tiling, unique_indices
 from gpom.training import TrainingSet, merge, merge_keys
 
-__all__ = ["TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
+__all__ = ["CACHE_BYTES", "TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
 
 TileIndex = tuple[int, ...]
 
 #: Fitted tile GPs kept by default (least recently used out first): a 10 m x 10 m window of
-#: 2 m tiles and their blend ring is 49 tiles; a 300-point tile holds ~0.8 MB.
+#: 2 m tiles and their blend ring is 49 tiles; a 300-point GP holds ~0.8 MB.
 TILE_CACHE = 64
+#: ... and at most this many bytes of them: a split tile is many GPs (up to 64 in 2-D and 512
+#: in 3-D), and 64 of them held 2.7 GB on freiburg-079.
+CACHE_BYTES = 512 * 2**20
 
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -133,6 +136,7 @@ class MapState:
         self.counts: dict[str, int] = {}
         # tile -> [its GP, observations it was fitted on, observations added since]
         self._gps: OrderedDict[TileIndex, list] = OrderedDict()
+        self._cached_bytes = 0
         self._tree: cKDTree | None = None
         self._view: TrainingSet | None = None  # training's view, made once per change
         #: how far a point reaches: the tiles within this many steps of its own see it
@@ -148,6 +152,7 @@ class MapState:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
+        state["_cached_bytes"] = 0
         state["_view"] = None
         return state
 
@@ -329,7 +334,7 @@ class MapState:
             return dirty
         if self.tolerance <= 0 or added is None:
             for t in map(tuple, dirty.tolist()):
-                self._gps.pop(t, None)
+                self._drop(t)
             return dirty
         per_base = np.bincount(inverse.ravel(), weights=added, minlength=len(base))
         per_tile = np.bincount(
@@ -341,7 +346,7 @@ class MapState:
                 continue
             entry[2] += more
             if entry[2] > self.tolerance * entry[1]:
-                del self._gps[t]
+                self._drop(t)
         return dirty
 
     def neighbours(self, tile: np.ndarray) -> np.ndarray:
@@ -376,15 +381,29 @@ class MapState:
         self._gps.move_to_end(key)
         return found[0]
 
-    def keep(self, tile: np.ndarray, value: Any, observations: float = 0.0) -> None:
-        """Keep ``value`` (a tile's fitted GP, fitted on ``observations``) until the tile's
-        data change (by more than ``tolerance`` of them)."""
+    def keep(
+        self, tile: np.ndarray, value: Any, observations: float = 0.0, nbytes: int = 0
+    ) -> None:
+        """Keep ``value`` (a tile's fitted GP, fitted on ``observations``, ``nbytes`` large)
+        until the tile's data change (by more than ``tolerance`` of them); the least recently
+        used go first beyond ``cache`` tiles or :data:`CACHE_BYTES` (the newest stays)."""
         if self.cache <= 0:
             return
-        self._gps[_tile_key(tile)] = [value, float(observations), 0.0]
-        while len(self._gps) > self.cache:
-            self._gps.popitem(last=False)
+        key = _tile_key(tile)
+        self._drop(key)
+        self._gps[key] = [value, float(observations), 0.0, int(nbytes)]
+        self._cached_bytes = getattr(self, "_cached_bytes", 0) + int(nbytes)
+        while len(self._gps) > self.cache or (
+            self._cached_bytes > CACHE_BYTES and len(self._gps) > 1
+        ):
+            self._drop(next(iter(self._gps)))
+
+    def _drop(self, key: TileIndex) -> None:
+        entry = self._gps.pop(key, None)
+        if entry is not None and len(entry) > 3:
+            self._cached_bytes = getattr(self, "_cached_bytes", 0) - entry[3]
 
     def forget(self) -> None:
         """Drop every cached tile GP (after the hyperparameters changed)."""
         self._gps.clear()
+        self._cached_bytes = 0

@@ -51,6 +51,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
+#: What calibrates the PLSC: ``(training set less some scans, those scans' test points)``, or
+#: a list of such folds.
+Calibration = tuple[TrainingSet, HeldOutPoints] | list[tuple[TrainingSet, HeldOutPoints]]
 
 #: The PLSC is calibrated on scans the map has not seen: every ``CALIBRATION_EVERY``-th block
 #: of ``CALIBRATION_BLOCK`` consecutive scans (fewer in a short log: ``len // EVERY``) is kept
@@ -67,6 +70,13 @@ CALIBRATION_POINTS = 4000
 CALIBRATION_TILES = 500
 #: Fewer held-out points than this with data near them: leave-one-out predictions instead.
 MIN_CALIBRATION_POINTS = 100
+#: A log too short for held-out blocks, of at least ``MIN_FOLD_SCANS`` scans, is calibrated by
+#: cross-fitting in up to ``CALIBRATION_FOLDS`` folds (:func:`_calibration_folds`): each fold's
+#: held-out points predicted by a map of the other scans. Measured on la3dm's ``sim_structured``
+#: (``docs/3d.md``), the leave-one-out predictions at training points left ECE 0.28 at held-out
+#: points.
+CALIBRATION_FOLDS = 4
+MIN_FOLD_SCANS = 4
 
 
 def _one_blas_thread():
@@ -115,6 +125,21 @@ def _calibration_scans(n_scans: int) -> np.ndarray | None:
         return None
     block = min(CALIBRATION_BLOCK, n_scans // CALIBRATION_EVERY)
     return (np.arange(n_scans) // block) % CALIBRATION_EVERY == 0
+
+
+def _calibration_folds(n_scans: int) -> np.ndarray | None:
+    """The calibration folds of ``n_scans`` consecutive scans, one label each: 0 for scans
+    every calibration map sees, ``k >= 1`` for those the ``k``-th calibration map leaves out.
+    A log of ``2 * CALIBRATION_EVERY`` scans or more has one fold, its
+    :func:`_calibration_scans`; a shorter one of at least :data:`MIN_FOLD_SCANS` is
+    cross-fitted, every scan in one of ``min(CALIBRATION_FOLDS, n_scans // 2)`` folds, every
+    fold-th scan together (a few keyframes of a 3-D sequence, each its own view); None below."""
+    held = _calibration_scans(n_scans)
+    if held is not None:
+        return held.astype(np.int64)
+    if n_scans < MIN_FOLD_SCANS:
+        return None
+    return 1 + np.arange(n_scans) % min(CALIBRATION_FOLDS, n_scans // 2)
 
 
 class GPOccupancyMap:
@@ -262,25 +287,31 @@ class GPOccupancyMap:
         self._check_params()
         scans = list(scans)
         settings = self._point_settings()
-        held = _calibration_scans(len(scans))
+        folds = _calibration_folds(len(scans))
         if len(scans) == 0:
             raise InputError("scans: no scans given")
         res = self._lattice()
         first = np.asarray(scans[0].pose[: scans[0].dim], dtype=float)
         anchor = first if res is None else merge_anchor(scans, res)  # the sets' lattice
-        if held is None:  # too few scans to keep any out: leave-one-out
+        if folds is None:  # too few scans to keep any out: leave-one-out
             (training,) = training_point_sets(
                 scans, np.zeros(len(scans), dtype=np.int64), progress=progress, **settings
             )
             calibration = None
         else:
-            rest, kept_out = training_point_sets(scans, held, progress=progress, **settings)
-            training = combine([rest, kept_out], res, anchor)
-            points = uniform_held_out_points(
-                [s for s, h in zip(scans, held, strict=True) if h], seed=self.random_state
-            )
-            usable = len(rest) > 0 and np.unique(points.occupied).size == 2
-            calibration = (rest, points) if usable else None
+            sets = training_point_sets(scans, folds, progress=progress, **settings)
+            training = combine(sets, res, anchor)
+            calibration = []
+            for k in range(1, int(folds.max()) + 1):
+                others = [t for j, t in enumerate(sets) if j != k]
+                rest = others[0] if len(others) == 1 else combine(others, res, anchor)
+                points = uniform_held_out_points(
+                    [s for s, f in zip(scans, folds, strict=True) if f == k],
+                    seed=self.random_state,
+                )
+                if len(rest) > 0 and np.unique(points.occupied).size == 2:
+                    calibration.append((rest, points))
+            calibration = calibration or None
         self.fit_training(require_points(training), calibration=calibration, anchor=anchor)
         self.n_scans_ = len(scans)
         self.updates_["fitted_scans"] = len(scans)
@@ -289,15 +320,16 @@ class GPOccupancyMap:
     def fit_training(
         self,
         training: TrainingSet,
-        calibration: tuple[TrainingSet, HeldOutPoints] | None = None,
+        calibration: Calibration | None = None,
         anchor: np.ndarray | None = None,
     ) -> GPOccupancyMap:
         """Fit on an already built :class:`~gpom.training.TrainingSet`.
 
         ``calibration`` is ``(the training set less some scans, the test points of those scans)``
-        (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`): the PLSC is
-        fitted on the predictions at the points of a map of the first, with this map's
-        hyperparameters. Without it, on the leave-one-out predictions of the fit regions.
+        (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`), or a list of
+        such pairs (cross-fitted folds): the PLSC is fitted on the predictions at the points of
+        a map of the first, with this map's hyperparameters. Without it, on the leave-one-out
+        predictions of the fit regions.
         ``anchor [d]`` is a corner of the merge and tile lattices (:func:`fit` passes the
         :func:`~gpom.training.merge_anchor` of its scans; default: the lattice corner nearest
         the data's lower-left corner).
@@ -338,15 +370,35 @@ class GPOccupancyMap:
     def _calibrate(
         self,
         regions: list[tuple[TrainingSet, np.ndarray]],
-        calibration: tuple[TrainingSet, HeldOutPoints] | None,
+        calibration: Calibration | None,
         rng,
     ) -> None:
-        """Fit the PLSC on the predictions of a map of ``calibration``'s training set at its
-        held-out points (:meth:`_held_out_predictions`), or, without them or when that fails,
-        on the fit regions' leave-one-out predictions; sets ``classifier_``, ``calibration_``."""
+        """Fit the PLSC on the predictions of maps of ``calibration``'s training sets at their
+        held-out points (:meth:`_held_out_predictions`; the point budget shared by the folds),
+        or, without them or when that fails, on the fit regions' leave-one-out predictions;
+        sets ``classifier_``, ``calibration_``."""
         source, plsc, labelled = "held-out", None, None
-        if calibration is not None:
-            labelled = self._held_out_predictions(*calibration, rng)
+        if isinstance(calibration, tuple):
+            calibration = [calibration]
+        if calibration:
+            share = len(calibration)
+            parts = [
+                self._held_out_predictions(
+                    rest,
+                    points,
+                    rng,
+                    max_points=CALIBRATION_POINTS // share,
+                    max_tiles=CALIBRATION_TILES // share,
+                )
+                for rest, points in calibration
+            ]
+            labelled = tuple(np.concatenate(v) for v in zip(*parts, strict=True))
+            if len(labelled[2]) < MIN_CALIBRATION_POINTS or np.unique(labelled[2]).size < 2:
+                log.warning(
+                    "calibration: %d held-out points near the data, too few: leave-one-out instead",
+                    len(labelled[2]),
+                )
+                labelled = None
         if labelled is not None:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ConvergenceWarning)
@@ -585,16 +637,22 @@ class GPOccupancyMap:
             loo.append((mean, np.clip(var - self.noise_**2, 0.0, None), r.y))
         return tuple(np.concatenate(v) for v in zip(*loo, strict=True))
 
-    def _held_out_predictions(self, rest: TrainingSet, points: HeldOutPoints, rng):
+    def _held_out_predictions(
+        self,
+        rest: TrainingSet,
+        points: HeldOutPoints,
+        rng,
+        max_points: int = CALIBRATION_POINTS,
+        max_tiles: int = CALIBRATION_TILES,
+    ):
         """Latent means and variances of a map of ``rest`` (this map's hyperparameters, its
-        tiles' rules) at up to :data:`CALIBRATION_POINTS` of the held-out ``points`` (from at
-        most :data:`CALIBRATION_TILES` tiles) that have data near them, and their labels; None
-        when fewer than :data:`MIN_CALIBRATION_POINTS` of them (or of one class only)."""
+        tiles' rules) at up to ``max_points`` of the held-out ``points`` (from at most
+        ``max_tiles`` tiles) that have data near them, and their labels."""
         order = rng.permutation(len(points))
         tiles = self.tiling_.index_of(points.points)
         _, first, which = np.unique(tiles[order], axis=0, return_index=True, return_inverse=True)
         rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
-        pick = np.sort(order[rank[which.ravel()] < CALIBRATION_TILES][:CALIBRATION_POINTS])
+        pick = np.sort(order[rank[which.ravel()] < max_tiles][:max_points])
         # the second map needs only the points the picked points' tiles can see (a point's
         # priority depends on the point alone, so those tiles come out as in the whole map)
         reach = self.state_.reach
@@ -616,14 +674,7 @@ class GPOccupancyMap:
             informed.sum(),
             stats["tiles"],
         )
-        mean, var, y = mean[informed], var[informed], y[informed]
-        if len(y) < MIN_CALIBRATION_POINTS or np.unique(y).size < 2:
-            log.warning(
-                "calibration: %d held-out points near the data, too few: leave-one-out instead",
-                len(y),
-            )
-            return None
-        return mean, var, y
+        return mean[informed], var[informed], y[informed]
 
     def _check_params(self) -> None:
         for name in ("tile_size", "free_spacing"):
@@ -799,7 +850,8 @@ class GPOccupancyMap:
                 min_size=float(getattr(self, "min_tile_size", self.tile_size)),
             )
             found = (tree, "single_class_tiles" if y.min() == y.max() else None)
-        state.keep(tile, found, observations=float(training.weight[idx].sum()))
+        size = 0 if found[0] is None else int(found[0].nbytes)
+        state.keep(tile, found, observations=float(training.weight[idx].sum()), nbytes=size)
         return found
 
     def _fit_gp(self, mean: np.ndarray, cov: np.ndarray, y: np.ndarray) -> LocalGP:

@@ -209,7 +209,7 @@ def sensor_replacer(changes: dict[str, Any]) -> Callable[[Any], Any]:
     return new
 
 
-def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, float]:
+def default_bounds(model: Any, resolution: float) -> tuple[float, ...]:
     """What the log saw: the extent of the training hits (and of the free points where there
     are none) grown by the model's tile margin, so that the outermost walls lie inside the map
     with what the GP infers just beyond them; then to whole cells of a lattice through the
@@ -227,7 +227,7 @@ def default_bounds(model: Any, resolution: float) -> tuple[float, float, float, 
     a = np.round(np.floor(np.round(lo / resolution, 3)) * resolution, 9)
     b = np.round(np.ceil(np.round(hi / resolution, 3)) * resolution, 9)
     b = np.maximum(b, a + resolution)
-    return (float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+    return (*(float(v) for v in a), *(float(v) for v in b))
 
 
 def available_cores() -> int:
@@ -441,7 +441,12 @@ SCORED = {
     "gp_raster": "GP raster",
     "grid": "occupancy grid",
     "octomap": "OctoMap",
+    "bgk": "BGKOctoMap",
 }
+
+#: The supports ``ell`` [m] BGKOctoMap is scored at (3-D maps), the best kept: la3dm's default
+#: 0.2 and two wider ones (sparse scans favour a wide support).
+BGK_SUPPORTS = (0.2, 0.5, 1.0)
 
 
 #: The settings each classic map is scored at, the best (by AUC at the test points) kept:
@@ -501,28 +506,60 @@ def score_map(
         "gp_raster": grid.probability_at(points.points),
     }
     bounds, seconds, settings = grid.extent, {}, {}
-    baselines = [("grid", lambda miss: OccupancyGridMap(config.resolution, l_free=miss))]
-    try:
-        from gpom.octomap_baseline import OctoMapBaseline
-
-        def octomap(miss: float) -> Any:
-            return OctoMapBaseline(config.resolution, prob_miss=1.0 / (1.0 + np.exp(-miss)))
-
-        baselines.append(("octomap", octomap))
-    except ImportError:
-        logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
+    dim = model.dim_
     scores = {k: score_points(points, p) for k, p in probability.items()}
     lengths = {length for length, _ in BASELINE_SETTINGS}
     scans_at = {length: with_no_return_range(train, length) for length in lengths}
-    for name, make in baselines:  # each at its own best setting of BASELINE_SETTINGS
+    candidates: dict[str, list] = {}  # name -> [(settings, fit and predict)]
+    if dim == 2:
+        candidates["grid"] = [
+            (
+                {"no_return_range": length, "free_log_odds": miss},
+                lambda length=length, miss=miss: (
+                    OccupancyGridMap(config.resolution, l_free=miss)
+                    .fit(scans_at[length], bounds=bounds)
+                    .predict_proba(points.points)
+                ),
+            )
+            for length, miss in BASELINE_SETTINGS
+        ]
+    try:
+        from gpom.octomap_baseline import OctoMapBaseline
+
+        candidates["octomap"] = [
+            (
+                {"no_return_range": length, "free_log_odds": miss},
+                lambda length=length, miss=miss: (
+                    OctoMapBaseline(config.resolution, prob_miss=1.0 / (1.0 + np.exp(-miss)))
+                    .fit(scans_at[length], bounds=bounds)
+                    .predict_proba(points.points)
+                ),
+            )
+            for length, miss in BASELINE_SETTINGS
+        ]
+    except ImportError:
+        logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
+    if dim == 3:
+        from gpom.bgk_baseline import BGKBaseline
+
+        candidates["bgk"] = [
+            (
+                {"ell": ell},
+                lambda ell=ell: (
+                    BGKBaseline(config.resolution, ell=ell).fit(train).predict_proba(points.points)
+                ),
+            )
+            for ell in BGK_SUPPORTS
+        ]
+    for name, runs in candidates.items():  # each at its own best setting
         best = None
-        for length, miss in BASELINE_SETTINGS:
+        for setting, run in runs:
             start = time.perf_counter()
-            p = make(miss).fit(scans_at[length], bounds=bounds).predict_proba(points.points)
+            p = run()
             took = time.perf_counter() - start
             scored = score_points(points, p)
             if best is None or scored["auc"] > best[0]["auc"]:
-                best = (scored, p, took, {"no_return_range": length, "free_log_odds": miss})
+                best = (scored, p, took, setting)
         scores[name], probability[name], seconds[name], settings[name] = best
     score: dict[str, Any] = {
         "hold_out": config.hold_out,
@@ -605,7 +642,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         raise InputError(f"{log_path}: no such file or folder")
     out = output_folder(config)
     config.log, config.out = str(log_path), str(out)
-    config.outputs = resolve_outputs(config.outputs)
+    config.outputs = resolve_outputs(config.outputs, dim=None)  # the map's dimension: below
     check_writable(out)
 
     seconds: dict[str, float] = {}
@@ -620,9 +657,11 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
         log = prepared_log(config, progress, seconds)
+        if log.scans:  # the outputs of the map's dimension, before the fit
+            config.outputs = resolve_outputs(config.outputs, dim=log.scans[0].dim)
         split = _split(log, config)
         fit_scans = split[0]
-        trajectory = log.poses[:, :2].copy()
+        trajectory = log.poses[:, : log.scans[0].dim].copy()
         with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
             if config.prior:  # continue a saved model: its fit kept, the log's points added
@@ -656,6 +695,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         tiles.mkdir(parents=True, exist_ok=True)
         save_model(cache, model, info)
 
+    config.outputs = resolve_outputs(config.outputs, dim=model.dim_)
     bounds = config.region or default_bounds(model, config.resolution)
     config.region = tuple(bounds)  # resolved: the run repeats exactly whatever the default does
     title = f"{log_path.name} ({config.poses} poses)"
@@ -759,7 +799,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
     model, info = saved.model, saved.info
     out = output_folder(config)
     config.model_file, config.out = str(path), str(out)
-    config.outputs = resolve_outputs(config.outputs)
+    config.outputs = resolve_outputs(config.outputs, dim=model.dim_)
     if config.resolution is None:
         config.resolution = float(info.get("resolution", 0.1))
     if config.region is None:

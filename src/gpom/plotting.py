@@ -461,3 +461,88 @@ def save_animation(path: Path, frames: list, trajectory: np.ndarray, times: np.n
         tmp.unlink(missing_ok=True)
         plt.close(fig)
     return path
+
+
+def slice_heights(grid, count: int = 3) -> list[float]:
+    """``count`` heights [m] spread through a 3-D grid's z extent, at voxel centres."""
+    nz = grid.shape[0]
+    z0, res = float(grid.origin[2]), float(grid.resolution)
+    layers = np.unique(np.round(np.linspace(0, nz - 1, count + 2)[1:-1]).astype(int))
+    return [z0 + (k + 0.5) * res for k in layers]
+
+
+def save_voxel_figures(
+    out: Path,
+    grid,
+    trajectory: np.ndarray | None = None,
+    title: str | None = None,
+    heights: list[float] | None = None,
+) -> list[Path]:
+    """Figures of a 3-D :class:`~gpom.grid.OccupancyGrid`: ``slices.png``, horizontal slices
+    at ``heights`` [m] (default :func:`slice_heights`) of the probability, the latent variance
+    and the classes, one row per height, the trajectory's footprint on top; and
+    ``voxels.png``, the occupied voxels in 3-D coloured by height. Written atomically into
+    ``out``; returns the paths."""
+    from matplotlib.colors import ListedColormap
+
+    plt = _plt()
+    x0, y0, z0, x1, y1, z1 = grid.extent
+    res = float(grid.resolution)
+    heights = slice_heights(grid) if heights is None else list(heights)
+    layers = [int(np.clip(np.floor((h - z0) / res), 0, grid.shape[0] - 1)) for h in heights]
+    grey = ListedColormap(["#fefefe", "#000000", "#cdcdcd"])
+    panels = [
+        ("probability", grid.probability, "P(occupied)", dict(cmap="gray_r", vmin=0, vmax=1)),
+        ("variance", grid.variance, "latent variance", dict(cmap="viridis")),
+        ("classes", grid.classes, "classes", dict(cmap=grey, vmin=-0.5, vmax=2.5)),
+    ]
+    ny, nx = grid.shape[1:]
+    w = 4.2
+    h = float(np.clip(w * ny / max(nx, 1), 2.0, 6.0))
+    fig, axes = plt.subplots(len(layers), 3, figsize=(3 * w + 1.5, len(layers) * h + 0.8))
+    axes = np.atleast_2d(axes)
+    head = f"{title}: " if title else ""
+    for row, k in enumerate(layers):
+        for col, (_, volume, label, kw) in enumerate(panels):
+            ax = axes[row, col]
+            im = ax.imshow(
+                volume[k], origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest", **kw
+            )
+            if trajectory is not None and len(trajectory):
+                xy = np.asarray(trajectory, dtype=float)
+                ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=1.0)
+            if col < 2:
+                fig.colorbar(im, ax=ax, shrink=0.8)
+            ax.set_title(f"{label}, z = {z0 + (k + 0.5) * res:.2f} m", fontsize=9)
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+    fig.suptitle(
+        f"{head}horizontal slices, {res:g} m voxels (classes: white free, black "
+        "occupied, grey unsure)",
+        fontsize=10,
+    )
+    written = [Path(out) / "slices.png"]
+    _save(fig, written[-1])
+    plt.close(fig)
+
+    occupied = np.argwhere(grid.classes == 1)  # [K, 3]: z, y, x
+    fig = plt.figure(figsize=(7.5, 6.0))
+    ax = fig.add_subplot(projection="3d")
+    if len(occupied):
+        if len(occupied) > 200_000:  # a figure, not the data: a fixed subsample
+            occupied = occupied[np.random.default_rng(0).choice(len(occupied), 200_000, False)]
+        pts = grid.origin + (occupied[:, ::-1] + 0.5) * res
+        sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=pts[:, 2], s=1.0, cmap="viridis")
+        fig.colorbar(sc, ax=ax, shrink=0.6, label="z [m]")
+    if trajectory is not None and len(trajectory) and np.shape(trajectory)[1] >= 3:
+        t = np.asarray(trajectory, dtype=float)
+        ax.plot(t[:, 0], t[:, 1], t[:, 2], color="tab:red", lw=1.5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_box_aspect((x1 - x0, y1 - y0, max(z1 - z0, 1e-9)))
+    ax.set_title(f"{head}occupied voxels ({len(occupied)}), by height", fontsize=10)
+    written.append(Path(out) / "voxels.png")
+    _save(fig, written[-1])
+    plt.close(fig)
+    return written

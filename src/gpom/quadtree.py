@@ -77,6 +77,13 @@ class TileTree:
         return sum(c.n_leaves for c in self.children) if self.children else 1
 
     @property
+    def nbytes(self) -> int:
+        """Bytes held by the leaves' GPs."""
+        if self.children:
+            return sum(c.nbytes for c in self.children)
+        return 0 if self.gp is None else self.gp.nbytes
+
+    @property
     def depth(self) -> int:
         """Levels of splits below this node (0 for a leaf)."""
         return 1 + max(c.depth for c in self.children) if self.children else 0

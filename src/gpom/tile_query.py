@@ -205,8 +205,8 @@ def predict_grid(
     """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
     :meth:`~gpom.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
     tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
-    in bands of whole rows (:data:`BAND_CELLS`), so memory beyond the grid's own arrays is
-    bounded by a band.
+    in bands of whole rows (3-D: slabs of whole layers of voxels; :data:`BAND_CELLS`), so
+    memory beyond the grid's own arrays is bounded by a band.
 
     Parameters
     ----------
@@ -218,23 +218,26 @@ def predict_grid(
     Other parameters as :func:`predict_tiles`.
     """
     shape, origin = grid_shape(tuple(bounds), resolution)
-    ny, nx = shape
-    rows = max(1, BAND_CELLS // nx)
-    starts = list(range(0, ny, rows))
-    xs = origin[0] + (np.arange(nx) + 0.5) * resolution
-    ys = origin[1] + (np.arange(ny) + 0.5) * resolution
+    per = int(np.prod(shape[1:]))  # cells of a row (2-D) or of a layer of voxels (3-D)
+    rows = max(1, BAND_CELLS // per)
+    starts = list(range(0, shape[0], rows))
+    axes = [origin[k] + (np.arange(n) + 0.5) * resolution for k, n in enumerate(shape[::-1])]
 
     def band(r0: int) -> Callable[[], np.ndarray]:
         def points() -> np.ndarray:
-            gx, gy = np.meshgrid(xs, ys[r0 : r0 + rows])
-            return np.column_stack([gx.ravel(), gy.ravel()])
+            if len(axes) == 2:
+                gx, gy = np.meshgrid(axes[0], axes[1][r0 : r0 + rows])
+                return np.column_stack([gx.ravel(), gy.ravel()])
+            gz, gy, gx = np.meshgrid(axes[2][r0 : r0 + rows], axes[1], axes[0], indexing="ij")
+            return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
 
         return points
 
-    mean, var = np.empty(ny * nx), np.empty(ny * nx)
+    n_cells = int(np.prod(shape))
+    mean, var = np.empty(n_cells), np.empty(n_cells)
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
-        lo = starts[b] * nx
+        lo = starts[b] * per
         mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
 
     store = None

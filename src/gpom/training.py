@@ -392,10 +392,11 @@ def training_point_sets(
     else:
         collect(_chunk(chunk, shared) for chunk in chunks)
     sets = []
+    dim = scans[0].dim if isinstance(scans[0], Scan) else 2
+    empty = TrainingSet(np.zeros((0, dim)), np.zeros((0, dim, dim)), np.zeros(0), np.zeros(0, int))
     for g in range(n_groups):
-        training = combine(
-            [p for p, o in zip(parts, owner, strict=True) if o == g], merge_resolution, anchor
-        )
+        mine = [p for p, o in zip(parts, owner, strict=True) if o == g]
+        training = combine(mine or [empty], merge_resolution, anchor)
         counts = training.counts
         if counts["invalid_beams"]:
             log.info(

@@ -86,7 +86,7 @@ def _coerce(value: Any, tp: Any) -> Any:
         if not isinstance(value, list | tuple):
             raise _Bad(f"expected a list, got {_describe(value)}")
         item = args[0]
-        if origin is tuple and len(args) != len(value):
+        if origin is tuple and args[-1] is not Ellipsis and len(args) != len(value):
             names = {2: "free,occupied", 4: "x0,y0,x1,y1"}.get(len(args), f"{len(args)} values")
             raise _Bad(f"expected {len(args)} numbers {names}, got {len(value)}: {list(value)}")
         out = [_coerce(v, item) for v in value]

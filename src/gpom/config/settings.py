@@ -22,9 +22,11 @@ __all__ = [
     "doc",
 ]
 
-Region = tuple[float, float, float, float]
-OUTPUTS = ("map_server", "npz", "geotiff", "figures")
-"""What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures."""
+Region = tuple[float, ...]
+"""``(x0, y0, x1, y1)``, or ``(x0, y0, z0, x1, y1, z1)`` for a 3-D map."""
+OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply")
+"""What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures
+(2-D maps); arrays, figures (slices) and occupied voxels as PLY (3-D maps)."""
 
 
 # -- checks: each returns a complaint or None ------------------------------------------------------
@@ -54,8 +56,12 @@ def _fraction(v):
 def _region(v):
     if v is None:
         return None
-    x0, y0, x1, y1 = v
-    return None if x1 > x0 and y1 > y0 else "need x0 < x1 and y0 < y1"
+    if len(v) not in (4, 6):
+        return "need 4 numbers x0,y0,x1,y1 (or 6 in 3-D: x0,y0,z0,x1,y1,z1)"
+    d = len(v) // 2
+    if all(v[d + k] > v[k] for k in range(d)):
+        return None
+    return "need x0 < x1 and y0 < y1" + (" and z0 < z1" if d == 3 else "")
 
 
 def _thresholds(v):
@@ -317,7 +323,7 @@ class ModelSettings:
 
 POSES = ("given", "odometry", "corrected")
 POSE_COVARIANCES = ("relative", "marginal")
-HOLD_OUT_PROTOCOLS = ("blocks", "every")  # as gpom.evaluation.HOLD_OUT_PROTOCOLS (tested)
+HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")  # as gpom.evaluation.HOLD_OUT_PROTOCOLS (tested)
 EXECUTORS = ("auto", "serial", "process", "dask")
 
 
@@ -363,7 +369,10 @@ class MapConfig:
     """Everything ``gpom map`` does: what to read, how to model it, what to write."""
 
     log: str | None = field(
-        default=None, metadata=doc("the log file (or ROS 2 bag folder)", flag="LOG", path=True)
+        default=None,
+        metadata=doc(
+            "the log file (or ROS 2 bag folder, or folder of PCD scans)", flag="LOG", path=True
+        ),
     )
     format: str = field(
         default="auto",
@@ -416,8 +425,9 @@ class MapConfig:
         default=0,
         metadata=doc(
             "hold out 1/N of the scans from the fit (hold_out_protocol) and score the map on "
-            "them, raster and points, against an occupancy grid and OctoMap (gpom[octomap]) of "
-            "the same scans: score.json, roc.png, reliability.png (0: off)",
+            "them, raster and points, against an occupancy grid (2-D), OctoMap (gpom[octomap]) "
+            "and BGKOctoMap (3-D) of the same scans: score.json, roc.png, reliability.png "
+            "(0: off)",
             check=_hold_out,
             flag="--hold-out",
         ),
@@ -427,7 +437,8 @@ class MapConfig:
         metadata=doc(
             "blocks: every N-th block of 40 consecutive scans, free test points uniform along "
             "each beam up to 0.1 m short of the hit (the literature's); every: every N-th scan, "
-            "free test points every 0.5 m from 0.25 m short of the hit",
+            "free test points every 0.5 m from 0.25 m short of the hit; scans: every N-th scan, "
+            "free test points as blocks' (sparse 3-D keyframes)",
             choices=HOLD_OUT_PROTOCOLS,
             flag="--hold-out-protocol",
         ),
@@ -439,7 +450,9 @@ class MapConfig:
     region: Region | None = field(
         default=None,
         metadata=doc(
-            "x0,y0,x1,y1 to map [m] (default: all the data)", check=_region, flag="--region"
+            "x0,y0,x1,y1 to map [m] (3-D: x0,y0,z0,x1,y1,z1; default: all the data)",
+            check=_region,
+            flag="--region",
         ),
     )
     thresholds: tuple[float, float] = field(

@@ -11,6 +11,11 @@ geotiff    ``probability.tif``, ``variance.tif``,                 tifffile (``gp
 figures    ``probability.png``, ``variance.png``,                 matplotlib (``gpom[plot]``)
            ``classes.png`` with the trajectory
 ========== ==================================================== ==============================
+
+A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
+horizontal slices of probability, variance and classes; ``voxels.png``: the occupied voxels in
+3-D) and ``ply`` (``occupied.ply``: the occupied voxels' centres with their probability and
+variance); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
 """
 
 from __future__ import annotations
@@ -42,13 +47,25 @@ OUTPUT_NEEDS: dict[str, tuple[str, str] | None] = {
     "npz": None,
     "geotiff": ("tifffile", "gpom[raster]"),
     "figures": ("matplotlib", "gpom[plot]"),
+    "ply": None,
 }
 """Output -> (module it needs, extra that brings it), or None."""
+
+DIM_OUTPUTS: dict[int, tuple[str, ...]] = {
+    2: ("map_server", "npz", "geotiff", "figures"),
+    3: ("npz", "figures", "ply"),
+}
+"""The outputs of a 2-D and of a 3-D map."""
 
 NPZ_LAYOUT = (
     "gpom occupancy grid: arrays [ny, nx] with row 0 the lowest y; origin [x, y] is the "
     "lower-left corner of cell [0, 0] [m]; classes 0 free, 1 occupied, 2 unsure; variance and "
     "mean are the latent GP's"
+)
+NPZ_LAYOUT_3D = (
+    "gpom occupancy voxels: arrays [nz, ny, nx] with layer 0 the lowest z and row 0 the lowest "
+    "y; origin [x, y, z] is the lowest corner of voxel [0, 0, 0] [m]; classes 0 free, 1 "
+    "occupied, 2 unsure; variance and mean are the latent GP's"
 )
 
 
@@ -56,16 +73,28 @@ def _installed(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
-def available_outputs() -> list[str]:
-    """The outputs whose library is installed."""
-    return [k for k, need in OUTPUT_NEEDS.items() if need is None or _installed(need[0])]
+def available_outputs(dim: int = 2) -> list[str]:
+    """The outputs of a ``dim``-D map whose library is installed."""
+    return [
+        k for k in DIM_OUTPUTS[dim] if OUTPUT_NEEDS[k] is None or _installed(OUTPUT_NEEDS[k][0])
+    ]
 
 
-def resolve_outputs(requested: list[str] | None) -> list[str]:
-    """``requested`` checked against what is installed, or (None) every available output."""
+def resolve_outputs(requested: list[str] | None, dim: int | None = 2) -> list[str] | None:
+    """``requested`` checked against what is installed and what a ``dim``-D map writes, or
+    (None) every available output of such a map; ``dim`` None (not known yet): the names and
+    libraries checked, None kept None."""
+    if dim is None:
+        for k in requested or []:
+            if k not in OUTPUT_NEEDS:
+                raise InputError(f"outputs: unknown {k!r}; choose from {', '.join(OUTPUT_NEEDS)}")
+            need = OUTPUT_NEEDS[k]
+            if need is not None and not _installed(need[0]):
+                raise GpomError(f"the {k} output needs {need[0]}: pip install '{need[1]}'")
+        return None if requested is None else list(dict.fromkeys(requested))
     if requested is None:
-        chosen = available_outputs()
-        for k in OUTPUT_NEEDS:
+        chosen = available_outputs(dim)
+        for k in DIM_OUTPUTS[dim]:
             if k not in chosen:
                 need = OUTPUT_NEEDS[k]
                 logger.warning("no %s output: it needs %s (pip install '%s')", k, *need)
@@ -73,6 +102,11 @@ def resolve_outputs(requested: list[str] | None) -> list[str]:
     for k in requested:
         if k not in OUTPUT_NEEDS:
             raise InputError(f"outputs: unknown {k!r}; choose from {', '.join(OUTPUT_NEEDS)}")
+        if k not in DIM_OUTPUTS[dim]:
+            raise InputError(
+                f"outputs: {k!r} is not written for a {dim}-D map; choose from "
+                f"{', '.join(DIM_OUTPUTS[dim])}"
+            )
         need = OUTPUT_NEEDS[k]
         if need is not None and not _installed(need[0]):
             raise GpomError(f"the {k} output needs {need[0]}: pip install '{need[1]}'")
@@ -92,7 +126,7 @@ def save_npz(path: str | Path, grid: OccupancyGrid) -> Path:
             resolution=np.float64(grid.resolution),
             thresholds=np.asarray(grid.thresholds, dtype=float),
             extent=np.asarray(grid.extent, dtype=float),
-            layout=np.str_(NPZ_LAYOUT),
+            layout=np.str_(NPZ_LAYOUT if grid.dim == 2 else NPZ_LAYOUT_3D),
         )
     return Path(path)
 
@@ -129,6 +163,18 @@ def write_outputs(
     files: dict[str, list[Path]] = {}
     free, occ = grid.thresholds
     for kind in outputs:
+        if kind not in DIM_OUTPUTS[grid.dim]:
+            raise InputError(f"outputs: {kind!r} is not written for a {grid.dim}-D map")
+        if grid.dim == 3 and kind == "figures":
+            from gpom.plotting import save_voxel_figures
+
+            files[kind] = save_voxel_figures(out, grid, trajectory, title)
+            continue
+        if kind == "ply":
+            from gpom.io.ply import write_voxels_ply
+
+            files[kind] = [write_voxels_ply(out / "occupied.ply", grid)]
+            continue
         if kind == "map_server":
             comment = (
                 f"gpom {__version__}: P(occupied) >= {occ:g} occupied (pixel 0), "
