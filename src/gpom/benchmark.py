@@ -449,7 +449,7 @@ LOGS_FOLDER = Path("../shared/data/logs")
 
 #: la3dm's 3-D scan folders of ``gpom bench --scene 3d`` (in ``--data-3d``), and the maximum
 #: range of their sensor (la3dm's dataset configs).
-SETS_3D = ("sim_structured", "sim_structured_long_term")
+SETS_3D = ("sim_structured",)
 DATA_3D = Path("../shared/data/3d")
 RANGE_3D = 8.0
 

@@ -27,6 +27,7 @@ batch sum here is its sequential update. Queries are answered at the centre of t
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import pairwise
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -36,6 +37,8 @@ from gpom.geometry import beam_points
 from gpom.scan import Scan
 
 __all__ = ["BGKBaseline", "sparse_kernel"]
+
+_PAIRS = 5_000_000  # kernel pairs (voxel, training point) held at once
 
 
 def sparse_kernel(d: np.ndarray, ell: float, sf2: float = 1.0) -> np.ndarray:
@@ -151,12 +154,25 @@ class BGKBaseline:
         voxel = np.floor(pts / res).astype(np.int64)
         cells, inverse = np.unique(voxel, axis=0, return_inverse=True)
         centres = (cells + 0.5) * res
-        pairs = cKDTree(centres).sparse_distance_matrix(
-            self.tree_, self.ell, output_type="coo_matrix"
-        )
-        w = sparse_kernel(pairs.data, self.ell, self.sf2)
-        occupied = np.bincount(pairs.row, weights=w * self.y_[pairs.col], minlength=len(cells))
-        total = np.bincount(pairs.row, weights=w, minlength=len(cells))
+        occupied, total = np.zeros(len(cells)), np.zeros(len(cells))
+        # bounded memory: chunks of voxels with at most _PAIRS kernel pairs held at once
+        reach = self.tree_.query_ball_point(centres, self.ell, return_length=True)
+        edges, lo, held = [0], 0, 0
+        for k, n in enumerate(reach.tolist()):
+            if held + n > _PAIRS and k > lo:
+                edges.append(k)
+                lo, held = k, 0
+            held += n
+        edges.append(len(cells))
+        for lo, hi in pairwise(edges):
+            part = centres[lo:hi]
+            pairs = cKDTree(part).sparse_distance_matrix(
+                self.tree_, self.ell, output_type="coo_matrix"
+            )
+            w = sparse_kernel(pairs.data, self.ell, self.sf2)
+            n = len(part)
+            occupied[lo:hi] = np.bincount(pairs.row, weights=w * self.y_[pairs.col], minlength=n)
+            total[lo:hi] = np.bincount(pairs.row, weights=w, minlength=n)
         inverse = inverse.ravel()
         alpha = self.prior_a + occupied[inverse]
         beta = self.prior_b + (total - occupied)[inverse]

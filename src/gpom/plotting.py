@@ -526,6 +526,7 @@ def save_voxel_figures(
     plt.close(fig)
 
     occupied = np.argwhere(grid.classes == 1)  # [K, 3]: z, y, x
+    n_occupied = len(occupied)
     fig = plt.figure(figsize=(7.5, 6.0))
     ax = fig.add_subplot(projection="3d")
     if len(occupied):
@@ -541,7 +542,8 @@ def save_voxel_figures(
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_box_aspect((x1 - x0, y1 - y0, max(z1 - z0, 1e-9)))
-    ax.set_title(f"{head}occupied voxels ({len(occupied)}), by height", fontsize=10)
+    shown = "" if len(occupied) == n_occupied else f", {len(occupied):,} drawn"
+    ax.set_title(f"{head}occupied voxels ({n_occupied:,}{shown}), by height", fontsize=10)
     written.append(Path(out) / "voxels.png")
     _save(fig, written[-1])
     plt.close(fig)
