@@ -42,7 +42,7 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
         resolution=0.2,
         hold_out=3,
         hold_out_protocol="scans",
-        outputs=["npz", "ply", "figures"],
+        outputs=["npz", "ply", "figures", "octomap"],
         workers=1,
     )
     result = map_log(config)
@@ -53,6 +53,19 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
     assert len(voxels) == int((grid.classes == 1).sum()) > 0
     assert np.all(voxels["probability"] >= grid.thresholds[1])
     assert (out / "slices.png").stat().st_size > 0 and (out / "voxels.png").stat().st_size > 0
+    # OctoMap reads the trees back: log-odds in map.ot, occupied or free in map.bt
+    import octomap
+
+    full, binary = (
+        octomap.OcTree.read(str(out / "map.ot").encode()),
+        octomap.OcTree(str(out / "map.bt").encode()),
+    )
+    known = np.argwhere(grid.classes != 2)[:: max(1, int((grid.classes != 2).sum()) // 200)]
+    centres = grid.origin + (known[:, ::-1] + 0.5) * grid.resolution
+    for (k, j, i), c in zip(known, centres, strict=True):
+        p = np.clip(grid.probability[k, j, i], 1e-4, 1 - 1e-4)
+        assert full.search(c).getLogOdds() == pytest.approx(np.log(p / (1 - p)), abs=1e-5)
+        assert binary.isNodeOccupied(binary.search(c)) == (grid.classes[k, j, i] == 1)
     score = json.loads((out / "score.json").read_text())
     assert score["n_held_out_scans"] == 2 and score["protocol"] == "scans"
     assert {"gp_points", "gp_raster", "octomap", "bgk"} <= set(score)

@@ -24,9 +24,9 @@ __all__ = [
 
 Region = tuple[float, ...]
 """``(x0, y0, x1, y1)``, or ``(x0, y0, z0, x1, y1, z1)`` for a 3-D map."""
-OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply")
+OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply", "octomap")
 """What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures
-(2-D maps); arrays, figures (slices) and occupied voxels as PLY (3-D maps)."""
+(2-D maps); arrays, figures (slices), occupied voxels as PLY and OctoMap .ot/.bt (3-D maps)."""
 
 
 # -- checks: each returns a complaint or None ------------------------------------------------------

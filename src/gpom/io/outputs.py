@@ -14,8 +14,9 @@ figures    ``probability.png``, ``variance.png``,                 matplotlib (``
 
 A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
 horizontal slices of probability, variance and classes; ``voxels.png``: the occupied voxels in
-3-D) and ``ply`` (``occupied.ply``: the occupied voxels' centres with their probability and
-variance); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
+3-D), ``ply`` (``occupied.ply``: the occupied voxels' centres with their probability and
+variance) and ``octomap`` (``map.ot`` and ``map.bt``, :mod:`gpom.io.octree`; needs
+``gpom[octomap]``); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
 """
 
 from __future__ import annotations
@@ -48,12 +49,13 @@ OUTPUT_NEEDS: dict[str, tuple[str, str] | None] = {
     "geotiff": ("tifffile", "gpom[raster]"),
     "figures": ("matplotlib", "gpom[plot]"),
     "ply": None,
+    "octomap": ("octomap", "gpom[octomap]"),
 }
 """Output -> (module it needs, extra that brings it), or None."""
 
 DIM_OUTPUTS: dict[int, tuple[str, ...]] = {
     2: ("map_server", "npz", "geotiff", "figures"),
-    3: ("npz", "figures", "ply"),
+    3: ("npz", "figures", "ply", "octomap"),
 }
 """The outputs of a 2-D and of a 3-D map."""
 
@@ -174,6 +176,11 @@ def write_outputs(
             from gpom.io.ply import write_voxels_ply
 
             files[kind] = [write_voxels_ply(out / "occupied.ply", grid)]
+            continue
+        if kind == "octomap":
+            from gpom.io.octree import write_octree
+
+            files[kind] = write_octree(out, grid)
             continue
         if kind == "map_server":
             comment = (
