@@ -512,9 +512,13 @@ def _demo(args: argparse.Namespace) -> int:
     )
     if not quiet:
         print(f"\n{args.scene}, seed {args.seed}, {args.resolution} m, {metrics['seconds']} s")
-        print(f"{'map':22s} {'AUC':>6s} {'FPR at TPR 0.95':>16s}")
+        print(f"{'map':34s} {'AUC':>6s} {'FPR at TPR 0.95':>16s} {'NLL':>6s} {'ECE':>6s}")
         for label, score in metrics["_rows"]:
-            print(f"{label:22s} {score['auc']:6.3f} {score['fpr_at_tpr95']:16.3f}")
+            nll, ece = score.get("nll", float("nan")), score.get("ece", float("nan"))
+            print(
+                f"{label:34s} {score['auc']:6.3f} {score['fpr_at_tpr95']:16.3f} "
+                f"{nll:6.3f} {ece:6.3f}"
+            )
         print(f"outputs in {out}/ (metrics.json, figures)")
     return 0
 

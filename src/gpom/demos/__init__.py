@@ -8,17 +8,27 @@ from collections.abc import Callable
 from pathlib import Path
 
 from gpom.demos.killian import run_killian
+from gpom.demos.rooms3d import run_rooms3d
 from gpom.demos.street import run_street, run_town
 from gpom.demos.two_platform import run_two_platform
 from gpom.errors import InputError
 
-__all__ = ["SCENES", "run_demo", "run_killian", "run_street", "run_town", "run_two_platform"]
+__all__ = [
+    "SCENES",
+    "run_demo",
+    "run_killian",
+    "run_rooms3d",
+    "run_street",
+    "run_town",
+    "run_two_platform",
+]
 
 SCENES: dict[str, Callable[..., dict]] = {
     "street": run_street,
     "town": run_town,
     "two-platform": run_two_platform,
     "killian": run_killian,
+    "3d": run_rooms3d,
 }
 
 

@@ -1,0 +1,63 @@
+"""The simulated 3-D world: ray casting and truth against hand-computed cases."""
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.geometry import beam_points
+from gpom.scan import SensorModel
+from gpom.sim.rooms3d import (
+    DEPTH,
+    LIDAR16,
+    BeamPattern,
+    box,
+    path_poses,
+    rooms,
+    simulate,
+    wedge,
+)
+
+
+def test_a_ray_enters_a_box_where_it_should():
+    b = box((1, -1, -1), (2, 1, 1))
+    o = np.zeros((4, 3))
+    d = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [np.sqrt(0.5), np.sqrt(0.5), 0]])
+    np.testing.assert_allclose(b.entry(o, d), [1.0, np.inf, np.inf, np.sqrt(2)])
+    inside = np.array([[1.5, 0, 0]])
+    np.testing.assert_allclose(b.entry(inside, np.array([[1.0, 0, 0]])), 0.0)
+
+
+def test_a_ramp_rises_along_x():
+    r = wedge(2.0, 3.5, 0.0, 1.0, 0.5)
+    # straight down onto the ramp: its top at 0.5 * (x - 2) / 1.5
+    o = np.array([[2.75, 0.5, 2.0], [3.5 - 1e-9, 0.5, 2.0], [1.9, 0.5, 2.0]])
+    t = r.entry(o, np.tile([0.0, 0.0, -1.0], (3, 1)))
+    np.testing.assert_allclose(t, [2.0 - 0.25, 1.5, np.inf], atol=1e-6)
+
+
+def test_rooms_truth_and_scans():
+    w = rooms(0)
+    assert w.occupied(np.array([[3.0, 2.5, -0.1]]))[0]  # the floor
+    assert not w.occupied(np.array([[6.1, 2.5, 1.0]]))[0]  # the door
+    assert w.occupied(np.array([[6.1, 1.0, 1.0]]))[0]  # the partition beside it
+    poses = path_poses(w, 0.5)
+    assert poses.shape[1] == 6 and np.all(poses[:, 2] == w.sensor_height)
+    s = simulate(w, poses[:3], LIDAR16, rng=0)[0]
+    assert s.n_beams == 16 * 360 and np.all(np.isfinite(s.ranges))  # a closed room
+    exact = BeamPattern(LIDAR16.angles, SensorModel(range_std=0.0, max_range=20.0))
+    s = simulate(w, poses[:3], exact, rng=0)[0]
+    ends = beam_points(s.pose, s.mount, s.ranges, s.bearings)
+    # every end lies on a solid's surface: a micrometre short is free, one beyond is solid
+    step = 1e-6 * (ends - s.pose[:3]) / s.ranges[:, None]
+    assert np.all(w.occupied(ends + step)) and not np.any(w.occupied(ends - step))
+    depth = simulate(w, poses[:1], DEPTH, rng=0)[0]
+    assert depth.n_beams == 3500 and depth.sensor.max_range == 8.0
+    with pytest.raises(InputError, match=r"\[M, 6\]"):
+        simulate(w, poses[:, :3], DEPTH)
+
+
+def test_truth_grid_matches_point_queries():
+    w = rooms(1)
+    g = w.truth_at(np.array([0.0, 0.0, 0.0]), 0.5, (5, 10, 20))
+    assert g.shape == (5, 10, 20)
+    assert g[0, 0, 0] == w.occupied(np.array([[0.25, 0.25, 0.25]]))[0]
