@@ -763,14 +763,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser(
         "demo",
         parents=[common],
-        help="run a built-in experiment (simulated street and town, two platforms; Killian Court)",
+        help="run a built-in experiment (simulated street and town, two platforms, 3-D rooms; "
+        "Killian Court)",
         description="Map a built-in scene with the GP and an occupancy grid and score both: "
         "street (the paper's Fig. 1), town (a block mostly out of the sensor's reach) and "
-        "two-platform are simulated and scored against their ground truth; killian "
+        "two-platform are simulated and scored against their ground truth; 3d maps simulated "
+        "rooms from a LiDAR and a depth camera against OctoMap and BGKOctoMap, every voxel "
+        "scored against the truth; killian "
         "is the MIT Killian Court log (needs gpom[data]), scored on held-out scans before and "
         "after loop closure. Each writes metrics.json and figures.",
         epilog="examples:\n  gpom demo street --out street-demo --resolution 0.2\n"
-        "  gpom demo town --out town-demo --seed 1\n  gpom demo killian --out killian",
+        "  gpom demo town --out town-demo --seed 1\n  gpom demo 3d --out rooms\n"
+        "  gpom demo killian --out killian",
     )
     from gpom.demos import SCENES
 

@@ -834,9 +834,10 @@ def query_points(
 ) -> dict[str, Any]:
     """Predict a saved model (``gpom map --save-model``) at the points of a CSV file.
 
-    Reads ``x, y`` from ``points_file`` (:func:`gpom.io.points.read_points`), predicts tile by
-    tile (:func:`gpom.tile_query.predict_tiles`, ``workers`` processes, None: all cores) and
-    writes ``x,y,p,variance,class`` to ``out_file``, atomically
+    Reads ``x, y`` (3-D maps: ``x, y, z``) from ``points_file``
+    (:func:`gpom.io.points.read_points`), predicts tile by tile
+    (:func:`gpom.tile_query.predict_tiles`, ``workers`` processes, None: all cores) and
+    writes ``x,y[,z],p,variance,class`` to ``out_file``, atomically
     (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
     ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
     (free, occupied; default: the model's). Bad input raises
@@ -866,7 +867,7 @@ def query_points(
     seconds: dict[str, float] = {}
     with _stage(progress, "read", seconds):
         model = load_model(path).model
-        points = read_points(points_path)
+        points = read_points(points_path, dim=model.dim_)
     if thresholds is None:
         thresholds = (float(model.free_threshold), float(model.occupied_threshold))
     free, occ = (float(t) for t in thresholds)

@@ -105,3 +105,20 @@ def test_no_points(tmp_path, text):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match=r"nope\.csv: no such file"):
         read_points(tmp_path / "nope.csv")
+
+
+def test_3d_points_read_and_write_with_z(tmp_path):
+    from gpom.io.points import read_points, write_point_predictions
+
+    path = tmp_path / "pts.csv"
+    path.write_text("z,x,y,label\n1.5,0.25,2,a\n-1,3,4e-1,b\n")
+    pts = read_points(path, dim=3)
+    np.testing.assert_array_equal(pts, [[0.25, 2.0, 1.5], [3.0, 0.4, -1.0]])
+    with pytest.raises(InputError, match=r"pts2\.csv:1: .*three columns x,y,z; got 2 numbers"):
+        (tmp_path / "pts2.csv").write_text("1,2\n")
+        read_points(tmp_path / "pts2.csv", dim=3)
+    out = write_point_predictions(
+        tmp_path / "o.csv", pts, np.array([0.1, 0.9]), np.array([1.0, 2.0]), np.array([0, 1])
+    )
+    lines = out.read_text().splitlines()
+    assert lines[0] == "x,y,z,p,variance,class" and lines[1] == "0.25,2.0,1.5,0.1,1.0,0"
