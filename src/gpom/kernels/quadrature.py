@@ -149,6 +149,11 @@ class GaussHermite:
     def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
         """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]``, grouped by count."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
+        if len(S) and scale is not None:
+            # every input a point (its widest spread <= its trace's root): one group, no sorting
+            top = float(np.max(np.trace(S, axis1=-2, axis2=-1)))
+            if top <= (POINT_SPREAD * scale) ** 2 * (1.0 - 1e-9):
+                return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
         counts = self.node_counts(S, scale)
         out = []
         for q in np.unique(counts):
