@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gpom.geometry import beam_points, directions, embed_pose, pose_dim, rotation_matrix
+from gpom.geometry import (
+    beam_points,
+    directions,
+    embed_pose,
+    pose_dim,
+    rotation_matrix,
+    rotation_rpy,
+)
 
 
 def test_rotation_matrix_is_scipys_intrinsic_zyx():
@@ -13,6 +20,7 @@ def test_rotation_matrix_is_scipys_intrinsic_zyx():
     rpy[:, 1] /= 2  # pitch within +-pi/2
     want = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
     np.testing.assert_allclose(rotation_matrix(rpy), want, atol=1e-12)
+    np.testing.assert_allclose(rotation_rpy(want), rpy, atol=1e-10)  # and back
 
 
 def test_directions_are_unit_vectors_at_their_angles():

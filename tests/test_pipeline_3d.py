@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from gpom.config import MapConfig
+from gpom.config import MapConfig, ModelSettings
 from gpom.errors import InputError
 from gpom.geometry import beam_points
 from gpom.io.outputs import load_npz
@@ -78,3 +78,38 @@ def test_planar_outputs_of_a_3d_map_are_refused(pcd_folder, tmp_path):
     config = MapConfig(log=str(pcd_folder), out=str(tmp_path / "m"), outputs=["map_server"])
     with pytest.raises(InputError, match="'map_server' is not written for a 3-D map"):
         map_log(config)
+
+
+def test_scans_with_a_poses_file_map_as_their_pcd_folder_does(pcd_folder, tmp_path):
+    # the same scans as KITTI Velodyne files in the sensor's frame beside a poses.txt: the
+    # reader is guessed and the map is the PCD folder's (up to the float32 rounding of points)
+    from gpom.geometry import rotation_matrix
+    from gpom.io import read_log
+
+    folder = tmp_path / "kitti"
+    (folder / "velodyne").mkdir(parents=True)
+    rows = []
+    for k, s in enumerate(read_log(pcd_folder).scans):
+        R = rotation_matrix(s.pose[3:])
+        local = (beam_points(s.pose, s.mount, s.ranges, s.bearings) - s.pose[:3]) @ R
+        np.column_stack([local, np.zeros(len(local))]).astype("<f4").tofile(
+            folder / "velodyne" / f"{k:06d}.bin"
+        )
+        rows.append(" ".join(f"{v:.17g}" for v in np.column_stack([R, s.pose[:3]]).ravel()))
+    (folder / "poses.txt").write_text("\n".join(rows) + "\n")
+    maps = {}
+    for name, log in [("pcd", pcd_folder), ("kitti", folder)]:
+        config = MapConfig(
+            log=str(log),
+            out=str(tmp_path / name),
+            resolution=0.2,
+            outputs=["npz"],
+            workers=1,
+            model=ModelSettings(optimize=False),  # the fit's optimum is not what is compared
+        )
+        maps[name] = map_log(config).grid
+    assert maps["kitti"].shape == maps["pcd"].shape
+    diff = np.abs(maps["kitti"].probability - maps["pcd"].probability)
+    # a training point that float32 rounding moves across a tile's edge changes that tile:
+    # nearly every voxel is the same, none far off
+    assert np.quantile(diff, 0.99) < 1e-3 and diff.max() < 0.05

@@ -8,7 +8,15 @@ fixed ``q x q`` rule against a 30 x 30 rule, over the Girard Gram of the inputs 
 expected kernel at 40 test points. The 30-point reference is checked against Monte Carlo
 (400,000 draws a pair) on overlapping pairs, where the kernel's kink makes the rule converge
 slowest. ``python benchmarks/experiments/quadrature.py``.
+
+``--dim 3``: the same in 3-D for inputs round, planar (one thin axis, as a ground robot's points)
+and needle-like (two thin axes), fixed ``n^3`` rules against gpom's rule, which gives each
+principal axis its own count: the largest error against Monte Carlo (200,000 draws a pair, less
+two standard errors) over the Gram's pairs and against a 16^3 rule at test points, and the mean
+number of nodes an input gets.
 """
+
+import sys
 
 import numpy as np
 
@@ -80,5 +88,80 @@ def main() -> None:
     print(f"30-point reference beyond 3 Monte Carlo standard errors by at most {reference_gap:.5f}")
 
 
+SHAPES_3D = {"round": (0.1, 1.0), "planar": None, "needle": (0.001, 0.05)}
+KERNELS_3D = [(10.0, 0.05), (10.0, 0.2), (1.0, 0.5), (3.0, 0.3)]
+SPREADS_3D = [0.02, 0.05, 0.1, 0.2, 0.3, 0.4]
+
+
+def inputs_3d(rng, n, sd, shape):
+    mu = rng.uniform(-2, 2, (n, 3))
+    mu[: n // 5] = rng.uniform(-0.3, 0.3, (n // 5, 3))
+    mu[1] = mu[0] + 0.5 * sd  # overlapping
+    lam = np.empty((n, 3))
+    lam[:, 0] = sd**2
+    if shape == "planar":
+        lam[:, 1] = (sd * rng.uniform(0.3, 1, n)) ** 2
+        lam[:, 2] = (sd * rng.uniform(0.001, 0.05, n)) ** 2
+    else:
+        lam[:, 1:] = (sd * rng.uniform(*SHAPES_3D[shape], (n, 2))) ** 2
+    R = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    return mu, np.einsum("nij,nj,nkj->nik", R, lam, R)
+
+
+def nn_pairs(kernel, xa, xb):
+    d = xa.shape[1]
+    p = np.r_[kernel.bias**2, np.full(d, kernel.lengthscale**-2)]
+    xt = np.column_stack([np.ones(len(xa)), xa])
+    yt = np.column_stack([np.ones(len(xb)), xb])
+    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
+    den = np.sqrt(
+        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
+    )
+    return 2 / np.pi * np.arcsin(num / den)
+
+
+def main_3d() -> None:
+    rng = np.random.default_rng(0)
+    rules = {f"{q}^3": GaussHermite(q, max_points=q) for q in (1, 2, 4, 6, 8)}
+    rules["gpom"] = GaussHermite()
+    pairs = [(0, 1), (2, 3), (0, 2), (1, 4)]
+    for shape in SHAPES_3D:
+        worst, nodes = {}, {}
+        for bias, lengthscale in KERNELS_3D:
+            kernel = NeuralNetworkKernel(1.0, bias, lengthscale)
+            scale = kernel.quadrature_scale()
+            for rho in SPREADS_3D:
+                mu, S = inputs_3d(rng, 12, rho * scale, shape)
+                X = rng.uniform(-2, 2, (10, 3))
+                X[0] = mu[0]
+                ref = GaussHermite(16, max_points=16).expectation(kernel, mu, S, X)
+                mc = []
+                for i, j in pairs:
+                    xa = rng.multivariate_normal(mu[i], S[i], 200_000)
+                    xb = rng.multivariate_normal(mu[j], S[j], 200_000)
+                    k = nn_pairs(kernel, xa, xb)
+                    mc.append((k.mean(), k.std() / np.sqrt(len(k))))
+                for name, gh in rules.items():
+                    K, Kx = gh.expectation(kernel, mu, S), gh.expectation(kernel, mu, S, X)
+                    gaps = [
+                        max(abs(K[i, j] - m) - 2 * se, 0.0)
+                        for (i, j), (m, se) in zip(pairs, mc, strict=True)
+                    ]
+                    err = max(np.abs(Kx - ref).max(), *gaps)
+                    worst.setdefault(name, {})[rho] = max(worst.get(name, {}).get(rho, 0.0), err)
+                    n = np.prod(gh.node_counts(S, scale), axis=1).mean()
+                    nodes.setdefault(name, {}).setdefault(rho, []).append(n)
+        print(f"\n{shape} inputs: largest error (mean nodes per input) against rho")
+        print("rule    " + "  ".join(f"{rho:>14}" for rho in SPREADS_3D))
+        for name in rules:
+            print(
+                f"{name:<7} "
+                + "  ".join(
+                    f"{worst[name][r]:.4f} ({np.mean(nodes[name][r]):5.1f})" for r in SPREADS_3D
+                ),
+                flush=True,
+            )
+
+
 if __name__ == "__main__":
-    main()
+    main_3d() if "--dim" in sys.argv and sys.argv[sys.argv.index("--dim") + 1] == "3" else main()

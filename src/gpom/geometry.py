@@ -20,6 +20,7 @@ __all__ = [
     "inverse",
     "pose_dim",
     "rotation_matrix",
+    "rotation_rpy",
     "wrap_angle",
 ]
 
@@ -66,6 +67,16 @@ def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
     R[..., 2, 1] = cp * sr
     R[..., 2, 2] = cp * cr
     return R
+
+
+def rotation_rpy(R: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw ``[..., 3]`` of rotation matrices ``[..., 3, 3]``: the inverse of
+    :func:`rotation_matrix` (pitch in [-pi/2, pi/2])."""
+    R = np.asarray(R, dtype=float)
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 def directions(angles: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ import pytest
 
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
 from gpom.kernels._arcsine import arcsine_gram, arcsine_gram_numpy
-from gpom.kernels.quadrature import chol2, spread
+from gpom.kernels.quadrature import spread
 from reference import gram_naive, nn_kernel_naive
 
 rng = np.random.default_rng(7)
@@ -111,12 +111,69 @@ def test_nn_expectation_3d_matches_monte_carlo():
     assert abs(K[0, 0] - d.mean()) < 5 * d.std() / np.sqrt(draws) + 1e-4
 
 
-def test_3d_cholesky_and_spread():
-    _, S = _gaussians(20, 0.5)
-    np.testing.assert_allclose(chol2(S), np.linalg.cholesky(S), rtol=1e-10, atol=1e-12)
+def test_3d_nodes_match_the_inputs_moments_and_spread():
+    # each input's nodes carry its mean and covariance exactly (degree 3 of the rule), singular
+    # covariances included; a thin axis takes one node
+    mu, S = _gaussians(20, 0.5)
     singular = np.zeros((2, 3, 3))
     singular[1, 2, 2] = 4.0
-    L = chol2(singular)
-    np.testing.assert_allclose(L @ L.swapaxes(-1, -2), singular, atol=1e-12)
+    mu = np.vstack([mu, np.zeros((2, 3))])
+    S = np.concatenate([S, singular])
+    for g in GaussHermite(2).groups(mu, S, scale=1.0):
+        X = g.X.reshape(g.n, g.q, 3)
+        mean = np.einsum("nqi,q->ni", X, g.w)
+        dev = X - mean[:, None]
+        np.testing.assert_allclose(mean, mu[g.index], atol=1e-12)
+        np.testing.assert_allclose(
+            np.einsum("nqi,nqj,q->nij", dev, dev, g.w), S[g.index], atol=1e-12
+        )
+    counts = GaussHermite(2).node_counts(singular, 1.0)
+    np.testing.assert_array_equal(counts, [[1, 1, 1], [1, 1, 8]])
     np.testing.assert_allclose(spread(S), np.sqrt(np.linalg.eigvalsh(S)[:, -1]), rtol=1e-12)
     np.testing.assert_allclose(spread(singular), [0.0, 2.0])
+
+
+def _nn3_pairs(kernel, x, y):
+    p = np.r_[kernel.bias**2, np.full(3, kernel.lengthscale**-2)]
+    xt = np.column_stack([np.ones(len(x)), x])
+    yt = np.column_stack([np.ones(len(y)), y])
+    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
+    den = np.sqrt(
+        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
+    )
+    return kernel.variance * 2 / np.pi * np.arcsin(num / den)
+
+
+@pytest.mark.parametrize("shape", ["round", "planar", "needle"])
+def test_3d_rule_bounds_the_error_at_large_spread_with_few_nodes(shape):
+    # a ground robot's points spread in the plane, barely in height: the rule gives each
+    # principal axis its own count, and still errs below 1% of the kernel's variance against
+    # Monte Carlo up to the last spread limit, with far fewer nodes than n^3
+    gen = np.random.default_rng(11)
+    nn = NeuralNetworkKernel(1.0, 10.0, 0.2)
+    scale = nn.quadrature_scale()
+    thin = {"round": (0.5, 1.0), "planar": (0.001, 0.01), "needle": (0.001, 0.01)}[shape]
+    gh = GaussHermite(2)
+    for rho in (0.1, 0.2, 0.4):
+        sd = rho * scale
+        mu = gen.uniform(-0.5, 0.5, (6, 3))
+        mu[1] = mu[0] + 0.5 * sd
+        lam = np.empty((6, 3))
+        lam[:, 2] = sd**2
+        lam[:, :2] = (sd * gen.uniform(*thin, (6, 2))) ** 2
+        if shape == "planar":
+            lam[:, 1] = (sd * gen.uniform(0.5, 1.0, 6)) ** 2
+        Q = np.linalg.qr(gen.normal(size=(6, 3, 3)))[0]
+        S = np.einsum("nij,nj,nkj->nik", Q, lam, Q)
+        K = gh.expectation(nn, mu, S)
+        draws = 200_000
+        A = np.linalg.cholesky(S)
+        for i, j in [(0, 1), (0, 2), (3, 4)]:
+            x = mu[i] + gen.standard_normal((draws, 3)) @ A[i].T
+            y = mu[j] + gen.standard_normal((draws, 3)) @ A[j].T
+            k = _nn3_pairs(nn, x, y)
+            assert abs(K[i, j] - k.mean()) < 0.01 * nn.variance + 3 * k.std() / np.sqrt(draws)
+        nodes = np.prod(gh.node_counts(S, scale), axis=1)
+        full = np.max(gh.node_counts(S, scale), axis=1) ** 3
+        if shape != "round":  # one thin axis halves the nodes at least, two quarter them
+            assert np.all(nodes <= full / (2 if shape == "planar" else 4))

@@ -22,7 +22,7 @@ def data():
 def test_gauss_hermite_equals_closed_form_se(data, lengthscale):
     (mu, S), (mu2, S2), Xq = data
     se = SquaredExponentialKernel(1.3, lengthscale)
-    gh = GaussHermite(24)
+    gh = GaussHermite(24, scale=1e-6)  # every axis wide against the scale: 24 nodes each
     # train-train (with the single-expectation diagonal), train-train cross, train-test
     np.testing.assert_allclose(gh.expectation(se, mu, S), se.expected(mu, S), atol=1e-6)
     np.testing.assert_allclose(
@@ -35,24 +35,32 @@ def test_gauss_hermite_equals_closed_form_se(data, lengthscale):
     np.testing.assert_allclose(dK_gh, dK_cf, atol=1e-6)
 
 
-def _own_rule(mu, S, n):
-    """Each input's own n x n Gauss-Hermite nodes [N, Q, 2] and weights [Q], made here."""
+def _own_rule(mu, S, counts):
+    """Each input's own tensor Gauss-Hermite nodes ``[N, Q, d]`` and weights ``[Q]``, made here:
+    ``counts[k]`` nodes along the k-th principal axis (ascending spread) of every input."""
     from numpy.polynomial.hermite_e import hermegauss
 
-    xi, w = hermegauss(n)
-    w = w / w.sum()
-    grid = np.stack(np.meshgrid(xi, xi, indexing="ij"), -1).reshape(-1, 2)
-    return mu[:, None, :] + np.einsum("kij,qj->kqi", np.linalg.cholesky(S), grid), np.outer(
-        w, w
-    ).ravel()
+    rules = [hermegauss(n) if n > 1 else (np.zeros(1), np.ones(1)) for n in counts]
+    grid = np.stack(np.meshgrid(*(xi for xi, _ in rules), indexing="ij"), -1)
+    grid = grid.reshape(-1, len(counts))
+    w = np.ones(1)
+    for _, wk in rules:
+        w = np.outer(w, wk / wk.sum()).ravel()
+    lam, V = np.linalg.eigh(S)
+    L = V * np.sqrt(np.clip(lam, 0.0, None))[:, None, :]
+    return mu[:, None, :] + np.einsum("kij,qj->kqi", L, grid), w
 
 
 def test_diagonal_is_the_single_expectation(data):
     (mu, S), _, _ = data
     nn = NeuralNetworkKernel(1.0, 0.8, 0.6)
     K = GaussHermite(8, max_points=8).expectation(nn, mu, S)
-    X, w = _own_rule(mu, S, 8)
-    single = np.array([w @ nn.diag(x) for x in X])
+    counts = GaussHermite(8, max_points=8).node_counts(S, nn.quadrature_scale())
+    single = []
+    for m, s, c in zip(mu, S, counts, strict=True):
+        X, w = _own_rule(m[None], s[None], c)
+        single.append(w @ nn.diag(X[0]))
+    single = np.array(single)
     double = np.diag(GaussHermite(8, max_points=8).expectation(nn, mu, S, mu, S))
     np.testing.assert_allclose(np.diag(K), single, rtol=1e-12)
     assert np.all(single > double + 1e-4)  # the double expectation is the classic bug
@@ -120,14 +128,16 @@ def test_node_counts_follow_the_spread_against_the_length_scale():
     S = np.zeros((len(rho), 2, 2))
     S[:, 0, 0] = (rho * scale) ** 2
     S[:, 1, 1] = 0.25 * S[:, 0, 0]
+    # one count per principal axis, the thin axis (half the spread) first
     counts = GaussHermite(2).node_counts(S, scale)
-    np.testing.assert_array_equal(counts, [1, 1, 2, 2, 4, 4, 6, 8, 8])
+    np.testing.assert_array_equal(counts[:, 1], [1, 1, 2, 2, 4, 4, 6, 8, 8])
+    np.testing.assert_array_equal(counts[:, 0], [1, 1, 2, 2, 2, 2, 4, 4, 8])
     assert sorted(SPREAD_LIMITS) == [2, 4, 6, 8]
     np.testing.assert_array_equal(
-        GaussHermite(3).node_counts(S, scale), [1, 1, 3, 3, 4, 4, 6, 8, 8]
+        GaussHermite(3).node_counts(S, scale)[:, 1], [1, 1, 3, 3, 4, 4, 6, 8, 8]
     )
     np.testing.assert_array_equal(GaussHermite(2, max_points=2).node_counts(S, scale)[2:], 2)
-    np.testing.assert_array_equal(GaussHermite(2).node_counts(S, None), [1] + [2] * 8)
+    np.testing.assert_array_equal(GaussHermite(2).node_counts(S, None), [[1, 1]] + [[2, 2]] * 8)
 
 
 @pytest.mark.parametrize("lengthscale, bias", [(0.05, 10.0), (0.2, 10.0), (0.5, 1.0)])
@@ -168,7 +178,7 @@ def test_point_like_inputs_take_one_node_with_bounded_error(data):
     mu, S = _spread_inputs(rng, 12, POINT_SPREAD * scale)
     S[::2] *= 10.0  # half of them spread beyond the point limit
     counts = GaussHermite(2).node_counts(S, scale)
-    np.testing.assert_array_equal(counts, np.tile([2, 1], 6))
+    np.testing.assert_array_equal(counts[:, -1], np.tile([2, 1], 6))
     Xq = rng.uniform(-2, 2, (5, 2))
     for args in [(mu, S), (mu, S, Xq)]:
         np.testing.assert_allclose(
@@ -198,14 +208,8 @@ def test_mixed_node_counts_equal_each_pairs_own_double_sum(symmetric):
     else:
         mu2, S2 = _spread_inputs(rng, 7, 0.1 * scale)
         counts2 = gh.node_counts(S2, scale)
-    rules = [
-        _own_rule(m[None], s[None] + 1e-30 * np.eye(2), c)
-        for m, s, c in zip(mu, S, counts, strict=True)
-    ]
-    rules2 = [
-        _own_rule(m[None], s[None] + 1e-30 * np.eye(2), c)
-        for m, s, c in zip(mu2, S2, counts2, strict=True)
-    ]
+    rules = [_own_rule(m[None], s[None], c) for m, s, c in zip(mu, S, counts, strict=True)]
+    rules2 = [_own_rule(m[None], s[None], c) for m, s, c in zip(mu2, S2, counts2, strict=True)]
     P = len(nn.theta)
     ref, dref = np.zeros((len(mu), len(mu2))), np.zeros((len(mu), len(mu2), P))
     for i, (Xa, wa) in enumerate(rules):

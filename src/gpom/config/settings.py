@@ -371,7 +371,10 @@ class MapConfig:
     log: str | None = field(
         default=None,
         metadata=doc(
-            "the log file (or ROS 2 bag folder, or folder of PCD scans)", flag="LOG", path=True
+            "the log file (or ROS 2 bag folder, folder of PCD scans, or of scans with a poses "
+            "file)",
+            flag="LOG",
+            path=True,
         ),
     )
     format: str = field(

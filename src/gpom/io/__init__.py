@@ -9,6 +9,9 @@ carmen     CARMEN log (``FLASER``, ``RLASER``, ``ROBOTLASER1``,  :func:`read_car
 rosbag     ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` + poses)  :func:`read_rosbag`
 pcd        3-D point clouds: a ``.pcd`` file or a folder of      :func:`read_pcd_folder`
            them (``VIEWPOINT`` the sensor's pose)
+clouds     3-D scans in the sensor's frame with a poses file:    :func:`read_cloud_folder`
+           KITTI odometry (``velodyne/*.bin``, ``calib.txt``),
+           or ``.bin``/``.pcd`` scans beside ``poses.txt``
 =========  ==================================================  ====================
 
 Text formats may be plain, gzip or zip (holding one log) files; they are read as streams.
@@ -23,6 +26,7 @@ from typing import Any
 from gpom.errors import InputError
 from gpom.io._text import GZIP_MAGIC, ZIP_MAGIC, open_text, text_lines
 from gpom.io.carmen import read_carmen, write_carmen
+from gpom.io.clouds import read_cloud_folder, scan_folder
 from gpom.io.g2o import read_g2o, write_g2o
 from gpom.io.log import Edge, Log, PoseGraph
 from gpom.io.pcd import read_pcd, read_pcd_folder
@@ -35,6 +39,7 @@ __all__ = [
     "PoseGraph",
     "guess_format",
     "read_carmen",
+    "read_cloud_folder",
     "read_g2o",
     "read_log",
     "read_pcd",
@@ -49,6 +54,7 @@ READERS: dict[str, Callable[..., Log]] = {
     "carmen": read_carmen,
     "rosbag": read_rosbag,
     "pcd": read_pcd_folder,
+    "clouds": read_cloud_folder,
 }
 """Format name -> reader. Every reader takes the path first and returns a :class:`Log`."""
 
@@ -65,7 +71,9 @@ def guess_format(path: str | Path) -> str:
     """The format of the log at ``path`` (a key of :data:`READERS`), judged by its content.
 
     A directory with ``metadata.yaml``, a ROS 1 bag, a ``.db3`` or ``.mcap`` file is ``rosbag``;
-    a PCD file (its header) or a directory of ``.pcd`` files is ``pcd``; a text file (plain,
+    a directory with ``velodyne/`` or ``poses.txt`` (or a KITTI sequence with its
+    ``poses/NN.txt``) is ``clouds``; a PCD file (its header) or another directory of ``.pcd``
+    files is ``pcd``; a text file (plain,
     gzip or zip) is ``g2o`` if its first lines hold ``VERTEX_SE2`` or ``EDGE_SE2``, ``carmen``
     if they hold CARMEN messages.
     """
@@ -73,10 +81,15 @@ def guess_format(path: str | Path) -> str:
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "rosbag"
+        if scan_folder(path) is not None:
+            kitti = path.parent.parent / "poses" / f"{path.name}.txt"
+            if (path / "velodyne").is_dir() or (path / "poses.txt").is_file() or kitti.is_file():
+                return "clouds"
         if any(p.suffix.lower() == ".pcd" for p in path.iterdir()):
             return "pcd"
         raise InputError(
-            f"{path}: a directory, but neither a ROS 2 bag (no metadata.yaml) nor PCD scans"
+            f"{path}: a directory, but neither a ROS 2 bag (no metadata.yaml), scans with a "
+            "poses file (poses.txt, velodyne/) nor PCD scans"
         )
     if not path.is_file():
         raise InputError(f"{path}: no such file")

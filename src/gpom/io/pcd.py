@@ -31,7 +31,16 @@ from gpom.geometry import rotation_matrix
 from gpom.io.log import Log
 from gpom.scan import Scan, SensorModel
 
-__all__ = ["cloud_scan", "quaternion_rpy", "read_pcd", "read_pcd_folder", "rpy_quaternion"]
+__all__ = [
+    "cloud_scan",
+    "numbered_files",
+    "pcd_files",
+    "pcd_points",
+    "quaternion_rpy",
+    "read_pcd",
+    "read_pcd_folder",
+    "rpy_quaternion",
+]
 
 log = logging.getLogger(__name__)
 
@@ -117,18 +126,18 @@ def cloud_scan(
     )
 
 
-def read_pcd(
-    path: str | Path, sensor: SensorModel | None = None, points_frame: str = "world"
-) -> Scan:
-    """The :class:`~gpom.scan.Scan` of one PCD file: its ``x y z`` points seen from its
-    ``VIEWPOINT`` (see the module notes)."""
+def pcd_points(path: str | Path) -> np.ndarray:
+    """The ``x y z`` points ``[N, 3]`` of a PCD file."""
+    return _load(Path(path))[0]
+
+
+def _load(path: Path):
     try:
         from pypcd4 import PointCloud
     except ImportError as err:
         raise InputError(
             f"{path}: reading PCD files needs pypcd4 (pip install 'gpom[pcd]')"
         ) from err
-    path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     try:
@@ -139,7 +148,16 @@ def read_pcd(
     missing = [f for f in ("x", "y", "z") if f not in fields]
     if missing:
         raise InputError(f"{path}: field FIELDS lacks {', '.join(missing)} (has {fields})")
-    data = cloud.numpy(("x", "y", "z"))
+    return cloud.numpy(("x", "y", "z")).astype(float), cloud
+
+
+def read_pcd(
+    path: str | Path, sensor: SensorModel | None = None, points_frame: str = "world"
+) -> Scan:
+    """The :class:`~gpom.scan.Scan` of one PCD file: its ``x y z`` points seen from its
+    ``VIEWPOINT`` (see the module notes)."""
+    path = Path(path)
+    data, cloud = _load(path)
     viewpoint = np.asarray(cloud.metadata.viewpoint, dtype=float)
     if viewpoint.shape != (7,) or not np.all(np.isfinite(viewpoint)):
         raise InputError(f"{path}: field VIEWPOINT: need 7 finite numbers, got {viewpoint}")
@@ -149,19 +167,24 @@ def read_pcd(
     return cloud_scan(data, pose, sensor, points_frame=points_frame, source=str(path))
 
 
-def pcd_files(folder: str | Path) -> list[Path]:
-    """The PCD files of ``folder`` in the numeric order of the number their names end with
-    (``scan_2.pcd`` before ``scan_10.pcd``; names without one after, by name)."""
+def numbered_files(folder: str | Path, suffixes: tuple[str, ...]) -> list[Path]:
+    """The files of ``folder`` with one of ``suffixes``, in the numeric order of the number
+    their names end with (``scan_2`` before ``scan_10``; names without one after, by name)."""
     folder = Path(folder)
-    files = [p for p in folder.iterdir() if p.suffix.lower() == ".pcd" and p.is_file()]
+    files = [p for p in folder.iterdir() if p.suffix.lower() in suffixes and p.is_file()]
     if not files:
-        raise InputError(f"{folder}: no .pcd files")
+        raise InputError(f"{folder}: no {' or '.join(suffixes)} files")
 
     def order(p: Path) -> tuple:
         m = re.search(r"(\d+)$", p.stem)
         return (0, int(m.group(1)), p.name) if m else (1, 0, p.name)
 
     return sorted(files, key=order)
+
+
+def pcd_files(folder: str | Path) -> list[Path]:
+    """The PCD files of ``folder`` in :func:`numbered_files`' order."""
+    return numbered_files(folder, (".pcd",))
 
 
 def read_pcd_folder(

@@ -1,22 +1,26 @@
 """Gauss-Hermite quadrature of kernel expectations over Gaussian inputs (paper step 5).
 
-For ``x ~ N(mu, S)`` in d dimensions (2 or 3), ``E[g(x)] ~= sum_q w_q g(mu + chol(S) xi_q)``
-with the tensor product of probabilists' Hermite nodes ``xi_q`` (``n^d`` nodes for ``n`` per
-axis) and weights normalised to sum to one. The
-expected kernel between two independent Gaussian inputs is the double sum over both node sets.
+For ``x ~ N(mu, S)`` in d dimensions (2 or 3), ``E[g(x)] ~= sum_q w_q g(mu + V D xi_q)`` with
+``S = V D^2 V^T`` (principal axes ``V``, their standard deviations ``D``) and the tensor product
+of probabilists' Hermite nodes ``xi_q``, ``n_k`` of them along axis ``k``, weights normalised to
+sum to one. The expected kernel between two independent Gaussian inputs is the double sum over
+both node sets.
 
-How many nodes an input needs depends on its spread against the kernel's length scale,
-``rho = sqrt(largest eigenvalue of S) / kernel.quadrature_scale()``: the neural-network kernel
-has a kink where its two inputs meet, so the rule's error falls slowly with the node count once
-two spread inputs overlap. :data:`SPREAD_LIMITS` lists, for each count of nodes per axis, the
-largest ``rho`` it serves with an error below 1% of the kernel's variance (measured against a
-30-point rule over several length scales and biases, ``docs/quadrature.md``); an input with
-``rho`` at most :data:`POINT_SPREAD` is a point (one node). SLAM-corrected poses give points
-almost everywhere; dead-reckoned ones need up to 8 x 8 nodes.
+How many nodes an axis needs depends on its spread against the kernel's length scale,
+``rho = (standard deviation along the axis) / kernel.quadrature_scale()``: the neural-network
+kernel has a kink where its two inputs meet, so the rule's error falls slowly with the node
+count once two spread inputs overlap. :data:`SPREAD_LIMITS` lists, for each count of nodes per
+axis, the largest ``rho`` it serves with an error below 1% of the kernel's variance (measured
+against a 30-point rule over several length scales and biases, and in 3-D against Monte Carlo,
+``docs/quadrature.md``); an axis with ``rho`` at most :data:`POINT_SPREAD` takes one node (its
+mean), and an input whose every axis does is a point. Giving each axis its own count keeps a
+3-D input cheap where it is thin: a ground robot's points spread in the plane and barely in
+height, 2 x 2 x 1 nodes instead of 2^3. SLAM-corrected poses give points almost everywhere;
+dead-reckoned ones need up to 8 nodes along their widest axes.
 
-Inputs are grouped by their node count. Within a group every input has the same nodes, so the
-expected Gram block between two groups is a reshape and two weighted sums of the kernel at the
-nodes, ``[n_a, q_a] x [n_b, q_b]``, evaluated in row blocks to bound memory.
+Inputs are grouped by their counts. Within a group every input has the same nodes' layout, so
+the expected Gram block between two groups is a reshape and two weighted sums of the kernel at
+the nodes, ``[n_a, q_a] x [n_b, q_b]``, evaluated in row blocks to bound memory.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from numpy.polynomial.hermite_e import hermegauss
 if TYPE_CHECKING:
     from gpom.kernels.base import Kernel
 
-__all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "chol2", "spread"]
+__all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "spread"]
 
 _BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at once
 
@@ -44,35 +48,6 @@ SPREAD_LIMITS: dict[int, float] = {2: 0.1, 4: 0.2, 6: 0.3, 8: 0.4}
 POINT_SPREAD = 0.01
 
 
-def chol2(S: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors ``[..., d, d]`` of PSD matrices, zero-safe (singular allowed):
-    2x2 in closed form, 3x3 by the same column recursion."""
-    if S.shape[-1] == 3:
-        return _chol3(S)
-    s11 = np.clip(S[..., 0, 0], 0.0, None)
-    l11 = np.sqrt(s11)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        l21 = np.where(l11 > 0, S[..., 1, 0] / np.where(l11 > 0, l11, 1.0), 0.0)
-    l22 = np.sqrt(np.clip(S[..., 1, 1] - l21**2, 0.0, None))
-    L = np.zeros(S.shape)
-    L[..., 0, 0] = l11
-    L[..., 1, 0] = l21
-    L[..., 1, 1] = l22
-    return L
-
-
-def _chol3(S: np.ndarray) -> np.ndarray:
-    L = np.zeros(S.shape)
-    for j in range(3):
-        d = S[..., j, j] - np.sum(L[..., j, :j] ** 2, axis=-1)
-        L[..., j, j] = ljj = np.sqrt(np.clip(d, 0.0, None))
-        for i in range(j + 1, 3):
-            off = S[..., i, j] - np.sum(L[..., i, :j] * L[..., j, :j], axis=-1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                L[..., i, j] = np.where(ljj > 0, off / np.where(ljj > 0, ljj, 1.0), 0.0)
-    return L
-
-
 def spread(S: np.ndarray) -> np.ndarray:
     """Standard deviation ``[N]`` of each covariance ``S [N, d, d]`` along its widest axis."""
     if S.shape[-1] != 2:
@@ -81,13 +56,21 @@ def spread(S: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None)), 0.0, None))
 
 
-@functools.lru_cache(maxsize=16)
-def _rule(n_points: int, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    xi, w = hermegauss(n_points)
-    w = w / w.sum()
-    grids = np.meshgrid(*([xi] * dim), indexing="ij")
+def _axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviations ``[N, d]`` along the principal axes of ``S [N, d, d]`` (ascending)
+    and the axes as columns ``[N, d, d]``."""
+    lam, V = np.linalg.eigh(S) if len(S) else (np.zeros(S.shape[:-1]), np.zeros(S.shape))
+    return np.sqrt(np.clip(lam, 0.0, None)), V
+
+
+@functools.lru_cache(maxsize=64)
+def _rule(counts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The tensor product of ``counts[k]`` probabilists' Hermite nodes on axis ``k`` (one node:
+    the axis's mean), weights summing to one."""
+    axes = [hermegauss(n) if n > 1 else (np.zeros(1), np.ones(1)) for n in counts]
+    grids = np.meshgrid(*(xi for xi, _ in axes), indexing="ij")
     nodes = np.column_stack([g.ravel() for g in grids])
-    weights = functools.reduce(np.multiply.outer, [w] * dim).ravel()
+    weights = functools.reduce(np.multiply.outer, [w / w.sum() for _, w in axes]).ravel()
     nodes.flags.writeable = weights.flags.writeable = False  # shared: read only
     return nodes, weights
 
@@ -112,16 +95,16 @@ class NodeGroup:
 
 @dataclass(frozen=True)
 class GaussHermite:
-    """Tensor-product Gauss-Hermite rule with the node count of each input chosen from its
-    spread against the kernel's length scale (:data:`SPREAD_LIMITS`).
+    """Tensor-product Gauss-Hermite rule along each input's principal axes, the node count of
+    each axis chosen from its spread against the kernel's length scale (:data:`SPREAD_LIMITS`).
 
-    ``n_points``: the fewest nodes per axis of an input that is not a point; ``max_points``: the
+    ``n_points``: the fewest nodes along an axis that is not a point; ``max_points``: the
     most (spreads beyond the last limit get these, with errors above 1%). ``scale``: the length
     the spreads are measured against; None: the kernel's own
     :meth:`~gpom.kernels.base.Kernel.quadrature_scale` at each call. A hyperparameter fit holds
     it fixed (:meth:`for_kernel` of the starting kernel), so the node counts, and with them the
-    objective, do not jump as the length scale moves. Kernels without a scale give every input
-    with a nonzero covariance ``n_points`` nodes per axis.
+    objective, do not jump as the length scale moves. Kernels without a scale give every axis
+    with a nonzero spread ``n_points`` nodes.
     """
 
     n_points: int = 2
@@ -133,13 +116,17 @@ class GaussHermite:
         return replace(self, scale=kernel.quadrature_scale())
 
     def node_counts(self, S: np.ndarray, scale: float | None) -> np.ndarray:
-        """Nodes per axis ``[N]`` of inputs with covariances ``S [N, d, d]``."""
-        sd = spread(np.asarray(S, dtype=float))
+        """Nodes ``[N, d]`` along each principal axis of covariances ``S [N, d, d]``, the axes in
+        ascending order of spread."""
+        sd, _ = _axes(np.asarray(S, dtype=float))
+        return self._counts(sd, scale)
+
+    def _counts(self, sd: np.ndarray, scale: float | None) -> np.ndarray:
         most = max(self.n_points, self.max_points)
         if scale is None:
             return np.where(sd > 0, self.n_points, 1)
         rho = sd / scale
-        counts = np.full(len(sd), most)
+        counts = np.full(sd.shape, most)
         for q, limit in sorted(SPREAD_LIMITS.items(), reverse=True):
             counts[rho <= limit] = q
         counts = np.clip(counts, self.n_points, most)
@@ -147,25 +134,27 @@ class GaussHermite:
         return counts
 
     def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
-        """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]``, grouped by count."""
+        """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]``, grouped by their
+        node counts per principal axis."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
         if len(S) and scale is not None:
             # every input a point (its widest spread <= its trace's root): one group, no sorting
             top = float(np.max(np.trace(S, axis1=-2, axis2=-1)))
             if top <= (POINT_SPREAD * scale) ** 2 * (1.0 - 1e-9):
                 return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
-        counts = self.node_counts(S, scale)
+        sd, V = _axes(S)
+        counts = self._counts(sd, scale)
+        keys, inverse = np.unique(counts, axis=0, return_inverse=True)
         out = []
-        for q in np.unique(counts):
-            index = np.flatnonzero(counts == q)
-            if q == 1:
+        for k, key in enumerate(keys):
+            index = np.flatnonzero(inverse.ravel() == k)
+            if np.all(key == 1):
                 out.append(NodeGroup(index, mu[index], np.ones(1)))
                 continue
-            dim = mu.shape[1]
-            xi, w = _rule(int(q), dim)
-            L = chol2(S[index])  # [K, d, d]
+            xi, w = _rule(tuple(int(c) for c in key))
+            L = V[index] * sd[index][:, None, :]  # [K, d, d]: the axes scaled by their spreads
             X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, d]
-            out.append(NodeGroup(index, X.reshape(-1, dim), w))
+            out.append(NodeGroup(index, X.reshape(-1, mu.shape[1]), w))
         return out
 
     def expectation(

@@ -1,0 +1,204 @@
+"""Folders of 3-D scans with a poses file: the KITTI odometry layout and the like.
+
+A folder of scans in the sensor's frame, one file per scan, and a text file of the sensor's pose
+at each, in the scans' order (numeric order of the number their names end with):
+
+* scans: KITTI Velodyne ``.bin`` files (``float32`` ``x y z reflectance``) or ``.pcd`` files
+  (their ``VIEWPOINT`` ignored), in the folder or in its ``velodyne/`` subfolder;
+* poses (:func:`read_poses_file`): one line per scan, either KITTI's 12 numbers (the 3 x 4
+  matrix ``[R | t]`` row by row) or TUM's 8 (``time x y z qx qy qz qw``, as ``evo`` writes
+  them), in ``poses.txt`` beside the scans or given as ``poses=``; a KITTI sequence folder
+  ``sequences/NN`` also finds ``poses/NN.txt`` of the odometry dataset;
+* calibration (KITTI's ``calib.txt`` with its ``Tr:`` line, the Velodyne-to-camera transform):
+  KITTI's poses are of the left camera, so with a calibration the scans' poses become
+  ``Tr^-1 P_i Tr``, the Velodyne's poses in the frame of the first Velodyne scan (z up, as kiss-
+  icp and KITTI's LiDAR users take them);
+* times: KITTI's ``times.txt`` (one number per scan), else the TUM file's times.
+
+Each scan is read by :func:`gpom.io.pcd.cloud_scan` (points in the sensor's frame): no-return
+readings at ``max_range``, NaN and inf points dropped with one warning per file. The poses carry
+no covariance (SLAM-corrected); set one with :meth:`~gpom.io.log.Log.with_poses`.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from gpom.errors import InputError
+from gpom.geometry import rotation_matrix, rotation_rpy
+from gpom.io.log import Log
+from gpom.io.pcd import cloud_scan, numbered_files, pcd_points, quaternion_rpy
+from gpom.scan import SensorModel
+
+__all__ = [
+    "SCAN_SUFFIXES",
+    "read_cloud_folder",
+    "read_kitti_calibration",
+    "read_poses_file",
+    "read_velodyne_bin",
+    "scan_folder",
+]
+
+#: Scan files a folder may hold.
+SCAN_SUFFIXES = (".bin", ".pcd")
+
+
+def _numbers(tokens: list[str], where: str) -> np.ndarray:
+    try:
+        values = np.array([float(t) for t in tokens])
+    except ValueError:
+        raise InputError(f"{where}: not a number in {' '.join(tokens)!r}") from None
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{where}: NaN or inf in {' '.join(tokens)!r}")
+    return values
+
+
+def read_poses_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """The poses ``[N, 4, 4]`` (homogeneous transforms) of a KITTI or TUM poses file, and the
+    TUM file's times ``[N]`` (None for KITTI). Blank lines and ``#`` comments are skipped; every
+    pose line must be of the same kind."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such poses file")
+    poses, times, kind = [], [], None
+    with path.open() as fh:
+        for lineno, line in enumerate(fh, 1):
+            tokens = line.split()
+            if not tokens or tokens[0].startswith("#"):
+                continue
+            where = f"{path}:{lineno}"
+            this = {12: "kitti", 8: "tum"}.get(len(tokens))
+            if this is None:
+                raise InputError(
+                    f"{where}: expected 12 numbers (KITTI: the 3 x 4 pose row by row) or 8 (TUM: "
+                    f"time x y z qx qy qz qw), got {len(tokens)}"
+                )
+            if kind is not None and this != kind:
+                raise InputError(f"{where}: a {this.upper()} line in a {kind.upper()} poses file")
+            kind = this
+            v = _numbers(tokens, where)
+            T = np.eye(4)
+            if kind == "kitti":
+                T[:3] = v.reshape(3, 4)
+                if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-3):
+                    raise InputError(f"{where}: the rotation is not orthonormal")
+            else:
+                q = v[[7, 4, 5, 6]]  # w, x, y, z
+                if not np.linalg.norm(q) > 0:
+                    raise InputError(f"{where}: field qx qy qz qw: the quaternion is zero")
+                T[:3, :3] = rotation_matrix(quaternion_rpy(q))
+                T[:3, 3] = v[1:4]
+                times.append(v[0])
+            poses.append(T)
+    if not poses:
+        raise InputError(f"{path}: no poses")
+    return np.array(poses), (np.array(times) if kind == "tum" else None)
+
+
+def read_kitti_calibration(path: str | Path) -> np.ndarray:
+    """The Velodyne-to-camera transform ``[4, 4]`` of a KITTI ``calib.txt`` (its ``Tr:`` line;
+    ``Tr_velo_to_cam:`` of the raw data's ``calib_velo_to_cam.txt`` style also)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such calibration file")
+    with path.open() as fh:
+        for lineno, line in enumerate(fh, 1):
+            name, _, rest = line.partition(":")
+            if name.strip() in ("Tr", "Tr_velo_to_cam"):
+                v = _numbers(rest.split(), f"{path}:{lineno}")
+                if len(v) != 12:
+                    raise InputError(f"{path}:{lineno}: field Tr: 12 numbers, got {len(v)}")
+                T = np.eye(4)
+                T[:3] = v.reshape(3, 4)
+                return T
+    raise InputError(f"{path}: field Tr: no 'Tr:' line (the Velodyne-to-camera transform)")
+
+
+def read_velodyne_bin(path: str | Path) -> np.ndarray:
+    """The points ``[N, 3]`` of a KITTI Velodyne scan (``float32`` ``x y z reflectance``)."""
+    path = Path(path)
+    raw = np.fromfile(path, dtype="<f4")
+    if raw.size % 4:
+        raise InputError(
+            f"{path}: {path.stat().st_size} bytes, not whole points of 4 float32 "
+            "(x y z reflectance)"
+        )
+    return raw.reshape(-1, 4)[:, :3].astype(float)
+
+
+def scan_folder(folder: str | Path) -> Path | None:
+    """Where the scans of ``folder`` are (the folder or its ``velodyne/``), or None."""
+    folder = Path(folder)
+    for where in (folder / "velodyne", folder):
+        if where.is_dir() and any(p.suffix.lower() in SCAN_SUFFIXES for p in where.iterdir()):
+            return where
+    return None
+
+
+def _poses_path(folder: Path) -> Path:
+    here = folder / "poses.txt"
+    if here.is_file():
+        return here
+    if re.fullmatch(r"\d+", folder.name):  # dataset/sequences/NN -> dataset/poses/NN.txt
+        kitti = folder.parent.parent / "poses" / f"{folder.name}.txt"
+        if kitti.is_file():
+            return kitti
+    raise InputError(
+        f"{folder}: no poses file (poses.txt beside the scans, or KITTI's poses/NN.txt); "
+        "give one with poses="
+    )
+
+
+def read_cloud_folder(
+    folder: str | Path,
+    sensor: SensorModel | None = None,
+    poses: str | Path | None = None,
+    calibration: str | Path | None = None,
+) -> Log:
+    """The scans of a folder with a poses file (see the module notes) as one
+    :class:`~gpom.io.log.Log` of format ``clouds``.
+
+    ``poses``: the poses file (None: ``poses.txt`` or KITTI's ``poses/NN.txt``);
+    ``calibration``: KITTI's ``calib.txt`` (None: the one beside the scans, if any; without one
+    the poses are the sensor's own).
+    """
+    folder = Path(folder)
+    where = scan_folder(folder)
+    if where is None:
+        suffixes = ", ".join(SCAN_SUFFIXES)
+        raise InputError(f"{folder}: no scan files ({suffixes}) here or in velodyne/")
+    files = numbered_files(where, SCAN_SUFFIXES)
+    poses_path = Path(poses) if poses is not None else _poses_path(folder)
+    T, times = read_poses_file(poses_path)
+    if len(T) != len(files):
+        raise InputError(
+            f"{poses_path}: {len(T)} poses for {len(files)} scans in {where}; one pose per scan"
+        )
+    calib = Path(calibration) if calibration is not None else folder / "calib.txt"
+    if calibration is not None or calib.is_file():
+        Tr = read_kitti_calibration(calib)
+        T = np.linalg.inv(Tr) @ T @ Tr
+    kitti_times = folder / "times.txt"
+    if times is None and kitti_times.is_file():
+        times = np.atleast_1d(np.loadtxt(kitti_times, dtype=float))
+        if len(times) != len(files):
+            raise InputError(f"{kitti_times}: {len(times)} times for {len(files)} scans")
+    sensor = sensor or SensorModel()
+    scans = []
+    for k, path in enumerate(files):
+        points = read_velodyne_bin(path) if path.suffix.lower() == ".bin" else pcd_points(path)
+        pose = np.concatenate([T[k, :3, 3], rotation_rpy(T[k, :3, :3])])
+        scans.append(
+            cloud_scan(
+                points,
+                pose,
+                sensor,
+                points_frame="sensor",
+                timestamp=None if times is None else float(times[k]),
+                source=str(path),
+            )
+        )
+    return Log(scans=scans, source=str(folder), format="clouds", sensor=sensor)

@@ -1,0 +1,128 @@
+"""Folders of 3-D scans with a poses file: KITTI's odometry layout and TUM poses, read back as
+the world points they were written from."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.geometry import beam_points, rotation_matrix, rotation_rpy
+from gpom.io import guess_format, read_log
+from gpom.io.clouds import read_kitti_calibration, read_poses_file, read_velodyne_bin
+from gpom.io.pcd import rpy_quaternion
+from gpom.scan import SensorModel
+
+rng = np.random.default_rng(5)
+
+
+def _transform(xyz, rpy):
+    T = np.eye(4)
+    T[:3, :3] = rotation_matrix(np.asarray(rpy, dtype=float))
+    T[:3, 3] = xyz
+    return T
+
+
+def _world():
+    poses = [_transform(rng.uniform(-3, 3, 3), rng.uniform(-0.4, 0.4, 3)) for _ in range(3)]
+    points = [rng.uniform(-10, 10, (50, 3)) for _ in poses]
+    return poses, points
+
+
+def _sensor_frame(T, world):
+    return (world - T[:3, 3]) @ T[:3, :3]
+
+
+def _row(T):
+    return " ".join(f"{v:.17g}" for v in T[:3].ravel())
+
+
+def _ends(scan):
+    return beam_points(scan.pose, scan.mount, scan.ranges, scan.bearings)
+
+
+def test_kitti_sequence_reads_the_velodyne_poses_through_the_calibration(tmp_path):
+    seq = tmp_path / "dataset" / "sequences" / "07"
+    (seq / "velodyne").mkdir(parents=True)
+    (tmp_path / "dataset" / "poses").mkdir()
+    velo, world = _world()
+    Tr = _transform([0.27, -0.08, -0.01], [-1.57, 0.01, -1.56])  # Velodyne -> camera
+    cams = [Tr @ T @ np.linalg.inv(Tr) for T in velo]  # KITTI's left-camera poses
+    (tmp_path / "dataset" / "poses" / "07.txt").write_text("\n".join(map(_row, cams)) + "\n")
+    (seq / "calib.txt").write_text("P0: " + " ".join(["0"] * 12) + "\nTr: " + _row(Tr) + "\n")
+    (seq / "times.txt").write_text("0.0\n0.1\n0.2\n")
+    for k, (T, pts) in enumerate(zip(velo, world, strict=True)):
+        local = _sensor_frame(T, pts)
+        raw = np.column_stack([local, np.ones(len(local))]).astype("<f4")
+        raw.tofile(seq / "velodyne" / f"{k:06d}.bin")
+    assert guess_format(seq) == "clouds"
+    log = read_log(seq, sensor=SensorModel(max_range=100.0))
+    assert log.format == "clouds" and len(log.scans) == 3
+    for scan, T, pts in zip(log.scans, velo, world, strict=True):
+        assert scan.dim == 3
+        np.testing.assert_allclose(scan.pose[:3], T[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(rotation_matrix(scan.pose[3:]), T[:3, :3], atol=1e-9)
+        np.testing.assert_allclose(_ends(scan), pts, atol=1e-4)  # float32 points
+    np.testing.assert_allclose([s.timestamp for s in log.scans], [0.0, 0.1, 0.2])
+    np.testing.assert_allclose(read_kitti_calibration(seq / "calib.txt"), Tr, atol=1e-15)
+
+
+def test_pcd_scans_beside_tum_poses_in_numeric_order(tmp_path):
+    pypcd4 = pytest.importorskip("pypcd4")
+    velo, world = _world()
+    lines = ["# time x y z qx qy qz qw"]
+    for k, (T, pts) in enumerate(zip(velo, world, strict=True)):
+        cloud = pypcd4.PointCloud.from_xyz_points(_sensor_frame(T, pts).astype(np.float32))
+        cloud.save(tmp_path / f"scan_{k * 5}.pcd")  # scan_0, scan_5, scan_10
+        w, x, y, z = rpy_quaternion(rotation_rpy(T[:3, :3]))
+        lines.append(f"{10 + k} {T[0, 3]} {T[1, 3]} {T[2, 3]} {x} {y} {z} {w}")
+    (tmp_path / "poses.txt").write_text("\n".join(lines) + "\n")
+    assert guess_format(tmp_path) == "clouds"
+    log = read_log(tmp_path, sensor=SensorModel(max_range=100.0))
+    for scan, pts in zip(log.scans, world, strict=True):
+        np.testing.assert_allclose(_ends(scan), pts, atol=1e-4)
+    assert [s.timestamp for s in log.scans] == [10.0, 11.0, 12.0]
+
+
+def test_poses_file_errors_name_the_line(tmp_path):
+    bad = tmp_path / "poses.txt"
+    bad.write_text(_row(np.eye(4)) + "\n1 2 3\n")
+    with pytest.raises(InputError, match=r"poses.txt:2: expected 12 numbers .* got 3"):
+        read_poses_file(bad)
+    bad.write_text(_row(np.eye(4)) + "\n" + _row(np.eye(4)).replace("1", "nan", 1) + "\n")
+    with pytest.raises(InputError, match=r"poses.txt:2: NaN or inf"):
+        read_poses_file(bad)
+    bad.write_text(_row(2 * np.eye(4)) + "\n")
+    with pytest.raises(InputError, match=r"poses.txt:1: the rotation is not orthonormal"):
+        read_poses_file(bad)
+    bad.write_text("0 1 2 3 0 0 0 0\n")
+    with pytest.raises(InputError, match=r"poses.txt:1: .*quaternion is zero"):
+        read_poses_file(bad)
+    bad.write_text("0 1 2 3 0 0 0 1\n" + _row(np.eye(4)) + "\n")
+    with pytest.raises(InputError, match=r"poses.txt:2: a KITTI line in a TUM poses file"):
+        read_poses_file(bad)
+
+
+def test_folder_errors_name_the_file(tmp_path, caplog):
+    (tmp_path / "velodyne").mkdir()
+    pts = np.array([[1.0, 2.0, 0.5, 1.0], [np.nan, 0.0, 0.0, 1.0], [3.0, 0.0, 0.0, 1.0]])
+    pts.astype("<f4").tofile(tmp_path / "velodyne" / "000000.bin")
+    with pytest.raises(InputError, match=r"no poses file"):
+        read_log(tmp_path, format="clouds")
+    (tmp_path / "poses.txt").write_text(_row(np.eye(4)) + "\n" + _row(np.eye(4)) + "\n")
+    with pytest.raises(InputError, match=r"poses.txt: 2 poses for 1 scans"):
+        read_log(tmp_path)
+    (tmp_path / "poses.txt").write_text(_row(np.eye(4)) + "\n")
+    (tmp_path / "calib.txt").write_text("P0: 1 2 3\n")
+    with pytest.raises(InputError, match=r"calib.txt: field Tr"):
+        read_log(tmp_path)
+    (tmp_path / "calib.txt").unlink()
+    with caplog.at_level(logging.WARNING):
+        log = read_log(tmp_path, sensor=SensorModel(max_range=30.0))
+    assert log.scans[0].n_beams == 2 and "1 points with NaN or inf dropped" in caplog.text
+    (tmp_path / "velodyne" / "000000.bin").write_bytes(b"\x00" * 10)
+    with pytest.raises(InputError, match=r"000000.bin: 10 bytes, not whole points"):
+        read_velodyne_bin(tmp_path / "velodyne" / "000000.bin")
+    (tmp_path / "velodyne" / "000000.bin").unlink()
+    with pytest.raises(InputError, match=r"no scan files"):
+        read_log(tmp_path, format="clouds")
