@@ -6,8 +6,10 @@ from scipy.spatial.transform import Rotation
 
 from gpom.geometry import (
     beam_points,
+    compose,
     directions,
     embed_pose,
+    inverse,
     pose_dim,
     rotation_matrix,
     rotation_rpy,
@@ -53,3 +55,20 @@ def test_3d_beam_point_by_hand():
 def test_pose_dim_rejects_other_lengths():
     with pytest.raises(ValueError, match=r"3 .* or 6"):
         pose_dim(np.zeros(4))
+
+
+def test_6dof_compose_and_inverse_are_scipys_transforms():
+    rng = np.random.default_rng(3)
+    a = np.column_stack([rng.normal(size=(10, 3)), rng.uniform(-1.2, 1.2, (10, 3))])
+    b = np.column_stack([rng.normal(size=(10, 3)), rng.uniform(-1.2, 1.2, (10, 3))])
+    ra = Rotation.from_euler("ZYX", a[:, :2:-1])
+    rb = Rotation.from_euler("ZYX", b[:, :2:-1])
+    c = compose(a, b)
+    np.testing.assert_allclose(c[:, :3], a[:, :3] + ra.apply(b[:, :3]), atol=1e-12)
+    np.testing.assert_allclose(rotation_matrix(c[:, 3:]), (ra * rb).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(compose(a, inverse(a)), 0.0, atol=1e-12)
+    # a planar 6-DoF pose composes as its 2-D pose
+    p2 = np.array([[1.0, 2.0, 0.4]])
+    q2 = np.array([[-0.5, 0.3, -1.1]])
+    six = compose(embed_pose(p2, 3), embed_pose(q2, 3))
+    np.testing.assert_allclose(six[:, [0, 1, 5]], compose(p2, q2), atol=1e-12)

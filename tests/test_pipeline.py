@@ -232,3 +232,19 @@ def test_a_rerun_leaves_only_its_own_outputs(logs, tmp_path):
     map_log(config_for(logs["g2o"], out, outputs="npz"))
     names = {p.name for p in out.iterdir()}
     assert names == {"map.npz", "config.yaml", "summary.json", "notes.txt"}
+
+
+def test_rerun_output_only_when_asked_and_holds_the_map_and_its_evidence(logs, tmp_path):
+    chunk = pytest.importorskip("rerun.chunk")
+    from gpom.io.outputs import available_outputs
+
+    assert "rerun" not in available_outputs(2) and "rerun" not in available_outputs(3)
+    out = tmp_path / "rec"
+    r = map_log(config_for(logs["g2o"], out, outputs="npz,rerun", poses="odometry"))
+    assert r.files["rerun"] == [out / "map.rrd"]
+    entities = {}
+    for ch in chunk.RrdReader(out / "map.rrd").stream():
+        entities[str(ch.entity_path)] = entities.get(str(ch.entity_path), 0) + ch.num_rows
+    assert {"/world/map/occupied", "/world/trajectory", "/map/probability"} <= set(entities)
+    assert "/world/pose_uncertainty" in entities  # dead reckoning: the covariances grow
+    assert entities["/world/scans"] >= 2  # one row per scan with hits, on the scan timeline

@@ -17,6 +17,7 @@ from scenes import cube_room_scans
 
 pypcd4 = pytest.importorskip("pypcd4")
 pytest.importorskip("octomap")
+pytest.importorskip("rerun")
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +43,7 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
         resolution=0.2,
         hold_out=3,
         hold_out_protocol="scans",
-        outputs=["npz", "ply", "figures", "octomap"],
+        outputs=["npz", "ply", "figures", "octomap", "rerun"],
         workers=1,
     )
     result = map_log(config)
@@ -53,6 +54,15 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
     assert len(voxels) == int((grid.classes == 1).sum()) > 0
     assert np.all(voxels["probability"] >= grid.thresholds[1])
     assert (out / "slices.png").stat().st_size > 0 and (out / "voxels.png").stat().st_size > 0
+    # the Rerun recording: one box an occupied voxel
+    from rerun.chunk import RrdReader
+
+    boxes = sum(
+        len(ch.to_record_batch().column("Boxes3D:centers")[0].values)
+        for ch in RrdReader(out / "map.rrd").stream()
+        if str(ch.entity_path) == "/world/map/occupied"
+    )
+    assert boxes == len(voxels)
     # OctoMap reads the trees back: log-odds in map.ot, occupied or free in map.bt
     import octomap
 

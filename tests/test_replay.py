@@ -187,3 +187,24 @@ def test_gpom_replay_continues_a_saved_model(work):
     assert r["replay"]["snapshots"]["count"] == 0 and not any((work / "r" / "snapshots").iterdir())
     saved = load_model(work / "r" / "model.pkl").model
     assert saved.updates_["fitted_scans"] == 9 and saved.updates_["updated_scans"] == 9
+
+
+def test_gpom_replay_records_the_growth_for_rerun(work):
+    chunk = pytest.importorskip("rerun.chunk")
+    flags = ["--config", "fast.yaml", "--fit-scans", "3", "--every", "2", "--window", "4"]
+    args = ["-q", "replay", "room.log", "--out", "r", "--outputs", "npz,rerun", *flags]
+    assert main([*args, "--animation", "none"]) == 0
+    rows: dict[str, int] = {}
+    for ch in chunk.RrdReader(work / "r" / "map.rrd").stream():
+        rows[str(ch.entity_path)] = rows.get(str(ch.entity_path), 0) + ch.num_rows
+    # the four snapshots and the final map, each an image and the robot's place
+    assert rows["/map/growth"] == 5 and rows["/world/robot"] == 5
+    assert rows["/world/map/occupied"] == 1 and rows["/world/scans"] >= 2
+
+
+def test_gpom_replay_refuses_a_3d_log(tmp_path, capsys):
+    (tmp_path / "velodyne").mkdir()
+    np.array([[1.0, 2.0, 0.5, 1.0]], dtype="<f4").tofile(tmp_path / "velodyne" / "000000.bin")
+    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "a 3-D log; gpom replay grows 2-D maps" in capsys.readouterr().err

@@ -98,10 +98,16 @@ def wrap_angle(theta: np.ndarray | float) -> np.ndarray:
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose composition ``a (+) b``: ``b`` expressed in ``a``'s frame, returned in the world.
 
-    Shapes ``[..., 3]``, broadcast against each other.
+    Shapes ``[..., 3]`` (``x, y, theta``) or ``[..., 6]`` (``x, y, z, roll, pitch, yaw``),
+    broadcast against each other.
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape[-1] == 6:
+        Ra = rotation_matrix(a[..., 3:])
+        t = a[..., :3] + np.einsum("...ij,...j->...i", Ra, b[..., :3])
+        R = Ra @ rotation_matrix(b[..., 3:])
+        return np.concatenate([t, rotation_rpy(R)], axis=-1)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -109,8 +115,13 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def inverse(a: np.ndarray) -> np.ndarray:
-    """Inverse pose ``(-)a``, so that ``compose(a, inverse(a)) == 0``. Shape ``[..., 3]``."""
+    """Inverse pose ``(-)a``, so that ``compose(a, inverse(a)) == 0``. Shape ``[..., 3]`` or
+    ``[..., 6]``."""
     a = np.asarray(a, dtype=float)
+    if a.shape[-1] == 6:
+        Rt = np.swapaxes(rotation_matrix(a[..., 3:]), -1, -2)
+        t = -np.einsum("...ij,...j->...i", Rt, a[..., :3])
+        return np.concatenate([t, rotation_rpy(Rt)], axis=-1)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
     y = s * a[..., 0] - c * a[..., 1]

@@ -600,6 +600,7 @@ def sample_and_write(
     title: str,
     progress: Progress | None,
     seconds: dict[str, float],
+    position_covs: np.ndarray | None = None,
 ) -> tuple[OccupancyGrid, dict[str, list[Path]]]:
     """Sample ``model`` on ``config``'s grid, tiles kept in ``OUT/tiles`` (workers load
     ``model_file``), and write the outputs: the step ``gpom map`` and ``gpom query`` share."""
@@ -619,7 +620,15 @@ def sample_and_write(
     )
     seconds["tiles"] = grid.info["seconds"]
     with _stage(progress, "write", seconds):
-        files = write_outputs(out, grid, config.outputs, trajectory=trajectory, title=title)
+        files = write_outputs(
+            out,
+            grid,
+            config.outputs,
+            trajectory=trajectory,
+            title=title,
+            position_covs=position_covs,
+            training=model.training_ if "rerun" in config.outputs else None,
+        )
     return grid, files
 
 
@@ -700,7 +709,15 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     config.region = tuple(bounds)  # resolved: the run repeats exactly whatever the default does
     title = f"{log_path.name} ({config.poses} poses)"
     grid, files = sample_and_write(
-        model, config, out, cache, info.get("trajectory"), title, progress, seconds
+        model,
+        config,
+        out,
+        cache,
+        info.get("trajectory"),
+        title,
+        progress,
+        seconds,
+        position_covs=info.get("position_covs"),
     )
     if config.save_model:
         with _stage(progress, "write", seconds):
@@ -750,8 +767,18 @@ def model_info(log: Log, log_path: Path, poses: str, model: Any, trajectory) -> 
         "poses": poses,
         "updates": model_updates(model),
         "trajectory": trajectory,
+        "position_covs": _position_covs(log),
         "no_return": None if log.no_return is None else log.no_return._asdict(),
     }
+
+
+def _position_covs(log: Log) -> np.ndarray | None:
+    """The covariances ``[N, d, d]`` of the log's positions, or None where they are all zero."""
+    if not log.scans:
+        return None
+    d = log.scans[0].dim
+    covs = np.asarray(log.pose_covs, dtype=float)[:, :d, :d]
+    return covs if np.any(covs) else None
 
 
 def merge_models(paths: list[Path], out: Path) -> tuple[Path, dict[str, Any]]:
@@ -810,7 +837,15 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
     tiles = out / "tiles"
     title = f"{Path(str(info.get('log', path))).name} (query)"
     grid, files = sample_and_write(
-        model, config, out, path, info.get("trajectory"), title, progress, seconds
+        model,
+        config,
+        out,
+        path,
+        info.get("trajectory"),
+        title,
+        progress,
+        seconds,
+        position_covs=info.get("position_covs"),
     )
     counts = {"command": "query", "model": str(path), "log": info.get("log")}
     counts.update(info.get("counts", {}))

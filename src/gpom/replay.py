@@ -25,7 +25,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -330,6 +330,11 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     seconds: dict[str, float] = {}
     if log is None:
         log = prepared_log(config, progress, seconds)
+    if log.scans and log.scans[0].dim != 2:
+        raise InputError(
+            f"{log_path}: a {log.scans[0].dim}-D log; gpom replay grows 2-D maps (map it with "
+            "gpom map)"
+        )
     times, order, time_source = log_times(log)
     scans = [log.scans[i] for i in order]
     trajectory = np.array([s.pose[:2] for s in scans])
@@ -411,13 +416,32 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     bounds = config.region or default_bounds(model, resolution)
     config.region = tuple(bounds)
     title = f"{log_path.name} ({config.poses} poses, replayed)"
+    recording = "rerun" in config.outputs  # written below, with the snapshots
+    maps = replace(config, outputs=[k for k in config.outputs if k != "rerun"])
     grid, files = sample_and_write(
-        model, config, out, model_file, trajectory, title, progress, seconds
+        model, maps, out, model_file, trajectory, title, progress, seconds
     )
     if config.save_model:
         saved = dict(info, bounds=list(bounds), resolution=resolution, config=to_dict(config))
         files["model"] = [save_model(out / "model.pkl", model, saved)]
     frames.append(_frame(grid, float(times[-1]), len(scans)))
+    if recording:
+        from gpom.io.rrd import write_recording
+
+        training = model.training_
+        hits = training.y > 0
+        files["rerun"] = [
+            write_recording(
+                out / "map.rrd",
+                grid,
+                trajectory=trajectory,
+                position_covs=np.array([s.pose_cov[:2, :2] for s in scans]),
+                hits=training.mean[hits],
+                hit_scans=training.scan[hits],
+                frames=frames,
+                title=title,
+            )
+        ]
 
     summary = {
         "scans": len(scans),

@@ -272,3 +272,177 @@ def test_non_finite_pose_is_an_error(tmp_path, source, field):
         InputError, match=rf"message 3 on /{source}: {re.escape(field)}: not finite"
     ):
         read_rosbag(path, pose_source=source)
+
+
+# -- 3-D: PointCloud2 with 6-DoF poses -----------------------------------------------------------
+CLOUD = "sensor_msgs/msg/PointCloud2"
+MOUNT_6 = np.array([0.2, 0.0, 0.8, 0.0, 0.15, 0.05])  # base_link -> lidar: up and pitched down
+CLOUD_TIMES = [1.04, 1.57, 2.03]
+
+
+def robot_pose_6(t):
+    """A robot driving up a ramp while it turns: x, y, z, roll, pitch, yaw at time t [s]."""
+    return np.array([np.cos(0.5 * t), np.sin(0.5 * t), 0.1 * t, 0.02, -0.05 * t, 0.5 * t])
+
+
+def world_points(t):
+    rng = np.random.default_rng(int(t * 100))
+    return rng.uniform(-8, 8, (40, 3))
+
+
+def _msg_pose_6(m, p):
+    from gpom.io.pcd import rpy_quaternion
+
+    w, x, y, z = rpy_quaternion(p[3:])
+    T = m.T
+    return (
+        T["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=p[2]),
+        T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+    )
+
+
+def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, bad=None):
+    """A bag of CLOUD_TIMES clouds (sensor frame 'lidar') and 6-DoF poses; ``bad``: "no_z"
+    (a cloud without a z field) or "short" (its data cut short)."""
+    from gpom.geometry import compose, inverse, rotation_matrix
+
+    if ros1:
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
+        writer, ser = Writer1(path), ts.serialize_ros1
+    else:
+        ts = get_typestore(Stores.ROS2_HUMBLE)
+        writer, ser = Writer2(path, version=9), ts.serialize_cdr
+    m = Messages(ts, ros1)
+    T = m.T
+    events = []
+    for t in CLOUD_TIMES:
+        sensor = compose(robot_pose_6(t), MOUNT_6)
+        local = (world_points(t) - sensor[:3]) @ rotation_matrix(sensor[3:])
+        local[3] = np.nan  # a no-return as drivers write it
+        kind, size = (8, 8) if float64 else (7, 4)
+        raw = np.zeros((len(local), 4), dtype="<f8" if float64 else "<f4")
+        raw[:, :3] = local
+        raw[:, 3] = 7.0  # intensity
+        fields = [
+            T["sensor_msgs/msg/PointField"](name=n, offset=k * size, datatype=kind, count=1)
+            for k, n in enumerate(("x", "y", "z", "intensity"))
+        ]
+        if bad == "no_z":
+            fields = fields[:2]
+        height, width = (4, 10) if organised else (1, len(local))
+        data = np.frombuffer(raw.tobytes(), dtype=np.uint8)
+        if bad == "short":
+            data = data[:-5]
+        msg = T[CLOUD](
+            header=m.header(t, "lidar"),
+            height=height,
+            width=width,
+            fields=fields,
+            is_bigendian=False,
+            point_step=4 * size,
+            row_step=4 * size * width,
+            data=data,
+            is_dense=False,
+        )
+        events.append((t, "/points", CLOUD, msg))
+    for t in POSE_TIMES:
+        p = robot_pose_6(t)
+        if source == "odom":
+            pos, q = _msg_pose_6(m, p)
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=pos.x, y=pos.y, z=pos.z), orientation=q
+            )
+            cov = np.diag([0.01, 0.02, 0.001, 1e-4, 2e-4, 3e-3]).ravel()
+            zero = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+            msg = T[ODOM](
+                header=m.header(t, "odom"),
+                child_frame_id="base_link",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=T["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                    covariance=np.zeros(36),
+                ),
+            )
+            events.append((t, "/odom", ODOM, msg))
+        else:  # tf: map -> odom fixed, odom -> base_link the motion
+            offset = np.array([1.0, -2.0, 0.0, 0.0, 0.0, 0.3])
+            events.append(
+                (t, "/tf", TF, _tf6(m, t, "odom", "base_link", compose(inverse(offset), p)))
+            )
+            events.append((t, "/tf", TF, _tf6(m, t, "map", "odom", offset)))
+    events.append((0.5, "/tf_static", TF, _tf6(m, 0.5, "base_link", "lidar", MOUNT_6)))
+    events.sort(key=lambda e: e[0])
+    with writer:
+        conns = {}
+        for t, topic, typ, msg in events:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, typ, typestore=ts)
+            writer.write(conns[topic], int(t * 1e9), ser(msg, typ))
+    return path
+
+
+def _tf6(m, t, parent, child, p):
+    T = m.T
+    translation, rotation = _msg_pose_6(m, p)
+    tr = T["geometry_msgs/msg/TransformStamped"](
+        header=m.header(t, parent),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](translation=translation, rotation=rotation),
+    )
+    return T[TF](transforms=[tr])
+
+
+@pytest.mark.parametrize("ros1", [False, True])
+@pytest.mark.parametrize("source, float64, organised", [("odom", False, False), ("tf", True, True)])
+def test_point_cloud_bag_reads_3d_scans_at_their_6dof_poses(
+    tmp_path, caplog, ros1, source, float64, organised
+):
+    import logging
+
+    from gpom.geometry import beam_points
+
+    path = write_cloud_bag(
+        tmp_path / ("c.bag" if ros1 else "c_bag"), ros1, source, float64, organised
+    )
+    assert guess_format(path) == "rosbag"
+    options = {"frames": ("map", "base_link")} if source == "tf" else {}
+    with caplog.at_level(logging.WARNING):
+        log = read_log(path, **options)
+    assert len(log.scans) == 3 and "1 points with NaN or inf dropped" in caplog.text
+    for scan, t in zip(log.scans, CLOUD_TIMES, strict=True):
+        assert scan.dim == 3 and scan.n_beams == 39
+        np.testing.assert_allclose(scan.mount, MOUNT_6, atol=1e-9)
+        # interpolated between the pose samples 0.1 s apart: within the motion's curvature
+        np.testing.assert_allclose(scan.pose, robot_pose_6(t), atol=2e-3)
+        ends = beam_points(scan.pose, scan.mount, scan.ranges, scan.bearings)
+        want = np.delete(world_points(t), 3, axis=0)
+        np.testing.assert_allclose(ends, want, atol=0.03)
+        assert scan.sensor.max_range > np.max(scan.ranges)  # every point a hit
+    if source == "odom":
+        np.testing.assert_allclose(
+            np.diag(log.scans[0].pose_cov), [0.01, 0.02, 0.001, 1e-4, 2e-4, 3e-3]
+        )
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ("no_z", r"message 0 on /points: PointCloud2 field 'fields' lacks z"),
+        ("short", r"message 0 on /points: PointCloud2 field 'data': \d+ bytes, short of"),
+    ],
+)
+def test_point_cloud_errors_name_the_message_and_field(tmp_path, bad, match):
+    path = write_cloud_bag(tmp_path / "c_bag", False, bad=bad)
+    with pytest.raises(InputError, match=match):
+        read_rosbag(path)
+
+
+def test_point_cloud_topic_choice(tmp_path):
+    path = write_cloud_bag(tmp_path / "c_bag", False)
+    with pytest.raises(InputError, match=r"cloud topic '/nope' with type .*PointCloud2 not in"):
+        read_rosbag(path, cloud_topic="/nope")
+    laser = write_bag(tmp_path / "laser_bag", False)
+    with pytest.raises(InputError, match=r"cloud topic '/points' .* not in the bag"):
+        read_rosbag(laser, cloud_topic="/points")
+    assert read_rosbag(laser).scans[0].dim == 2  # a LaserScan bag stays 2-D

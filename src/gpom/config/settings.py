@@ -24,9 +24,10 @@ __all__ = [
 
 Region = tuple[float, ...]
 """``(x0, y0, x1, y1)``, or ``(x0, y0, z0, x1, y1, z1)`` for a 3-D map."""
-OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply", "octomap")
+OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply", "octomap", "rerun")
 """What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures
-(2-D maps); arrays, figures (slices), occupied voxels as PLY and OctoMap .ot/.bt (3-D maps)."""
+(2-D maps); arrays, figures (slices), occupied voxels as PLY and OctoMap .ot/.bt (3-D maps); a
+Rerun recording, map.rrd (either, only when listed)."""
 
 
 # -- checks: each returns a complaint or None ------------------------------------------------------
@@ -474,7 +475,8 @@ class MapConfig:
     outputs: list[str] | None = field(
         default=None,
         metadata=doc(
-            f"what to write, of {','.join(OUTPUTS)} (default: all whose library is installed)",
+            f"what to write, of {','.join(OUTPUTS)} (default: all whose library is installed, "
+            "but rerun)",
             check=_outputs,
             flag="--outputs",
         ),

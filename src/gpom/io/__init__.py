@@ -6,7 +6,8 @@ format     what                                                 reader
 g2o        2D g2o pose graph with ``ROBOTLASER1`` scans          :func:`read_g2o`
 carmen     CARMEN log (``FLASER``, ``RLASER``, ``ROBOTLASER1``,  :func:`read_carmen`
            ``ODOM``)
-rosbag     ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` + poses)  :func:`read_rosbag`
+rosbag     ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` or        :func:`read_rosbag`
+           ``PointCloud2``, + 2-D or 6-DoF poses)
 pcd        3-D point clouds: a ``.pcd`` file or a folder of      :func:`read_pcd_folder`
            them (``VIEWPOINT`` the sensor's pose)
 clouds     3-D scans in the sensor's frame with a poses file:    :func:`read_cloud_folder`

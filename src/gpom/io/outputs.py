@@ -10,6 +10,9 @@ geotiff    ``probability.tif``, ``variance.tif``,                 tifffile (``gp
            ``classes.tif``, georeferenced in the map frame
 figures    ``probability.png``, ``variance.png``,                 matplotlib (``gpom[plot]``)
            ``classes.png`` with the trajectory
+rerun      ``map.rrd``: a recording for the Rerun viewer (the    rerun-sdk (``gpom[rerun]``)
+           map, trajectory, pose uncertainty, scans;
+           :mod:`gpom.io.rrd`), written only when asked for
 ========== ==================================================== ==============================
 
 A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
@@ -24,6 +27,7 @@ from __future__ import annotations
 import importlib.util
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +35,9 @@ from gpom.errors import GpomError, InputError
 from gpom.grid import OccupancyGrid
 from gpom.io._atomic import atomic_open
 from gpom.io.map_server import write_map_server
+
+if TYPE_CHECKING:
+    from gpom.training import TrainingSet
 
 __all__ = [
     "OUTPUT_NEEDS",
@@ -50,14 +57,18 @@ OUTPUT_NEEDS: dict[str, tuple[str, str] | None] = {
     "figures": ("matplotlib", "gpom[plot]"),
     "ply": None,
     "octomap": ("octomap", "gpom[octomap]"),
+    "rerun": ("rerun", "gpom[rerun]"),
 }
 """Output -> (module it needs, extra that brings it), or None."""
 
 DIM_OUTPUTS: dict[int, tuple[str, ...]] = {
-    2: ("map_server", "npz", "geotiff", "figures"),
-    3: ("npz", "figures", "ply", "octomap"),
+    2: ("map_server", "npz", "geotiff", "figures", "rerun"),
+    3: ("npz", "figures", "ply", "octomap", "rerun"),
 }
 """The outputs of a 2-D and of a 3-D map."""
+
+ON_REQUEST = ("rerun",)
+"""Outputs written only when ``outputs`` names them (not by default)."""
 
 NPZ_LAYOUT = (
     "gpom occupancy grid: arrays [ny, nx] with row 0 the lowest y; origin [x, y] is the "
@@ -76,9 +87,11 @@ def _installed(module: str) -> bool:
 
 
 def available_outputs(dim: int = 2) -> list[str]:
-    """The outputs of a ``dim``-D map whose library is installed."""
+    """The outputs a ``dim``-D map writes by default whose library is installed."""
     return [
-        k for k in DIM_OUTPUTS[dim] if OUTPUT_NEEDS[k] is None or _installed(OUTPUT_NEEDS[k][0])
+        k
+        for k in DIM_OUTPUTS[dim]
+        if k not in ON_REQUEST and (OUTPUT_NEEDS[k] is None or _installed(OUTPUT_NEEDS[k][0]))
     ]
 
 
@@ -97,7 +110,7 @@ def resolve_outputs(requested: list[str] | None, dim: int | None = 2) -> list[st
     if requested is None:
         chosen = available_outputs(dim)
         for k in DIM_OUTPUTS[dim]:
-            if k not in chosen:
+            if k not in chosen and k not in ON_REQUEST:
                 need = OUTPUT_NEEDS[k]
                 logger.warning("no %s output: it needs %s (pip install '%s')", k, *need)
         return chosen
@@ -157,8 +170,12 @@ def write_outputs(
     *,
     trajectory: np.ndarray | None = None,
     title: str | None = None,
+    position_covs: np.ndarray | None = None,
+    training: TrainingSet | None = None,
 ) -> dict[str, list[Path]]:
-    """Write the ``outputs`` of ``grid`` into the folder ``out``; returns output -> files."""
+    """Write the ``outputs`` of ``grid`` into the folder ``out``; returns output -> files.
+    ``trajectory [M, d]`` (with ``position_covs [M, d, d]``) and the model's ``training`` points
+    go into the figures and the recording."""
     from gpom import __version__
 
     out = Path(out)
@@ -181,6 +198,22 @@ def write_outputs(
             from gpom.io.octree import write_octree
 
             files[kind] = write_octree(out, grid)
+            continue
+        if kind == "rerun":
+            from gpom.io.rrd import write_recording
+
+            hits = None if training is None else training.y > 0
+            files[kind] = [
+                write_recording(
+                    out / "map.rrd",
+                    grid,
+                    trajectory=trajectory,
+                    position_covs=position_covs,
+                    hits=None if hits is None else training.mean[hits],
+                    hit_scans=None if hits is None else training.scan[hits],
+                    title=title,
+                )
+            ]
             continue
         if kind == "map_server":
             comment = (

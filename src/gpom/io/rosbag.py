@@ -1,4 +1,5 @@
-"""ROS 1 and ROS 2 bags: ``sensor_msgs/LaserScan`` with poses from ``nav_msgs/Odometry`` or ``/tf``.
+"""ROS 1 and ROS 2 bags: ``sensor_msgs/LaserScan`` (2-D) or ``sensor_msgs/PointCloud2`` (3-D)
+with poses from ``nav_msgs/Odometry`` or ``/tf``.
 
 Read with the pure-Python ``rosbags`` package (``pip install gpom[ros]``); no ROS install needed.
 A ROS 1 bag is a ``.bag`` file; a ROS 2 bag is its directory (or its ``.db3``/``.mcap`` file).
@@ -12,6 +13,14 @@ laser's mount on the robot is the tf chain from the robot frame to the scan's ``
 ``/tf_static`` or ``/tf``) when the bag has it, zero otherwise. Ranges keep ``inf`` and NaN (gpom
 reads ``inf`` or ``>= range_max`` as a max-range return, NaN as invalid). A nonzero Odometry pose
 covariance (its x, y, yaw entries; world frame) becomes the scan's ``pose_cov``.
+
+A bag with a ``PointCloud2`` topic and no ``LaserScan`` one (or ``cloud_topic=``) reads as 3-D
+scans: each cloud's ``x y z`` points (float or integer fields, either byte order, organised or
+not) in its ``frame_id``, the robot's 6-DoF pose from Odometry or tf (rotations interpolated
+along the great circle), the sensor's 6-DoF mount from tf, the Odometry's full 6 x 6 pose
+covariance. Points with NaN or inf are dropped with one warning a cloud (as drivers mark
+no-returns); the sensor's ``max_range`` is ``max_range=`` or, by default, just beyond the
+farthest point (every point a hit).
 
 Bad poses: a non-finite Odometry or ``/tf`` pose is an :class:`InputError`; a pose sample with
 ``|x|`` or ``|y|`` beyond :data:`gpom.io._text.MAX_POSE_XY` is dropped, counted in
@@ -30,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.geometry import compose, inverse, wrap_angle
+from gpom.geometry import compose, inverse, rotation_matrix, rotation_rpy, wrap_angle
 from gpom.io._text import MAX_POSE_XY, AbsurdPose, Tally, counted
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
@@ -40,9 +49,11 @@ __all__ = ["read_rosbag"]
 logger = logging.getLogger(__name__)
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
+POINT_CLOUD = "sensor_msgs/msg/PointCloud2"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 _COV_INDEX = np.ix_([0, 1, 5], [0, 1, 5])  # x, y, yaw of ROS's (x, y, z, roll, pitch, yaw)
+_PC2_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
 
 def _import_rosbags() -> tuple[Any, Any, Any, Any]:
@@ -68,6 +79,18 @@ def _frame(name: str) -> str:
 
 def _yaw(q: Any) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def _pose(position: Any, q: Any, size: int) -> np.ndarray:
+    """A ROS position and quaternion as a pose ``(x, y, yaw)`` or ``(x, y, z, roll, pitch,
+    yaw)``."""
+    if size == 3:
+        return np.array([position.x, position.y, _yaw(q)])
+    from gpom.io.pcd import quaternion_rpy
+
+    quat = np.array([q.w, q.x, q.y, q.z], dtype=float)
+    rpy = quaternion_rpy(quat) if np.linalg.norm(quat) > 0 else np.full(3, np.nan)
+    return np.array([position.x, position.y, position.z, *rpy])
 
 
 def match_times(
@@ -99,17 +122,28 @@ def match_times(
 
 
 def interpolate_poses(poses: np.ndarray, l: np.ndarray, r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Poses ``[N, 3]`` between ``poses[l]`` and ``poses[r]`` at fractions ``w``, angles wrapped."""
+    """Poses ``[N, 3]`` (or ``[N, 6]``) between ``poses[l]`` and ``poses[r]`` at fractions ``w``:
+    positions linearly, a heading wrapped, a 3-D rotation along the great circle (slerp)."""
     a, b = poses[l], poses[r]
     out = a + w[:, None] * (b - a)
+    if poses.shape[1] == 6:
+        from scipy.spatial.transform import Rotation
+
+        ra = Rotation.from_matrix(rotation_matrix(a[:, 3:]))
+        step = (ra.inv() * Rotation.from_matrix(rotation_matrix(b[:, 3:]))).as_rotvec()
+        between = ra * Rotation.from_rotvec(w[:, None] * step)
+        out[:, 3:] = rotation_rpy(between.as_matrix())
+        return out
     out[:, 2] = wrap_angle(a[:, 2] + w * wrap_angle(b[:, 2] - a[:, 2]))
     return out
 
 
 class TfTree:
-    """2D transforms from ``/tf`` (time series) and ``/tf_static`` (constant), by frame pair."""
+    """Transforms from ``/tf`` (time series) and ``/tf_static`` (constant), by frame pair, as
+    poses of ``size`` 3 (2-D: ``x, y, yaw``) or 6 (3-D)."""
 
-    def __init__(self) -> None:
+    def __init__(self, size: int = 3) -> None:
+        self.size = size
         self.samples: dict[tuple[str, str], list[tuple[float, np.ndarray]]] = defaultdict(list)
         self.static: dict[tuple[str, str], np.ndarray] = {}
 
@@ -147,15 +181,15 @@ class TfTree:
     def lookup(
         self, source: str, target: str, query: np.ndarray, tolerance: float, interpolate: bool
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Pose of ``target`` in ``source`` at each query time: ``(poses [N, 3], ok [N])``."""
+        """Pose of ``target`` in ``source`` at each query time: ``(poses [N, size], ok [N])``."""
         hops = self.path(source, target)
         if hops is None:
             return None
-        poses = np.zeros((query.size, 3))
+        poses = np.zeros((query.size, self.size))
         ok = np.ones(query.size, dtype=bool)
         for parent, child, forward in hops:
             if (parent, child) in self.static:
-                hop = np.broadcast_to(self.static[(parent, child)], (query.size, 3))
+                hop = np.broadcast_to(self.static[(parent, child)], (query.size, self.size))
             else:
                 series = sorted(self.samples[(parent, child)], key=lambda s: s[0])
                 times = np.array([s[0] for s in series])
@@ -198,6 +232,7 @@ class _BagMessages:
 
     laser_topic: str
     source: str  # "odom" or "tf"
+    size: int = 3  # pose size: 3 (LaserScan, 2-D) or 6 (PointCloud2, 3-D)
     scans: list[dict[str, Any]] = field(default_factory=list)
     odom_t: list[float] = field(default_factory=list)
     odom_pose: list[np.ndarray] = field(default_factory=list)
@@ -205,6 +240,9 @@ class _BagMessages:
     odom_child: set[str] = field(default_factory=set)
     tf: TfTree = field(default_factory=TfTree)
     absurd: Tally = field(default_factory=Tally)
+
+    def __post_init__(self) -> None:
+        self.tf = TfTree(self.size)
 
 
 def read_rosbag(
@@ -218,13 +256,17 @@ def read_rosbag(
     interpolate: bool = True,
     odom_covariance: bool = True,
     no_return_range: float | None = NO_RETURN_RANGE,
+    cloud_topic: str | None = None,
+    max_range: float | None = None,
 ) -> Log:
-    """Read laser scans and their poses from a ROS 1 or ROS 2 bag.
+    """Read laser scans (or point clouds) and their poses from a ROS 1 or ROS 2 bag.
 
     Parameters
     ----------
     path : a ROS 1 ``.bag`` file, or a ROS 2 bag directory (or its ``.db3``/``.mcap`` file).
     scan_topic : the ``LaserScan`` topic; None takes the only one.
+    cloud_topic : the ``PointCloud2`` topic of a 3-D log; None takes the only one when the bag
+        has no ``LaserScan`` topic.
     odom_topic : the ``Odometry`` topic; None takes the only one.
     pose_source : ``"odom"`` (Odometry messages), ``"tf"`` (the ``frames`` chain on ``/tf``), or
         ``"auto"``: Odometry if the bag has it, else tf.
@@ -235,7 +277,8 @@ def read_rosbag(
     no_return_range : how far a no-return reading is free space [m] (its sensor's
         ``no_return_range``; :data:`gpom.io.log.NO_RETURN_RANGE` by default, None: up to the
         maximum range). The no-return marker is found in the readings
-        (:func:`gpom.io.log.detect_no_return`) and reported in ``Log.no_return``.
+        (:func:`gpom.io.log.detect_no_return`) and reported in ``Log.no_return``. 2-D only.
+    max_range : the clouds' sensor range [m]; None: just beyond their farthest point. 3-D only.
 
     Returns
     -------
@@ -248,7 +291,7 @@ def read_rosbag(
         raise InputError(
             f"read_rosbag: pose_source must be 'auto', 'odom' or 'tf', got {pose_source!r}"
         )
-    bag = _read_messages(path, scan_topic, odom_topic, pose_source, odom_covariance)
+    bag = _read_messages(path, scan_topic, cloud_topic, odom_topic, pose_source, odom_covariance)
     if bag.absurd:
         logger.warning(
             "%s: %s with absurd poses dropped (|x| or |y| > %g m), first at %s",
@@ -300,13 +343,26 @@ def read_rosbag(
             bag.source,
             tolerance,
         )
-    models: dict[tuple, SensorModel] = {}
     mounts: dict[str, np.ndarray] = {}
+    for k in np.flatnonzero(ok):
+        frame = raw[k]["frame"]
+        if frame not in mounts:  # a mount is static: taken at the frame's first scan
+            mounts[frame] = _mount(bag.tf, robot_frame, frame, t_scan[k])
+    if bag.size == 6:
+        scans = _clouds(bag, raw, ok, poses, covs, t_scan, mounts, max_range)
+        return Log(
+            scans=scans,
+            source=str(path),
+            format="rosbag",
+            sensor=most_common_sensor(scans),
+            odometry=samples,
+            odometry_times=times,
+            skipped=skipped,
+        )
+    models: dict[tuple, SensorModel] = {}
     scans: list[Scan] = []
     for k in np.flatnonzero(ok):
         s = raw[k]
-        if s["frame"] not in mounts:  # a mount is static: taken at the frame's first scan
-            mounts[s["frame"]] = _mount(bag.tf, robot_frame, s["frame"], t_scan[k])
         mount = mounts[s["frame"]]
         key = (s["frame"], s["range_min"], s["range_max"], *mount.tolist())
         if key not in models:
@@ -336,9 +392,46 @@ def read_rosbag(
     )
 
 
+def _clouds(bag, raw, ok, poses, covs, t_scan, mounts, max_range) -> list[Scan]:
+    """The 3-D scans of the clouds that have a pose."""
+    from gpom.io.pcd import cloud_scan
+
+    keep = np.flatnonzero(ok)
+    if max_range is None:  # just beyond the farthest point: every point a hit
+        far = []
+        for k in keep:
+            pts = raw[k]["points"]
+            r = np.linalg.norm(pts[np.all(np.isfinite(pts), axis=1)], axis=1)
+            far.append(float(r.max(initial=0.0)))
+        max_range = float(np.nextafter(max(far, default=1.0), np.inf)) * (1 + 1e-6) + 1e-6
+    models: dict[str, SensorModel] = {}
+    scans = []
+    for k in keep:
+        s = raw[k]
+        if s["frame"] not in models:
+            models[s["frame"]] = SensorModel(
+                max_range=max_range,
+                mount=tuple(mounts[s["frame"]]),
+                name=s["frame"] or bag.laser_topic,
+            )
+        scans.append(
+            cloud_scan(
+                s["points"],
+                poses[k],
+                models[s["frame"]],
+                pose_cov=None if covs is None else covs[k],
+                points_frame="sensor",
+                timestamp=float(t_scan[k]),
+                source=s["where"],
+            )
+        )
+    return scans
+
+
 def _read_messages(
     path: Path,
     scan_topic: str | None,
+    cloud_topic: str | None,
     odom_topic: str | None,
     pose_source: str,
     odom_covariance: bool,
@@ -351,16 +444,25 @@ def _read_messages(
     try:
         with any_reader([path], default_typestore=default_store) as reader:
             topics = {name: info.msgtype for name, info in reader.topics.items()}
-            laser_topic = _pick_topic(topics, LASER_SCAN, scan_topic, path, "scan")
+            clouds = cloud_topic is not None or (
+                scan_topic is None and LASER_SCAN not in topics.values()
+            )
+            if clouds:
+                laser_topic = _pick_topic(topics, POINT_CLOUD, cloud_topic, path, "cloud")
+            else:
+                laser_topic = _pick_topic(topics, LASER_SCAN, scan_topic, path, "scan")
             if laser_topic is None:
-                raise InputError(f"{path}: no {LASER_SCAN} topic in the bag; topics: {topics}")
+                raise InputError(
+                    f"{path}: no {LASER_SCAN} or {POINT_CLOUD} topic in the bag; topics: {topics}"
+                )
             tf_topics = sorted(t for t, typ in topics.items() if typ == TF_MESSAGE)
             odom_name = None
             if pose_source in ("auto", "odom"):
                 odom_name = _pick_topic(topics, ODOMETRY, odom_topic, path, "odom")
                 if odom_name is None and pose_source == "odom":
                     raise InputError(f"{path}: no {ODOMETRY} topic in the bag; topics: {topics}")
-            bag = _BagMessages(laser_topic, "odom" if odom_name is not None else "tf")
+            size = 6 if clouds else 3
+            bag = _BagMessages(laser_topic, "odom" if odom_name is not None else "tf", size)
             if bag.source == "tf" and not tf_topics:
                 raise InputError(
                     f"{path}: no pose source: neither {ODOMETRY} nor {TF_MESSAGE} topics; "
@@ -377,10 +479,11 @@ def _read_messages(
                 except any_reader_error as exc:
                     raise InputError(f"{where}: cannot deserialize {conn.msgtype}: {exc}") from None
                 if conn.topic == laser_topic:
-                    bag.scans.append(_laser_fields(msg, bag_ns, where))
+                    fields = _cloud_fields if clouds else _laser_fields
+                    bag.scans.append(fields(msg, bag_ns, where))
                 elif conn.topic == odom_name:
                     try:
-                        pose, cov = _odom_fields(msg, where, odom_covariance)
+                        pose, cov = _odom_fields(msg, where, odom_covariance, size)
                     except AbsurdPose as exc:
                         bag.absurd.add(exc.where)
                         continue
@@ -392,8 +495,7 @@ def _read_messages(
                 else:
                     static = conn.topic.endswith("tf_static")
                     for k, tr in enumerate(msg.transforms):
-                        p = tr.transform.translation
-                        pose = np.array([p.x, p.y, _yaw(tr.transform.rotation)])
+                        pose = _pose(tr.transform.translation, tr.transform.rotation, size)
                         try:
                             _check_pose(pose, f"{where}: TFMessage field 'transforms[{k}]'")
                         except AbsurdPose as exc:
@@ -433,6 +535,48 @@ def _laser_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
     }
 
 
+def _cloud_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
+    """What a 3-D scan needs from a ``PointCloud2`` message: its ``x y z`` points ``[N, 3]``."""
+    fields = {f.name: f for f in msg.fields}
+    missing = [n for n in ("x", "y", "z") if n not in fields]
+    if missing:
+        raise InputError(
+            f"{where}: PointCloud2 field 'fields' lacks {', '.join(missing)} (has {list(fields)})"
+        )
+    kinds = [int(fields[n].datatype) for n in ("x", "y", "z")]
+    if any(k not in _PC2_TYPES for k in kinds):
+        raise InputError(f"{where}: PointCloud2 field 'fields': unknown datatype in {kinds}")
+    order = ">" if msg.is_bigendian else "<"
+    step, width, height, row = (
+        int(msg.point_step),
+        int(msg.width),
+        int(msg.height),
+        int(msg.row_step),
+    )
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if width * step > row or row * height > data.size:
+        raise InputError(
+            f"{where}: PointCloud2 field 'data': {data.size} bytes, short of {height} rows of "
+            f"{row} bytes holding {width} points of {step}"
+        )
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z"],
+            "formats": [order + _PC2_TYPES[k] for k in kinds],
+            "offsets": [int(fields[n].offset) for n in ("x", "y", "z")],
+            "itemsize": step,
+        }
+    )
+    rows = data[: row * height].reshape(height, row)[:, : width * step]
+    pts = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
+    return {
+        "t": _stamp(msg, bag_ns),
+        "points": np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(float),
+        "frame": _frame(msg.header.frame_id),
+        "where": where,
+    }
+
+
 def _check_pose(pose: np.ndarray, where: str) -> None:
     """Raise :class:`InputError` for a non-finite ``pose`` and :class:`AbsurdPose` for one
     beyond :data:`MAX_POSE_XY`; ``where`` names the message and the field."""
@@ -442,18 +586,21 @@ def _check_pose(pose: np.ndarray, where: str) -> None:
         raise AbsurdPose(f"{where}: beyond {MAX_POSE_XY:g} m (an absurd pose): {pose}", where)
 
 
-def _odom_fields(msg: Any, where: str, use_cov: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Pose ``[3]`` and x, y, yaw covariance ``[3, 3]`` (zeros if absent) of an Odometry message.
+def _odom_fields(
+    msg: Any, where: str, use_cov: bool, size: int = 3
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose ``[size]`` and its covariance ``[size, size]`` (zeros if absent) of an Odometry
+    message: x, y, yaw (2-D), or all of ROS's x, y, z, roll, pitch, yaw (3-D).
 
     Raises :class:`InputError` for a non-finite pose, :class:`AbsurdPose` for an absurd one.
     """
-    p = msg.pose.pose.position
-    pose = np.array([p.x, p.y, _yaw(msg.pose.pose.orientation)])
+    pose = _pose(msg.pose.pose.position, msg.pose.pose.orientation, size)
     _check_pose(pose, f"{where}: Odometry field 'pose.pose'")
-    cov = np.zeros((3, 3))
+    cov = np.zeros((size, size))
+    block = "x, y, yaw block" if size == 3 else "6 x 6 matrix"
     if use_cov:
         full = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
-        cov = full[_COV_INDEX]
+        cov = full[_COV_INDEX] if size == 3 else full
         if np.any(cov):
             scale = max(1.0, float(np.abs(cov).max()))
             if (
@@ -462,7 +609,7 @@ def _odom_fields(msg: Any, where: str, use_cov: bool) -> tuple[np.ndarray, np.nd
                 or np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() < -1e-10 * scale
             ):
                 raise InputError(
-                    f"{where}: Odometry field 'pose.covariance': its x, y, yaw block is not a "
+                    f"{where}: Odometry field 'pose.covariance': its {block} is not a "
                     f"covariance (symmetric, positive semi-definite): {cov.tolist()}; "
                     "pass odom_covariance=False to ignore it"
                 )
@@ -473,9 +620,9 @@ def _odom_fields(msg: Any, where: str, use_cov: bool) -> tuple[np.ndarray, np.nd
 def _mount(tf: TfTree, robot_frame: str, laser_frame: str, t: float) -> np.ndarray:
     """The laser frame's pose in the robot frame (zero when the bag does not connect them)."""
     if not laser_frame or laser_frame == robot_frame:
-        return np.zeros(3)
+        return np.zeros(tf.size)
     found = tf.lookup(robot_frame, laser_frame, np.array([t]), np.inf, True)
     if found is None:
         logger.info("no tf from %r to %r: laser mount taken as zero", robot_frame, laser_frame)
-        return np.zeros(3)
+        return np.zeros(tf.size)
     return np.round(found[0][0], 9) + 0.0
