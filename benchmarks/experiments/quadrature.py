@@ -4,10 +4,10 @@
 For neural-network kernels of several length scales and biases (variance 1), inputs in a
 tile's frame (+-2 m, a fifth of them near its origin) with covariances of widest standard
 deviation ``rho * kernel.quadrature_scale()`` (random shape and heading): the largest error of a
-fixed ``q x q`` rule against a 30 x 30 rule, over the Girard Gram of the inputs and their
-expected kernel at 40 test points. The 30-point reference is checked against Monte Carlo
-(400,000 draws a pair) on overlapping pairs, where the kernel's kink makes the rule converge
-slowest. ``python benchmarks/experiments/quadrature.py``.
+fixed ``q x q`` rule (thin axes one node, as gpom's) against a 30 x 30 rule, over the Girard
+Gram of the inputs and their expected kernel at 40 test points. The 30-point reference is
+checked against Monte Carlo (400,000 draws a pair) on overlapping pairs, where the kernel's
+kink makes the rule converge slowest. ``python benchmarks/experiments/quadrature.py``.
 
 ``--dim 3``: the same in 3-D for inputs round, planar (one thin axis, as a ground robot's points)
 and needle-like (two thin axes), fixed ``n^3`` rules against gpom's rule, which gives each
@@ -26,6 +26,8 @@ from gpom.kernels.quadrature import GaussHermite
 KERNELS = [(10.0, 0.05), (10.0, 0.2), (10.0, 1.0), (1.0, 0.5), (1.0, 2.0), (3.0, 0.3)]
 SPREADS = [0.005, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.7]
 COUNTS = [1, 2, 4, 6, 8, 10]
+#: 30 nodes on every axis, thin ones too (a scale so small that no axis counts as a point)
+REFERENCE = GaussHermite(30, max_points=30, scale=1e-9)
 
 
 def inputs(rng, n, sd):
@@ -67,8 +69,8 @@ def main() -> None:
         for rho in SPREADS:
             mu, S = inputs(rng, 50, rho * scale)
             X = rng.uniform(-2, 2, (40, 2))
-            ref = GaussHermite(30).expectation(kernel, mu, S, X)
-            ref_gram = GaussHermite(30).expectation(kernel, mu, S)
+            ref = REFERENCE.expectation(kernel, mu, S, X)
+            ref_gram = REFERENCE.expectation(kernel, mu, S)
             mc, se = monte_carlo(kernel, mu, S, 0, 1, rng)
             reference_gap = max(reference_gap, abs(ref_gram[0, 1] - mc) - 3 * se)
             row = []
@@ -134,7 +136,7 @@ def main_3d() -> None:
                 mu, S = inputs_3d(rng, 12, rho * scale, shape)
                 X = rng.uniform(-2, 2, (10, 3))
                 X[0] = mu[0]
-                ref = GaussHermite(16, max_points=16).expectation(kernel, mu, S, X)
+                ref = GaussHermite(16, max_points=16, scale=1e-9).expectation(kernel, mu, S, X)
                 mc = []
                 for i, j in pairs:
                     xa = rng.multivariate_normal(mu[i], S[i], 200_000)

@@ -229,6 +229,22 @@ def test_tf_chain_through_frames_and_inverse_hops():
     assert tf.lookup("odom", "map", np.array([0.5]), 1.0, True) is None
 
 
+def test_6dof_poses_interpolate_as_scipys_slerp():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from gpom.geometry import rotation_matrix
+    from gpom.io.rosbag import interpolate_poses
+
+    a = np.array([0.0, 1.0, 2.0, 0.3, -0.4, 2.9])
+    b = np.array([1.0, 3.0, 2.5, -0.2, 0.1, -2.9])  # yaw across +-pi
+    w = np.array([0.0, 0.25, 0.5, 1.0])
+    got = interpolate_poses(np.stack([a, b]), np.zeros(4, int), np.ones(4, int), w)
+    np.testing.assert_allclose(got[:, :3], a[:3] + w[:, None] * (b[:3] - a[:3]))
+    ends = Rotation.from_matrix(rotation_matrix(np.stack([a[3:], b[3:]])))
+    want = Slerp([0.0, 1.0], ends)(w).as_matrix()
+    np.testing.assert_allclose(rotation_matrix(got[:, 3:]), want, atol=1e-12)
+
+
 def test_missing_rosbags(monkeypatch, tmp_path):
     import sys
 

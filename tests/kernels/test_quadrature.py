@@ -80,7 +80,7 @@ def test_zero_input_covariance_gives_the_plain_kernel(data, kernel):
 def test_quadrature_converges_for_the_nn_kernel(data):
     (mu, S), _, Xq = data
     nn = NeuralNetworkKernel(1.0, 0.5, 0.8)
-    exact = GaussHermite(30).expectation(nn, mu, S, Xq)
+    exact = GaussHermite(30, scale=1e-9).expectation(nn, mu, S, Xq)  # every axis 30 nodes
     fixed = [GaussHermite(n, max_points=n) for n in (2, 3, 5)]
     errors = [np.abs(gh.expectation(nn, mu, S, Xq) - exact).max() for gh in fixed]
     assert errors[0] > errors[1] > errors[2]
@@ -183,7 +183,7 @@ def test_point_like_inputs_take_one_node_with_bounded_error(data):
     for args in [(mu, S), (mu, S, Xq)]:
         np.testing.assert_allclose(
             GaussHermite(2).expectation(nn, *args),
-            GaussHermite(30).expectation(nn, *args),
+            GaussHermite(30, scale=1e-9).expectation(nn, *args),
             atol=0.002 * nn.variance,
         )
 
