@@ -443,3 +443,10 @@ def test_variance_is_low_where_seen_and_rises_smoothly_to_the_prior(thin_wall):
     # smooth: neighbouring cells 5 cm apart differ by a small share of the prior
     jumps = max(np.abs(np.diff(var, axis=0)).max(), np.abs(np.diff(var, axis=1)).max())
     assert jumps < 0.15 * prior_max
+
+
+def test_absurd_query_coordinates_are_refused_not_overflowed(fitted):
+    # at 1e308 the kernel overflows into a confident wrong answer; at 1e12 it is the prior
+    with pytest.raises(InputError, match=r"point 1 at \[1e\+308, 0.0\] is beyond 1e\+06 m"):
+        fitted.predict_proba(np.array([[0.0, 0.0], [1e308, 0.0], [0.0, -2e6]]))
+    assert np.isfinite(fitted.predict_proba(np.array([[9e5, 0.0]]))).all()

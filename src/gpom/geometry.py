@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "MAX_COORDINATE",
     "POSE_DIMS",
     "beam_points",
     "compose",
@@ -23,6 +24,10 @@ __all__ = [
     "rotation_rpy",
     "wrap_angle",
 ]
+
+MAX_COORDINATE = 1e6
+"""Largest sane coordinate of a pose or a point [m] (1000 km). A larger one is a corrupt field:
+a robot's map does not span it, and squaring it in the map's geometry overflows."""
 
 #: Length of a pose in each dimension of the map: ``(x, y, theta)`` and
 #: ``(x, y, z, roll, pitch, yaw)``.

@@ -19,6 +19,7 @@ from threadpoolctl import ThreadpoolController
 from gpom.classifier import PLSC, classify
 from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 from gpom.evaluation import HeldOutPoints, uniform_held_out_points
+from gpom.geometry import MAX_COORDINATE
 from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
@@ -744,6 +745,13 @@ class GPOccupancyMap:
             raise InputError(f"points: expected shape [M, {dim}] for a {dim}-D map, got {X.shape}")
         if not np.all(np.isfinite(X)):
             raise InputError("points: contain NaN or inf")
+        far = np.flatnonzero(np.any(np.abs(X) > MAX_COORDINATE, axis=1))
+        if far.size:  # beyond any map: the kernels would overflow, not fail
+            raise InputError(
+                f"points: point {int(far[0])} at {X[far[0]].tolist()} is beyond "
+                f"{MAX_COORDINATE:g} m of the map's origin (absurd coordinates; {far.size} such "
+                "points)"
+            )
         return X
 
     def tiles(self, X: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

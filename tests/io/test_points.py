@@ -73,6 +73,7 @@ def test_headerless_two_columns_bom_and_gzip(tmp_path):
         ("x,y\n1,2\n3\n", "pts.csv:3: expected 2 fields, got 1"),
         ("x,y,z\n1,2,3\n4,5\n", "pts.csv:3: expected 3 fields, got 2"),
         ("1,2,3\n", "pts.csv:1: expected a header line naming the columns x and y, or two"),
+        ("x,y\n1,2\n1e308,0\n", "pts.csv:3: field 'x': 1e308 is beyond 1e+06 m of the map's"),
     ],
 )
 def test_bad_values_named_by_file_line_and_field(tmp_path, text, message):

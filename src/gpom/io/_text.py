@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import InputError
+from gpom.geometry import MAX_COORDINATE
 
 __all__ = [
     "MAX_POSE_XY",
@@ -37,9 +38,8 @@ __all__ = [
 ZIP_MAGIC = b"PK\x03\x04"
 GZIP_MAGIC = b"\x1f\x8b"
 
-MAX_POSE_XY = 1e6
-"""Largest sane ``|x|`` or ``|y|`` of a pose in a log [m] (1000 km). A larger one is a corrupt
-field: a robot's map does not span it, and squaring it in the map's geometry overflows."""
+MAX_POSE_XY = MAX_COORDINATE
+"""Largest sane ``|x|`` or ``|y|`` of a pose in a log [m]: :data:`gpom.geometry.MAX_COORDINATE`."""
 
 
 def _zip_member(zf: zipfile.ZipFile, path: Path, suffixes: tuple[str, ...]) -> str:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import InputError
+from gpom.geometry import MAX_COORDINATE
 from gpom.io._atomic import write_text
 from gpom.io._text import open_text, text_lines
 
@@ -116,6 +117,11 @@ def _rows(
             if not math.isfinite(value):
                 raise InputError(
                     f"{name}:{where[0]}: field {column!r}: expected a finite number, got {token!r}"
+                )
+            if abs(value) > MAX_COORDINATE:
+                raise InputError(
+                    f"{name}:{where[0]}: field {column!r}: {token} is beyond {MAX_COORDINATE:g} m "
+                    "of the map's origin (absurd coordinates)"
                 )
             values.append(value)
 
