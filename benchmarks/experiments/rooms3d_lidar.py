@@ -3,7 +3,9 @@
 
 ``python benchmarks/experiments/rooms3d_lidar.py`` maps the demo's 45 scans from dead-reckoned
 poses with their covariances (the inputs spread: the quadrature's cost); ``--scans 200
---exact`` maps 200 scans along the same path at their true poses (the issue's speed target).
+--exact`` maps 200 scans along the same path at their true poses (the issue's speed target);
+``--scale 0 0.1 0.3 1`` maps the dead-reckoned scans with their pose covariances times each
+factor (0: the same GP told its poses are exact).
 It prints the scans, the seconds of the fit and of the voxel grid, the peak memory and the
 scores. Run it on two versions of gpom (``PYTHONPATH`` at each one's ``src``) to compare them on
 the same inputs (``docs/quadrature.md``).
@@ -12,6 +14,7 @@ the same inputs (``docs/quadrature.md``).
 import argparse
 import resource
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -27,6 +30,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=None, help="scans along the path")
     parser.add_argument("--exact", action="store_true", help="true poses, no covariances")
+    parser.add_argument(
+        "--scale", type=float, nargs="+", default=[1.0], help="factors on the pose covariances"
+    )
     args = parser.parse_args()
     print(gpom.__file__)
     world = rooms3d.rooms(0)
@@ -43,16 +49,26 @@ def main() -> None:
     else:
         told, covs = demo._dead_reckoned(poses, rng)
         scans = rooms3d.simulate(world, poses, rooms3d.LIDAR16, told, covs, rng=rng)
-    start = time.perf_counter()
-    gp = GPOccupancyMap(random_state=0).fit(scans)
-    fitted = time.perf_counter()
-    grid = gp.grid(world.extent, 0.2)
-    done = time.perf_counter()
-    scores = {k: round(v, 3) for k, v in score(truth, grid.probability)[0].items()}
-    print(
-        f"{len(scans)} scans: fit {fitted - start:.1f} s, grid {done - fitted:.1f} s, "
-        f"peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10:.0f} MB, {scores}"
-    )
+        drift = np.linalg.norm(told[:, :2] - poses[:, :2], axis=1)
+        std = np.sqrt(np.trace(covs[:, :2, :2], axis1=1, axis2=2))
+        print(
+            f"drift median {np.median(drift):.3f} m, largest {drift.max():.3f} m; position "
+            f"standard deviation median {np.median(std):.3f} m"
+        )
+    for factor in args.scale:
+        scaled = [replace(s, pose_cov=factor * s.pose_cov) for s in scans]
+        start = time.perf_counter()
+        gp = GPOccupancyMap(random_state=0).fit(scaled)
+        fitted = time.perf_counter()
+        grid = gp.grid(world.extent, 0.2)
+        done = time.perf_counter()
+        scores = {k: round(v, 3) for k, v in score(truth, grid.probability)[0].items()}
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
+        print(
+            f"{len(scans)} scans, covariances x {factor:g}: fit {fitted - start:.1f} s, grid "
+            f"{done - fitted:.1f} s, peak {peak:.0f} MB, {scores}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":  # worker processes import this file
