@@ -43,8 +43,8 @@ _BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at on
 #: rule's error stays below 1% of the kernel's variance (``docs/quadrature.md``).
 SPREAD_LIMITS: dict[int, float] = {2: 0.1, 4: 0.2, 6: 0.3, 8: 0.4}
 
-#: Inputs with a spread ``rho`` at most this are points: one node (error below 0.2% of the
-#: kernel's variance).
+#: Axes with a spread ``rho`` at most this take one node, their mean (error at most 0.21% of the
+#: kernel's variance, ``docs/quadrature.md``); an input whose every axis does is a point.
 POINT_SPREAD = 0.01
 
 
