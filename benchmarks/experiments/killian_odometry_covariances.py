@@ -1,4 +1,4 @@
-"""Which pose covariance earns its keep on dead-reckoned Killian (issue 4)? The first N scans
+"""Which pose covariance earns its keep on dead-reckoned Killian? The first N scans
 (default 1,000), every 10th held out, hyperparameters learned from exact-pose inputs; the same GP
 given exact poses, covariances relative to the first visit within R m (``firstR``), marginal
 covariances, or covariances relative to the pose W scans earlier (``winW``).
