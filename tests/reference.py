@@ -17,6 +17,19 @@ def nn_kernel_naive(x, y, variance, bias, lengthscale):
     return variance * 2 / math.pi * math.asin(num / den)
 
 
+def nn_pairs(kernel, x, y):
+    """R&W eq. 4.29 written out for pairs of rows ``x[m], y[m]`` (any dimension, one length
+    scale): the oracle's own neural-network kernel."""
+    p = np.r_[kernel.bias**2, np.full(x.shape[1], kernel.lengthscale**-2)]
+    xt = np.column_stack([np.ones(len(x)), x])
+    yt = np.column_stack([np.ones(len(y)), y])
+    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
+    den = np.sqrt(
+        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
+    )
+    return kernel.variance * 2 / np.pi * np.arcsin(num / den)
+
+
 def se_expected_naive(mu1, S1, mu2, S2, variance, lengthscale, symmetric=False):
     """Girard's expected squared-exponential kernel, one pair at a time with explicit 2x2
     inverses and determinants: ``variance |I + L^-1 (S_i + S_j)|^-1/2 exp(-d^T (L + S_i +

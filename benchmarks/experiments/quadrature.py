@@ -47,14 +47,7 @@ def monte_carlo(kernel, mu, S, i, j, rng, draws=400_000):
     La, Lb = np.linalg.cholesky(S[i]), np.linalg.cholesky(S[j])
     xa = mu[i] + rng.normal(size=(draws, 2)) @ La.T
     xb = mu[j] + rng.normal(size=(draws, 2)) @ Lb.T
-    p = np.array([kernel.bias**2, kernel.lengthscale**-2, kernel.lengthscale**-2])
-    xt = np.column_stack([np.ones(draws), xa])
-    yt = np.column_stack([np.ones(draws), xb])
-    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
-    den = np.sqrt(
-        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
-    )
-    k = 2 / np.pi * np.arcsin(num / den)
+    k = nn_pairs(kernel, xa, xb)
     return k.mean(), k.std() / np.sqrt(draws)
 
 

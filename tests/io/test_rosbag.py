@@ -95,18 +95,31 @@ POSE_TIMES = np.arange(1.0, 3.01, 0.1)
 RANGES = [1.0, np.inf, np.nan]
 
 
+def _typestore(ros1):
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
+    return ts
+
+
+def _write_events(path, ros1, ts, events):
+    """Write ``(t, topic, type, message)`` events into a ROS 1 or ROS 2 bag at ``path``."""
+    writer = Writer1(path) if ros1 else Writer2(path, version=9)
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    with writer:
+        conns = {}
+        for t, topic, typ, msg in sorted(events, key=lambda e: e[0]):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, typ, typestore=ts)
+            writer.write(conns[topic], int(t * 1e9), ser(msg, typ))
+    return path
+
+
 def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True, poses=None):
     """A bag of SCAN_TIMES scans and POSE_TIMES poses (``poses``: {index: pose} replaced)."""
     poses = poses or {}
-    if ros1:
-        ts = get_typestore(Stores.ROS1_NOETIC)
-        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
-        writer = Writer1(path)
-        ser = ts.serialize_ros1
-    else:
-        ts = get_typestore(Stores.ROS2_HUMBLE)
-        writer = Writer2(path, version=9)
-        ser = ts.serialize_cdr
+    ts = _typestore(ros1)
     m = Messages(ts, ros1)
     events = [(t, "/scan", LASER, m.scan(t, RANGES)) for t in SCAN_TIMES]
     if second_scan_topic:
@@ -120,14 +133,7 @@ def write_bag(path, ros1, cov=None, second_scan_topic=False, odom=True, poses=No
         for k, t in enumerate(POSE_TIMES)
     ]
     events += [(0.5, "/tf_static", TF, m.tf(0.5, "base_link", "laser", MOUNT))]
-    events.sort(key=lambda e: e[0])
-    with writer:
-        conns = {}
-        for t, topic, typ, msg in events:
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, typ, typestore=ts)
-            writer.write(conns[topic], int(t * 1e9), ser(msg, typ))
-    return path
+    return _write_events(path, ros1, ts, events)
 
 
 @pytest.fixture(params=["ros2", "ros1"])
@@ -322,13 +328,7 @@ def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, b
     (a cloud without a z field) or "short" (its data cut short)."""
     from gpom.geometry import compose, inverse, rotation_matrix
 
-    if ros1:
-        ts = get_typestore(Stores.ROS1_NOETIC)
-        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
-        writer, ser = Writer1(path), ts.serialize_ros1
-    else:
-        ts = get_typestore(Stores.ROS2_HUMBLE)
-        writer, ser = Writer2(path, version=9), ts.serialize_cdr
+    ts = _typestore(ros1)
     m = Messages(ts, ros1)
     T = m.T
     events = []
@@ -388,14 +388,7 @@ def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, b
             )
             events.append((t, "/tf", TF, _tf6(m, t, "map", "odom", offset)))
     events.append((0.5, "/tf_static", TF, _tf6(m, 0.5, "base_link", "lidar", MOUNT_6)))
-    events.sort(key=lambda e: e[0])
-    with writer:
-        conns = {}
-        for t, topic, typ, msg in events:
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, typ, typestore=ts)
-            writer.write(conns[topic], int(t * 1e9), ser(msg, typ))
-    return path
+    return _write_events(path, ros1, ts, events)
 
 
 def _tf6(m, t, parent, child, p):

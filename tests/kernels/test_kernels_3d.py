@@ -7,7 +7,7 @@ import pytest
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
 from gpom.kernels._arcsine import arcsine_gram, arcsine_gram_numpy
 from gpom.kernels.quadrature import spread
-from reference import gram_naive, nn_kernel_naive
+from reference import gram_naive, nn_kernel_naive, nn_pairs
 
 rng = np.random.default_rng(7)
 X = rng.normal(size=(8, 3)) * 2
@@ -133,17 +133,6 @@ def test_3d_nodes_match_the_inputs_moments_and_spread():
     np.testing.assert_allclose(spread(singular), [0.0, 2.0])
 
 
-def _nn3_pairs(kernel, x, y):
-    p = np.r_[kernel.bias**2, np.full(3, kernel.lengthscale**-2)]
-    xt = np.column_stack([np.ones(len(x)), x])
-    yt = np.column_stack([np.ones(len(y)), y])
-    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
-    den = np.sqrt(
-        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
-    )
-    return kernel.variance * 2 / np.pi * np.arcsin(num / den)
-
-
 @pytest.mark.parametrize("shape", ["round", "planar", "needle"])
 def test_3d_rule_bounds_the_error_at_large_spread_with_few_nodes(shape):
     # a ground robot's points spread in the plane, barely in height: the rule gives each
@@ -171,7 +160,7 @@ def test_3d_rule_bounds_the_error_at_large_spread_with_few_nodes(shape):
         for i, j in [(0, 1), (0, 2), (3, 4)]:
             x = mu[i] + gen.standard_normal((draws, 3)) @ A[i].T
             y = mu[j] + gen.standard_normal((draws, 3)) @ A[j].T
-            k = _nn3_pairs(nn, x, y)
+            k = nn_pairs(nn, x, y)
             assert abs(K[i, j] - k.mean()) < 0.01 * nn.variance + 3 * k.std() / np.sqrt(draws)
         nodes = np.prod(gh.node_counts(S, scale), axis=1)
         full = np.max(gh.node_counts(S, scale), axis=1) ** 3

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
+from reference import nn_pairs
 
 
 def _gaussians(rng, n, scale):
@@ -106,18 +107,6 @@ def _spread_inputs(rng, n, sd, centre=2.0):
     return mu, R @ D @ R.swapaxes(1, 2)
 
 
-def _nn_pairs(kernel, x, y):
-    """R&W eq. 4.29 written out for pairs of rows ``x[m], y[m]`` (the oracle's own kernel)."""
-    p = np.array([kernel.bias**2, kernel.lengthscale**-2, kernel.lengthscale**-2])
-    xt = np.column_stack([np.ones(len(x)), x])
-    yt = np.column_stack([np.ones(len(y)), y])
-    num = 2 * np.einsum("md,d,md->m", xt, p, yt)
-    den = np.sqrt(
-        (1 + 2 * np.einsum("md,d,md->m", xt, p, xt)) * (1 + 2 * np.einsum("md,d,md->m", yt, p, yt))
-    )
-    return kernel.variance * 2 / np.pi * np.arcsin(num / den)
-
-
 def test_node_counts_follow_the_spread_against_the_length_scale():
     from gpom.kernels.quadrature import POINT_SPREAD, SPREAD_LIMITS
 
@@ -160,7 +149,7 @@ def test_chosen_rule_bounds_the_error_at_large_spread(lengthscale, bias):
             "nij,mj->nmi", np.linalg.cholesky(S), rng.normal(size=(draws, 2))
         )
         pairs = [(0, 1), (0, 2), (2, 3), (4, 5)]
-        mc = np.array([_nn_pairs(nn, xa[i], xb[j]).mean() for i, j in pairs])
+        mc = np.array([nn_pairs(nn, xa[i], xb[j]).mean() for i, j in pairs])
         chosen = GaussHermite(2).expectation(nn, mu, S)
         two = GaussHermite(2, max_points=2).expectation(nn, mu, S)
         got = np.array([chosen[i, j] for i, j in pairs])

@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import InputError
-from gpom.geometry import rotation_matrix, rotation_rpy
+from gpom.geometry import quaternion_rpy, rotation_matrix, rotation_rpy
 from gpom.io.log import Log
-from gpom.io.pcd import cloud_scan, numbered_files, pcd_points, quaternion_rpy
+from gpom.io.pcd import cloud_scan, numbered_files, pcd_points
 from gpom.scan import SensorModel
 
 __all__ = [

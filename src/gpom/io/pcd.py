@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import InputError
-from gpom.geometry import rotation_matrix
+from gpom.geometry import quaternion_rpy, rotation_matrix, rpy_quaternion
 from gpom.io.log import Log
 from gpom.scan import Scan, SensorModel
 
@@ -45,36 +45,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 FRAMES = ("world", "sensor")
-
-
-def quaternion_rpy(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw ``[..., 3]`` of unit quaternions ``(w, x, y, z) [..., 4]`` (normalised
-    first), so that :func:`gpom.geometry.rotation_matrix` of them is the quaternion's rotation."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=-1)
-
-
-def rpy_quaternion(rpy: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(w, x, y, z) [..., 4]`` of roll, pitch, yaw ``[..., 3]`` (the inverse
-    of :func:`quaternion_rpy`)."""
-    half = 0.5 * np.asarray(rpy, dtype=float)
-    cr, sr = np.cos(half[..., 0]), np.sin(half[..., 0])
-    cp, sp = np.cos(half[..., 1]), np.sin(half[..., 1])
-    cy, sy = np.cos(half[..., 2]), np.sin(half[..., 2])
-    return np.stack(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ],
-        axis=-1,
-    )
 
 
 def cloud_scan(

@@ -39,7 +39,14 @@ from typing import Any, Literal
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.geometry import compose, inverse, rotation_matrix, rotation_rpy, wrap_angle
+from gpom.geometry import (
+    compose,
+    inverse,
+    quaternion_rpy,
+    rotation_matrix,
+    rotation_rpy,
+    wrap_angle,
+)
 from gpom.io._text import MAX_POSE_XY, AbsurdPose, Tally, counted
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
 from gpom.scan import Scan, SensorModel
@@ -86,8 +93,6 @@ def _pose(position: Any, q: Any, size: int) -> np.ndarray:
     yaw)``."""
     if size == 3:
         return np.array([position.x, position.y, _yaw(q)])
-    from gpom.io.pcd import quaternion_rpy
-
     quat = np.array([q.w, q.x, q.y, q.z], dtype=float)
     rpy = quaternion_rpy(quat) if np.linalg.norm(quat) > 0 else np.full(3, np.nan)
     return np.array([position.x, position.y, position.z, *rpy])
@@ -403,7 +408,7 @@ def _clouds(bag, raw, ok, poses, covs, t_scan, mounts, max_range) -> list[Scan]:
             pts = raw[k]["points"]
             r = np.linalg.norm(pts[np.all(np.isfinite(pts), axis=1)], axis=1)
             far.append(float(r.max(initial=0.0)))
-        max_range = float(np.nextafter(max(far, default=1.0), np.inf)) * (1 + 1e-6) + 1e-6
+        max_range = max(far, default=1.0) * (1 + 1e-6) + 1e-6
     models: dict[str, SensorModel] = {}
     scans = []
     for k in keep:
