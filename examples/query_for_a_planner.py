@@ -25,8 +25,10 @@ def main(log_path: str, samples: int = 200) -> dict:
     p = model.predict_proba(path)
     risky = p >= model.occupied_threshold
     unknown = var > 0.5 * float(np.max(var)) if var.size else np.zeros(0, bool)
+    driven = model.predict_proba(log.poses[:, :2])  # where the robot was: free space
     report = {
         "length_m": float(np.linalg.norm(goal - start)),
+        "max_p_where_driven": float(driven.max()),
         "max_p": float(p.max()),
         "risky_share": float(risky.mean()),
         "unknown_share": float(unknown.mean()),

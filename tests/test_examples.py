@@ -36,7 +36,7 @@ def test_map_a_log_writes_map_server_files(log, tmp_path):
 def test_query_for_a_planner_reports_the_path(log):
     report = _example("query_for_a_planner").main(str(log))
     assert report["length_m"] > 0 and 0.0 <= report["max_p"] <= 1.0
-    assert report["safe"] == (report["risky_share"] == 0.0)
+    assert report["max_p_where_driven"] < 0.5  # the robot's own path is free space
 
 
 def test_fuse_two_platforms_agrees_both_ways(log):
