@@ -427,6 +427,33 @@ def test_a_densely_scanned_wall_is_as_thin_as_the_sensor_noise(thin_wall):
     assert tree.n_leaves >= 4
 
 
+def test_a_point_query_fits_only_the_parts_of_split_tiles_it_needs(thin_wall, monkeypatch):
+    fits = []
+    fit_gp = GPOccupancyMap._fit_gp
+    monkeypatch.setattr(
+        GPOccupancyMap, "_fit_gp", lambda self, *a: fits.append(1) or fit_gp(self, *a)
+    )
+    bounds, r = (5.0, 3.0, 7.0, 5.0), 0.05  # the wall's split tiles
+    thin_wall.state_.forget()
+    centres = thin_wall.grid(bounds, r).cell_centres()
+    whole = len(fits)
+    X = centres[np.random.default_rng(0).choice(len(centres), 5, replace=False)]
+    full = thin_wall.predict(X)  # by the whole trees the raster left in the cache
+    thin_wall.state_.forget()
+    fits.clear()
+    part = thin_wall.predict(X)
+    assert 0 < len(fits) < whole / 2  # a few points: a few of the leaves
+    part_fits = list(fits)
+    for got, want in zip(part, full, strict=True):
+        np.testing.assert_array_equal(got, want)  # the same GPs, bit for bit
+    fits.clear()
+    again = thin_wall.predict(X)  # the partial trees were kept, and serve these points
+    assert not fits
+    np.testing.assert_array_equal(again[0], full[0])
+    thin_wall.grid(bounds, r)  # a query beyond their parts fits the parts it needs
+    assert len(fits) == whole - len(part_fits)
+
+
 def test_variance_is_low_where_seen_and_rises_smoothly_to_the_prior(thin_wall):
     """The paper's Fig. 3(c): no tile outline nor stripe where tiles disagree far from data."""
     g = thin_wall.grid((-3, -3, 15, 11), 0.05)

@@ -132,3 +132,47 @@ def test_a_tile_whose_gp_sees_every_point_does_not_split():
     # 2,000 (one GP takes them all; four would each take as many)
     assert tree_of(mean, cov, y, priority, centre).n_leaves > 1
     assert tree_of(mean, cov, y, priority, centre, max_points=2000).n_leaves == 1
+
+
+def test_a_tree_built_for_some_points_fits_only_their_parts_and_predicts_them_exactly():
+    mean, cov, y, priority, centre = wall_scene()
+    full = tree_of(mean, cov, y, priority, centre)
+    rng = np.random.default_rng(3)
+    at = np.column_stack([rng.uniform(-1.0, -0.6, 20), rng.uniform(0.2, 0.4, 20)])  # one corner
+
+    def fitted(node):
+        if node.children:
+            return sum(fitted(c) for c in node.children)
+        return int(node.gp is not None and not node.pruned)
+
+    part = tree_of(mean, cov, y, priority, centre, at=at)
+    assert full.complete and not part.complete
+    assert 0 < fitted(part) < fitted(full) // 2
+    for got, want in zip(part.predict(at), full.predict(at), strict=True):
+        np.testing.assert_array_equal(got, want)  # the same GPs, bit for bit
+    assert part.serves(at) and not part.serves(np.array([[0.9, -0.9]]))
+    with pytest.raises(RuntimeError, match="left out"):
+        part.predict(np.array([[0.9, -0.9]]))  # a part no query point reached
+
+
+def test_a_partial_tree_grows_the_parts_later_points_need_and_keeps_those_it_fitted():
+    mean, cov, y, priority, centre = wall_scene()
+    full = tree_of(mean, cov, y, priority, centre)
+    a = np.array([[-0.9, 0.3], [-0.8, 0.1]])
+    b = np.array([[0.8, 0.3], [0.9, -0.5]])
+    part = tree_of(mean, cov, y, priority, centre, at=a)
+    grown = tree_of(mean, cov, y, priority, centre, at=b, base=part)
+
+    def leaves(node):
+        return [x for c in node.children for x in leaves(c)] if node.children else [node]
+
+    kept = {id(leaf.gp) for leaf in leaves(part) if leaf.gp is not None}
+    assert kept and kept <= {id(leaf.gp) for leaf in leaves(grown)}  # reused, not refitted
+    assert grown.serves(a) and grown.serves(b)
+    for X in (a, b):
+        for got, want in zip(grown.predict(X), full.predict(X), strict=True):
+            np.testing.assert_array_equal(got, want)
+    whole = tree_of(mean, cov, y, priority, centre, base=grown)
+    assert whole.complete
+    for got, want in zip(whole.predict(a), full.predict(a), strict=True):
+        np.testing.assert_array_equal(got, want)

@@ -24,7 +24,7 @@ from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.map_state import TILE_CACHE, MapState
-from gpom.quadtree import build_tile_tree
+from gpom.quadtree import TileTree, build_tile_tree
 from gpom.scan import Scan
 from gpom.tiling import Tiling, blend, stratified_subsample, unique_indices
 from gpom.training import (
@@ -822,19 +822,26 @@ class GPOccupancyMap:
     def _predict_tile(self, tile: np.ndarray, X: np.ndarray):
         """Latent mean and variance of the query points ``X`` of one tile, in its local frame."""
         local = X - self.tiling_.centre(tile)
-        gp, kind = self._tile_gp(tile)
+        gp, kind = self._tile_gp(tile, local)
         if gp is None:  # no data: the GP prior
             return np.zeros(len(X)), self.kernel_.diag(local), kind
         m, v = gp.predict(local)
         return m, v, kind
 
-    def _tile_gp(self, tile: np.ndarray) -> tuple[LocalGP | None, str | None]:
+    def _tile_gp(
+        self, tile: np.ndarray, at: np.ndarray | None = None
+    ) -> tuple[TileTree | None, str | None]:
         """The fitted GP of ``tile`` (None without data) and what kind of tile it is; kept in
-        the state's cache until the tile's data change."""
+        the state's cache until the tile's data change. Given the query points ``at`` (the
+        tile's frame), only the parts of a split tile that reach them are fitted: a point query
+        fits the GPs it needs, a raster query all. A kept partial tree serves the queries it
+        reaches, and grows the parts a later query needs."""
         state = self.state_
-        found = state.cached(tile)
+        found, base = state.cached(tile), None
         if found is not None:
-            return found
+            base = found[0]
+            if base is None or base.complete or (at is not None and base.serves(at)):
+                return found
         idx = state.neighbours(tile)
         training = self.training_
         if idx.size == 0:
@@ -856,6 +863,8 @@ class GPOccupancyMap:
                 # models saved before split tiles keep one GP a tile
                 split_points=getattr(self, "split_points", None),
                 min_size=float(getattr(self, "min_tile_size", self.tile_size)),
+                at=at,
+                base=base,
             )
             found = (tree, "single_class_tiles" if y.min() == y.max() else None)
         size = 0 if found[0] is None else int(found[0].nbytes)

@@ -62,6 +62,8 @@ class TileTree:
 
     ``offset [d]`` is the node's centre in its tile's frame, ``size`` its side [m]; every leaf
     works in its own frame (the neural-network kernel is not translation invariant).
+    A tree built for given query points (``build_tile_tree(at=...)``) leaves out the parts
+    those points do not reach: such a part is ``pruned`` and refuses to predict.
     """
 
     offset: np.ndarray
@@ -70,6 +72,22 @@ class TileTree:
     gp: LocalGP | None = None
     children: tuple[TileTree, ...] = ()
     n_points: int = 0
+    pruned: bool = False
+
+    @property
+    def complete(self) -> bool:
+        """No part of the tree was left out."""
+        if self.children:
+            return all(c.complete for c in self.children)
+        return not self.pruned
+
+    def serves(self, X: np.ndarray) -> bool:
+        """Whether :meth:`predict` at ``X [M, d]`` (the tile's frame) needs only parts that
+        were fitted."""
+        if not self.children:
+            return not (self.pruned and len(X))
+        w = child_weights(X - self.offset, self.size)
+        return all(c.serves(X[w[:, k] > 0.0]) for k, c in enumerate(self.children))
 
     @property
     def n_leaves(self) -> int:
@@ -91,6 +109,8 @@ class TileTree:
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` at points ``X [M, d]`` in the tile's frame."""
         if not self.children:
+            if self.pruned:
+                raise RuntimeError("TileTree: this part was left out of a tree built for others")
             local = X - self.offset
             if self.gp is None:
                 return np.zeros(len(X)), self.kernel.diag(local)
@@ -153,6 +173,8 @@ def build_tile_tree(
     max_hit_fraction: float,
     split_points: int | None,
     min_size: float,
+    at: np.ndarray | None = None,
+    base: TileTree | None = None,
 ) -> TileTree:
     """The :class:`TileTree` of the tile centred at ``centre [d]`` (world) from the training
     points of its window (``mean [N, d]`` world, ``cov [N, d, d]``, ``y [N]``, draw
@@ -168,23 +190,47 @@ def build_tile_tree(
     (:func:`window_half`). A leaf draws at most ``max_points`` of its window's points
     (:func:`~gpom.tiling.stratified_subsample`, by the global priorities: overlapping leaves
     share the points they overlap on) and ``fit_gp(mean, cov, y)`` fits its GP in its frame.
+    With query points ``at [M, d]`` (the tile's frame), only the parts whose blend weights
+    reach them are fitted (the others ``pruned``): their predictions there are those of the
+    whole tree, bit for bit. ``base``, a tree built before for other points of the same data,
+    lends the parts it fitted: only its pruned parts are fitted (those ``at`` reaches).
     """
     centre = np.asarray(centre, dtype=float)
     sd = spread(cov) if len(cov) else np.zeros(0)
 
-    def node(rows: np.ndarray, offset: np.ndarray, side: float, pad: float) -> TileTree:
-        # a split helps only where the cap would thin the window's points
-        splits = split_points is not None and len(rows) > max(split_points, max_points)
-        # no finer than the inputs resolve: a child is SPLIT_SPREAD of their spreads at least
-        resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
-        if resolved and 0.5 * side >= min_size * (1.0 - 1e-9):
+    def node(
+        rows: np.ndarray,
+        offset: np.ndarray,
+        side: float,
+        pad: float,
+        q: np.ndarray | None,
+        lent: TileTree | None,
+    ) -> TileTree:
+        if lent is not None and not lent.children and not lent.pruned:
+            return lent  # fitted before
+        if q is not None and len(q) == 0:  # no query here: what was fitted before, or nothing
+            if lent is not None:
+                return lent
+            return TileTree(offset, side, kernel, n_points=len(rows), pruned=True)
+        if lent is not None and lent.children:
+            split = True
+        else:
+            # a split helps only where the cap would thin the window's points
+            splits = split_points is not None and len(rows) > max(split_points, max_points)
+            # no finer than the inputs resolve: a child is SPLIT_SPREAD of their spreads at least
+            resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
+            split = resolved and 0.5 * side >= min_size * (1.0 - 1e-9)
+        if split:
             children = []
-            for sign in child_signs(len(centre)):
-                at = offset + 0.25 * side * sign
-                d = np.max(np.abs(mean[rows] - (centre + at)), axis=1)  # L-inf from its centre
+            w = None if q is None else child_weights(q - offset, side)
+            for k, sign in enumerate(child_signs(len(centre))):
+                middle = offset + 0.25 * side * sign
+                d = np.max(np.abs(mean[rows] - (centre + middle)), axis=1)  # L-inf from its centre
                 half = window_half(d, 0.25 * side + 0.5 * pad, 0.5 * side + pad, split_points)
                 inside = rows[d <= half]
-                children.append(node(inside, at, 0.5 * side, half - 0.25 * side))
+                reach = None if w is None else q[w[:, k] > 0.0]
+                part = lent.children[k] if lent is not None and lent.children else None
+                children.append(node(inside, middle, 0.5 * side, half - 0.25 * side, reach, part))
             return TileTree(offset, side, kernel, children=tuple(children), n_points=len(rows))
         if rows.size == 0:
             return TileTree(offset, side, kernel)
@@ -194,4 +240,5 @@ def build_tile_tree(
 
     d = np.abs(mean - centre)
     rows = np.flatnonzero(np.all(d <= 0.5 * size + margin, axis=1))
-    return node(rows, np.zeros(len(centre)), float(size), float(margin))
+    query = None if at is None else np.asarray(at, dtype=float)
+    return node(rows, np.zeros(len(centre)), float(size), float(margin), query, base)
