@@ -1,0 +1,172 @@
+"""Path costs over the eroded free space, paths, and the next best view."""
+
+import numpy as np
+import pytest
+
+from gpom.errors import InputError
+from gpom.explore import MapRaster, next_best_view, path_costs, plan_path, traversable_mask
+
+SQRT2 = np.sqrt(2.0)
+
+
+def _l_corridor(width: int, n: int = 30) -> np.ndarray:
+    """Free: a horizontal arm (rows 2 .. 2+w-1, cols 2..25) and a vertical arm (cols 26-w..25,
+    rows 2..25)."""
+    free = np.zeros((n, n), dtype=bool)
+    free[2 : 2 + width, 2:26] = True
+    free[2:26, 26 - width : 26] = True
+    return free
+
+
+def test_l_corridor_one_cell_wide():
+    free = _l_corridor(1)
+    res = 0.1
+    pc = path_costs(free, (2, 2), resolution=res)
+    # 23 cells along, 23 up: no diagonal step past the wall at the corner
+    assert pc.costs[25, 25] == pytest.approx(46 * res, abs=1e-12)
+    cut = path_costs(free, (2, 2), resolution=res, corner_cutting=True)
+    assert cut.costs[25, 25] == pytest.approx((44 + SQRT2) * res, abs=1e-12)
+    assert np.all(np.isinf(pc.costs[~free]))
+
+
+def test_l_corridor_wide_is_the_octile_length_round_the_inner_corner():
+    w = 5
+    free = _l_corridor(w)  # horizontal arm rows 2..6; vertical arm cols 21..25
+    res = 0.2
+    start, goal, corner = (4, 2), (25, 23), (6, 21)
+
+    def octile(a, b):
+        dr, dc = abs(a[0] - b[0]), abs(a[1] - b[1])
+        return max(dr, dc) + (SQRT2 - 1.0) * min(dr, dc)
+
+    want = (octile(start, corner) + octile(corner, goal)) * res  # 38 + 4 (sqrt 2 - 1) cells
+    pc = path_costs(free, start, resolution=res)
+    assert pc.costs[goal] == pytest.approx(want, abs=1e-9)
+    # the taut string round the corner's cell centre is shorter, by less than octile's 8.3 %
+    taut = (np.hypot(2, 19) + np.hypot(19, 2)) * res
+    assert taut < pc.costs[goal] < 1.0824 * taut
+    path = pc.path_to(goal)
+    assert tuple(path.cells[0]) == start and tuple(path.cells[-1]) == goal
+    steps = np.diff(path.cells, axis=0)
+    assert np.all(np.abs(steps).max(axis=1) == 1)
+    assert np.sum(np.hypot(*steps.T)) * res == pytest.approx(path.length, abs=1e-9)
+    assert np.all(free[path.cells[:, 0], path.cells[:, 1]])
+    assert plan_path(free, start, goal, resolution=res).length == pytest.approx(want)
+
+
+def test_unreachable_cells_are_inf():
+    free = _l_corridor(3)
+    free[20:25, 5:10] = True  # a pocket of free space with no way in
+    pc = path_costs(free, (3, 3), resolution=0.5)
+    assert np.all(np.isinf(pc.costs[20:25, 5:10]))
+    assert pc.path_to((22, 7)) is None
+    assert np.isfinite(pc.costs[25, 24])
+    assert pc.costs[3, 3] == 0.0 and pc.path_to((3, 3)).length == 0.0
+
+
+def test_robot_radius_closes_a_narrow_corridor():
+    free = _l_corridor(3)  # three cells wide: the middle cell's centre is 2 cells from a wall
+    res = 0.1
+    ok = path_costs(free, (3, 3), robot_radius=0.15, resolution=res)
+    assert np.isfinite(ok.costs[24, 24])
+    assert ok.traversable.sum() < free.sum()
+    shut = path_costs(free, (3, 3), robot_radius=0.25, resolution=res)
+    assert not shut.traversable.any() and np.all(np.isinf(shut.costs))
+    # a start inside the inflated margin moves to the nearest traversable cell
+    moved = path_costs(free, (2, 5), robot_radius=0.15, resolution=res)
+    assert moved.start == (3, 5)
+    # obstacles apart from the free mask: only they are inflated
+    band = np.zeros((7, 12), dtype=bool)
+    band[2:5, 2:11] = True  # rows 2-4, unknown (not free, no obstacle) beyond col 10
+    walls = np.zeros_like(band)
+    walls[[1, 5], :] = True
+    assert not traversable_mask(band, 0.15, res)[3, 10]
+    assert traversable_mask(band, 0.15, res, obstacles=walls)[3, 10]
+    assert not traversable_mask(band, 0.15, res, obstacles=walls)[2, 10]
+    with pytest.raises(InputError):
+        path_costs(free, (40, 3))
+    with pytest.raises(InputError):
+        path_costs(free, (3, 3), robot_radius=-1.0)
+
+
+def _corridor_between_unknowns() -> MapRaster:
+    """A corridor (rows 5-9, cols 5-54) walled above and below, unknown space at both ends."""
+    p = np.full((15, 60), 0.95)
+    p[5:10, 5:55] = 0.05
+    p[:, :5] = 0.5
+    p[:, 55:] = 0.5
+    return MapRaster(p, (0.0, 0.0), 0.25)
+
+
+def test_nearer_of_two_equal_frontiers_wins():
+    room = _corridor_between_unknowns()
+    robot = room.centre(7, 20)  # 15 cells from the left frontier, 34 from the right
+    nbv = next_best_view(room, robot, lambda_=0.1, n_beams=32, max_range=4.0)
+    t = nbv.table
+    assert len(t.gain) == 2 and set(t.source) == {"frontier"}
+    assert t.gain[0] == pytest.approx(t.gain[1], rel=1e-6)
+    left = int(np.argmin(t.poses[:, 0]))
+    assert nbv.index == left
+    assert tuple(t.cells[left]) == (7, 5)
+    assert t.cost[left] == pytest.approx(15 * 0.25) and t.cost[1 - left] == pytest.approx(34 * 0.25)
+    assert nbv.utility == pytest.approx(t.gain[left] - 0.1 * t.cost[left])
+    assert tuple(nbv.path.cells[0]) == (7, 20) and tuple(nbv.path.cells[-1]) == (7, 5)
+    assert nbv.path.length == pytest.approx(t.cost[left])
+    # with the robot nearer the right end, the right frontier wins
+    other = next_best_view(room, room.centre(7, 45), lambda_=0.1, n_beams=32, max_range=4.0)
+    assert other.pose[0] > 40 * 0.25
+    # the exponential weighting agrees
+    exp = next_best_view(room, robot, utility="exponential", lambda_=0.1, n_beams=32)
+    assert exp.index == left
+    # a narrow field of view turns to the unknown
+    fan = next_best_view(room, robot, fov=np.pi / 2, n_beams=9, max_range=4.0)
+    assert np.cos(fan.pose[2]) < -0.5
+
+
+def _room_and_nook(p_known: float = 0.05) -> MapRaster:
+    """A corridor (rows 18-22, cols 20-58) between a big unexplored room (cols 0-19) and a small
+    unexplored nook (cols 59-60, rows 18-22) walled in."""
+    p = np.full((40, 80), 0.95)
+    var = np.full(p.shape, 0.01)
+    p[:, :20] = 0.5
+    var[:, :20] = 1.0
+    p[18:23, 20:59] = p_known
+    p[18:23, 59:61] = 0.5
+    var[18:23, 59:61] = 1.0
+    return MapRaster(p, (0.0, 0.0), 0.25, variance=var)
+
+
+@pytest.mark.parametrize("gain", ["mi", "variance", "entropy"])
+def test_a_big_unexplored_room_beats_a_small_nook(gain):
+    room = _room_and_nook()
+    robot = room.centre(20, 39)  # 19 cells from either frontier
+    nbv = next_best_view(room, robot, gain=gain, lambda_=0.1, n_beams=32, max_range=5.0)
+    t = nbv.table
+    assert len(t.gain) == 2
+    assert t.cost[0] == pytest.approx(t.cost[1])
+    assert nbv.pose[0] < 10.0  # the room's side
+    assert t.gain[nbv.index] > t.gain[1 - nbv.index]
+    # explore_lite's gain, the frontier's size, cannot tell them apart
+    lite = next_best_view(room, robot, gain="frontier_size", utility="explore_lite")
+    assert lite.table.gain[0] == lite.table.gain[1] == 5 * 0.25
+    assert lite.table.utility[0] == pytest.approx(1.25 - 3.0 * lite.table.cost[0])
+
+
+def test_given_candidates_samples_and_unreachable():
+    room = _room_and_nook()
+    robot = room.centre(20, 39)
+    inside_wall = room.centre(30, 40)  # deep in the wall: nowhere to snap to
+    cands = np.array([robot[:2] + [1.0, 0.0], inside_wall])
+    nbv = next_best_view(room, robot, cands, lambda_=0.0, n_beams=8, max_range=2.0)
+    assert list(nbv.table.source) == ["given", "given"]
+    assert np.isinf(nbv.table.cost[1]) and nbv.table.utility[1] == -np.inf
+    assert nbv.index == 0
+    a = next_best_view(room, robot, n_samples=5, seed=1, n_beams=8, max_range=2.0)
+    b = next_best_view(room, robot, n_samples=5, seed=1, n_beams=8, max_range=2.0)
+    assert list(a.table.source).count("sample") == 5
+    assert np.array_equal(a.table.cells, b.table.cells)
+    assert np.array_equal(a.table.utility, b.table.utility)
+    none = next_best_view(room, robot, np.atleast_2d(inside_wall), n_beams=8)
+    assert none.pose is None and none.index == -1 and none.path is None
+    with pytest.raises(InputError):
+        next_best_view(room, robot, gain="bogus")
