@@ -1,5 +1,6 @@
 """Simulated worlds and a simulated 2D laser range finder (DESIGN.md §2)."""
 
+from gpom.sim.floorplans import floor_plan
 from gpom.sim.laser import (
     DENSE,
     REGIMES,
@@ -21,6 +22,7 @@ __all__ = [
     "SensingRegime",
     "World",
     "cast_rays",
+    "floor_plan",
     "poses_along",
     "simulate_scans",
     "street",
