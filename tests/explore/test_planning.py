@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from gpom.errors import InputError
-from gpom.explore import MapRaster, next_best_view, path_costs, plan_path, traversable_mask
+from gpom.explore import (
+    MapRaster,
+    as_raster,
+    next_best_view,
+    path_costs,
+    plan_path,
+    traversable_mask,
+)
 
 SQRT2 = np.sqrt(2.0)
 
@@ -170,3 +177,36 @@ def test_given_candidates_samples_and_unreachable():
     assert none.pose is None and none.index == -1 and none.path is None
     with pytest.raises(InputError):
         next_best_view(room, robot, gain="bogus")
+
+
+def test_gp_map_and_log_odds_grid_of_the_same_scans():
+    """Both maps of a few simulated scans in a floor plan: frontiers, a reachable next view."""
+    from gpom.baseline import OccupancyGridMap
+    from gpom.mapper import GPOccupancyMap
+    from gpom.scan import SensorModel
+    from gpom.sim import floor_plan, simulate_scans
+
+    world = floor_plan(0, size=(16.0, 12.0), resolution=0.05, clutter=0)
+    s = world.regions["start"]
+    x, y = 0.5 * (s[0] + s[2]), 0.5 * (s[1] + s[3])
+    poses = np.array([[x - 2.0, y, 0.0], [x, y, 0.0], [x + 2.0, y, 0.0]])
+    scans = simulate_scans(world, poses, SensorModel(max_range=6.0), 120, 2 * np.pi, rng=0)
+    bounds = world.extent
+    log_odds = OccupancyGridMap(resolution=0.1).fit(scans)
+    gp = GPOccupancyMap().fit(scans).grid(bounds, 0.1)
+    for map_, gain in [(log_odds, "mi"), (log_odds, "entropy"), (gp, "mi"), (gp, "variance")]:
+        nbv = next_best_view(
+            map_,
+            poses[1],
+            gain=gain,
+            n_beams=24,
+            max_range=6.0,
+            robot_radius=0.2,
+            min_frontier_size=3,
+        )
+        assert len(nbv.frontiers) >= 1 and nbv.pose is not None
+        raster = as_raster(map_)
+        r, c = nbv.path.cells[-1]
+        assert raster.free[r, c]
+        assert np.all(raster.free[nbv.path.cells[:, 0], nbv.path.cells[:, 1]])
+        assert np.all(np.isfinite(nbv.table.gain))

@@ -62,7 +62,7 @@ __all__ = [
 ]
 
 #: Samples (poses x beams x steps) handled at a time.
-_CHUNK = 1 << 21
+_CHUNK = 1 << 19
 
 _TWO_PI = 2.0 * np.pi
 
