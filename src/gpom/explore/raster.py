@@ -124,7 +124,9 @@ def as_raster(
         :class:`~gpom.baseline.OccupancyGridMap`, or a probability array ``[ny, nx]``.
     origin, resolution : for an array (default ``(0, 0)`` and ``1``); override the map's otherwise.
     variance : variance ``[ny, nx]`` to attach (overrides the map's).
-    thresholds : ``(free, occupied)`` (default: the map's, else ``(0.3, 0.7)``).
+    thresholds : ``(free, occupied)`` (default: the map's, else ``(0.3, 0.7)``). The log-odds
+        grid's default update leaves a cell passed once at ``p = 0.40``: unknown at 0.3; give it
+        thresholds of its own (e.g. ``(0.45, 0.55)``) to count such cells free.
     """
     var = getattr(map_, "variance", None)
     thr = getattr(map_, "thresholds", None)
