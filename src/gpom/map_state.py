@@ -149,6 +149,33 @@ class MapState:
         state.add(training)
         return state
 
+    @classmethod
+    def restore(
+        cls, training: TrainingSet, keys: np.ndarray, counts: dict[str, int], **kwargs
+    ) -> MapState:
+        """The state that holds exactly ``training``'s points, in their order, with their
+        identities ``keys [N]`` (a saved state's :attr:`training` and :attr:`keys`,
+        :mod:`gpom.io.model`) and beam ``counts``: nothing merged again, the priorities
+        recomputed from the keys and weights (the same bits), the tile cache empty. Other
+        arguments as the constructor's."""
+        state = cls(**kwargs)
+        n = len(training)
+        state.n = n
+        state._mean = np.array(training.mean, dtype=float)
+        state._cov = np.array(training.cov, dtype=float)
+        state._y = np.array(training.y, dtype=float)
+        state._scan = np.array(training.scan, dtype=np.int64)
+        state._weight = np.array(training.weight, dtype=float)
+        state._key = np.array(keys, dtype=np.int64)
+        state._e = exponential_keys(state._key, state.seed)
+        state._priority = state._e / state._weight
+        state._sorted = np.argsort(state._key, kind="stable")
+        state._sorted_keys = state._key[state._sorted]
+        state.counts = {k: int(v) for k, v in counts.items()}
+        if n:
+            state._bucket(np.arange(n))
+        return state
+
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
