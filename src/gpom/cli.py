@@ -211,6 +211,7 @@ _MAP_FLAGS = {
     "scheduler": "scheduler",
     "save_model": "save_model",
     "prior": "prior",
+    "allow_pickle": "allow_pickle",
     "stride": "stride",
     "max_scans": "max_scans",
     "tile_size": "model.tile_size",
@@ -225,7 +226,7 @@ _REPLAY_FLAGS = {k: v for k, v in _MAP_FLAGS.items() if not k.startswith("hold_o
 }
 _QUERY_FLAGS = {
     k: k for k in ("out", "resolution", "region", "thresholds", "workers", "executor", "outputs")
-} | {"scheduler": "scheduler", "keep_tiles": "keep_tiles"}
+} | {"scheduler": "scheduler", "keep_tiles": "keep_tiles", "allow_pickle": "allow_pickle"}
 
 
 def _pairs(text: str, flag: str) -> list[tuple[str, str]]:
@@ -465,6 +466,7 @@ def _query_points(args: argparse.Namespace) -> int:
             executor=config.executor,
             scheduler=config.scheduler,
             progress=display,
+            allow_pickle=config.allow_pickle,
         )
     except KeyboardInterrupt:
         display.close()
@@ -489,7 +491,8 @@ def _query_points(args: argparse.Namespace) -> int:
 def _merge(args: argparse.Namespace) -> int:
     from gpom.pipeline import merge_models
 
-    path, info = merge_models([Path(p) for p in args.models], Path(args.out))
+    paths = [Path(p) for p in args.models]
+    path, info = merge_models(paths, Path(args.out), allow_pickle=_flag(args, "allow_pickle"))
     if not _flag(args, "quiet"):
         print(
             f"{len(args.models)} models, {info['scans']} scans, {info['training_points']} "
@@ -534,7 +537,7 @@ MAIN_EXAMPLES = """\
 examples:
   gpom map killian.g2o.zip --out killian --poses corrected --resolution 0.2
   gpom map run.bag --out run --set reader.scan_topic=/scan --workers 4
-  gpom query killian/model.pkl --region 10,-5,30,10 --resolution 0.05 --out detail
+  gpom query killian/model.gpom --region 10,-5,30,10 --resolution 0.05 --out detail
   gpom replay freiburg-079-corrected.log.gz --out replay --every 30
   gpom demo street --out street-demo
 
@@ -551,7 +554,7 @@ examples:
 outputs (in --out): map.yaml + map.pgm (ROS map_server / Nav2, trinary), map.npz
 (probability, variance, mean, classes, origin, resolution), probability/variance/classes .tif
 (GeoTIFF) and .png (figures with the trajectory), config.yaml (the resolved settings),
-summary.json, model.pkl (--save-model). A run that was stopped (Ctrl-C, kill -9) resumes when
+summary.json, model.gpom (--save-model). A run that was stopped (Ctrl-C, kill -9) resumes when
 the same command is started again: finished tiles are kept in OUT/tiles/.
 
 every setting has a key in the --config YAML file (flags override it); 'gpom map --set
@@ -566,14 +569,14 @@ outputs (in --out): snapshots/map_<t>s.yaml + .pgm + .png (the whole map every -
 of log time), animation.gif (or .mp4), replay.json (each scan's update and window
 milliseconds, their median and 99th percentile, the real-time factor, the model's growth),
 growth.png, and the final map as gpom map writes it (map.yaml + map.pgm, map.npz, GeoTIFFs,
-figures, config.yaml, summary.json; model.pkl with --save-model). Scans without timestamps
+figures, config.yaml, summary.json; model.gpom with --save-model). Scans without timestamps
 are replayed in the log's order, one second a scan."""
 
 QUERY_EXAMPLES = """\
 examples:
-  gpom query killian/model.pkl --out killian-fine --resolution 0.05
-  gpom query killian/model.pkl --out detail --region 10,-5,30,10 --resolution 0.02
-  gpom query killian/model.pkl --points goals.csv --out goals-p.csv
+  gpom query killian/model.gpom --out killian-fine --resolution 0.05
+  gpom query killian/model.gpom --out detail --region 10,-5,30,10 --resolution 0.02
+  gpom query killian/model.gpom --points goals.csv --out goals-p.csv
 
 --points FILE.csv: predict at the points of a CSV file (a header naming the columns x and y,
 in any order, other columns ignored; or two columns x,y without a header; '#' comments) and
@@ -581,7 +584,9 @@ write --out FILE.csv with the header x,y,p,variance,class: p the probability of 
 variance the GP's latent variance, class the code 0 free, 1 occupied, 2 unsure (by
 --thresholds, default the map's). Not with --region, --resolution, --outputs, --keep-tiles.
 
-The model comes from 'gpom map ... --save-model'. Model files are pickles: load only your own.
+The model comes from 'gpom map ... --save-model'. Model files are data (a zip of JSON and
+numeric arrays), safe to share; a model.pkl of an earlier gpom is a pickle, read only with
+--allow-pickle: unpickling runs code from the file.
 """
 
 
@@ -666,7 +671,10 @@ def _add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
     p.add_argument(
         "--save-model", action="store_const", const="true", help=_help(cls, "save_model")
     )
-    p.add_argument("--prior", metavar="MODEL.pkl", help=_help(cls, "prior"))
+    p.add_argument("--prior", metavar="MODEL.gpom", help=_help(cls, "prior"))
+    p.add_argument(
+        "--allow-pickle", action="store_const", const="true", help=_help(cls, "allow_pickle")
+    )
     _add_run_flags(p, cls)
 
 
@@ -729,14 +737,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Merge the training points of models saved by 'gpom map --save-model' "
         "(same frame, same model settings) into one model: the map of one fit on all their "
         "scans, with the first model's hyperparameters and PLSC. Sample it with gpom query.",
-        epilog="example:\n  gpom merge robot1/model.pkl robot2/model.pkl --out both.pkl\n"
-        "  gpom query both.pkl --out both-map",
+        epilog="example:\n  gpom merge robot1/model.gpom robot2/model.gpom --out both.gpom\n"
+        "  gpom query both.gpom --out both-map",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     mg.add_argument(
-        "models", nargs="+", metavar="MODEL.pkl", help="the models (the first one's fit kept)"
+        "models", nargs="+", metavar="MODEL.gpom", help="the models (the first one's fit kept)"
     )
-    mg.add_argument("--out", required=True, metavar="FILE.pkl", help="the merged model file")
+    mg.add_argument("--out", required=True, metavar="FILE.gpom", help="the merged model file")
+    mg.add_argument(
+        "--allow-pickle",
+        action="store_true",
+        help="also read pickled model files (model.pkl) of an earlier gpom: unpickling runs "
+        "code from the file, so only for files you trust",
+    )
     mg.set_defaults(func=_merge)
 
     q = sub.add_parser(
@@ -749,7 +763,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=QUERY_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    q.add_argument("model", nargs="?", metavar="MODEL", help="the model file (model.pkl)")
+    q.add_argument("model", nargs="?", metavar="MODEL", help="the model file (model.gpom)")
+    q.add_argument(
+        "--allow-pickle",
+        action="store_const",
+        const="true",
+        help=_help(QueryConfig, "allow_pickle"),
+    )
     q.add_argument(
         "--points",
         metavar="FILE.csv",

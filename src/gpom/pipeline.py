@@ -73,7 +73,7 @@ into training points), ``fit`` (the rest of the fit), ``tiles``, ``write`` and, 
 ``hold_out``, ``score`` (``training`` counts scans, ``tiles`` and ``score`` count tiles; the
 others report ``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
 
-_MODEL_CACHE = "model.pkl"
+_MODEL_CACHE = "model.gpom"
 
 
 @dataclass
@@ -601,9 +601,12 @@ def sample_and_write(
     progress: Progress | None,
     seconds: dict[str, float],
     position_covs: np.ndarray | None = None,
+    share_file: bool = True,
 ) -> tuple[OccupancyGrid, dict[str, list[Path]]]:
     """Sample ``model`` on ``config``'s grid, tiles kept in ``OUT/tiles`` (workers load
-    ``model_file``), and write the outputs: the step ``gpom map`` and ``gpom query`` share."""
+    ``model_file``; without ``share_file`` they are sent the model instead: a pickled file read
+    with ``allow_pickle``), and write the outputs: the step ``gpom map`` and ``gpom query``
+    share."""
     grid = predict_grid(
         model,
         config.region,
@@ -615,7 +618,7 @@ def sample_and_write(
         tile_dir=out / "tiles",
         keep_tiles=True,
         digest=_digest(model_file),
-        model_file=model_file,
+        model_file=model_file if share_file else None,
         progress=progress,
     )
     seconds["tiles"] = grid.info["seconds"]
@@ -674,7 +677,9 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         with _stage(None, "fit", seconds), single_blas_thread():  # timed; shown in two steps
             free, occ = config.thresholds
             if config.prior:  # continue a saved model: its fit kept, the log's points added
-                prior = load_model(Path(config.prior).expanduser())
+                prior = load_model(
+                    Path(config.prior).expanduser(), allow_pickle=config.allow_pickle
+                )
                 model = prior.model  # its settings kept, but for how it is refreshed
                 model.n_jobs = config.workers
                 model.refresh_every = config.model.refresh_every
@@ -724,7 +729,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             model.free_threshold, model.occupied_threshold = config.thresholds
             saved = dict(info, bounds=list(bounds), resolution=config.resolution)
             saved["config"] = to_dict(config)
-            files["model"] = [save_model(out / "model.pkl", model, saved)]
+            files["model"] = [save_model(out / "model.gpom", model, saved)]
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
     if info.get("no_return"):
         counts["no_return"] = info["no_return"]
@@ -781,14 +786,17 @@ def _position_covs(log: Log) -> np.ndarray | None:
     return covs if np.any(covs) else None
 
 
-def merge_models(paths: list[Path], out: Path) -> tuple[Path, dict[str, Any]]:
+def merge_models(
+    paths: list[Path], out: Path, allow_pickle: bool = False
+) -> tuple[Path, dict[str, Any]]:
     """Fuse the saved models at ``paths`` (one frame, the same model settings) into one model
     file ``out`` (:meth:`~gpom.mapper.GPOccupancyMap.merge`: the map of one fit on all their
     scans, the first model's hyperparameters and PLSC). Returns the file and its ``info``
-    (trajectories joined, bounds covering all)."""
+    (trajectories joined, bounds covering all). ``allow_pickle``: also read pickled model
+    files of earlier gpom versions (:func:`~gpom.io.model.load_model`)."""
     if len(paths) < 2:
         raise InputError("merge: give at least two model files")
-    saved = [load_model(p) for p in paths]
+    saved = [load_model(p, allow_pickle=allow_pickle) for p in paths]
     model = saved[0].model
     for p, other in zip(paths[1:], saved[1:], strict=True):
         try:
@@ -822,7 +830,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
     path = Path(config.model_file).expanduser().resolve()
     seconds: dict[str, float] = {}
     with _stage(progress, "read", seconds):
-        saved = load_model(path)
+        saved = load_model(path, allow_pickle=config.allow_pickle)
     model, info = saved.model, saved.info
     out = output_folder(config)
     config.model_file, config.out = str(path), str(out)
@@ -846,6 +854,7 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         progress,
         seconds,
         position_covs=info.get("position_covs"),
+        share_file=not saved.pickled,
     )
     counts = {"command": "query", "model": str(path), "log": info.get("log")}
     counts.update(info.get("counts", {}))
@@ -866,6 +875,7 @@ def query_points(
     executor: str = "auto",
     scheduler: str | None = None,
     progress: Progress | None = None,
+    allow_pickle: bool = False,
 ) -> dict[str, Any]:
     """Predict a saved model (``gpom map --save-model``) at the points of a CSV file.
 
@@ -876,7 +886,8 @@ def query_points(
     (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
     ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
     (free, occupied; default: the model's). Bad input raises
-    :class:`~gpom.errors.InputError` before anything is written.
+    :class:`~gpom.errors.InputError` before anything is written. ``allow_pickle``: also read
+    a pickled model file of an earlier gpom (:func:`~gpom.io.model.load_model`).
 
     Returns plain data: ``points`` (count), ``model``, ``points_file``, ``out`` (a
     :class:`~pathlib.Path`), ``thresholds``, ``classes`` (shares), ``tiles`` and ``seconds``.
@@ -901,7 +912,8 @@ def query_points(
     check_writable(out.parent)
     seconds: dict[str, float] = {}
     with _stage(progress, "read", seconds):
-        model = load_model(path).model
+        saved = load_model(path, allow_pickle=allow_pickle)
+        model = saved.model
         points = read_points(points_path, dim=model.dim_)
     if thresholds is None:
         thresholds = (float(model.free_threshold), float(model.occupied_threshold))
@@ -913,7 +925,7 @@ def query_points(
         workers=workers,
         executor=executor,
         scheduler=scheduler,
-        model_file=path,
+        model_file=None if saved.pickled else path,
         progress=progress,
     )
     seconds["tiles"] = info.pop("seconds")

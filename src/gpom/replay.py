@@ -349,7 +349,9 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     with single_blas_thread():
         start = time.perf_counter()
         if config.prior:
-            model = load_model(Path(config.prior).expanduser()).model
+            model = load_model(
+                Path(config.prior).expanduser(), allow_pickle=config.allow_pickle
+            ).model
             model.refresh_every = config.model.refresh_every
             n_fit = 0
         else:
@@ -412,7 +414,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     tiles = out / "tiles"
     tiles.mkdir(parents=True, exist_ok=True)
     info = model_info(log, log_path, config.poses, model, trajectory)
-    model_file = save_model(tiles / "model.pkl", model, info)
+    model_file = save_model(tiles / "model.gpom", model, info)
     bounds = config.region or default_bounds(model, resolution)
     config.region = tuple(bounds)
     title = f"{log_path.name} ({config.poses} poses, replayed)"
@@ -423,7 +425,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     )
     if config.save_model:
         saved = dict(info, bounds=list(bounds), resolution=resolution, config=to_dict(config))
-        files["model"] = [save_model(out / "model.pkl", model, saved)]
+        files["model"] = [save_model(out / "model.gpom", model, saved)]
     frames.append(_frame(grid, float(times[-1]), len(scans)))
     if recording:
         from gpom.io.rrd import write_recording

@@ -359,6 +359,17 @@ def _scheduler():
     )
 
 
+def _allow_pickle():
+    return field(
+        default=False,
+        metadata=doc(
+            "also read a pickled model file (model.pkl) of an earlier gpom: unpickling runs "
+            "code from the file, so only for files you trust",
+            flag="--allow-pickle",
+        ),
+    )
+
+
 def _keep_tiles():
     return field(
         default=False, metadata=doc("keep OUT/tiles/ after a finished run", flag="--keep-tiles")
@@ -482,7 +493,10 @@ class MapConfig:
         ),
     )
     save_model: bool = field(
-        default=False, metadata=doc("also write the fitted model (model.pkl)", flag="--save-model")
+        default=False,
+        metadata=doc(
+            "also write the fitted model (model.gpom: data, safe to share)", flag="--save-model"
+        ),
     )
     prior: str | None = field(
         default=None,
@@ -493,6 +507,7 @@ class MapConfig:
             path=True,
         ),
     )
+    allow_pickle: bool = _allow_pickle()
     workers: int | None = _workers("processes building the training points and computing tiles")
     executor: str = _executor()
     scheduler: str | None = _scheduler()
@@ -531,6 +546,7 @@ class QueryConfig:
     executor: str = _executor()
     scheduler: str | None = _scheduler()
     keep_tiles: bool = _keep_tiles()
+    allow_pickle: bool = _allow_pickle()
 
 
 ANIMATIONS = ("gif", "mp4", "none")
