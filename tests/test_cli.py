@@ -111,7 +111,7 @@ def test_outputs_summary_and_query(work):
     assert any(line.split()[:1] == ["map_server"] and "room/map.yaml" in line for line in lines)
     assert "gpom: fitting..." in err and "gpom: tiles" in err  # progress, not a terminal
     names = {p.name for p in (work / "room").iterdir()}
-    assert {"map.yaml", "map.pgm", "map.npz", "config.yaml", "summary.json", "model.pkl"} <= names
+    assert {"map.yaml", "map.pgm", "map.npz", "config.yaml", "summary.json", "model.gpom"} <= names
     assert "tiles" not in names and not [n for n in names if n.startswith(".")]
     config = (work / "room" / "config.yaml").read_text()
     assert "poses: odometry" in config and "range_std: 0.03" in config
@@ -123,7 +123,7 @@ def test_outputs_summary_and_query(work):
     x0, y0 = grid.origin + 2 * grid.resolution
     region = f"{x0},{y0},{x0 + 3},{y0 + 2}"
     rc, out, err = run(
-        "query", "room/model.pkl", "--region", region, "--resolution", "0.25", "--out", "detail",
+        "query", "room/model.gpom", "--region", region, "--resolution", "0.25", "--out", "detail",
         "--outputs", "npz", cwd=work,
     )  # fmt: skip
     assert rc == 0, err
@@ -144,14 +144,14 @@ def test_query_at_points(work):
         "--poses", "odometry", "-q", cwd=work,
     )  # fmt: skip
     assert rc == 0, err
-    model = load_model(work / "room" / "model.pkl").model
+    model = load_model(work / "room" / "model.gpom").model
     lo, hi = model.training_.mean.min(axis=0) - 1, model.training_.mean.max(axis=0) + 1
     points = np.random.default_rng(3).uniform(lo, hi, size=(40, 2))
     rows = [f"p{k},{y!r},{x!r}" for k, (x, y) in enumerate(points.tolist())]
     (work / "pts.csv").write_text("# goals\nname,y,x\n" + "\n".join(rows) + "\n")
     (work / "bare.csv").write_text("".join(f"{x!r},{y!r}\n" for x, y in points[:5].tolist()))
     rc, out, err = run(
-        "query", "room/model.pkl", "--points", "pts.csv", "--out", "pred.csv", "--workers", "2",
+        "query", "room/model.gpom", "--points", "pts.csv", "--out", "pred.csv", "--workers", "2",
         cwd=work,
     )  # fmt: skip
     assert rc == 0, err
@@ -165,7 +165,7 @@ def test_query_at_points(work):
     np.testing.assert_array_equal(table[:, 4], model.classify(points))
     assert {0, 1} <= set(table[:, 4].astype(int))  # free and occupied points among them
     rc, out, err = run(
-        "query", "room/model.pkl", "--points", "bare.csv", "--out", "sub/bare-p.csv",
+        "query", "room/model.gpom", "--points", "bare.csv", "--out", "sub/bare-p.csv",
         "--thresholds", "0.4,0.6", "--workers", "1", "-q", cwd=work,
     )  # fmt: skip
     assert rc == 0 and out == "", err
@@ -176,7 +176,7 @@ def test_query_at_points(work):
     (work / "bad.csv").write_text("x,y\n1,2\n\n# c\n3,abc\n")
     (work / "inf.csv").write_text("1,2\ninf,3\n")
     (work / "nox.csv").write_text("u,y\n1,2\n")
-    query = ["query", "room/model.pkl", "--points"]
+    query = ["query", "room/model.gpom", "--points"]
     cases = {
         "bad": (["bad.csv"], "bad.csv:5: field 'y': expected a number, got 'abc'"),
         "inf": (["inf.csv"], "inf.csv:2: field 'x': expected a finite number, got 'inf'"),
@@ -287,7 +287,7 @@ def test_help_version_and_plain_errors(capsys, tmp_path):
     assert "examples:" in text and "gpom map killian.g2o.zip" in text
     assert "--resolution M" in text and "(default: 0.1)" in text
     assert "--poses SOURCE" in text and "given, odometry, corrected" in text
-    assert "gpom query killian/model.pkl" in text and "gpom 0." in text
+    assert "gpom query killian/model.gpom" in text and "gpom 0." in text
     assert main([]) == 0 and "COMMAND" in capsys.readouterr().out
     assert main(["query", str(tmp_path / "none.pkl"), "-q"]) == 2
     err = capsys.readouterr().err

@@ -22,12 +22,12 @@ def work(tmp_path, monkeypatch):
 def _map(log, out, *flags):
     rc = main(["-q", "map", log, "--config", "fast.yaml", "--out", out, "--save-model", *flags])
     assert rc == 0
-    return load_model(f"{out}/model.pkl")
+    return load_model(f"{out}/model.gpom")
 
 
 def test_map_with_a_prior_continues_the_saved_model(work):
     a = _map("a.g2o", "a")
-    b = _map("b.g2o", "b", "--prior", "a/model.pkl")
+    b = _map("b.g2o", "b", "--prior", "a/model.gpom")
     assert b.model.n_scans_ == 7 and len(b.model.training_) > len(a.model.training_)
     assert b.model.updates_["fitted_scans"] == 3 and b.model.updates_["updated_scans"] == 4
     assert b.model.updates_["hyperparameters"] == "as fitted"
@@ -37,7 +37,7 @@ def test_map_with_a_prior_continues_the_saved_model(work):
     # the prior's fit is kept: the same hyperparameters and PLSC
     assert b.model.classifier_.scale_ == a.model.classifier_.scale_
     # and the map is the saved model updated with the new log's scans
-    again = load_model("a/model.pkl").model
+    again = load_model("a/model.gpom").model
     again.update(_scans("b.g2o"))
     X = np.random.default_rng(0).uniform(-3, 3, size=(200, 2))
     np.testing.assert_allclose(b.model.predict_proba(X), again.predict_proba(X), atol=1e-9)
@@ -51,23 +51,23 @@ def _scans(log):
 
 def test_merge_fuses_saved_models(work, capsys):
     a, b = _map("a.g2o", "a"), _map("b.g2o", "b")
-    assert main(["merge", "a/model.pkl", "b/model.pkl", "--out", "both.pkl"]) == 0
-    assert "both.pkl" in capsys.readouterr().out
-    both = load_model("both.pkl")
+    assert main(["merge", "a/model.gpom", "b/model.gpom", "--out", "both.gpom"]) == 0
+    assert "both.gpom" in capsys.readouterr().out
+    both = load_model("both.gpom")
     assert both.model.n_scans_ == 7 and both.model.updates_["merged_scans"] == 4
-    assert both.info["merged_from"] == ["a/model.pkl", "b/model.pkl"]
+    assert both.info["merged_from"] == ["a/model.gpom", "b/model.gpom"]
     assert len(both.info["trajectory"]) == 7
     expect = a.model.merge(b.model)
     X = np.random.default_rng(1).uniform(-3, 3, size=(200, 2))
     np.testing.assert_array_equal(both.model.predict_proba(X), expect.predict_proba(X))
-    assert main(["-q", "query", "both.pkl", "--out", "both-map", "--outputs", "npz"]) == 0
+    assert main(["-q", "query", "both.gpom", "--out", "both-map", "--outputs", "npz"]) == 0
     assert (work / "both-map" / "map.npz").exists()
 
 
 def test_merge_refuses_other_settings_and_one_model(work, capsys):
     _map("a.g2o", "a")
     _map("b.g2o", "b", "--tile-size", "3")
-    assert main(["merge", "a/model.pkl", "b/model.pkl", "--out", "x.pkl"]) == 2
-    assert "b/model.pkl: merge: the maps differ in tile_size" in capsys.readouterr().err
-    assert main(["merge", "a/model.pkl", "--out", "x.pkl"]) == 2
-    assert not (work / "x.pkl").exists()
+    assert main(["merge", "a/model.gpom", "b/model.gpom", "--out", "x.gpom"]) == 2
+    assert "b/model.gpom: merge: the maps differ in tile_size" in capsys.readouterr().err
+    assert main(["merge", "a/model.gpom", "--out", "x.gpom"]) == 2
+    assert not (work / "x.gpom").exists()

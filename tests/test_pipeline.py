@@ -102,7 +102,7 @@ def test_a_killed_run_resumes_to_the_same_map(logs, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         map_log(config, progress=interrupt)
     tiles = tmp_path / "again" / "tiles"
-    assert stored_tiles(tiles) == 7 and (tiles / "model.pkl").is_file()
+    assert stored_tiles(tiles) == 7 and (tiles / "model.gpom").is_file()
     assert not (tmp_path / "again" / "map.npz").exists()
     again = map_log(config)
     assert again.resumed and again.grid.info["reused"] == 7 and again.grid.info["computed"] == n - 7
@@ -136,7 +136,7 @@ def test_outputs_config_and_multi_resolution(logs, tmp_path):
     x0, y0 = g.origin + 2 * g.resolution
     region = (x0, y0, x0 + 6 * g.resolution, y0 + 6 * g.resolution)
     q = QueryConfig(
-        model_file=str(out / "model.pkl"),
+        model_file=str(out / "model.gpom"),
         out=str(tmp_path / "fine"),
         region=region,
         resolution=g.resolution / 3,
@@ -183,7 +183,7 @@ def test_hold_out_scores_the_map_and_the_grid(tmp_path):
     # the same numbers from the library's own pieces: a model of the 8 scans, its raster, a grid
     train, held, points = hold_out(read_log(log).scans, 3)
     assert [s.timestamp for s in held] == [s.timestamp for s in read_log(log).scans[4:8]]
-    model = load_model(tmp_path / "out" / "model.pkl").model
+    model = load_model(tmp_path / "out" / "model.gpom").model
     assert sorted(np.unique(model.training_.scan).tolist()) == list(range(8))
     raster = load_npz(tmp_path / "out" / "map.npz")
     refs = {
@@ -227,7 +227,7 @@ def test_hold_out_scores_the_map_and_the_grid(tmp_path):
 def test_a_rerun_leaves_only_its_own_outputs(logs, tmp_path):
     out = tmp_path / "out"
     map_log(config_for(logs["g2o"], out, outputs="map_server,npz", save_model="true"))
-    assert {"map.yaml", "map.pgm", "map.npz", "model.pkl"} <= {p.name for p in out.iterdir()}
+    assert {"map.yaml", "map.pgm", "map.npz", "model.gpom"} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("mine")  # not gpom's: kept
     map_log(config_for(logs["g2o"], out, outputs="npz"))
     names = {p.name for p in out.iterdir()}

@@ -145,10 +145,10 @@ def test_gpom_replay_on_a_tiny_log(work, capsys):
         "growth.png",
         "animation.gif",
         "snapshots",
-        "model.pkl",
+        "model.gpom",
     }
     # and the final map is the fit on the first scans updated with the rest, every tile refitted
-    saved = load_model(work / "r" / "model.pkl").model
+    saved = load_model(work / "r" / "model.gpom").model
     assert saved.updates_["fitted_scans"] == 3 and saved.updates_["updated_scans"] == 6
     grid = load_npz(work / "r" / "map.npz")
     x0, y0, x1, y1 = grid.extent
@@ -180,12 +180,12 @@ def test_updates_warn_once_a_model_about_a_wide_heading_spread(caplog):
 def test_gpom_replay_continues_a_saved_model(work):
     fast = ["--config", "fast.yaml"]
     assert main(["-q", "map", "room.log", "--out", "m", "--save-model", *fast]) == 0
-    flags = ["--prior", "m/model.pkl", "--every", "0", "--save-model", *fast]
+    flags = ["--prior", "m/model.gpom", "--every", "0", "--save-model", *fast]
     assert main(["-q", "replay", "room.log", "--out", "r", *flags]) == 0
     r = json.loads((work / "r" / "summary.json").read_text())
     assert r["replay"]["fit_scans"] == 0 and r["replay"]["update"]["n"] == 9
     assert r["replay"]["snapshots"]["count"] == 0 and not any((work / "r" / "snapshots").iterdir())
-    saved = load_model(work / "r" / "model.pkl").model
+    saved = load_model(work / "r" / "model.gpom").model
     assert saved.updates_["fitted_scans"] == 9 and saved.updates_["updated_scans"] == 9
 
 

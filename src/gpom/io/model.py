@@ -29,6 +29,7 @@ import json
 import logging
 import pickle
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -89,7 +90,8 @@ def _write(fh: BinaryIO, model: Any, info: dict | None) -> None:
     doc, arrays = _document(model, dict(info or {}))
     text = json.dumps(doc, default=_plain, indent=1)
     with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-        zf.writestr(_DOCUMENT, text)
+        # no time stamp (1980-01-01): the same model and info make the same bytes
+        zf.writestr(zipfile.ZipInfo(_DOCUMENT), text, zipfile.ZIP_DEFLATED, 1)
         for name, array in arrays.items():
             with zf.open(f"{_ARRAY_DIR}{name}.npy", "w", force_zip64=True) as out:
                 np.lib.format.write_array(out, np.ascontiguousarray(array), allow_pickle=False)
@@ -250,7 +252,7 @@ class _Reader:
             text = zf.read(_DOCUMENT)
         except KeyError:
             raise InputError(f"{path}: not a gpom model file (no {_DOCUMENT})") from None
-        except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:
             raise InputError(f"{path}: damaged model file ({_DOCUMENT}: {exc})") from None
         try:
             self.doc = json.loads(text)
@@ -297,8 +299,8 @@ class _Reader:
                 array = np.lib.format.read_array(fh, allow_pickle=False)
         except KeyError:
             raise InputError(f"{self.path}: array {name!r}: missing") from None
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-            raise InputError(f"{self.path}: array {name!r}: damaged ({exc})") from None
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
+            raise InputError(f"{self.path}: array {name!r}: unreadable ({exc})") from None
         dtypes = {"f": (np.dtype(np.float64),), "i": (np.dtype(np.int64),)}
         ok = array.dtype.kind in "biuf" if kind == "n" else array.dtype in dtypes[kind]
         if not ok or (shape is not None and array.shape != shape):
