@@ -71,3 +71,68 @@ def test_merge_refuses_other_settings_and_one_model(work, capsys):
     assert "b/model.gpom: merge: the maps differ in tile_size" in capsys.readouterr().err
     assert main(["merge", "a/model.gpom", "--out", "x.gpom"]) == 2
     assert not (work / "x.gpom").exists()
+
+
+def _as_pickle(src, dst):
+    """The model file ``src`` as gpom wrote model files before they were data: a pickle."""
+    import pickle
+
+    from gpom import __version__
+
+    saved = load_model(src)
+    payload = {
+        "magic": "gpom-model",
+        "format": 2,
+        "gpom_version": __version__,
+        "model": saved.model,
+        "info": saved.info,
+    }
+    with open(dst, "wb") as fh:
+        pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    return dst
+
+
+def test_pickled_models_only_with_allow_pickle(work, capsys):
+    a = _map("a.g2o", "a")
+    _map("b.g2o", "b")
+    _as_pickle("a/model.gpom", "a.pkl")
+    _as_pickle("b/model.gpom", "b.pkl")
+    capsys.readouterr()
+    refused = [
+        ["-q", "query", "a.pkl", "--out", "qa", "--outputs", "npz"],
+        ["query", "a.pkl", "--points", "pts.csv", "--out", "p.csv"],
+        [
+            "-q",
+            "map",
+            "b.g2o",
+            "--config",
+            "fast.yaml",
+            "--out",
+            "c",
+            "--prior",
+            "a.pkl",
+            "--save-model",
+        ],
+        ["merge", "a.pkl", "b.pkl", "--out", "both.gpom"],
+    ]
+    (work / "pts.csv").write_text("x,y\n0,0\n1,1\n")
+    for argv in refused:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        last = err[-1]  # after a progress line
+        assert last.startswith("gpom: error: ") and "Traceback" not in "".join(err), (argv, err)
+        assert "a.pkl: a pickled model file" in last and "--allow-pickle" in last, err
+    assert not (work / "c").exists() and not (work / "both.gpom").exists()
+    for argv in refused:
+        assert main([a for a in argv if a != "-q"] + ["--allow-pickle"]) == 0, argv
+        err = capsys.readouterr().err
+        assert "a.pkl: unpickling a model file runs code from the file" in err, (argv, err)
+    from gpom.io.outputs import load_npz
+
+    table = np.loadtxt(work / "p.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[:, 2], a.model.predict_proba(table[:, :2]), atol=1e-12)
+    assert load_npz(work / "qa" / "map.npz").probability.size > 0
+    both = load_model("both.gpom")  # written as data
+    assert both.model.n_scans_ == 7 and not both.pickled
+    continued = load_model("c/model.gpom")
+    assert continued.model.n_scans_ == 7
