@@ -78,6 +78,12 @@ def test_round_trip_bit_for_bit_and_updates_as_the_saved_model(fitted, saved, sc
     again = copy.deepcopy(fitted).update(scans[3:])
     model.update(scans[3:])
     _assert_same_map(again, model, X, (-3.0, -3.0, 3.0, 3.0), 0.25)
+    # an updated (and refreshed) model round-trips too
+    model.refresh()
+    grown = model_io.load_model(model_io.save_model(saved.with_name("grown.gpom"), model)).model
+    assert grown.updates_["refreshed_at"] == [5] and grown.heading_warned_ is False
+    assert grown.updates_ == model.updates_ and grown.n_scans_ == 5
+    _assert_same_map(model, grown, X, (-3.0, -3.0, 3.0, 3.0), 0.25)
     # and saving the loaded model gives the same file
     first = model_io.model_bytes(fitted, INFO)
     assert model_io.model_bytes(model_io.load_model(saved).model, INFO) == first

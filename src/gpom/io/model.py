@@ -218,28 +218,32 @@ def load_model(
     """
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        with path.open("rb") as fh:
+            head = fh.read(4)
+            if head[:1] == b"\x80":  # a pickle's protocol byte, whatever the file's name
+                if not allow_pickle:
+                    raise InputError(
+                        f"{path}: a pickled model file (an earlier gpom's): unpickling runs "
+                        "code from the file; if you trust it, pass --allow-pickle "
+                        "(load_model(..., allow_pickle=True)), or refit"
+                    )
+                log.warning(
+                    "%s: unpickling a model file runs code from the file: trusted files only",
+                    path,
+                )
+                return _load_pickle(path, head + fh.read(), check_version)
+            try:
+                zf = zipfile.ZipFile(fh)
+            except zipfile.BadZipFile:
+                if head[:2] == b"PK":
+                    raise InputError(
+                        f"{path}: damaged or truncated model file (not a readable zip)"
+                    ) from None
+                raise InputError(f"{path}: not a gpom model file") from None
+            with zf:
+                return _Reader(path, zf).model(check_version)
     except OSError as exc:
-        raise InputError(f"{path}: cannot read the model file ({exc.strerror})") from None
-    if raw[:1] == b"\x80":  # a pickle's protocol byte
-        if not allow_pickle:
-            raise InputError(
-                f"{path}: a pickled model file (an earlier gpom's): unpickling runs code from "
-                "the file; if you trust it, pass --allow-pickle (load_model(..., "
-                "allow_pickle=True)), or refit"
-            )
-        log.warning("%s: unpickling a model file runs code from the file: trusted files only", path)
-        return _load_pickle(path, raw, check_version)
-    try:
-        zf = zipfile.ZipFile(io.BytesIO(raw))
-    except zipfile.BadZipFile:
-        if raw[:2] == b"PK":
-            raise InputError(
-                f"{path}: damaged or truncated model file (not a readable zip)"
-            ) from None
-        raise InputError(f"{path}: not a gpom model file") from None
-    with zf:
-        return _Reader(path, zf).model(check_version)
+        raise InputError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
 
 
 class _Reader:
@@ -359,10 +363,17 @@ class _Reader:
         model.quadrature_ = GaussHermite(**q)
         model.classifier_ = self.plsc(f + "classifier_", PLSC)
         model.calibration_ = self.get(f + "calibration_", "str")
-        model.updates_ = self.get(f + "updates_", "dict")
+        updates = self.keys(f + "updates_", list(_UPDATES))
+        for name, kind in _UPDATES.items():
+            self.get(f"{f}updates_.{name}", kind)
+        if not all(_is(v, "int") for v in updates["refreshed_at"]):
+            raise self.fail(f + "updates_.refreshed_at", "expected ints")
+        model.updates_ = updates
         model.n_scans_ = self.get(f + "n_scans_", "int")
         regions = self.get(f + "fit_regions_", "list?")
         if regions is not None:
+            if not all(isinstance(r, list) and all(_is(v, "number") for v in r) for r in regions):
+                raise self.fail(f + "fit_regions_", "expected lists of numbers")
             model.fit_regions_ = [tuple(float(v) for v in r) for r in regions]
         warned = self.get(f + "heading_warned_", "bool?")
         if warned is not None:
@@ -472,6 +483,13 @@ _FITTED = (
     "fit_regions_",
     "heading_warned_",
 )
+_UPDATES = {
+    "fitted_scans": "int",
+    "updated_scans": "int",
+    "merged_scans": "int",
+    "hyperparameters": "str",
+    "refreshed_at": "list",
+}
 _STATE = {
     "n": "int",
     "tile_size": "number",
