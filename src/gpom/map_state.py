@@ -4,8 +4,9 @@ priority, and the tiles' fitted GPs, kept until the points near them change.
 One :class:`MapState` serves every way a map is made: a batch fit builds it from all the scans'
 points (:meth:`MapState.build`), an online update, a continued model and a merge of two models
 add points to it (:meth:`MapState.add`, which merges repeated observations into the points that
-already stand for their cell), and the tile backends (:mod:`gpom.backends`) pickle it with the
-model (the tile cache left out).
+already stand for their cell), a model file restores it from its points and their keys
+(:meth:`MapState.restore`, :mod:`gpom.io.model`), and the tile backends (:mod:`gpom.backends`)
+pickle it with the model (the tile cache left out).
 
 What makes an updated map the batch map: everything a tile sees is a function of the set of
 points, not of the order they came in.

@@ -74,6 +74,7 @@ into training points), ``fit`` (the rest of the fit), ``tiles``, ``write`` and, 
 others report ``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
 
 _MODEL_CACHE = "model.gpom"
+_OLD_MODEL_CACHE = "model.pkl"  # an earlier gpom's, left by a run it did not finish
 
 
 @dataclass
@@ -366,6 +367,7 @@ def finish_run(
         result.files["config"] = [dump_config(config, out / "config.yaml", header)]
     if not keep_tiles:
         (tiles / _MODEL_CACHE).unlink(missing_ok=True)
+        (tiles / _OLD_MODEL_CACHE).unlink(missing_ok=True)
         remove_tiles(tiles)
     result.seconds["total"] = sum(  # score_grid, score_octomap: parts of score
         v for k, v in result.seconds.items() if k != "total" and not k.startswith("score_")
