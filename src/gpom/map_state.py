@@ -4,8 +4,9 @@ priority, and the tiles' fitted GPs, kept until the points near them change.
 One :class:`MapState` serves every way a map is made: a batch fit builds it from all the scans'
 points (:meth:`MapState.build`), an online update, a continued model and a merge of two models
 add points to it (:meth:`MapState.add`, which merges repeated observations into the points that
-already stand for their cell), and the tile backends (:mod:`gpom.backends`) pickle it with the
-model (the tile cache left out).
+already stand for their cell), a model file restores it from its points and their keys
+(:meth:`MapState.restore`, :mod:`gpom.io.model`), and the tile backends (:mod:`gpom.backends`)
+pickle it with the model (the tile cache left out).
 
 What makes an updated map the batch map: everything a tile sees is a function of the set of
 points, not of the order they came in.
@@ -147,6 +148,33 @@ class MapState:
         """The state of a map of ``training`` (other arguments as the constructor's)."""
         state = cls(**kwargs)
         state.add(training)
+        return state
+
+    @classmethod
+    def restore(
+        cls, training: TrainingSet, keys: np.ndarray, counts: dict[str, int], **kwargs
+    ) -> MapState:
+        """The state that holds exactly ``training``'s points, in their order, with their
+        identities ``keys [N]`` (a saved state's :attr:`training` and :attr:`keys`,
+        :mod:`gpom.io.model`) and beam ``counts``: nothing merged again, the priorities
+        recomputed from the keys and weights (the same bits), the tile cache empty. Other
+        arguments as the constructor's."""
+        state = cls(**kwargs)
+        n = len(training)
+        state.n = n
+        state._mean = np.array(training.mean, dtype=float)
+        state._cov = np.array(training.cov, dtype=float)
+        state._y = np.array(training.y, dtype=float)
+        state._scan = np.array(training.scan, dtype=np.int64)
+        state._weight = np.array(training.weight, dtype=float)
+        state._key = np.array(keys, dtype=np.int64)
+        state._e = exponential_keys(state._key, state.seed)
+        state._priority = state._e / state._weight
+        state._sorted = np.argsort(state._key, kind="stable")
+        state._sorted_keys = state._key[state._sorted]
+        state.counts = {k: int(v) for k, v in counts.items()}
+        if n:
+            state._bucket(np.arange(n))
         return state
 
     def __getstate__(self) -> dict:
