@@ -159,3 +159,15 @@ def test_hold_out_protocols_are_the_evaluations():
 
     assert HOLD_OUT_PROTOCOLS == evaluation.HOLD_OUT_PROTOCOLS
     assert MapConfig().hold_out_protocol == evaluation.HOLD_OUT_PROTOCOLS[0]
+
+
+def test_allow_pickle_comes_from_the_command_line_only(tmp_path):
+    # a configuration file from someone else must not let their pickle run code here
+    c = resolve(MapConfig, {"allow_pickle": ("true", "--allow-pickle")})
+    assert c.allow_pickle is True
+    dump_config(c, tmp_path / "config.yaml")
+    assert "allow_pickle" not in (tmp_path / "config.yaml").read_text()
+    assert resolve(MapConfig, load_yaml(tmp_path / "config.yaml", MapConfig)).allow_pickle is False
+    (tmp_path / "bad.yaml").write_text("resolution: 0.1\nallow_pickle: true\n")
+    with pytest.raises(InputError, match=r"bad.yaml:2: key 'allow_pickle' .*command line only"):
+        load_yaml(tmp_path / "bad.yaml", MapConfig)

@@ -168,7 +168,7 @@ def _refused(path, pattern, error=InputError):
     assert re.search(pattern, message), message
 
 
-def test_refuses_other_format_versions_and_gpom_versions(saved, tmp_path, monkeypatch):
+def test_the_format_version_decides_not_the_gpom_version(saved, tmp_path, monkeypatch):
     def future(d):
         d["format"] = 99
 
@@ -178,8 +178,10 @@ def test_refuses_other_format_versions_and_gpom_versions(saved, tmp_path, monkey
 
     version = gpom.__version__
     monkeypatch.setattr(gpom, "__version__", "9.9.9")
-    _refused(saved, rf"saved by gpom {re.escape(version)}, this is gpom 9.9.9", GpomError)
-    assert model_io.load_model(saved, check_version=False).gpom_version == version
+    # a model file is data: another gpom of the same format reads it (robots on two releases)
+    assert model_io.load_model(saved).gpom_version == version
+    with pytest.raises(GpomError, match=rf"saved by gpom {re.escape(version)}, this is gpom"):
+        model_io.load_model(saved, check_version=True)
 
 
 def test_refuses_damaged_truncated_and_foreign_files(saved, tmp_path):

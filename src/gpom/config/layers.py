@@ -283,6 +283,12 @@ def _walk(node, loader, root: type, prefix: str, path: Path, layer: Layer) -> No
                 v = loader.construct_object(v_node, deep=True)
                 layer[f"{dotted}.{k}"] = (v, f"{path}:{k_node.start_mark.line + 1}")
             continue
+        if _meta(root, dotted).get("command_line"):
+            flag = _meta(root, dotted).get("flag") or dotted
+            raise InputError(
+                f"{where}: key {dotted!r} is taken from the command line only ({flag}), "
+                "not from a configuration file"
+            )
         value = loader.construct_object(value_node, deep=True)
         if kind == "options" and value is not None:
             raise InputError(f"{where}: key {dotted!r}: expected a mapping, got {value!r}")
@@ -308,6 +314,8 @@ def to_dict(config: Any) -> dict[str, Any]:
     """Nested plain data (lists for tuples) of a settings dataclass."""
     out: dict[str, Any] = {}
     for f in fields(config):
+        if f.metadata.get("command_line"):
+            continue  # never written to a file (see settings.doc)
         value = getattr(config, f.name)
         if is_dataclass(value):
             out[f.name] = to_dict(value)

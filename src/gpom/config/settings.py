@@ -91,10 +91,20 @@ def doc(
     choices: tuple[str, ...] | None = None,
     flag: str | None = None,
     path: bool = False,
+    command_line: bool = False,
 ) -> dict[str, Any]:
-    """A setting's field metadata: its help, check, choices, command-line flag, and whether it
-    is a path (taken relative to the configuration file that gives it)."""
-    return {"help": help, "check": check, "choices": choices, "flag": flag, "path": path}
+    """A setting's field metadata: its help, check, choices, command-line flag, whether it
+    is a path (taken relative to the configuration file that gives it), and whether it may
+    only be given on the command line (never read from nor written to a configuration file:
+    a file from someone else must not switch it on)."""
+    return {
+        "help": help,
+        "check": check,
+        "choices": choices,
+        "flag": flag,
+        "path": path,
+        "command_line": command_line,
+    }
 
 
 # -- the settings ----------------------------------------------------------------------------------
@@ -364,8 +374,9 @@ def _allow_pickle():
         default=False,
         metadata=doc(
             "also read a pickled model file (model.pkl) of an earlier gpom: unpickling runs "
-            "code from the file, so only for files you trust",
+            "code from the file, so only for files you trust (command line only)",
             flag="--allow-pickle",
+            command_line=True,
         ),
     )
 

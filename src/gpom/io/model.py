@@ -205,14 +205,16 @@ def _init_names(cls: type) -> list[str]:
 
 # -- reading -------------------------------------------------------------------------------------
 def load_model(
-    path: str | Path, check_version: bool = True, allow_pickle: bool = False
+    path: str | Path, check_version: bool = False, allow_pickle: bool = False
 ) -> SavedModel:
     """Read a model file written by :func:`save_model`.
 
     Parameters
     ----------
     path : the file.
-    check_version : refuse a file written by another gpom version.
+    check_version : also refuse a file written by another gpom version (by default the
+        file's format version decides: a model file is data, read by any gpom of its format).
+        A pickle from another gpom version is always refused: its attributes may differ.
     allow_pickle : also read the pickled model files of earlier gpom versions. Unpickling runs
         code chosen by whoever wrote the file: only for files you trust (a warning is logged).
     """
@@ -231,7 +233,7 @@ def load_model(
                     "%s: unpickling a model file runs code from the file: trusted files only",
                     path,
                 )
-                return _load_pickle(path, head + fh.read(), check_version)
+                return _load_pickle(path, head + fh.read())
             try:
                 zf = zipfile.ZipFile(fh)
             except zipfile.BadZipFile:
@@ -517,7 +519,7 @@ def _tuples(value: Any) -> Any:
     return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
-def _load_pickle(path: Path, raw: bytes, check_version: bool) -> SavedModel:
+def _load_pickle(path: Path, raw: bytes) -> SavedModel:
     """A model file of an earlier gpom (a pickle, format 2)."""
     from gpom import __version__
 
@@ -535,7 +537,7 @@ def _load_pickle(path: Path, raw: bytes, check_version: bool) -> SavedModel:
             f"{_PICKLE_FORMAT} (pickles) and {MODEL_FORMAT}"
         )
     version = str(payload.get("gpom_version"))
-    if check_version and version != __version__:
+    if version != __version__:
         raise GpomError(
             f"{path}: saved by gpom {version}, this is gpom {__version__}: refit the map "
             "(gpom map ... --save-model)"
