@@ -161,3 +161,35 @@ def test_unscented_transform_3d_matches_monte_carlo(case):
     np.testing.assert_array_less(np.abs(mu[0] - mc_mean), 5 * se + 1e-3)
     scale = np.sqrt(np.outer(np.diag(mc_cov), np.diag(mc_cov)))
     np.testing.assert_array_less(np.abs(S[0] - mc_cov) / scale, 0.03)
+
+
+def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_transform():
+    # the structured 3-D path against the general one: every sigma point of the 9-vector
+    # input put through beam_points, for points of several scans with full pose covariances
+    from gpom.geometry import beam_points
+
+    rng = np.random.default_rng(4)
+    n_scans, n = 3, 200
+    pose = np.column_stack([rng.normal(0, 5, (n_scans, 3)), rng.uniform(-0.5, 0.5, (n_scans, 3))])
+    a = rng.normal(0, 0.05, (n_scans, 6, 6))
+    pose_cov = a @ a.swapaxes(1, 2)
+    mount = np.column_stack([rng.normal(0, 0.3, (n_scans, 3)), rng.normal(0, 0.2, (n_scans, 3))])
+    scan = rng.integers(0, n_scans, n)
+    ranges, fraction = rng.uniform(0.5, 20, n), rng.uniform(0.1, 1.0, n)
+    angles = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.4, 0.4, n)])
+    range_std, bearing_std = rng.uniform(0.01, 0.1, n), rng.uniform(0.001, 0.01, n)
+    ut = UnscentedTransform()
+    mean, cov = ut.transform_beam_points(
+        pose, pose_cov, ranges, angles, range_std, bearing_std, fraction, mount, scan
+    )
+    root = np.zeros((n, 9, 9))
+    root[:, :6, :6] = psd_sqrt(pose_cov)[scan]
+    root[:, 6, 6], root[:, 7, 7], root[:, 8, 8] = range_std, bearing_std, bearing_std
+    sig = ut.sigma_points(np.column_stack([pose[scan], ranges, angles]), root)
+    at = fraction[:, None] * sig[..., 6]
+    pts = beam_points(sig[..., :6], mount[scan][:, None], at, sig[..., 7:])
+    wm, wc, _ = ut.weights(9)
+    want = np.einsum("k,nkd->nd", wm, pts)
+    dev = pts - want[:, None]
+    np.testing.assert_allclose(mean, want, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(cov, np.einsum("k,nki,nkj->nij", wc, dev, dev), rtol=0, atol=1e-11)

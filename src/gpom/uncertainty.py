@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpom.geometry import beam_points
+from gpom.geometry import beam_points, directions, rotation_matrix
 
 __all__ = ["HEADING_STD_LIMIT", "UnscentedTransform", "psd_sqrt"]
 
@@ -114,14 +114,26 @@ class UnscentedTransform:
         root[:, n_pose, n_pose] = range_std[noisy]
         for a in range(n_pose + 1, n_in):
             root[:, a, a] = bearing_std[noisy]
-        sig = self.sigma_points(mean, root)  # [K, 2 n_in + 1, n_in]
-        direction = sig[..., n_pose + 1] if dim == 2 else sig[..., n_pose + 1 :]
-        pts = beam_points(
-            sig[..., :n_pose],
-            mount[sc][:, None, :],
-            fraction[noisy, None] * sig[..., n_pose],
-            direction,
-        )
+        if dim == 3:  # the same sigma points, each pose's rotations once (not per point)
+            pts = self._beam_sigma_points_3d(
+                pose,
+                pose_root,
+                mount,
+                sc,
+                ranges[noisy],
+                angles,
+                range_std[noisy],
+                bearing_std[noisy],
+                fraction[noisy],
+            )
+        else:
+            sig = self.sigma_points(mean, root)  # [K, 2 n_in + 1, n_in]
+            pts = beam_points(
+                sig[..., :n_pose],
+                mount[sc][:, None, :],
+                fraction[noisy, None] * sig[..., n_pose],
+                sig[..., n_pose + 1],
+            )
         wm, wc, _ = self.weights(n_in)
         m = np.einsum("k,nkd->nd", wm, pts)
         dev = pts - m[:, None, :]
@@ -137,3 +149,56 @@ class UnscentedTransform:
         cov[noisy, 1, 1] = np.einsum("nk,nk->n", w[..., 1], dev[..., 1])
         cov[noisy, 0, 1] = cov[noisy, 1, 0] = xy
         return mu, cov
+
+    def _beam_sigma_points_3d(
+        self,
+        pose: np.ndarray,
+        pose_root: np.ndarray,
+        mount: np.ndarray,
+        sc: np.ndarray,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+        range_std: np.ndarray,
+        bearing_std: np.ndarray,
+        fraction: np.ndarray,
+    ) -> np.ndarray:
+        """:func:`~gpom.geometry.beam_points` at the sigma points ``[K, 19, 3]`` of 3-D beam
+        points (inputs as :meth:`transform_beam_points` takes them, for the points ``K`` of
+        scans ``sc``), in :meth:`sigma_points`' order.
+
+        The input's square root is block-diagonal (pose, range, azimuth, elevation), so a
+        sigma point moves either the pose (12 of them, shared by every point of a scan) or
+        one of the point's own three inputs. Each scan's 13 poses are rotated once, each
+        point's direction 5 times, where the general transform takes 19 of each per point.
+        """
+        _, _, spread = self.weights(9)
+        pts = np.empty((len(sc), 19, 3))
+        step = spread * pose_root.swapaxes(-1, -2)  # [S, 6, 6], rows are the pose offsets
+        r_mount = rotation_matrix(mount[:, 3:])  # [S, 3, 3]
+        order = np.argsort(sc, kind="stable")
+        bounds = np.flatnonzero(np.diff(sc[order])) + 1
+        for rows in np.split(order, bounds):
+            s = sc[rows[0]]
+            poses = np.concatenate([pose[s][None], pose[s] + step[s], pose[s] - step[s]])
+            rot, shift = rotation_matrix(poses[:, 3:]), poses[:, :3]  # [13, 3, 3], [13, 3]
+            a, d_r, d_a = angles[rows], spread * range_std[rows], spread * bearing_std[rows]
+            t = fraction[rows]
+            # the beam's direction in the robot's frame: as measured, and at the 4 angle sigmas
+            turned = np.stack(
+                [a, a + d_a[:, None] * [1, 0], a + d_a[:, None] * [0, 1]]
+                + [a - d_a[:, None] * [1, 0], a - d_a[:, None] * [0, 1]],
+                axis=1,
+            )  # [k, 5, 2]
+            u = directions(turned) @ r_mount[s].T  # [k, 5, 3]
+            r = t * ranges[rows]
+            local = mount[s, :3] + r[:, None, None] * u  # [k, 5, 3]
+            near = mount[s, :3] + (t * (ranges[rows] + d_r))[:, None] * u[:, 0]
+            far = mount[s, :3] + (t * (ranges[rows] - d_r))[:, None] * u[:, 0]
+            # sigma 0 and the 12 pose sigmas move the robot: rotate the measured point by each
+            moved = shift[None] + np.einsum("pij,kj->kpi", rot, local[:, 0])  # [k, 13, 3]
+            at_mean = shift[0] + np.stack([near, *local[:, 1:3].swapaxes(0, 1)], 1) @ rot[0].T
+            back = shift[0] + np.stack([far, *local[:, 3:5].swapaxes(0, 1)], 1) @ rot[0].T
+            pts[rows, 0] = moved[:, 0]
+            pts[rows, 1:7], pts[rows, 7:10] = moved[:, 1:7], at_mean
+            pts[rows, 10:16], pts[rows, 16:19] = moved[:, 7:13], back
+        return pts
