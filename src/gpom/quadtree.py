@@ -16,6 +16,7 @@ those), so the map is continuous across children and tiles alike.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -37,10 +38,13 @@ __all__ = [
 ]
 
 
+@functools.cache
 def child_signs(dim: int) -> np.ndarray:
     """The ``2^dim`` children of a node, as signs ``[2^dim, dim]`` of their offsets (a quarter
-    of the node's side) from its centre, the first axis fastest."""
-    return 2.0 * corners(dim) - 1.0
+    of the node's side) from its centre, the first axis fastest (read-only: made once)."""
+    signs = 2.0 * corners(dim) - 1.0
+    signs.flags.writeable = False
+    return signs
 
 
 #: The four children of a 2-D node: lower-left, lower-right, upper-left, upper-right.
@@ -223,9 +227,13 @@ def build_tile_tree(
         if split:
             children = []
             w = None if q is None else child_weights(q - offset, side)
+            # per axis, the distances to the lower and to the upper children's centres (once
+            # for the 2^d children: each child's L-inf distance is a max of d of them)
+            X, axes = mean[rows], np.arange(len(centre))
+            apart = np.stack([np.abs(X - (centre + (offset + 0.25 * side * s))) for s in (-1, 1)])
             for k, sign in enumerate(child_signs(len(centre))):
                 middle = offset + 0.25 * side * sign
-                d = np.max(np.abs(mean[rows] - (centre + middle)), axis=1)  # L-inf from its centre
+                d = apart[(sign > 0).astype(int), :, axes].max(axis=0)  # L-inf from its centre
                 half = window_half(d, 0.25 * side + 0.5 * pad, 0.5 * side + pad, split_points)
                 inside = rows[d <= half]
                 reach = None if w is None else q[w[:, k] > 0.0]
