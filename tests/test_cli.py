@@ -294,6 +294,18 @@ def test_help_version_and_plain_errors(capsys, tmp_path):
     assert err.startswith("gpom: error: ") and "cannot read the model file" in err
 
 
+def test_every_command_help_shows_an_example(capsys):
+    from gpom.cli import COMMANDS
+
+    names = [c.__name__.rsplit(".", 1)[-1] for c in COMMANDS]
+    for name in names:
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0
+        text = capsys.readouterr().out
+        assert "examples:\n" in text and f"\n  gpom {name} " in text, name
+
+
 def test_every_documented_flag_is_a_flag():
     """Each setting whose metadata names a flag is accepted by its command, and reaches its key."""
     import dataclasses

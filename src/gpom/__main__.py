@@ -1,0 +1,7 @@
+"""``python -m gpom``: the ``gpom`` command."""
+
+import sys
+
+from gpom.cli import main
+
+sys.exit(main())

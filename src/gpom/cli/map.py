@@ -1,0 +1,80 @@
+"""``gpom map``: read a log, fit the GP occupancy map, write its outputs
+(:func:`gpom.pipeline.map_log`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from gpom.cli._common import _add_log_flags, _help, _settings, run_pipeline
+
+FLAGS = {
+    "out": "out",
+    "format": "format",
+    "resolution": "resolution",
+    "region": "region",
+    "poses": "poses",
+    "pose_covariance": "pose_covariance",
+    "hold_out": "hold_out",
+    "hold_out_protocol": "hold_out_protocol",
+    "thresholds": "thresholds",
+    "workers": "workers",
+    "executor": "executor",
+    "scheduler": "scheduler",
+    "save_model": "save_model",
+    "prior": "prior",
+    "allow_pickle": "allow_pickle",
+    "stride": "stride",
+    "max_scans": "max_scans",
+    "tile_size": "model.tile_size",
+    "max_points": "model.max_points",
+    "split_points": "model.split_points",
+    "seed": "model.seed",
+    "outputs": "outputs",
+    "keep_tiles": "keep_tiles",
+}
+
+EXAMPLES = """\
+examples:
+  gpom map killian.g2o.zip --out killian --poses corrected --resolution 0.2 --save-model
+  gpom map robot.log --out lab --poses odometry --sensor range_std=0.03,bearing_std=0.002
+  gpom map run.bag --out run --set reader.scan_topic=/scan --workers 4
+  gpom map robot.log --config mapping.yaml --region 0,0,20,15 --resolution 0.05
+  gpom map --config killian/config.yaml        # repeat a run exactly
+
+outputs (in --out): map.yaml + map.pgm (ROS map_server / Nav2, trinary), map.npz
+(probability, variance, mean, classes, origin, resolution), probability/variance/classes .tif
+(GeoTIFF) and .png (figures with the trajectory), config.yaml (the resolved settings),
+summary.json, model.gpom (--save-model). A run that was stopped (Ctrl-C, kill -9) resumes when
+the same command is started again: finished tiles are kept in OUT/tiles/.
+
+every setting has a key in the --config YAML file (flags override it); 'gpom map --set
+KEY=VALUE' sets any of them, e.g. --set model.margin=1.5 --set odometry_noise.trans=0.1."""
+
+
+def run(args: argparse.Namespace) -> int:
+    from gpom.config import MapConfig
+    from gpom.pipeline import map_log
+
+    config = _settings(args, MapConfig, FLAGS, "log")
+    return run_pipeline(args, "map", config, map_log, "reading log")
+
+
+def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    from gpom.config import MapConfig
+
+    m = sub.add_parser(
+        "map",
+        parents=[common],
+        help="map a log: map_server files, arrays, GeoTIFFs, figures",
+        description="Read a log (g2o, CARMEN, ROS 1/2 bag; format guessed), fit the GP "
+        "occupancy map and write its outputs.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_log_flags(m, MapConfig)
+    m.add_argument("--hold-out", metavar="N", help=_help(MapConfig, "hold_out"))
+    m.add_argument(
+        "--hold-out-protocol", metavar="NAME", help=_help(MapConfig, "hold_out_protocol")
+    )
+    m.set_defaults(func=run)
+    return m
