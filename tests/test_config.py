@@ -142,15 +142,17 @@ def test_options_table_lists_every_key():
     assert "`--resolution`" in table and "`0.1`" in table
 
 
-def test_readme_options_table_is_current():
+def test_manual_options_table_is_current():
     from pathlib import Path
 
     from gpom.config import MapConfig, options_table
 
-    readme = Path(__file__).resolve().parents[1] / "README.md"
-    if not readme.is_file():
-        pytest.skip("no README next to the tests (installed package)")
-    assert options_table(MapConfig).strip() in readme.read_text()
+    page = Path(__file__).resolve().parents[1] / "docs" / "guide" / "options.md"
+    if not page.is_file():
+        pytest.skip("no manual next to the tests (installed package)")
+    assert options_table(MapConfig).strip() in page.read_text(), (
+        "docs/guide/options.md: paste gpom.config.options_table(MapConfig) over its table"
+    )
 
 
 def test_hold_out_protocols_are_the_evaluations():

@@ -206,7 +206,8 @@ def predict_grid(
     :meth:`~gpom.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
     tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
     in bands of whole rows (3-D: slabs of whole layers of voxels; :data:`BAND_CELLS`), so
-    memory beyond the grid's own arrays is bounded by a band.
+    memory beyond the grid's own arrays is bounded by a band. The parameters not listed are
+    those of :func:`predict_tiles`.
 
     Parameters
     ----------
@@ -215,7 +216,6 @@ def predict_grid(
     keep_tiles : keep ``tile_dir``'s tiles once the grid is complete (else remove them).
     digest : the model's :func:`model_digest` (or any string that changes with the model), for
         the tile store's key; computed if None.
-    Other parameters as :func:`predict_tiles`.
     """
     shape, origin = grid_shape(tuple(bounds), resolution)
     per = int(np.prod(shape[1:]))  # cells of a row (2-D) or of a layer of voxels (3-D)

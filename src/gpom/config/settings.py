@@ -333,8 +333,11 @@ class ModelSettings:
 
 
 POSES = ("given", "odometry", "corrected")
+"""Where ``poses`` come from: the log's, dead reckoning, GTSAM loop closure."""
 POSE_COVARIANCES = ("relative", "marginal")
+"""What a pose's covariance is conditioned on: its first-visit anchor, or the first pose."""
 HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")  # as gpom.evaluation.HOLD_OUT_PROTOCOLS (tested)
+"""How ``hold_out`` picks its scans and test points (:func:`gpom.evaluation.hold_out`)."""
 EXECUTORS = ("auto", "serial", "process", "dask")
 
 
@@ -561,6 +564,7 @@ class QueryConfig:
 
 
 ANIMATIONS = ("gif", "mp4", "none")
+"""What ``gpom replay --animation`` writes: animation.gif, animation.mp4 (ffmpeg) or none."""
 
 
 @dataclass

@@ -20,7 +20,9 @@ __all__ = ["FREE_THRESHOLD", "OCCUPIED_THRESHOLD", "MapRaster", "as_raster"]
 
 #: Default thresholds: ``p <= 0.3`` free, ``p >= 0.7`` occupied, else unknown (as the GP map's).
 FREE_THRESHOLD = 0.3
+"""P(occupied) at or below which a cell of a probability array is free (the map's default)."""
 OCCUPIED_THRESHOLD = 0.7
+"""P(occupied) at or above which a cell of a probability array is occupied."""
 
 
 @dataclass(frozen=True)
