@@ -2,6 +2,8 @@ site_name: gpom
 site_description: Bayesian occupancy maps from range sensors with uncertain inputs (Gaussian processes)
 docs_dir: docs
 strict: true
+hooks:
+  - mkdocs_hooks.py
 theme:
   name: material
   features:

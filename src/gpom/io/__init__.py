@@ -1,19 +1,15 @@
 """Log readers: one per format, one return type (:class:`Log`), chosen by :func:`read_log`.
 
-=========  ==================================================  ====================
-format     what                                                 reader
-=========  ==================================================  ====================
-g2o        2D g2o pose graph with ``ROBOTLASER1`` scans          :func:`read_g2o`
-carmen     CARMEN log (``FLASER``, ``RLASER``, ``ROBOTLASER1``,  :func:`read_carmen`
-           ``ODOM``)
-rosbag     ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` or        :func:`read_rosbag`
-           ``PointCloud2``, + 2-D or 6-DoF poses)
-pcd        3-D point clouds: a ``.pcd`` file or a folder of      :func:`read_pcd_folder`
-           them (``VIEWPOINT`` the sensor's pose)
-clouds     3-D scans in the sensor's frame with a poses file:    :func:`read_cloud_folder`
-           KITTI odometry (``velodyne/*.bin``, ``calib.txt``),
-           or ``.bin``/``.pcd`` scans beside ``poses.txt``
-=========  ==================================================  ====================
+- ``g2o`` (:func:`read_g2o`): 2D g2o pose graph with ``ROBOTLASER1`` scans
+- ``carmen`` (:func:`read_carmen`): CARMEN log (``FLASER``, ``RLASER``, ``ROBOTLASER1``,
+  ``ODOM``)
+- ``rosbag`` (:func:`read_rosbag`): ROS 1 ``.bag`` or ROS 2 bag (``LaserScan`` or
+  ``PointCloud2``, + 2-D or 6-DoF poses)
+- ``pcd`` (:func:`read_pcd_folder`): 3-D point clouds, a ``.pcd`` file or a folder of them
+  (``VIEWPOINT`` the sensor's pose)
+- ``clouds`` (:func:`read_cloud_folder`): 3-D scans in the sensor's frame with a poses file:
+  KITTI odometry (``velodyne/*.bin``, ``calib.txt``), or ``.bin``/``.pcd`` scans beside
+  ``poses.txt``
 
 Text formats may be plain, gzip or zip (holding one log) files; they are read as streams.
 """

@@ -1,19 +1,14 @@
 """The files a map run writes from an :class:`~gpom.grid.OccupancyGrid`, each atomically.
 
-========== ==================================================== ==============================
-output     files                                                needs
-========== ==================================================== ==============================
-map_server ``map.yaml`` + ``map.pgm`` (trinary; ROS and Nav2)    -
-npz        ``map.npz``: probability, variance, mean, classes,    -
-           origin, resolution, thresholds
-geotiff    ``probability.tif``, ``variance.tif``,                 tifffile (``gpom[raster]``)
-           ``classes.tif``, georeferenced in the map frame
-figures    ``probability.png``, ``variance.png``,                 matplotlib (``gpom[plot]``)
-           ``classes.png`` with the trajectory
-rerun      ``map.rrd``: a recording for the Rerun viewer (the    rerun-sdk (``gpom[rerun]``)
-           map, trajectory, pose uncertainty, scans;
-           :mod:`gpom.io.rrd`), written only when asked for
-========== ==================================================== ==============================
+- ``map_server``: ``map.yaml`` + ``map.pgm`` (trinary; ROS and Nav2)
+- ``npz``: ``map.npz``, probability, variance, mean, classes, origin, resolution, thresholds
+- ``geotiff``: ``probability.tif``, ``variance.tif``, ``classes.tif``, georeferenced in the map
+  frame; needs tifffile (``gpom[raster]``)
+- ``figures``: ``probability.png``, ``variance.png``, ``classes.png`` with the trajectory; needs
+  matplotlib (``gpom[plot]``)
+- ``rerun``: ``map.rrd``, a recording for the Rerun viewer (the map, trajectory, pose
+  uncertainty, scans; :mod:`gpom.io.rrd`), written only when asked for; needs rerun-sdk
+  (``gpom[rerun]``)
 
 A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
 horizontal slices of probability, variance and classes; ``voxels.png``: the occupied voxels in
