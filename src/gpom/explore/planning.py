@@ -278,6 +278,7 @@ def next_best_view(
     potential_scale: float = 3.0,
     gain_scale: float = 1.0,
     gain_kwargs: dict | None = None,
+    min_distance: float = 0.0,
 ) -> NextBestView:
     """Choose where to look next: the candidate of best utility (module docstring).
 
@@ -304,6 +305,8 @@ def next_best_view(
     potential_scale, gain_scale : the ``"explore_lite"`` weights.
     gain_kwargs : more arguments for the gain function (``delta_occ``, ``noise_variance``,
         ``clear_free``, ...).
+    min_distance : candidates whose path is shorter than this [m] are not chosen (utility
+        ``-inf``; a closed loop that stands on its best view would choose it again).
 
     Returns
     -------
@@ -399,7 +402,7 @@ def next_best_view(
             util = gains * np.exp(-lambda_ * costs)
         else:
             util = gain_scale * gains - potential_scale * costs
-    util = np.where(np.isfinite(costs), util, -np.inf)
+    util = np.where(np.isfinite(costs) & (costs >= min_distance), util, -np.inf)
     table = CandidateTable(
         poses=np.column_stack([xy, best_heading]) if n else np.zeros((0, 3)),
         cells=np.column_stack([np.where(reach, sr, cells[:, 0]), np.where(reach, sc, cells[:, 1])])

@@ -1,0 +1,759 @@
+"""Closed-loop exploration in the 2-D simulator: scan, update the map, choose a goal, drive.
+
+:func:`explore` drives a disc robot through a :class:`~gpom.sim.worlds.World`:
+
+1. ``n_initial`` scans at the start pose (turning on the spot) fit the map: the GP map
+   (:class:`~gpom.mapper.GPOccupancyMap`, ``fit``) or the log-odds grid (:class:`IncrementalGrid`);
+2. a *decision*: the map is sampled on the decision raster (``resolution``, over the world's
+   extent, the search area) and the policy picks a goal (:data:`POLICIES`;
+   :func:`~gpom.explore.planning.next_best_view`, or a random frontier);
+3. the robot follows the planned cell path in steps of ``step_m`` metres, scanning after every
+   step and adding the scan to the map (``GPOccupancyMap.update``: only touched tiles refit);
+4. it decides again when the goal is reached, when the path is blocked, or every
+   ``replan_every`` steps; it stops when the budget (metres driven) is spent, when no candidate
+   is reachable, or when the best candidate's gain falls below ``min_gain`` times the first
+   decision's.
+
+**Motion and odometry.** A step turns the robot towards the next point of its path and drives
+``d <= step_m`` metres. The odometry integrates the commanded motion; the true motion adds
+``N(0, trans^2 d)`` along and across the heading and ``N(0, rot^2 d)`` to the heading
+(``odometry_noise = (trans [m / sqrt m], rot [rad / sqrt m])``). Scans are simulated at the
+true pose and told the odometry pose (the map is built in the odometry frame, as a robot without
+SLAM builds it; the scores compare it with the truth in the world frame).
+
+**Collisions.** A true pose *collides* when the robot's disc (``robot_radius``) overlaps a
+truth-occupied cell of the world raster; every true pose along a step (every 2 cm) is checked and
+counted (:attr:`ExploreRun.collisions`). The planner keeps the robot's centre on decision cells
+whose centre lies more than ``robot_radius + inflation`` from every occupied cell's centre
+(``inflation`` defaults to half a decision cell: an occupied cell's centre lies up to half a
+cell inside the obstacle's face). Before each step a local check, on the robot's latest scan (its
+own frame, as a local planner would use its laser), stops a step that would bring a seen
+obstacle within ``robot_radius + 0.02 m`` of the robot; the step is then *blocked* and the robot
+decides again (:attr:`ExploreRun.blocked`). Neither check uses the truth to steer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from gpom.baseline import OccupancyGridMap
+from gpom.errors import InputError
+from gpom.explore.frontiers import frontiers
+from gpom.explore.planning import NextBestView, next_best_view, path_costs
+from gpom.explore.raster import MapRaster, as_raster
+from gpom.geometry import wrap_angle
+from gpom.scan import Scan, SensorModel
+from gpom.sim.laser import simulate_scans
+from gpom.sim.worlds import World
+
+__all__ = [
+    "GRID_THRESHOLDS",
+    "POLICIES",
+    "Decision",
+    "ExploreConfig",
+    "ExploreRun",
+    "IncrementalGrid",
+    "Policy",
+    "collides",
+    "explore",
+    "gp_model",
+    "load_world",
+    "start_pose",
+]
+
+#: The log-odds grid's free / occupied thresholds: a cell a beam passed once (p = 0.40) is free,
+#: a cell hit once (p = 0.70) occupied (``docs/explore.md``).
+GRID_THRESHOLDS = (0.45, 0.55)
+
+
+@dataclass(frozen=True)
+class Policy:
+    """Which map a policy decides on and how it scores candidates.
+
+    Attributes
+    ----------
+    name : its label.
+    map_kind : ``"gp"`` (the GP map) or ``"grid"`` (the log-odds grid).
+    gain : ``"variance"``, ``"mi"``, ``"entropy"``, ``"frontier_size"`` (explore_lite) or
+        ``"random"`` (a reachable frontier drawn at random).
+    utility : :func:`~gpom.explore.planning.next_best_view`'s ``utility``.
+    lambda_ : its cost weight (``"exponential"``: per metre).
+    samples : whether free cells are drawn as candidates besides the frontier goals.
+    gain_kwargs : more arguments of the gain (``noise_variance``, ...).
+    """
+
+    name: str
+    map_kind: str
+    gain: str
+    utility: str = "exponential"
+    lambda_: float = 0.15
+    samples: bool = True
+    gain_kwargs: dict = field(default_factory=dict)
+
+
+#: The policies by name: the GP explorers and the grid baselines (one setting for every world).
+POLICIES: dict[str, Policy] = {
+    "gp-variance": Policy("gp-variance", "gp", "variance", gain_kwargs={"noise_variance": 1.0}),
+    "gp-mi": Policy("gp-mi", "gp", "mi"),
+    "grid-frontier": Policy("grid-frontier", "grid", "frontier_size", "explore_lite", 0.0, False),
+    "grid-mi": Policy("grid-mi", "grid", "mi"),
+    "random-frontier": Policy("random-frontier", "grid", "random", "difference", 0.0, False),
+}
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    """The simulated robot, its sensor and the explorer's settings.
+
+    Attributes
+    ----------
+    budget_m : metres the robot may drive.
+    step_m : metres between scans.
+    n_beams, fov, max_range, range_std : the laser (``fov`` [rad], full circle by default).
+    odometry_noise : ``(trans [m / sqrt m], rot [rad / sqrt m])`` (module docstring).
+    robot_radius : the robot's disc [m].
+    inflation : extra clearance the planner keeps from occupied cells' centres [m] (None: half
+        a decision cell).
+    resolution : cell size of the decision raster [m] (also the scores', :mod:`.metrics`).
+    replan_every : steps after which the robot decides again even on its way.
+    n_initial : scans on the spot before the first decision (the GP map's ``fit``).
+    min_gain : stop when the best candidate's gain is below this share of the first decision's.
+    n_samples : free cells drawn as candidates besides the frontier goals (policies with
+        ``samples``).
+    min_frontier_size : frontier clusters of fewer cells are no candidates.
+    gain_beams : beams of the scan the gains assume (None: ``n_beams // 2``).
+    gp : :class:`~gpom.mapper.GPOccupancyMap` settings over :func:`gp_model`'s.
+    max_steps : a hard cap on steps (None: from the budget).
+    """
+
+    budget_m: float = 120.0
+    step_m: float = 0.5
+    n_beams: int = 90
+    fov: float = 2.0 * np.pi
+    max_range: float = 6.0
+    range_std: float = 0.02
+    odometry_noise: tuple[float, float] = (0.01, 0.002)
+    robot_radius: float = 0.2
+    inflation: float | None = None
+    resolution: float = 0.2
+    replan_every: int = 10
+    n_initial: int = 4
+    min_gain: float = 0.02
+    n_samples: int = 20
+    min_frontier_size: int = 3
+    gain_beams: int | None = None
+    gp: dict = field(default_factory=dict)
+    max_steps: int | None = None
+
+    def sensor(self) -> SensorModel:
+        return SensorModel(range_std=self.range_std, max_range=self.max_range, name="sim")
+
+
+@dataclass
+class Decision:
+    """One decision: where the robot was, what it chose and what it cost.
+
+    ``raster`` is the decision raster (with the GP's variance); ``nbv`` the
+    :class:`~gpom.explore.planning.NextBestView` (None for a random frontier); ``goal`` ``[3]``
+    or None when nothing was left; ``path_xy`` ``[K, 2]`` the cell centres to drive through."""
+
+    step: int
+    metres: float
+    pose: np.ndarray
+    goal: np.ndarray | None
+    gain: float
+    utility: float
+    n_candidates: int
+    seconds: float
+    map_seconds: float
+    raster: MapRaster | None = None
+    nbv: NextBestView | None = None
+    path_xy: np.ndarray | None = None
+
+    def record(self) -> dict:
+        return {
+            "step": self.step,
+            "metres": round(self.metres, 3),
+            "pose": [round(float(v), 3) for v in self.pose],
+            "goal": None if self.goal is None else [round(float(v), 3) for v in self.goal],
+            "gain": float(self.gain),
+            "utility": float(self.utility),
+            "candidates": self.n_candidates,
+            "seconds": round(self.seconds, 4),
+            "map_seconds": round(self.map_seconds, 4),
+        }
+
+
+@dataclass
+class ExploreRun:
+    """What one closed-loop run did.
+
+    Attributes
+    ----------
+    world : the world's name; ``bounds`` its extent ``(x0, y0, x1, y1)``.
+    policy, config, seed : what drove it.
+    true_poses, odom_poses : ``[N, 3]``, the pose of every scan (true, and as odometry told it).
+    metres : ``[N]`` metres driven (true) when each scan was taken; ``seconds`` ``[N]`` wall
+        seconds since the start; ``update_seconds`` ``[N]`` the map update after each scan.
+    scans : the ``N`` scans (told the odometry poses).
+    decisions : every :class:`Decision` (rasters dropped unless ``keep_rasters``).
+    collisions : true poses whose disc overlapped the truth (checked every 2 cm);
+        ``collision_points`` ``[C, 2]`` where.
+    blocked : steps the local check on the latest scan stopped.
+    stop : why it stopped: ``"budget"``, ``"explored"`` (no reachable frontier left),
+        ``"no-gain"``, ``"no-candidate"``, ``"stuck"``, ``"max-steps"``.
+    model : the final map (``GPOccupancyMap`` or :class:`IncrementalGrid`).
+    """
+
+    world: str
+    bounds: tuple[float, float, float, float]
+    policy: Policy
+    config: ExploreConfig
+    seed: int
+    true_poses: np.ndarray
+    odom_poses: np.ndarray
+    metres: np.ndarray
+    seconds: np.ndarray
+    update_seconds: np.ndarray
+    scans: list[Scan]
+    decisions: list[Decision]
+    collisions: int
+    collision_points: np.ndarray
+    blocked: int
+    stop: str
+    model: object = None
+
+    @property
+    def distance(self) -> float:
+        """Metres driven."""
+        return float(self.metres[-1]) if len(self.metres) else 0.0
+
+    def summary(self) -> dict:
+        ds = np.array([d.seconds for d in self.decisions]) if self.decisions else np.zeros(1)
+        us = self.update_seconds[self.config.n_initial :]
+        return {
+            "world": self.world,
+            "policy": self.policy.name,
+            "seed": self.seed,
+            "metres": round(self.distance, 3),
+            "scans": len(self.scans),
+            "decisions": len(self.decisions),
+            "collisions": int(self.collisions),
+            "blocked": int(self.blocked),
+            "stop": self.stop,
+            "seconds": round(float(self.seconds[-1]) if len(self.seconds) else 0.0, 3),
+            "decision_seconds_median": round(float(np.median(ds)), 4),
+            "decision_seconds_max": round(float(np.max(ds)), 4),
+            "update_seconds_median": round(float(np.median(us)) if us.size else 0.0, 5),
+            "update_seconds_max": round(float(np.max(us)) if us.size else 0.0, 5),
+            "fit_seconds": round(float(self.update_seconds[: self.config.n_initial].sum()), 4),
+        }
+
+
+# ---------------------------------------------------------------------------- worlds
+def start_pose(world: World) -> np.ndarray:
+    """Where a robot starts in ``world``: the middle of ``regions["start"]`` (floor plans), else
+    the first point of its first path, else the free cell nearest the middle; heading 0."""
+    if "start" in world.regions:
+        s = world.regions["start"]
+        return np.array([0.5 * (s[0] + s[2]), 0.5 * (s[1] + s[3]), 0.0])
+    if world.paths:
+        p = next(iter(world.paths.values()))
+        return np.array([p[0, 0], p[0, 1], 0.0])
+    ny, nx = world.shape
+    free = ~world.occupied
+    _, (ir, ic) = ndimage.distance_transform_edt(~free, return_indices=True)
+    r, c = int(ir[ny // 2, nx // 2]), int(ic[ny // 2, nx // 2])
+    return np.array(
+        [
+            world.origin[0] + (c + 0.5) * world.resolution,
+            world.origin[1] + (r + 0.5) * world.resolution,
+            0.0,
+        ]
+    )
+
+
+def load_world(spec: str, seed: int = 0, size: tuple[float, float] = (20.0, 15.0)) -> World:
+    """A world by name: ``floorplan[:SEED]`` (a ``size`` floor plan, 0.05 m), ``two-platform``,
+    ``street``, or the path of a map_server YAML (its occupied and unknown pixels are the truth's
+    obstacles; free pixels are free)."""
+    from gpom.sim.floorplans import floor_plan
+    from gpom.sim.streets import street
+    from gpom.sim.worlds import two_platform
+
+    name, _, arg = spec.partition(":")
+    if name in ("floorplan", "floor-plan", "floor_plan"):
+        s = int(arg) if arg else seed
+        w = floor_plan(s, size=size, resolution=0.05)
+        w.name = f"floorplan:{s}"
+        return w
+    if name in ("two-platform", "two_platform"):
+        return two_platform(int(arg) if arg else seed, resolution=0.05)
+    if name == "street":
+        return street(int(arg) if arg else seed, resolution=0.05)
+    path = Path(spec)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        from gpom.io.map_server import read_map_server
+
+        m = read_map_server(path)
+        if abs(m.origin[2]) > 1e-9:
+            raise InputError(f"{path}: a rotated map origin (yaw {m.origin[2]}) is not supported")
+        return World(m.data != 0, (m.origin[0], m.origin[1]), m.resolution, name=path.stem)
+    raise InputError(
+        f"world: expected floorplan[:SEED], two-platform, street or a map YAML, got {spec!r}"
+    )
+
+
+def collides(world: World, points: np.ndarray, radius: float) -> np.ndarray:
+    """Whether a disc of ``radius`` at each of ``points [N, 2]`` overlaps a truth-occupied cell
+    of ``world`` (the distance from the centre to the cell's square is below the radius)."""
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    res = world.resolution
+    k = int(np.ceil(radius / res)) + 1
+    d = np.arange(-k, k + 1)
+    iy, ix, _ = world.cell_index(pts)
+    # the cells within k of each point's cell
+    rows = iy[:, None, None] + d[None, :, None]
+    cols = ix[:, None, None] + d[None, None, :]
+    ny, nx = world.shape
+    inside = (rows >= 0) & (rows < ny) & (cols >= 0) & (cols < nx)
+    occ = np.where(
+        inside, world.occupied[np.clip(rows, 0, ny - 1), np.clip(cols, 0, nx - 1)], False
+    )
+    x0 = world.origin[0] + cols * res
+    y0 = world.origin[1] + rows * res
+    dx = np.maximum(np.maximum(x0 - pts[:, 0, None, None], 0), pts[:, 0, None, None] - (x0 + res))
+    dy = np.maximum(np.maximum(y0 - pts[:, 1, None, None], 0), pts[:, 1, None, None] - (y0 + res))
+    near = dx * dx + dy * dy < radius * radius
+    return np.any(occ & near, axis=(1, 2))
+
+
+# ---------------------------------------------------------------------------- maps
+class IncrementalGrid:
+    """The log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`'s update rule) over fixed
+    ``bounds``, one scan at a time: the same log-odds as one ``fit`` on all the scans (each
+    scan's update is ``l_free`` / ``l_occ`` per touched cell, clamped after each scan)."""
+
+    def __init__(self, bounds, resolution: float, **grid_params) -> None:
+        self.bounds = tuple(float(b) for b in bounds)
+        self.resolution = float(resolution)
+        self.params = grid_params
+        self._template = OccupancyGridMap(resolution=resolution, **grid_params)
+        self.log_odds_ = None
+        self.n_scans_ = 0
+
+    def update(self, scans) -> IncrementalGrid:
+        g = self._template
+        for scan in scans:
+            one = OccupancyGridMap(resolution=self.resolution, **self.params).fit(
+                [scan], bounds=self.bounds
+            )
+            if self.log_odds_ is None:
+                self.log_odds_ = np.zeros_like(one.log_odds_)
+                self.origin_ = one.origin_
+            self.log_odds_ = np.clip(self.log_odds_ + one.log_odds_, g.l_min, g.l_max)
+            self.n_scans_ += 1
+        return self
+
+    fit = update
+
+    def probability(self) -> np.ndarray:
+        return 0.5 * (1.0 + np.tanh(0.5 * self.log_odds_))
+
+    def raster(self, thresholds=GRID_THRESHOLDS) -> MapRaster:
+        return MapRaster(self.probability(), self.origin_, self.resolution, None, thresholds)
+
+
+def gp_model(random_state: int = 0, **overrides):
+    """The :class:`~gpom.mapper.GPOccupancyMap` the explorer and the scores use: defaults, a
+    tile cache holding every tile of a small world (a whole-map query refits only the tiles the
+    last scans touched) and one process."""
+    from gpom.mapper import GPOccupancyMap
+
+    params = dict(random_state=random_state, tile_cache=4096, n_jobs=1)
+    params.update(overrides)
+    return GPOccupancyMap(**params)
+
+
+def _decision_raster(model, policy: Policy, bounds, resolution: float, blockers) -> MapRaster:
+    raster = (
+        as_raster(model.grid(bounds, resolution)) if policy.map_kind == "gp" else model.raster()
+    )
+    if not blockers:
+        return raster
+    pts = np.concatenate(blockers)
+    r, c, inside = raster.cell_of(pts)
+    p = raster.probability.copy()
+    p[r[inside], c[inside]] = 1.0
+    return replace(raster, probability=p)
+
+
+# ---------------------------------------------------------------------------- the loop
+def _hits_robot_frame(scan: Scan) -> np.ndarray:
+    r = scan.ranges
+    ok = np.isfinite(r) & (r < scan.sensor.max_range)
+    a = scan.bearings[ok] + scan.sensor.mount[2]
+    return np.column_stack(
+        [scan.sensor.mount[0] + r[ok] * np.cos(a), scan.sensor.mount[1] + r[ok] * np.sin(a)]
+    )
+
+
+def _blocked(hits: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray | None:
+    """The hits (indices) that driving from the origin to ``target`` (robot frame) would bring
+    within ``radius`` (closer than they are now), None if none."""
+    if hits.size == 0:
+        return None
+    d = float(np.hypot(*target))
+    n = max(2, int(np.ceil(d / 0.05)) + 1)
+    t = np.linspace(0.0, 1.0, n)[1:, None]
+    pts = t * target[None, :]
+    d2 = ((pts[:, None, :] - hits[None, :, :]) ** 2).sum(-1)
+    now = (hits**2).sum(-1)  # hits already that close do not block moving away from them
+    close = np.any((d2 < radius * radius) & (d2 < now[None, :] - 1e-12), axis=0)
+    return np.flatnonzero(close) if close.any() else None
+
+
+def _random_frontier(raster: MapRaster, pose, cfg: ExploreConfig, rng, radius: float):
+    rr, rc, _ = raster.cell_of(np.asarray(pose)[:2])
+    pc = path_costs(
+        raster.free, (int(rr), int(rc)), radius, raster.resolution, obstacles=raster.occupied
+    )
+    found = frontiers(raster, min_size=cfg.min_frontier_size)
+    goals = []
+    for f in found:
+        cells = f.cells
+        cost = pc.costs[cells[:, 0], cells[:, 1]]
+        ok = np.isfinite(cost) & (cost >= cfg.step_m) & pc.traversable[cells[:, 0], cells[:, 1]]
+        if ok.any():
+            pick = cells[np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 2]]
+            goals.append((f.size, tuple(int(v) for v in pick)))
+        else:  # the frontier's own goal, snapped as next_best_view snaps it
+            limit = (radius + 2.0 * raster.resolution) / raster.resolution
+            if pc.traversable.any():
+                dist, (ir, ic) = ndimage.distance_transform_edt(
+                    ~pc.traversable, return_indices=True
+                )
+                g = f.goal_cell
+                cost = pc.costs[ir[g], ic[g]]
+                if dist[g] <= limit and np.isfinite(cost) and cost >= cfg.step_m:
+                    goals.append((f.size, (int(ir[g]), int(ic[g]))))
+    if not goals:
+        return None, None, 0.0, len(found)
+    size, cell = goals[int(rng.integers(len(goals)))]
+    path = pc.path_to(cell)
+    xy = raster.centre(np.array(cell[0]), np.array(cell[1]))
+    return np.array([xy[0], xy[1], 0.0]), path, float(size) * raster.resolution, len(found)
+
+
+def explore(
+    world: World,
+    policy: str | Policy = "gp-variance",
+    config: ExploreConfig | None = None,
+    *,
+    start: np.ndarray | None = None,
+    seed: int = 0,
+    callback: Callable[[Decision, ExploreRun], None] | None = None,
+    keep_rasters: bool = False,
+    **overrides,
+) -> ExploreRun:
+    """Explore ``world`` in closed loop (module docstring).
+
+    Parameters
+    ----------
+    world : the truth.
+    policy : a :class:`Policy` or a name in :data:`POLICIES`.
+    config : :class:`ExploreConfig`; ``overrides`` replace its fields.
+    start : ``(x, y, theta)`` (default :func:`start_pose`); it must not collide.
+    seed : seeds the sensor and odometry noise, the random candidates and the GP.
+    callback : ``callback(decision, run)`` after every decision (the run so far); the decision
+        holds its raster.
+    keep_rasters : keep every decision's raster in ``run.decisions``.
+
+    Returns
+    -------
+    :class:`ExploreRun`.
+    """
+    cfg = replace(config or ExploreConfig(), **overrides)
+    if isinstance(policy, str) and policy not in POLICIES:
+        raise InputError(f"policy: expected one of {', '.join(POLICIES)}, got {policy!r}")
+    pol = POLICIES[policy] if isinstance(policy, str) else policy
+    if pol.map_kind not in ("gp", "grid"):
+        raise InputError(f"policy.map_kind: expected 'gp' or 'grid', got {pol.map_kind!r}")
+    if not (cfg.budget_m > 0 and cfg.step_m > 0 and cfg.robot_radius >= 0):
+        raise InputError("budget_m and step_m must be > 0, robot_radius >= 0")
+    pose0 = start_pose(world) if start is None else np.asarray(start, dtype=float).ravel()
+    if pose0.size == 2:
+        pose0 = np.array([pose0[0], pose0[1], 0.0])
+    if pose0.size != 3 or not np.all(np.isfinite(pose0)):
+        raise InputError(f"start: expected x,y[,theta], got {start}")
+    if collides(world, pose0[None, :2], cfg.robot_radius)[0]:
+        raise InputError(
+            f"start: the robot (radius {cfg.robot_radius} m) at {pose0[:2]} hits an obstacle"
+        )
+    bounds = world.extent
+    res = float(cfg.resolution)
+    radius = cfg.robot_radius + (0.5 * res if cfg.inflation is None else float(cfg.inflation))
+    gain_beams = cfg.gain_beams or max(8, cfg.n_beams // 2)
+    sensor = cfg.sensor()
+    rng = np.random.default_rng([seed, 1])
+    noise_rng = np.random.default_rng([seed, 2])
+    trans_std, rot_std = (float(v) for v in cfg.odometry_noise)
+
+    true_pose, odom_pose = pose0.copy(), pose0.copy()
+    true_poses, odom_poses, metres, seconds, upd_s = [], [], [], [], []
+    scans: list[Scan] = []
+    decisions: list[Decision] = []
+    collision_pts: list[np.ndarray] = []
+    blockers: list[np.ndarray] = []
+    blocked = 0
+    driven = 0.0
+    t0 = time.perf_counter()
+    model = (
+        gp_model(random_state=seed, **cfg.gp)
+        if pol.map_kind == "gp"
+        else IncrementalGrid(bounds, res)
+    )
+    fitted = False
+
+    def take_scan() -> Scan:
+        nonlocal fitted
+        scan = simulate_scans(
+            world,
+            true_pose[None],
+            sensor,
+            cfg.n_beams,
+            cfg.fov,
+            rng=noise_rng,
+            timestamps=np.array([float(len(scans))]),
+        )[0]
+        scan = Scan(
+            pose=odom_pose.copy(),
+            ranges=scan.ranges,
+            bearings=scan.bearings,
+            pose_cov=np.zeros((3, 3)),
+            sensor=sensor,
+            timestamp=scan.timestamp,
+        )
+        scans.append(scan)
+        true_poses.append(true_pose.copy())
+        odom_poses.append(odom_pose.copy())
+        metres.append(driven)
+        ts = time.perf_counter()
+        if len(scans) >= cfg.n_initial:
+            if not fitted:
+                model.fit(scans)
+                fitted = True
+            else:
+                model.update([scan])
+        upd_s.append(time.perf_counter() - ts)
+        seconds.append(time.perf_counter() - t0)
+        return scan
+
+    def run_so_far(stop: str) -> ExploreRun:
+        return ExploreRun(
+            world=world.name,
+            bounds=bounds,
+            policy=pol,
+            config=cfg,
+            seed=seed,
+            true_poses=np.array(true_poses).reshape(-1, 3),
+            odom_poses=np.array(odom_poses).reshape(-1, 3),
+            metres=np.array(metres),
+            seconds=np.array(seconds),
+            update_seconds=np.array(upd_s),
+            scans=list(scans),
+            decisions=decisions,
+            collisions=len(collision_pts),
+            collision_points=np.array(collision_pts).reshape(-1, 2),
+            blocked=blocked,
+            stop=stop,
+            model=model,
+        )
+
+    # the first scans, turning on the spot
+    for k in range(max(1, cfg.n_initial)):
+        if k:
+            turn = 2.0 * np.pi / max(1, cfg.n_initial)
+            odom_pose[2] = wrap_angle(odom_pose[2] + turn)
+            true_pose[2] = wrap_angle(true_pose[2] + turn + noise_rng.normal(0.0, rot_std * 0.1))
+        take_scan()
+    if not fitted:
+        model.fit(scans)
+        fitted = True
+
+    first_gain = None
+    stop = "budget"
+    max_steps = cfg.max_steps or int(np.ceil(cfg.budget_m / cfg.step_m * 3)) + 10
+    steps = 0
+    stuck = 0
+    while True:
+        # -- decide
+        td = time.perf_counter()
+        raster = _decision_raster(model, pol, bounds, res, blockers)
+        map_s = time.perf_counter() - td
+        if pol.gain == "random":
+            goal, path, gain, n_cand = _random_frontier(raster, odom_pose, cfg, rng, radius)
+            nbv, util = None, gain
+        else:
+            nbv = next_best_view(
+                raster,
+                odom_pose,
+                gain=pol.gain,
+                utility=pol.utility,
+                lambda_=pol.lambda_,
+                n_beams=gain_beams,
+                max_range=cfg.max_range,
+                fov=cfg.fov,
+                robot_radius=radius,
+                min_frontier_size=cfg.min_frontier_size,
+                n_samples=cfg.n_samples if pol.samples else 0,
+                seed=int(rng.integers(1 << 31)),
+                gain_kwargs=pol.gain_kwargs,
+                min_distance=cfg.step_m,
+            )
+            goal, path, n_cand = nbv.pose, nbv.path, len(nbv.table.gain)
+            gain = float(nbv.table.gain[nbv.index]) if nbv.index >= 0 else 0.0
+            util = nbv.utility
+            reach = np.isfinite(nbv.table.utility)
+            if not np.any(reach & (nbv.table.source == "frontier")):
+                goal, path = None, None  # no frontier left to reach: explored
+                stop = "explored"
+            elif pol.gain != "frontier_size":
+                best = float(np.max(np.where(reach, nbv.table.gain, 0)))
+                if first_gain is None:
+                    first_gain = best
+                elif best < cfg.min_gain * first_gain:
+                    goal, path = None, None
+                    stop = "no-gain"
+        path_xy = None
+        if path is not None:
+            path_xy = raster.centre(path.cells[:, 0], path.cells[:, 1]).reshape(-1, 2)
+        dec = Decision(
+            step=len(scans) - 1,
+            metres=driven,
+            pose=odom_pose.copy(),
+            goal=None if goal is None else np.asarray(goal, dtype=float).copy(),
+            gain=gain,
+            utility=float(util),
+            n_candidates=int(n_cand),
+            seconds=time.perf_counter() - td,
+            map_seconds=map_s,
+            raster=raster,
+            nbv=nbv,
+            path_xy=path_xy,
+        )
+        decisions.append(dec)
+        if callback is not None:
+            callback(dec, run_so_far("running"))
+        if not keep_rasters:
+            dec.raster, dec.nbv = None, None
+        if goal is None:
+            if stop not in ("no-gain", "explored"):
+                stop = "explored" if pol.gain == "random" else "no-candidate"
+            break
+        # -- drive
+        waypoints = list(path_xy[1:]) if len(path_xy) > 1 else [path_xy[0]]
+        waypoints.append(np.asarray(goal[:2], dtype=float))
+        moved_any = False
+        k_steps = 0
+        reason = None
+        while waypoints and k_steps < cfg.replan_every:
+            if driven >= cfg.budget_m - 1e-9:
+                reason = "budget"
+                break
+            if steps >= max_steps:
+                reason = "max-steps"
+                break
+            # the point step_m ahead along the waypoints (or the last)
+            room = min(cfg.step_m, cfg.budget_m - driven)
+            here = odom_pose[:2].copy()
+            target = here
+            while waypoints:
+                seg = waypoints[0] - target
+                ls = float(np.hypot(*seg))
+                if ls <= room + 1e-9:
+                    # only straight runs: a turn ends the step at the corner
+                    target = waypoints.pop(0)
+                    room -= ls
+                    if waypoints:
+                        nxt = waypoints[0] - target
+                        if np.hypot(*nxt) > 1e-9 and np.hypot(*seg) > 1e-9:
+                            cos = np.dot(seg, nxt) / (np.hypot(*seg) * np.hypot(*nxt))
+                            if cos < 0.999:
+                                break
+                else:
+                    target = target + seg * (room / ls)
+                    room = 0.0
+                    break
+                if room <= 1e-9:
+                    break
+            delta = target - here
+            d = float(np.hypot(*delta))
+            if d < 1e-6:
+                if not waypoints:
+                    break
+                continue
+            heading = float(np.arctan2(delta[1], delta[0]))
+            co, si = np.cos(odom_pose[2]), np.sin(odom_pose[2])
+            local = np.array([co * delta[0] + si * delta[1], -si * delta[0] + co * delta[1]])
+            hits = _hits_robot_frame(scans[-1])
+            near = _blocked(hits, local, cfg.robot_radius + 0.02)
+            if near is not None:
+                blocked += 1
+                # remember what blocked it, as a costmap's obstacle layer would
+                seen = hits[near]
+                blockers.append(
+                    np.column_stack(
+                        [
+                            odom_pose[0] + co * seen[:, 0] - si * seen[:, 1],
+                            odom_pose[1] + si * seen[:, 0] + co * seen[:, 1],
+                        ]
+                    )
+                )
+                reason = "blocked"
+                break
+            # the commanded motion: turn by dtheta, drive d; true motion adds noise
+            dtheta = wrap_angle(heading - odom_pose[2])
+            odom_pose = np.array([target[0], target[1], heading])
+            th = wrap_angle(true_pose[2] + dtheta)
+            n_along, n_across = noise_rng.normal(0.0, trans_std * np.sqrt(d), size=2)
+            n_rot = noise_rng.normal(0.0, rot_std * np.sqrt(d))
+            ct, st = np.cos(th), np.sin(th)
+            new_xy = true_pose[:2] + np.array(
+                [ct * (d + n_along) - st * n_across, st * (d + n_along) + ct * n_across]
+            )
+            n_chk = max(2, int(np.ceil(d / 0.02)) + 1)
+            seg_pts = true_pose[:2] + np.linspace(0, 1, n_chk)[1:, None] * (new_xy - true_pose[:2])
+            hit = collides(world, seg_pts, cfg.robot_radius)
+            if hit.any():
+                collision_pts.append(seg_pts[int(np.argmax(hit))].copy())
+            true_pose = np.array([new_xy[0], new_xy[1], wrap_angle(th + n_rot)])
+            driven += d
+            steps += 1
+            k_steps += 1
+            moved_any = True
+            take_scan()
+        if reason in ("budget", "max-steps"):
+            stop = reason
+            break
+        if driven >= cfg.budget_m - 1e-9:
+            stop = "budget"
+            break
+        stuck = 0 if moved_any else stuck + 1
+        if stuck >= 5:
+            stop = "stuck"
+            break
+    return run_so_far(stop)
+
+
+def config_record(cfg: ExploreConfig) -> dict:
+    """:class:`ExploreConfig` as JSON-ready values."""
+    out = asdict(cfg)
+    out["odometry_noise"] = list(cfg.odometry_noise)
+    return out
