@@ -3,7 +3,8 @@
 ``gpom map`` (:func:`gpom.pipeline.map_log`), ``gpom replay`` (:func:`gpom.replay.replay_log`),
 ``gpom query`` (:func:`gpom.pipeline.query_model`;
 ``--points``: :func:`gpom.pipeline.query_points`),
-``gpom demo`` (:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.benchmark`). Errors
+``gpom demo`` (:func:`gpom.demos.run_demo`), ``gpom bench`` (:mod:`gpom.benchmark`) and
+``gpom explore`` (:mod:`gpom.explore.cli`, which holds all of that command). Errors
 are one line on stderr, no traceback (``-v`` shows it for internal errors), and a non-zero exit:
 2 for bad input, 1 for a failure of the system (a full disk...), 130 for an interruption.
 """
@@ -819,6 +820,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     benchmark.add_arguments(bench)
     bench.set_defaults(func=_bench)
+
+    from gpom.explore.cli import add_parser as add_explore
+
+    add_explore(sub, common)
     return parser
 
 
