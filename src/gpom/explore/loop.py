@@ -371,12 +371,14 @@ class IncrementalGrid:
 
 
 def gp_model(random_state: int = 0, **overrides):
-    """The :class:`~gpom.mapper.GPOccupancyMap` the explorer and the scores use: defaults, a
-    tile cache holding every tile of a small world (a whole-map query refits only the tiles the
-    last scans touched) and one process."""
+    """The :class:`~gpom.mapper.GPOccupancyMap` the explorer and the scores use: defaults, free
+    points merged on 0.2 m cells (``free_merge_resolution``, ``docs/growth.md``: a whole-map
+    query after a few scans costs a third of the default's on a floor plan, at about the same
+    share classified correctly), a tile cache holding every tile of a small world (a whole-map
+    query refits only the tiles the last scans touched) and one process."""
     from gpom.mapper import GPOccupancyMap
 
-    params = dict(random_state=random_state, tile_cache=4096, n_jobs=1)
+    params = dict(random_state=random_state, free_merge_resolution=0.2, tile_cache=4096, n_jobs=1)
     params.update(overrides)
     return GPOccupancyMap(**params)
 
