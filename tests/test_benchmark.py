@@ -122,3 +122,24 @@ def test_online_benchmark_replays_a_log_and_times_it(tmp_path):
     assert r["realtime_factor"] > 0 and r["growth"][-1][0] == 8
     assert r["octomap"] is None or r["octomap"]["seconds"] > 0
     assert "real-time factor" in format_online(r)
+
+
+def test_one_json_file_keeps_every_kind_of_scene(tiny_scene, tmp_path, monkeypatch, capsys):
+    """``gpom bench --scene logs --scene room --json F``: both results in F, each under its
+    kind; one kind alone keeps its own shape."""
+    import argparse
+
+    logs = {"machine": "m", "hold_out": 10, "logs": [{"log": "a"}]}
+    monkeypatch.setattr(benchmark, "run_logs", lambda *a, json_path=None, **k: logs)
+    monkeypatch.setattr(benchmark, "format_logs", lambda result: "logs table")
+    parser = argparse.ArgumentParser()
+    benchmark.add_arguments(parser)
+    out = tmp_path / "bench.json"
+    args = parser.parse_args(["--scene", "logs", "--scene", "room", "--json", str(out)])
+    assert benchmark.main(args) == 0
+    saved = json.loads(out.read_text())
+    assert saved["logs"] == logs
+    assert [s["scene"] for s in saved["scenes"]["scenes"]] == ["room"]
+    alone = tmp_path / "alone.json"
+    assert benchmark.main(parser.parse_args(["--scene", "room", "--json", str(alone)])) == 0
+    assert [s["scene"] for s in json.loads(alone.read_text())["scenes"]] == ["room"]

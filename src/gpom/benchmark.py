@@ -393,11 +393,28 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    """Run the benchmark with parsed ``args`` (:func:`add_arguments`); print the table."""
+    """Run the benchmark with parsed ``args`` (:func:`add_arguments`); print the table.
+
+    With ``--json`` and one kind of scene the file holds that kind's result; with several
+    (``online``, ``3d``, ``logs``, the simulated scenes), one document with each kind's result
+    under its name (``"online"``, ``"3d"``, ``"logs"``, ``"scenes"``), rewritten after each."""
     if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
         raise InputError("--workers and --naive-sample must be >= 1")
-    scenes = args.scene
-    if scenes and "online" in scenes:
+    scenes = list(args.scene) if args.scene else None
+    kinds = [k for k in ("online", "3d", "logs") if scenes and k in scenes]
+    simulated = None if scenes is None else [s for s in scenes if s not in kinds]
+    several = len(kinds) + (simulated is None or bool(simulated)) > 1
+    combined: dict = {"machine": machine()}
+
+    def own_path():
+        return None if several else args.json
+
+    def keep(kind: str, result: dict) -> None:
+        if several and args.json is not None:
+            combined[kind] = result
+            write_text(Path(args.json), json.dumps(combined, indent=2) + "\n")
+
+    if "online" in kinds:
         from gpom.benchmark_online import format_online, run_online
 
         online = run_online(
@@ -405,28 +422,24 @@ def main(args) -> int:
             workers=args.workers,
             exact_scans=max(0, args.exact_scans),
             out=args.replay_out,
-            json_path=args.json,
+            json_path=own_path(),
         )
+        keep("online", online)
         print(format_online(online))
-        scenes = [s for s in scenes if s != "online"]
-        if not scenes:
-            return 0
-    if scenes and "3d" in scenes:
-        sets = run_3d(args.data_3d, workers=args.workers, json_path=args.json)
+    if "3d" in kinds:
+        sets = run_3d(args.data_3d, workers=args.workers, json_path=own_path())
+        keep("3d", sets)
         print(format_logs(sets))
-        scenes = [s for s in scenes if s != "3d"]
-        if not scenes:
-            return 0
-    if scenes and "logs" in scenes:
-        logs = run_logs(args.logs, workers=args.workers, json_path=args.json)
+    if "logs" in kinds:
+        logs = run_logs(args.logs, workers=args.workers, json_path=own_path())
+        keep("logs", logs)
         print(format_logs(logs))
-        scenes = [s for s in scenes if s != "logs"]
-        if not scenes:
-            return 0
-    result = run_benchmark(
-        scenes, args.json, args.naive_sample, dask=args.dask, workers=args.workers or 1
-    )
-    print(format_table(result))
+    if simulated is None or simulated:
+        result = run_benchmark(
+            simulated, own_path(), args.naive_sample, dask=args.dask, workers=args.workers or 1
+        )
+        keep("scenes", result)
+        print(format_table(result))
     return 0
 
 

@@ -5,7 +5,9 @@ One module a command, each holding its options, help (with an example) and print
 (:mod:`gpom.cli.query`: :func:`gpom.pipeline.query_model`; ``--points``:
 :func:`gpom.pipeline.query_points`), ``gpom merge`` (:mod:`gpom.cli.merge`), ``gpom replay``
 (:mod:`gpom.cli.replay`: :func:`gpom.replay.replay_log`), ``gpom demo`` (:mod:`gpom.cli.demo`:
-:func:`gpom.demos.run_demo`) and ``gpom bench`` (:mod:`gpom.cli.bench`: :mod:`gpom.benchmark`);
+:func:`gpom.demos.run_demo`), ``gpom explore`` (:mod:`gpom.cli.explore`:
+:func:`gpom.explore.outputs.run_explore`) and ``gpom bench`` (:mod:`gpom.cli.bench`:
+:mod:`gpom.benchmark`);
 what they share is in :mod:`gpom.cli._common`. A new command is a module with ``add_parser(sub,
 common)`` and ``run(args)``, listed in ``COMMANDS``.
 
@@ -21,7 +23,7 @@ import re
 import sys
 
 from gpom import __version__
-from gpom.cli import bench, demo, merge, query, replay
+from gpom.cli import bench, demo, explore, merge, query, replay
 from gpom.cli import map as map_command
 from gpom.cli._common import _Bar as _Bar  # the progress bar, the run display and the flag
 from gpom.cli._common import _Display as _Display  # layering, as they were in gpom.cli
@@ -30,7 +32,7 @@ from gpom.cli._common import _settings as _settings
 from gpom.errors import GpomError
 
 # the commands in the order `gpom --help` lists them
-COMMANDS = (map_command, replay, merge, query, demo, bench)
+COMMANDS = (map_command, replay, merge, query, demo, explore, bench)
 
 # the flag tables by their former names (flag -> setting key)
 _MAP_FLAGS = map_command.FLAGS
@@ -48,6 +50,7 @@ examples:
   gpom merge robot1/model.gpom robot2/model.gpom --out both.gpom
   gpom replay freiburg-079-corrected.log.gz --out replay --every 30
   gpom demo street --out street-demo
+  gpom explore floorplan:3 --out fp3 --policy gp-variance
   gpom bench --scene street --json bench.json
 
 'gpom COMMAND --help' tells each command's options."""

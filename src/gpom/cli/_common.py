@@ -172,11 +172,13 @@ def _setup_logging(args: argparse.Namespace, display: _Display | None = None) ->
     if _flag(args, "quiet"):
         level = logging.ERROR
     root = logging.getLogger()
-    for h in list(root.handlers):
-        root.removeHandler(h)
+    for h in list(root.handlers):  # an earlier command's (a program may call main twice)
+        if getattr(h, "gpom_cli", False):
+            root.removeHandler(h)
     handler: logging.Handler = (
         _LogHandler(display) if display is not None else logging.StreamHandler(sys.stderr)
     )
+    handler.gpom_cli = True
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     root.addHandler(handler)
     root.setLevel(level)

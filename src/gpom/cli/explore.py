@@ -1,0 +1,205 @@
+"""``gpom explore``: the closed loop in the 2-D simulator from the command line
+(:func:`gpom.explore.outputs.run_explore`), its options and its printout."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from gpom.errors import InputError
+from gpom.explore.loop import POLICIES, ExploreConfig
+from gpom.explore.metrics import LEVELS
+from gpom.explore.outputs import run_explore
+
+EXAMPLES = """\
+examples:
+  gpom explore --out fp3                          # floorplan:0, gp-variance, 120 m
+  gpom explore floorplan:7 --out fp7 --policy grid-frontier --budget 80
+  gpom explore office.yaml --start 2.0,3.5,0 --out office --policy gp-mi
+  gpom explore two-platform --out yard --budget 300 --range 15
+
+worlds: floorplan[:SEED] (a seeded 20 m x 15 m floor plan), two-platform (the 72 m x 48 m
+yard), street (the 140 m x 65 m street), or a map_server YAML + PGM floor plan (occupied and
+unknown pixels are obstacles, free pixels free; --start x,y,theta, default the free cell
+nearest its middle).
+
+policies: gp-variance, gp-mi (next best view on the GP map: expected variance reduction or
+mutual information, utility gain * exp(-lambda * path metres)), grid-frontier (explore_lite's
+nearest-frontier cost on the log-odds grid), grid-mi (the same MI on the grid's
+probabilities), random-frontier (a reachable frontier of the grid at random).
+
+outputs (in --out): explore.json (settings, run summary, every decision, the scores of the
+GP map and of the grid built from the run's scans along the metres driven), trajectory.csv
+(every scan: metres, seconds, true and odometry pose, update seconds), snapshots/*.png (the
+decision map, its variance or entropy, the robot, the path and the next goal), animation.gif."""
+
+
+def _floats(text: str, n: tuple[int, ...], flag: str) -> np.ndarray:
+    try:
+        vals = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise InputError(f"{flag}: expected numbers separated by commas, got {text!r}") from None
+    if vals.size not in n or not np.all(np.isfinite(vals)):
+        raise InputError(f"{flag}: expected {' or '.join(map(str, n))} numbers, got {text!r}")
+    return vals
+
+
+def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Register ``gpom explore`` with ``gpom``'s subparsers."""
+    d = ExploreConfig()
+    p = sub.add_parser(
+        "explore",
+        parents=[common],
+        help="explore a simulated world in closed loop: scan, update the map, choose the next "
+        "view, drive",
+        description="Drive the 2-D simulator's robot: scan, update the map (GP: "
+        "GPOccupancyMap.update), choose the next goal by --policy, follow the planned path "
+        "with odometry noise, scanning every --step metres, until --budget metres are driven "
+        "or no reachable frontier is left; then score the GP map and the log-odds grid built "
+        "from the run's scans against the world's truth.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "world",
+        nargs="?",
+        default="floorplan",
+        metavar="WORLD",
+        help="floorplan[:SEED] (default), two-platform, street, or a map YAML",
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default ./gpom-explore)")
+    p.add_argument(
+        "--policy", default="gp-variance", choices=list(POLICIES), help="default: gp-variance"
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=d.budget_m,
+        metavar="METRES",
+        help=f"metres the robot may drive (default {d.budget_m:g})",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the world (floorplan without :SEED), the noise and the GP",
+    )
+    p.add_argument("--start", metavar="X,Y[,THETA]", help="start pose (default: the world's)")
+    p.add_argument(
+        "--step",
+        type=float,
+        default=d.step_m,
+        metavar="M",
+        help=f"metres between scans (default {d.step_m:g})",
+    )
+    p.add_argument(
+        "--beams",
+        type=int,
+        default=d.n_beams,
+        metavar="N",
+        help=f"beams a scan, round the circle (default {d.n_beams})",
+    )
+    p.add_argument(
+        "--range",
+        type=float,
+        default=d.max_range,
+        metavar="M",
+        help=f"the laser's maximum range (default {d.max_range:g})",
+    )
+    p.add_argument(
+        "--resolution",
+        type=float,
+        default=d.resolution,
+        metavar="M",
+        help=f"cell size of the decision and scoring rasters (default {d.resolution:g})",
+    )
+    p.add_argument(
+        "--odometry-noise",
+        default=",".join(f"{v:g}" for v in d.odometry_noise),
+        metavar="TRANS,ROT",
+        help="odometry noise per sqrt(metre): metres, radians (default %(default)s)",
+    )
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=d.robot_radius,
+        metavar="M",
+        help=f"(default {d.robot_radius:g})",
+    )
+    p.add_argument(
+        "--replan-every",
+        type=int,
+        default=d.replan_every,
+        metavar="STEPS",
+        help=f"decide again after this many steps (default {d.replan_every})",
+    )
+    p.add_argument(
+        "--score-every",
+        type=float,
+        default=4.0,
+        metavar="M",
+        help="metres between score checkpoints (default 4; 0: no scores)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="no snapshots, no animation")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """``gpom explore``: run, write, print."""
+    quiet = bool(getattr(args, "quiet", False))
+    trans_rot = _floats(args.odometry_noise, (2,), "--odometry-noise")
+    start = None if args.start is None else _floats(args.start, (2, 3), "--start")
+    if not args.budget > 0 or not args.step > 0 or args.beams < 1 or not args.range > 0:
+        raise InputError("--budget, --step, --beams and --range must be > 0")
+    cfg = ExploreConfig(
+        budget_m=args.budget,
+        step_m=args.step,
+        n_beams=args.beams,
+        max_range=args.range,
+        resolution=args.resolution,
+        odometry_noise=(float(trans_rot[0]), float(trans_rot[1])),
+        robot_radius=args.robot_radius,
+        replan_every=args.replan_every,
+    )
+    out = Path(args.out or "gpom-explore")
+    doc = run_explore(
+        args.world,
+        out,
+        policy=args.policy,
+        seed=args.seed,
+        start=start,
+        config=cfg,
+        score_every=args.score_every,
+        figures=not args.no_figures,
+    )
+    if not quiet:
+        s = doc["summary"]
+        print(
+            f"gpom explore: {doc['world']}, {doc['policy']}: {s['metres']:.1f} m driven, "
+            f"{s['scans']} scans, {s['decisions']} decisions, stopped: {s['stop']}"
+        )
+        print(
+            f"  collisions {s['collisions']}, blocked steps {s['blocked']}; seconds a decision "
+            f"median {s['decision_seconds_median']:.3f} (max {s['decision_seconds_max']:.3f}), "
+            f"an update median {s['update_seconds_median']:.4f}, fit {s['fit_seconds']:.2f}"
+        )
+        if doc["scores"]:
+            levels = "".join(f" {'m to ' + format(lv, '.0%'):>9s}" for lv in LEVELS)
+            print(f"  {'map':5s} {'correct':>8s}{levels} {'AUC':>6s} {'NLL':>6s} {'entropy':>8s}")
+            for kind, sc in doc["scores"].items():
+                reach = "".join(
+                    f" {'-' if sc['metres_to'][str(lv)] is None else sc['metres_to'][str(lv)]:>9}"
+                    for lv in LEVELS
+                )
+                auc = sc["auc"][-1]
+                print(
+                    f"  {kind:5s} {sc['correct'][-1]:8.3f}{reach} "
+                    f"{'-' if auc is None else format(auc, '.3f'):>6s} {sc['nll'][-1]:6.3f} "
+                    f"{sc['entropy'][-1]:8.1f}"
+                )
+        print(f"  outputs in {out}/ ({', '.join(f for f in doc['files'] if '/' not in f)})")
+    return 0 if math.isfinite(doc["summary"]["metres"]) else 1

@@ -1,0 +1,186 @@
+"""The closed loop on a tiny world: covered, no collisions, scores rise, deterministic."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gpom.baseline import OccupancyGridMap
+from gpom.classifier import Occupancy
+from gpom.errors import InputError
+from gpom.explore.loop import (
+    POLICIES,
+    IncrementalGrid,
+    collides,
+    explore,
+    gp_model,
+    load_world,
+    odometry_covariance,
+)
+from gpom.explore.metrics import checkpoints, metres_to, reachable_area, score_run
+from gpom.scan import SensorModel
+from gpom.sim.laser import simulate_scans
+from gpom.sim.worlds import World
+
+START = np.array([1.5, 2.0, 0.0])
+
+
+def box() -> World:
+    """A 6 m x 4 m box, split by a wall with a 1.2 m gap at the top."""
+    w = World.empty((0.0, 0.0, 6.0, 4.0), 0.05, name="box")
+    for r in [(0, 0, 6, 0.2), (0, 3.8, 6, 4), (0, 0, 0.2, 4), (5.8, 0, 6, 4), (3, 0, 3.2, 2.6)]:
+        w.fill_rectangle(*r)
+    return w
+
+
+@pytest.fixture(scope="module")
+def world():
+    return box()
+
+
+@pytest.fixture(scope="module")
+def gp_run(world):
+    return explore(world, "gp-variance", start=START, seed=0, budget_m=30.0)
+
+
+def test_collides():
+    w = box()
+    assert not collides(w, np.array([[1.5, 2.0]]), 0.2)[0]
+    assert collides(w, np.array([[0.35, 2.0]]), 0.2)[0]  # 0.15 m from the wall's face
+    assert not collides(w, np.array([[0.45, 2.0]]), 0.2)[0]
+
+
+def test_incremental_grid_is_the_batch_grid(world):
+    poses = np.array([[1.0 + 0.3 * k, 2.0, 0.1 * k] for k in range(12)])
+    scans = simulate_scans(world, poses, SensorModel(max_range=6.0), 90, 2 * np.pi, rng=0)
+    inc = IncrementalGrid(world.extent, 0.2).update(scans[:3]).update(scans[3:])
+    batch = OccupancyGridMap(resolution=0.2).fit(scans, bounds=world.extent)
+    assert np.allclose(inc.log_odds_, batch.log_odds_)
+
+
+def test_gp_explorer_covers_the_box(world, gp_run):
+    run = gp_run
+    assert run.collisions == 0
+    assert run.stop in ("explored", "no-gain", "budget")
+    assert len(run.scans) == len(run.true_poses) == len(run.metres)
+    assert np.all(np.diff(run.metres) >= 0) and run.distance <= 30.0 + 1e-9
+    # it went through the gap into the right half
+    assert run.true_poses[:, 0].max() > 3.5
+    scores = score_run(run, world, every_m=1.0)
+    for kind in ("gp", "grid"):
+        s = scores[kind]
+        assert s.correct[-1] > s.correct[0]
+        assert len(s.metres) == len(s.correct) == len(s.auc)
+    gp, grid = scores["gp"], scores["grid"]
+    assert np.isfinite(gp.metres_to[0.9]) and gp.metres_to[0.9] <= run.distance
+    assert gp.auc[-1] > 0.97
+    # the same scans, drifted as they are: the GP map beats the grid
+    assert gp.correct[-1] > grid.correct[-1] and gp.nll[-1] < grid.nll[-1]
+    # the trajectory saw everything: its scans at their true poses map the box
+    truth, _, area = reachable_area(world, START, 0.2)
+    exact = [
+        replace(s, pose=t, pose_cov=None) for s, t in zip(run.scans, run.true_poses, strict=True)
+    ]
+    g = gp_model().fit(exact).grid(world.extent, 0.2)
+    right = np.where(truth, g.classes == Occupancy.OCCUPIED, g.classes == Occupancy.FREE)
+    assert right[area].mean() >= 0.97
+
+
+def test_scans_carry_their_dead_reckoned_covariance(world, gp_run):
+    """The scans' pose covariance grows with the metres driven, and told it, the GP map of the
+    drifted scans is more honest (lower NLL against the truth) than told the poses are exact."""
+    run = gp_run
+    # the heading's variance is rot^2 per metre driven, plus (rot / 10)^2 per turn on the spot
+    trans, rot = run.config.odometry_noise
+    turns = np.minimum(np.arange(len(run.scans)), run.config.n_initial - 1)
+    heading = np.array([s.pose_cov[2, 2] for s in run.scans])
+    assert np.allclose(heading, rot**2 * run.metres + turns * (0.1 * rot) ** 2, rtol=1e-9)
+    position = np.array([s.pose_cov[0, 0] + s.pose_cov[1, 1] for s in run.scans])
+    assert np.all(position[: run.config.n_initial] == 0.0)
+    assert position[-1] >= 2 * trans**2 * run.metres[-1]  # at least the steps' own noise
+    truth, _, area = reachable_area(world, START, 0.2)
+
+    def nll(scans):
+        p = np.clip(gp_model().fit(scans).grid(world.extent, 0.2).probability[area], 1e-6, 1 - 1e-6)
+        return -np.mean(np.where(truth[area], np.log(p), np.log1p(-p)))
+
+    told_exact = [replace(s, pose_cov=None) for s in run.scans]
+    assert nll(run.scans) < nll(told_exact)
+
+
+def test_odometry_covariance_matches_monte_carlo():
+    """The linearised covariance against the motion model simulated 20,000 times."""
+    noise = (0.05, 0.02)
+    steps = [(0.0, 0.0), (0.5, 0.3), (0.5, 0.3), (0.8, -1.0), (0.4, 2.0), (0.0, 0.7), (0.6, 0.0)]
+    rng = np.random.default_rng(0)
+    n = 20000
+    true = np.zeros((n, 3))
+    odom = np.zeros(3)
+    cov = np.zeros((3, 3))
+    for d, heading in steps:
+        if d == 0.0:  # a turn on the spot
+            dtheta = heading - odom[2]
+            odom = np.array([odom[0], odom[1], heading])
+            true[:, 2] += dtheta + rng.normal(0.0, 0.1 * noise[1], n)
+            cov = odometry_covariance(cov, 0.0, heading, noise)
+            continue
+        dtheta = heading - odom[2]
+        odom = odom + np.array([d * np.cos(heading), d * np.sin(heading), dtheta])
+        th = true[:, 2] + dtheta
+        along, across = rng.normal(0.0, noise[0] * np.sqrt(d), (2, n))
+        true[:, 0] += np.cos(th) * (d + along) - np.sin(th) * across
+        true[:, 1] += np.sin(th) * (d + along) + np.cos(th) * across
+        true[:, 2] = th + rng.normal(0.0, noise[1] * np.sqrt(d), n)
+        cov = odometry_covariance(cov, d, heading, noise)
+    empirical = np.cov((true - odom).T)
+    scale = np.sqrt(np.outer(np.diag(empirical), np.diag(empirical)))
+    # within 0.03 of the diagonal's scale: four Monte Carlo standard errors (1 / sqrt(n))
+    assert np.all(np.abs(cov - empirical) / scale < 0.03)
+    assert np.allclose(np.diag(cov), np.diag(empirical), rtol=0.05)
+
+
+@pytest.mark.parametrize("policy", ["grid-frontier", "grid-mi", "random-frontier"])
+def test_grid_baselines_cover_the_box(world, policy):
+    run = explore(world, policy, start=START, seed=0, budget_m=30.0)
+    assert run.collisions == 0
+    assert run.true_poses[:, 0].max() > 3.5
+    s = score_run(run, world, maps=("grid",), every_m=1.0)["grid"]
+    assert s.correct[-1] > s.correct[0] + 0.2
+
+
+def test_deterministic(world, gp_run):
+    again = explore(world, "gp-variance", start=START, seed=0, budget_m=30.0)
+    assert np.array_equal(again.true_poses, gp_run.true_poses)
+    assert [d.goal.tolist() for d in again.decisions if d.goal is not None] == [
+        d.goal.tolist() for d in gp_run.decisions if d.goal is not None
+    ]
+    a = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
+    b = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
+    assert np.array_equal(a.true_poses, b.true_poses)
+
+
+def test_metres_to_and_checkpoints():
+    assert metres_to(np.array([0.0, 2.0, 4.0]), np.array([0.5, 0.8, 1.0]), 0.9) == 3.0
+    assert metres_to(np.array([0.0, 2.0]), np.array([0.5, 0.8]), 0.9) == np.inf
+    m = np.array([0, 0, 0, 0.5, 1.0, 1.5, 2.0, 2.5])
+    assert checkpoints(m, 1.0, first=2).tolist() == [2, 4, 6, 7]
+
+
+def test_reachable_area(world):
+    truth, reach, area = reachable_area(world, START, 0.2)
+    assert reach[10, 7] and not truth[10, 7]
+    assert not reach[0, 0] and area[0, 0] is not None
+    assert area[truth].any() and not (reach & truth).any()
+    # every occupied cell of the box borders the free space except the outer corners
+    assert area.sum() > reach.sum()
+
+
+def test_inputs(world):
+    with pytest.raises(InputError):
+        explore(world, "nope", start=START)
+    with pytest.raises(InputError):
+        explore(world, "grid-frontier", start=np.array([0.1, 0.1, 0.0]))
+    assert set(POLICIES) >= {"gp-variance", "gp-mi", "grid-frontier", "grid-mi", "random-frontier"}
+    assert load_world("floorplan:2").name == "floorplan:2"
+    with pytest.raises(InputError):
+        load_world("mars")
