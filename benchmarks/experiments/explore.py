@@ -28,6 +28,7 @@ import numpy as np
 
 from gpom.explore.loop import POLICIES, ExploreConfig, config_record, explore, load_world
 from gpom.explore.metrics import score_run
+from gpom.io._atomic import write_text
 
 GP = ("gp-variance", "gp-mi")
 GRID = ("grid-frontier", "grid-mi", "random-frontier")
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             if not todo:
                 continue
             rec.update(run_world(seed, todo, cfg, args.score_every))
-            path.write_text(json.dumps(doc, indent=1) + "\n")  # each finished world is kept
+            write_text(path, json.dumps(doc, indent=1) + "\n")  # each finished world is kept
     print(table(doc))
     return 0
 
