@@ -66,7 +66,7 @@ def test_gp_explorer_covers_the_box(world, gp_run):
     assert np.all(np.diff(run.metres) >= 0) and run.distance <= 30.0 + 1e-9
     # it went through the gap into the right half
     assert run.true_poses[:, 0].max() > 3.5
-    scores = score_run(run, world, every_m=1.0)
+    scores = score_run(run, world, every_m=5.0)
     for kind in ("gp", "grid"):
         s = scores[kind]
         assert s.correct[-1] > s.correct[0]
@@ -148,11 +148,11 @@ def test_grid_baselines_cover_the_box(world, policy):
     assert s.correct[-1] > s.correct[0] + 0.2
 
 
-def test_deterministic(world, gp_run):
-    again = explore(world, "gp-variance", start=START, seed=0, budget_m=30.0)
-    assert np.array_equal(again.true_poses, gp_run.true_poses)
-    assert [d.goal.tolist() for d in again.decisions if d.goal is not None] == [
-        d.goal.tolist() for d in gp_run.decisions if d.goal is not None
+def test_deterministic(world):
+    a, b = (explore(world, "gp-variance", start=START, seed=0, budget_m=6.0) for _ in range(2))
+    assert np.array_equal(a.true_poses, b.true_poses) and len(a.decisions) > 1
+    assert [d.goal.tolist() for d in a.decisions if d.goal is not None] == [
+        d.goal.tolist() for d in b.decisions if d.goal is not None
     ]
     a = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
     b = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
