@@ -12,9 +12,10 @@ from gpom.demos import SCENES, run_killian
 from gpom.kernels import NeuralNetworkKernel
 
 #: Small mapper settings (4 m tiles, 80 points, one GP a tile: this tests the demo, not split
-#: tiles) on 400 scans, every 4th of the first 1,600, at 1 m. The hyperparameters are fixed (near those
-#: the whole log learns) so that the two estimates differ in their poses and covariances only: a
-#: hyperparameter fit on so few scans can land on the flat end of the prior for either.
+#: tiles) on 400 scans, every 4th of the first 1,600, at 1 m. The hyperparameters are fixed
+#: (near those the whole log learns) so that the two estimates differ in their poses and
+#: covariances only: a hyperparameter fit on so few scans can land on the flat end of the prior
+#: for either.
 FAST = dict(
     tile_size=4.0,
     margin=1.0,
