@@ -11,7 +11,9 @@ baseline.
 
 ``python benchmarks/experiments/explore.py --seeds 0-19 --json explore-bench.json`` (resumes:
 worlds and policies already in the JSON file are not run again);
-``--table`` prints the table of a JSON file without running anything.
+``--table`` prints the table of a JSON file without running anything; ``--figure PNG`` draws
+its curves (share correctly classified against metres driven, median and range over the worlds,
+each trajectory scored with the GP map and with the grid).
 """
 
 from __future__ import annotations
@@ -122,6 +124,43 @@ def table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def figure(doc: dict, path: Path, budget: float) -> Path:
+    """The exploration curves of every policy: median and range over the worlds."""
+    from gpom.plotting import _plt, _save
+
+    plt = _plt()
+    grid_m = np.linspace(0.0, budget, 121)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    policies = [p for p in (*GP, *GRID) if any(p in w for w in doc["worlds"].values())]
+    for ax, kind, title in (
+        (axes[0], "gp", "scored with the GP map"),
+        (axes[1], "grid", "scored with the log-odds grid"),
+    ):
+        for k, p in enumerate(policies):
+            curves = []
+            for rec in doc["worlds"].values():
+                if p in rec:
+                    sc = rec[p]["scores"][kind]
+                    m = np.array(sc["metres"], dtype=float)
+                    c = np.array([np.nan if v is None else v for v in sc["correct"]], dtype=float)
+                    curves.append(np.interp(grid_m, m, c, right=c[-1]))
+            curves = np.array(curves)
+            colour = f"C{k}"
+            style = "-" if p in GP else "--"
+            ax.plot(grid_m, np.median(curves, axis=0), style, color=colour, label=p)
+            ax.fill_between(
+                grid_m, curves.min(axis=0), curves.max(axis=0), color=colour, alpha=0.12
+            )
+        ax.axhline(0.9, color="0.5", lw=0.6)
+        ax.set_xlabel("metres driven")
+        ax.set_title(f"{len(doc['worlds'])} floor plans, {title}", fontsize=9)
+    axes[0].set_ylabel("share of the reachable area classified correctly")
+    axes[0].legend(fontsize=8, loc="lower right")
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="0-19", help="floor plan seeds, e.g. 0-19 or 0,3,5")
@@ -130,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--score-every", type=float, default=6.0)
     ap.add_argument("--json", default="explore-bench.json")
     ap.add_argument("--table", action="store_true", help="print the JSON file's table only")
+    ap.add_argument("--figure", metavar="PNG", help="draw the curves of the JSON file here")
     args = ap.parse_args(argv)
     path = Path(args.json)
     cfg = ExploreConfig(budget_m=args.budget)
@@ -153,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
             rec.update(run_world(seed, todo, cfg, args.score_every))
             write_text(path, json.dumps(doc, indent=1) + "\n")  # each finished world is kept
     print(table(doc))
+    if args.figure:
+        print(f"curves: {figure(doc, Path(args.figure), args.budget)}")
     return 0
 
 
