@@ -37,8 +37,18 @@ def test_explore_cli_writes_its_outputs(tmp_path, capsys):
         "2",
     ]
     assert main(argv) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert "gpom explore: box, grid-frontier" in printed and "collisions 0" in printed
+    # progress: the metres of the budget, then each map's checkpoints, each bar to its end
+    last: dict[str, str] = {}  # each bar's last line: label -> done/total
+    for line in (ln for ln in captured.err.splitlines() if "[" in ln):
+        last[line.split("[")[0].strip()] = line.split("]")[-1].split()[0]
+    assert list(last) == ["exploring (m)", "scoring gp", "scoring grid"]
+    assert last["exploring (m)"] == "15/15"
+    for bar in last.values():
+        done, total = bar.split("/")
+        assert done == total
     doc = json.loads((out / "explore.json").read_text())
     assert doc["summary"]["collisions"] == 0
     assert doc["summary"]["metres"] <= 15.0 + 1e-9

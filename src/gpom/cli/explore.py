@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.cli._common import _Bar
 from gpom.errors import InputError
 from gpom.explore.loop import POLICIES, ExploreConfig
 from gpom.explore.metrics import LEVELS
@@ -166,6 +167,17 @@ def run(args: argparse.Namespace) -> int:
         replan_every=args.replan_every,
     )
     out = Path(args.out or "gpom-explore")
+    bars: dict = {}
+    finished: set = set()
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage in finished:
+            return
+        bar = bars.setdefault(stage, _Bar(stage if stage != "exploring" else "exploring (m)"))
+        bar(round(done), round(total))
+        if done >= total:
+            finished.add(stage)
+
     doc = run_explore(
         args.world,
         out,
@@ -175,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         config=cfg,
         score_every=args.score_every,
         figures=not args.no_figures,
+        progress=None if quiet else progress,
     )
     if not quiet:
         s = doc["summary"]

@@ -28,6 +28,7 @@ linearly between checkpoints (``inf`` if never).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -165,6 +166,7 @@ def score_run(
     resolution: float | None = None,
     start: np.ndarray | None = None,
     gp_params: dict | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, MapScores]:
     """Score ``run``'s scans with each of ``maps`` (module docstring).
 
@@ -177,6 +179,7 @@ def score_run(
     resolution : the scoring raster's cell size (default the run's decision resolution).
     start : where the reachable space is grown from (default the run's first true pose).
     gp_params : GP settings (default the run's ``config.gp``).
+    progress : ``progress(map, done, total)`` after each checkpoint of each map.
     """
     import time
 
@@ -215,6 +218,8 @@ def score_run(
             if p.shape != truth.shape:
                 raise InputError(f"score_run: map {p.shape} and truth {truth.shape} differ")
             rows.append(_scores(p, classes, truth, area))
+            if progress is not None:
+                progress(kind, len(rows), len(idx))
         corr, auc, nll, ent = (np.array(v) for v in zip(*rows, strict=True))
         m, s = run.metres[idx], run.seconds[idx]
         out[kind] = MapScores(

@@ -9,6 +9,7 @@ matplotlib, the animation pillow; without them they are skipped and ``explore.js
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -163,8 +164,12 @@ def run_explore(
     score_every: float = 4.0,
     figures: bool = True,
     snapshot_every: int = 5,
+    progress: Callable[[str, float, float], None] | None = None,
 ) -> dict:
-    """Run ``gpom explore``: returns the ``explore.json`` document (also written to ``out``)."""
+    """Run ``gpom explore``: returns the ``explore.json`` document (also written to ``out``).
+
+    ``progress(stage, done, total)``: ``"exploring"`` after each decision (metres driven of the
+    budget), then ``"scoring gp"`` / ``"scoring grid"`` after each checkpoint."""
     world = load_world(world_spec, seed=seed)
     cfg = config or ExploreConfig()
     out = Path(out)
@@ -175,9 +180,18 @@ def run_explore(
     def keep(dec: Decision, run: ExploreRun) -> None:
         if want_figs and dec.raster is not None:
             frames.append(_frame(dec, run))
+        if progress is not None:
+            progress("exploring", min(dec.metres, cfg.budget_m), cfg.budget_m)
 
     run = explore(world, policy, cfg, start=start, seed=seed, callback=keep)
-    scores = score_run(run, world, every_m=score_every) if score_every > 0 else {}
+    if progress is not None:
+        progress("exploring", cfg.budget_m, cfg.budget_m)  # done, whatever stopped it
+
+    def scored(kind: str, done: int, total: int) -> None:
+        if progress is not None:
+            progress(f"scoring {kind}", done, total)
+
+    scores = score_run(run, world, every_m=score_every, progress=scored) if score_every > 0 else {}
     doc = {
         "world": world.name,
         "world_extent": list(world.extent),
