@@ -75,6 +75,9 @@ def test_scenes_and_their_extras(tiny_scene, monkeypatch):
 
 def test_real_logs_benchmark_maps_and_scores_each_log(tmp_path, caplog):
     import gzip
+    import logging
+
+    caplog.set_level(logging.WARNING)  # whatever level an earlier command left the root at
 
     from tiny_logs import write_room_carmen
 
