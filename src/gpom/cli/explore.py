@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.cli._common import _Bar
+from gpom.cli._common import _Bar, _flag
 from gpom.errors import InputError
 from gpom.explore.loop import POLICIES, ExploreConfig
 from gpom.explore.metrics import LEVELS
@@ -48,6 +48,31 @@ def _floats(text: str, n: tuple[int, ...], flag: str) -> np.ndarray:
     return vals
 
 
+#: The options that set an :class:`ExploreConfig` field: flag, field, type, metavar, help.
+CONFIG_FLAGS = (
+    ("--budget", "budget_m", float, "METRES", "metres the robot may drive"),
+    ("--step", "step_m", float, "M", "metres between scans"),
+    ("--beams", "n_beams", int, "N", "beams a scan, round the circle"),
+    ("--range", "max_range", float, "M", "the laser's maximum range"),
+    ("--resolution", "resolution", float, "M", "cell size of the decision and scoring rasters"),
+    ("--robot-radius", "robot_radius", float, "M", ""),
+    ("--replan-every", "replan_every", int, "STEPS", "decide again after this many steps"),
+)
+
+
+def _add_config_flags(p: argparse.ArgumentParser, d: ExploreConfig, flags) -> None:
+    for flag, name, kind, metavar, text in flags:
+        default = getattr(d, name)
+        p.add_argument(
+            flag,
+            dest=name,
+            type=kind,
+            default=default,
+            metavar=metavar,
+            help=f"{text + ' ' if text else ''}(default {default:g})",
+        )
+
+
 def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Register ``gpom explore`` with ``gpom``'s subparsers."""
     d = ExploreConfig()
@@ -75,13 +100,7 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument(
         "--policy", default="gp-variance", choices=list(POLICIES), help="default: gp-variance"
     )
-    p.add_argument(
-        "--budget",
-        type=float,
-        default=d.budget_m,
-        metavar="METRES",
-        help=f"metres the robot may drive (default {d.budget_m:g})",
-    )
+    _add_config_flags(p, d, CONFIG_FLAGS[:1])
     p.add_argument(
         "--seed",
         type=int,
@@ -89,53 +108,12 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="seed of the world (floorplan without :SEED), the noise and the GP",
     )
     p.add_argument("--start", metavar="X,Y[,THETA]", help="start pose (default: the world's)")
-    p.add_argument(
-        "--step",
-        type=float,
-        default=d.step_m,
-        metavar="M",
-        help=f"metres between scans (default {d.step_m:g})",
-    )
-    p.add_argument(
-        "--beams",
-        type=int,
-        default=d.n_beams,
-        metavar="N",
-        help=f"beams a scan, round the circle (default {d.n_beams})",
-    )
-    p.add_argument(
-        "--range",
-        type=float,
-        default=d.max_range,
-        metavar="M",
-        help=f"the laser's maximum range (default {d.max_range:g})",
-    )
-    p.add_argument(
-        "--resolution",
-        type=float,
-        default=d.resolution,
-        metavar="M",
-        help=f"cell size of the decision and scoring rasters (default {d.resolution:g})",
-    )
+    _add_config_flags(p, d, CONFIG_FLAGS[1:])
     p.add_argument(
         "--odometry-noise",
         default=",".join(f"{v:g}" for v in d.odometry_noise),
         metavar="TRANS,ROT",
         help="odometry noise per sqrt(metre): metres, radians (default %(default)s)",
-    )
-    p.add_argument(
-        "--robot-radius",
-        type=float,
-        default=d.robot_radius,
-        metavar="M",
-        help=f"(default {d.robot_radius:g})",
-    )
-    p.add_argument(
-        "--replan-every",
-        type=int,
-        default=d.replan_every,
-        metavar="STEPS",
-        help=f"decide again after this many steps (default {d.replan_every})",
     )
     p.add_argument(
         "--score-every",
@@ -151,20 +129,14 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """``gpom explore``: run, write, print."""
-    quiet = bool(getattr(args, "quiet", False))
+    quiet = _flag(args, "quiet")
     trans_rot = _floats(args.odometry_noise, (2,), "--odometry-noise")
     start = None if args.start is None else _floats(args.start, (2, 3), "--start")
-    if not args.budget > 0 or not args.step > 0 or args.beams < 1 or not args.range > 0:
+    if not args.budget_m > 0 or not args.step_m > 0 or args.n_beams < 1 or not args.max_range > 0:
         raise InputError("--budget, --step, --beams and --range must be > 0")
     cfg = ExploreConfig(
-        budget_m=args.budget,
-        step_m=args.step,
-        n_beams=args.beams,
-        max_range=args.range,
-        resolution=args.resolution,
+        **{name: getattr(args, name) for _, name, *_ in CONFIG_FLAGS},
         odometry_noise=(float(trans_rot[0]), float(trans_rot[1])),
-        robot_radius=args.robot_radius,
-        replan_every=args.replan_every,
     )
     out = Path(args.out or "gpom-explore")
     bars: dict = {}
