@@ -37,6 +37,7 @@ from scipy import ndimage
 from gpom.classifier import Occupancy
 from gpom.errors import InputError
 from gpom.evaluation import roc_auc_score
+from gpom.explore.gain import _binary_entropy
 from gpom.explore.loop import GRID_THRESHOLDS, ExploreRun, IncrementalGrid, gp_model
 from gpom.grid import grid_shape
 from gpom.sim.worlds import World
@@ -153,7 +154,7 @@ def _scores(p, classes, truth, area):
     right = np.where(t, c == Occupancy.OCCUPIED, c == Occupancy.FREE)
     auc = roc_auc_score(t, pa) if 0 < t.sum() < t.size else float("nan")
     nll = float(-np.mean(np.where(t, np.log(pa), np.log1p(-pa))))
-    h = -(pa * np.log(pa) + (1 - pa) * np.log1p(-pa))
+    h = _binary_entropy(pa)
     return float(right.mean()), float(auc), nll, float(h.sum())
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.explore.gain import _binary_entropy
 from gpom.explore.loop import (
     Decision,
     ExploreConfig,
@@ -52,7 +53,7 @@ def _frame(dec: Decision, run: ExploreRun) -> Frame:
         unc, label = r.variance, "GP latent variance"
     else:
         p = np.clip(r.probability, 1e-9, 1 - 1e-9)
-        unc, label = -(p * np.log(p) + (1 - p) * np.log1p(-p)), "entropy [nats]"
+        unc, label = _binary_entropy(p), "entropy [nats]"
     return Frame(
         step=dec.step,
         metres=dec.metres,
