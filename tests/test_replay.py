@@ -13,7 +13,7 @@ from gpom.io import Log
 from gpom.io.model import load_model
 from gpom.io.outputs import load_npz
 from gpom.replay import LocalWindow, latency, log_times, replay_scans
-from scenes import room_scans
+from scenes import cube_room_scans, room_scans
 from tiny_logs import FAST_YAML, write_room_carmen
 
 FAST = dict(optimize=False, quadrature_points=2, max_points=80, n_restarts=0, free_spacing=0.6)
@@ -202,9 +202,69 @@ def test_gpom_replay_records_the_growth_for_rerun(work):
     assert rows["/world/map/occupied"] == 1 and rows["/world/scans"] >= 2
 
 
-def test_gpom_replay_refuses_a_3d_log(tmp_path, capsys):
-    (tmp_path / "velodyne").mkdir()
-    np.array([[1.0, 2.0, 0.5, 1.0]], dtype="<f4").tofile(tmp_path / "velodyne" / "000000.bin")
-    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
-    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
-    assert "a 3-D log; gpom replay grows 2-D maps" in capsys.readouterr().err
+def test_the_3d_window_is_the_grid_of_its_cube_and_reuses_unchanged_tiles():
+    cube = cube_room_scans(n_poses=5, n_azimuth=24, n_elevation=8, seed=3)
+    model = GPOccupancyMap(**FAST).fit(cube[:3])
+    window = LocalWindow(model, 2.0, 0.25)
+    centre = np.array([0.2, -0.1, 1.1])
+    got = window.around(centre)
+    want = model.grid(window.bounds(centre), window.resolution)
+    assert got.shape == want.shape == (window.n, window.n, window.n)
+    np.testing.assert_allclose(got.origin, want.origin, atol=1e-12)
+    for name in ("mean", "variance", "probability"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-9)
+    before = window.predicted
+    window.around(centre + 0.05)  # the same tiles: every one's voxels reused
+    assert window.predicted == before
+    model.update(cube[3:])
+    moved = centre + np.array([0.3, 0.0, 0.0])
+    again = window.around(moved)
+    np.testing.assert_allclose(
+        again.probability,
+        model.grid(window.bounds(moved), window.resolution).probability,
+        rtol=0,
+        atol=1e-9,
+    )
+    assert window.predicted > before
+    assert np.ptp(again.probability) > 0.5  # walls and free space, not the prior
+
+
+def test_gpom_replay_grows_a_3d_map_from_pcd_scans(tmp_path, capsys):
+    pypcd4 = pytest.importorskip("pypcd4")
+    from gpom.geometry import beam_points
+    from gpom.io.pcd import rpy_quaternion
+    from gpom.io.ply import read_ply
+
+    folder = tmp_path / "room"
+    folder.mkdir()
+    for k, s in enumerate(cube_room_scans(n_poses=5, range_std=0.0, seed=4), start=1):
+        world = beam_points(s.pose, s.mount, s.ranges, s.bearings).astype(np.float32)
+        cloud = pypcd4.PointCloud.from_xyz_points(world)
+        cloud.metadata.viewpoint = (*s.pose[:3], *rpy_quaternion(s.pose[3:]))
+        cloud.save(folder / f"room_{k}.pcd")
+    (tmp_path / "fast.yaml").write_text(FAST_YAML)
+    out = tmp_path / "r"
+    flags = ["--config", str(tmp_path / "fast.yaml"), "--fit-scans", "3", "--every", "1"]
+    args = ["replay", str(folder), "--out", str(out), "--window", "2", "--save-model", *flags]
+    assert main([*args, "--resolution", "0.25", "--outputs", "npz,ply,figures"]) == 0
+    assert "real-time factor" in capsys.readouterr().out
+    r = json.loads((out / "summary.json").read_text())["replay"]
+    assert r["scans"] == 5 and r["fit_scans"] == 3 and r["time"] == "scan index"
+    assert r["update"]["n"] == r["window"]["n"] == 2
+    assert r["snapshots"]["count"] == 3  # after the fit, then after each scan
+    snaps = sorted(p.name for p in (out / "snapshots").iterdir())
+    assert snaps == [f"map_00000{t}s.{e}" for t in (2, 3, 4) for e in ("ply", "png")]
+    grid = load_npz(out / "map.npz")
+    assert grid.dim == 3
+    # the last snapshot: the map before the tiles below refit_share were refitted
+    last = read_ply(out / "snapshots" / "map_000004s.ply")
+    occupied = int((grid.classes == 1).sum())
+    assert 0 < occupied < grid.classes.size and abs(len(last) - occupied) <= 0.02 * occupied
+    assert np.all(last["probability"] >= grid.thresholds[1])
+    for name in ("animation.gif", "growth.png", "slices.png", "occupied.ply"):
+        assert (out / name).stat().st_size > 0
+    saved = load_model(out / "model.gpom").model
+    assert saved.updates_["fitted_scans"] == 3 and saved.updates_["updated_scans"] == 2
+    saved.state_.forget()
+    again = saved.grid(grid.extent, grid.resolution)
+    np.testing.assert_allclose(grid.probability, again.probability, atol=1e-9)

@@ -360,23 +360,33 @@ def save_histogram(
 
 
 # -- replays (gpom.replay) -------------------------------------------------------------------------
-def save_probability_png(path: Path, grid) -> Path:
+def save_probability_png(path: Path, grid, layer: int | None = None) -> Path:
     """P(occupied) of ``grid`` as a bare image, one pixel a cell (white free, black occupied,
-    north up), written atomically: a replay's snapshot."""
+    north up), written atomically: a replay's snapshot. A 3-D grid gives its horizontal slice
+    ``layer`` (default: the middle one)."""
     plt = _plt()
     path = Path(path)
+    image = grid.probability
+    if image.ndim == 3:
+        image = image[image.shape[0] // 2 if layer is None else int(layer)]
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    plt.imsave(tmp, grid.probability[::-1], cmap="gray_r", vmin=0.0, vmax=1.0)
+    plt.imsave(tmp, image[::-1], cmap="gray_r", vmin=0.0, vmax=1.0)
     tmp.replace(path)
     return path
 
 
 def save_growth(
-    path: Path, growth: list[list[float]], columns: list[str], title: str, tile_area: float = 4.0
+    path: Path,
+    growth: list[list[float]],
+    columns: list[str],
+    title: str,
+    tile_area: float = 4.0,
+    dim: int = 2,
 ) -> Path:
     """The model against the scans fed to it (rows of ``columns``: ``scans``, ``points``,
     ``observations``, ``tiles``, ``state_mb``, ``rss_mb``): observations and training points,
-    the area seen (tiles with data times ``tile_area`` [m^2]) and memory."""
+    the area seen (tiles with data times ``tile_area`` [m^2]; a 3-D map's volume, ``tile_area``
+    a tile's [m^3]) and memory."""
     plt = _plt()
     g = {name: np.array([row[k] for row in growth], dtype=float) for k, name in enumerate(columns)}
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(12, 3.6), layout="constrained")
@@ -385,8 +395,8 @@ def save_growth(
     a.set_ylabel("thousands")
     a.set_title("observations and the points that carry them", fontsize=10)
     b.plot(g["scans"], g["tiles"] * tile_area, color="tab:green", lw=2)
-    b.set_ylabel("m$^2$")
-    b.set_title("area seen (tiles with data)", fontsize=10)
+    b.set_ylabel(f"m$^{dim}$")
+    b.set_title(f"{'area' if dim == 2 else 'volume'} seen (tiles with data)", fontsize=10)
     c.plot(g["scans"], g["rss_mb"], color="tab:red", label="process resident memory")
     c.plot(g["scans"], g["state_mb"], color="tab:blue", label="map state (points, buckets)")
     c.set_ylabel("MB")
@@ -444,7 +454,8 @@ def save_animation(path: Path, frames: list, trajectory: np.ndarray, times: np.n
         done = xy[: max(1, f.scans)]
         track.set_data(done[:, 0], done[:, 1])
         robot.set_data(done[-1:, 0], done[-1:, 1])
-        title.set_text(f"{f.t:.0f} s of log time, {f.scans} scans: P(occupied)")
+        at = "" if f.height is None else f" at z = {f.height:.2f} m"
+        title.set_text(f"{f.t:.0f} s of log time, {f.scans} scans: P(occupied){at}")
         return image, track, robot, title
 
     anim = animation.FuncAnimation(fig, draw, frames=len(frames), blit=False)

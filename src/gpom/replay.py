@@ -33,6 +33,7 @@ import numpy as np
 
 from gpom.config import ReplayConfig, to_dict, validate
 from gpom.errors import InputError
+from gpom.geometry import beam_points
 from gpom.gp import jitter_reported
 from gpom.grid import OccupancyGrid, grid_points
 from gpom.io import Log
@@ -40,6 +41,7 @@ from gpom.io._atomic import write_text
 from gpom.io.map_server import write_map_server
 from gpom.io.model import load_model, save_model
 from gpom.io.outputs import resolve_outputs
+from gpom.io.ply import write_voxels_ply
 from gpom.tiling import BLEND, blend
 
 __all__ = [
@@ -98,8 +100,8 @@ def latency(seconds: np.ndarray) -> dict[str, float]:
 
 
 class LocalWindow:
-    """The map in a square of side ``side`` [m] around a point, at ``resolution``, kept current
-    as the map grows.
+    """The map in a square (3-D: a cube) of side ``side`` [m] around a point, at
+    ``resolution``, kept current as the map grows.
 
     Its cells lie on the lattice of ``resolution`` through the world origin, so a tile's
     predictions on its cells (every cell of its blend region) are the same wherever the window
@@ -114,73 +116,83 @@ class LocalWindow:
             raise InputError(f"window: need side and resolution > 0, got {side}, {resolution}")
         self.model, self.side, self.resolution = model, float(side), float(resolution)
         self.n = max(1, round(self.side / self.resolution))
-        self._blocks: dict[tuple[int, int], tuple] = {}
+        self._blocks: dict[tuple[int, ...], tuple] = {}
         self.predicted = 0  # tiles predicted (not reused) so far
+
+    @property
+    def dim(self) -> int:
+        """The dimension of the map's space (2 or 3)."""
+        return int(self.model.dim_)
 
     @property
     def tiles(self) -> int:
         """Tiles a window meets at most (its blend ring included)."""
-        return (math.ceil(self.n * self.resolution / self.model.tile_size) + 2) ** 2
+        return (math.ceil(self.n * self.resolution / self.model.tile_size) + 2) ** self.dim
 
-    def bounds(self, centre: np.ndarray) -> tuple[float, float, float, float]:
-        """The window's bounds around ``centre [2]``, on whole cells of the lattice."""
-        r = self.resolution
-        i0 = np.floor(np.asarray(centre, dtype=float)[:2] / r - self.n / 2).astype(np.int64)
-        return (i0[0] * r, i0[1] * r, (i0[0] + self.n) * r, (i0[1] + self.n) * r)
+    def _first_cell(self, centre: np.ndarray) -> np.ndarray:
+        """The lattice index ``[d]`` of the window's lowest cell around ``centre``."""
+        c = np.asarray(centre, dtype=float)[: self.dim]
+        return np.floor(c / self.resolution - self.n / 2).astype(np.int64)
+
+    def bounds(self, centre: np.ndarray) -> tuple[float, ...]:
+        """The window's bounds around ``centre [d]`` (``(x0, y0, x1, y1)``, 3-D ``(x0, y0, z0,
+        x1, y1, z1)``), on whole cells of the lattice."""
+        r, i0 = self.resolution, self._first_cell(centre)
+        return (*(float(v) for v in i0 * r), *(float(v) for v in (i0 + self.n) * r))
 
     def around(self, centre: np.ndarray) -> OccupancyGrid:
-        """The :class:`~gpom.grid.OccupancyGrid` of the window centred on ``centre [2]``."""
-        model, r, n = self.model, self.resolution, self.n
+        """The :class:`~gpom.grid.OccupancyGrid` of the window centred on ``centre [d]``."""
+        model, r = self.model, self.resolution
         tiling = model.tiling_
-        i0 = np.floor(np.asarray(centre, dtype=float)[:2] / r - n / 2).astype(np.int64)
-        bounds = (i0[0] * r, i0[1] * r, (i0[0] + n) * r, (i0[1] + n) * r)
-        X, shape, origin = grid_points(bounds, r)
-        ny, nx = shape
-        cx = i0[0] + np.tile(np.arange(nx), ny)  # each cell's lattice index
-        cy = i0[1] + np.repeat(np.arange(ny), nx)
+        i0 = self._first_cell(centre)
+        X, shape, origin = grid_points(self.bounds(centre), r)
+        # each cell's lattice index, x first (the grid's rows run z, y, x slowest to fastest)
+        cells = i0 + np.column_stack(np.unravel_index(np.arange(len(X)), shape)[::-1])
         used, weights, results = {}, [], []
         for tile, rows in tiling.blend_groups(X):
-            key = (int(tile[0]), int(tile[1]))
-            bx, by, m, v, _ = block = self._block(key, tile)
-            results.append((m[cy[rows] - by, cx[rows] - bx], v[cy[rows] - by, cx[rows] - bx]))
+            key = tuple(int(v) for v in tile)
+            first, m, v, _ = block = self._block(key, tile)
+            at = tuple((cells[rows] - first).T[::-1])  # block index, slowest axis first
+            results.append((m[at], v[at]))
             weights.append((rows, tiling.blend_weights(X[rows], tile)))
             used[key] = block
         self._blocks = used
         mean, var = blend(len(X), weights, results)  # as the map blends its tiles
         return model.grid_from_latent(mean, var, shape, origin, r, info={"tiles": len(used)})
 
-    def _block(self, key: tuple[int, int], tile: np.ndarray) -> tuple:
-        """``(first cell x, first cell y, mean [h, w], variance [h, w], the GP they are of)``
-        on the cells of ``tile``'s blend region; reused while the map keeps that GP."""
+    def _block(self, key: tuple[int, ...], tile: np.ndarray) -> tuple:
+        """``(first cell [d], mean, variance, the GP they are of)``, the mean and variance on
+        the cells of ``tile``'s blend region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused
+        while the map keeps that GP."""
         state = self.model.state_
         gp = state.cached(tile)
         old = self._blocks.get(key)
-        if old is not None and gp is not None and old[4] is gp:
+        if old is not None and gp is not None and old[3] is gp:
             return old
         r, tiling = self.resolution, self.model.tiling_
         c, h = tiling.centre(tile), (0.5 + BLEND) * tiling.size
         lo = np.floor((c - h) / r - 0.5).astype(np.int64)
         hi = np.ceil((c + h) / r - 0.5).astype(np.int64)
-        xs = (np.arange(lo[0], hi[0] + 1) + 0.5) * r
-        ys = (np.arange(lo[1], hi[1] + 1) + 0.5) * r
-        gx, gy = np.meshgrid(xs, ys)
-        m, v, _ = self.model._predict_tile(tile, np.column_stack([gx.ravel(), gy.ravel()]))
+        axes = [(np.arange(a, b + 1) + 0.5) * r for a, b in zip(lo, hi, strict=True)]
+        grids = np.meshgrid(*axes[::-1], indexing="ij")  # slowest axis first, x fastest
+        X = np.column_stack([g.ravel() for g in grids[::-1]])
+        m, v, _ = self.model._predict_tile(tile, X)
         self.predicted += 1
-        m, v = m.reshape(gx.shape), v.reshape(gx.shape)
-        return (int(lo[0]), int(lo[1]), m, v, state.cached(tile))
+        return (lo, m.reshape(grids[0].shape), v.reshape(grids[0].shape), state.cached(tile))
 
 
 @dataclass
 class Frame:
     """One snapshot of the map for the animation: P(occupied) as ``uint8`` (0-255) on a grid
     with lower-left corner ``origin`` and cells of ``resolution``, at log time ``t`` after
-    ``scans`` scans."""
+    ``scans`` scans; of a 3-D map, its horizontal slice at ``height`` [m]."""
 
     t: float
     scans: int
     image: np.ndarray
     origin: np.ndarray
     resolution: float
+    height: float | None = None
 
 
 def _rss_mb() -> float:
@@ -244,7 +256,7 @@ def replay_scans(
             a = clock()
             model.update([scan])
             b = clock()
-            win.around(scan.pose[:2])
+            win.around(scan.pose[: scan.dim])
             update_s[k], window_s[k] = b - a, clock() - b
             if snapshot is not None and times[k] >= next_snapshot:
                 snapshot(float(times[k]), seen[0] + k + 1)
@@ -266,15 +278,42 @@ def replay_scans(
 GROWTH_COLUMNS = ["scans", "points", "observations", "tiles", "state_mb", "rss_mb"]
 
 
-def _frame(grid: OccupancyGrid, t: float, scans: int) -> Frame:
-    step = max(1, math.ceil(math.sqrt(grid.probability.size / FRAME_CELLS)))
-    image = np.round(255 * grid.probability[::step, ::step]).astype(np.uint8)
-    return Frame(t, scans, image, np.asarray(grid.origin, dtype=float), grid.resolution * step)
+def _frame(grid: OccupancyGrid, t: float, scans: int, height: float | None = None) -> Frame:
+    """The animation's frame of ``grid``: its probability, or in 3-D the horizontal slice of
+    it at ``height`` [m]."""
+    image, at = grid.probability, None
+    if grid.dim == 3:
+        k = _layer(grid, height)
+        image, at = image[k], float(grid.origin[2]) + (k + 0.5) * grid.resolution
+    step = max(1, math.ceil(math.sqrt(image.size / FRAME_CELLS)))
+    image = np.round(255 * image[::step, ::step]).astype(np.uint8)
+    origin = np.asarray(grid.origin, dtype=float)[:2]
+    return Frame(t, scans, image, origin, grid.resolution * step, at)
+
+
+def _layer(grid: OccupancyGrid, height: float | None) -> int:
+    """The layer of a 3-D ``grid`` holding ``height`` [m] (None: its middle one), clipped to
+    the grid."""
+    nz = grid.shape[0]
+    if height is None:
+        return nz // 2
+    k = math.floor((float(height) - float(grid.origin[2])) / grid.resolution)
+    return int(np.clip(k, 0, nz - 1))
+
+
+def _sensor_height(scans: list) -> float | None:
+    """The median height [m] of the sensor over 3-D ``scans`` (the robot's ``z`` plus the
+    mount's), where a replay's animation slices the map; None for 2-D scans."""
+    if not scans or scans[0].dim == 2:
+        return None
+    pose, mount = np.stack([s.pose for s in scans]), np.stack([s.mount for s in scans])
+    origin = beam_points(pose, mount, np.zeros(len(scans)), np.zeros((len(scans), 2)))
+    return float(np.median(origin[:, 2]))
 
 
 def _clear_snapshots(folder: Path) -> None:
     """Remove an earlier replay's snapshots from ``folder`` (a folder shows one run's)."""
-    for pattern in ("map_*s.yaml", "map_*s.pgm", "map_*s.png"):
+    for pattern in ("map_*s.yaml", "map_*s.pgm", "map_*s.png", "map_*s.ply"):
         for path in folder.glob(pattern):
             path.unlink()
 
@@ -314,8 +353,8 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     name = log_path.name.split(".")[0] or "log"
     out = Path(config.out or f"gpom-replay-{name}").expanduser().resolve()
     config.log, config.out = str(log_path), str(out)
-    config.outputs = resolve_outputs(config.outputs)
-    figures = "figures" in config.outputs
+    config.outputs = resolve_outputs(config.outputs, dim=None)  # the map's dimension: below
+    figures = config.outputs is None or "figures" in config.outputs
     if config.animation != "none" and not figures:
         raise InputError(
             f"animation: {config.animation} needs the figures output (--outputs ...,figures, or "
@@ -330,14 +369,13 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     seconds: dict[str, float] = {}
     if log is None:
         log = prepared_log(config, progress, seconds)
-    if log.scans and log.scans[0].dim != 2:
-        raise InputError(
-            f"{log_path}: a {log.scans[0].dim}-D log; gpom replay grows 2-D maps (map it with "
-            "gpom map)"
-        )
+    dim = log.scans[0].dim if log.scans else 2
+    config.outputs = resolve_outputs(config.outputs, dim=dim)
+    figures = "figures" in config.outputs
     times, order, time_source = log_times(log)
     scans = [log.scans[i] for i in order]
-    trajectory = np.array([s.pose[:2] for s in scans])
+    trajectory = np.array([s.pose[:dim] for s in scans])
+    height = _sensor_height(scans)  # 3-D: where the snapshots and the animation slice the map
     snapshots = out / "snapshots"
     snapshots.mkdir(parents=True, exist_ok=True)
     _clear_snapshots(snapshots)
@@ -378,14 +416,23 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
             grid = model.grid(default_bounds(model, resolution), resolution)
             stem = f"map_{round(t):06d}s"
             comment = f"gpom {__version__} replay of {log_path.name}: {done} scans, {t:.1f} s"
-            write_map_server(
-                snapshots / f"{stem}.yaml", grid.classes, grid.origin, resolution, comment=comment
-            )
+            layer = None
+            if dim == 2:
+                write_map_server(
+                    snapshots / f"{stem}.yaml",
+                    grid.classes,
+                    grid.origin,
+                    resolution,
+                    comment=comment,
+                )
+            else:  # the occupied voxels, and the slice at the sensor's height
+                write_voxels_ply(snapshots / f"{stem}.ply", grid)
+                layer = _layer(grid, height)
             if figures:
                 from gpom.plotting import save_probability_png
 
-                save_probability_png(snapshots / f"{stem}.png", grid)
-            frames.append(_frame(grid, t, done))
+                save_probability_png(snapshots / f"{stem}.png", grid, layer)
+            frames.append(_frame(grid, t, done, height))
             snapshot_s.append(time.perf_counter() - a)
 
         fitted_at = float(times[n_fit - 1]) if n_fit else 0.0
@@ -426,7 +473,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     if config.save_model:
         saved = dict(info, bounds=list(bounds), resolution=resolution, config=to_dict(config))
         files["model"] = [save_model(out / "model.gpom", model, saved)]
-    frames.append(_frame(grid, float(times[-1]), len(scans)))
+    frames.append(_frame(grid, float(times[-1]), len(scans), height))
     if recording:
         from gpom.io.rrd import write_recording
 
@@ -437,7 +484,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
                 out / "map.rrd",
                 grid,
                 trajectory=trajectory,
-                position_covs=np.array([s.pose_cov[:2, :2] for s in scans]),
+                position_covs=np.array([s.pose_cov[:dim, :dim] for s in scans]),
                 hits=training.mean[hits],
                 hit_scans=training.scan[hits],
                 frames=frames,
@@ -484,7 +531,8 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
                 played["growth"],
                 GROWTH_COLUMNS,
                 title,
-                tile_area=float(model.tile_size) ** 2,
+                tile_area=float(model.tile_size) ** dim,
+                dim=dim,
             )
         )
         if config.animation != "none":

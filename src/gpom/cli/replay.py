@@ -25,10 +25,13 @@ EXAMPLES = """\
 examples:
   gpom replay freiburg-079-corrected.log.gz --out replay --every 30
   gpom replay robot.log --out lab --window 20 --fit-scans 300 --animation mp4
+  gpom replay scans/ --out rooms --resolution 0.2 --window 6 --every 1   # 3-D: a cube window
 
 outputs (in --out): snapshots/map_<t>s.yaml + .pgm + .png (the whole map every --every seconds
-of log time), animation.gif (or .mp4), replay.json (each scan's update and window
-milliseconds, their median and 99th percentile, the real-time factor, the model's growth),
+of log time; a 3-D map's snapshots are map_<t>s.ply, its occupied voxels, and .png, its
+slice at the sensor's median height), animation.gif (or .mp4), replay.json (each scan's
+update and window milliseconds, their median and 99th percentile, the real-time factor, the
+model's growth),
 growth.png, and the final map as gpom map writes it (map.yaml + map.pgm, map.npz, GeoTIFFs,
 figures, config.yaml, summary.json; model.gpom with --save-model). Scans without timestamps
 are replayed in the log's order, one second a scan."""

@@ -575,7 +575,8 @@ class ReplayConfig(MapConfig):
     every: float = field(
         default=30.0,
         metadata=doc(
-            "[s] of log time between whole-map snapshots (map_server + PNG) (0: none)",
+            "[s] of log time between whole-map snapshots (map_server + PNG; 3-D: PLY + PNG) "
+            "(0: none)",
             check=_non_negative,
             flag="--every",
         ),
@@ -583,7 +584,7 @@ class ReplayConfig(MapConfig):
     window: float = field(
         default=10.0,
         metadata=doc(
-            "side of the square map around the robot kept current after each scan [m]",
+            "side of the square (3-D: cube) map around the robot kept current after each scan [m]",
             check=_positive,
             flag="--window",
         ),
