@@ -115,6 +115,7 @@ def test_3d_nodes_match_the_inputs_moments_and_spread():
     # each input's nodes carry its mean and covariance exactly (degree 3 of the rule), singular
     # covariances included; a thin axis takes one node
     mu, S = _gaussians(20, 0.5)
+    S = S + 0.01 * np.eye(3)  # no axis thin enough for one node (whatever the draw)
     singular = np.zeros((2, 3, 3))
     singular[1, 2, 2] = 4.0
     mu = np.vstack([mu, np.zeros((2, 3))])
@@ -131,6 +132,21 @@ def test_3d_nodes_match_the_inputs_moments_and_spread():
     np.testing.assert_array_equal(counts, [[1, 1, 1], [1, 1, 8]])
     np.testing.assert_allclose(spread(S), np.sqrt(np.linalg.eigvalsh(S)[:, -1]), rtol=1e-12)
     np.testing.assert_allclose(spread(singular), [0.0, 2.0])
+
+
+def test_3d_spread_in_closed_form_matches_lapack_repeated_axes_included():
+    # the largest eigenvalue by the cubic's trigonometric roots (no LAPACK call a matrix):
+    # exact to rounding where the axes differ, to 1e-8 relative where the two widest coincide
+    # (a round horizontal uncertainty, thin in height: the common 3-D pose)
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(2000, 3, 3))
+    S = A @ A.transpose(0, 2, 1) * rng.uniform(1e-6, 1.0, (2000, 1, 1))
+    np.testing.assert_allclose(spread(S), np.sqrt(np.linalg.eigvalsh(S)[:, -1]), rtol=1e-12)
+    q, _ = np.linalg.qr(rng.normal(size=(500, 3, 3)))
+    for axes in ([1.0, 1.0, 0.04], [1.0, 0.2, 0.2], [0.3, 0.3, 0.3], [4.0, 0.0, 0.0]):
+        R = q @ np.diag(axes) @ q.transpose(0, 2, 1)
+        np.testing.assert_allclose(spread(R), np.sqrt(max(axes)), rtol=1e-8)
+    np.testing.assert_array_equal(spread(np.zeros((3, 3, 3))), 0.0)
 
 
 @pytest.mark.parametrize("shape", ["round", "planar", "needle"])

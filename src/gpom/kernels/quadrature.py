@@ -50,10 +50,29 @@ POINT_SPREAD = 0.01
 
 def spread(S: np.ndarray) -> np.ndarray:
     """Standard deviation ``[N]`` of each covariance ``S [N, d, d]`` along its widest axis."""
+    if S.shape[-1] == 3:
+        return np.sqrt(np.clip(_largest_eigenvalue_3(S), 0.0, None))
     if S.shape[-1] != 2:
         return np.sqrt(np.clip(np.linalg.eigvalsh(S)[..., -1], 0.0, None))
     tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
     return np.sqrt(np.clip(0.5 * tr + np.sqrt(np.clip(0.25 * tr**2 - det, 0.0, None)), 0.0, None))
+
+
+def _largest_eigenvalue_3(S: np.ndarray) -> np.ndarray:
+    """The largest eigenvalue ``[N]`` of symmetric ``S [N, 3, 3]`` in closed form (Smith 1961:
+    the characteristic cubic solved by its trigonometric roots), without a LAPACK call a
+    matrix."""
+    a, b, c = S[:, 0, 0], S[:, 1, 1], S[:, 2, 2]
+    off = S[:, 0, 1] ** 2 + S[:, 0, 2] ** 2 + S[:, 1, 2] ** 2
+    q = (a + b + c) / 3.0
+    p = np.sqrt(((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    # det((S - q I) / p) / 2, the cosine of three times the largest root's angle
+    u, v, w = (a - q) / safe, (b - q) / safe, (c - q) / safe
+    xy, xz, yz = S[:, 0, 1] / safe, S[:, 0, 2] / safe, S[:, 1, 2] / safe
+    det = u * (v * w - yz * yz) - xy * (xy * w - yz * xz) + xz * (xy * yz - v * xz)
+    phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
+    return np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
 
 
 def _axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
