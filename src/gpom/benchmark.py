@@ -348,11 +348,26 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=[*SCENES, "logs", "online", "3d"],
+        choices=[*SCENES, "logs", "online", "3d", "explore"],
         help="repeatable; default: every scene whose data are installed; logs: gpom map "
         "--hold-out 10 on each development log in --logs; online: freiburg-079 of --logs "
         "replayed scan by scan, 180 beams (gpom.benchmark_online); 3d: gpom map --hold-out 4 "
-        "--hold-out-protocol scans on la3dm's scans in --data-3d (none is a default scene)",
+        "--hold-out-protocol scans on la3dm's scans in --data-3d; explore: every exploration "
+        "policy in closed loop on the floor plans of --seeds (gpom.benchmark_explore; with "
+        "--json, a stopped run resumes) (none is a default scene)",
+    )
+    parser.add_argument(
+        "--seeds", default="0-19", help="explore: floor plan seeds, e.g. 0-19 or 0,3,5 (0-19)"
+    )
+    parser.add_argument(
+        "--policies",
+        help="explore: comma-separated policies (default: every one of gpom.explore.POLICIES)",
+    )
+    parser.add_argument(
+        "--budget", type=float, help="explore: metres each robot drives (ExploreConfig's 120)"
+    )
+    parser.add_argument(
+        "--figure", type=Path, help="explore: draw the exploration curves here (PNG)"
     )
     parser.add_argument(
         "--exact-scans",
@@ -401,7 +416,7 @@ def main(args) -> int:
     if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
         raise InputError("--workers and --naive-sample must be >= 1")
     scenes = list(args.scene) if args.scene else None
-    kinds = [k for k in ("online", "3d", "logs") if scenes and k in scenes]
+    kinds = [k for k in ("online", "3d", "logs", "explore") if scenes and k in scenes]
     simulated = None if scenes is None else [s for s in scenes if s not in kinds]
     several = len(kinds) + (simulated is None or bool(simulated)) > 1
     combined: dict = {"machine": machine()}
@@ -434,6 +449,35 @@ def main(args) -> int:
         logs = run_logs(args.logs, workers=args.workers, json_path=own_path())
         keep("logs", logs)
         print(format_logs(logs))
+    if "explore" in kinds:
+        from gpom.benchmark_explore import (
+            GP_POLICIES,
+            GRID_POLICIES,
+            explore_figure,
+            format_explore,
+            parse_seeds,
+            run_explore_bench,
+        )
+
+        policies = (
+            [p for p in args.policies.split(",") if p]
+            if args.policies
+            else [*GP_POLICIES, *GRID_POLICIES]
+        )
+        from gpom.pipeline import available_cores
+
+        # its own file (it resumes from it) unless several kinds share one
+        explored = run_explore_bench(
+            parse_seeds(args.seeds),
+            policies,
+            budget=args.budget,
+            workers=args.workers or available_cores(),
+            json_path=own_path(),
+        )
+        keep("explore", explored)
+        print(format_explore(explored))
+        if args.figure is not None:
+            print(f"curves: {explore_figure(explored, args.figure)}")
     if simulated is None or simulated:
         result = run_benchmark(
             simulated, own_path(), args.naive_sample, dask=args.dask, workers=args.workers or 1
