@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -103,7 +104,8 @@ class LocalWindow:
     """The map in a square (3-D: a cube) of side ``side`` [m] around a point, at
     ``resolution``, kept current as the map grows.
 
-    Its cells lie on the lattice of ``resolution`` through the world origin, so a tile's
+    Its cells lie on the lattice of ``resolution`` through ``origin [d]`` (default: the world
+    origin), so a tile's
     predictions on its cells (every cell of its blend region) are the same wherever the window
     is: they are kept as long as the map keeps the tile's GP
     (:meth:`gpom.map_state.MapState.cached`), and a window after an update predicts only the
@@ -111,11 +113,15 @@ class LocalWindow:
     <gpom.mapper.GPOccupancyMap.grid>` gives on the same bounds.
     """
 
-    def __init__(self, model: Any, side: float, resolution: float) -> None:
+    def __init__(
+        self, model: Any, side: float, resolution: float, origin: Sequence[float] | None = None
+    ) -> None:
         if not side > 0 or not resolution > 0:
             raise InputError(f"window: need side and resolution > 0, got {side}, {resolution}")
         self.model, self.side, self.resolution = model, float(side), float(resolution)
         self.n = max(1, round(self.side / self.resolution))
+        dim = int(model.dim_)
+        self.origin = np.zeros(dim) if origin is None else np.asarray(origin, dtype=float)[:dim]
         self._blocks: dict[tuple[int, ...], tuple] = {}
         self.predicted = 0  # tiles predicted (not reused) so far
 
@@ -131,21 +137,35 @@ class LocalWindow:
 
     def _first_cell(self, centre: np.ndarray) -> np.ndarray:
         """The lattice index ``[d]`` of the window's lowest cell around ``centre``."""
-        c = np.asarray(centre, dtype=float)[: self.dim]
+        c = np.asarray(centre, dtype=float)[: self.dim] - self.origin
         return np.floor(c / self.resolution - self.n / 2).astype(np.int64)
 
     def bounds(self, centre: np.ndarray) -> tuple[float, ...]:
         """The window's bounds around ``centre [d]`` (``(x0, y0, x1, y1)``, 3-D ``(x0, y0, z0,
         x1, y1, z1)``), on whole cells of the lattice."""
-        r, i0 = self.resolution, self._first_cell(centre)
-        return (*(float(v) for v in i0 * r), *(float(v) for v in (i0 + self.n) * r))
+        r, i0, o = self.resolution, self._first_cell(centre), self.origin
+        return (*(float(v) for v in o + i0 * r), *(float(v) for v in o + (i0 + self.n) * r))
 
     def around(self, centre: np.ndarray) -> OccupancyGrid:
         """The :class:`~gpom.grid.OccupancyGrid` of the window centred on ``centre [d]``."""
+        return self.region(self.bounds(centre))
+
+    def region(self, bounds: Sequence[float]) -> OccupancyGrid:
+        """The :class:`~gpom.grid.OccupancyGrid` of any ``bounds`` on whole cells of the
+        window's lattice (``(x0, y0, x1, y1)``, 3-D ``(x0, y0, z0, x1, y1, z1)``), from the
+        same kept tile predictions: what :meth:`GPOccupancyMap.grid
+        <gpom.mapper.GPOccupancyMap.grid>` gives on those bounds. The tiles it meets replace
+        those kept before."""
         model, r = self.model, self.resolution
         tiling = model.tiling_
-        i0 = self._first_cell(centre)
-        X, shape, origin = grid_points(self.bounds(centre), r)
+        lo = (np.asarray(bounds[: self.dim], dtype=float) - self.origin) / r
+        i0 = np.round(lo).astype(np.int64)
+        if not np.allclose(lo, i0, rtol=0, atol=1e-6):
+            raise InputError(
+                f"bounds: {tuple(bounds)} do not lie on whole cells of {r:g} m from "
+                f"{tuple(self.origin)}"
+            )
+        X, shape, origin = grid_points(tuple(bounds), r)
         # each cell's lattice index, x first (the grid's rows run z, y, x slowest to fastest)
         cells = i0 + np.column_stack(np.unravel_index(np.arange(len(X)), shape)[::-1])
         used, weights, results = {}, [], []
@@ -171,12 +191,13 @@ class LocalWindow:
             return old
         r, tiling = self.resolution, self.model.tiling_
         c, h = tiling.centre(tile), (0.5 + BLEND) * tiling.size
-        lo = np.floor((c - h) / r - 0.5).astype(np.int64)
-        hi = np.ceil((c + h) / r - 0.5).astype(np.int64)
-        axes = [(np.arange(a, b + 1) + 0.5) * r for a, b in zip(lo, hi, strict=True)]
+        o = self.origin
+        lo = np.floor((c - h - o) / r - 0.5).astype(np.int64)
+        hi = np.ceil((c + h - o) / r - 0.5).astype(np.int64)
+        axes = [o[k] + (np.arange(lo[k], hi[k] + 1) + 0.5) * r for k in range(len(lo))]
         grids = np.meshgrid(*axes[::-1], indexing="ij")  # slowest axis first, x fastest
         X = np.column_stack([g.ravel() for g in grids[::-1]])
-        m, v, _ = self.model._predict_tile(tile, X)
+        m, v = self.model.predict_tile(tile, X)  # one BLAS thread: tile-sized algebra
         self.predicted += 1
         return (lo, m.reshape(grids[0].shape), v.reshape(grids[0].shape), state.cached(tile))
 

@@ -14,6 +14,7 @@ from gpom.explore.loop import (
     collides,
     explore,
     gp_model,
+    grow_map,
     load_world,
     odometry_covariance,
 )
@@ -184,3 +185,36 @@ def test_inputs(world):
     assert load_world("floorplan:2").name == "floorplan:2"
     with pytest.raises(InputError):
         load_world("mars")
+
+
+class _Recorder:
+    """A stand-in map that records how it was grown."""
+
+    def __init__(self):
+        self.calls = []
+
+    def fit(self, scans):
+        self.calls.append(("fit", len(scans)))
+
+    def update(self, scans):
+        self.calls.append(("update", len(scans)))
+
+
+def test_grow_map_refits_whenever_the_scans_double():
+    scans = list(range(40))
+    model = _Recorder()
+    last = 4
+    for n in range(5, 41):  # one scan at a time, as the explorer adds them
+        last = grow_map(model, scans, n - 1, n, last, 2.0)
+    fits = [n for kind, n in model.calls if kind == "fit"]
+    assert fits == [8, 16, 32] and last == 32
+    assert sum(n for kind, n in model.calls if kind == "update") == 36 - 3
+    # in chunks (the scores' checkpoints) the same fits, and every scan added once
+    chunked, last = _Recorder(), 4
+    for lo, hi in ((4, 11), (11, 30), (30, 40)):
+        last = grow_map(chunked, scans, lo, hi, last, 2.0)
+    assert [n for kind, n in chunked.calls if kind == "fit"] == [8, 16, 32] and last == 32
+    assert sum(n for kind, n in chunked.calls if kind == "update") == 36 - 3
+    assert chunked.calls[:2] == [("update", 3), ("fit", 8)]
+    plain = _Recorder()
+    assert grow_map(plain, scans, 4, 40, 4, None) == 4 and plain.calls == [("update", 36)]

@@ -57,6 +57,14 @@ CONFIG_FLAGS = (
     ("--resolution", "resolution", float, "M", "cell size of the decision and scoring rasters"),
     ("--robot-radius", "robot_radius", float, "M", ""),
     ("--replan-every", "replan_every", int, "STEPS", "decide again after this many steps"),
+    (
+        "--refit-share",
+        "refit_share",
+        float,
+        "S",
+        "refit a tile of the GP map for a decision once the observations added near it pass "
+        "this share of those it was fitted on (0: at every change)",
+    ),
 )
 
 

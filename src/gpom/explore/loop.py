@@ -37,6 +37,7 @@ decides again (:attr:`ExploreRun.blocked`). Neither check uses the truth to stee
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -66,6 +67,7 @@ __all__ = [
     "collides",
     "explore",
     "gp_model",
+    "grow_map",
     "load_world",
     "odometry_covariance",
     "start_pose",
@@ -135,6 +137,14 @@ class ExploreConfig:
     gain_beams : beams of the scan the gains assume (None: ``n_beams // 2``).
     gp : :class:`~gpom.mapper.GPOccupancyMap` settings over :func:`gp_model`'s.
     max_steps : a hard cap on steps (None: from the budget).
+    refit_share : the GP map's tiles are refitted for a decision once the observations added
+        near them pass this share of those they were fitted on (0: at every change;
+        :attr:`gpom.map_state.MapState.tolerance`, as ``gpom replay --refit-share``). The
+        scores (:mod:`.metrics`) map the scans with every tile refitted.
+    refit_growth : the GP map is fitted again on every scan so far (hyperparameters and PLSC
+        learnt again, :meth:`~gpom.mapper.GPOccupancyMap.fit`) once their number reaches this
+        many times the number of its last fit (:func:`grow_map`; None: never, the first fit's
+        are kept); the scores map the scans the same way.
     """
 
     budget_m: float = 120.0
@@ -155,6 +165,8 @@ class ExploreConfig:
     gain_beams: int | None = None
     gp: dict = field(default_factory=dict)
     max_steps: int | None = None
+    refit_share: float = 0.5
+    refit_growth: float | None = 1.5
 
     def sensor(self) -> SensorModel:
         return SensorModel(range_std=self.range_std, max_range=self.max_range, name="sim")
@@ -413,10 +425,35 @@ def gp_model(random_state: int = 0, **overrides):
     return GPOccupancyMap(**params)
 
 
-def _decision_raster(model, policy: Policy, bounds, resolution: float, blockers) -> MapRaster:
-    raster = (
-        as_raster(model.grid(bounds, resolution)) if policy.map_kind == "gp" else model.raster()
-    )
+def grow_map(
+    model, scans: list[Scan], done: int, upto: int, fitted_at: int, growth: float | None
+) -> int:
+    """Add ``scans[done:upto]`` to ``model`` (last fitted on the first ``fitted_at`` scans) as
+    the explorer does: by :meth:`~gpom.mapper.GPOccupancyMap.update`, and by a whole
+    :meth:`~gpom.mapper.GPOccupancyMap.fit` on every scan so far once their number reaches
+    ``growth`` times ``fitted_at``: with ``growth`` 2 a map of 4 scans is fitted again at 8,
+    16, 32, ... scans, so the hyperparameters and the PLSC follow the world as it is seen, at a
+    cost that grows linearly with the scans (None: updates only). Returns the number of scans
+    of the last fit."""
+    while done < upto:
+        if growth is not None:
+            at = max(done + 1, math.ceil(float(growth) * fitted_at - 1e-9))
+            if at <= upto:
+                if at - 1 > done:
+                    model.update(scans[done : at - 1])
+                model.fit(scans[:at])
+                done = fitted_at = at
+                continue
+        model.update(scans[done:upto])
+        done = upto
+    return fitted_at
+
+
+def _decision_raster(model, window, bounds, blockers) -> MapRaster:
+    """The map a decision is made on: the GP map's ``window`` over ``bounds``
+    (:meth:`gpom.replay.LocalWindow.region`: only tiles refitted since the last decision are
+    predicted again), or the grid; cells where the robot was blocked set occupied."""
+    raster = model.raster() if window is None else as_raster(window.region(bounds))
     if not blockers:
         return raster
     pts = np.concatenate(blockers)
@@ -552,10 +589,16 @@ def explore(
         if pol.map_kind == "gp"
         else IncrementalGrid(bounds, res)
     )
-    fitted = False
+    fitted_at = 0  # scans in the map's last fit (0: not fitted yet)
+    growth = cfg.refit_growth if pol.map_kind == "gp" else None
+
+    def fitted_on(n: int) -> None:
+        nonlocal fitted_at
+        fitted_at = n
+        if pol.map_kind == "gp":  # a new fit: its tiles refit for decisions by refit_share
+            model.state_.tolerance = float(cfg.refit_share)
 
     def take_scan() -> Scan:
-        nonlocal fitted
         scan = simulate_scans(
             world,
             true_pose[None],
@@ -579,11 +622,13 @@ def explore(
         metres.append(driven)
         ts = time.perf_counter()
         if len(scans) >= cfg.n_initial:
-            if not fitted:
+            if not fitted_at:
                 model.fit(scans)
-                fitted = True
+                fitted_on(len(scans))
             else:
-                model.update([scan])
+                last = grow_map(model, scans, len(scans) - 1, len(scans), fitted_at, growth)
+                if last != fitted_at:
+                    fitted_on(last)
         upd_s.append(time.perf_counter() - ts)
         seconds.append(time.perf_counter() - t0)
         return scan
@@ -617,9 +662,15 @@ def explore(
             true_pose[2] = wrap_angle(true_pose[2] + turn + noise_rng.normal(0.0, rot_std * 0.1))
             odom_cov = odometry_covariance(odom_cov, 0.0, odom_pose[2], cfg.odometry_noise)
         take_scan()
-    if not fitted:
+    if not fitted_at:
         model.fit(scans)
-        fitted = True
+        fitted_on(len(scans))
+    window = None
+    if pol.map_kind == "gp":  # the decisions' map: tile predictions kept while their GP stands
+        from gpom.replay import LocalWindow
+
+        side = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
+        window = LocalWindow(model, side, res, origin=bounds[:2])
 
     first_gain = None
     stop = "budget"
@@ -629,7 +680,7 @@ def explore(
     while True:
         # -- decide
         td = time.perf_counter()
-        raster = _decision_raster(model, pol, bounds, res, blockers)
+        raster = _decision_raster(model, window, bounds, blockers)
         map_s = time.perf_counter() - td
         if pol.gain == "random":
             goal, path, gain, n_cand = _random_frontier(raster, odom_pose, cfg, rng, radius)

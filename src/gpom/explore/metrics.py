@@ -38,7 +38,13 @@ from gpom.classifier import Occupancy
 from gpom.errors import InputError
 from gpom.evaluation import roc_auc_score
 from gpom.explore.gain import _binary_entropy
-from gpom.explore.loop import GRID_THRESHOLDS, ExploreRun, IncrementalGrid, gp_model
+from gpom.explore.loop import (
+    GRID_THRESHOLDS,
+    ExploreRun,
+    IncrementalGrid,
+    gp_model,
+    grow_map,
+)
 from gpom.grid import grid_shape
 from gpom.sim.worlds import World
 
@@ -201,14 +207,14 @@ def score_run(
         else:
             raise InputError(f"maps: expected 'gp' or 'grid', got {kind!r}")
         rows = []
-        done = 0
+        done = fitted_at = 0
+        growth = getattr(run.config, "refit_growth", None) if kind == "gp" else None
         for k in idx:
-            new = run.scans[done : k + 1]
             if done == 0:
                 model.fit(run.scans[: max(n0, k + 1)])
-                done = max(n0, k + 1)
-            elif new:
-                model.update(new)
+                done = fitted_at = max(n0, k + 1)
+            elif k + 1 > done:  # as the explorer adds them (refits included)
+                fitted_at = grow_map(model, run.scans, done, k + 1, fitted_at, growth)
                 done = k + 1
             if kind == "gp":
                 g = model.grid(bounds, res)
