@@ -9,7 +9,9 @@ For each floor plan seed, ``grid-frontier`` drives 120 m (the default robot of
    and the unobserved ones of the scored area;
 2. as the explorer maps them (fit on the first four scans, ``update`` with the rest, scored every
    12 m, :func:`gpom.explore.metrics.score_run`), with the hyperparameters and PLSC kept from
-   the first fit, or relearnt every 20 or 40 scans (``refresh_every``), beside the log-odds grid.
+   the first fit, relearnt every 20 scans (``refresh_every``), or the map fitted again on every
+   scan so far whenever they grow 2 or 1.5 times (``ExploreConfig.refit_growth``, the default
+   1.5), beside the log-odds grid.
 
 ``python benchmarks/experiments/explore_maps.py [SEED ...]`` (default: 0 1); ``docs/explore.md``
 has what it measured.
@@ -48,12 +50,15 @@ def one_fit(world, run) -> None:
 
 
 def as_explored(world, run) -> None:
-    for params in ({}, {"refresh_every": 20}, {"refresh_every": 40}):
+    ways = [("kept", None, {}), ("refresh_every 20", None, {"refresh_every": 20})]
+    ways += [(f"refit_growth {g}", g, {}) for g in (2.0, 1.5)]
+    for label, growth, params in ways:
         t = time.perf_counter()
-        s = score_run(run, world, maps=("gp",), every_m=12.0, gp_params=params)["gp"]
+        grown = replace(run, config=replace(run.config, refit_growth=growth))
+        s = score_run(grown, world, maps=("gp",), every_m=12.0, gp_params=params)["gp"]
         print(
-            f"  explorer's GP {params or 'kept'}: {time.perf_counter() - t:.1f} s; correct "
-            f"{np.round(s.correct, 3).tolist()}, log loss at the end {s.nll[-1]:.3f}",
+            f"  explorer's GP, {label}: {time.perf_counter() - t:.1f} s; correct "
+            f"{np.round(s.correct, 3).tolist()}, log loss {np.round(s.nll, 3).tolist()}",
             flush=True,
         )
     g = score_run(run, world, maps=("grid",), every_m=12.0)["grid"]
