@@ -458,14 +458,13 @@ def main(args) -> int:
             parse_seeds,
             run_explore_bench,
         )
+        from gpom.pipeline import available_cores
 
         policies = (
             [p for p in args.policies.split(",") if p]
             if args.policies
             else [*GP_POLICIES, *GRID_POLICIES]
         )
-        from gpom.pipeline import available_cores
-
         # its own file (it resumes from it) unless several kinds share one
         explored = run_explore_bench(
             parse_seeds(args.seeds),

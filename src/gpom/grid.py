@@ -80,6 +80,15 @@ class OccupancyGrid:
         hi = [o + n * self.resolution for o, n in zip(lo, self.shape[::-1], strict=True)]
         return (*lo, *hi)
 
+    def layer(self, height: float | None = None) -> int:
+        """The layer of a 3-D grid whose voxels hold ``height`` [m], clipped to the grid (None:
+        the middle layer)."""
+        nz = self.shape[0]
+        if height is None:
+            return nz // 2
+        k = int(np.floor((float(height) - float(self.origin[2])) / self.resolution))
+        return int(np.clip(k, 0, nz - 1))
+
     def cell_centres(self) -> np.ndarray:
         """Centres ``[ny * nx, 2]`` of the cells, row-major (voxels ``[nz * ny * nx, 3]``)."""
         return grid_points(self.extent, self.resolution)[0]

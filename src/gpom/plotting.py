@@ -368,7 +368,7 @@ def save_probability_png(path: Path, grid, layer: int | None = None) -> Path:
     path = Path(path)
     image = grid.probability
     if image.ndim == 3:
-        image = image[image.shape[0] // 2 if layer is None else int(layer)]
+        image = image[grid.layer() if layer is None else int(layer)]
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     plt.imsave(tmp, image[::-1], cmap="gray_r", vmin=0.0, vmax=1.0)
     tmp.replace(path)
@@ -500,7 +500,7 @@ def save_voxel_figures(
     x0, y0, z0, x1, y1, z1 = grid.extent
     res = float(grid.resolution)
     heights = slice_heights(grid) if heights is None else list(heights)
-    layers = [int(np.clip(np.floor((h - z0) / res), 0, grid.shape[0] - 1)) for h in heights]
+    layers = [grid.layer(h) for h in heights]
     grey = ListedColormap(["#fefefe", "#000000", "#cdcdcd"])
     panels = [
         ("probability", grid.probability, "P(occupied)", dict(cmap="gray_r", vmin=0, vmax=1)),

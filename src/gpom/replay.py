@@ -120,7 +120,7 @@ class LocalWindow:
             raise InputError(f"window: need side and resolution > 0, got {side}, {resolution}")
         self.model, self.side, self.resolution = model, float(side), float(resolution)
         self.n = max(1, round(self.side / self.resolution))
-        dim = int(model.dim_)
+        dim = self.dim
         self.origin = np.zeros(dim) if origin is None else np.asarray(origin, dtype=float)[:dim]
         self._blocks: dict[tuple[int, ...], tuple] = {}
         self.predicted = 0  # tiles predicted (not reused) so far
@@ -304,22 +304,12 @@ def _frame(grid: OccupancyGrid, t: float, scans: int, height: float | None = Non
     it at ``height`` [m]."""
     image, at = grid.probability, None
     if grid.dim == 3:
-        k = _layer(grid, height)
+        k = grid.layer(height)
         image, at = image[k], float(grid.origin[2]) + (k + 0.5) * grid.resolution
     step = max(1, math.ceil(math.sqrt(image.size / FRAME_CELLS)))
     image = np.round(255 * image[::step, ::step]).astype(np.uint8)
     origin = np.asarray(grid.origin, dtype=float)[:2]
     return Frame(t, scans, image, origin, grid.resolution * step, at)
-
-
-def _layer(grid: OccupancyGrid, height: float | None) -> int:
-    """The layer of a 3-D ``grid`` holding ``height`` [m] (None: its middle one), clipped to
-    the grid."""
-    nz = grid.shape[0]
-    if height is None:
-        return nz // 2
-    k = math.floor((float(height) - float(grid.origin[2])) / grid.resolution)
-    return int(np.clip(k, 0, nz - 1))
 
 
 def _sensor_height(scans: list) -> float | None:
@@ -448,7 +438,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
                 )
             else:  # the occupied voxels, and the slice at the sensor's height
                 write_voxels_ply(snapshots / f"{stem}.ply", grid)
-                layer = _layer(grid, height)
+                layer = grid.layer(height)
             if figures:
                 from gpom.plotting import save_probability_png
 

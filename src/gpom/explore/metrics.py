@@ -208,7 +208,7 @@ def score_run(
             raise InputError(f"maps: expected 'gp' or 'grid', got {kind!r}")
         rows = []
         done = fitted_at = 0
-        growth = getattr(run.config, "refit_growth", None) if kind == "gp" else None
+        growth = run.config.refit_growth if kind == "gp" else None
         for k in idx:
             if done == 0:
                 model.fit(run.scans[: max(n0, k + 1)])
