@@ -7,7 +7,7 @@ from gpom import GPOccupancyMap
 from gpom.errors import InputError
 from gpom.evaluation import roc_auc_score
 from gpom.geometry import beam_points
-from gpom.grid import grid_points
+from gpom.grid import OccupancyGrid, grid_points
 from gpom.quadtree import child_signs, child_weights
 from gpom.tiling import Tiling
 from gpom.training import merge, merge_keys, training_points
@@ -69,6 +69,13 @@ def test_voxel_grid_points_are_x_fastest():
     np.testing.assert_allclose(
         pts[:4], [[0.05, 0.05, 0.05], [0.15, 0.05, 0.05], [0.25, 0.05, 0.05], [0.05, 0.15, 0.05]]
     )
+
+
+def test_a_voxel_grid_layer_holds_its_height_clipped_to_the_grid():
+    z = np.zeros((4, 2, 2))
+    grid = OccupancyGrid(z, z, z, z.astype(np.int8), np.array([0.0, 0.0, -1.0]), 0.5, (0.3, 0.7))
+    assert [grid.layer(h) for h in (-1.0, -0.51, -0.5, 0.99, 5.0, -9.0)] == [0, 0, 1, 3, 3, 0]
+    assert grid.layer() == 2
 
 
 @pytest.fixture(scope="module")
