@@ -91,5 +91,7 @@ def test_a_short_run_keeps_each_world_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "run_world", refuse)
     again = run_explore_bench([0], policies, budget=4.0, every=2.0, json_path=path, progress=None)
     assert again["worlds"] == saved["worlds"]
+    with pytest.raises(InputError, match="run with other config"):  # never mixed settings
+        run_explore_bench([1], policies, budget=6.0, every=2.0, json_path=path, progress=None)
     with pytest.raises(InputError, match="unknown"):
         run_explore_bench([0], ["nope"], json_path=path, progress=None)

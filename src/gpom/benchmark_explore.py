@@ -105,7 +105,15 @@ def run_explore_bench(
     path = None if json_path is None else Path(json_path)
     doc = json.loads(path.read_text()) if path is not None and path.exists() else {}
     worlds = doc.setdefault("worlds", {})
-    doc.update(machine=machine(), config=config_record(cfg), score_every_m=float(every))
+    settings = dict(config=config_record(cfg), score_every_m=float(every))
+    # a file's worlds resume only under the settings that made them
+    changed = [k for k, v in settings.items() if worlds and doc.get(k, v) != v]
+    if changed:
+        raise InputError(
+            f"{path}: its worlds were run with other {' and '.join(changed)} (budget, robot, "
+            "score spacing): resume with those, or give another --json file"
+        )
+    doc.update(machine=machine(), **settings)
     todo = []
     for seed in seeds:
         missing = [p for p in policies if p not in worlds.get(str(seed), {})]
