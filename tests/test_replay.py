@@ -51,6 +51,27 @@ def test_the_window_is_the_grid_of_its_bounds_and_reuses_unchanged_tiles(scans):
     assert np.ptp(got.probability) > 0.5  # a map, not the prior
 
 
+def test_prepare_readies_a_region_a_few_tiles_at_a_time(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:6])
+    window = LocalWindow(model, 7.0, 0.25)
+    bounds = window.bounds(np.array([0.3, -0.2]))
+    left = [window.prepare(bounds, 3)]
+    while left[-1] > 0:
+        before = sum(model.state_.cached(np.array(k)) is not None for k in window._blocks)
+        left.append(window.prepare(bounds, 3))
+        after = sum(model.state_.cached(np.array(k)) is not None for k in window._blocks)
+        assert after - before <= 3  # at most 3 tiles with data a call
+        assert len(left) < 50
+    assert len(left) > 2 and left == sorted(left, reverse=True)
+    before = window.predicted
+    got = _window_equals_grid(model, window, np.array([0.3, -0.2]))
+    new = window.predicted - before
+    # the region predicts again only the tiles without data (the prior, no GP to keep)
+    assert new == got.info["tiles"] - sum(
+        model.state_.cached(np.array(k)) is not None for k in window._blocks
+    )
+
+
 def test_a_refit_share_keeps_tile_gps_until_enough_is_added(scans):
     model = GPOccupancyMap(**FAST).fit(scans[:6])
     model.state_.tolerance = 1e9  # never refit: the cached GPs stay

@@ -5,7 +5,9 @@
 poses with their covariances (the inputs spread: the quadrature's cost); ``--scans 200
 --exact`` maps 200 scans along the same path at their true poses (the issue's speed target);
 ``--scale 0 0.1 0.3 1`` maps the dead-reckoned scans with their pose covariances times each
-factor (0: the same GP told its poses are exact).
+factor (0: the same GP told its poses are exact); ``--noise 3 --seed 1`` draws the odometry
+with three times ``demos.rooms3d.ODOMETRY_STD`` from another seed (how the paper's claim
+depends on the drift against the voxel size).
 It prints the scans, the seconds of the fit and of the voxel grid, the peak memory and the
 scores. Run it on two versions of gpom (``PYTHONPATH`` at each one's ``src``) to compare them on
 the same inputs (``docs/quadrature.md``).
@@ -33,12 +35,16 @@ def main() -> None:
     parser.add_argument(
         "--scale", type=float, nargs="+", default=[1.0], help="factors on the pose covariances"
     )
+    parser.add_argument(
+        "--noise", type=float, default=1.0, help="factor on the odometry noise (default 1)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor and odometry noise")
     args = parser.parse_args()
     print(gpom.__file__)
     world = rooms3d.rooms(0)
     _, shape, origin = grid_points(world.extent, 0.2)
     truth = world.truth_at(origin, 0.2, shape)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(args.seed)
     spacing = demo.SPACING["lidar16"]
     if args.scans:
         length = np.linalg.norm(np.diff(np.asarray(world.path, dtype=float), axis=0), axis=1)
@@ -47,7 +53,8 @@ def main() -> None:
     if args.exact:
         scans = rooms3d.simulate(world, poses, rooms3d.LIDAR16, rng=rng)
     else:
-        told, covs = demo._dead_reckoned(poses, rng)
+        odometry = tuple(args.noise * v for v in demo.ODOMETRY_STD)
+        told, covs = demo._dead_reckoned(poses, rng, odometry)
         scans = rooms3d.simulate(world, poses, rooms3d.LIDAR16, told, covs, rng=rng)
         drift = np.linalg.norm(told[:, :2] - poses[:, :2], axis=1)
         std = np.sqrt(np.trace(covs[:, :2, :2], axis1=1, axis2=2))

@@ -180,6 +180,26 @@ class LocalWindow:
         mean, var = blend(len(X), weights, results)  # as the map blends its tiles
         return model.grid_from_latent(mean, var, shape, origin, r, info={"tiles": len(used)})
 
+    def prepare(self, bounds: Sequence[float], limit: int) -> int:
+        """Predict up to ``limit`` tiles with data among those :meth:`region` of ``bounds``
+        would predict again (tiles without data, the prior, are not counted), and keep them for
+        it: a new map's window made ready a few tiles at a time while another serves. Returns
+        how many tiles may still need predicting (0: :meth:`region` predicts only tiles without
+        data)."""
+        X, _, _ = grid_points(tuple(bounds), self.resolution)
+        state, left, budget = self.model.state_, 0, int(limit)
+        for tile, _ in self.model.tiling_.blend_groups(X):
+            key = tuple(int(v) for v in tile)
+            old, gp = self._blocks.get(key), state.cached(tile)
+            if old is not None and gp is not None and old[3] is gp:
+                continue
+            if budget <= 0:
+                left += 1
+                continue
+            self._blocks[key] = block = self._block(key, tile)
+            budget -= block[3] is not None  # a fitted GP: a tile with data
+        return left
+
     def _block(self, key: tuple[int, ...], tile: np.ndarray) -> tuple:
         """``(first cell [d], mean, variance, the GP they are of)``, the mean and variance on
         the cells of ``tile``'s blend region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused

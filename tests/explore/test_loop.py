@@ -1,5 +1,7 @@
 """The closed loop on a tiny world: covered, no collisions, scores rise, deterministic."""
 
+import copy
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -42,6 +44,43 @@ def world():
 @pytest.fixture(scope="module")
 def gp_run(world):
     return explore(world, "gp-variance", start=START, seed=0, budget_m=30.0)
+
+
+def _last_fit(n_scans: int, first: int = 4, growth: float = 1.5) -> int:
+    """The scans of the map's last whole fit once it holds ``n_scans`` (:func:`grow_map`)."""
+    fit = first
+    while math.ceil(growth * fit - 1e-9) <= n_scans:
+        fit = math.ceil(growth * fit - 1e-9)
+    return fit
+
+
+def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_run):
+    fitted = [d.fitted_scans for d in gp_run.decisions]
+    assert fitted == sorted(fitted)
+    newest = [_last_fit(d.step + 1) for d in gp_run.decisions]
+    assert all(f <= n for f, n in zip(fitted, newest, strict=True))
+    assert any(f < n for f, n in zip(fitted, newest, strict=True))  # the old map served
+    assert fitted[-1] > fitted[0]  # and the new ones took over
+    plain = explore(world, "gp-variance", start=START, seed=0, budget_m=12.0, warm_tiles=None)
+    assert [d.fitted_scans for d in plain.decisions] == [
+        _last_fit(d.step + 1) for d in plain.decisions
+    ]
+    grid = explore(world, "grid-frontier", start=START, seed=0, budget_m=3.0)
+    assert all(d.fitted_scans is None for d in grid.decisions)
+
+
+def test_a_copy_of_the_map_is_untouched_by_fitting_the_map_again(gp_run):
+    scans = gp_run.scans
+    X = np.random.default_rng(0).uniform([0.2, 0.2], [5.8, 3.8], size=(400, 2))
+    model = gp_model().fit(scans[:8])
+    p0 = model.predict_proba(X)
+    serving = copy.copy(model)
+    model.fit(scans[:20])
+    np.testing.assert_array_equal(serving.predict_proba(X), p0)
+    serving.update(scans[8:20])  # grown on its own, as the batch map of the same scans
+    batch = gp_model().fit(scans[:8]).update(scans[8:20])
+    np.testing.assert_allclose(serving.predict_proba(X), batch.predict_proba(X), atol=1e-12)
+    assert not np.allclose(model.predict_proba(X), batch.predict_proba(X), atol=1e-3)
 
 
 def test_collides():

@@ -65,6 +65,14 @@ CONFIG_FLAGS = (
         "refit a tile of the GP map for a decision once the observations added near it pass "
         "this share of those it was fitted on (0: at every change)",
     ),
+    (
+        "--warm-tiles",
+        "warm_tiles",
+        int,
+        "N",
+        "after the GP map is fitted again, the previous map serves the decisions while the new "
+        "one's tiles are predicted N a scan (0: the new map serves at once)",
+    ),
 )
 
 

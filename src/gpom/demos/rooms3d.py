@@ -69,14 +69,14 @@ def _baselines(scans, cells, truth, resolution):
     return out
 
 
-def _dead_reckoned(poses: np.ndarray, rng: np.random.Generator):
+def _dead_reckoned(poses: np.ndarray, rng: np.random.Generator, odometry_std: tuple = ODOMETRY_STD):
     """Told poses and covariances ``[M, 6]``, ``[M, 6, 6]`` from odometry between the true
-    planar poses with :data:`ODOMETRY_STD` noise per metre (height, roll and pitch known); the
+    planar poses with ``odometry_std`` noise per metre (height, roll and pitch known); the
     covariances relative to each pose's first-visit anchor (:data:`ANCHOR_RADIUS`)."""
     planar = poses[:, [0, 1, 5]]
     inc = relative_increments(planar)
     step = np.maximum(np.linalg.norm(inc[:, :2], axis=1), 1e-3)
-    std = np.array(ODOMETRY_STD) * np.sqrt(step)[:, None]
+    std = np.array(odometry_std) * np.sqrt(step)[:, None]
     noisy = inc + rng.normal(size=inc.shape) * std
     told, covs = dead_reckoning(noisy, np.einsum("ki,ij->kij", std**2, np.eye(3)), planar[0])
     # relative to the part of the map that was there first (as the Killian demo's)

@@ -37,6 +37,7 @@ decides again (:attr:`ExploreRun.blocked`). Neither check uses the truth to stee
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -52,6 +53,7 @@ from gpom.explore.frontiers import frontiers
 from gpom.explore.planning import NextBestView, next_best_view, path_costs
 from gpom.explore.raster import MapRaster, as_raster
 from gpom.geometry import wrap_angle
+from gpom.replay import LocalWindow
 from gpom.scan import Scan, SensorModel
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
@@ -145,6 +147,11 @@ class ExploreConfig:
         learnt again, :meth:`~gpom.mapper.GPOccupancyMap.fit`) once their number reaches this
         many times the number of its last fit (:func:`grow_map`; None: never, the first fit's
         are kept); the scores map the scans the same way.
+    warm_tiles : while a new fit's decision map is made ready, this many of its tiles with data
+        a scan (:meth:`gpom.replay.LocalWindow.prepare`), the previous map (updated with every
+        scan) serves the decisions, as a robot would keep planning on the old map while a new
+        one is fitted beside it; None or 0: the new map serves at once, and the first decision
+        after a fit predicts every tile.
     """
 
     budget_m: float = 120.0
@@ -167,6 +174,7 @@ class ExploreConfig:
     max_steps: int | None = None
     refit_share: float = 0.5
     refit_growth: float | None = 1.5
+    warm_tiles: int | None = 8
 
     def sensor(self) -> SensorModel:
         return SensorModel(range_std=self.range_std, max_range=self.max_range, name="sim")
@@ -178,7 +186,8 @@ class Decision:
 
     ``raster`` is the decision raster (with the GP's variance); ``nbv`` the
     :class:`~gpom.explore.planning.NextBestView` (None for a random frontier); ``goal`` ``[3]``
-    or None when nothing was left; ``path_xy`` ``[K, 2]`` the cell centres to drive through."""
+    or None when nothing was left; ``path_xy`` ``[K, 2]`` the cell centres to drive through;
+    ``fitted_scans`` the scans of the last fit of the GP map it was made on (None: the grid)."""
 
     step: int
     metres: float
@@ -192,6 +201,7 @@ class Decision:
     raster: MapRaster | None = None
     nbv: NextBestView | None = None
     path_xy: np.ndarray | None = None
+    fitted_scans: int | None = None
 
     def record(self) -> dict:
         return {
@@ -204,6 +214,7 @@ class Decision:
             "candidates": self.n_candidates,
             "seconds": round(self.seconds, 4),
             "map_seconds": round(self.map_seconds, 4),
+            "fitted_scans": self.fitted_scans,
         }
 
 
@@ -591,12 +602,36 @@ def explore(
     )
     fitted_at = 0  # scans in the map's last fit (0: not fitted yet)
     growth = cfg.refit_growth if pol.map_kind == "gp" else None
+    window = None  # the GP map's decision window (LocalWindow), once the loop starts
+    serving = None  # while a new fit's window warms: the previous map, serving decisions
+    warming = None  # ... and the new map's window, made ready warm_tiles a scan
 
     def fitted_on(n: int) -> None:
         nonlocal fitted_at
         fitted_at = n
         if pol.map_kind == "gp":  # a new fit: its tiles refit for decisions by refit_share
             model.state_.tolerance = float(cfg.refit_share)
+
+    def grow_scan(scan: Scan) -> None:
+        """Add the newest scan to the map (:func:`grow_map`); with ``warm_tiles``, a whole
+        refit leaves the map as it was serving the decisions until the new one's window is
+        ready."""
+        nonlocal serving, warming, window
+        n = len(scans)
+        due = growth is not None and n >= math.ceil(float(growth) * fitted_at - 1e-9)
+        if due and window is not None and cfg.warm_tiles and serving is None:
+            serving = copy.copy(model)  # fit replaces the map's state: the copy keeps the old
+            window.model = serving
+        last = grow_map(model, scans, n - 1, n, fitted_at, growth)
+        if last != fitted_at:
+            fitted_on(last)
+        if serving is None:
+            return
+        serving.update([scan])
+        if warming is None:
+            warming = LocalWindow(model, window.side, res, origin=bounds[:2])
+        if warming.prepare(bounds, int(cfg.warm_tiles)) == 0:  # ready: it serves from now
+            window, serving, warming = warming, None, None
 
     def take_scan() -> Scan:
         scan = simulate_scans(
@@ -626,9 +661,7 @@ def explore(
                 model.fit(scans)
                 fitted_on(len(scans))
             else:
-                last = grow_map(model, scans, len(scans) - 1, len(scans), fitted_at, growth)
-                if last != fitted_at:
-                    fitted_on(last)
+                grow_scan(scan)
         upd_s.append(time.perf_counter() - ts)
         seconds.append(time.perf_counter() - t0)
         return scan
@@ -665,10 +698,7 @@ def explore(
     if not fitted_at:
         model.fit(scans)
         fitted_on(len(scans))
-    window = None
     if pol.map_kind == "gp":  # the decisions' map: tile predictions kept while their GP stands
-        from gpom.replay import LocalWindow
-
         side = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
         window = LocalWindow(model, side, res, origin=bounds[:2])
 
@@ -732,6 +762,7 @@ def explore(
             raster=raster,
             nbv=nbv,
             path_xy=path_xy,
+            fitted_scans=None if window is None else int(window.model.updates_["fitted_scans"]),
         )
         decisions.append(dec)
         if callback is not None:
