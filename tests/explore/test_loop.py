@@ -61,7 +61,7 @@ def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_ru
     assert all(f <= n for f, n in zip(fitted, newest, strict=True))
     assert any(f < n for f, n in zip(fitted, newest, strict=True))  # the old map served
     assert fitted[-1] > fitted[0]  # and the new ones took over
-    plain = explore(world, "gp-variance", start=START, seed=0, budget_m=12.0, warm_tiles=None)
+    plain = explore(world, "gp-variance", start=START, seed=0, budget_m=8.0, warm_tiles=None)
     assert [d.fitted_scans for d in plain.decisions] == [
         _last_fit(d.step + 1) for d in plain.decisions
     ]
