@@ -72,13 +72,14 @@ def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_ru
 def test_a_copy_of_the_map_is_untouched_by_fitting_the_map_again(gp_run):
     scans = gp_run.scans
     X = np.random.default_rng(0).uniform([0.2, 0.2], [5.8, 3.8], size=(400, 2))
-    model = gp_model().fit(scans[:8])
+    fast = dict(optimize=False, max_points=100)  # the copy's behaviour, not the fit's
+    model = gp_model(**fast).fit(scans[:8])
     p0 = model.predict_proba(X)
     serving = copy.copy(model)
     model.fit(scans[:20])
     np.testing.assert_array_equal(serving.predict_proba(X), p0)
     serving.update(scans[8:20])  # grown on its own, as the batch map of the same scans
-    batch = gp_model().fit(scans[:8]).update(scans[8:20])
+    batch = gp_model(**fast).fit(scans[:8]).update(scans[8:20])
     np.testing.assert_allclose(serving.predict_proba(X), batch.predict_proba(X), atol=1e-12)
     assert not np.allclose(model.predict_proba(X), batch.predict_proba(X), atol=1e-3)
 
