@@ -7,7 +7,10 @@ poses with their covariances (the inputs spread: the quadrature's cost); ``--sca
 ``--scale 0 0.1 0.3 1`` maps the dead-reckoned scans with their pose covariances times each
 factor (0: the same GP told its poses are exact); ``--noise 3 --seed 1`` draws the odometry
 with three times ``demos.rooms3d.ODOMETRY_STD`` from another seed (how the paper's claim
-depends on the drift against the voxel size).
+depends on the drift against the voxel size); ``--independent K`` splits each scan into ``K``
+scans of every ``K``-th beam, each told its own pose drawn from the scan's covariance around
+its true pose: pose errors independent between groups of beams, as the expected kernel
+assumes them (a check of the method on its own assumption).
 It prints the scans, the seconds of the fit and of the voxel grid, the peak memory and the
 scores. Run it on two versions of gpom (``PYTHONPATH`` at each one's ``src``) to compare them on
 the same inputs (``docs/quadrature.md``).
@@ -39,6 +42,13 @@ def main() -> None:
         "--noise", type=float, default=1.0, help="factor on the odometry noise (default 1)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor and odometry noise")
+    parser.add_argument(
+        "--independent",
+        type=int,
+        default=0,
+        metavar="K",
+        help="split each scan into K, each with its own pose error drawn from its covariance",
+    )
     args = parser.parse_args()
     print(gpom.__file__)
     world = rooms3d.rooms(0)
@@ -56,6 +66,9 @@ def main() -> None:
         odometry = tuple(args.noise * v for v in demo.ODOMETRY_STD)
         told, covs = demo._dead_reckoned(poses, rng, odometry)
         scans = rooms3d.simulate(world, poses, rooms3d.LIDAR16, told, covs, rng=rng)
+        if args.independent:
+            scans, told = _independent(scans, poses, covs, args.independent, rng)
+            poses = np.repeat(poses, args.independent, axis=0)
         drift = np.linalg.norm(told[:, :2] - poses[:, :2], axis=1)
         std = np.sqrt(np.trace(covs[:, :2, :2], axis1=1, axis2=2))
         print(
@@ -76,6 +89,23 @@ def main() -> None:
             f"{done - fitted:.1f} s, peak {peak:.0f} MB, {scores}",
             flush=True,
         )
+
+
+def _independent(scans, poses, covs, k, rng):
+    """Each scan split into ``k`` of every ``k``-th beam, each told the true pose plus its own
+    draw from the scan's covariance; the scans and their told poses."""
+    from gpom.scan import Scan
+
+    out, told = [], []
+    for scan, pose, cov in zip(scans, poses, covs, strict=True):
+        for g in range(k):
+            pick = np.arange(g, len(scan.ranges), k)
+            t = pose + rng.multivariate_normal(np.zeros(6), cov, method="eigh")
+            out.append(
+                Scan(t, scan.ranges[pick], scan.bearings[pick], pose_cov=cov, sensor=scan.sensor)
+            )
+            told.append(t)
+    return out, np.array(told)
 
 
 if __name__ == "__main__":  # worker processes import this file
