@@ -95,3 +95,27 @@ def test_a_short_run_keeps_each_world_and_resumes(tmp_path, monkeypatch):
         run_explore_bench([1], policies, budget=6.0, every=2.0, json_path=path, progress=None)
     with pytest.raises(InputError, match="unknown"):
         run_explore_bench([0], ["nope"], json_path=path, progress=None)
+
+
+def test_the_paths_figure_draws_each_policy_on_its_own_map(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    import gpom.explore.loop as loop
+
+    drawn = []
+
+    original = loop.explore
+
+    def recording(world, policy, config, seed):
+        run = original(world, policy, config, seed=seed)
+        drawn.append((policy, run.model))
+        return run
+
+    monkeypatch.setattr(loop, "explore", recording)
+    doc = {"worlds": {"0": {"grid-frontier": {"scores": {"grid": {"metres_to": {"0.8": 1.5}}}}}}}
+    path = bench.paths_figure(
+        0, ["gp-variance", "grid-frontier"], tmp_path / "paths.png", budget=2.0, doc=doc
+    )
+    assert path.exists() and path.stat().st_size > 10_000
+    assert [p for p, _ in drawn] == ["gp-variance", "grid-frontier"]
+    gp = drawn[0][1]
+    assert gp.state_.tolerance == 0.0  # the GP map drawn with every changed tile refitted

@@ -370,6 +370,12 @@ def add_arguments(parser) -> None:
         "--figure", type=Path, help="explore: draw the exploration curves here (PNG)"
     )
     parser.add_argument(
+        "--paths-figure",
+        type=Path,
+        help="explore: run the policies on the first of --seeds again and draw their paths side "
+        "by side on their final maps here (PNG)",
+    )
+    parser.add_argument(
         "--exact-scans",
         type=int,
         default=100,
@@ -456,6 +462,7 @@ def main(args) -> int:
             explore_figure,
             format_explore,
             parse_seeds,
+            paths_figure,
             run_explore_bench,
         )
         from gpom.pipeline import available_cores
@@ -477,6 +484,12 @@ def main(args) -> int:
         print(format_explore(explored))
         if args.figure is not None:
             print(f"curves: {explore_figure(explored, args.figure)}")
+        if args.paths_figure is not None:
+            seed = parse_seeds(args.seeds)[0]
+            drawn = paths_figure(
+                seed, policies, args.paths_figure, budget=args.budget, doc=explored
+            )
+            print(f"paths on floorplan:{seed}: {drawn}")
     if simulated is None or simulated:
         result = run_benchmark(
             simulated, own_path(), args.naive_sample, dask=args.dask, workers=args.workers or 1

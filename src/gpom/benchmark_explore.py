@@ -12,7 +12,8 @@ Every policy of :data:`gpom.explore.loop.POLICIES` drives the robot of
   correctly, per world and policy, and the targets (:func:`explore_targets`): the worlds where
   a GP explorer needs fewer metres to 90 % than every grid baseline, its median saving against
   nearest-frontier, the seconds of a decision and the collisions.
-* :func:`explore_figure` draws the curves.
+* :func:`explore_figure` draws the curves; :func:`paths_figure` runs every policy on one world
+  again and draws their paths side by side, each on the final map it explored with.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ __all__ = [
     "explore_targets",
     "format_explore",
     "parse_seeds",
+    "paths_figure",
     "run_explore_bench",
 ]
 
@@ -316,6 +318,83 @@ def explore_figure(doc: dict, path: Path) -> Path:
         ax.set_title(f"{len(worlds)} floor plans, {title}", fontsize=9)
     axes[0].set_ylabel("share of the reachable area classified correctly")
     axes[0].legend(fontsize=8, loc="lower right")
+    _save(fig, Path(path))
+    plt.close(fig)
+    return Path(path)
+
+
+def paths_figure(
+    seed: int,
+    policies: Sequence[str],
+    path: Path,
+    *,
+    budget: float | None = None,
+    doc: dict | None = None,
+) -> Path:
+    """Run each of ``policies`` through ``floorplan:SEED`` (the benchmark's settings: the same
+    runs as its worlds, reproducible) and draw their paths side by side, each on the final map
+    it explored with (the GP map with every tile refitted, or the grid) over the truth's walls;
+    titles give the metres to 80 % and 90 % from ``doc``'s scores of that world when it has
+    them. Written to ``path`` (PNG)."""
+    from gpom.explore.loop import ExploreConfig, explore, load_world
+    from gpom.explore.raster import as_raster
+    from gpom.plotting import _plt, _save
+
+    cfg = ExploreConfig() if budget is None else ExploreConfig(budget_m=float(budget))
+    world = load_world(f"floorplan:{seed}")
+    scored = ((doc or {}).get("worlds") or {}).get(str(seed), {})
+    panels = []
+    for name in policies:
+        run = explore(world, name, cfg, seed=seed)
+        if _own(name) == "gp":
+            run.model.state_.tolerance = 0.0  # the final map: every changed tile refitted
+            run.model.state_.forget()
+            raster = as_raster(run.model.grid(world.extent, cfg.resolution))
+        else:
+            raster = run.model.raster()
+        to = scored.get(name, {}).get("scores", {}).get(_own(name), {}).get("metres_to", {})
+        reach = ", ".join(f"{float(lv):.0%} {_fmt(to.get(lv))}" for lv in LEVELS if to)
+        panels.append((name, raster, run, reach))
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    x0, y0, x1, y1 = world.extent
+    wy, wx = world.occupied.shape
+    wo, wr = world.origin, world.resolution
+    truth_ext = (wo[0], wo[0] + wx * wr, wo[1], wo[1] + wy * wr)
+    for ax, (name, raster, run, reach) in zip(axes[0], panels, strict=True):
+        ny, nx = raster.probability.shape
+        ox, oy = raster.origin
+        r = raster.resolution
+        ax.imshow(
+            raster.probability,
+            origin="lower",
+            extent=(ox, ox + nx * r, oy, oy + ny * r),
+            cmap="gray_r",
+            vmin=0,
+            vmax=1,
+            interpolation="nearest",
+        )
+        ax.contour(
+            world.occupied.astype(float),
+            levels=[0.5],
+            extent=truth_ext,
+            origin="lower",
+            colors="tab:blue",
+            linewidths=0.5,
+        )
+        ax.plot(run.true_poses[:, 0], run.true_poses[:, 1], color="tab:red", lw=0.9)
+        ax.plot(run.true_poses[:1, 0], run.true_poses[:1, 1], "o", color="tab:red", ms=5)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        title = f"{name}, {run.distance:.0f} m" + (f"\nto {reach}" if reach else "")
+        ax.set_title(title, fontsize=9)
+    fig.suptitle(
+        f"floorplan:{seed}: true paths (red) on each explorer's final map, walls (blue)",
+        fontsize=10,
+    )
     _save(fig, Path(path))
     plt.close(fig)
     return Path(path)

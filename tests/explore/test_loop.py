@@ -189,11 +189,15 @@ def test_grid_baselines_cover_the_box(world, policy):
     assert s.correct[-1] > s.correct[0] + 0.2
 
 
-def test_deterministic(world):
-    a, b = (explore(world, "gp-variance", start=START, seed=0, budget_m=6.0) for _ in range(2))
-    assert np.array_equal(a.true_poses, b.true_poses) and len(a.decisions) > 1
-    assert [d.goal.tolist() for d in a.decisions if d.goal is not None] == [
-        d.goal.tolist() for d in b.decisions if d.goal is not None
+def test_deterministic(world, gp_run):
+    # the same seed drives the same way: a shorter run is the longer one's first part (all but
+    # its last step, which the budget cuts short)
+    a = explore(world, "gp-variance", start=START, seed=0, budget_m=6.0)
+    n = len(a.true_poses) - 1
+    assert n > 10 and np.array_equal(a.true_poses[:n], gp_run.true_poses[:n])
+    assert len(a.decisions) > 1
+    assert [d.goal.tolist() for d in a.decisions] == [
+        d.goal.tolist() for d in gp_run.decisions[: len(a.decisions)]
     ]
     a = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
     b = explore(world, "random-frontier", start=START, seed=3, budget_m=20.0)
