@@ -185,7 +185,7 @@ class LocalWindow:
         would predict again (tiles without data, the prior, are not counted), and keep them for
         it: a new map's window made ready a few tiles at a time while another serves. Returns
         how many tiles may still need predicting (0: :meth:`region` predicts only tiles without
-        data)."""
+        data); with ``limit`` 0 it only counts them, the tiles without data among them."""
         X, _, _ = grid_points(tuple(bounds), self.resolution)
         state, left, budget = self.model.state_, 0, int(limit)
         for tile, _ in self.model.tiling_.blend_groups(X):

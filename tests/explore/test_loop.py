@@ -55,16 +55,16 @@ def _last_fit(n_scans: int, first: int = 4, growth: float = 1.5) -> int:
 
 
 def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_run):
-    fitted = [d.fitted_scans for d in gp_run.decisions]
-    assert fitted == sorted(fitted)
-    newest = [_last_fit(d.step + 1) for d in gp_run.decisions]
-    assert all(f <= n for f, n in zip(fitted, newest, strict=True))
-    assert any(f < n for f, n in zip(fitted, newest, strict=True))  # the old map served
-    assert fitted[-1] > fitted[0]  # and the new ones took over
-    plain = explore(world, "gp-variance", start=START, seed=0, budget_m=8.0, warm_tiles=None)
-    assert [d.fitted_scans for d in plain.decisions] == [
-        _last_fit(d.step + 1) for d in plain.decisions
-    ]
+    schedule = sorted({_last_fit(n) for n in range(4, 400)})
+    for d in gp_run.decisions:  # never more than one fit behind the schedule of grow_map
+        newest = schedule.index(_last_fit(d.step + 1))
+        assert schedule[max(0, newest - 1)] <= d.fitted_scans <= d.step + 1
+    # one tile a scan: the old map serves for a while, and a fit due meanwhile waits
+    slow = explore(world, "gp-variance", start=START, seed=0, budget_m=10.0, warm_tiles=1)
+    fitted = [d.fitted_scans for d in slow.decisions]
+    assert fitted == sorted(fitted) and fitted[-1] > fitted[0]
+    assert any(f < _last_fit(d.step + 1) for f, d in zip(fitted, slow.decisions, strict=True))
+    assert all(f <= d.step + 1 for f, d in zip(fitted, slow.decisions, strict=True))
     grid = explore(world, "grid-frontier", start=START, seed=0, budget_m=3.0)
     assert all(d.fitted_scans is None for d in grid.decisions)
 

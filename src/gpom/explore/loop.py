@@ -150,8 +150,10 @@ class ExploreConfig:
     warm_tiles : while a new fit's decision map is made ready, this many of its tiles with data
         a scan (:meth:`gpom.replay.LocalWindow.prepare`), the previous map (updated with every
         scan) serves the decisions, as a robot would keep planning on the old map while a new
-        one is fitted beside it; None or 0: the new map serves at once, and the first decision
-        after a fit predicts every tile.
+        one is fitted beside it. The new map serves once a decision on it would predict at most
+        this many tiles more than one on the old map; a fit that comes due meanwhile waits;
+        None or 0: the new map serves at once, and the first decision after a fit predicts
+        every tile.
     """
 
     budget_m: float = 120.0
@@ -619,10 +621,14 @@ def explore(
         nonlocal serving, warming, window
         n = len(scans)
         due = growth is not None and n >= math.ceil(float(growth) * fitted_at - 1e-9)
-        if due and window is not None and cfg.warm_tiles and serving is None:
+        start = bool(due and window is not None and cfg.warm_tiles and serving is None)
+        if start:
             serving = copy.copy(model)  # fit replaces the map's state: the copy keeps the old
             window.model = serving
-        last = grow_map(model, scans, n - 1, n, fitted_at, growth)
+        # while a new map warms, the next fit waits for it: fits a few scans apart would
+        # restart the warm-up each time, and the first map would serve on and on
+        wait = serving is not None and not start
+        last = grow_map(model, scans, n - 1, n, fitted_at, None if wait else growth)
         if last != fitted_at:
             fitted_on(last)
         if serving is None:
@@ -630,7 +636,10 @@ def explore(
         serving.update([scan])
         if warming is None:
             warming = LocalWindow(model, window.side, res, origin=bounds[:2])
-        if warming.prepare(bounds, int(cfg.warm_tiles)) == 0:  # ready: it serves from now
+        # ready once a decision on it would predict no more tiles than one on the old map, less
+        # those it warms a scan (while the robot explores, tiles change faster than they warm)
+        left = warming.prepare(bounds, int(cfg.warm_tiles))
+        if left <= window.prepare(bounds, 0) + int(cfg.warm_tiles):
             window, serving, warming = warming, None, None
 
     def take_scan() -> Scan:
