@@ -123,6 +123,7 @@ class LocalWindow:
         dim = self.dim
         self.origin = np.zeros(dim) if origin is None else np.asarray(origin, dtype=float)[:dim]
         self._blocks: dict[tuple[int, ...], tuple] = {}
+        self._tiles: tuple = (None, [])  # the tiles prepare() last met, and what they were of
         self.predicted = 0  # tiles predicted (not reused) so far
 
     @property
@@ -186,12 +187,15 @@ class LocalWindow:
         it: a new map's window made ready a few tiles at a time while another serves. Returns
         how many tiles may still need predicting (0: :meth:`region` predicts only tiles without
         data); with ``limit`` 0 it only counts them, the tiles without data among them."""
-        X, _, _ = grid_points(tuple(bounds), self.resolution)
-        state, left, budget = self.model.state_, 0, int(limit)
-        for tile, _ in self.model.tiling_.blend_groups(X):
+        tiling = self.model.tiling_
+        of = (tuple(bounds), tuple(tiling.origin), tiling.size)
+        if self._tiles[0] != of:  # called every scan while a window warms: the tiles once
+            X, _, _ = grid_points(tuple(bounds), self.resolution)
+            self._tiles = (of, [tile for tile, _ in tiling.blend_groups(X)])
+        left, budget = 0, int(limit)
+        for tile in self._tiles[1]:
             key = tuple(int(v) for v in tile)
-            old, gp = self._blocks.get(key), state.cached(tile)
-            if old is not None and gp is not None and old[3] is gp:
+            if self._kept(key, tile) is not None:
                 continue
             if budget <= 0:
                 left += 1
@@ -200,15 +204,19 @@ class LocalWindow:
             budget -= block[3] is not None  # a fitted GP: a tile with data
         return left
 
+    def _kept(self, key: tuple[int, ...], tile: np.ndarray) -> tuple | None:
+        """The block kept for ``tile`` while the map keeps the GP it is of, else None."""
+        old, gp = self._blocks.get(key), self.model.state_.cached(tile)
+        return old if old is not None and gp is not None and old[3] is gp else None
+
     def _block(self, key: tuple[int, ...], tile: np.ndarray) -> tuple:
         """``(first cell [d], mean, variance, the GP they are of)``, the mean and variance on
         the cells of ``tile``'s blend region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused
         while the map keeps that GP."""
+        kept = self._kept(key, tile)
+        if kept is not None:
+            return kept
         state = self.model.state_
-        gp = state.cached(tile)
-        old = self._blocks.get(key)
-        if old is not None and gp is not None and old[3] is gp:
-            return old
         r, tiling = self.resolution, self.model.tiling_
         c, h = tiling.centre(tile), (0.5 + BLEND) * tiling.size
         o = self.origin
