@@ -19,3 +19,14 @@ def test_the_tile_cache_is_bounded_in_bytes(monkeypatch):
     assert state.cached(np.array([9, 0])) == "big" and len(state._gps) == 1
     state.forget()
     assert state._cached_bytes == 0
+
+
+def test_make_exact_drops_the_kept_tiles_and_the_tolerance():
+    import gpom.map_state as ms
+
+    state = ms.MapState(Tiling(np.zeros(2), 2.0), 1.0, None, np.zeros(2), tolerance=0.5)
+    state.keep(np.array([0, 0]), "gp", nbytes=40)
+    assert state.cached(np.array([0, 0])) == "gp"
+    state.make_exact()
+    assert state.tolerance == 0.0 and state.cached(np.array([0, 0])) is None
+    assert state._cached_bytes == 0

@@ -347,8 +347,7 @@ def paths_figure(
     for name in policies:
         run = explore(world, name, cfg, seed=seed)
         if _own(name) == "gp":
-            run.model.state_.tolerance = 0.0  # the final map: every changed tile refitted
-            run.model.state_.forget()
+            run.model.state_.make_exact()  # the final map: the map of every scan
             raster = as_raster(run.model.grid(world.extent, cfg.resolution))
         else:
             raster = run.model.raster()

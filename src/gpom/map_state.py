@@ -435,3 +435,10 @@ class MapState:
         """Drop every cached tile GP (after the hyperparameters changed)."""
         self._gps.clear()
         self._cached_bytes = 0
+
+    def make_exact(self) -> None:
+        """From now on, queries give the map of the current points exactly: ``tolerance`` 0 and
+        every cached tile GP dropped, so the next query refits each tile it needs (a replay's or
+        an explorer's final map, after tiles were kept within a tolerance)."""
+        self.tolerance = 0.0
+        self.forget()

@@ -494,9 +494,8 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
     log_seconds = float(times[-1] - times[0])
     seconds["replay"] = replay_seconds - seconds["fit"]
 
-    # the final map: every changed tile refitted, written as gpom map writes it
-    model.state_.tolerance = 0.0
-    model.state_.forget()
+    # the final map: the map of every point, written as gpom map writes it
+    model.state_.make_exact()
     tiles = out / "tiles"
     tiles.mkdir(parents=True, exist_ok=True)
     info = model_info(log, log_path, config.poses, model, trajectory)

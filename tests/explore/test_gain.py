@@ -12,6 +12,7 @@ from gpom.explore import (
     beam_information,
     information_surface,
     scan_information,
+    variance_floor,
     variance_reduction,
 )
 from gpom.grid import OccupancyGrid
@@ -201,6 +202,55 @@ def test_variance_reduction_on_one_beam_by_hand():
         raster, (0.25, 0.25, 0.0), n_beams=2, max_range=2.0, fov=1e-6, outside=None
     )
     assert twice == pytest.approx(want, abs=1e-9)
+
+
+def test_variance_floor_removes_only_the_variance_above_it():
+    vals = np.array([0.1, 0.2, 0.5, 0.9])
+    var = np.array([0.0, 0.3, 0.1, 2.0, 1.5])[None, :]
+    raster = MapRaster(np.concatenate([[0.0], vals])[None, :], (0.0, 0.0), 0.5, variance=var)
+    reach = np.concatenate([[1.0], np.cumprod(1.0 - vals)[:-1]])
+    kw = dict(n_beams=1, max_range=2.0, outside=None)
+    for floor, noise in [(0.2, 0.0), (0.2, 0.5), (0.0, 0.5), (5.0, 0.0)]:
+        u = np.maximum(var[0, 1:] - floor, 0.0)
+        want = np.sum(reach * u * u / np.maximum(u + noise, 1e-300))
+        got = variance_reduction(raster, (0.25, 0.25, 0.0), noise_variance=noise, floor=floor, **kw)
+        assert got == pytest.approx(want, abs=1e-12)
+    # "free": the median variance of the cells classified free (p <= 0.3: the first two)
+    assert variance_floor(raster) == pytest.approx(np.median([0.0, 0.3, 0.1]))
+    free = variance_reduction(raster, (0.25, 0.25, 0.0), floor="free", **kw)
+    fixed = variance_reduction(raster, (0.25, 0.25, 0.0), floor=0.1, **kw)
+    assert free == pytest.approx(fixed, abs=1e-12)
+    with pytest.raises(InputError, match="floor"):
+        variance_reduction(raster, (0.25, 0.25, 0.0), floor="median", **kw)
+    with pytest.raises(InputError, match="floor"):
+        variance_reduction(raster, (0.25, 0.25, 0.0), floor=-1.0, **kw)
+
+
+def test_variance_floor_prefers_a_far_unexplored_room_to_the_seen_one():
+    """Seen free space (variance 0.15 everywhere), an unexplored room (variance 2) in reach of
+    one pose only: with the floor, a scan where everything was seen gains nothing, and one that
+    reaches the unexplored room keeps most of its gain."""
+    ny, nx = 21, 60
+    p = np.full((ny, nx), 0.05)
+    var = np.full((ny, nx), 0.15)
+    p[:, 45:] = 0.5
+    var[:, 45:] = 2.0
+    room = MapRaster(p, (0.0, 0.0), 0.25, variance=var)
+    poses = np.array([[5.125, 2.625, 0.0], [9.125, 2.625, 0.0]])  # in the seen part; nearer
+    kw = dict(n_beams=36, max_range=3.0, noise_variance=1.0)
+    plain = variance_reduction(room, poses, **kw)
+    floored = variance_reduction(room, poses, floor="free", **kw)
+    assert variance_floor(room) == pytest.approx(0.15)
+    assert floored[0] == 0.0  # nothing left to remove where everything in reach was seen
+    assert plain[0] > 0.0  # without the floor the seen room still looks worth something
+    assert floored[1] > 0.5 * plain[1]
+
+
+def test_variance_floor_needs_a_variance():
+    with pytest.raises(InputError, match="variance"):
+        variance_floor(MapRaster(np.full((3, 3), 0.5)))
+    # no free cell: nothing is known to be at the floor
+    assert variance_floor(MapRaster(np.full((3, 3), 0.5), variance=np.ones((3, 3)))) == 0.0
 
 
 def test_variance_reduction_needs_a_variance():

@@ -59,8 +59,11 @@ def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_ru
     for d in gp_run.decisions:  # never more than one fit behind the schedule of grow_map
         newest = schedule.index(_last_fit(d.step + 1))
         assert schedule[max(0, newest - 1)] <= d.fitted_scans <= d.step + 1
-    # one tile a scan: the old map serves for a while, and a fit due meanwhile waits
-    slow = explore(world, "gp-variance", start=START, seed=0, budget_m=10.0, warm_tiles=1)
+    # one tile a scan, a decision every other step: the old map serves for a while, and a fit
+    # due meanwhile waits
+    slow = explore(
+        world, "gp-variance", start=START, seed=0, budget_m=10.0, warm_tiles=1, replan_every=2
+    )
     fitted = [d.fitted_scans for d in slow.decisions]
     assert fitted == sorted(fitted) and fitted[-1] > fitted[0]
     assert any(f < _last_fit(d.step + 1) for f, d in zip(fitted, slow.decisions, strict=True))

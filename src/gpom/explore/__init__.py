@@ -11,6 +11,7 @@ from gpom.explore.gain import (
     beam_information,
     information_surface,
     scan_information,
+    variance_floor,
     variance_reduction,
 )
 
@@ -67,5 +68,6 @@ __all__ = [
     "scan_information",
     "score_run",
     "traversable_mask",
+    "variance_floor",
     "variance_reduction",
 ]

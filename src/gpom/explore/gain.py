@@ -35,12 +35,20 @@ several beams pass, count once per beam). Natural log: nats.
 approximation: a beam *observes* cell ``i`` with the probability that it reaches it,
 ``v_i = prod_{l<i} (1 - o_l)`` (the cell stops the beam or lets it pass; either way it is seen);
 a cell several beams reach is seen with the largest of their ``v_i`` (the beams of one scan share
-their occluders). An observed cell's latent variance ``s_i^2`` drops as one noisy observation of
-it would drop it, ``s_i^2 -> s_i^2 sigma^2 / (s_i^2 + sigma^2)`` (``sigma^2 = noise_variance``,
-default 0: to zero), ignoring the GP's correlations between cells. The gain is
-``sum_i max_beams(v_i) * s_i^4 / (s_i^2 + sigma^2)``; with ``measure="entropy"`` it is
+their occluders). Only a cell's latent variance ``s_i^2`` above ``floor`` can be removed,
+``u_i = max(s_i^2 - floor, 0)`` (``floor`` default 0; ``"free"``: :func:`variance_floor`, the
+median variance of the cells classified free). An observed cell's ``u_i`` drops as one noisy
+observation of it would drop it, ``u_i -> u_i sigma^2 / (u_i + sigma^2)``
+(``sigma^2 = noise_variance``, default 0: to zero), ignoring the GP's correlations between cells.
+The gain is ``sum_i max_beams(v_i) * u_i^2 / (u_i + sigma^2)``; with ``measure="entropy"`` it is
 ``sum_i max_beams(v_i) * H_b(o_i)`` (the binary entropy of ``p``, nats), which needs no variance
 (the log-odds grid has none).
+
+Why a floor: gpom's GP merges repeated observations of one place into one point with the noise of
+a single observation (:func:`gpom.training.merge`), so a cell already seen keeps the variance its
+neighbourhood's points leave however often it is seen again. Without the floor, that variance,
+small in each cell but spread over every room seen, outweighs a distant unexplored room
+(``docs/explore.md``).
 """
 
 from __future__ import annotations
@@ -58,6 +66,7 @@ __all__ = [
     "beam_information",
     "information_surface",
     "scan_information",
+    "variance_floor",
     "variance_reduction",
 ]
 
@@ -279,16 +288,17 @@ def variance_reduction(
     fov: float = _TWO_PI,
     measure: str = "variance",
     noise_variance: float = 0.0,
+    floor: float | str = 0.0,
     outside: float | None = 0.5,
     step: float | None = None,
     clear_free: bool = False,
 ) -> float | np.ndarray:
     """Expected reduction of the map's summed variance (or entropy) by a scan from ``pose``.
 
-    The module docstring gives the approximation: ``sum_i max_beams(v_i) * s_i^4 / (s_i^2 +
-    noise_variance)`` over the raster cells the scan's beams pass, ``v_i`` the probability that a
-    beam reaches cell ``i``. Cells outside the raster add nothing (they still block beams with
-    probability ``outside``).
+    The module docstring gives the approximation: ``sum_i max_beams(v_i) * u_i^2 / (u_i +
+    noise_variance)``, ``u_i = max(s_i^2 - floor, 0)``, over the raster cells the scan's beams
+    pass, ``v_i`` the probability that a beam reaches cell ``i``. Cells outside the raster add
+    nothing (they still block beams with probability ``outside``).
 
     Parameters
     ----------
@@ -299,7 +309,9 @@ def variance_reduction(
     measure : ``"variance"`` (latent variance, its units) or ``"entropy"`` (binary entropy of
         ``p``, nats).
     noise_variance : variance of one observation of a cell's latent (0: an observed cell's
-        variance drops to zero).
+        removable variance drops to zero).
+    floor : latent variance a scan cannot remove (``measure="variance"``): a number, or
+        ``"free"``, :func:`variance_floor` of the map.
 
     Returns
     -------
@@ -312,9 +324,12 @@ def variance_reduction(
             raise InputError("variance_reduction: the map has no variance; use measure='entropy'")
         if not noise_variance >= 0:
             raise InputError(f"noise_variance: must be >= 0, got {noise_variance}")
-        s2 = np.maximum(raster.variance, 0.0)
+        low = variance_floor(raster) if isinstance(floor, str) and floor == "free" else floor
+        if isinstance(low, str) or not (np.isfinite(low) and low >= 0):
+            raise InputError(f"floor: expected a variance >= 0 or 'free', got {floor!r}")
+        u = np.maximum(raster.variance - float(low), 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            weight = np.where(s2 > 0, s2 * s2 / (s2 + noise_variance), 0.0)
+            weight = np.where(u > 0, u * u / (u + noise_variance), 0.0)
     elif measure == "entropy":
         weight = _binary_entropy(raster.probability)
     else:
@@ -346,6 +361,20 @@ def variance_reduction(
         gains = vmax * weight[ukey % n_cells]
         out[a : a + chunk] = np.bincount(ukey // n_cells, weights=gains, minlength=flat.shape[0])
     return float(out[0]) if single else out
+
+
+def variance_floor(map_) -> float:
+    """The latent variance a scan cannot remove from a map: the median variance of its cells
+    classified free (0 if none is).
+
+    A free cell has been seen (its class is decided), so its variance is what the observations
+    leave there; seeing it again leaves about the same (:func:`variance_reduction`'s ``floor``).
+    """
+    raster = as_raster(map_)
+    if raster.variance is None:
+        raise InputError("variance_floor: the map has no variance")
+    free = raster.free
+    return float(np.median(np.maximum(raster.variance[free], 0.0))) if free.any() else 0.0
 
 
 @dataclass(frozen=True)

@@ -106,7 +106,9 @@ class Policy:
 
 
 POLICIES: dict[str, Policy] = {
-    "gp-variance": Policy("gp-variance", "gp", "variance", gain_kwargs={"noise_variance": 1.0}),
+    "gp-variance": Policy(
+        "gp-variance", "gp", "variance", gain_kwargs={"noise_variance": 1.0, "floor": "free"}
+    ),
     "gp-mi": Policy("gp-mi", "gp", "mi"),
     "grid-frontier": Policy("grid-frontier", "grid", "frontier_size", "explore_lite", 0.0, False),
     "grid-mi": Policy("grid-mi", "grid", "mi"),
