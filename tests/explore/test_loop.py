@@ -15,13 +15,14 @@ from gpom.explore.loop import (
     IncrementalGrid,
     collides,
     explore,
+    first_fit,
     gp_model,
     grow_map,
     load_world,
     odometry_covariance,
 )
 from gpom.explore.metrics import checkpoints, metres_to, reachable_area, score_run
-from gpom.scan import SensorModel
+from gpom.scan import Scan, SensorModel
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
 
@@ -85,6 +86,33 @@ def test_a_copy_of_the_map_is_untouched_by_fitting_the_map_again(gp_run):
     batch = gp_model(**fast).fit(scans[:8]).update(scans[8:20])
     np.testing.assert_allclose(serving.predict_proba(X), batch.predict_proba(X), atol=1e-12)
     assert not np.allclose(model.predict_proba(X), batch.predict_proba(X), atol=1e-3)
+
+
+def test_first_fit_waits_for_a_hit():
+    sensor = SensorModel(max_range=6.0)
+
+    def scan(r: float) -> Scan:
+        return Scan(np.zeros(3), np.full(3, r), np.array([-1.0, 0.0, 1.0]), sensor=sensor)
+
+    none = [scan(6.0), scan(np.inf), scan(6.0)]
+    assert first_fit(none, 2) is None
+    assert first_fit([*none, scan(2.0)], 2) == 4  # up to the first scan with a hit
+    assert first_fit([scan(2.0), *none], 2) == 2  # the first n_initial when one has a hit
+
+
+def test_the_gp_explorer_decides_on_the_grid_until_a_scan_has_a_hit(world):
+    """With a 1 m laser the scans on the spot see no wall: the GP map cannot be fitted yet, so
+    the explorer decides on the log-odds grid of its scans until one has a hit."""
+    run = explore(world, "gp-variance", start=START, seed=0, budget_m=6.0, max_range=1.0)
+    first = first_fit(run.scans, run.config.n_initial)
+    assert first is not None and first > run.config.n_initial
+    assert run.decisions[0].fitted_scans is None  # the first decision: on the grid
+    fitted = [d.fitted_scans for d in run.decisions if d.fitted_scans is not None]
+    assert fitted and fitted[0] >= first and run.collisions == 0
+    scores = score_run(run, world, every_m=1.0)["gp"]
+    before = scores.scans < first  # no GP map yet: every cell unknown, none correct
+    assert before.any() and np.all(scores.correct[before] == 0.0)
+    assert scores.correct[-1] > 0.3
 
 
 def test_collides():

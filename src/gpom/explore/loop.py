@@ -3,7 +3,10 @@
 :func:`explore` drives a disc robot through a :class:`~gpom.sim.worlds.World`:
 
 1. ``n_initial`` scans at the start pose (turning on the spot) fit the map: the GP map
-   (:class:`~gpom.mapper.GPOccupancyMap`, ``fit``) or the log-odds grid (:class:`IncrementalGrid`);
+   (:class:`~gpom.mapper.GPOccupancyMap`, ``fit``) or the log-odds grid (:class:`IncrementalGrid`).
+   The GP map needs hits and free space: while no scan has a hit (nothing within the laser's
+   range, as at the start of a street), it waits (:func:`first_fit`) and the GP explorer decides
+   on the log-odds grid of the same scans (``gp-variance`` with the grid's entropy);
 2. a *decision*: the map is sampled on the decision raster (``resolution``, over the world's
    extent, the search area) and the policy picks a goal (:data:`POLICIES`;
    :func:`~gpom.explore.planning.next_best_view`, or a random frontier);
@@ -68,6 +71,7 @@ __all__ = [
     "Policy",
     "collides",
     "explore",
+    "first_fit",
     "gp_model",
     "grow_map",
     "load_world",
@@ -464,6 +468,17 @@ def grow_map(
     return fitted_at
 
 
+def first_fit(scans: list[Scan], n_initial: int) -> int | None:
+    """The scans of the map's first fit: the first ``n_initial``, or more until one of them has
+    a hit (a range below the sensor's maximum: the GP map needs hits and free space); None
+    while none has."""
+    for k, scan in enumerate(scans):
+        r = scan.ranges
+        if np.any(np.isfinite(r) & (r < scan.sensor.max_range)):
+            return max(int(n_initial), k + 1)
+    return None
+
+
 def _decision_raster(model, window, bounds, blockers) -> MapRaster:
     """The map a decision is made on: the GP map's ``window`` over ``bounds``
     (:meth:`gpom.replay.LocalWindow.region`: only tiles refitted since the last decision are
@@ -607,6 +622,7 @@ def explore(
     fitted_at = 0  # scans in the map's last fit (0: not fitted yet)
     growth = cfg.refit_growth if pol.map_kind == "gp" else None
     window = None  # the GP map's decision window (LocalWindow), once the loop starts
+    early = IncrementalGrid(bounds, res) if pol.map_kind == "gp" else None  # until it is fitted
     serving = None  # while a new fit's window warms: the previous map, serving decisions
     warming = None  # ... and the new map's window, made ready warm_tiles a scan
 
@@ -644,6 +660,19 @@ def explore(
         if left <= window.prepare(bounds, 0) + int(cfg.warm_tiles):
             window, serving, warming = warming, None, None
 
+    def fit_first() -> None:
+        """Fit the map on the scans so far once it can be (:func:`first_fit`); until then the
+        GP explorer decides on the log-odds grid of the same scans."""
+        nonlocal window
+        if pol.map_kind == "gp" and first_fit(scans, cfg.n_initial) is None:
+            early.update(scans[early.n_scans_ :])
+            return
+        model.fit(scans)
+        fitted_on(len(scans))
+        if pol.map_kind == "gp":  # the decisions' map: tile predictions kept while their GP stands
+            side = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
+            window = LocalWindow(model, side, res, origin=bounds[:2])
+
     def take_scan() -> Scan:
         scan = simulate_scans(
             world,
@@ -667,12 +696,10 @@ def explore(
         odom_poses.append(odom_pose.copy())
         metres.append(driven)
         ts = time.perf_counter()
-        if len(scans) >= cfg.n_initial:
-            if not fitted_at:
-                model.fit(scans)
-                fitted_on(len(scans))
-            else:
-                grow_scan(scan)
+        if fitted_at:
+            grow_scan(scan)
+        elif len(scans) >= cfg.n_initial:
+            fit_first()
         upd_s.append(time.perf_counter() - ts)
         seconds.append(time.perf_counter() - t0)
         return scan
@@ -707,11 +734,7 @@ def explore(
             odom_cov = odometry_covariance(odom_cov, 0.0, odom_pose[2], cfg.odometry_noise)
         take_scan()
     if not fitted_at:
-        model.fit(scans)
-        fitted_on(len(scans))
-    if pol.map_kind == "gp":  # the decisions' map: tile predictions kept while their GP stands
-        side = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
-        window = LocalWindow(model, side, res, origin=bounds[:2])
+        fit_first()
 
     first_gain = None
     stop = "budget"
@@ -721,7 +744,12 @@ def explore(
     while True:
         # -- decide
         td = time.perf_counter()
-        raster = _decision_raster(model, window, bounds, blockers)
+        # before the GP map can be fitted, the grid of the same scans, and a gain it has
+        unfitted = pol.map_kind == "gp" and not fitted_at
+        raster = _decision_raster(early if unfitted else model, window, bounds, blockers)
+        gain_name, gain_kwargs = pol.gain, pol.gain_kwargs
+        if unfitted and pol.gain == "variance":
+            gain_name, gain_kwargs = "entropy", {}
         map_s = time.perf_counter() - td
         if pol.gain == "random":
             goal, path, gain, n_cand = _random_frontier(raster, odom_pose, cfg, rng, radius)
@@ -730,7 +758,7 @@ def explore(
             nbv = next_best_view(
                 raster,
                 odom_pose,
-                gain=pol.gain,
+                gain=gain_name,
                 utility=pol.utility,
                 lambda_=pol.lambda_,
                 n_beams=gain_beams,
@@ -740,7 +768,7 @@ def explore(
                 min_frontier_size=cfg.min_frontier_size,
                 n_samples=cfg.n_samples if pol.samples else 0,
                 seed=int(rng.integers(1 << 31)),
-                gain_kwargs=pol.gain_kwargs,
+                gain_kwargs=gain_kwargs,
                 min_distance=cfg.step_m,
             )
             goal, path, n_cand = nbv.pose, nbv.path, len(nbv.table.gain)
@@ -750,7 +778,7 @@ def explore(
             if not np.any(reach & (nbv.table.source == "frontier")):
                 goal, path = None, None  # no frontier left to reach: explored
                 stop = "explored"
-            elif pol.gain != "frontier_size":
+            elif pol.gain != "frontier_size" and not unfitted:  # gains in the policy's units
                 best = float(np.max(np.where(reach, nbv.table.gain, 0)))
                 if first_gain is None:
                     first_gain = best

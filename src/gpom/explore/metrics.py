@@ -2,7 +2,8 @@
 
 Every trajectory is judged by the same two maps, so the trajectory and the map are judged apart:
 the GP map (:func:`~gpom.explore.loop.gp_model`: ``fit`` on the run's first ``n_initial`` scans,
-``update`` with the rest) and the log-odds grid (:class:`~gpom.explore.loop.IncrementalGrid`,
+or up to the first with a hit, :func:`~gpom.explore.loop.first_fit`, every cell unknown before
+it; ``update`` with the rest) and the log-odds grid (:class:`~gpom.explore.loop.IncrementalGrid`,
 thresholds :data:`~gpom.explore.loop.GRID_THRESHOLDS`), both over the world's extent at
 ``resolution``, sampled at *checkpoints*: the first scan after every ``every_m`` metres driven,
 and the last scan.
@@ -42,6 +43,7 @@ from gpom.explore.loop import (
     GRID_THRESHOLDS,
     ExploreRun,
     IncrementalGrid,
+    first_fit,
     gp_model,
     grow_map,
 )
@@ -209,14 +211,18 @@ def score_run(
         rows = []
         done = fitted_at = 0
         growth = run.config.refit_growth if kind == "gp" else None
+        first = first_fit(run.scans, n0) if kind == "gp" else n0
         for k in idx:
-            if done == 0:
-                model.fit(run.scans[: max(n0, k + 1)])
-                done = fitted_at = max(n0, k + 1)
-            elif k + 1 > done:  # as the explorer adds them (refits included)
+            if done == 0 and first is not None and k + 1 >= first:
+                model.fit(run.scans[:first])  # the explorer's first fit
+                done = fitted_at = first
+            if done and k + 1 > done:  # as the explorer adds them (refits included)
                 fitted_at = grow_map(model, run.scans, done, k + 1, fitted_at, growth)
                 done = k + 1
-            if kind == "gp":
+            if not done:  # no map yet (no hit seen): every cell unknown
+                p = np.full(truth.shape, 0.5)
+                classes = np.full(truth.shape, int(Occupancy.UNSURE))
+            elif kind == "gp":
                 g = model.grid(bounds, res)
                 p, classes = g.probability, g.classes
             else:
