@@ -34,7 +34,7 @@ whose centre lies more than ``robot_radius + inflation`` from every occupied cel
 (``inflation`` defaults to half a decision cell: an occupied cell's centre lies up to half a
 cell inside the obstacle's face). Before each step a local check, on the robot's latest scan (its
 own frame, as a local planner would use its laser), stops a step that would bring a seen
-obstacle within ``robot_radius + 0.02 m`` of the robot; the step is then *blocked* and the robot
+obstacle within ``robot_radius + clearance`` of the robot; the step is then *blocked* and the robot
 decides again (:attr:`ExploreRun.blocked`). Neither check uses the truth to steer.
 """
 
@@ -135,6 +135,10 @@ class ExploreConfig:
     robot_radius : the robot's disc [m].
     inflation : extra clearance the planner keeps from occupied cells' centres [m] (None: half
         a decision cell).
+    clearance : margin beyond ``robot_radius`` the local check keeps between the robot and the
+        latest scan's hits [m]: it covers a step's motion noise (3 standard deviations across,
+        0.02 m for a 0.5 m step at the default noise) and an obstacle's edge between two
+        beams.
     resolution : cell size of the decision raster [m] (also the scores', :mod:`.metrics`).
     replan_every : steps after which the robot decides again even on its way.
     n_initial : scans on the spot before the first decision (the GP map's ``fit``).
@@ -171,6 +175,7 @@ class ExploreConfig:
     odometry_noise: tuple[float, float] = (0.01, 0.002)
     robot_radius: float = 0.2
     inflation: float | None = None
+    clearance: float = 0.05
     resolution: float = 0.2
     replan_every: int = 10
     n_initial: int = 4
@@ -858,7 +863,7 @@ def explore(
             co, si = np.cos(odom_pose[2]), np.sin(odom_pose[2])
             local = np.array([co * delta[0] + si * delta[1], -si * delta[0] + co * delta[1]])
             hits = _hits_robot_frame(scans[-1])
-            near = _blocked(hits, local, cfg.robot_radius + 0.02)
+            near = _blocked(hits, local, cfg.robot_radius + cfg.clearance)
             if near is not None:
                 blocked += 1
                 # remember what blocked it, as a costmap's obstacle layer would
