@@ -161,7 +161,8 @@ class ExploreConfig:
         a scan (:meth:`gpom.replay.LocalWindow.prepare`), the previous map (updated with every
         scan) serves the decisions, as a robot would keep planning on the old map while a new
         one is fitted beside it. The new map serves once a decision on it would predict at most
-        this many tiles more than one on the old map; a fit that comes due meanwhile waits;
+        this many tiles more than one on the old map, or at the latest after its tiles to warm
+        divided by this many scans; a fit that comes due meanwhile waits;
         None or 0: the new map serves at once, and the first decision after a fit predicts
         every tile.
     """
@@ -630,6 +631,7 @@ def explore(
     early = IncrementalGrid(bounds, res) if pol.map_kind == "gp" else None  # until it is fitted
     serving = None  # while a new fit's window warms: the previous map, serving decisions
     warming = None  # ... and the new map's window, made ready warm_tiles a scan
+    turns = 0  # ... and the scans its warm-up may still take
 
     def fitted_on(n: int) -> None:
         nonlocal fitted_at
@@ -641,7 +643,7 @@ def explore(
         """Add the newest scan to the map (:func:`grow_map`); with ``warm_tiles``, a whole
         refit leaves the map as it was serving the decisions until the new one's window is
         ready."""
-        nonlocal serving, warming, window
+        nonlocal serving, warming, window, turns
         n = len(scans)
         due = growth is not None and n >= math.ceil(float(growth) * fitted_at - 1e-9)
         start = bool(due and window is not None and cfg.warm_tiles and serving is None)
@@ -657,12 +659,17 @@ def explore(
         if serving is None:
             return
         serving.update([scan])
+        k = int(cfg.warm_tiles)
         if warming is None:
             warming = LocalWindow(model, window.side, res, origin=bounds[:2])
+            turns = -(-warming.prepare(bounds, 0) // k)  # a turn for each of its tiles
         # ready once a decision on it would predict no more tiles than one on the old map, less
-        # those it warms a scan (while the robot explores, tiles change faster than they warm)
-        left = warming.prepare(bounds, int(cfg.warm_tiles))
-        if left <= window.prepare(bounds, 0) + int(cfg.warm_tiles):
+        # those it warms a scan (while the robot explores, tiles change faster than they warm),
+        # or once each tile it had to warm has had its turn: what is left then is the churn of
+        # the new scans, which waiting longer does not shrink (a large world's never would)
+        left = warming.prepare(bounds, k)
+        turns -= 1
+        if left <= window.prepare(bounds, 0) + k or turns <= 0:
             window, serving, warming = warming, None, None
 
     def fit_first() -> None:
