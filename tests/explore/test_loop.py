@@ -69,6 +69,12 @@ def test_the_previous_map_serves_until_the_new_fits_window_is_ready(world, gp_ru
     assert fitted == sorted(fitted) and fitted[-1] > fitted[0]
     assert any(f < _last_fit(d.step + 1) for f, d in zip(fitted, slow.decisions, strict=True))
     assert all(f <= d.step + 1 for f, d in zip(fitted, slow.decisions, strict=True))
+    # a decision every step: tiles stale as fast as one a scan warms them, and the warm-up ends
+    # once each of its tiles had its turn (before, the first map served the whole run)
+    busy = explore(
+        world, "gp-variance", start=START, seed=0, budget_m=10.0, warm_tiles=1, replan_every=1
+    )
+    assert busy.decisions[-1].fitted_scans > busy.decisions[0].fitted_scans
     grid = explore(world, "grid-frontier", start=START, seed=0, budget_m=3.0)
     assert all(d.fitted_scans is None for d in grid.decisions)
 
