@@ -476,11 +476,10 @@ def grow_map(
 
 def first_fit(scans: list[Scan], n_initial: int) -> int | None:
     """The scans of the map's first fit: the first ``n_initial``, or more until one of them has
-    a hit (a range below the sensor's maximum: the GP map needs hits and free space); None
-    while none has."""
+    a hit (:meth:`~gpom.scan.Scan.hit_mask`: the GP map needs hits and free space); None while
+    none has."""
     for k, scan in enumerate(scans):
-        r = scan.ranges
-        if np.any(np.isfinite(r) & (r < scan.sensor.max_range)):
+        if scan.hit_mask().any():
             return max(int(n_initial), k + 1)
     return None
 
