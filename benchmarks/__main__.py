@@ -1,11 +1,11 @@
 """``python -m benchmarks [--scene NAME] [--json FILE] [--workers N] [--dask]`` (the same as
-``gpom bench``): see :mod:`gpom.benchmark`."""
+``gpom bench``): see :mod:`gpom.cli.bench`."""
 
 import argparse
 import logging
 import sys
 
-from gpom.benchmark import add_arguments, main
+from gpom.cli.bench import add_arguments, main
 
 parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
 add_arguments(parser)

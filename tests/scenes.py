@@ -86,7 +86,7 @@ def cube_room_scans(
     """3-D scans of a closed box room (floor, ceiling and four walls) from ``n_poses`` sensor
     positions inside, beams on an azimuth x elevation grid, ranges exact; poses
     ``(x, y, z, 0, 0, yaw)``, with ``pose_std`` the standard deviation of each entry."""
-    from gpom.geometry import directions, rotation_matrix
+    from gpom.core.geometry import directions, rotation_matrix
 
     rng = np.random.default_rng(seed)
     az, el = np.meshgrid(

@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from gpom import backends
-from gpom.backends import DASK_MISSING
 from gpom.errors import InputError
-from gpom.tile_query import predict_grid, predict_tiles
-from gpom.tile_store import stored_tiles
+from gpom.parallel import backends
+from gpom.parallel.backends import DASK_MISSING
+from gpom.parallel.tile_query import predict_grid, predict_tiles
+from gpom.parallel.tile_store import stored_tiles
 from tile_fixtures import BOUNDS, assert_same, fit_room_model
 
 
@@ -102,22 +102,25 @@ def test_dask_unreachable_scheduler_is_said_fast(model, address, monkeypatch):
 
 def test_scheduler_flag_reaches_map_and_query_settings():
     from gpom import cli
+    from gpom.cli import common
+    from gpom.cli import map as map_command
+    from gpom.cli import query as query_command
     from gpom.config import MapConfig, QueryConfig
 
     for command, cls, flags, positional in (
-        ("map", MapConfig, cli._MAP_FLAGS, "log"),
-        ("query", QueryConfig, cli._QUERY_FLAGS, "model"),
+        ("map", MapConfig, map_command.FLAGS, "log"),
+        ("query", QueryConfig, query_command.FLAGS, "model"),
     ):
         args = cli.build_parser().parse_args([command, "x", "--scheduler", "tcp://h:8786"])
-        config = cli._settings(args, cls, flags, positional)
+        config = common.settings_from(args, cls, flags, positional)
         assert config.scheduler == "tcp://h:8786" and config.executor == "auto"
         args = cli.build_parser().parse_args([command, "x", "--executor", "dask"])
-        assert cli._settings(args, cls, flags, positional).executor == "dask"
+        assert common.settings_from(args, cls, flags, positional).executor == "dask"
 
 
 def test_benchmark_dask_hook(model):
     pytest.importorskip("distributed")
-    from gpom.benchmark import dask_vs_processes
+    from gpom.bench.scenes import dask_vs_processes
 
     d = dask_vs_processes(model, BOUNDS, 0.5)
     assert d["workers"] == 2 and d["seconds"] > 0 and d["max_abs_diff"] == 0.0
@@ -128,8 +131,8 @@ _BUSY_PARENT = """
 import sys
 sys.path.insert(0, {tests!r})
 from scenes import room_scans
-from gpom.tile_query import predict_grid
-from gpom.mapper import GPOccupancyMap
+from gpom.parallel.tile_query import predict_grid
+from gpom.core.mapper import GPOccupancyMap
 
 model = GPOccupancyMap(optimize=False, max_points=60).fit(room_scans(n_poses=2))
 print("fitted", flush=True)

@@ -5,9 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-from gpom.baseline import GridProbability, OccupancyGridMap
+from gpom.baselines.log_odds import GridProbability, OccupancyGridMap
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError, NotFittedError
-from gpom.scan import Scan, SensorModel
 from gpom.sim import World, simulate_scans
 
 

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from gpom import benchmark
-from gpom.gp import LocalGP
+from gpom.bench import scenes as benchmark
+from gpom.core.gp import LocalGP
+from gpom.core.mapper import GPOccupancyMap
 from gpom.kernels import SquaredExponentialKernel
-from gpom.mapper import GPOccupancyMap
 from scenes import room_scans
 
 
@@ -99,7 +99,7 @@ def test_real_logs_benchmark_maps_and_scores_each_log(tmp_path, caplog):
 
 
 def test_online_benchmark_replays_a_log_and_times_it(tmp_path):
-    from gpom.benchmark_online import format_online, run_online, thin_beams
+    from gpom.bench.online import format_online, run_online, thin_beams
     from gpom.io import read_log
     from tiny_logs import write_room_carmen
 

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-import gpom.benchmark_explore as bench
-from gpom.benchmark_explore import (
+import gpom.bench.explore as bench
+from gpom.bench.explore import (
     explore_targets,
     format_explore,
     parse_seeds,

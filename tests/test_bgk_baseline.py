@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from gpom.bgk_baseline import BGKBaseline, sparse_kernel
+from gpom.baselines.bgk import BGKBaseline, sparse_kernel
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError, NotFittedError
-from gpom.scan import Scan, SensorModel
 from scenes import cube_room_scans
 
 

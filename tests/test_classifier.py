@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from gpom.classifier import PLSC, Occupancy, classify
+from gpom.core.classifier import PLSC, Occupancy, classify
 from gpom.errors import ConvergenceWarning, InputError, NotFittedError
 
 
@@ -120,7 +120,7 @@ def test_classify_thresholds():
 def test_beta_calibration_is_the_logistic_regression_of_scikit_learn():
     from sklearn.linear_model import LogisticRegression
 
-    from gpom.classifier import beta_calibration, beta_features
+    from gpom.core.classifier import beta_calibration, beta_features
 
     rng = np.random.default_rng(3)
     q = rng.beta(0.7, 0.7, 5000)
@@ -177,7 +177,7 @@ def test_recalibration_fades_where_no_data_inform():
     # where they explain it all, the calibration applies in full
     from scipy.special import expit
 
-    from gpom.classifier import beta_log_odds
+    from gpom.core.classifier import beta_log_odds
 
     seen = (np.full(1, faded.offset_), np.zeros(1))  # the probit says 0.5 here
     full = expit(beta_log_odds(faded.beta_, np.array([0.5]), 1.0))[0]

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpom.cli import _Bar, main
+from gpom.cli import Bar, main
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
-from gpom.tile_store import stored_tiles
+from gpom.parallel.tile_store import stored_tiles
 from tiny_logs import FAST_YAML, write_room_bag, write_room_carmen, write_room_g2o
 
 pytest.importorskip("yaml")
@@ -135,7 +135,7 @@ def test_outputs_summary_and_query(work):
 
 
 def test_query_at_points(work):
-    from gpom.classifier import classify
+    from gpom.core.classifier import classify
     from gpom.io.model import load_model
 
     write_room_g2o(work / "room.g2o")
@@ -204,14 +204,14 @@ KILL_AFTER_FIVE_TILES = """
 import os, signal, sys
 import gpom.cli
 
-show = gpom.cli._Display.__call__
+show = gpom.cli.common.Display.__call__
 
 def killer(self, stage, done, total):
     show(self, stage, done, total)
     if stage == "tiles" and done == 5:
         os.kill(os.getpid(), signal.SIGKILL)
 
-gpom.cli._Display.__call__ = killer
+gpom.cli.common.Display.__call__ = killer
 sys.exit(gpom.cli.main(sys.argv[1:]))
 """
 
@@ -310,14 +310,16 @@ def test_every_documented_flag_is_a_flag():
     """Each setting whose metadata names a flag is accepted by its command, and reaches its key."""
     import dataclasses
 
-    from gpom.cli import _MAP_FLAGS, _QUERY_FLAGS, build_parser
+    from gpom.cli import build_parser
+    from gpom.cli import map as map_command
+    from gpom.cli import query as query_command
     from gpom.config import MapConfig, QueryConfig
 
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices
     for cls, command, table in (
-        (MapConfig, "map", _MAP_FLAGS),
-        (QueryConfig, "query", _QUERY_FLAGS),
+        (MapConfig, "map", map_command.FLAGS),
+        (QueryConfig, "query", query_command.FLAGS),
     ):
         options = {o for a in commands[command]._actions for o in a.option_strings}
         for f in dataclasses.fields(cls):
@@ -329,7 +331,7 @@ def test_every_documented_flag_is_a_flag():
 
 
 def test_progress_bar_gives_no_estimate_before_the_first_unit(capsys):
-    bar = _Bar("tiles")
+    bar = Bar("tiles")
     bar(0, 10)
     assert "0/10 eta     ?" in capsys.readouterr().err
     bar(10, 10)

@@ -17,8 +17,8 @@ from gpom.config import (
     to_dict,
     validate,
 )
+from gpom.core.mapper import GPOccupancyMap
 from gpom.errors import InputError
-from gpom.mapper import GPOccupancyMap
 
 yaml = pytest.importorskip("yaml")
 

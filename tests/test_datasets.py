@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpom import datasets
 from gpom.errors import GpomError
+from gpom.io import datasets
 
 
 @pytest.fixture(scope="module")

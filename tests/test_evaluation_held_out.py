@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from gpom.baseline import OccupancyGridMap
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
 from gpom.evaluation import (
     HELD_OUT_FREE_OFFSET,
@@ -21,7 +22,6 @@ from gpom.evaluation import (
     split_held_out,
     uniform_held_out_points,
 )
-from gpom.scan import Scan, SensorModel
 
 WALL = 5.0  # a wall along x = WALL, seen by a robot driving along y facing +x
 SENSOR = SensorModel(range_std=0.05, bearing_std=0.01, max_range=8.0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gpom.geometry import (
+from gpom.core.geometry import (
     beam_points,
     compose,
     directions,

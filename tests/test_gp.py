@@ -5,7 +5,7 @@ import logging
 import numpy as np
 import pytest
 
-from gpom.gp import LocalGP, jitter_reported, log_marginal_likelihood, optimize_hyperparameters
+from gpom.core.gp import LocalGP, jitter_reported, log_marginal_likelihood, optimize_hyperparameters
 from gpom.kernels import GaussHermite, NeuralNetworkKernel, SquaredExponentialKernel
 from reference import dense_gp, log_marginal_likelihood_dense, loo_by_refits, se_expected_naive
 
@@ -140,7 +140,7 @@ def test_jitter_is_reported_once_with_its_size(caplog):
     kernel = SquaredExponentialKernel(1.0, 5.0)
     with pytest.raises(np.linalg.LinAlgError):
         np.linalg.cholesky(kernel(MU))
-    caplog.set_level(logging.INFO, logger="gpom.gp")
+    caplog.set_level(logging.INFO, logger="gpom.core.gp")
     LocalGP(kernel, 0.0).fit(MU, np.zeros_like(S), Y)
     jitter = [r for r in caplog.records if "jitter" in r.getMessage()]
     assert len(jitter) == 1 and jitter[0].levelno == logging.WARNING

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from gpom import GPOccupancyMap
+from gpom.core.geometry import beam_points
+from gpom.core.grid import OccupancyGrid, grid_points
+from gpom.core.quadtree import child_signs, child_weights
+from gpom.core.tiling import Tiling
+from gpom.core.training import merge, merge_keys, training_points
 from gpom.errors import InputError
 from gpom.evaluation import roc_auc_score
-from gpom.geometry import beam_points
-from gpom.grid import OccupancyGrid, grid_points
-from gpom.quadtree import child_signs, child_weights
-from gpom.tiling import Tiling
-from gpom.training import merge, merge_keys, training_points
 from scenes import cube_room_scans
 
 LO, HI = np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.5])

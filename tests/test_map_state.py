@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from gpom.tiling import Tiling
+from gpom.core.tiling import Tiling
 
 
 def test_the_tile_cache_is_bounded_in_bytes(monkeypatch):
-    import gpom.map_state as ms
+    import gpom.core.map_state as ms
 
     state = ms.MapState(Tiling(np.zeros(2), 2.0), 1.0, None, np.zeros(2), cache=10)
     monkeypatch.setattr(ms, "CACHE_BYTES", 100)
@@ -22,7 +22,7 @@ def test_the_tile_cache_is_bounded_in_bytes(monkeypatch):
 
 
 def test_make_exact_drops_the_kept_tiles_and_the_tolerance():
-    import gpom.map_state as ms
+    import gpom.core.map_state as ms
 
     state = ms.MapState(Tiling(np.zeros(2), 2.0), 1.0, None, np.zeros(2), tolerance=0.5)
     state.keep(np.array([0, 0]), "gp", nbytes=40)

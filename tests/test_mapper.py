@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from gpom import Scan, SensorModel
-from gpom.classifier import Occupancy
+from gpom.core.classifier import Occupancy
+from gpom.core.gp import LocalGP, optimize_hyperparameters
+from gpom.core.mapper import GPOccupancyMap
 from gpom.errors import InputError, NotFittedError
-from gpom.gp import LocalGP, optimize_hyperparameters
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
-from gpom.mapper import GPOccupancyMap
 from scenes import room_scans
 
 FAST = dict(quadrature_points=2, max_points=150, n_restarts=0, free_spacing=0.6)
@@ -42,8 +42,8 @@ def test_map_of_a_room(fitted):
 
 def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypatch):
     # capture what the fit optimises, then check its answer against independent evaluations
-    import gpom.mapper
-    from gpom.classifier import PLSC
+    import gpom.core.mapper
+    from gpom.core.classifier import PLSC
     from reference import log_marginal_likelihood_dense, plsc_objective_naive
 
     seen = {}
@@ -57,8 +57,8 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
             seen["plsc"] = (mean, var, y)
             return super().fit(mean, var, y)
 
-    monkeypatch.setattr(gpom.mapper, "optimize_hyperparameters", spy_optimize)
-    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    monkeypatch.setattr(gpom.core.mapper, "optimize_hyperparameters", spy_optimize)
+    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
     m = GPOccupancyMap(**FAST).fit(room)
     quad = seen["quadrature"]
 
@@ -86,7 +86,7 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):
-    import gpom.mapper
+    import gpom.core.mapper
 
     region = (-3.0, -0.5, 3.0, 0.5)
     centre = np.array([0.0, 0.0])
@@ -97,7 +97,7 @@ def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch
             fitted_inputs.append(mu + centre)  # the region's points, in its local frame
             return super().fit(mu, S, y, extra_noise)
 
-    monkeypatch.setattr(gpom.mapper, "LocalGP", Spy)
+    monkeypatch.setattr(gpom.core.mapper, "LocalGP", Spy)
     kw = dict(FAST, max_points=100_000, optimize=False, fit_region=region)
     m = GPOccupancyMap(**kw).fit(room)
     t = m.training_.mean
@@ -284,7 +284,7 @@ def test_a_raster_answers_for_the_cell_each_point_falls_in(fitted):
 
 
 def test_calibration_scans_are_every_tenth_block():
-    from gpom.mapper import _calibration_scans
+    from gpom.core.mapper import _calibration_scans
 
     assert _calibration_scans(19) is None  # too few: leave-one-out
     np.testing.assert_array_equal(
@@ -297,8 +297,8 @@ def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monke
     # scans 0-3 are the calibration block; 0 and 1 alone see a room 30 m away, so a map made
     # without them has no data there (those points cannot calibrate and are left out), while
     # the fitted map knows that room
-    import gpom.mapper
-    from gpom.classifier import PLSC
+    import gpom.core.mapper
+    from gpom.core.classifier import PLSC
     from gpom.evaluation import uniform_held_out_points
 
     far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
@@ -311,7 +311,7 @@ def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monke
             seen["plsc"] = (mean, var, y)
             return super().fit(mean, var, y)
 
-    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
     m = GPOccupancyMap(**FAST).fit(scans)
     assert m.calibration_ == "held-out"
     points = uniform_held_out_points(scans[:4], seed=m.random_state)
@@ -333,7 +333,7 @@ def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_ne
 
     # 20 scans: the calibration block is scans 0 and 1, which alone see the far room
     scans = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1) + room_scans(n_poses=18, seed=2)
-    with caplog.at_level(logging.WARNING, logger="gpom.mapper"):
+    with caplog.at_level(logging.WARNING, logger="gpom.core.mapper"):
         m = GPOccupancyMap(**FAST).fit(scans)
     assert m.calibration_ == "leave-one-out"
     assert any("leave-one-out instead" in r.getMessage() for r in caplog.records)
@@ -341,9 +341,9 @@ def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_ne
 
 
 def test_short_logs_are_calibrated_by_cross_fitted_folds(monkeypatch):
-    import gpom.mapper
-    from gpom.classifier import PLSC
-    from gpom.mapper import _calibration_folds
+    import gpom.core.mapper
+    from gpom.core.classifier import PLSC
+    from gpom.core.mapper import _calibration_folds
 
     np.testing.assert_array_equal(_calibration_folds(9), [1, 2, 3, 4, 1, 2, 3, 4, 1])
     np.testing.assert_array_equal(_calibration_folds(5), [1, 2, 1, 2, 1])
@@ -356,18 +356,18 @@ def test_short_logs_are_calibrated_by_cross_fitted_folds(monkeypatch):
             seen["n"] = len(y)
             return super().fit(mean, var, y)
 
-    monkeypatch.setattr(gpom.mapper, "PLSC", SpyPLSC)
+    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
     scans = room_scans(n_poses=8, seed=3)
     m = GPOccupancyMap(**FAST).fit(scans)
     assert m.calibration_ == "held-out"
     # every scan was held out once: the PLSC saw points of all four folds, up to its budget
-    assert seen["n"] > 4 * gpom.mapper.MIN_CALIBRATION_POINTS
+    assert seen["n"] > 4 * gpom.core.mapper.MIN_CALIBRATION_POINTS
 
 
 def test_default_hyperparameters_end_inside_their_bounds():
     # the first 40 scans of the simulated street, sparse regime: the default kernel (bias
     # fixed, the direction along which bias and length scale trade) learns an interior optimum
-    from gpom.mapper import default_kernel
+    from gpom.core.mapper import default_kernel
     from gpom.sim import laser, streets
 
     scans = laser.REGIMES["sparse"].simulate(streets.street(0), "vehicle", rng=0)[:40]
@@ -387,8 +387,8 @@ def test_held_out_predictions_need_only_the_points_near_them():
     # predictions as a map of all the points
     import copy
 
+    from gpom.core.training import training_points
     from gpom.evaluation import uniform_held_out_points
-    from gpom.training import training_points
 
     far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
     near = room_scans(n_poses=38, seed=2, pose_std=(0.05, 0.05, 0.01))

@@ -7,12 +7,12 @@ import pytest
 
 pytest.importorskip("octomap")
 
-import gpom.octomap_baseline as ob
-from gpom.baseline import OccupancyGridMap
+import gpom.baselines.octomap as ob
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.baselines.octomap import OctoMapBaseline
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import GpomError, InputError, NotFittedError
 from gpom.evaluation import score_against_truth
-from gpom.octomap_baseline import OctoMapBaseline
-from gpom.scan import Scan, SensorModel
 from gpom.sim import World, simulate_scans
 
 
@@ -230,7 +230,7 @@ def test_3d_scans_go_in_as_clouds():
     assert om.dim_ == 3 and len(om.bounds_) == 6
     # a voxel on a ray short of its hit is free, the hit's voxel occupied, one behind unknown
     s = scans[0]
-    from gpom.geometry import beam_points
+    from gpom.core.geometry import beam_points
 
     hit = beam_points(s.pose, s.mount, s.ranges[:50], s.bearings[:50])
     mid = beam_points(s.pose, s.mount, 0.5 * s.ranges[:50], s.bearings[:50])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from gpom import GPOccupancyMap
+from gpom.core.map_state import exponential_keys
 from gpom.errors import InputError, NotFittedError
-from gpom.map_state import exponential_keys
 from scenes import room_scans
 
 FAST = dict(quadrature_points=2, max_points=150, fit_points=80, n_restarts=0, free_spacing=0.6)
@@ -160,7 +160,7 @@ def test_refresh_on_a_schedule_is_warm_started_and_recorded(scans):
 
 
 def test_a_scheduled_refresh_calibrates_on_the_scans_it_has_not_seen(scans):
-    from gpom.classifier import PLSC
+    from gpom.core.classifier import PLSC
     from gpom.evaluation import uniform_held_out_points
 
     model = GPOccupancyMap(refresh_every=8, **FAST).fit(scans[:4])

@@ -12,8 +12,9 @@ from gpom.errors import InputError
 from gpom.io import read_log
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
-from gpom.pipeline import apply_sensor, default_bounds, map_log, query_model, select_poses
-from gpom.tile_store import stored_tiles
+from gpom.parallel.tile_store import stored_tiles
+from gpom.pipeline import apply_sensor, default_bounds, map_log, query_model
+from gpom.poses import select_poses
 from tiny_logs import config_for, room_log, write_room_carmen, write_room_g2o
 
 yaml = pytest.importorskip("yaml")
@@ -166,7 +167,7 @@ def test_errors_before_any_output(logs, tmp_path):
 
 
 def test_hold_out_scores_the_map_and_the_grid(tmp_path):
-    from gpom.baseline import OccupancyGridMap
+    from gpom.baselines.log_odds import OccupancyGridMap
     from gpom.evaluation import hold_out, score_held_out, score_points, split_held_out
     from gpom.io.model import load_model
     from tiny_logs import write_room_g2o as write

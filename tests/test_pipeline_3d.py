@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gpom.config import MapConfig, ModelSettings
+from gpom.core.geometry import beam_points
 from gpom.errors import InputError
-from gpom.geometry import beam_points
 from gpom.io.outputs import load_npz
 from gpom.io.ply import read_ply
 from gpom.pipeline import map_log
@@ -93,7 +93,7 @@ def test_planar_outputs_of_a_3d_map_are_refused(pcd_folder, tmp_path):
 def test_scans_with_a_poses_file_map_as_their_pcd_folder_does(pcd_folder, tmp_path):
     # the same scans as KITTI Velodyne files in the sensor's frame beside a poses.txt: the
     # reader is guessed and the map is the PCD folder's (up to the float32 rounding of points)
-    from gpom.geometry import rotation_matrix
+    from gpom.core.geometry import rotation_matrix
     from gpom.io import read_log
 
     folder = tmp_path / "kitti"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.errors import InputError
-from gpom.geometry import compose, inverse, wrap_angle
 from gpom.io import Edge, PoseGraph
 from gpom.poses import (
     body_to_world_cov,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gpom.core.geometry import compose
 from gpom.errors import InputError
-from gpom.geometry import compose
 from gpom.poses import (
     chain_conditional_covariances,
     conditional_covariances,

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from gpom.gp import LocalGP
+from gpom.core.gp import LocalGP
+from gpom.core.quadtree import CHILD_SIGNS, build_tile_tree, child_weights
+from gpom.core.tiling import BLEND, stratified_subsample
 from gpom.kernels import NeuralNetworkKernel
-from gpom.quadtree import CHILD_SIGNS, build_tile_tree, child_weights
-from gpom.tiling import BLEND, stratified_subsample
 
 KERNEL = NeuralNetworkKernel(variance=5.0, bias=10.0, lengthscale=0.15)
 NOISE = 0.3
@@ -115,7 +115,7 @@ def test_split_tile_is_continuous_across_its_children():
 
 
 def test_tiles_split_no_finer_than_the_inputs_resolve():
-    from gpom.quadtree import SPLIT_SPREAD
+    from gpom.core.quadtree import SPLIT_SPREAD
 
     mean, cov, y, priority, centre = wall_scene()
     sd = 0.3  # inputs 0.3 m wide: children 1 m wide (1.2 m needed) are already too fine

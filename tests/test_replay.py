@@ -9,10 +9,11 @@ import pytest
 
 from gpom import GPOccupancyMap
 from gpom.cli import main
+from gpom.core.window import LocalWindow
 from gpom.io import Log
 from gpom.io.model import load_model
 from gpom.io.outputs import load_npz
-from gpom.replay import LocalWindow, latency, log_times, replay_scans
+from gpom.replay import latency, log_times, replay_scans
 from scenes import cube_room_scans, room_scans
 from tiny_logs import FAST_YAML, write_room_carmen
 
@@ -252,7 +253,7 @@ def test_the_3d_window_is_the_grid_of_its_cube_and_reuses_unchanged_tiles():
 
 def test_gpom_replay_grows_a_3d_map_from_pcd_scans(tmp_path, capsys):
     pypcd4 = pytest.importorskip("pypcd4")
-    from gpom.geometry import beam_points
+    from gpom.core.geometry import beam_points
     from gpom.io.pcd import rpy_quaternion
     from gpom.io.ply import read_ply
 

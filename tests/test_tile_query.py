@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpom import tile_query
-from gpom.tile_query import predict_grid
-from gpom.tile_store import stored_tiles
+from gpom.parallel import tile_query
+from gpom.parallel.tile_query import predict_grid
+from gpom.parallel.tile_store import stored_tiles
 from tile_fixtures import BOUNDS, assert_same, fit_room_model
 
 

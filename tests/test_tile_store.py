@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from gpom.tile_query import predict_grid
-from gpom.tile_store import TileStore, model_digest, stored_tiles
+from gpom.parallel.tile_query import predict_grid
+from gpom.parallel.tile_store import TileStore, model_digest, stored_tiles
 from tile_fixtures import BOUNDS, assert_same, fit_room_model
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.tiling import Tiling, stratified_subsample
+from gpom.core.tiling import Tiling, stratified_subsample
 
 
 def test_group_partitions_points_by_tile():
@@ -50,7 +50,7 @@ def test_overlapping_tiles_keep_the_same_points_where_they_overlap():
 
 
 def test_unique_indices_and_lowest_match_numpy():
-    from gpom.tiling import _lowest, unique_indices
+    from gpom.core.tiling import _lowest, unique_indices
 
     rng = np.random.default_rng(5)
     idx = rng.integers(-7, 9, size=(5000, 2))

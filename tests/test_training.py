@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from gpom import InputError, Scan, SensorModel
-from gpom.training import (
+from gpom.core.training import (
     _spread_level,
     combine,
     merge_anchor,
@@ -113,7 +113,7 @@ def test_merging_keeps_every_observation_in_one_point_a_cell():
 
 
 def test_free_points_may_merge_on_cells_of_their_own():
-    from gpom.training import merge
+    from gpom.core.training import merge
 
     scans = room_scans(n_poses=6, n_beams=60, seed=2, pose_std=(0.02, 0.02, 0.005))
     full = training_points(scans, free_spacing=0.5)

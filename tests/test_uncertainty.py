@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from gpom.uncertainty import UnscentedTransform, psd_sqrt
+from gpom.core.uncertainty import UnscentedTransform, psd_sqrt
 from reference import monte_carlo_beam_point
 
 CASES = [
@@ -64,7 +64,7 @@ def test_psd_sqrt_handles_singular_matrices():
 def _heading_only(std: float, r: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """Unscented and true covariance of a hit at ``r`` straight ahead of a pose whose heading
     alone is uncertain: ``r (cos t, sin t)``, ``t ~ N(0, std^2)``, in closed form."""
-    from gpom.uncertainty import UnscentedTransform
+    from gpom.core.uncertainty import UnscentedTransform
 
     one = np.ones(1)
     _, cov = UnscentedTransform().transform_beam_points(
@@ -77,7 +77,7 @@ def _heading_only(std: float, r: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_unscented_transform_is_within_five_percent_up_to_its_heading_limit():
-    from gpom.uncertainty import HEADING_STD_LIMIT
+    from gpom.core.uncertainty import HEADING_STD_LIMIT
 
     def error(std):
         ut, true = _heading_only(std)
@@ -94,15 +94,15 @@ def test_training_points_warn_beyond_the_heading_limit(caplog):
     import logging
 
     from gpom import Scan
-    from gpom.training import training_points
+    from gpom.core.training import training_points
 
     def scan(std):
         return Scan([0, 0, 0], [3.0, 3.0], [0.0, 0.1], pose_cov=np.diag([0.01, 0.01, std**2]))
 
-    with caplog.at_level(logging.WARNING, logger="gpom.training"):
+    with caplog.at_level(logging.WARNING, logger="gpom.core.training"):
         training_points([scan(0.1), scan(0.15)])
     assert not caplog.records
-    with caplog.at_level(logging.WARNING, logger="gpom.training"):
+    with caplog.at_level(logging.WARNING, logger="gpom.core.training"):
         training_points([scan(0.1), scan(0.35), scan(0.3)])
     (record,) = caplog.records
     assert "2 of 3 scans" in record.getMessage() and "0.35 rad, scans[1]" in record.getMessage()
@@ -166,7 +166,7 @@ def test_unscented_transform_3d_matches_monte_carlo(case):
 def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_transform():
     # the structured 3-D path against the general one: every sigma point of the 9-vector
     # input put through beam_points, for points of several scans with full pose covariances
-    from gpom.geometry import beam_points
+    from gpom.core.geometry import beam_points
 
     rng = np.random.default_rng(4)
     n_scans, n = 3, 200

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpom.mapper import GPOccupancyMap
+from gpom.core.mapper import GPOccupancyMap
 from scenes import room_scans
 
 FAST = dict(quadrature_points=2, max_points=60, n_restarts=0, free_spacing=0.6, optimize=False)

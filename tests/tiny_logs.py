@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from gpom.config import MapConfig, resolve
-from gpom.geometry import compose, inverse
+from gpom.core.geometry import compose, inverse
 from gpom.io import Edge, Log, PoseGraph, write_carmen, write_g2o
 from scenes import room_scans
 

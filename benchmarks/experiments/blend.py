@@ -1,4 +1,4 @@
-"""The blend band's trade (gpom.tiling.BLEND): street demo scores and time per setting.
+"""The blend band's trade (gpom.core.tiling.BLEND): street demo scores and time per setting.
 
 python benchmarks/experiments/blend.py 0.5 0.25 0.15
 """
@@ -8,11 +8,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import gpom.tiling
+import gpom.core.tiling
 from gpom.demos.street import run_street
 
 for blend in map(float, sys.argv[1:] or ["0.5", "0.25"]):
-    gpom.tiling.BLEND = blend
+    gpom.core.tiling.BLEND = blend
     t = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         m = run_street(Path(d), seed=0, resolution=0.2, figures=False)

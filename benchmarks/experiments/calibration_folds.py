@@ -25,14 +25,14 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit
 
-import gpom.mapper
-from gpom.backends import single_blas_thread
-from gpom.benchmark import LOGS, LOGS_FOLDER
-from gpom.classifier import PLSC
+import gpom.core.mapper
+from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.core.classifier import PLSC
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
+from gpom.utils.processes import single_blas_thread
 
 CAPTURED = {}
 
@@ -73,14 +73,14 @@ def _scores(points, p, keys=("auc", "nll", "ece")) -> list[float]:
 
 
 def block_folds(k: int):
-    """``gpom.mapper._calibration_folds`` with ``k`` folds for a long log: fold ``j`` leaves out
-    every tenth block of 40 scans at offset ``(j - 1) * 10 // k``."""
-    every, default = gpom.mapper.CALIBRATION_EVERY, gpom.mapper._calibration_folds
+    """``gpom.core.mapper._calibration_folds`` with ``k`` folds for a long log: fold ``j`` leaves
+    out every tenth block of 40 scans at offset ``(j - 1) * 10 // k``."""
+    every, default = gpom.core.mapper.CALIBRATION_EVERY, gpom.core.mapper._calibration_folds
 
     def folds(n_scans: int):
         if n_scans < 2 * every:
             return default(n_scans)
-        block = min(gpom.mapper.CALIBRATION_BLOCK, n_scans // every)
+        block = min(gpom.core.mapper.CALIBRATION_BLOCK, n_scans // every)
         label = np.zeros(every, dtype=np.int64)
         label[(np.arange(k) * every) // k] = np.arange(1, k + 1)
         return label[(np.arange(n_scans) // block) % every]
@@ -93,14 +93,14 @@ def run(name: str, folds: list[int], workers: int = 2) -> dict:
     train, _, points = hold_out(log.scans, 10)
     y = np.where(points.occupied, 1.0, -1.0)
     out = {"log": name}
-    default = gpom.mapper._calibration_folds
+    default = gpom.core.mapper._calibration_folds
     try:
         for k in folds:
-            gpom.mapper._calibration_folds = block_folds(k)
-            gpom.mapper.PLSC = CapturingPLSC
+            gpom.core.mapper._calibration_folds = block_folds(k)
+            gpom.core.mapper.PLSC = CapturingPLSC
             with single_blas_thread():
                 model = GPOccupancyMap(n_jobs=workers).fit(train)
-            gpom.mapper.PLSC = PLSC
+            gpom.core.mapper.PLSC = PLSC
             mean, var, _ = predict_tiles(model, points.points, workers=workers)
             plsc, prior = model.classifier_, model._prior_variance()
             q0 = float(plsc.predict_proba(np.zeros(1), np.full(1, prior))[0])
@@ -116,8 +116,8 @@ def run(name: str, folds: list[int], workers: int = 2) -> dict:
             points, apply_anchored(theta, q, q0), ("nll", "ece")
         )
     finally:
-        gpom.mapper._calibration_folds = default
-        gpom.mapper.PLSC = PLSC
+        gpom.core.mapper._calibration_folds = default
+        gpom.core.mapper.PLSC = PLSC
     return out
 
 

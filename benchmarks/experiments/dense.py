@@ -11,12 +11,12 @@ import json
 import sys
 import time
 
-from gpom.backends import single_blas_thread
-from gpom.benchmark import LOGS, LOGS_FOLDER
+from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
+from gpom.utils.processes import single_blas_thread
 
 #: The map's settings compared (keywords of GPOccupancyMap; ``{}`` is the default).
 VARIANTS = {

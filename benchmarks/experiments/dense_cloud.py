@@ -16,8 +16,8 @@ import numpy as np
 
 
 def scans_like_kitti(n_scans: int = 3, n_points: int = 120_000):
+    from gpom.core.scan import SensorModel
     from gpom.io.pcd import cloud_scan
-    from gpom.scan import SensorModel
 
     rng = np.random.default_rng(0)
     sensor = SensorModel(max_range=80.0, range_std=0.02)

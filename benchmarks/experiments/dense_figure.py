@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.backends import single_blas_thread
-from gpom.benchmark import LOGS_FOLDER
+from gpom.bench.scenes import LOGS_FOLDER
+from gpom.core.mapper import GPOccupancyMap
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
+from gpom.utils.processes import single_blas_thread
 
 
 def main(name: str = "fhw", out: str = "docs/images/dense_fhw.png") -> None:

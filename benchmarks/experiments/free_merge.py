@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
 
 LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.training import merge_anchor, training_points
 from gpom.io import read_log
-from gpom.training import merge_anchor, training_points
 
 LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 AREA_CELL = 0.2  # [m]

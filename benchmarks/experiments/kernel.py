@@ -8,10 +8,10 @@ python benchmarks/experiments/kernel.py
 
 import time
 
-from gpom.benchmark import SCENES
+from gpom.bench.scenes import SCENES
+from gpom.core.mapper import GPOccupancyMap
 from gpom.kernels import _arcsine, neural_network
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_grid
+from gpom.parallel.tile_query import predict_grid
 
 if __name__ == "__main__":
     if not _arcsine.COMPILED:

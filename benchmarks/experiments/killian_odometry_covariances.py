@@ -11,12 +11,12 @@ import time
 
 import numpy as np
 
-from gpom import datasets
+from gpom.core.mapper import GPOccupancyMap
 from gpom.demos.killian import HYPER_STRIDE, KILLIAN_MAPPER, _exact
 from gpom.evaluation import held_out_points, score_points, split_held_out
-from gpom.mapper import GPOccupancyMap
+from gpom.io import datasets
+from gpom.parallel.tile_query import predict_tiles
 from gpom.poses import conditional_covariances, first_visit_anchors, graph_dead_reckoning
-from gpom.tile_query import predict_tiles
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 scans, scored as ``gpom map LOG --hold-out 10`` scores (the literature's protocol) on each
 development log.
 
-``batch``: :meth:`~gpom.mapper.GPOccupancyMap.fit` on the training scans. ``online``: ``fit``
+``batch``: :meth:`~gpom.core.mapper.GPOccupancyMap.fit` on the training scans. ``online``: ``fit``
 on the first ``FIT_SCANS`` (``gpom replay``'s default ``--fit-scans``), then ``update`` in
 steps of ``STEP`` scans with ``refresh_every=REFRESH`` (hyperparameters relearnt
 warm-started, the PLSC calibrated on the update's scans before they go in: the map's own
@@ -17,10 +17,10 @@ import sys
 import time
 from pathlib import Path
 
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
 
 FIT_SCANS = 200
 STEP = 50

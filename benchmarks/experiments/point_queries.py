@@ -13,13 +13,13 @@ import time
 
 import numpy as np
 
-import gpom.mapper
-from gpom.backends import single_blas_thread
-from gpom.benchmark import LOGS_FOLDER
+import gpom.core.mapper
+from gpom.bench.scenes import LOGS_FOLDER
+from gpom.core.mapper import GPOccupancyMap
+from gpom.core.quadtree import build_tile_tree
 from gpom.evaluation import hold_out
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.quadtree import build_tile_tree
+from gpom.utils.processes import single_blas_thread
 
 FITS = {"n": 0}
 
@@ -41,7 +41,7 @@ def run(name: str) -> None:
     results = {}
     try:
         for label, build in (("whole trees", _whole_trees), ("parts reached", build_tile_tree)):
-            gpom.mapper.build_tile_tree = build
+            gpom.core.mapper.build_tile_tree = build
             FITS["n"], start = 0, time.process_time()
             with single_blas_thread():
                 model = GPOccupancyMap(n_jobs=1).fit(train)
@@ -55,7 +55,7 @@ def run(name: str) -> None:
                 flush=True,
             )
     finally:
-        gpom.mapper.build_tile_tree = build_tile_tree
+        gpom.core.mapper.build_tile_tree = build_tile_tree
         GPOccupancyMap._fit_gp = fit_gp
     same = all(
         np.array_equal(a, b)

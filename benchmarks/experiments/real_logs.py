@@ -41,13 +41,13 @@ grid:
 import json
 import sys
 
-from gpom.backends import single_blas_thread
-from gpom.baseline import OccupancyGridMap
-from gpom.benchmark import LOGS, LOGS_FOLDER
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
+from gpom.utils.processes import single_blas_thread
 
 
 def score(name: str, no_return_range: float | None, workers: int = 2) -> dict:

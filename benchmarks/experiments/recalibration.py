@@ -18,14 +18,14 @@ import sys
 
 import numpy as np
 
-import gpom.mapper
-from gpom.backends import single_blas_thread
-from gpom.benchmark import LOGS, LOGS_FOLDER
-from gpom.classifier import PLSC
+import gpom.core.mapper
+from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.core.classifier import PLSC
+from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
-from gpom.mapper import GPOccupancyMap
-from gpom.tile_query import predict_tiles
+from gpom.parallel.tile_query import predict_tiles
+from gpom.utils.processes import single_blas_thread
 
 CAPTURED = {}
 
@@ -41,12 +41,12 @@ class CapturingPLSC(PLSC):
 def run(name: str, workers: int = 2) -> dict:
     log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
-    gpom.mapper.PLSC = CapturingPLSC
+    gpom.core.mapper.PLSC = CapturingPLSC
     try:
         with single_blas_thread():
             model = GPOccupancyMap(n_jobs=workers).fit(train)
     finally:
-        gpom.mapper.PLSC = PLSC
+        gpom.core.mapper.PLSC = PLSC
     mean, var, _ = predict_tiles(model, points.points, workers=workers)
     prior = model._prior_variance()
     y = np.where(points.occupied, 1.0, -1.0)

@@ -27,9 +27,9 @@ import numpy as np
 def main() -> None:
     import gpom
     from gpom import GPOccupancyMap
+    from gpom.core.grid import grid_points
     from gpom.demos import rooms3d as demo
     from gpom.demos.common import score
-    from gpom.grid import grid_points
     from gpom.sim import rooms3d
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -94,7 +94,7 @@ def main() -> None:
 def _independent(scans, poses, covs, k, rng):
     """Each scan split into ``k`` of every ``k``-th beam, each told the true pose plus its own
     draw from the scan's covariance; the scans and their told poses."""
-    from gpom.scan import Scan
+    from gpom.core.scan import Scan
 
     out, told = [], []
     for scan, pose, cov in zip(scans, poses, covs, strict=True):

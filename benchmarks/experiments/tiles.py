@@ -14,7 +14,7 @@ at TPR 0.95, dense then sparse; seconds of the 0.1 m tiles):
   seed 2 0.848 / 0.398, 0.708 / 0.593; 14-15 s. Dense lower on every seed, sparse mixed.
 - 1, 1, 170, 0.25: seed 0 0.857 / 0.366, 0.709 / 0.549; 15 s (four times the tiles: the
   per-tile overhead eats the saving). 1, 1, 170, 0.5: 0.861 / 0.365, 0.710 / 0.550; 30 s.
-- 2, 1, 300, 0.2 and 0.15: see ``gpom.tiling.BLEND`` (0.2 adopted).
+- 2, 1, 300, 0.2 and 0.15: see ``gpom.core.tiling.BLEND`` (0.2 adopted).
 
 python benchmarks/experiments/tiles.py [--seed N] 2,1,300,0.25 1,1,170,0.5
 """
@@ -24,10 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import gpom.tiling
-from gpom.benchmark import SCENES
+import gpom.core.tiling
+from gpom.bench.scenes import SCENES
+from gpom.core.mapper import GPOccupancyMap
 from gpom.demos.street import run_street
-from gpom.mapper import GPOccupancyMap
 
 if __name__ == "__main__":
     args = sys.argv[1:]
@@ -36,7 +36,7 @@ if __name__ == "__main__":
     scans, bounds = SCENES["street"].load()
     for spec in args or ["2,1,300,0.25"]:
         tile, margin, points, blend = (float(v) for v in spec.split(","))
-        gpom.tiling.BLEND = blend
+        gpom.core.tiling.BLEND = blend
         params = dict(tile_size=tile, margin=margin, max_points=int(points))
         t = time.perf_counter()
         with tempfile.TemporaryDirectory() as d:

@@ -1,9 +1,9 @@
 """gpom: Bayesian occupancy maps from range sensors with uncertain inputs."""
 
+from gpom.core.grid import OccupancyGrid
+from gpom.core.mapper import GPOccupancyMap
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import GpomError, InputError, NotFittedError
-from gpom.grid import OccupancyGrid
-from gpom.mapper import GPOccupancyMap
-from gpom.scan import Scan, SensorModel
 
 __version__ = "0.1.0"
 

@@ -1,8 +1,8 @@
 """The work of ``gpom map`` and ``gpom query``, as library functions the CLI only calls.
 
 :func:`map_log` reads a log, picks its poses (given, dead reckoning, or loop-closed), applies the
-sensor settings, fits a :class:`~gpom.mapper.GPOccupancyMap`, samples it tile by tile
-(:mod:`gpom.tile_query`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
+sensor settings, fits a :class:`~gpom.core.mapper.GPOccupancyMap`, samples it tile by tile
+(:mod:`gpom.parallel.tile_query`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
 configuration (``config.yaml``) and a ``summary.json``. :func:`query_model` re-samples a saved
 model at another resolution or region without refitting.
 
@@ -29,26 +29,26 @@ from typing import Any
 
 import numpy as np
 
-from gpom.backends import single_blas_thread
 from gpom.config import (
-    POSE_COVARIANCES,
-    POSES,
     MapConfig,
-    OdometryNoise,
     QueryConfig,
     SensorSettings,
     to_dict,
     validate,
 )
+from gpom.core.grid import OccupancyGrid
+from gpom.core.held_out import hold_out
+from gpom.core.scan import sensor_replacer
 from gpom.errors import InputError
-from gpom.evaluation import hold_out
-from gpom.grid import OccupancyGrid
+from gpom.evaluation.scoring import score_map
 from gpom.io import READERS, Log, guess_format, read_log
-from gpom.io._atomic import write_text
 from gpom.io.model import load_model, save_model
 from gpom.io.outputs import resolve_outputs, write_outputs
-from gpom.tile_query import predict_grid
-from gpom.tile_store import remove_tiles
+from gpom.parallel.tile_query import predict_grid
+from gpom.parallel.tile_store import remove_tiles
+from gpom.poses import select_poses
+from gpom.utils.files import write_text
+from gpom.utils.processes import single_blas_thread
 
 __all__ = [
     "MapResult",
@@ -59,10 +59,6 @@ __all__ = [
     "output_folder",
     "query_model",
     "query_points",
-    "score_map",
-    "select_poses",
-    "sensor_replacer",
-    "with_no_return_range",
 ]
 
 logger = logging.getLogger(__name__)
@@ -91,7 +87,7 @@ class MapResult:
 
     def summary(self) -> dict[str, Any]:
         """Plain data for ``summary.json`` and the closing lines of the CLI."""
-        from gpom import __version__
+        from gpom.version import __version__
 
         g = self.grid
         n = g.classes.size
@@ -120,70 +116,6 @@ class MapResult:
 
 
 # -- steps -----------------------------------------------------------------------------------------
-def select_poses(
-    log: Log,
-    poses: str,
-    odometry_noise: OdometryNoise | None = None,
-    covariance: str = "relative",
-    anchor_radius: float = 5.0,
-) -> Log:
-    """The log with the poses asked for.
-
-    ``given``: the log's poses and covariances (zero unless the log carries them).
-    ``odometry``: dead reckoning with propagated covariances, along the pose graph's odometry
-    edges (g2o; the edges' information as noise) or through the scans' own poses in time order
-    (CARMEN, ROS: they are odometry), with ``odometry_noise``.
-    ``corrected``: the pose graph optimised by GTSAM (loop closure).
-
-    ``covariance`` (odometry and corrected): ``"relative"``, each pose's covariance given the
-    earliest pose within ``anchor_radius`` metres of it (:func:`gpom.poses.first_visit_anchors`,
-    :func:`gpom.poses.conditional_covariances`): how uncertain a scan is against the part of
-    the map that was there first, which is what blurs a map; ``"marginal"``, the covariance
-    relative to the first pose, which grows with the whole map's heading uncertainty and blurs
-    large maps by metres (Killian: median sigma 3.7 m after loop closure).
-    """
-    from gpom import poses as P
-
-    if poses not in POSES:
-        raise InputError(f"poses: expected {', '.join(POSES)}, got {poses!r}")
-    if covariance not in POSE_COVARIANCES:
-        raise InputError(
-            f"pose_covariance: expected {' or '.join(POSE_COVARIANCES)}, got {covariance!r}"
-        )
-    if poses == "given":
-        return log
-    if len(log) == 0:
-        raise InputError(f"{log.source}: the log has no scans")
-    relative = covariance == "relative"
-    graph = log.graph is not None and log.scan_vertex is not None
-    if poses == "odometry" and graph:
-        p, c = P.graph_dead_reckoning(log)
-        if relative:
-            c = P.conditional_covariances(
-                log, p, P.first_visit_anchors(p, anchor_radius), loops=False
-            )
-        return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
-    if poses == "odometry":
-        noise = odometry_noise or OdometryNoise()
-        increments = P.relative_increments(log.poses)
-        covs = P.proportional_covs(increments, noise.trans, noise.rot, noise.rot_per_m)
-        p, c = P.dead_reckoning(increments, covs, start=log.poses[0])
-        if relative:
-            c = P.chain_conditional_covariances(p, c, P.first_visit_anchors(p, anchor_radius))
-        return log.with_poses(p, c)
-    if not graph:
-        raise InputError(
-            f"{log.source}: poses 'corrected' needs a pose graph with loop closures (a g2o "
-            f"log); this {log.format} log has none: use --poses given or --poses odometry"
-        )
-    if not log.graph.loops:
-        logger.warning("%s: the pose graph has no loop closures", log.source)
-    p, c = P.optimize_pose_graph(log)
-    if relative:
-        c = P.conditional_covariances(log, p, P.first_visit_anchors(p, anchor_radius))
-    return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
-
-
 def apply_sensor(log: Log, settings: SensorSettings) -> Log:
     """The log with every scan's sensor model changed where ``settings`` give a value."""
     changes = {k: v for k, v in to_dict(settings).items() if v is not None}
@@ -192,22 +124,6 @@ def apply_sensor(log: Log, settings: SensorSettings) -> Log:
     new = sensor_replacer(changes)
     scans = [replace(s, sensor=new(s.sensor)) for s in log.scans]
     return replace(log, scans=scans, sensor=None if log.sensor is None else new(log.sensor))
-
-
-def sensor_replacer(changes: dict[str, Any]) -> Callable[[Any], Any]:
-    """``new(sensor)``: the sensor model with ``changes``, made once per sensor (scans of one
-    platform keep sharing one model)."""
-    made: dict[int, Any] = {}
-
-    def new(sensor):
-        if id(sensor) not in made:
-            try:
-                made[id(sensor)] = replace(sensor, **changes)
-            except InputError as exc:
-                raise InputError(f"sensor: {exc}") from None
-        return made[id(sensor)]
-
-    return new
 
 
 def default_bounds(model: Any, resolution: float) -> tuple[float, ...]:
@@ -304,7 +220,7 @@ def _stat(path: Path) -> list[int]:
 def fit_key(config: MapConfig) -> str:
     """A digest of what shapes the fitted model: the log file and every setting read before the
     grid is sampled."""
-    from gpom import __version__
+    from gpom.version import __version__
 
     c = to_dict(config)
     keys = ("format", "reader", "poses", "pose_covariance", "anchor_radius", "odometry_noise")
@@ -437,162 +353,6 @@ def _split(log: Log, config: MapConfig):
     return train, held, points
 
 
-#: The maps ``--hold-out`` scores, as ``score.json`` names them and the figures label them.
-SCORED = {
-    "gp_points": "GP at the points",
-    "gp_raster": "GP raster",
-    "grid": "occupancy grid",
-    "octomap": "OctoMap",
-    "bgk": "BGKOctoMap",
-}
-
-#: The supports ``ell`` [m] BGKOctoMap is scored at (3-D maps), the best kept: la3dm's default
-#: 0.2 and two wider ones (sparse scans favour a wide support).
-BGK_SUPPORTS = (0.2, 0.5, 1.0)
-
-
-#: The settings each classic map is scored at, the best (by AUC at the test points) kept:
-#: how far a no-return beam is free (None: the log's, as gpom maps it; 8 m: octomap_server's
-#: usual ``max_range``) and the log-odds of a miss (OctoMap's default ``prob_miss`` 0.4, and a
-#: gentler 0.475): every baseline judged at its own best, not at gpom's choices.
-BASELINE_SETTINGS = tuple(
-    (length, miss) for length in (None, 8.0) for miss in (float(np.log(0.4 / 0.6)), -0.1)
-)
-
-
-def with_no_return_range(scans: list, length: float | None) -> list:
-    """``scans`` with every sensor's no-return beams free for ``length`` metres (None: as
-    they are)."""
-    if length is None:
-        return scans
-    new = sensor_replacer({"no_return_range": float(length)})
-    return [replace(s, sensor=new(s.sensor)) for s in scans]
-
-
-def score_map(
-    model: Any,
-    train: list,
-    held: list,
-    points: Any,
-    grid: OccupancyGrid,
-    config: MapConfig,
-    out: Path,
-    progress: Progress | None = None,
-) -> tuple[dict[str, Any], dict[str, list[Path]], dict[str, float]]:
-    """Score a map fitted on ``train`` on the ``held``-out scans' test ``points``
-    (:class:`~gpom.evaluation.HeldOutPoints`: hits occupied, free points along the beams free):
-    the model queried at the points themselves, its raster ``grid`` (the cell holding each
-    point), and the classic maps of the same scans at the raster's cells and resolution: the
-    log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`) and, with ``gpom[octomap]``,
-    OctoMap (:class:`~gpom.octomap_baseline.OctoMapBaseline`), each at the best of
-    :data:`BASELINE_SETTINGS` (``score["baseline_settings"]`` says which): ranking (AUC, FPR
-    at TPR 0.95) and calibration (log loss, Brier score, ECE;
-    :func:`~gpom.evaluation.score_points`). Writes ``score.json`` (and, with figures,
-    ``roc.png`` and the reliability diagram ``reliability.png``) into ``out``; returns the
-    score, the files and the seconds the classic maps took to build (``grid``, ``octomap``,
-    at their best settings). ``progress("score", done, total)`` follows the points' tiles."""
-    from gpom.baseline import OccupancyGridMap
-    from gpom.evaluation import calibration_curve, roc_curve, score_points
-    from gpom.tile_query import predict_tiles
-
-    mean, var, _ = predict_tiles(
-        model,
-        points.points,
-        workers=config.workers,
-        executor=config.executor,
-        scheduler=config.scheduler,
-        progress=None if progress is None else lambda _, done, n: progress("score", done, n),
-    )
-    probability = {
-        "gp_points": model.proba_from_latent(mean, var),
-        "gp_raster": grid.probability_at(points.points),
-    }
-    bounds, seconds, settings = grid.extent, {}, {}
-    dim = model.dim_
-    scores = {k: score_points(points, p) for k, p in probability.items()}
-    lengths = {length for length, _ in BASELINE_SETTINGS}
-    scans_at = {length: with_no_return_range(train, length) for length in lengths}
-    candidates: dict[str, list] = {}  # name -> [(settings, fit and predict)]
-    if dim == 2:
-        candidates["grid"] = [
-            (
-                {"no_return_range": length, "free_log_odds": miss},
-                lambda length=length, miss=miss: (
-                    OccupancyGridMap(config.resolution, l_free=miss)
-                    .fit(scans_at[length], bounds=bounds)
-                    .predict_proba(points.points)
-                ),
-            )
-            for length, miss in BASELINE_SETTINGS
-        ]
-    try:
-        from gpom.octomap_baseline import OctoMapBaseline
-
-        candidates["octomap"] = [
-            (
-                {"no_return_range": length, "free_log_odds": miss},
-                lambda length=length, miss=miss: (
-                    OctoMapBaseline(config.resolution, prob_miss=1.0 / (1.0 + np.exp(-miss)))
-                    .fit(scans_at[length], bounds=bounds)
-                    .predict_proba(points.points)
-                ),
-            )
-            for length, miss in BASELINE_SETTINGS
-        ]
-    except ImportError:
-        logger.info("OctoMap not installed (pip install 'gpom[octomap]'): not scored")
-    if dim == 3:
-        from gpom.bgk_baseline import BGKBaseline
-
-        candidates["bgk"] = [
-            (
-                {"ell": ell},
-                lambda ell=ell: (
-                    BGKBaseline(config.resolution, ell=ell).fit(train).predict_proba(points.points)
-                ),
-            )
-            for ell in BGK_SUPPORTS
-        ]
-    for name, runs in candidates.items():  # each at its own best setting
-        best = None
-        for setting, run in runs:
-            start = time.perf_counter()
-            p = run()
-            took = time.perf_counter() - start
-            scored = score_points(points, p)
-            if best is None or scored["auc"] > best[0]["auc"]:
-                best = (scored, p, took, setting)
-        scores[name], probability[name], seconds[name], settings[name] = best
-    score: dict[str, Any] = {
-        "hold_out": config.hold_out,
-        "protocol": config.hold_out_protocol,
-        "n_held_out_scans": len(held),
-        "n_fit_scans": len(train),
-        **scores,
-        "baseline_settings": settings,
-    }
-    files = {"score": [out / "score.json"]}
-    write_text(out / "score.json", json.dumps(score, indent=2) + "\n")
-    if "figures" in (config.outputs or []):
-        from gpom import plotting
-
-        curves, reliability = {}, {}
-        for name, p in probability.items():
-            fpr, tpr, _ = roc_curve(points.occupied, np.where(np.isnan(p), 0.5, p))
-            curves[f"{SCORED[name]} (AUC {score[name]['auc']:.3f})"] = (fpr, tpr)
-            if np.isfinite(score[name]["ece"]):  # probabilities (NaN: scores outside [0, 1])
-                label = f"{SCORED[name]} (ECE {score[name]['ece']:.3f})"
-                reliability[label] = calibration_curve(points.occupied, p)
-        title = (
-            f"held out: {len(held)} of {len(held) + len(train)} scans ({config.hold_out_protocol})"
-        )
-        files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
-        files["score"].append(
-            plotting.save_reliability(out / "reliability.png", reliability, title)
-        )
-    return score, files, seconds
-
-
 def sample_and_write(
     model: Any,
     config: MapConfig | QueryConfig,
@@ -644,8 +404,8 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     Returns a :class:`MapResult`; ``result.config`` is the resolved configuration (absolute
     paths, the outputs actually written), also written to ``OUT/config.yaml``.
     """
-    from gpom import __version__
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.mapper import GPOccupancyMap
+    from gpom.version import __version__
 
     config = validate(copy.deepcopy(config))
     config.workers = config.workers or available_cores()
@@ -792,7 +552,7 @@ def merge_models(
     paths: list[Path], out: Path, allow_pickle: bool = False
 ) -> tuple[Path, dict[str, Any]]:
     """Fuse the saved models at ``paths`` (one frame, the same model settings) into one model
-    file ``out`` (:meth:`~gpom.mapper.GPOccupancyMap.merge`: the map of one fit on all their
+    file ``out`` (:meth:`~gpom.core.mapper.GPOccupancyMap.merge`: the map of one fit on all their
     scans, the first model's hyperparameters and PLSC). Returns the file and its ``info``
     (trajectories joined, bounds covering all). ``allow_pickle``: also read pickled model
     files of earlier gpom versions (:func:`~gpom.io.model.load_model`)."""
@@ -823,7 +583,7 @@ def merge_models(
 def query_model(config: QueryConfig, progress: Progress | None = None) -> MapResult:
     """Sample a saved model (``gpom map --save-model``) at ``config.resolution`` over
     ``config.region`` (default: the map's) without refitting; write the outputs."""
-    from gpom import __version__
+    from gpom.version import __version__
 
     config = validate(copy.deepcopy(config))
     config.workers = config.workers or available_cores()
@@ -883,7 +643,7 @@ def query_points(
 
     Reads ``x, y`` (3-D maps: ``x, y, z``) from ``points_file``
     (:func:`gpom.io.points.read_points`), predicts tile by tile
-    (:func:`gpom.tile_query.predict_tiles`, ``workers`` processes, None: all cores) and
+    (:func:`gpom.parallel.tile_query.predict_tiles`, ``workers`` processes, None: all cores) and
     writes ``x,y[,z],p,variance,class`` to ``out_file``, atomically
     (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
     ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
@@ -894,10 +654,10 @@ def query_points(
     Returns plain data: ``points`` (count), ``model``, ``points_file``, ``out`` (a
     :class:`~pathlib.Path`), ``thresholds``, ``classes`` (shares), ``tiles`` and ``seconds``.
     """
-    from gpom.classifier import classify
     from gpom.config.settings import EXECUTORS
+    from gpom.core.classifier import classify
     from gpom.io.points import read_points, write_point_predictions
-    from gpom.tile_query import predict_tiles
+    from gpom.parallel.tile_query import predict_tiles
 
     if executor not in EXECUTORS:
         raise InputError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")

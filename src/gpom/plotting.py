@@ -23,7 +23,7 @@ __all__ = [
 ]
 
 
-def _plt():
+def pyplot():
     try:
         import matplotlib
 
@@ -34,7 +34,7 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     tmp.replace(path)  # atomic: a reader never sees half a file
@@ -95,7 +95,7 @@ def save_map_figures(
     on the probability and the classes, labelled ``outline_label`` in the legend."""
     from matplotlib.colors import ListedColormap
 
-    plt = _plt()
+    plt = pyplot()
     ext = (extent[0], extent[2], extent[1], extent[3])
     size = _figsize(ext)
     line = {"outline": outline, "outline_label": outline_label}
@@ -106,7 +106,7 @@ def save_map_figures(
     )
     fig.colorbar(im, ax=ax, shrink=0.8)
     written.append(out / f"{prefix}probability.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=size)
@@ -125,14 +125,14 @@ def save_map_figures(
     cb = fig.colorbar(im, ax=ax, shrink=0.8, ticks=[0, 1, 2])
     cb.ax.set_yticklabels(["free", "occupied", "unsure"])
     written.append(out / f"{prefix}classes.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=size)
     im = _raster(ax, variance, ext, "predictive variance", paths, cmap="viridis")
     fig.colorbar(im, ax=ax, shrink=0.8)
     written.append(out / f"{prefix}variance.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
     plt.close(fig)
     return written
 
@@ -141,20 +141,20 @@ def save_raster(out: Path, name: str, image: np.ndarray, extent, title: str, pat
     """One raster (ground truth, a baseline grid...) as a PNG; ``outline=`` a mask ``bool
     [ny, nx]`` whose cells are outlined (labelled ``outline_label=``), other keywords go to
     ``imshow``."""
-    plt = _plt()
+    plt = pyplot()
     ext = (extent[0], extent[2], extent[1], extent[3])
     fig, ax = plt.subplots(figsize=_figsize(ext))
     im = _raster(ax, image, ext, title, paths, **kw)
     fig.colorbar(im, ax=ax, shrink=0.8)
     path = out / name
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
 
 def save_roc(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str) -> Path:
     """ROC curves ``{label: (fpr, tpr)}`` on one plot."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 5))
     for label, (fpr, tpr) in curves.items():
         ax.plot(fpr, tpr, label=label)
@@ -164,7 +164,7 @@ def save_roc(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title
     ax.set_ylabel("true-positive rate")
     ax.set_title(title)
     ax.legend(loc="lower right")
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -178,12 +178,12 @@ def save_reliability(
     :func:`gpom.evaluation.calibration_curve` gives them): the observed share of occupied points
     against the mean predicted probability, one line per map, the diagonal (calibrated) dashed;
     below it, the points in each bin as bars on a log scale."""
-    plt = _plt()
+    plt = pyplot()
     fig, (ax, below) = plt.subplots(
         2, 1, figsize=(5, 6.5), sharex=True, gridspec_kw={"height_ratios": (3, 1)}
     )
     _reliability(ax, below, curves, title)
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -221,7 +221,7 @@ def save_maps_with_reliability(
     for how far its probabilities can be trusted): ``panels`` maps a title to ``(probability
     [ny, nx], bounds (x0, y0, x1, y1), paths, curves)``, ``curves`` as
     :func:`save_reliability` takes them."""
-    plt = _plt()
+    plt = pyplot()
     n = len(panels)
     fig, axes = plt.subplots(
         3, n, figsize=(5.5 * n, 11), gridspec_kw={"height_ratios": (3, 2, 0.8)}, squeeze=False
@@ -232,7 +232,7 @@ def save_maps_with_reliability(
         fig.colorbar(im, ax=axes[0, k], label="P(occupied)", shrink=0.8)
         _reliability(axes[1, k], axes[2, k], curves, f"held-out points, {title}")
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -275,7 +275,7 @@ def save_grid_figures(
     title: str | None = None,
     prefix: str = "",
 ) -> list[Path]:
-    """Figures of an :class:`~gpom.grid.OccupancyGrid`: ``probability.png`` (white free, black
+    """Figures of an :class:`~gpom.core.grid.OccupancyGrid`: ``probability.png`` (white free, black
     occupied), ``variance.png`` and ``classes.png`` (the map_server shades, with a legend), each
     with metres on the axes, a scale bar and the trajectory ``[N, 2]`` drawn on top.
 
@@ -284,7 +284,7 @@ def save_grid_figures(
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    plt = _plt()
+    plt = pyplot()
     x0, y0, x1, y1 = grid.extent
     ext = (x0, x1, y0, y1)
     ny, nx = grid.shape
@@ -325,7 +325,7 @@ def save_grid_figures(
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         written.append(Path(out) / f"{prefix}{name}.png")
-        _save(fig, written[-1])
+        save_figure(fig, written[-1])
         plt.close(fig)
     return written
 
@@ -339,7 +339,7 @@ def save_histogram(
 ) -> Path:
     """Histograms of probabilities ``{label: values}`` on [0, 1], as shares of each set's
     values; ``shade`` marks an interval (e.g. the uncertain band)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     edges = np.linspace(0.0, 1.0, bins + 1)
     if shade is not None:
@@ -354,7 +354,7 @@ def save_histogram(
     ax.set_ylabel("share of cells")
     ax.set_title(title)
     ax.legend(loc="upper center")
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -364,7 +364,7 @@ def save_probability_png(path: Path, grid, layer: int | None = None) -> Path:
     """P(occupied) of ``grid`` as a bare image, one pixel a cell (white free, black occupied,
     north up), written atomically: a replay's snapshot. A 3-D grid gives its horizontal slice
     ``layer`` (default: the middle one)."""
-    plt = _plt()
+    plt = pyplot()
     path = Path(path)
     image = grid.probability
     if image.ndim == 3:
@@ -387,7 +387,7 @@ def save_growth(
     ``observations``, ``tiles``, ``state_mb``, ``rss_mb``): observations and training points,
     the area seen (tiles with data times ``tile_area`` [m^2]; a 3-D map's volume, ``tile_area``
     a tile's [m^3]) and memory."""
-    plt = _plt()
+    plt = pyplot()
     g = {name: np.array([row[k] for row in growth], dtype=float) for k, name in enumerate(columns)}
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(12, 3.6), layout="constrained")
     a.plot(g["scans"], g["observations"] / 1e3, color="0.55", label="observations")
@@ -408,16 +408,16 @@ def save_growth(
     a.legend(loc="upper left", fontsize=8)
     c.legend(loc="center right", fontsize=8)
     fig.suptitle(title, fontsize=10)
-    _save(fig, Path(path))
+    save_figure(fig, Path(path))
     plt.close(fig)
     return Path(path)
 
 
 def save_animation(path: Path, frames: list, trajectory: np.ndarray, times: np.ndarray) -> Path:
-    """The map growing: one frame per :class:`~gpom.replay.Frame` (P(occupied) on its own
+    """The map growing: one frame per :class:`~gpom.core.grid.Frame` (P(occupied) on its own
     extent), all on the extent of the last, with the trajectory driven so far; GIF (pillow) or
     MP4 (ffmpeg) by the suffix of ``path``, written atomically."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib import animation
 
     path = Path(path)
@@ -489,14 +489,14 @@ def save_voxel_figures(
     title: str | None = None,
     heights: list[float] | None = None,
 ) -> list[Path]:
-    """Figures of a 3-D :class:`~gpom.grid.OccupancyGrid`: ``slices.png``, horizontal slices
+    """Figures of a 3-D :class:`~gpom.core.grid.OccupancyGrid`: ``slices.png``, horizontal slices
     at ``heights`` [m] (default :func:`slice_heights`) of the probability, the latent variance
     and the classes, one row per height, the trajectory's footprint on top; and
     ``voxels.png``, the occupied voxels in 3-D coloured by height. Written atomically into
     ``out``; returns the paths."""
     from matplotlib.colors import ListedColormap
 
-    plt = _plt()
+    plt = pyplot()
     x0, y0, z0, x1, y1, z1 = grid.extent
     res = float(grid.resolution)
     heights = slice_heights(grid) if heights is None else list(heights)
@@ -533,7 +533,7 @@ def save_voxel_figures(
         fontsize=10,
     )
     written = [Path(out) / "slices.png"]
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
     plt.close(fig)
 
     occupied = np.argwhere(grid.classes == 1)  # [K, 3]: z, y, x
@@ -556,6 +556,6 @@ def save_voxel_figures(
     shown = "" if len(occupied) == n_occupied else f", {len(occupied):,} drawn"
     ax.set_title(f"{head}occupied voxels ({n_occupied:,}{shown}), by height", fontsize=10)
     written.append(Path(out) / "voxels.png")
-    _save(fig, written[-1])
+    save_figure(fig, written[-1])
     plt.close(fig)
     return written

@@ -26,15 +26,17 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
+from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.errors import GpomError, InputError
-from gpom.geometry import compose, inverse, wrap_angle
 from gpom.io.log import Edge, Log, PoseGraph
 
 __all__ = [
+    "POSES",
+    "POSE_COVARIANCES",
     "body_to_world_cov",
     "chain_conditional_covariances",
     "compose_jacobians",
@@ -46,7 +48,14 @@ __all__ = [
     "optimize_pose_graph",
     "proportional_covs",
     "relative_increments",
+    "select_poses",
 ]
+
+POSES = ("given", "odometry", "corrected")
+"""Where a log's poses come from (:func:`select_poses`): the log's, dead reckoning, GTSAM loop
+closure."""
+POSE_COVARIANCES = ("relative", "marginal")
+"""What a pose's covariance is conditioned on: its first-visit anchor, or the first pose."""
 
 logger = logging.getLogger(__name__)
 
@@ -502,3 +511,69 @@ def _clip_psd(covs: np.ndarray) -> np.ndarray:
     w, v = np.linalg.eigh(covs)
     covs = (v * np.clip(w, 0.0, None)[..., None, :]) @ np.swapaxes(v, -1, -2)
     return 0.5 * (covs + np.swapaxes(covs, -1, -2))
+
+
+# -- which poses a log is mapped with ------------------------------------------------------------
+def select_poses(
+    log: Log,
+    poses: str,
+    odometry_noise: Any = None,
+    covariance: str = "relative",
+    anchor_radius: float = 5.0,
+) -> Log:
+    """The log with the poses asked for.
+
+    ``given``: the log's poses and covariances (zero unless the log carries them).
+    ``odometry``: dead reckoning with propagated covariances, along the pose graph's odometry
+    edges (g2o; the edges' information as noise) or through the scans' own poses in time order
+    (CARMEN, ROS: they are odometry), with ``odometry_noise`` (its ``trans``, ``rot`` and
+    ``rot_per_m``, as :func:`proportional_covs` takes them: a
+    :class:`gpom.config.OdometryNoise`; None: that function's defaults).
+    ``corrected``: the pose graph optimised by GTSAM (loop closure).
+
+    ``covariance`` (odometry and corrected): ``"relative"``, each pose's covariance given the
+    earliest pose within ``anchor_radius`` metres of it (:func:`first_visit_anchors`,
+    :func:`conditional_covariances`): how uncertain a scan is against the part of
+    the map that was there first, which is what blurs a map; ``"marginal"``, the covariance
+    relative to the first pose, which grows with the whole map's heading uncertainty and blurs
+    large maps by metres (Killian: median sigma 3.7 m after loop closure).
+    """
+    if poses not in POSES:
+        raise InputError(f"poses: expected {', '.join(POSES)}, got {poses!r}")
+    if covariance not in POSE_COVARIANCES:
+        raise InputError(
+            f"pose_covariance: expected {' or '.join(POSE_COVARIANCES)}, got {covariance!r}"
+        )
+    if poses == "given":
+        return log
+    if len(log) == 0:
+        raise InputError(f"{log.source}: the log has no scans")
+    relative = covariance == "relative"
+    graph = log.graph is not None and log.scan_vertex is not None
+    if poses == "odometry" and graph:
+        p, c = graph_dead_reckoning(log)
+        if relative:
+            c = conditional_covariances(log, p, first_visit_anchors(p, anchor_radius), loops=False)
+        return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])
+    if poses == "odometry":
+        increments = relative_increments(log.poses)
+        if odometry_noise is None:  # proportional_covs' defaults
+            covs = proportional_covs(increments)
+        else:
+            noise = odometry_noise
+            covs = proportional_covs(increments, noise.trans, noise.rot, noise.rot_per_m)
+        p, c = dead_reckoning(increments, covs, start=log.poses[0])
+        if relative:
+            c = chain_conditional_covariances(p, c, first_visit_anchors(p, anchor_radius))
+        return log.with_poses(p, c)
+    if not graph:
+        raise InputError(
+            f"{log.source}: poses 'corrected' needs a pose graph with loop closures (a g2o "
+            f"log); this {log.format} log has none: use --poses given or --poses odometry"
+        )
+    if not log.graph.loops:
+        logger.warning("%s: the pose graph has no loop closures", log.source)
+    p, c = optimize_pose_graph(log)
+    if relative:
+        c = conditional_covariances(log, p, first_visit_anchors(p, anchor_radius))
+    return log.with_poses(p[log.scan_vertex], c[log.scan_vertex])

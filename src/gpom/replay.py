@@ -1,8 +1,8 @@
 """Replaying a log as a robot would live it: ``gpom replay LOG --out DIR``.
 
 The scans go to the map one at a time, in the order of their timestamps: the first
-``fit_scans`` fit it (hyperparameters, PLSC: :meth:`~gpom.mapper.GPOccupancyMap.fit`), every
-later one is added by :meth:`~gpom.mapper.GPOccupancyMap.update`, and after each the square of
+``fit_scans`` fit it (hyperparameters, PLSC: :meth:`~gpom.core.mapper.GPOccupancyMap.fit`), every
+later one is added by :meth:`~gpom.core.mapper.GPOccupancyMap.update`, and after each the square of
 ``window`` metres around the robot is brought up to date (:class:`LocalWindow`). Every ``every``
 seconds of log time the whole map is written as a snapshot (``snapshots/map_<t>s.yaml`` + PGM,
 and a PNG); at the end the snapshots make an animation of the map growing and the final map is
@@ -13,7 +13,7 @@ growth of the model against the scans (points, tiles with data, state and reside
 drawn in ``growth.png``.
 
 While the log plays, a tile's GP is refitted only once the observations added near it pass
-``refit_share`` of those it was fitted on (:attr:`gpom.map_state.MapState.tolerance`): one more
+``refit_share`` of those it was fitted on (:attr:`gpom.core.map_state.MapState.tolerance`): one more
 sighting of a wall seen a hundred times does not refit its tiles. The final map refits every
 tile whose data changed: it is the map of the fit updated with every scan.
 """
@@ -25,29 +25,27 @@ import json
 import logging
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gpom.config import ReplayConfig, to_dict, validate
+from gpom.core.geometry import beam_points
+from gpom.core.gp import jitter_reported
+from gpom.core.grid import Frame, OccupancyGrid
+from gpom.core.window import LocalWindow
 from gpom.errors import InputError
-from gpom.geometry import beam_points
-from gpom.gp import jitter_reported
-from gpom.grid import OccupancyGrid, grid_points
 from gpom.io import Log
-from gpom.io._atomic import write_text
 from gpom.io.map_server import write_map_server
 from gpom.io.model import load_model, save_model
 from gpom.io.outputs import resolve_outputs
 from gpom.io.ply import write_voxels_ply
-from gpom.tiling import BLEND, blend
+from gpom.utils.files import write_text
+from gpom.utils.processes import rss_mb
 
 __all__ = [
-    "Frame",
-    "LocalWindow",
     "latency",
     "log_times",
     "replay_log",
@@ -100,156 +98,6 @@ def latency(seconds: np.ndarray) -> dict[str, float]:
     }
 
 
-class LocalWindow:
-    """The map in a square (3-D: a cube) of side ``side`` [m] around a point, at
-    ``resolution``, kept current as the map grows.
-
-    Its cells lie on the lattice of ``resolution`` through ``origin [d]`` (default: the world
-    origin), so a tile's
-    predictions on its cells (every cell of its blend region) are the same wherever the window
-    is: they are kept as long as the map keeps the tile's GP
-    (:meth:`gpom.map_state.MapState.cached`), and a window after an update predicts only the
-    tiles whose GP was refitted. :meth:`around` gives what :meth:`GPOccupancyMap.grid
-    <gpom.mapper.GPOccupancyMap.grid>` gives on the same bounds.
-    """
-
-    def __init__(
-        self, model: Any, side: float, resolution: float, origin: Sequence[float] | None = None
-    ) -> None:
-        if not side > 0 or not resolution > 0:
-            raise InputError(f"window: need side and resolution > 0, got {side}, {resolution}")
-        self.model, self.side, self.resolution = model, float(side), float(resolution)
-        self.n = max(1, round(self.side / self.resolution))
-        dim = self.dim
-        self.origin = np.zeros(dim) if origin is None else np.asarray(origin, dtype=float)[:dim]
-        self._blocks: dict[tuple[int, ...], tuple] = {}
-        self._tiles: tuple = (None, [])  # the tiles prepare() last met, and what they were of
-        self.predicted = 0  # tiles predicted (not reused) so far
-
-    @property
-    def dim(self) -> int:
-        """The dimension of the map's space (2 or 3)."""
-        return int(self.model.dim_)
-
-    @property
-    def tiles(self) -> int:
-        """Tiles a window meets at most (its blend ring included)."""
-        return (math.ceil(self.n * self.resolution / self.model.tile_size) + 2) ** self.dim
-
-    def _first_cell(self, centre: np.ndarray) -> np.ndarray:
-        """The lattice index ``[d]`` of the window's lowest cell around ``centre``."""
-        c = np.asarray(centre, dtype=float)[: self.dim] - self.origin
-        return np.floor(c / self.resolution - self.n / 2).astype(np.int64)
-
-    def bounds(self, centre: np.ndarray) -> tuple[float, ...]:
-        """The window's bounds around ``centre [d]`` (``(x0, y0, x1, y1)``, 3-D ``(x0, y0, z0,
-        x1, y1, z1)``), on whole cells of the lattice."""
-        r, i0, o = self.resolution, self._first_cell(centre), self.origin
-        return (*(float(v) for v in o + i0 * r), *(float(v) for v in o + (i0 + self.n) * r))
-
-    def around(self, centre: np.ndarray) -> OccupancyGrid:
-        """The :class:`~gpom.grid.OccupancyGrid` of the window centred on ``centre [d]``."""
-        return self.region(self.bounds(centre))
-
-    def region(self, bounds: Sequence[float]) -> OccupancyGrid:
-        """The :class:`~gpom.grid.OccupancyGrid` of any ``bounds`` on whole cells of the
-        window's lattice (``(x0, y0, x1, y1)``, 3-D ``(x0, y0, z0, x1, y1, z1)``), from the
-        same kept tile predictions: what :meth:`GPOccupancyMap.grid
-        <gpom.mapper.GPOccupancyMap.grid>` gives on those bounds. The tiles it meets replace
-        those kept before."""
-        model, r = self.model, self.resolution
-        tiling = model.tiling_
-        lo = (np.asarray(bounds[: self.dim], dtype=float) - self.origin) / r
-        i0 = np.round(lo).astype(np.int64)
-        if not np.allclose(lo, i0, rtol=0, atol=1e-6):
-            raise InputError(
-                f"bounds: {tuple(bounds)} do not lie on whole cells of {r:g} m from "
-                f"{tuple(self.origin)}"
-            )
-        X, shape, origin = grid_points(tuple(bounds), r)
-        # each cell's lattice index, x first (the grid's rows run z, y, x slowest to fastest)
-        cells = i0 + np.column_stack(np.unravel_index(np.arange(len(X)), shape)[::-1])
-        used, weights, results = {}, [], []
-        for tile, rows in tiling.blend_groups(X):
-            key = tuple(int(v) for v in tile)
-            first, m, v, _ = block = self._block(key, tile)
-            at = tuple((cells[rows] - first).T[::-1])  # block index, slowest axis first
-            results.append((m[at], v[at]))
-            weights.append((rows, tiling.blend_weights(X[rows], tile)))
-            used[key] = block
-        self._blocks = used
-        mean, var = blend(len(X), weights, results)  # as the map blends its tiles
-        return model.grid_from_latent(mean, var, shape, origin, r, info={"tiles": len(used)})
-
-    def prepare(self, bounds: Sequence[float], limit: int) -> int:
-        """Predict up to ``limit`` tiles with data among those :meth:`region` of ``bounds``
-        would predict again (tiles without data, the prior, are not counted), and keep them for
-        it: a new map's window made ready a few tiles at a time while another serves. Returns
-        how many tiles may still need predicting (0: :meth:`region` predicts only tiles without
-        data); with ``limit`` 0 it only counts them, the tiles without data among them."""
-        tiling = self.model.tiling_
-        of = (tuple(bounds), tuple(tiling.origin), tiling.size)
-        if self._tiles[0] != of:  # called every scan while a window warms: the tiles once
-            X, _, _ = grid_points(tuple(bounds), self.resolution)
-            self._tiles = (of, [tile for tile, _ in tiling.blend_groups(X)])
-        left, budget = 0, int(limit)
-        for tile in self._tiles[1]:
-            key = tuple(int(v) for v in tile)
-            if self._kept(key, tile) is not None:
-                continue
-            if budget <= 0:
-                left += 1
-                continue
-            self._blocks[key] = block = self._block(key, tile)
-            budget -= block[3] is not None  # a fitted GP: a tile with data
-        return left
-
-    def _kept(self, key: tuple[int, ...], tile: np.ndarray) -> tuple | None:
-        """The block kept for ``tile`` while the map keeps the GP it is of, else None."""
-        old, gp = self._blocks.get(key), self.model.state_.cached(tile)
-        return old if old is not None and gp is not None and old[3] is gp else None
-
-    def _block(self, key: tuple[int, ...], tile: np.ndarray) -> tuple:
-        """``(first cell [d], mean, variance, the GP they are of)``, the mean and variance on
-        the cells of ``tile``'s blend region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused
-        while the map keeps that GP."""
-        kept = self._kept(key, tile)
-        if kept is not None:
-            return kept
-        state = self.model.state_
-        r, tiling = self.resolution, self.model.tiling_
-        c, h = tiling.centre(tile), (0.5 + BLEND) * tiling.size
-        o = self.origin
-        lo = np.floor((c - h - o) / r - 0.5).astype(np.int64)
-        hi = np.ceil((c + h - o) / r - 0.5).astype(np.int64)
-        axes = [o[k] + (np.arange(lo[k], hi[k] + 1) + 0.5) * r for k in range(len(lo))]
-        grids = np.meshgrid(*axes[::-1], indexing="ij")  # slowest axis first, x fastest
-        X = np.column_stack([g.ravel() for g in grids[::-1]])
-        m, v = self.model.predict_tile(tile, X)  # one BLAS thread: tile-sized algebra
-        self.predicted += 1
-        return (lo, m.reshape(grids[0].shape), v.reshape(grids[0].shape), state.cached(tile))
-
-
-@dataclass
-class Frame:
-    """One snapshot of the map for the animation: P(occupied) as ``uint8`` (0-255) on a grid
-    with lower-left corner ``origin`` and cells of ``resolution``, at log time ``t`` after
-    ``scans`` scans; of a 3-D map, its horizontal slice at ``height`` [m]."""
-
-    t: float
-    scans: int
-    image: np.ndarray
-    origin: np.ndarray
-    resolution: float
-    height: float | None = None
-
-
-def _rss_mb() -> float:
-    from gpom.benchmark import rss_mb as rss
-
-    return rss()
-
-
 def replay_scans(
     model: Any,
     scans: list,
@@ -293,7 +141,7 @@ def replay_scans(
                 float(state.observations),
                 state.n_tiles,
                 round(state.nbytes / 2**20, 3),
-                round(_rss_mb(), 1),
+                round(rss_mb(), 1),
             ]
         )
 
@@ -365,9 +213,7 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
 
     Returns a :class:`~gpom.pipeline.MapResult` whose ``counts["replay"]`` holds the figures the
     command prints (latencies, real-time factor, snapshots)."""
-    from gpom import __version__
-    from gpom.backends import single_blas_thread
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.mapper import GPOccupancyMap
     from gpom.pipeline import (
         MapResult,
         available_cores,
@@ -379,6 +225,8 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
         prepared_log,
         sample_and_write,
     )
+    from gpom.utils.processes import single_blas_thread
+    from gpom.version import __version__
 
     config = validate(copy.deepcopy(config))
     config.workers = config.workers or available_cores()

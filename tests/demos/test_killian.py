@@ -110,8 +110,8 @@ def test_registered_as_a_scene():
 
 
 def test_poses_relative_and_marginal():
-    from gpom import datasets
     from gpom.demos.killian import killian_poses
+    from gpom.io import datasets
 
     log = datasets.killian(stride=40)
     rel = killian_poses(log, "relative")

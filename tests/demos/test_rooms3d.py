@@ -6,7 +6,7 @@ import json
 import pytest
 
 import gpom.demos.rooms3d as demo
-from gpom.scan import SensorModel
+from gpom.core.scan import SensorModel
 from gpom.sim import rooms3d
 
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from gpom.baseline import GridProbability
-from gpom.classifier import Occupancy
+from gpom.baselines.log_odds import GridProbability
+from gpom.core.classifier import Occupancy
+from gpom.core.grid import OccupancyGrid
 from gpom.errors import InputError
 from gpom.explore import MapRaster, frontier_mask, frontiers
-from gpom.grid import OccupancyGrid
 
 F, O, U = Occupancy.FREE, Occupancy.OCCUPIED, Occupancy.UNSURE
 

@@ -5,7 +5,8 @@ import itertools
 import numpy as np
 import pytest
 
-from gpom.baseline import GridProbability
+from gpom.baselines.log_odds import GridProbability
+from gpom.core.grid import OccupancyGrid
 from gpom.errors import InputError
 from gpom.explore import (
     MapRaster,
@@ -15,7 +16,6 @@ from gpom.explore import (
     variance_floor,
     variance_reduction,
 )
-from gpom.grid import OccupancyGrid
 
 
 def _joint(o: np.ndarray):

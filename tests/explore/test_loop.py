@@ -7,8 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gpom.baseline import OccupancyGridMap
-from gpom.classifier import Occupancy
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.classifier import Occupancy
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
 from gpom.explore.loop import (
     POLICIES,
@@ -22,7 +23,6 @@ from gpom.explore.loop import (
     odometry_covariance,
 )
 from gpom.explore.metrics import checkpoints, metres_to, reachable_area, score_run
-from gpom.scan import Scan, SensorModel
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
 

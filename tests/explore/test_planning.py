@@ -181,9 +181,9 @@ def test_given_candidates_samples_and_unreachable():
 
 def test_gp_map_and_log_odds_grid_of_the_same_scans():
     """Both maps of a few simulated scans in a floor plan: frontiers, a reachable next view."""
-    from gpom.baseline import OccupancyGridMap
-    from gpom.mapper import GPOccupancyMap
-    from gpom.scan import SensorModel
+    from gpom.baselines.log_odds import OccupancyGridMap
+    from gpom.core.mapper import GPOccupancyMap
+    from gpom.core.scan import SensorModel
     from gpom.sim import floor_plan, simulate_scans
 
     world = floor_plan(0, size=(16.0, 12.0), resolution=0.05, clutter=0)

@@ -7,8 +7,8 @@ import gzip
 import numpy as np
 import pytest
 
+from gpom.core.geometry import compose, wrap_angle
 from gpom.errors import InputError
-from gpom.geometry import compose, wrap_angle
 from gpom.io import guess_format, read_carmen, read_log, write_carmen
 
 

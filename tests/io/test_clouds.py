@@ -6,12 +6,12 @@ import logging
 import numpy as np
 import pytest
 
+from gpom.core.geometry import beam_points, rotation_matrix, rotation_rpy
+from gpom.core.scan import SensorModel
 from gpom.errors import InputError
-from gpom.geometry import beam_points, rotation_matrix, rotation_rpy
 from gpom.io import guess_format, read_log
 from gpom.io.clouds import read_kitti_calibration, read_poses_file, read_velodyne_bin
 from gpom.io.pcd import rpy_quaternion
-from gpom.scan import SensorModel
 
 rng = np.random.default_rng(5)
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from gpom import Scan, SensorModel
+from gpom.core.training import training_points
 from gpom.io import read_log, write_carmen
 from gpom.io.log import NO_RETURN_RANGE, Log, NoReturn, detect_no_return, mark_no_return
-from gpom.training import training_points
 
 
 def _walls(rng, n=2000, far=20.0):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpom.classifier import Occupancy, classify
+from gpom.core.classifier import Occupancy, classify
 from gpom.errors import InputError
 from gpom.io.map_server import (
     FREE_PIXEL,

@@ -16,10 +16,10 @@ import zipfile
 import numpy as np
 import pytest
 
+from gpom.core.mapper import GPOccupancyMap
 from gpom.errors import GpomError, InputError
 from gpom.io import model as model_io
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
-from gpom.mapper import GPOccupancyMap
 from scenes import cube_room_scans, room_scans
 
 FAST = dict(quadrature_points=2, max_points=60, n_restarts=0, free_spacing=0.6, optimize=False)

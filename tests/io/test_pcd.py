@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gpom.core.geometry import beam_points
+from gpom.core.scan import SensorModel
 from gpom.errors import InputError
-from gpom.geometry import beam_points
 from gpom.io import guess_format, read_log
 from gpom.io.pcd import cloud_scan, pcd_files, quaternion_rpy, read_pcd, rpy_quaternion
-from gpom.scan import SensorModel
 
 pypcd4 = pytest.importorskip("pypcd4")
 
@@ -48,7 +48,7 @@ def test_a_pcd_scan_reproduces_its_points(tmp_path, frame):
     if frame == "world":
         np.testing.assert_allclose(ends, pts, atol=1e-5)
     else:  # points in the sensor's frame, moved by the viewpoint
-        from gpom.geometry import rotation_matrix
+        from gpom.core.geometry import rotation_matrix
 
         np.testing.assert_allclose(
             ends, pts @ rotation_matrix(scan.pose[3:]).T + [1, 2, 0.5], atol=1e-5

@@ -7,8 +7,8 @@ import re
 import numpy as np
 import pytest
 
+from gpom.core.geometry import wrap_angle
 from gpom.errors import InputError
-from gpom.geometry import wrap_angle
 from gpom.io import guess_format, read_log, read_rosbag
 
 rosbags = pytest.importorskip("rosbags")
@@ -222,7 +222,7 @@ def test_not_a_bag(tmp_path):
 
 
 def test_tf_chain_through_frames_and_inverse_hops():
-    from gpom.geometry import compose, inverse
+    from gpom.core.geometry import compose, inverse
     from gpom.io.rosbag import TfTree
 
     tf = TfTree()
@@ -238,7 +238,7 @@ def test_tf_chain_through_frames_and_inverse_hops():
 def test_6dof_poses_interpolate_as_scipys_slerp():
     from scipy.spatial.transform import Rotation, Slerp
 
-    from gpom.geometry import rotation_matrix
+    from gpom.core.geometry import rotation_matrix
     from gpom.io.rosbag import interpolate_poses
 
     a = np.array([0.0, 1.0, 2.0, 0.3, -0.4, 2.9])
@@ -326,7 +326,7 @@ def _msg_pose_6(m, p):
 def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, bad=None):
     """A bag of CLOUD_TIMES clouds (sensor frame 'lidar') and 6-DoF poses; ``bad``: "no_z"
     (a cloud without a z field) or "short" (its data cut short)."""
-    from gpom.geometry import compose, inverse, rotation_matrix
+    from gpom.core.geometry import compose, inverse, rotation_matrix
 
     ts = _typestore(ros1)
     m = Messages(ts, ros1)
@@ -409,7 +409,7 @@ def test_point_cloud_bag_reads_3d_scans_at_their_6dof_poses(
 ):
     import logging
 
-    from gpom.geometry import beam_points
+    from gpom.core.geometry import beam_points
 
     path = write_cloud_bag(
         tmp_path / ("c.bag" if ros1 else "c_bag"), ros1, source, float64, organised

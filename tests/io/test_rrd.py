@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gpom.grid import OccupancyGrid
+from gpom.core.grid import OccupancyGrid
 from gpom.io.rrd import colour_ramp, write_recording
 
 rr = pytest.importorskip("rerun")

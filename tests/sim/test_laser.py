@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.scan import Scan, SensorModel
 from gpom.sim import (
     DENSE,
     REGIMES,

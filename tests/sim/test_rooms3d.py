@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from gpom.core.geometry import beam_points
+from gpom.core.scan import SensorModel
 from gpom.errors import InputError
-from gpom.geometry import beam_points
-from gpom.scan import SensorModel
 from gpom.sim.rooms3d import (
     DEPTH,
     LIDAR16,

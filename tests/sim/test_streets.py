@@ -4,9 +4,9 @@ and in side streets, coverage near the data) and the harder town block."""
 import numpy as np
 import pytest
 
-from gpom.baseline import OccupancyGridMap
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.grid import grid_shape
 from gpom.demos.common import score
-from gpom.grid import grid_shape
 from gpom.sim import DENSE, REGIMES, World, poses_along, street, visibility
 from gpom.sim import town as town_
 

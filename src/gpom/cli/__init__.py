@@ -7,8 +7,8 @@ One module a command, each holding its options, help (with an example) and print
 (:mod:`gpom.cli.replay`: :func:`gpom.replay.replay_log`), ``gpom demo`` (:mod:`gpom.cli.demo`:
 :func:`gpom.demos.run_demo`), ``gpom explore`` (:mod:`gpom.cli.explore`:
 :func:`gpom.explore.outputs.run_explore`) and ``gpom bench`` (:mod:`gpom.cli.bench`:
-:mod:`gpom.benchmark`);
-what they share is in :mod:`gpom.cli._common`. A new command is a module with ``add_parser(sub,
+:mod:`gpom.bench.scenes`);
+what they share is in :mod:`gpom.cli.common`. A new command is a module with ``add_parser(sub,
 common)`` and ``run(args)``, listed in ``COMMANDS``.
 
 Errors are one line on stderr, no traceback (``-v`` shows it for internal errors), and a
@@ -22,22 +22,14 @@ import argparse
 import re
 import sys
 
-from gpom import __version__
 from gpom.cli import bench, demo, explore, merge, query, replay
 from gpom.cli import map as map_command
-from gpom.cli._common import _Bar as _Bar  # the progress bar, the run display and the flag
-from gpom.cli._common import _Display as _Display  # layering, as they were in gpom.cli
-from gpom.cli._common import _flag, _setup_logging, common_parser
-from gpom.cli._common import _settings as _settings
+from gpom.cli.common import common_parser, flag, setup_logging
 from gpom.errors import GpomError
+from gpom.version import __version__
 
 # the commands in the order `gpom --help` lists them
 COMMANDS = (map_command, replay, merge, query, demo, explore, bench)
-
-# the flag tables by their former names (flag -> setting key)
-_MAP_FLAGS = map_command.FLAGS
-_REPLAY_FLAGS = replay.FLAGS
-_QUERY_FLAGS = query.FLAGS
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -91,7 +83,7 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
-    _setup_logging(args)
+    setup_logging(args)
     if args.command is None:
         parser.print_help()
         return 0
@@ -108,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gpom: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
     except Exception as exc:
-        if _flag(args, "verbose"):
+        if flag(args, "verbose"):
             raise
         print(
             f"gpom: internal error: {type(exc).__name__}: {exc} (run with -v for the traceback)",

@@ -1,9 +1,26 @@
-"""``gpom bench``: time gpom against the occupancy grid and a naive per-cell GP
-(:mod:`gpom.benchmark`; the same as ``python -m benchmarks``)."""
+"""``gpom bench``: time gpom against the occupancy grid and a naive per-cell GP, and run the
+real-data, online and exploration benchmarks (:mod:`gpom.bench`; the same as
+``python -m benchmarks``)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from gpom.bench.logs import (
+    DATA_3D_ENV,
+    LOGS_ENV,
+    ONLINE_LOG,
+    data_folder,
+    format_logs,
+    run_3d,
+    run_logs,
+)
+from gpom.bench.measure import machine
+from gpom.bench.scenes import SCENES, format_table, run_benchmark
+from gpom.errors import InputError
+from gpom.utils.files import write_text
 
 EXAMPLES = """\
 examples:
@@ -14,15 +31,165 @@ examples:
   gpom bench --scene 3d --json 3d.json"""
 
 
-def run(args: argparse.Namespace) -> int:
-    from gpom.benchmark import main
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``gpom bench`` and ``python -m benchmarks``."""
+    parser.add_argument(
+        "--scene",
+        action="append",
+        choices=[*SCENES, "logs", "online", "3d", "explore"],
+        help="repeatable; default: every scene whose data are installed; logs: gpom map "
+        "--hold-out 10 on each development log in --logs; online: freiburg-079 of --logs "
+        "replayed scan by scan, 180 beams (gpom.bench.online); 3d: gpom map --hold-out 4 "
+        "--hold-out-protocol scans on la3dm's scans in --data-3d; explore: every exploration "
+        "policy in closed loop on the floor plans of --seeds (gpom.bench.explore; with "
+        "--json, a stopped run resumes) (none is a default scene)",
+    )
+    parser.add_argument(
+        "--seeds", default="0-19", help="explore: floor plan seeds, e.g. 0-19 or 0,3,5 (0-19)"
+    )
+    parser.add_argument(
+        "--policies",
+        help="explore: comma-separated policies (default: every one of gpom.explore.POLICIES)",
+    )
+    parser.add_argument(
+        "--budget", type=float, help="explore: metres each robot drives (ExploreConfig's 120)"
+    )
+    parser.add_argument(
+        "--figure", type=Path, help="explore: draw the exploration curves here (PNG)"
+    )
+    parser.add_argument(
+        "--paths-figure",
+        type=Path,
+        help="explore: run the policies on the first of --seeds again and draw their paths side "
+        "by side on their final maps here (PNG)",
+    )
+    parser.add_argument(
+        "--exact-scans",
+        type=int,
+        default=100,
+        help="online: also time the window with every changed tile refitted on this many "
+        "scans after the fit (100; 0: not)",
+    )
+    parser.add_argument(
+        "--replay-out",
+        type=Path,
+        help="online: keep the replay's outputs here (snapshots, animation.gif, growth.png)",
+    )
+    parser.add_argument(
+        "--logs",
+        type=Path,
+        help=f"folder of the development logs (NAME-corrected.log.gz) for --scene logs and "
+        f"online (default: ${LOGS_ENV})",
+    )
+    parser.add_argument(
+        "--data-3d",
+        type=Path,
+        help=f"folder of la3dm's 3-D scan folders for --scene 3d (default: ${DATA_3D_ENV})",
+    )
+    parser.add_argument("--json", type=Path, help="write the result here (after each scene)")
+    parser.add_argument(
+        "--naive-sample", type=int, default=200, help="cells timed per naive class (200)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes for gpom (default: 1; logs: all cores)"
+    )
+    parser.add_argument(
+        "--dask",
+        action="store_true",
+        help="also time the tiles on 2 processes and on a Dask local cluster of 2 (gpom[dask])",
+    )
 
-    return main(args)
+
+def main(args: argparse.Namespace) -> int:
+    """Run the benchmark with parsed ``args`` (:func:`add_arguments`); print the table.
+
+    With ``--json`` and one kind of scene the file holds that kind's result; with several
+    (``online``, ``3d``, ``logs``, the simulated scenes), one document with each kind's result
+    under its name (``"online"``, ``"3d"``, ``"logs"``, ``"scenes"``), rewritten after each."""
+    if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
+        raise InputError("--workers and --naive-sample must be >= 1")
+    scenes = list(args.scene) if args.scene else None
+    kinds = [k for k in ("online", "3d", "logs", "explore") if scenes and k in scenes]
+    simulated = None if scenes is None else [s for s in scenes if s not in kinds]
+    several = len(kinds) + (simulated is None or bool(simulated)) > 1
+    combined: dict = {"machine": machine()}
+
+    def own_path():
+        return None if several else args.json
+
+    def keep(kind: str, result: dict) -> None:
+        if several and args.json is not None:
+            combined[kind] = result
+            write_text(Path(args.json), json.dumps(combined, indent=2) + "\n")
+
+    if "online" in kinds:
+        from gpom.bench.online import format_online, run_online
+
+        logs_folder = data_folder(args.logs, LOGS_ENV, "--logs", "--scene online")
+        online = run_online(
+            logs_folder / f"{ONLINE_LOG}-corrected.log.gz",
+            workers=args.workers,
+            exact_scans=max(0, args.exact_scans),
+            out=args.replay_out,
+            json_path=own_path(),
+        )
+        keep("online", online)
+        print(format_online(online))
+    if "3d" in kinds:
+        folder = data_folder(args.data_3d, DATA_3D_ENV, "--data-3d", "--scene 3d")
+        sets = run_3d(folder, workers=args.workers, json_path=own_path())
+        keep("3d", sets)
+        print(format_logs(sets))
+    if "logs" in kinds:
+        folder = data_folder(args.logs, LOGS_ENV, "--logs", "--scene logs")
+        logs = run_logs(folder, workers=args.workers, json_path=own_path())
+        keep("logs", logs)
+        print(format_logs(logs))
+    if "explore" in kinds:
+        from gpom.bench.explore import (
+            GP_POLICIES,
+            GRID_POLICIES,
+            explore_figure,
+            format_explore,
+            parse_seeds,
+            paths_figure,
+            run_explore_bench,
+        )
+        from gpom.pipeline import available_cores
+
+        policies = (
+            [p for p in args.policies.split(",") if p]
+            if args.policies
+            else [*GP_POLICIES, *GRID_POLICIES]
+        )
+        # its own file (it resumes from it) unless several kinds share one
+        explored = run_explore_bench(
+            parse_seeds(args.seeds),
+            policies,
+            budget=args.budget,
+            workers=args.workers or available_cores(),
+            json_path=own_path(),
+        )
+        keep("explore", explored)
+        print(format_explore(explored))
+        if args.figure is not None:
+            print(f"curves: {explore_figure(explored, args.figure)}")
+        if args.paths_figure is not None:
+            seed = parse_seeds(args.seeds)[0]
+            drawn = paths_figure(
+                seed, policies, args.paths_figure, budget=args.budget, doc=explored
+            )
+            print(f"paths on floorplan:{seed}: {drawn}")
+    if simulated is None or simulated:
+        result = run_benchmark(
+            simulated, own_path(), args.naive_sample, dask=args.dask, workers=args.workers or 1
+        )
+        keep("scenes", result)
+        print(format_table(result))
+    return 0
 
 
 def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    from gpom import benchmark
-
     bench = sub.add_parser(
         "bench",
         parents=[common],
@@ -33,6 +200,6 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    benchmark.add_arguments(bench)
-    bench.set_defaults(func=run)
+    add_arguments(bench)
+    bench.set_defaults(func=main)
     return bench

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gpom.cli._common import _Bar, _flag
+from gpom.cli.common import Bar, flag
 
 EXAMPLES = """\
 examples:
@@ -23,14 +23,14 @@ and ECE for each map."""
 def run(args: argparse.Namespace) -> int:
     from gpom.demos import run_demo
 
-    quiet = _flag(args, "quiet")
+    quiet = flag(args, "quiet")
     out = Path(args.out or f"gpom-demo-{args.scene}")
     metrics = run_demo(
         args.scene,
         out,
         seed=args.seed,
         resolution=args.resolution,
-        progress=None if quiet else (lambda label: _Bar(label)),
+        progress=None if quiet else (lambda label: Bar(label)),
     )
     if not quiet:
         print(f"\n{args.scene}, seed {args.seed}, {args.resolution} m, {metrics['seconds']} s")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.cli._common import _Bar, _flag
+from gpom.cli.common import Bar, flag
 from gpom.errors import InputError
 from gpom.explore.loop import POLICIES, ExploreConfig
 from gpom.explore.metrics import LEVELS
@@ -77,10 +77,10 @@ CONFIG_FLAGS = (
 
 
 def _add_config_flags(p: argparse.ArgumentParser, d: ExploreConfig, flags) -> None:
-    for flag, name, kind, metavar, text in flags:
+    for option, name, kind, metavar, text in flags:
         default = getattr(d, name)
         p.add_argument(
-            flag,
+            option,
             dest=name,
             type=kind,
             default=default,
@@ -145,7 +145,7 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """``gpom explore``: run, write, print."""
-    quiet = _flag(args, "quiet")
+    quiet = flag(args, "quiet")
     trans_rot = _floats(args.odometry_noise, (2,), "--odometry-noise")
     start = None if args.start is None else _floats(args.start, (2, 3), "--start")
     if not args.budget_m > 0 or not args.step_m > 0 or args.n_beams < 1 or not args.max_range > 0:
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     def progress(stage: str, done: float, total: float) -> None:
         if stage in finished:
             return
-        bar = bars.setdefault(stage, _Bar(stage if stage != "exploring" else "exploring (m)"))
+        bar = bars.setdefault(stage, Bar(stage if stage != "exploring" else "exploring (m)"))
         bar(round(done), round(total))
         if done >= total:
             finished.add(stage)

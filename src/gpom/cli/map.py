@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from gpom.cli._common import _add_log_flags, _help, _settings, run_pipeline
+from gpom.cli.common import add_log_flags, field_help, run_pipeline, settings_from
 
 FLAGS = {
     "out": "out",
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from gpom.config import MapConfig
     from gpom.pipeline import map_log
 
-    config = _settings(args, MapConfig, FLAGS, "log")
+    config = settings_from(args, MapConfig, FLAGS, "log")
     return run_pipeline(args, "map", config, map_log, "reading log")
 
 
@@ -71,10 +71,10 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    _add_log_flags(m, MapConfig)
-    m.add_argument("--hold-out", metavar="N", help=_help(MapConfig, "hold_out"))
+    add_log_flags(m, MapConfig)
+    m.add_argument("--hold-out", metavar="N", help=field_help(MapConfig, "hold_out"))
     m.add_argument(
-        "--hold-out-protocol", metavar="NAME", help=_help(MapConfig, "hold_out_protocol")
+        "--hold-out-protocol", metavar="NAME", help=field_help(MapConfig, "hold_out_protocol")
     )
     m.set_defaults(func=run)
     return m

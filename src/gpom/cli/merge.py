@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gpom.cli._common import _flag, _show_path
+from gpom.cli.common import flag, show_path
 
 EXAMPLES = """\
 examples:
@@ -17,11 +17,11 @@ def run(args: argparse.Namespace) -> int:
     from gpom.pipeline import merge_models
 
     paths = [Path(p) for p in args.models]
-    path, info = merge_models(paths, Path(args.out), allow_pickle=_flag(args, "allow_pickle"))
-    if not _flag(args, "quiet"):
+    path, info = merge_models(paths, Path(args.out), allow_pickle=flag(args, "allow_pickle"))
+    if not flag(args, "quiet"):
         print(
             f"{len(args.models)} models, {info['scans']} scans, {info['training_points']} "
-            f"training points: {_show_path(path)}"
+            f"training points: {show_path(path)}"
         )
     return 0
 

@@ -8,15 +8,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from gpom.cli._common import (
-    _add_run_flags,
-    _Display,
-    _flag,
-    _help,
-    _settings,
-    _setup_logging,
-    _show_path,
+from gpom.cli.common import (
+    Display,
+    add_run_flags,
+    field_help,
+    flag,
     run_pipeline,
+    settings_from,
+    setup_logging,
+    show_path,
 )
 from gpom.errors import InputError
 
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         from gpom.config import QueryConfig
         from gpom.pipeline import query_model
 
-        config = _settings(args, QueryConfig, FLAGS, "model")
+        config = settings_from(args, QueryConfig, FLAGS, "model")
         return run_pipeline(args, "query", config, query_model, "loading")
     return _query_points(args)
 
@@ -66,12 +66,12 @@ def _query_points(args: argparse.Namespace) -> int:
             f"{', '.join(grid)}: not allowed with --points (they choose a grid; --points "
             "predicts at the file's points and --out names the CSV file to write)"
         )
-    config = _settings(args, QueryConfig, FLAGS, "model")
+    config = settings_from(args, QueryConfig, FLAGS, "model")
     if not config.model_file:
         raise InputError("model_file: no model file given (gpom query MODEL --points FILE.csv)")
     out = args.out or f"gpom-query-{Path(args.points).name.split('.')[0] or 'points'}.csv"
-    display = _Display(_flag(args, "quiet"), "loading")
-    _setup_logging(args, display)
+    display = Display(flag(args, "quiet"), "loading")
+    setup_logging(args, display)
     try:
         from gpom.pipeline import query_points
 
@@ -92,7 +92,7 @@ def _query_points(args: argparse.Namespace) -> int:
         return 130
     finally:
         display.close()
-    if not _flag(args, "quiet"):
+    if not flag(args, "quiet"):
         c, (free, occ) = result["classes"], result["thresholds"]
         print(
             f"gpom query: {result['points']:,} points, {result['tiles']['tiles']:,} tiles in "
@@ -102,7 +102,7 @@ def _query_points(args: argparse.Namespace) -> int:
             f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
             f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
         )
-        print(f"  {'points':11s} {_show_path(result['out'])}")
+        print(f"  {'points':11s} {show_path(result['out'])}")
     return 0
 
 
@@ -124,7 +124,7 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--allow-pickle",
         action="store_const",
         const="true",
-        help=_help(QueryConfig, "allow_pickle"),
+        help=field_help(QueryConfig, "allow_pickle"),
     )
     q.add_argument(
         "--points",
@@ -133,6 +133,6 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "(x,y,p,variance,class; class 0 free, 1 occupied, 2 unsure; default "
         "./gpom-query-<points name>.csv) instead of maps",
     )
-    _add_run_flags(q, QueryConfig)
+    add_run_flags(q, QueryConfig)
     q.set_defaults(func=run)
     return q

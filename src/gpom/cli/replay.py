@@ -7,14 +7,14 @@ import argparse
 import sys
 
 from gpom.cli import map as map_command
-from gpom.cli._common import (
-    _add_log_flags,
-    _Display,
-    _flag,
-    _help,
-    _print_summary,
-    _settings,
-    _setup_logging,
+from gpom.cli.common import (
+    Display,
+    add_log_flags,
+    field_help,
+    flag,
+    print_summary,
+    settings_from,
+    setup_logging,
 )
 
 FLAGS = {k: v for k, v in map_command.FLAGS.items() if not k.startswith("hold_out")} | {
@@ -41,9 +41,9 @@ def run(args: argparse.Namespace) -> int:
     """``gpom replay``: :func:`gpom.replay.replay_log`, then its latency figures."""
     from gpom.config import ReplayConfig
 
-    config = _settings(args, ReplayConfig, FLAGS, "log")
-    display = _Display(_flag(args, "quiet"))
-    _setup_logging(args, display)
+    config = settings_from(args, ReplayConfig, FLAGS, "log")
+    display = Display(flag(args, "quiet"))
+    setup_logging(args, display)
     try:
         from gpom.replay import replay_log
 
@@ -54,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         display.close()
-    if not _flag(args, "quiet"):
-        _print_summary(result, "replay")
+    if not flag(args, "quiet"):
+        print_summary(result, "replay")
         _print_replay(result.counts["replay"])
     return 0
 
@@ -103,11 +103,11 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    _add_log_flags(r, ReplayConfig)
-    r.add_argument("--every", metavar="SECONDS", help=_help(ReplayConfig, "every"))
-    r.add_argument("--window", metavar="M", help=_help(ReplayConfig, "window"))
-    r.add_argument("--fit-scans", metavar="N", help=_help(ReplayConfig, "fit_scans"))
-    r.add_argument("--refit-share", metavar="X", help=_help(ReplayConfig, "refit_share"))
-    r.add_argument("--animation", metavar="KIND", help=_help(ReplayConfig, "animation"))
+    add_log_flags(r, ReplayConfig)
+    r.add_argument("--every", metavar="SECONDS", help=field_help(ReplayConfig, "every"))
+    r.add_argument("--window", metavar="M", help=field_help(ReplayConfig, "window"))
+    r.add_argument("--fit-scans", metavar="N", help=field_help(ReplayConfig, "fit_scans"))
+    r.add_argument("--refit-share", metavar="X", help=field_help(ReplayConfig, "refit_share"))
+    r.add_argument("--animation", metavar="KIND", help=field_help(ReplayConfig, "animation"))
     r.set_defaults(func=run)
     return r

@@ -12,7 +12,7 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from gpom.config.settings import MapConfig
 from gpom.errors import GpomError, InputError
-from gpom.io._atomic import write_text
+from gpom.utils.files import write_text
 
 __all__ = ["Layer", "dump_config", "load_yaml", "options_table", "resolve", "to_dict", "validate"]
 

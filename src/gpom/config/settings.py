@@ -1,12 +1,15 @@
 """The settings of ``gpom map`` (:class:`MapConfig`) and ``gpom query`` (:class:`QueryConfig`):
 dataclasses whose fields carry their help, check, choices and command-line flag (:func:`doc`).
-The defaults of :class:`ModelSettings` are those of :class:`gpom.mapper.GPOccupancyMap`."""
+The defaults of :class:`ModelSettings` are those of :class:`gpom.core.mapper.GPOccupancyMap`."""
 
 from __future__ import annotations
 
 import inspect
 from dataclasses import dataclass, field
 from typing import Any
+
+from gpom.core.held_out import HOLD_OUT_PROTOCOLS
+from gpom.poses import POSE_COVARIANCES, POSES
 
 __all__ = [
     "EXECUTORS",
@@ -163,7 +166,7 @@ KERNELS = ("neural_network", "squared_exponential")
 
 
 def _mapper_defaults() -> dict[str, Any]:
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.mapper import GPOccupancyMap
 
     params = inspect.signature(GPOccupancyMap.__init__).parameters
     return {k: p.default for k, p in params.items() if p.default is not p.empty}
@@ -174,7 +177,7 @@ _MAPPER = _mapper_defaults()
 
 @dataclass
 class ModelSettings:
-    """Keywords of :class:`gpom.mapper.GPOccupancyMap`; the defaults are read from its
+    """Keywords of :class:`gpom.core.mapper.GPOccupancyMap`; the defaults are read from its
     signature, so they are the estimator's own."""
 
     kernel: str = field(
@@ -297,7 +300,7 @@ class ModelSettings:
     )
 
     def mapper_kwargs(self) -> dict[str, Any]:
-        """Keywords for :class:`~gpom.mapper.GPOccupancyMap`."""
+        """Keywords for :class:`~gpom.core.mapper.GPOccupancyMap`."""
         from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
 
         kernel = {
@@ -332,12 +335,6 @@ class ModelSettings:
         )
 
 
-POSES = ("given", "odometry", "corrected")
-"""Where ``poses`` come from: the log's, dead reckoning, GTSAM loop closure."""
-POSE_COVARIANCES = ("relative", "marginal")
-"""What a pose's covariance is conditioned on: its first-visit anchor, or the first pose."""
-HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")  # as gpom.evaluation.HOLD_OUT_PROTOCOLS (tested)
-"""How ``hold_out`` picks its scans and test points (:func:`gpom.evaluation.hold_out`)."""
 EXECUTORS = ("auto", "serial", "process", "dask")
 
 

@@ -1,7 +1,7 @@
 """The Killian Court experiment (paper Fig. 4, on real data): the MIT Killian Court log mapped
 before and after loop closure, by the GP and by the log-odds grid, scored on held-out scans.
 
-The data: the g2o file of the ``rtb-data`` package (:func:`gpom.datasets.killian`; 3,873 scans
+The data: the g2o file of the ``rtb-data`` package (:func:`gpom.io.datasets.killian`; 3,873 scans
 of 180 beams, a 1.9 km path). Two pose estimates, each with its covariances:
 
 * ``odometry``: dead reckoning along the sequential edges (:func:`gpom.poses.graph_dead_reckoning`),
@@ -62,7 +62,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.baseline import OccupancyGridMap
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.grid import grid_points
+from gpom.core.mapper import GPOccupancyMap
+from gpom.core.scan import Scan
 from gpom.demos.common import ProgressFactory, write_json
 from gpom.evaluation import (
     CALIBRATION_KEYS,
@@ -72,9 +75,6 @@ from gpom.evaluation import (
     split_held_out,
     uniform_held_out_points,
 )
-from gpom.grid import grid_points
-from gpom.mapper import GPOccupancyMap
-from gpom.scan import Scan
 
 __all__ = ["KILLIAN_MAPPER", "killian_poses", "run_killian"]
 
@@ -109,8 +109,8 @@ def killian_poses(
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The two pose estimates of a Killian log, per scan: ``{"odometry": (poses [N, 3], covs
     [N, 3, 3]), "loop_closed": (...)}`` (``covariance``: ``"relative"`` or ``"marginal"``, see
-    :func:`gpom.pipeline.select_poses`, which makes them)."""
-    from gpom.pipeline import select_poses
+    :func:`gpom.poses.select_poses`, which makes them)."""
+    from gpom.poses import select_poses
 
     out = {}
     for case, poses in (("odometry", "odometry"), ("loop_closed", "corrected")):
@@ -142,7 +142,7 @@ def _tile_progress(progress: ProgressFactory | None, label: str):
 
 
 def _predict(gp: GPOccupancyMap, points: np.ndarray, workers: int, progress):
-    from gpom.tile_query import predict_tiles
+    from gpom.parallel.tile_query import predict_tiles
 
     mean, var, info = predict_tiles(gp, points, workers=workers, progress=progress)
     return mean, var, info
@@ -179,9 +179,9 @@ def run_killian(
     anchor_radius : [m], for ``"relative"``.
     workers : processes for the tiles (default: up to 2, the CPUs there are).
     mapper_params : override :data:`KILLIAN_MAPPER` (keywords of
-        :class:`~gpom.mapper.GPOccupancyMap`).
+        :class:`~gpom.core.mapper.GPOccupancyMap`).
     """
-    from gpom import datasets
+    from gpom.io import datasets
 
     start = time.perf_counter()
     workers = int(workers or max(1, min(2, os.cpu_count() or 1)))

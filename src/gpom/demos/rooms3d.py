@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.bgk_baseline import BGKBaseline
+from gpom.baselines.bgk import BGKBaseline
+from gpom.core.mapper import GPOccupancyMap
 from gpom.demos.common import ProgressFactory, score, write_json
-from gpom.mapper import GPOccupancyMap
-from gpom.pipeline import BGK_SUPPORTS
+from gpom.evaluation.scoring import BGK_SUPPORTS
 from gpom.poses import (
     chain_conditional_covariances,
     dead_reckoning,
@@ -48,7 +48,7 @@ def _baselines(scans, cells, truth, resolution):
     """OctoMap and BGK at their best settings: ``{name: (score, setting)}``."""
     out = {}
     try:
-        from gpom.octomap_baseline import OctoMapBaseline
+        from gpom.baselines.octomap import OctoMapBaseline
 
         best = None
         for miss in (0.4, 0.475):
@@ -99,7 +99,7 @@ def run_rooms3d(
 ) -> dict:
     """Map the 3-D rooms with each sensor, then the LiDAR's dead-reckoned scans; write
     ``metrics.json`` and figures into ``out``."""
-    from gpom.grid import grid_points
+    from gpom.core.grid import grid_points
 
     start = time.perf_counter()
     world = rooms3d.rooms(seed)

@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.baseline import OccupancyGridMap
-from gpom.classifier import Occupancy
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.classifier import Occupancy
+from gpom.core.mapper import GPOccupancyMap
 from gpom.demos.common import ProgressFactory, score, write_json
 from gpom.evaluation import auc, roc_curve
-from gpom.mapper import GPOccupancyMap
 from gpom.sim import laser, streets, visibility, worlds
 
 __all__ = ["NEAR_DATA", "run_street", "run_town"]
@@ -208,7 +208,7 @@ def run_street(
 ) -> dict:
     """Map the street of :func:`gpom.sim.streets.street` (or ``world``, which needs a
     ``"vehicle"`` path) in the dense and the sparse regime; write ``metrics.json`` and figures
-    into ``out``. ``mapper_params`` go to :class:`~gpom.mapper.GPOccupancyMap`."""
+    into ``out``. ``mapper_params`` go to :class:`~gpom.core.mapper.GPOccupancyMap`."""
     return _run_scene(
         "street", streets.street, out, seed, resolution, progress, figures, world, mapper_params
     )

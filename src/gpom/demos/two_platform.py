@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.baseline import OccupancyGridMap
-from gpom.classifier import Occupancy
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.classifier import Occupancy
+from gpom.core.mapper import GPOccupancyMap
+from gpom.core.scan import Scan
 from gpom.demos.common import ProgressFactory, score, write_json
 from gpom.evaluation import auc
-from gpom.mapper import GPOccupancyMap
-from gpom.scan import Scan
 from gpom.sim import laser, worlds
 
 __all__ = ["run_two_platform"]

@@ -1,5 +1,5 @@
 """Exploration driven by the map's uncertainty: frontiers, information gains, path costs and the
-next best view, on any 2-D map raster (the GP map's :class:`~gpom.grid.OccupancyGrid`, the
+next best view, on any 2-D map raster (the GP map's :class:`~gpom.core.grid.OccupancyGrid`, the
 log-odds grid, a probability array); the closed loop in the 2-D simulator (:func:`explore`), its
 scores against the world's truth (:func:`score_run`) and its files (:func:`run_explore`, which
 ``gpom explore`` calls); ``docs/explore.md`` gives the definitions."""

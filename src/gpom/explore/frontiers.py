@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from gpom.classifier import Occupancy
+from gpom.core.classifier import Occupancy
 from gpom.errors import InputError
 from gpom.explore.raster import MapRaster, as_raster
 
@@ -89,7 +89,7 @@ def frontier_mask(
 
     Parameters
     ----------
-    map_ : classes ``int [ny, nx]`` (:class:`~gpom.classifier.Occupancy` codes), a probability
+    map_ : classes ``int [ny, nx]`` (:class:`~gpom.core.classifier.Occupancy` codes), a probability
         array ``float [ny, nx]``, or any map :func:`~gpom.explore.raster.as_raster` takes.
     free_threshold, occupied_threshold : for probabilities (default: the map's, else 0.3 / 0.7).
     adjacency : 4 or 8.
@@ -123,7 +123,7 @@ def frontiers(
     Parameters
     ----------
     map_ : classes ``int [ny, nx]``, a probability array, or any map
-        :func:`~gpom.explore.raster.as_raster` takes (an :class:`~gpom.grid.OccupancyGrid`, the
+        :func:`~gpom.explore.raster.as_raster` takes (an :class:`~gpom.core.grid.OccupancyGrid`, the
         log-odds grid, a :class:`~gpom.explore.raster.MapRaster`).
     origin, resolution : lower-left corner and cell size for arrays (default ``(0, 0)``, 1);
         override the map's otherwise.

@@ -6,7 +6,7 @@ sampled every ``step`` metres (default half a cell) out to ``max_range``, and th
 fall in, in order and each once, are the cells the beam passes (a beam through a cell corner may
 skip a cell: the sampling is not an exact traversal). The cell holding the sensor is skipped (the
 robot stands on it). Cells outside the raster have probability ``outside`` (default 0.5: unknown,
-as :meth:`gpom.grid.OccupancyGrid.probability_at` answers); ``outside=None`` ends beams at the
+as :meth:`gpom.core.grid.OccupancyGrid.probability_at` answers); ``outside=None`` ends beams at the
 raster's edge.
 
 **Beam mutual information** (:func:`beam_information`): the Shannon mutual information between
@@ -45,8 +45,8 @@ The gain is ``sum_i max_beams(v_i) * u_i^2 / (u_i + sigma^2)``; with ``measure="
 (the log-odds grid has none).
 
 Why a floor: gpom's GP merges repeated observations of one place into one point with the noise of
-a single observation (:func:`gpom.training.merge`), so a cell already seen keeps the variance its
-neighbourhood's points leave however often it is seen again. Without the floor, that variance,
+a single observation (:func:`gpom.core.training.merge`), so a cell already seen keeps the variance
+its neighbourhood's points leave however often it is seen again. Without the floor, that variance,
 small in each cell but spread over every room seen, outweighs a distant unexplored room
 (``docs/explore.md``).
 """
@@ -273,7 +273,7 @@ def scan_information(
     return float(out[0]) if single else out
 
 
-def _binary_entropy(p: np.ndarray) -> np.ndarray:
+def binary_entropy(p: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         h = -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
     return np.nan_to_num(h, nan=0.0)
@@ -303,7 +303,7 @@ def variance_reduction(
     Parameters
     ----------
     map_ : any map :func:`~gpom.explore.raster.as_raster` takes; ``measure="variance"`` needs its
-        variance (an :class:`~gpom.grid.OccupancyGrid` has it).
+        variance (an :class:`~gpom.core.grid.OccupancyGrid` has it).
     pose : ``(x, y[, heading])``, or ``[N, 2|3]`` poses.
     n_beams, max_range, fov, outside, step, clear_free : as :func:`scan_information`.
     measure : ``"variance"`` (latent variance, its units) or ``"entropy"`` (binary entropy of
@@ -331,7 +331,7 @@ def variance_reduction(
         with np.errstate(invalid="ignore", divide="ignore"):
             weight = np.where(u > 0, u * u / (u + noise_variance), 0.0)
     elif measure == "entropy":
-        weight = _binary_entropy(raster.probability)
+        weight = binary_entropy(raster.probability)
     else:
         raise InputError(f"measure: expected 'variance' or 'entropy', got {measure!r}")
     weight = weight.ravel()

@@ -3,10 +3,11 @@
 :func:`explore` drives a disc robot through a :class:`~gpom.sim.worlds.World`:
 
 1. ``n_initial`` scans at the start pose (turning on the spot) fit the map: the GP map
-   (:class:`~gpom.mapper.GPOccupancyMap`, ``fit``) or the log-odds grid (:class:`IncrementalGrid`).
-   The GP map needs hits and free space: while no scan has a hit (nothing within the laser's
-   range, as at the start of a street), it waits (:func:`first_fit`) and the GP explorer decides
-   on the log-odds grid of the same scans (``gp-variance`` with the grid's entropy);
+   (:class:`~gpom.core.mapper.GPOccupancyMap`, ``fit``) or the log-odds grid
+   (:class:`IncrementalGrid`). The GP map needs hits and free space: while no scan has a hit
+   (nothing within the laser's range, as at the start of a street), it waits (:func:`first_fit`) and
+   the GP explorer decides on the log-odds grid of the same scans (``gp-variance`` with the grid's
+   entropy);
 2. a *decision*: the map is sampled on the decision raster (``resolution``, over the world's
    extent, the search area) and the policy picks a goal (:data:`POLICIES`;
    :func:`~gpom.explore.planning.next_best_view`, or a random frontier);
@@ -50,14 +51,14 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from gpom.baseline import OccupancyGridMap
+from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.geometry import wrap_angle
+from gpom.core.scan import Scan, SensorModel
+from gpom.core.window import LocalWindow
 from gpom.errors import InputError
 from gpom.explore.frontiers import frontiers
 from gpom.explore.planning import NextBestView, next_best_view, path_costs
 from gpom.explore.raster import MapRaster, as_raster
-from gpom.geometry import wrap_angle
-from gpom.replay import LocalWindow
-from gpom.scan import Scan, SensorModel
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
 
@@ -147,18 +148,18 @@ class ExploreConfig:
         ``samples``).
     min_frontier_size : frontier clusters of fewer cells are no candidates.
     gain_beams : beams of the scan the gains assume (None: ``n_beams // 2``).
-    gp : :class:`~gpom.mapper.GPOccupancyMap` settings over :func:`gp_model`'s.
+    gp : :class:`~gpom.core.mapper.GPOccupancyMap` settings over :func:`gp_model`'s.
     max_steps : a hard cap on steps (None: from the budget).
     refit_share : the GP map's tiles are refitted for a decision once the observations added
         near them pass this share of those they were fitted on (0: at every change;
-        :attr:`gpom.map_state.MapState.tolerance`, as ``gpom replay --refit-share``). The
+        :attr:`gpom.core.map_state.MapState.tolerance`, as ``gpom replay --refit-share``). The
         scores (:mod:`.metrics`) map the scans with every tile refitted.
     refit_growth : the GP map is fitted again on every scan so far (hyperparameters and PLSC
-        learnt again, :meth:`~gpom.mapper.GPOccupancyMap.fit`) once their number reaches this
+        learnt again, :meth:`~gpom.core.mapper.GPOccupancyMap.fit`) once their number reaches this
         many times the number of its last fit (:func:`grow_map`; None: never, the first fit's
         are kept); the scores map the scans the same way.
     warm_tiles : while a new fit's decision map is made ready, this many of its tiles with data
-        a scan (:meth:`gpom.replay.LocalWindow.prepare`), the previous map (updated with every
+        a scan (:meth:`gpom.core.window.LocalWindow.prepare`), the previous map (updated with every
         scan) serves the decisions, as a robot would keep planning on the old map while a new
         one is fitted beside it. The new map serves once a decision on it would predict at most
         this many tiles more than one on the old map, or at the latest after its tiles to warm
@@ -403,8 +404,8 @@ def collides(world: World, points: np.ndarray, radius: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- maps
 class IncrementalGrid:
-    """The log-odds grid (:class:`~gpom.baseline.OccupancyGridMap`'s update rule) over fixed
-    ``bounds``, one scan at a time: the same log-odds as one ``fit`` on all the scans (each
+    """The log-odds grid (:class:`~gpom.baselines.log_odds.OccupancyGridMap`'s update rule) over
+    fixed ``bounds``, one scan at a time: the same log-odds as one ``fit`` on all the scans (each
     scan's update is ``l_free`` / ``l_occ`` per touched cell, clamped after each scan)."""
 
     def __init__(self, bounds, resolution: float, **grid_params) -> None:
@@ -438,12 +439,12 @@ class IncrementalGrid:
 
 
 def gp_model(random_state: int = 0, **overrides):
-    """The :class:`~gpom.mapper.GPOccupancyMap` the explorer and the scores use: defaults, free
+    """The :class:`~gpom.core.mapper.GPOccupancyMap` the explorer and the scores use: defaults, free
     points merged on 0.2 m cells (``free_merge_resolution``, ``docs/growth.md``: a whole-map
     query after a few scans costs a third of the default's on a floor plan, at about the same
     share classified correctly), a tile cache holding every tile of a small world (a whole-map
     query refits only the tiles the last scans touched) and one process."""
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.mapper import GPOccupancyMap
 
     params = dict(random_state=random_state, free_merge_resolution=0.2, tile_cache=4096, n_jobs=1)
     params.update(overrides)
@@ -454,8 +455,8 @@ def grow_map(
     model, scans: list[Scan], done: int, upto: int, fitted_at: int, growth: float | None
 ) -> int:
     """Add ``scans[done:upto]`` to ``model`` (last fitted on the first ``fitted_at`` scans) as
-    the explorer does: by :meth:`~gpom.mapper.GPOccupancyMap.update`, and by a whole
-    :meth:`~gpom.mapper.GPOccupancyMap.fit` on every scan so far once their number reaches
+    the explorer does: by :meth:`~gpom.core.mapper.GPOccupancyMap.update`, and by a whole
+    :meth:`~gpom.core.mapper.GPOccupancyMap.fit` on every scan so far once their number reaches
     ``growth`` times ``fitted_at``: with ``growth`` 2 a map of 4 scans is fitted again at 8,
     16, 32, ... scans, so the hyperparameters and the PLSC follow the world as it is seen, at a
     cost that grows linearly with the scans (None: updates only). Returns the number of scans
@@ -476,7 +477,7 @@ def grow_map(
 
 def first_fit(scans: list[Scan], n_initial: int) -> int | None:
     """The scans of the map's first fit: the first ``n_initial``, or more until one of them has
-    a hit (:meth:`~gpom.scan.Scan.hit_mask`: the GP map needs hits and free space); None while
+    a hit (:meth:`~gpom.core.scan.Scan.hit_mask`: the GP map needs hits and free space); None while
     none has."""
     for k, scan in enumerate(scans):
         if scan.hit_mask().any():
@@ -486,7 +487,7 @@ def first_fit(scans: list[Scan], n_initial: int) -> int | None:
 
 def _decision_raster(model, window, bounds, blockers) -> MapRaster:
     """The map a decision is made on: the GP map's ``window`` over ``bounds``
-    (:meth:`gpom.replay.LocalWindow.region`: only tiles refitted since the last decision are
+    (:meth:`gpom.core.window.LocalWindow.region`: only tiles refitted since the last decision are
     predicted again), or the grid; cells where the robot was blocked set occupied."""
     raster = model.raster() if window is None else as_raster(window.region(bounds))
     if not blockers:

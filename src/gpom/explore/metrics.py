@@ -35,10 +35,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from gpom.classifier import Occupancy
+from gpom.core.classifier import Occupancy
+from gpom.core.grid import grid_shape
 from gpom.errors import InputError
 from gpom.evaluation import roc_auc_score
-from gpom.explore.gain import _binary_entropy
+from gpom.explore.gain import binary_entropy
 from gpom.explore.loop import (
     GRID_THRESHOLDS,
     ExploreRun,
@@ -47,7 +48,6 @@ from gpom.explore.loop import (
     gp_model,
     grow_map,
 )
-from gpom.grid import grid_shape
 from gpom.sim.worlds import World
 
 __all__ = ["LEVELS", "MapScores", "checkpoints", "metres_to", "reachable_area", "score_run"]
@@ -162,7 +162,7 @@ def _scores(p, classes, truth, area):
     right = np.where(t, c == Occupancy.OCCUPIED, c == Occupancy.FREE)
     auc = roc_auc_score(t, pa) if 0 < t.sum() < t.size else float("nan")
     nll = float(-np.mean(np.where(t, np.log(pa), np.log1p(-pa))))
-    h = _binary_entropy(pa)
+    h = binary_entropy(pa)
     return float(right.mean()), float(auc), nll, float(h.sum())
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.explore.gain import _binary_entropy
+from gpom.explore.gain import binary_entropy
 from gpom.explore.loop import (
     Decision,
     ExploreConfig,
@@ -25,7 +25,7 @@ from gpom.explore.loop import (
     load_world,
 )
 from gpom.explore.metrics import score_run
-from gpom.io._atomic import write_text
+from gpom.utils.files import write_text
 
 __all__ = ["Frame", "run_explore", "save_explore_animation", "save_snapshot"]
 
@@ -53,7 +53,7 @@ def _frame(dec: Decision, run: ExploreRun) -> Frame:
         unc, label = r.variance, "GP latent variance"
     else:
         p = np.clip(r.probability, 1e-9, 1 - 1e-9)
-        unc, label = _binary_entropy(p), "entropy [nats]"
+        unc, label = binary_entropy(p), "entropy [nats]"
     return Frame(
         step=dec.step,
         metres=dec.metres,
@@ -101,12 +101,12 @@ def _draw(axes, f: Frame, world_extent, vmax_unc: float):
 
 def save_snapshot(path: Path, frame: Frame, world_extent, vmax_unc: float) -> Path:
     """One decision as a PNG (map, uncertainty, robot, path, goal)."""
-    from gpom.plotting import _plt, _save
+    from gpom.plotting import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     _draw(axes, frame, world_extent, vmax_unc)
-    _save(fig, Path(path))
+    save_figure(fig, Path(path))
     plt.close(fig)
     return Path(path)
 
@@ -116,9 +116,9 @@ def save_explore_animation(path: Path, frames: list[Frame], world_extent, vmax_u
     :func:`gpom.plotting.save_animation` writes the replay's."""
     from matplotlib import animation
 
-    from gpom.plotting import _plt
+    from gpom.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     path = Path(path)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     anim = animation.FuncAnimation(

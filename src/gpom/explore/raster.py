@@ -1,10 +1,11 @@
 """One view of a 2-D map raster for exploration: probability, optional variance, origin, cell size.
 
-The GP map's :class:`~gpom.grid.OccupancyGrid`, the log-odds grid
-(:class:`~gpom.baseline.OccupancyGridMap` or its :class:`~gpom.baseline.GridProbability`), a
-``map.npz`` loaded with :func:`gpom.io.outputs.load_npz` and a bare probability array all become a
-:class:`MapRaster`, so frontiers, information gains and path costs have one definition for every
-map. Row 0 is the lowest y; ``origin`` is the lower-left corner of cell ``[0, 0]``.
+The GP map's :class:`~gpom.core.grid.OccupancyGrid`, the log-odds grid
+(:class:`~gpom.baselines.log_odds.OccupancyGridMap` or its
+:class:`~gpom.baselines.log_odds.GridProbability`), a ``map.npz`` loaded with
+:func:`gpom.io.outputs.load_npz` and a bare probability array all become a :class:`MapRaster`, so
+frontiers, information gains and path costs have one definition for every map. Row 0 is the lowest
+y; ``origin`` is the lower-left corner of cell ``[0, 0]``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpom.classifier import Occupancy, classify
+from gpom.core.classifier import Occupancy, classify
 from gpom.errors import InputError
 
 __all__ = ["FREE_THRESHOLD", "OCCUPIED_THRESHOLD", "MapRaster", "as_raster"]
@@ -76,7 +77,7 @@ class MapRaster:
 
     @property
     def classes(self) -> np.ndarray:
-        """:class:`~gpom.classifier.Occupancy` codes ``int8 [ny, nx]`` (0 free, 1 occupied,
+        """:class:`~gpom.core.classifier.Occupancy` codes ``int8 [ny, nx]`` (0 free, 1 occupied,
         2 unknown)."""
         return classify(self.probability, *self.thresholds)
 
@@ -121,9 +122,10 @@ def as_raster(
 
     Parameters
     ----------
-    map_ : a :class:`MapRaster`, an :class:`~gpom.grid.OccupancyGrid` (probability, variance and
-        thresholds taken from it), a :class:`~gpom.baseline.GridProbability` or fitted
-        :class:`~gpom.baseline.OccupancyGridMap`, or a probability array ``[ny, nx]``.
+    map_ : a :class:`MapRaster`, an :class:`~gpom.core.grid.OccupancyGrid` (probability, variance
+    and
+        thresholds taken from it), a :class:`~gpom.baselines.log_odds.GridProbability` or fitted
+        :class:`~gpom.baselines.log_odds.OccupancyGridMap`, or a probability array ``[ny, nx]``.
     origin, resolution : for an array (default ``(0, 0)`` and ``1``); override the map's otherwise.
     variance : variance ``[ny, nx]`` to attach (overrides the map's).
     thresholds : ``(free, occupied)`` (default: the map's, else ``(0.3, 0.7)``). The log-odds

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.geometry import MAX_COORDINATE
 from gpom.errors import InputError
-from gpom.geometry import MAX_COORDINATE
 
 __all__ = [
     "MAX_POSE_XY",
@@ -39,7 +39,8 @@ ZIP_MAGIC = b"PK\x03\x04"
 GZIP_MAGIC = b"\x1f\x8b"
 
 MAX_POSE_XY = MAX_COORDINATE
-"""Largest sane ``|x|`` or ``|y|`` of a pose in a log [m]: :data:`gpom.geometry.MAX_COORDINATE`."""
+"""Largest sane ``|x|`` or ``|y|`` of a pose in a log [m]:
+:data:`gpom.core.geometry.MAX_COORDINATE`."""
 
 
 def _zip_member(zf: zipfile.ZipFile, path: Path, suffixes: tuple[str, ...]) -> str:

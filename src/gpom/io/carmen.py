@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.geometry import compose, inverse
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.geometry import compose, inverse
 from gpom.io._text import (
     MAX_POSE_XY,
     AbsurdPose,
@@ -50,7 +51,6 @@ from gpom.io._text import (
     text_lines,
 )
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
-from gpom.scan import Scan, SensorModel
 
 __all__ = ["read_carmen", "write_carmen"]
 

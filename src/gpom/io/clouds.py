@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.geometry import quaternion_rpy, rotation_matrix, rotation_rpy
+from gpom.core.scan import SensorModel
 from gpom.errors import InputError
-from gpom.geometry import quaternion_rpy, rotation_matrix, rotation_rpy
 from gpom.io.log import Log
 from gpom.io.pcd import cloud_scan, numbered_files, pcd_points
-from gpom.scan import SensorModel
 
 __all__ = [
     "SCAN_SUFFIXES",

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.scan import Scan
 from gpom.errors import InputError
 from gpom.io._text import AbsurdPose, Line, Tally, open_text, text_lines
 from gpom.io.carmen import (
@@ -41,7 +42,6 @@ from gpom.io.carmen import (
     warn_bad_values,
 )
 from gpom.io.log import NO_RETURN_RANGE, Edge, Log, PoseGraph, mark_no_return, most_common_sensor
-from gpom.scan import Scan
 
 __all__ = ["read_g2o", "write_g2o"]
 

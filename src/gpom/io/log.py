@@ -8,8 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.scan import Scan, SensorModel
 
 __all__ = ["NO_RETURN_RANGE", "Edge", "Log", "NoReturn", "PoseGraph", "detect_no_return"]
 

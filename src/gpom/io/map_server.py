@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.classifier import Occupancy
+from gpom.core.classifier import Occupancy
 from gpom.errors import GpomError, InputError
-from gpom.io._atomic import write_bytes, write_text
+from gpom.utils.files import write_bytes, write_text
 
 __all__ = [
     "FREE_PIXEL",
@@ -80,8 +80,8 @@ def write_map_server(
     Parameters
     ----------
     path : the YAML file to write (e.g. ``out/map.yaml``); the image is ``out/map.pgm``.
-    classes : ``[ny, nx]`` :class:`~gpom.classifier.Occupancy` codes, row 0 the lowest y (as
-        :class:`~gpom.grid.OccupancyGrid` holds them).
+    classes : ``[ny, nx]`` :class:`~gpom.core.classifier.Occupancy` codes, row 0 the lowest y (as
+        :class:`~gpom.core.grid.OccupancyGrid` holds them).
     origin : world position ``[2]`` of the lower-left corner of cell ``[0, 0]``.
     resolution : cell size [m].
     comment : a line written as a YAML comment (e.g. the probability thresholds used).

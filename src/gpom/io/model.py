@@ -10,7 +10,7 @@ hyperparameters and bounds; the noise; the quadrature rule; the PLSC; ``calibrat
 the run's ``info`` (trajectory, bounds, resolution, configuration). The arrays are the training
 points of the map state (``mean``, ``cov``, ``y``, ``scan``, ``weight`` and the merge ``key`` of
 each), the lattice corners and the arrays of ``info``. Loading builds the objects from these
-(:meth:`~gpom.map_state.MapState.restore`: the tile cache empty): the loaded model predicts and
+(:meth:`~gpom.core.map_state.MapState.restore`: the tile cache empty): the loaded model predicts and
 updates exactly as the saved one; nothing in a file chooses what code runs. Loading refuses
 another format version and, by default, another gpom version (a release may change what a
 model computes: refit rather than trust an old file).
@@ -27,7 +27,6 @@ import inspect
 import io
 import json
 import logging
-import pickle
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -37,8 +36,9 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.io._atomic import atomic_open
+from gpom.io.legacy import legacy_loads
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
+from gpom.utils.files import atomic_open
 
 __all__ = ["KERNELS", "MODEL_FORMAT", "SavedModel", "load_model", "model_bytes", "save_model"]
 
@@ -108,9 +108,9 @@ def _plain(value: Any) -> Any:
 
 def _document(model: Any, info: dict) -> tuple[dict, dict[str, np.ndarray]]:
     """The JSON document and the arrays of a fitted model file."""
-    from gpom import __version__
-    from gpom.classifier import PLSC
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.classifier import PLSC
+    from gpom.core.mapper import GPOccupancyMap
+    from gpom.version import __version__
 
     if type(model) is not GPOccupancyMap:
         raise InputError(f"save_model: a {type(model).__name__}, not a GPOccupancyMap")
@@ -319,13 +319,13 @@ class _Reader:
         return array
 
     def model(self, check_version: bool) -> SavedModel:
-        from gpom import __version__
-        from gpom.classifier import PLSC
+        from gpom.core.classifier import PLSC
+        from gpom.core.map_state import MapState
+        from gpom.core.mapper import GPOccupancyMap
+        from gpom.core.tiling import Tiling
+        from gpom.core.training import TrainingSet
         from gpom.kernels import GaussHermite
-        from gpom.map_state import MapState
-        from gpom.mapper import GPOccupancyMap
-        from gpom.tiling import Tiling
-        from gpom.training import TrainingSet
+        from gpom.version import __version__
 
         written = self.doc.get("format")
         if written != MODEL_FORMAT:
@@ -521,10 +521,10 @@ def _tuples(value: Any) -> Any:
 
 def _load_pickle(path: Path, raw: bytes) -> SavedModel:
     """A model file of an earlier gpom (a pickle, format 2)."""
-    from gpom import __version__
+    from gpom.version import __version__
 
     try:
-        payload = pickle.loads(raw)
+        payload = legacy_loads(raw)
     except Exception as exc:  # a pickle can fail in many ways; all mean "not a model file"
         raise InputError(
             f"{path}: not a gpom model file (cannot unpickle: {type(exc).__name__})"

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.grid import OccupancyGrid
 from gpom.errors import InputError
-from gpom.grid import OccupancyGrid
-from gpom.io._atomic import atomic_path
+from gpom.utils.files import atomic_path
 
 __all__ = ["CLAMP", "write_octree"]
 
@@ -27,9 +27,9 @@ CLAMP = 1e-4
 
 def write_octree(out: str | Path, grid: OccupancyGrid) -> list[Path]:
     """Write ``grid`` (3-D) as ``out/map.ot`` and ``out/map.bt``, atomically; returns the paths."""
-    from gpom.octomap_baseline import _import_octomap
+    from gpom.baselines.octomap import import_octomap
 
-    octomap = _import_octomap()
+    octomap = import_octomap()
     if grid.dim != 3:
         raise InputError("octomap output: a 3-D map's (this one is planar)")
     tree = octomap.OcTree(float(grid.resolution))

@@ -1,4 +1,4 @@
-"""The files a map run writes from an :class:`~gpom.grid.OccupancyGrid`, each atomically.
+"""The files a map run writes from an :class:`~gpom.core.grid.OccupancyGrid`, each atomically.
 
 - ``map_server``: ``map.yaml`` + ``map.pgm`` (trinary; ROS and Nav2)
 - ``npz``: ``map.npz``, probability, variance, mean, classes, origin, resolution, thresholds
@@ -26,13 +26,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gpom.core.grid import OccupancyGrid
 from gpom.errors import GpomError, InputError
-from gpom.grid import OccupancyGrid
-from gpom.io._atomic import atomic_open
 from gpom.io.map_server import write_map_server
+from gpom.utils.files import atomic_open
 
 if TYPE_CHECKING:
-    from gpom.training import TrainingSet
+    from gpom.core.training import TrainingSet
 
 __all__ = [
     "OUTPUT_NEEDS",
@@ -171,7 +171,7 @@ def write_outputs(
     """Write the ``outputs`` of ``grid`` into the folder ``out``; returns output -> files.
     ``trajectory [M, d]`` (with ``position_covs [M, d, d]``) and the model's ``training`` points
     go into the figures and the recording."""
-    from gpom import __version__
+    from gpom.version import __version__
 
     out = Path(out)
     files: dict[str, list[Path]] = {}

@@ -2,11 +2,11 @@
 them.
 
 A PCD file holds points ``x y z`` and, in its ``VIEWPOINT`` field (``tx ty tz qw qx qy qz``),
-the pose of the sensor that took them. :func:`read_pcd` reads one as a :class:`~gpom.scan.Scan`
+the pose of the sensor that took them. :func:`read_pcd` reads one as a :class:`~gpom.core.scan.Scan`
 whose pose is the viewpoint (roll, pitch, yaw of its quaternion) and whose beams are the rays
 from the sensor to the points, in the sensor's frame (:func:`cloud_scan`). A point at or
 beyond the sensor's ``max_range`` is a no-return reading: free space along its ray up to the
-sensor's :attr:`~gpom.scan.SensorModel.free_length`, no hit (as la3dm and OctoMap truncate
+sensor's :attr:`~gpom.core.scan.SensorModel.free_length`, no hit (as la3dm and OctoMap truncate
 rays at their maximum range). Points whose coordinates are NaN or inf are dropped, with one
 warning per file.
 
@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.geometry import quaternion_rpy, rotation_matrix, rpy_quaternion
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.geometry import quaternion_rpy, rotation_matrix, rpy_quaternion
 from gpom.io.log import Log
-from gpom.scan import Scan, SensorModel
 
 __all__ = [
     "cloud_scan",
@@ -57,7 +57,7 @@ def cloud_scan(
     timestamp: float | None = None,
     source: str = "points",
 ) -> Scan:
-    """The 3-D :class:`~gpom.scan.Scan` of a point cloud ``points [N, 3]`` taken by a sensor at
+    """The 3-D :class:`~gpom.core.scan.Scan` of a point cloud ``points [N, 3]`` taken by a sensor at
     ``pose`` ``(x, y, z, roll, pitch, yaw)`` (the robot's pose; the sensor's mount on it is
     ``sensor.mount``), points in the ``"world"`` or the ``"sensor"`` frame. Each point becomes
     a beam: its range from the sensor and its azimuth and elevation in the sensor's frame.
@@ -124,7 +124,7 @@ def _load(path: Path):
 def read_pcd(
     path: str | Path, sensor: SensorModel | None = None, points_frame: str = "world"
 ) -> Scan:
-    """The :class:`~gpom.scan.Scan` of one PCD file: its ``x y z`` points seen from its
+    """The :class:`~gpom.core.scan.Scan` of one PCD file: its ``x y z`` points seen from its
     ``VIEWPOINT`` (see the module notes)."""
     path = Path(path)
     data, cloud = _load(path)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.grid import OccupancyGrid
-from gpom.io._atomic import atomic_open
+from gpom.core.grid import OccupancyGrid
+from gpom.utils.files import atomic_open
 
 __all__ = ["read_ply", "write_voxels_ply"]
 

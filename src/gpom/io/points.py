@@ -8,7 +8,7 @@ gzip or zip files. Every error names the file, the line and the field, e.g.
 
 :func:`write_point_predictions` writes ``x,y[,z],p,variance,class`` per point, atomically:
 floats in their shortest exact form (they read back bit for bit), ``class`` as the code of
-:class:`~gpom.classifier.Occupancy` (0 free, 1 occupied, 2 unsure).
+:class:`~gpom.core.classifier.Occupancy` (0 free, 1 occupied, 2 unsure).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.core.geometry import MAX_COORDINATE
 from gpom.errors import InputError
-from gpom.geometry import MAX_COORDINATE
-from gpom.io._atomic import write_text
 from gpom.io._text import open_text, text_lines
+from gpom.utils.files import write_text
 
 __all__ = ["COLUMNS", "read_points", "write_point_predictions"]
 
@@ -147,7 +147,7 @@ def write_point_predictions(
     points : ``[M, 2]`` or ``[M, 3]`` query points.
     p : ``[M]`` probability of occupancy.
     variance : ``[M]`` latent variance.
-    classes : ``[M]`` :class:`~gpom.classifier.Occupancy` codes (0 free, 1 occupied, 2 unsure).
+    classes : ``[M]`` :class:`~gpom.core.classifier.Occupancy` codes (0 free, 1 occupied, 2 unsure).
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] not in (2, 3):

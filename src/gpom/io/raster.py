@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.io._atomic import atomic_path
+from gpom.utils.files import atomic_path
 
 __all__ = ["Raster", "read_geotiff", "write_geotiff"]
 
@@ -46,7 +46,7 @@ def _tifffile():
 @dataclass(frozen=True)
 class Raster:
     """A georeferenced raster: ``image [ny, nx]`` with row 0 the lowest y, as in
-    :class:`~gpom.grid.OccupancyGrid`; ``origin [2]`` its lower-left corner."""
+    :class:`~gpom.core.grid.OccupancyGrid`; ``origin [2]`` its lower-left corner."""
 
     image: np.ndarray
     origin: np.ndarray

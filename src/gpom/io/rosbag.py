@@ -38,8 +38,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from gpom.errors import GpomError, InputError
-from gpom.geometry import (
+from gpom.core.geometry import (
     compose,
     inverse,
     quaternion_rpy,
@@ -47,9 +46,10 @@ from gpom.geometry import (
     rotation_rpy,
     wrap_angle,
 )
+from gpom.core.scan import Scan, SensorModel
+from gpom.errors import GpomError, InputError
 from gpom.io._text import MAX_POSE_XY, AbsurdPose, Tally, counted
 from gpom.io.log import NO_RETURN_RANGE, Log, mark_no_return, most_common_sensor
-from gpom.scan import Scan, SensorModel
 
 __all__ = ["read_rosbag"]
 

@@ -26,12 +26,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gpom.core.grid import OccupancyGrid
 from gpom.errors import GpomError
-from gpom.grid import OccupancyGrid
-from gpom.io._atomic import atomic_path
+from gpom.utils.files import atomic_path
 
 if TYPE_CHECKING:
-    from gpom.replay import Frame
+    from gpom.core.grid import Frame
 
 __all__ = ["MAX_ELLIPSOIDS", "colour_ramp", "write_recording"]
 

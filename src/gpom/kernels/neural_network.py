@@ -10,10 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from gpom.kernels import _arcsine
 from gpom.kernels._arcsine import COMPILED, arcsine_gram, arcsine_gram_gradient
 from gpom.kernels.base import Bounds, Kernel
 
-__all__ = ["NeuralNetworkKernel"]
+__all__ = ["NeuralNetworkKernel", "kernel_code"]
+
+
+def kernel_code() -> str:
+    """Which code computes the NN kernel's Gram matrices here: ``"numba X.Y"`` (compiled,
+    ``gpom[fast]``) or ``"numpy"``."""
+    return f"numba {_arcsine.numba.__version__}" if COMPILED else "numpy"
 
 
 class NeuralNetworkKernel(Kernel):

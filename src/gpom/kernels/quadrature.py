@@ -27,15 +27,29 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 
-if TYPE_CHECKING:
-    from gpom.kernels.base import Kernel
-
 __all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "spread"]
+
+
+class Kernel(Protocol):
+    """What the quadrature needs of a covariance function (:class:`gpom.kernels.base.Kernel`
+    has it; this module sits below it): values and gradients at point inputs, its diagonal, its
+    log hyperparameters ``theta`` and the length its nodes are chosen against."""
+
+    theta: np.ndarray
+
+    def __call__(
+        self, X: np.ndarray, Y: np.ndarray | None = None, eval_gradient: bool = False
+    ) -> Any: ...
+
+    def diag(self, X: np.ndarray, eval_gradient: bool = False) -> Any: ...
+
+    def quadrature_scale(self) -> float | None: ...
+
 
 _BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at once
 

@@ -3,7 +3,7 @@
 - :func:`cast_rays`: exact grid traversal (Amanatides & Woo, 1987), vectorised over all rays: the
   range is the distance to the boundary of the first occupied cell the ray enters.
 - :func:`poses_along`: poses every ``spacing`` metres along a polyline, heading along it.
-- :func:`simulate_scans`: noisy :class:`~gpom.scan.Scan` objects from true poses.
+- :func:`simulate_scans`: noisy :class:`~gpom.core.scan.Scan` objects from true poses.
 - :class:`SensingRegime` and the named regimes :data:`DENSE`, :data:`SPARSE` (the street) and
   :data:`TWO_PLATFORM_REGIMES` (the two-platform yard).
 """
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpom.core.geometry import beam_points, wrap_angle
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.geometry import beam_points, wrap_angle
-from gpom.scan import Scan, SensorModel
 from gpom.sim.worlds import World
 
 __all__ = [
@@ -227,7 +227,7 @@ def simulate_scans(
 
     Returns
     -------
-    scans : list of ``M`` :class:`~gpom.scan.Scan`.
+    scans : list of ``M`` :class:`~gpom.core.scan.Scan`.
     """
     poses = np.asarray(poses, dtype=float)
     if poses.ndim == 1 and poses.shape == (3,):

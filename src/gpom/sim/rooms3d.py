@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gpom.core.geometry import beam_points, directions, rotation_matrix
+from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
-from gpom.geometry import beam_points, directions, rotation_matrix
-from gpom.scan import Scan, SensorModel
 
 __all__ = [
     "DEPTH",

@@ -3,11 +3,11 @@ each cell lies from them, which cells it could not see (the occluded cells, by k
 best score a map could reach that is perfect near the data and knows nothing beyond it.
 
 The rasters here are ``[ny, nx]`` on a grid given by its lower-left corner ``origin``, cell size
-``resolution`` and ``shape`` (row 0 at the lowest y), as :class:`gpom.grid.OccupancyGrid` and
-:class:`gpom.baseline.OccupancyGridMap` lay theirs out.
+``resolution`` and ``shape`` (row 0 at the lowest y), as :class:`gpom.core.grid.OccupancyGrid` and
+:class:`gpom.baselines.log_odds.OccupancyGridMap` lay theirs out.
 
 - *Observed* cells: a beam passed through or ended in them, as the occupancy grid traces beams
-  (:attr:`gpom.baseline.OccupancyGridMap.observed_`).
+  (:attr:`gpom.baselines.log_odds.OccupancyGridMap.observed_`).
 - *Visible* cells (:func:`visible_cells`): in the line of sight of a scan, within its sensor's
   range and field of view; a cell seen from a pose but missed by its beams lies *between beams*.
 - *Occluded* cells: neither observed nor visible, hidden from every pose: inside buildings,
@@ -21,9 +21,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from gpom.core.geometry import beam_points, wrap_angle
+from gpom.core.scan import Scan
 from gpom.errors import InputError
-from gpom.geometry import beam_points, wrap_angle
-from gpom.scan import Scan
 from gpom.sim.laser import cast_rays
 from gpom.sim.worlds import World
 

@@ -88,7 +88,8 @@ def rotation_rpy(R: np.ndarray) -> np.ndarray:
 
 def quaternion_rpy(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw ``[..., 3]`` of unit quaternions ``(w, x, y, z) [..., 4]`` (normalised
-    first), so that :func:`gpom.geometry.rotation_matrix` of them is the quaternion's rotation."""
+    first), so that :func:`gpom.core.geometry.rotation_matrix` of them is the quaternion's
+    rotation."""
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)

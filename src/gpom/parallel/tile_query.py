@@ -1,10 +1,10 @@
 """A map query run tile by tile: a fitted model sampled on a grid (:func:`predict_grid`, in
-bands of rows) or at points (:func:`predict_tiles`), on a backend (:mod:`gpom.backends`), each
-finished tile kept in a :class:`~gpom.tile_store.TileStore` so that a run that was stopped
-resumes where it was.
+bands of rows) or at points (:func:`predict_tiles`), on a backend (:mod:`gpom.parallel.backends`),
+each finished tile kept in a :class:`~gpom.parallel.tile_store.TileStore` so that a run that was
+stopped resumes where it was.
 
-Tiles are independent units of work (:meth:`gpom.mapper.GPOccupancyMap.tiles`,
-:meth:`~gpom.mapper.GPOccupancyMap.predict_tile`): a tile's result depends only on the fitted
+Tiles are independent units of work (:meth:`gpom.core.mapper.GPOccupancyMap.tiles`,
+:meth:`~gpom.core.mapper.GPOccupancyMap.predict_tile`): a tile's result depends only on the fitted
 model and its query points. Every tile is computed with one BLAS thread (parallelism is across
 tiles), so its bits do not depend on the backend or the number of workers either; a map
 assembled from tiles computed by a killed run and by its restart is the map of an uninterrupted
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from gpom.backends import Runner, Task, choose_backend
-from gpom.grid import OccupancyGrid, grid_shape
-from gpom.tile_store import TileStore, grid_key, model_digest
+from gpom.core.grid import OccupancyGrid, grid_shape
+from gpom.parallel.backends import Runner, Task, choose_backend
+from gpom.parallel.tile_store import TileStore, grid_key, model_digest
 
 __all__ = [
     "predict_grid",
@@ -154,7 +154,7 @@ def predict_tiles(
 
     Parameters
     ----------
-    model : a fitted :class:`~gpom.mapper.GPOccupancyMap`.
+    model : a fitted :class:`~gpom.core.mapper.GPOccupancyMap`.
     points : query points ``[M, 2]``.
     workers, executor : how many processes, and which backend (``auto``: ``dask`` when a
         ``scheduler`` is given, ``process`` when ``workers > 1``, else ``serial``).
@@ -203,7 +203,7 @@ def predict_grid(
     progress: Progress | None = None,
 ) -> OccupancyGrid:
     """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
-    :meth:`~gpom.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
+    :meth:`~gpom.core.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
     tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
     in bands of whole rows (3-D: slabs of whole layers of voxels; :data:`BAND_CELLS`), so
     memory beyond the grid's own arrays is bounded by a band. The parameters not listed are

@@ -21,9 +21,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gpom.core.geometry import beam_points
+from gpom.core.scan import Scan
 from gpom.errors import InputError, NotFittedError
-from gpom.geometry import beam_points
-from gpom.scan import Scan
 
 __all__ = ["GridProbability", "OccupancyGridMap"]
 

@@ -15,7 +15,7 @@ from typing import Any
 from gpom.errors import InputError
 
 
-class _Bar:
+class Bar:
     """A one-line progress bar on stderr (no dependencies)."""
 
     def __init__(self, label: str, enabled: bool = True) -> None:
@@ -59,7 +59,7 @@ _COUNTED = {
 }  # a bar (of these), not a timer
 
 
-class _Display:
+class Display:
     """Shows a run's progress on stderr: tqdm bars on a terminal (a plain bar without tqdm),
     a line per step otherwise, nothing when quiet."""
 
@@ -98,7 +98,7 @@ class _Display:
                 print(f"gpom: {label}...", file=sys.stderr, flush=True)
             return
         if self.tqdm is None:
-            self.bar = _Bar(label) if stage in _COUNTED else None
+            self.bar = Bar(label) if stage in _COUNTED else None
             if stage not in _COUNTED:
                 print(f"{label}...", file=sys.stderr, flush=True)
             return
@@ -156,7 +156,7 @@ class _Display:
 
 
 class _LogHandler(logging.Handler):
-    def __init__(self, display: _Display) -> None:
+    def __init__(self, display: Display) -> None:
         super().__init__()
         self.display = display
 
@@ -167,9 +167,9 @@ class _LogHandler(logging.Handler):
             self.handleError(record)
 
 
-def _setup_logging(args: argparse.Namespace, display: _Display | None = None) -> None:
-    level = logging.INFO if _flag(args, "verbose") else logging.WARNING
-    if _flag(args, "quiet"):
+def setup_logging(args: argparse.Namespace, display: Display | None = None) -> None:
+    level = logging.INFO if flag(args, "verbose") else logging.WARNING
+    if flag(args, "quiet"):
         level = logging.ERROR
     root = logging.getLogger()
     for h in list(root.handlers):  # an earlier command's (a program may call main twice)
@@ -184,7 +184,7 @@ def _setup_logging(args: argparse.Namespace, display: _Display | None = None) ->
     root.setLevel(level)
 
 
-def _flag(args: argparse.Namespace, name: str) -> bool:
+def flag(args: argparse.Namespace, name: str) -> bool:
     return bool(getattr(args, name, False))
 
 
@@ -231,7 +231,7 @@ def _yaml_value(text: str) -> Any:
         return text
 
 
-def _settings(args: argparse.Namespace, cls: type, flags: dict[str, str], positional: str):
+def settings_from(args: argparse.Namespace, cls: type, flags: dict[str, str], positional: str):
     from gpom.config import load_yaml, resolve
 
     layers = []
@@ -242,14 +242,14 @@ def _settings(args: argparse.Namespace, cls: type, flags: dict[str, str], positi
 
 
 # -- printing --------------------------------------------------------------------------------------
-def _show_path(path: Path) -> str:
+def show_path(path: Path) -> str:
     try:
         return os.path.relpath(path)
     except ValueError:  # pragma: no cover - another drive on Windows
         return str(path)
 
 
-def _print_summary(result, command: str) -> None:
+def print_summary(result, command: str) -> None:
     s = result.summary()
     g = s["grid"]
     size = " x ".join(str(n) for n in g["shape"][::-1])
@@ -284,7 +284,7 @@ def _print_summary(result, command: str) -> None:
     spans = ", ".join(f"{a} {ext[k]:g} .. {ext[d + k]:g} m" for k, a in enumerate("xyz"[:d]))
     print(f"  extent {spans}")
     if "score" in s:
-        from gpom.pipeline import SCORED
+        from gpom.evaluation.scoring import SCORED
 
         sc = s["score"]
         n = sc["n_held_out_scans"]
@@ -300,10 +300,10 @@ def _print_summary(result, command: str) -> None:
                     f"NLL {r['nll']:.3f}, ECE {r['ece']:.3f}"
                 )
     for kind, paths in result.files.items():
-        print(f"  {kind:11s} {' '.join(_show_path(p) for p in paths)}")
+        print(f"  {kind:11s} {' '.join(show_path(p) for p in paths)}")
 
 
-def _help(cls: type, key: str) -> str:
+def field_help(cls: type, key: str) -> str:
     from dataclasses import fields
 
     from gpom.config.layers import show_value
@@ -341,19 +341,19 @@ def common_parser() -> argparse.ArgumentParser:
     return common
 
 
-def _add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
+def add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
     """Flags that map and query share."""
     p.add_argument("--config", metavar="FILE", help="YAML settings (flags override them)")
-    p.add_argument("--out", metavar="DIR", help=_help(cls, "out"))
-    p.add_argument("--resolution", metavar="M", help=_help(cls, "resolution"))
-    p.add_argument("--region", metavar="X0,Y0,X1,Y1", help=_help(cls, "region"))
-    p.add_argument("--thresholds", metavar="FREE,OCC", help=_help(cls, "thresholds"))
-    p.add_argument("--workers", metavar="N", help=_help(cls, "workers"))
-    p.add_argument("--executor", metavar="NAME", help=_help(cls, "executor"))
-    p.add_argument("--scheduler", metavar="ADDRESS", help=_help(cls, "scheduler"))
-    p.add_argument("--outputs", metavar="LIST", help=_help(cls, "outputs"))
+    p.add_argument("--out", metavar="DIR", help=field_help(cls, "out"))
+    p.add_argument("--resolution", metavar="M", help=field_help(cls, "resolution"))
+    p.add_argument("--region", metavar="X0,Y0,X1,Y1", help=field_help(cls, "region"))
+    p.add_argument("--thresholds", metavar="FREE,OCC", help=field_help(cls, "thresholds"))
+    p.add_argument("--workers", metavar="N", help=field_help(cls, "workers"))
+    p.add_argument("--executor", metavar="NAME", help=field_help(cls, "executor"))
+    p.add_argument("--scheduler", metavar="ADDRESS", help=field_help(cls, "scheduler"))
+    p.add_argument("--outputs", metavar="LIST", help=field_help(cls, "outputs"))
     p.add_argument(
-        "--keep-tiles", action="store_const", const="true", help=_help(cls, "keep_tiles")
+        "--keep-tiles", action="store_const", const="true", help=field_help(cls, "keep_tiles")
     )
     p.add_argument(
         "--set",
@@ -363,12 +363,12 @@ def _add_run_flags(p: argparse.ArgumentParser, cls: type) -> None:
     )
 
 
-def _add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
+def add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
     """Flags that map and replay share."""
     p.add_argument("log", nargs="?", metavar="LOG", help="the log file or ROS 2 bag folder")
-    p.add_argument("--format", metavar="NAME", help=_help(cls, "format"))
-    p.add_argument("--poses", metavar="SOURCE", help=_help(cls, "poses"))
-    p.add_argument("--pose-covariance", metavar="KIND", help=_help(cls, "pose_covariance"))
+    p.add_argument("--format", metavar="NAME", help=field_help(cls, "format"))
+    p.add_argument("--poses", metavar="SOURCE", help=field_help(cls, "poses"))
+    p.add_argument("--pose-covariance", metavar="KIND", help=field_help(cls, "pose_covariance"))
     p.add_argument(
         "--sensor",
         metavar="KEY=V,...",
@@ -376,27 +376,27 @@ def _add_log_flags(p: argparse.ArgumentParser, cls: type) -> None:
         "no_return_range "
         "(default: what the log says)",
     )
-    p.add_argument("--stride", metavar="N", help=_help(cls, "stride"))
-    p.add_argument("--max-scans", metavar="N", help=_help(cls, "max_scans"))
-    p.add_argument("--tile-size", metavar="M", help=_help(cls, "model.tile_size"))
-    p.add_argument("--max-points", metavar="N", help=_help(cls, "model.max_points"))
-    p.add_argument("--split-points", metavar="N", help=_help(cls, "model.split_points"))
-    p.add_argument("--seed", metavar="N", help=_help(cls, "model.seed"))
+    p.add_argument("--stride", metavar="N", help=field_help(cls, "stride"))
+    p.add_argument("--max-scans", metavar="N", help=field_help(cls, "max_scans"))
+    p.add_argument("--tile-size", metavar="M", help=field_help(cls, "model.tile_size"))
+    p.add_argument("--max-points", metavar="N", help=field_help(cls, "model.max_points"))
+    p.add_argument("--split-points", metavar="N", help=field_help(cls, "model.split_points"))
+    p.add_argument("--seed", metavar="N", help=field_help(cls, "model.seed"))
     p.add_argument(
-        "--save-model", action="store_const", const="true", help=_help(cls, "save_model")
+        "--save-model", action="store_const", const="true", help=field_help(cls, "save_model")
     )
-    p.add_argument("--prior", metavar="MODEL.gpom", help=_help(cls, "prior"))
+    p.add_argument("--prior", metavar="MODEL.gpom", help=field_help(cls, "prior"))
     p.add_argument(
-        "--allow-pickle", action="store_const", const="true", help=_help(cls, "allow_pickle")
+        "--allow-pickle", action="store_const", const="true", help=field_help(cls, "allow_pickle")
     )
-    _add_run_flags(p, cls)
+    add_run_flags(p, cls)
 
 
 def run_pipeline(args: argparse.Namespace, command: str, config, run, read_label: str) -> int:
     """Run ``run(config, progress=...)`` (:func:`gpom.pipeline.map_log` or
     :func:`gpom.pipeline.query_model`) with a display, then print its summary."""
-    display = _Display(_flag(args, "quiet"), read_label)
-    _setup_logging(args, display)
+    display = Display(flag(args, "quiet"), read_label)
+    setup_logging(args, display)
     try:
         result = run(config, progress=display)
     except KeyboardInterrupt:
@@ -404,13 +404,13 @@ def run_pipeline(args: argparse.Namespace, command: str, config, run, read_label
         from gpom.pipeline import output_folder
 
         print(
-            f"gpom: interrupted; finished work is kept in {_show_path(output_folder(config))}"
+            f"gpom: interrupted; finished work is kept in {show_path(output_folder(config))}"
             "/tiles: run the same command again to resume",
             file=sys.stderr,
         )
         return 130
     finally:
         display.close()
-    if not _flag(args, "quiet"):
-        _print_summary(result, command)
+    if not flag(args, "quiet"):
+        print_summary(result, command)
     return 0

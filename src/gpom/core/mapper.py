@@ -1,33 +1,37 @@
 """The Bayesian occupancy map estimator: ``GPOccupancyMap().fit(scans)``, then predict anywhere.
 
-The pipeline of DESIGN.md section 1, from :mod:`gpom.training` (labelled Gaussian inputs) through
-hyperparameter learning on a dense sub-region (:func:`gpom.gp.optimize_hyperparameters`), the
-PLSC fitted on that region's leave-one-out predictions (:mod:`gpom.classifier`), to tiled local
-inference (:mod:`gpom.tiling`, :class:`gpom.gp.LocalGP`) at any set of query points.
+The pipeline of DESIGN.md section 1, from :mod:`gpom.core.training` (labelled Gaussian inputs)
+through hyperparameter learning on a dense sub-region
+(:func:`gpom.core.gp.optimize_hyperparameters`), the PLSC fitted on that region's leave-one-out
+predictions (:mod:`gpom.core.classifier`), to tiled local inference (:mod:`gpom.core.tiling`,
+:class:`gpom.core.gp.LocalGP`) at any set of query points.
 """
 
 from __future__ import annotations
 
 import copy
 import logging
-import warnings
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
-from gpom.classifier import PLSC, classify
-from gpom.errors import ConvergenceWarning, InputError, NotFittedError
-from gpom.evaluation import HeldOutPoints, uniform_held_out_points
-from gpom.geometry import MAX_COORDINATE
-from gpom.gp import LocalGP, jitter_reported, optimize_hyperparameters
-from gpom.grid import OccupancyGrid, grid_points
-from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
-from gpom.map_state import TILE_CACHE, MapState
-from gpom.quadtree import TileTree, build_tile_tree
-from gpom.scan import Scan
-from gpom.tiling import Tiling, blend, stratified_subsample, unique_indices
-from gpom.training import (
+from gpom.core.calibration import (
+    Calibration,
+    calibrate,
+    calibration_folds,
+    fold_calibration,
+    refresh_calibration,
+)
+from gpom.core.classifier import classify
+from gpom.core.geometry import MAX_COORDINATE
+from gpom.core.gp import LocalGP, jitter_reported, optimize_hyperparameters
+from gpom.core.grid import OccupancyGrid, grid_points
+from gpom.core.map_state import TILE_CACHE, MapState
+from gpom.core.quadtree import TileTree, build_tile_tree
+from gpom.core.scan import Scan
+from gpom.core.tiling import Tiling, blend, stratified_subsample, unique_indices
+from gpom.core.training import (
     Lattice,
     TrainingSet,
     cell_sizes,
@@ -38,13 +42,11 @@ from gpom.training import (
     require_points,
     training_point_sets,
 )
+from gpom.errors import InputError, NotFittedError
+from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
+from gpom.utils.processes import single_blas_thread
 
 __all__ = [
-    "CALIBRATION_BLOCK",
-    "CALIBRATION_EVERY",
-    "CALIBRATION_POINTS",
-    "CALIBRATION_TILES",
-    "MIN_CALIBRATION_POINTS",
     "GPOccupancyMap",
     "default_kernel",
 ]
@@ -52,45 +54,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
-#: What calibrates the PLSC: ``(training set less some scans, those scans' test points)``, or
-#: a list of such folds.
-Calibration = tuple[TrainingSet, HeldOutPoints] | list[tuple[TrainingSet, HeldOutPoints]]
-
-#: The PLSC is calibrated on scans the map has not seen: every ``CALIBRATION_EVERY``-th block
-#: of ``CALIBRATION_BLOCK`` consecutive scans (fewer in a short log: ``len // EVERY``) is kept
-#: out of a second map; the PLSC is fitted on that map's predictions at those scans' points.
-#: Scans seen again later by the robot look as a new pass does, not as a neighbour of the
-#: same pass: leave-one-out predictions (the fallback, under ``2 * CALIBRATION_EVERY`` scans)
-#: are over-confident there and under-confident in the free space far from walls.
-CALIBRATION_EVERY = 10
-CALIBRATION_BLOCK = 40
-#: At most this many calibration points, drawn at random, are predicted, from at most
-#: ``CALIBRATION_TILES`` tiles (the points of the first tiles a random order meets: an outdoor
-#: log's long beams spread their points thinly over many tiles).
-CALIBRATION_POINTS = 4000
-CALIBRATION_TILES = 500
-#: Fewer held-out points than this with data near them: leave-one-out predictions instead.
-MIN_CALIBRATION_POINTS = 100
-#: A log too short for held-out blocks, of at least ``MIN_FOLD_SCANS`` scans, is calibrated by
-#: cross-fitting in up to ``CALIBRATION_FOLDS`` folds (:func:`_calibration_folds`): each fold's
-#: held-out points predicted by a map of the other scans. Measured on la3dm's ``sim_structured``
-#: (``docs/3d.md``), the leave-one-out predictions at training points left ECE 0.28 at held-out
-#: points.
-CALIBRATION_FOLDS = 4
-MIN_FOLD_SCANS = 4
 
 
-def _one_blas_thread():
-    """Tile-sized linear algebra runs fastest on one BLAS thread: several threads on matrices
-    of a few hundred rows spend their time competing (a 150-point Cholesky took 0.14 s instead
-    of a millisecond while another process was busy)."""
-    global _CONTROLLER
-    if _CONTROLLER is None:  # inspecting the loaded libraries is the slow part: do it once
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+class TileFit(NamedTuple):
+    """A tile's fitted GP as the map state keeps it: the tree of its GPs (None: no data, the
+    prior) and what kind of tile it is (``"empty_tiles"``, ``"single_class_tiles"`` or None),
+    as the query's counts name it."""
 
-
-_CONTROLLER: ThreadpoolController | None = None
+    tree: TileTree | None
+    kind: str | None
 
 
 def default_kernel() -> NeuralNetworkKernel:
@@ -107,42 +79,6 @@ def default_kernel() -> NeuralNetworkKernel:
     return NeuralNetworkKernel(bias=10.0, bias_bounds="fixed", variance_bounds=(0.1, 100.0))
 
 
-def _tile_code(tiles: np.ndarray) -> np.ndarray:
-    """One integer per tile index ``[K, d]`` (for set operations on tiles): 32 bits an axis in
-    2-D, 21 in 3-D."""
-    tiles = tiles.astype(np.int64)
-    if tiles.shape[1] == 2:
-        return (tiles[:, 0] << 32) + (tiles[:, 1] & 0xFFFFFFFF)
-    code = np.zeros(len(tiles), dtype=np.int64)
-    for k in range(tiles.shape[1]):
-        code = (code << 21) | (tiles[:, k] & 0x1FFFFF)
-    return code
-
-
-def _calibration_scans(n_scans: int) -> np.ndarray | None:
-    """Which of ``n_scans`` consecutive scans calibrate the PLSC (a boolean mask; None when
-    too few to spare any): every :data:`CALIBRATION_EVERY`-th block, from the first."""
-    if n_scans < 2 * CALIBRATION_EVERY:
-        return None
-    block = min(CALIBRATION_BLOCK, n_scans // CALIBRATION_EVERY)
-    return (np.arange(n_scans) // block) % CALIBRATION_EVERY == 0
-
-
-def _calibration_folds(n_scans: int) -> np.ndarray | None:
-    """The calibration folds of ``n_scans`` consecutive scans, one label each: 0 for scans
-    every calibration map sees, ``k >= 1`` for those the ``k``-th calibration map leaves out.
-    A log of ``2 * CALIBRATION_EVERY`` scans or more has one fold, its
-    :func:`_calibration_scans`; a shorter one of at least :data:`MIN_FOLD_SCANS` is
-    cross-fitted, every scan in one of ``min(CALIBRATION_FOLDS, n_scans // 2)`` folds, every
-    fold-th scan together (a few keyframes of a 3-D sequence, each its own view); None below."""
-    held = _calibration_scans(n_scans)
-    if held is not None:
-        return held.astype(np.int64)
-    if n_scans < MIN_FOLD_SCANS:
-        return None
-    return 1 + np.arange(n_scans) % min(CALIBRATION_FOLDS, n_scans // 2)
-
-
 class GPOccupancyMap:
     """Gaussian-process occupancy map from scans with uncertain poses and ranges.
 
@@ -157,9 +93,9 @@ class GPOccupancyMap:
         length scale get more (:class:`~gpom.kernels.quadrature.GaussHermite`).
     free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
-        deviations (see :func:`gpom.training.training_points`).
+        deviations (see :func:`gpom.core.training.training_points`).
     merge_resolution : merge the points of each class in each cell of this size [m] into one
-        that carries them all (:func:`gpom.training.merge`): hundreds of scans of the same wall
+        that carries them all (:func:`gpom.core.training.merge`): hundreds of scans of the same wall
         become one point whose weight counts them; a tile's capped draw picks points in
         proportion to their weights, as it would pick from the unmerged points. None keeps
         every point.
@@ -173,7 +109,7 @@ class GPOccupancyMap:
         class with at most this share of hits.
     split_points, min_tile_size : a tile whose window holds more than ``split_points`` training
         points is served by four GPs of half its side and margin, recursively down to
-        ``min_tile_size`` [m] (:mod:`gpom.quadtree`, ``docs/dense.md``); None: one GP a tile.
+        ``min_tile_size`` [m] (:mod:`gpom.core.quadtree`, ``docs/dense.md``); None: one GP a tile.
     fit_points : cap on the points of each fit region for the hyperparameters (the same
         stratified draw, a subset of the tile's): the marginal likelihood's cost grows with its
         cube, so the hyperparameters are learnt on a subsample and inference uses
@@ -184,7 +120,7 @@ class GPOccupancyMap:
         default: the tile-sized window (tile plus margins) with the most points of its rarer class.
     n_restarts : extra random starts of the hyperparameter optimiser.
     recalibrate : map the PLSC's probability by a beta calibration fitted on the same
-        predictions, faded where no data inform (:class:`~gpom.classifier.PLSC`,
+        predictions, faded where no data inform (:class:`~gpom.core.classifier.PLSC`,
         ``docs/dense.md``): lower calibration error at held-out points of real logs, but places
         the data explain in part rank differently against unseen ones (the simulated street's
         dense AUC 0.968 against 0.994), so off by default.
@@ -192,7 +128,7 @@ class GPOccupancyMap:
         :meth:`classify` says free / occupied.
     random_state : seed of every random choice (subsamples, restarts).
     n_jobs : processes building the training points in :meth:`fit` (the same points either
-        way; tiles are spread by :mod:`gpom.backends`).
+        way; tiles are spread by :mod:`gpom.parallel.backends`).
     refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
         current ones) and the PLSC once this many new scans have come, in the update that
         brings them, before its scans go in: the PLSC is calibrated on the map's predictions
@@ -205,13 +141,14 @@ class GPOccupancyMap:
 
     Attributes
     ----------
-    training_ : the :class:`~gpom.training.TrainingSet` of every scan.
+    training_ : the :class:`~gpom.core.training.TrainingSet` of every scan.
     kernel_, noise_ : the learnt hyperparameters (``log_marginal_likelihood_`` their fit's).
-    classifier_ : the fitted :class:`~gpom.classifier.PLSC`; ``calibration_`` says what it was
-        fitted on: ``"held-out"`` (scans kept out of a second map, :data:`CALIBRATION_EVERY`)
-        or ``"leave-one-out"`` (too few scans, or too few held-out points near the data).
-    state_ : the :class:`~gpom.map_state.MapState` (points, tiles, priorities, cached tile GPs).
-    n_scans_ : scans in the map (fitted, updated and merged).
+    classifier_ : the fitted :class:`~gpom.core.classifier.PLSC`; ``calibration_`` says what it was
+        fitted on: ``"held-out"`` (scans kept out of a second map,
+        :data:`~gpom.core.calibration.CALIBRATION_EVERY`) or ``"leave-one-out"`` (too few scans, or
+        too few held-out points near the data).
+    state_ : the :class:`~gpom.core.map_state.MapState` (points, tiles, priorities, cached tile
+    GPs). n_scans_ : scans in the map (fitted, updated and merged).
     updates_ : how the map grew after :meth:`fit`: ``fitted_scans``, ``updated_scans``,
         ``merged_scans``, ``hyperparameters`` (``"as fitted"`` or ``"refreshed"``),
         ``refreshed_at`` (``n_scans_`` at each refresh).
@@ -282,13 +219,13 @@ class GPOccupancyMap:
     def fit(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
         """Build training points from ``scans`` (any mix of platforms, in the order they were
         taken), learn hyperparameters on a few dense sub-regions and calibrate the PLSC on scans
-        kept out of a second map (:data:`CALIBRATION_EVERY`; leave-one-out predictions when
-        there are too few scans). The map itself is made of all the scans.
+        kept out of a second map (:data:`~gpom.core.calibration.CALIBRATION_EVERY`; leave-one-out
+        predictions when there are too few scans). The map itself is made of all the scans.
         ``progress(scans done, scans)`` follows the training points (most of a long log's fit)."""
         self._check_params()
         scans = list(scans)
         settings = self._point_settings()
-        folds = _calibration_folds(len(scans))
+        folds = calibration_folds(len(scans))
         if len(scans) == 0:
             raise InputError("scans: no scans given")
         res = self._lattice()
@@ -302,17 +239,7 @@ class GPOccupancyMap:
         else:
             sets = training_point_sets(scans, folds, progress=progress, **settings)
             training = combine(sets, res, anchor)
-            calibration = []
-            for k in range(1, int(folds.max()) + 1):
-                others = [t for j, t in enumerate(sets) if j != k]
-                rest = others[0] if len(others) == 1 else combine(others, res, anchor)
-                points = uniform_held_out_points(
-                    [s for s, f in zip(scans, folds, strict=True) if f == k],
-                    seed=self.random_state,
-                )
-                if len(rest) > 0 and np.unique(points.occupied).size == 2:
-                    calibration.append((rest, points))
-            calibration = calibration or None
+            calibration = fold_calibration(scans, folds, sets, res, anchor, self.random_state)
         self.fit_training(require_points(training), calibration=calibration, anchor=anchor)
         self.n_scans_ = len(scans)
         self.updates_["fitted_scans"] = len(scans)
@@ -324,15 +251,15 @@ class GPOccupancyMap:
         calibration: Calibration | None = None,
         anchor: np.ndarray | None = None,
     ) -> GPOccupancyMap:
-        """Fit on an already built :class:`~gpom.training.TrainingSet`.
+        """Fit on an already built :class:`~gpom.core.training.TrainingSet`.
 
         ``calibration`` is ``(the training set less some scans, the test points of those scans)``
-        (:meth:`fit` makes it; :func:`gpom.evaluation.uniform_held_out_points`), or a list of
+        (:meth:`fit` makes it; :func:`gpom.core.held_out.uniform_held_out_points`), or a list of
         such pairs (cross-fitted folds): the PLSC is fitted on the predictions at the points of
         a map of the first, with this map's hyperparameters. Without it, on the leave-one-out
         predictions of the fit regions.
         ``anchor [d]`` is a corner of the merge and tile lattices (:func:`fit` passes the
-        :func:`~gpom.training.merge_anchor` of its scans; default: the lattice corner nearest
+        :func:`~gpom.core.training.merge_anchor` of its scans; default: the lattice corner nearest
         the data's lower-left corner).
         """
         self._check_params()
@@ -343,7 +270,7 @@ class GPOccupancyMap:
         # every tile caps its points by a priority per point (see stratified_subsample), so
         # overlapping tiles share the points they overlap on, drawn in proportion to the
         # observations a (merged) point carries; the priorities are functions of the points'
-        # identities, so a map updated scan by scan draws as the batch map (gpom.map_state)
+        # identities, so a map updated scan by scan draws as the batch map (gpom.core.map_state)
         if anchor is None:
             low, lattice = training.mean.min(axis=0), self._lattice()
             anchor = low if lattice is None else lattice_corner(low, lattice)
@@ -363,64 +290,10 @@ class GPOccupancyMap:
         rng = np.random.default_rng(self.random_state)
         regions = self._regions()
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else default_kernel()
-        with _one_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
+        with single_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
-            self._calibrate(regions, calibration, rng)
+            self.classifier_, self.calibration_ = calibrate(self, regions, calibration, rng)
         return self
-
-    def _calibrate(
-        self,
-        regions: list[tuple[TrainingSet, np.ndarray]],
-        calibration: Calibration | None,
-        rng,
-    ) -> None:
-        """Fit the PLSC on the predictions of maps of ``calibration``'s training sets at their
-        held-out points (:meth:`_held_out_predictions`; the point budget shared by the folds),
-        or, without them or when that fails, on the fit regions' leave-one-out predictions;
-        sets ``classifier_``, ``calibration_``."""
-        source, plsc, labelled = "held-out", None, None
-        if isinstance(calibration, tuple):
-            calibration = [calibration]
-        if calibration:
-            share = len(calibration)
-            parts = [
-                self._held_out_predictions(
-                    rest,
-                    points,
-                    rng,
-                    max_points=CALIBRATION_POINTS // share,
-                    max_tiles=CALIBRATION_TILES // share,
-                )
-                for rest, points in calibration
-            ]
-            labelled = tuple(np.concatenate(v) for v in zip(*parts, strict=True))
-            if len(labelled[2]) < MIN_CALIBRATION_POINTS or np.unique(labelled[2]).size < 2:
-                log.warning(
-                    "calibration: %d held-out points near the data, too few: leave-one-out instead",
-                    len(labelled[2]),
-                )
-                labelled = None
-        if labelled is not None:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", ConvergenceWarning)
-                plsc = self._new_plsc().fit(*labelled)
-            if caught:  # e.g. the held-out scans saw only what no other scan did
-                log.warning(
-                    "calibration on held-out scans failed (%s): leave-one-out instead",
-                    caught[0].message,
-                )
-                plsc = None
-        if plsc is None:
-            source, labelled = "leave-one-out", self._loo_predictions(regions)
-            plsc = self._new_plsc().fit(*labelled)
-        self.classifier_, self.calibration_ = plsc, source
-        log.info(
-            "PLSC offset %.4g scale %.4g (on %d %s predictions)",
-            plsc.offset_,
-            plsc.scale_,
-            len(labelled[0]),
-            source,
-        )
 
     # -- growing a fitted map ---------------------------------------------------------------
     def update(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
@@ -502,15 +375,11 @@ class GPOccupancyMap:
         their points lie near the map's data)."""
         rng = np.random.default_rng([self.random_state, self.n_scans_])
         regions = self._regions()
-        calibration = None
-        if held_out is not None and len(held_out) >= 2 * CALIBRATION_EVERY:  # as fit's rule
-            points = uniform_held_out_points(list(held_out), seed=self.random_state)
-            if np.unique(points.occupied).size == 2:
-                calibration = (self.training_, points)
-        with _one_blas_thread(), jitter_reported("GPOccupancyMap.refresh"):
+        calibration = refresh_calibration(self.training_, held_out, self.random_state)
+        with single_blas_thread(), jitter_reported("GPOccupancyMap.refresh"):
             start = copy.deepcopy(self.kernel_)
             self._fit_hyperparameters(start, regions, rng, noise=self.noise_, n_restarts=0)
-            self._calibrate(regions, calibration, rng)
+            self.classifier_, self.calibration_ = calibrate(self, regions, calibration, rng)
         self.state_.forget()
         self.updates_["hyperparameters"] = "refreshed"
 
@@ -618,65 +487,6 @@ class GPOccupancyMap:
         self.kernel_, self.noise_, self.log_marginal_likelihood_ = kernel, noise, lml
         log.info("hyperparameters: %r, noise %.4g (lml %s)", kernel, noise, lml)
 
-    def _new_plsc(self) -> PLSC:
-        """The classifier to fit: the probit, and with ``recalibrate`` its beta calibration
-        faded where no data inform."""
-        recalibrate = bool(getattr(self, "recalibrate", False))
-        return PLSC(recalibrate=recalibrate, unseen_variance=self._prior_variance())
-
-    def _prior_variance(self) -> float:
-        """The fitted kernel's prior variance at a tile's centre (where no data inform)."""
-        return float(self.kernel_.diag(np.zeros((1, self.dim_)))[0])
-
-    def _loo_predictions(self, regions: list[tuple[TrainingSet, np.ndarray]]):
-        """Latent leave-one-out means and variances of the fit regions' points, and their
-        labels (the noise taken out of the predictive variance of ``y``)."""
-        loo = []
-        for r, _ in regions:
-            gp = LocalGP(self.kernel_, self.noise_, self.quadrature_).fit(r.mean, r.cov, r.y)
-            mean, var = gp.loo()
-            loo.append((mean, np.clip(var - self.noise_**2, 0.0, None), r.y))
-        return tuple(np.concatenate(v) for v in zip(*loo, strict=True))
-
-    def _held_out_predictions(
-        self,
-        rest: TrainingSet,
-        points: HeldOutPoints,
-        rng,
-        max_points: int = CALIBRATION_POINTS,
-        max_tiles: int = CALIBRATION_TILES,
-    ):
-        """Latent means and variances of a map of ``rest`` (this map's hyperparameters, its
-        tiles' rules) at up to ``max_points`` of the held-out ``points`` (from at most
-        ``max_tiles`` tiles) that have data near them, and their labels."""
-        order = rng.permutation(len(points))
-        tiles = self.tiling_.index_of(points.points)
-        _, first, which = np.unique(tiles[order], axis=0, return_index=True, return_inverse=True)
-        rank = np.argsort(np.argsort(first))  # the tiles in the order the points meet them
-        pick = np.sort(order[rank[which.ravel()] < max_tiles][:max_points])
-        # the second map needs only the points the picked points' tiles can see (a point's
-        # priority depends on the point alone, so those tiles come out as in the whole map)
-        reach = self.state_.reach
-        picked = np.unique(tiles[pick], axis=0)
-        steps = np.arange(-reach, reach + 1)
-        dim = picked.shape[1]
-        offsets = np.stack(np.meshgrid(*([steps] * dim)), -1).reshape(-1, dim)
-        near = (picked[:, None, :] + offsets[None]).reshape(-1, dim)
-        seen = self.tiling_.index_of(rest.mean)
-        keep = np.isin(_tile_code(seen), _tile_code(near))
-        other = copy.copy(self)
-        other.state_ = self._new_state(rest.subset(keep))
-        mean, var, stats = other._latent(points.points[pick])
-        y = np.where(points.occupied[pick], 1.0, -1.0)
-        informed = mean != 0.0  # exactly 0: no data near the point, the prior
-        log.info(
-            "calibration: %d held-out points (%d with data near them), %d tiles",
-            len(pick),
-            informed.sum(),
-            stats["tiles"],
-        )
-        return mean[informed], var[informed], y[informed]
-
     def _check_params(self) -> None:
         for name in ("tile_size", "free_spacing"):
             if not getattr(self, name) > 0:
@@ -758,7 +568,7 @@ class GPOccupancyMap:
         """The work units of a query at points ``X [M, 2]``: a list, in raster order, of
         ``(tile index [2], rows of X)`` for every tile whose GP contributes to some points.
 
-        A point within :data:`gpom.tiling.BLEND` tile widths of a tile border is blended from
+        A point within :data:`gpom.core.tiling.BLEND` tile widths of a tile border is blended from
         the GPs of the tiles on both sides (up to four at a corner; :meth:`combine`), so a
         tile's rows are its own points and those of the blend band around it.
         Tiles are independent: each can be computed by :meth:`predict_tile` in any process, in
@@ -769,7 +579,7 @@ class GPOccupancyMap:
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""
-        with _one_blas_thread():
+        with single_blas_thread():
             mean, var, _ = self._predict_tile(np.asarray(tile), self._check_points(X))
         return mean, var
 
@@ -784,7 +594,7 @@ class GPOccupancyMap:
 
         Weights falling linearly across a band around each tile border make the blend
         continuous; the tiles' precisions add with those weights
-        (:func:`gpom.tiling.blend`, a generalised product of experts). The sum runs in the
+        (:func:`gpom.core.tiling.blend`, a generalised product of experts). The sum runs in the
         order of ``tiles``, so the bits do not depend on where or when tiles were computed.
         """
         return self._blend(self._check_points(X), tiles, results)
@@ -801,7 +611,7 @@ class GPOccupancyMap:
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
         groups = self.tiling_.blend_groups(X)
         results = []
-        with _one_blas_thread(), jitter_reported("GPOccupancyMap.predict"):  # once, not per tile
+        with single_blas_thread(), jitter_reported("GPOccupancyMap.predict"):  # once, not per tile
             for t, (tile, rows) in enumerate(groups):
                 m, v, kind = self._predict_tile(tile, X[rows])
                 results.append((m, v))
@@ -830,7 +640,7 @@ class GPOccupancyMap:
 
     def _tile_gp(
         self, tile: np.ndarray, at: np.ndarray | None = None
-    ) -> tuple[TileTree | None, str | None]:
+    ) -> TileFit:
         """The fitted GP of ``tile`` (None without data) and what kind of tile it is; kept in
         the state's cache until the tile's data change. Given the query points ``at`` (the
         tile's frame), only the parts of a split tile that reach them are fitted: a point query
@@ -839,13 +649,13 @@ class GPOccupancyMap:
         state = self.state_
         found, base = state.cached(tile), None
         if found is not None:
-            base = found[0]
+            base = found.tree
             if base is None or base.complete or (at is not None and base.serves(at)):
                 return found
         idx = state.neighbours(tile)
         training = self.training_
         if idx.size == 0:
-            found = (None, "empty_tiles")
+            found = TileFit(None, "empty_tiles")
         else:
             y = training.y[idx]
             tree = build_tile_tree(
@@ -866,8 +676,8 @@ class GPOccupancyMap:
                 at=at,
                 base=base,
             )
-            found = (tree, "single_class_tiles" if y.min() == y.max() else None)
-        size = 0 if found[0] is None else int(found[0].nbytes)
+            found = TileFit(tree, "single_class_tiles" if y.min() == y.max() else None)
+        size = 0 if found.tree is None else int(found.tree.nbytes)
         state.keep(tile, found, observations=float(training.weight[idx].sum()), nbytes=size)
         return found
 
@@ -890,7 +700,7 @@ class GPOccupancyMap:
         return self.proba_from_latent(*self.predict(X, progress))
 
     def classify(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
-        """:class:`~gpom.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
+        """:class:`~gpom.core.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
         return classify(
             self.predict_proba(X, progress), self.free_threshold, self.occupied_threshold
         )

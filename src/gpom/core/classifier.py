@@ -15,7 +15,7 @@ p = 0.5 (unsure), whatever the labelled predictions' mix of classes there.
 
 ``offset`` and ``scale`` maximise the log predictive probability of labelled predictions: the
 map's predictions at the points of scans it was not fitted on
-(:class:`gpom.mapper.GPOccupancyMap`), or leave-one-out predictions. Two thresholds then label
+(:class:`gpom.core.mapper.GPOccupancyMap`), or leave-one-out predictions. Two thresholds then label
 space free, occupied or unsure.
 
 The probit of mean and variance has one shape; held-out predictions of real logs are not

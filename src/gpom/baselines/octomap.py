@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from gpom.baseline import GridProbability
+from gpom.baselines.log_odds import GridProbability
+from gpom.core.geometry import beam_points
+from gpom.core.scan import Scan
 from gpom.errors import GpomError, InputError, NotFittedError
-from gpom.geometry import beam_points
-from gpom.scan import Scan
 
-__all__ = ["OCTOMAP_MISSING", "OctoMapBaseline", "OctoMapMissingError"]
+__all__ = ["OCTOMAP_MISSING", "OctoMapBaseline", "OctoMapMissingError", "import_octomap"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ class OctoMapMissingError(GpomError, ImportError):
     """The optional ``octomap-python`` package is not installed."""
 
 
-def _import_octomap() -> Any:
+def import_octomap() -> Any:
     try:
         import octomap
     except ImportError as exc:
@@ -63,10 +63,10 @@ class OctoMapBaseline:
     """OctoMap occupancy octree built from scans: 3-D ones as they are, planar ones on the scan
     plane, where they are queried.
 
-    Same interface as :class:`gpom.baseline.OccupancyGridMap`: ``fit(scans, bounds=None)``, then
-    ``predict_proba(points [M, d]) -> [M]`` (0.5 where no voxel was observed). The defaults are
-    OctoMap's (``OccupancyOcTreeBase``; octomap_server's ``sensor_model/min``/``max`` are 0.12
-    and 0.97).
+    Same interface as :class:`gpom.baselines.log_odds.OccupancyGridMap`: ``fit(scans,
+    bounds=None)``, then ``predict_proba(points [M, d]) -> [M]`` (0.5 where no voxel was observed).
+    The defaults are OctoMap's (``OccupancyOcTreeBase``; octomap_server's
+    ``sensor_model/min``/``max`` are 0.12 and 0.97).
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ class OctoMapBaseline:
         -------
         self
         """
-        octomap = _import_octomap()
+        octomap = import_octomap()
         res = self._check_params()
         scans = list(scans)
         if not scans:
@@ -215,7 +215,7 @@ class OctoMapBaseline:
         """Log-odds of the voxel at each of ``points [M, d]`` (planar maps: on the scan plane)
         -> ``[M]``; 0 where no voxel exists and outside ``bounds_``."""
         self._check_fitted()
-        octomap = _import_octomap()
+        octomap = import_octomap()
         dim = getattr(self, "dim_", 2)
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != dim:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gpom.io._atomic import write_text
+from gpom.utils.files import write_text
 
 __all__ = [
     "GP_POLICIES",
@@ -94,7 +94,7 @@ def run_explore_bench(
     ``seeds``, ``workers`` worlds at a time; ``json_path`` keeps (and resumes) the result, a
     world at a time. Returns the document: ``worlds`` (seed -> policy -> summary, seconds,
     scores), ``config``, ``machine``."""
-    from gpom.benchmark import machine
+    from gpom.bench.measure import machine
     from gpom.errors import InputError
     from gpom.explore.loop import POLICIES, ExploreConfig, config_record
 
@@ -281,9 +281,9 @@ def explore_figure(doc: dict, path: Path) -> Path:
     """The exploration curves of every policy (share of the reachable area correctly classified
     against metres driven), median and range over the worlds, each trajectory scored with the GP
     map and with the grid; written to ``path`` (PNG)."""
-    from gpom.plotting import _plt, _save
+    from gpom.plotting import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     budget = float(doc.get("config", {}).get("budget_m", 120.0))
     grid_m = np.linspace(0.0, budget, 121)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
@@ -318,7 +318,7 @@ def explore_figure(doc: dict, path: Path) -> Path:
         ax.set_title(f"{len(worlds)} floor plans, {title}", fontsize=9)
     axes[0].set_ylabel("share of the reachable area classified correctly")
     axes[0].legend(fontsize=8, loc="lower right")
-    _save(fig, Path(path))
+    save_figure(fig, Path(path))
     plt.close(fig)
     return Path(path)
 
@@ -338,7 +338,7 @@ def paths_figure(
     them. Written to ``path`` (PNG)."""
     from gpom.explore.loop import ExploreConfig, explore, load_world
     from gpom.explore.raster import as_raster
-    from gpom.plotting import _plt, _save
+    from gpom.plotting import pyplot, save_figure
 
     cfg = ExploreConfig() if budget is None else ExploreConfig(budget_m=float(budget))
     world = load_world(f"floorplan:{seed}")
@@ -354,7 +354,7 @@ def paths_figure(
         to = scored.get(name, {}).get("scores", {}).get(_own(name), {}).get("metres_to", {})
         reach = ", ".join(f"{float(lv):.0%} {_fmt(to.get(lv))}" for lv in LEVELS if to)
         panels.append((name, raster, run, reach))
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
     x0, y0, x1, y1 = world.extent
     wy, wx = world.occupied.shape
@@ -394,6 +394,6 @@ def paths_figure(
         f"floorplan:{seed}: true paths (red) on each explorer's final map, walls (blue)",
         fontsize=10,
     )
-    _save(fig, Path(path))
+    save_figure(fig, Path(path))
     plt.close(fig)
     return Path(path)

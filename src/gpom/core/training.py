@@ -9,11 +9,11 @@ the true surface lies beyond the sample, so no free sample comes closer to a hit
 behind the true surface with probability 2.3% at most): a noisy range finder's free samples
 start further back. A no-return reading (``inf`` or at
 least the sensor's ``max_range``) gives free samples up to the sensor's
-:attr:`~gpom.scan.SensorModel.free_length` and no hit. Invalid
+:attr:`~gpom.core.scan.SensorModel.free_length` and no hit. Invalid
 beams (NaN, negative or below ``min_range``) are dropped and counted.
 
 Each point then goes through the unscented transform of its beam (pose, range and bearing
-noise; :mod:`gpom.uncertainty`) and becomes a Gaussian ``N(mean_i, cov_i)``.
+noise; :mod:`gpom.core.uncertainty`) and becomes a Gaussian ``N(mean_i, cov_i)``.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gpom.core.scan import Scan
+from gpom.core.uncertainty import HEADING_STD_LIMIT, UnscentedTransform
 from gpom.errors import InputError
-from gpom.scan import Scan
-from gpom.uncertainty import HEADING_STD_LIMIT, UnscentedTransform
 
 __all__ = [
     "TrainingSet",
@@ -209,7 +209,7 @@ def merge(training: TrainingSet, resolution: Lattice, anchor: np.ndarray) -> Tra
 
     Hundreds of scans see the same wall and the same free space: their points in one cell are
     repeated observations of one place. The merged point's ``weight`` is its members' total (how
-    many observations it stands for; :class:`gpom.mapper.GPOccupancyMap` draws a tile's points
+    many observations it stands for; :class:`gpom.core.mapper.GPOccupancyMap` draws a tile's points
     in proportion to it), and its input the weighted mean of the members' means and of their
     covariances. The members' spread within the cell (a few centimetres, below what the map
     resolves) is left out of the covariance: exact inputs (known poses, an ideal range finder)
@@ -380,7 +380,7 @@ def training_point_sets(
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")
-        from gpom.backends import exit_with_parent
+        from gpom.utils.processes import exit_with_parent
 
         with ProcessPoolExecutor(
             min(workers, len(chunks)),
@@ -415,7 +415,7 @@ def training_point_sets(
 
 def check_heading_spread(scans: Sequence[Scan]) -> bool:
     """One warning when some beams' angular spread is beyond the unscented transform's regime
-    (:data:`gpom.uncertainty.HEADING_STD_LIMIT`); whether it warned."""
+    (:data:`gpom.core.uncertainty.HEADING_STD_LIMIT`); whether it warned."""
     spread = np.array(
         [
             np.sqrt(max(_rotation_variance(s), 0.0) + s.sensor.bearing_std**2)

@@ -32,9 +32,9 @@ from itertools import pairwise
 import numpy as np
 from scipy.spatial import cKDTree
 
+from gpom.core.geometry import beam_points
+from gpom.core.scan import Scan
 from gpom.errors import InputError, NotFittedError
-from gpom.geometry import beam_points
-from gpom.scan import Scan
 
 __all__ = ["BGKBaseline", "sparse_kernel"]
 

@@ -7,7 +7,7 @@ world point is ``f(z) = p + R(theta) m_xy + t r (cos(theta + m_theta + phi), sin
 (DESIGN.md, "Uncertain inputs"). The unscented transform of ``f`` gives the point's mean
 ``[2]`` and covariance ``[2, 2]``. In 3-D the input is the 9-vector ``(pose [6], r, azimuth,
 elevation)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2, s_phi^2)``, ``f`` is
-:func:`gpom.geometry.beam_points` in 3-D, and the point's mean is ``[3]``, its covariance
+:func:`gpom.core.geometry.beam_points` in 3-D, and the point's mean is ``[3]``, its covariance
 ``[3, 3]``.
 """
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpom.geometry import beam_points, directions, rotation_matrix
+from gpom.core.geometry import beam_points, directions, rotation_matrix
 
 __all__ = ["HEADING_STD_LIMIT", "UnscentedTransform", "psd_sqrt"]
 
@@ -162,7 +162,7 @@ class UnscentedTransform:
         bearing_std: np.ndarray,
         fraction: np.ndarray,
     ) -> np.ndarray:
-        """:func:`~gpom.geometry.beam_points` at the sigma points ``[K, 19, 3]`` of 3-D beam
+        """:func:`~gpom.core.geometry.beam_points` at the sigma points ``[K, 19, 3]`` of 3-D beam
         points (inputs as :meth:`transform_beam_points` takes them, for the points ``K`` of
         scans ``sc``), in :meth:`sigma_points`' order.
 

@@ -1,8 +1,8 @@
 """Where the tiles of a query run: in this process, on worker processes or on a Dask cluster.
 
-Every tile is computed with one BLAS thread (parallelism is across tiles: :func:`single_blas_thread`
-here, the BLAS thread variables pinned to 1 in the workers), so a tile's bits do not depend on the
-backend or the number of workers.
+Every tile is computed with one BLAS thread (parallelism is across tiles:
+:func:`~gpom.utils.processes.single_blas_thread` here, the BLAS thread variables pinned to 1 in the
+workers), so a tile's bits do not depend on the backend or the number of workers.
 
 Backends (:data:`BACKENDS`), chosen by ``executor``:
 
@@ -33,37 +33,26 @@ import multiprocessing
 import os
 import pickle
 import tempfile
-import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import AbstractContextManager, ExitStack, contextmanager, nullcontext
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gpom.errors import GpomError, InputError
+from gpom.utils.processes import exit_with_parent, single_blas_thread
 
 __all__ = [
     "BACKENDS",
     "choose_backend",
-    "single_blas_thread",
 ]
 
 Task = tuple[np.ndarray, np.ndarray]  # (tile index [2], query points [M, 2])
 
 _BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
-
-
-# -- BLAS threads ----------------------------------------------------------------------------------
-def single_blas_thread():
-    """A context in which BLAS and OpenMP use one thread (``threadpoolctl``; a no-op without it)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn and most stacks
-        return nullcontext()
-    return threadpool_limits(limits=1)
 
 
 @contextmanager
@@ -99,25 +88,6 @@ def _serial(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]
 
 
 _WORKER_MODEL: Any = None
-
-#: How often a worker process looks whether the process that started it is still there [s].
-PARENT_POLL = 1.0
-
-
-def exit_with_parent(parent: int) -> None:
-    """In a worker process started by the process ``parent`` (its pid, as the parent gave it):
-    end the worker when that process dies (``kill -9``, SIGTERM), instead of finishing its batch
-    and more as an orphan on the machine's cores. A daemon thread polls the worker's parent pid
-    every :data:`PARENT_POLL` seconds; a worker whose parent died while it was starting ends at
-    once."""
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(PARENT_POLL)
-        os._exit(1)  # re-parented: the parent is gone
-
-    threading.Thread(target=watch, name="gpom-exit-with-parent", daemon=True).start()
 
 
 def _init_worker(kind: str, data: Any, parent: int) -> None:
@@ -314,7 +284,6 @@ def _dask_quiet() -> Iterator[None]:
             lg.setLevel(level)
 
 
-_WORKER_THREADS: Any = None
 DASK_BATCH = 64
 """Tiles per Dask task at most: a task costs the scheduler and the client a few milliseconds,
 more than a coarse tile, so tiles go in batches (at least :data:`BATCHES_PER_LANE` per worker
@@ -325,15 +294,7 @@ def _dask_work(model, batch: list[Task]) -> Packed:
     """A batch of tiles on a Dask worker, under one BLAS thread (the worker's pool is left as
     it was; the libraries are looked up once per worker process: a lookup costs a
     millisecond)."""
-    global _WORKER_THREADS
-    if _WORKER_THREADS is None:
-        try:
-            from threadpoolctl import ThreadpoolController
-        except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-            _WORKER_THREADS = False
-        else:
-            _WORKER_THREADS = ThreadpoolController()
-    with _WORKER_THREADS.limit(limits=1) if _WORKER_THREADS else nullcontext():
+    with single_blas_thread():
         return _pack([model.predict_tile(tile, points) for tile, points in batch])
 
 

@@ -4,14 +4,14 @@
 to ``beams`` beams (every other of freiburg-079's 360: 180) through :func:`gpom.replay.replay_log`,
 as ``gpom replay LOG --every 30`` does, and reports:
 
-* ``update``: seconds of :meth:`~gpom.mapper.GPOccupancyMap.update` with one scan (its
+* ``update``: seconds of :meth:`~gpom.core.mapper.GPOccupancyMap.update` with one scan (its
   training points made and merged into the map, its tiles marked), median and 99th percentile;
 * ``window``: seconds to bring the 10 m x 10 m map around the robot up to date after each scan
-  (the tiles whose GP is refitted, :class:`~gpom.replay.LocalWindow`), median and p99;
+  (the tiles whose GP is refitted, :class:`~gpom.core.window.LocalWindow`), median and p99;
 * the whole replay against the log's duration (``realtime_factor``), with a whole-map snapshot
   every ``every`` seconds of log time;
 * the model's growth against the scans (points, tiles with data, memory: ``growth``);
-* OctoMap's insertion of the same scans (:class:`~gpom.octomap_baseline.OctoMapBaseline`, one
+* OctoMap's insertion of the same scans (:class:`~gpom.baselines.octomap.OctoMapBaseline`, one
   point cloud per scan: total and per-scan seconds), when ``gpom[octomap]`` is installed;
 * with ``exact_scans``, the window's latency with every changed tile refitted
   (``refit_share`` 0) over that many scans after the fit.
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from gpom.io import Log, read_log
-from gpom.io._atomic import write_text
+from gpom.utils.files import write_text
 
 __all__ = ["format_online", "run_online", "thin_beams"]
 
@@ -68,7 +68,7 @@ def run_online(
     :class:`~gpom.config.ModelSettings` to change (default: none, gpom's defaults); ``out``:
     keep the replay's outputs there (snapshots, ``animation.gif``, ``growth.png``, the map;
     default: a temporary folder)."""
-    from gpom.benchmark import machine, measure
+    from gpom.bench.measure import machine, measure
     from gpom.config import ReplayConfig, validate
     from gpom.replay import replay_log
 
@@ -117,7 +117,7 @@ def run_online(
 
 def _octomap(scans: list, resolution: float) -> dict[str, Any] | None:
     try:
-        from gpom.octomap_baseline import OctoMapBaseline
+        from gpom.baselines.octomap import OctoMapBaseline
 
         start = time.perf_counter()
         OctoMapBaseline(resolution=resolution).fit(scans)
@@ -130,9 +130,9 @@ def _octomap(scans: list, resolution: float) -> dict[str, Any] | None:
 
 def _exact_window(thinned: Log, config: Any, n: int) -> dict[str, Any]:
     """The window's latency with ``refit_share`` 0 on ``n`` scans after the fit."""
-    from gpom.backends import single_blas_thread
-    from gpom.mapper import GPOccupancyMap
+    from gpom.core.mapper import GPOccupancyMap
     from gpom.replay import latency, log_times, replay_scans
+    from gpom.utils.processes import single_blas_thread
 
     times, order, _ = log_times(thinned)
     scans = [thinned.scans[i] for i in order]

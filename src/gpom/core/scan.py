@@ -11,7 +11,7 @@ the robot and its range limits. Scans from several platforms, each with its own 
 can be mixed freely.
 
 Conventions: poses are ``(x, y, theta)`` with theta in radians, or ``(x, y, z, roll, pitch,
-yaw)`` (:func:`gpom.geometry.rotation_matrix`); bearings are measured in the sensor frame,
+yaw)`` (:func:`gpom.core.geometry.rotation_matrix`); bearings are measured in the sensor frame,
 counter-clockwise from its x axis, elevations up from its x-y plane; ranges in metres. A range
 that is ``inf`` or at least ``max_range`` is a *no-return* reading (no echo: no hit, free space
 along the beam up to the sensor's ``no_return_range``, by default ``max_range``); a range that
@@ -21,14 +21,16 @@ points are built.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
+from gpom.core.geometry import embed_pose
 from gpom.errors import InputError
-from gpom.geometry import embed_pose
 
-__all__ = ["Scan", "SensorModel"]
+__all__ = ["Scan", "SensorModel", "sensor_replacer"]
 
 
 def _check_cov(cov: np.ndarray, shape: tuple[int, int], name: str) -> np.ndarray:
@@ -199,3 +201,19 @@ class Scan:
         """Valid beams that hit something (range below ``max_range``)."""
         with np.errstate(invalid="ignore"):
             return self.valid_mask() & (self.ranges < self.sensor.max_range)
+
+
+def sensor_replacer(changes: dict[str, Any]) -> Callable[[SensorModel], SensorModel]:
+    """``new(sensor)``: the sensor model with ``changes``, made once per sensor (scans of one
+    platform keep sharing one model)."""
+    made: dict[int, SensorModel] = {}
+
+    def new(sensor: SensorModel) -> SensorModel:
+        if id(sensor) not in made:
+            try:
+                made[id(sensor)] = replace(sensor, **changes)
+            except InputError as exc:
+                raise InputError(f"sensor: {exc}") from None
+        return made[id(sensor)]
+
+    return new

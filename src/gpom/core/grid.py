@@ -8,7 +8,7 @@ import numpy as np
 
 from gpom.errors import InputError
 
-__all__ = ["OccupancyGrid", "grid_points", "grid_shape"]
+__all__ = ["Frame", "OccupancyGrid", "grid_points", "grid_shape"]
 
 
 def grid_points(
@@ -49,9 +49,9 @@ class OccupancyGrid:
     """A sampled occupancy map.
 
     ``probability``, ``variance`` (latent GP variance), ``mean`` (latent GP mean) and ``classes``
-    (:class:`gpom.classifier.Occupancy` codes) are ``[ny, nx]`` arrays whose row 0 is the lowest
-    y; ``origin`` is the world position of the lower-left corner of cell ``[0, 0]``. A 3-D map's
-    arrays are ``[nz, ny, nx]`` voxels (layer 0 the lowest z) and its ``origin [3]``.
+    (:class:`gpom.core.classifier.Occupancy` codes) are ``[ny, nx]`` arrays whose row 0 is the
+    lowest y; ``origin`` is the world position of the lower-left corner of cell ``[0, 0]``. A 3-D
+    map's arrays are ``[nz, ny, nx]`` voxels (layer 0 the lowest z) and its ``origin [3]``.
     """
 
     probability: np.ndarray
@@ -106,3 +106,17 @@ class OccupancyGrid:
         cell = idx[inside].astype(np.intp)
         out[inside] = self.probability[tuple(cell[:, k] for k in range(dim - 1, -1, -1))]
         return out
+
+
+@dataclass
+class Frame:
+    """One snapshot of the map for the animation: P(occupied) as ``uint8`` (0-255) on a grid
+    with lower-left corner ``origin`` and cells of ``resolution``, at log time ``t`` after
+    ``scans`` scans; of a 3-D map, its horizontal slice at ``height`` [m]."""
+
+    t: float
+    scans: int
+    image: np.ndarray
+    origin: np.ndarray
+    resolution: float
+    height: float | None = None

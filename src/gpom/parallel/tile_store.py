@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from gpom.io._atomic import remove_stale, write_text
+from gpom.utils.files import remove_stale, write_text
 
 __all__ = [
     "TileStore",
@@ -100,7 +100,7 @@ class TileStore:
             if data.exists():
                 logger.info("%s: tiles of another query removed", self.folder)
             data.unlink(missing_ok=True)
-            from gpom import __version__
+            from gpom.version import __version__
 
             write_text(meta, json.dumps({"key": key, "gpom": __version__}) + "\n")
         self._done, valid = _read_records(data)

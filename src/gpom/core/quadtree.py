@@ -9,7 +9,7 @@ eight in 3-D) of half its size and half its margin, each with its own window and
 recursively down to ``min_size``: the points per square metre a GP sees grow with the data,
 while each GP stays small (its cost is cubic in its points, not in the tile's). Sparse tiles
 stay whole and keep their wide context. Children are blended as the tiles of the lattice are
-(:func:`gpom.tiling.blend`), with weights that fall across a band of ``BLEND`` child widths
+(:func:`gpom.core.tiling.blend`), with weights that fall across a band of ``BLEND`` child widths
 around the borders between children and stay whole at the tile's own borders (the lattice blends
 those), so the map is continuous across children and tiles alike.
 """
@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpom.gp import LocalGP
+from gpom.core.gp import LocalGP
+from gpom.core.tiling import BLEND, blend, corners, stratified_subsample
 from gpom.kernels import Kernel
 from gpom.kernels.quadrature import spread
-from gpom.tiling import BLEND, blend, corners, stratified_subsample
 
 __all__ = [
     "CHILD_SIGNS",
@@ -61,7 +61,7 @@ FitGP = Callable[[np.ndarray, np.ndarray, np.ndarray], LocalGP]
 
 @dataclass(frozen=True)
 class TileTree:
-    """The GP of a tile (or of a part of it): one :class:`~gpom.gp.LocalGP` (a leaf; None when
+    """The GP of a tile (or of a part of it): one :class:`~gpom.core.gp.LocalGP` (a leaf; None when
     its window holds no data: the prior), or ``2^d`` children blended.
 
     ``offset [d]`` is the node's centre in its tile's frame, ``size`` its side [m]; every leaf
@@ -192,7 +192,7 @@ def build_tile_tree(
     hold fewer than ``split_points // 2``
     points grows it, up to its parent's window, until it holds that many
     (:func:`window_half`). A leaf draws at most ``max_points`` of its window's points
-    (:func:`~gpom.tiling.stratified_subsample`, by the global priorities: overlapping leaves
+    (:func:`~gpom.core.tiling.stratified_subsample`, by the global priorities: overlapping leaves
     share the points they overlap on) and ``fit_gp(mean, cov, y)`` fits its GP in its frame.
     With query points ``at [M, d]`` (the tile's frame), only the parts whose blend weights
     reach them are fitted (the others ``pruned``): their predictions there are those of the

@@ -5,13 +5,13 @@ One :class:`MapState` serves every way a map is made: a batch fit builds it from
 points (:meth:`MapState.build`), an online update, a continued model and a merge of two models
 add points to it (:meth:`MapState.add`, which merges repeated observations into the points that
 already stand for their cell), a model file restores it from its points and their keys
-(:meth:`MapState.restore`, :mod:`gpom.io.model`), and the tile backends (:mod:`gpom.backends`)
-pickle it with the model (the tile cache left out).
+(:meth:`MapState.restore`, :mod:`gpom.io.model`), and the tile backends
+(:mod:`gpom.parallel.backends`) pickle it with the model (the tile cache left out).
 
 What makes an updated map the batch map: everything a tile sees is a function of the set of
 points, not of the order they came in.
 
-* Merge groups have an identity, their :func:`~gpom.training.merge_keys` on one world-fixed
+* Merge groups have an identity, their :func:`~gpom.core.training.merge_keys` on one world-fixed
   lattice; a new observation of a group is folded into its point (weights add, means and
   covariances are weighted means: the batch merge's values, up to float reassociation).
 * A point's draw priority is ``E / weight`` (exponential keys: a weighted draw without
@@ -23,16 +23,17 @@ points, not of the order they came in.
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import dataclass
 from itertools import product
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.tiling import Tiling, unique_indices
-from gpom.training import TrainingSet, merge, merge_keys
+from gpom.core.tiling import Tiling, unique_indices
+from gpom.core.training import TrainingSet, merge, merge_keys
 
-__all__ = ["CACHE_BYTES", "TILE_CACHE", "MapState", "exponential_keys", "point_keys"]
+__all__ = ["CACHE_BYTES", "TILE_CACHE", "CachedTile", "MapState", "exponential_keys", "point_keys"]
 
 TileIndex = tuple[int, ...]
 
@@ -80,6 +81,17 @@ def point_keys(training: TrainingSet, resolution: float | None, anchor: np.ndarr
             h = _mix(h ^ bits[:, k])
         h = _mix(h ^ bits[:, -1] ^ (training.y > 0).astype(np.uint64))
     return h.view(np.int64)
+
+
+@dataclass(slots=True)
+class CachedTile:
+    """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), the
+    observations it was fitted on, those added near it since, and its size in bytes."""
+
+    value: Any
+    observations: float
+    added: float
+    nbytes: int
 
 
 def _tile_key(tile: np.ndarray) -> TileIndex:
@@ -135,8 +147,7 @@ class MapState:
         self._sorted_keys = np.zeros(0, dtype=np.int64)  # their keys (no gather per add)
         self._buckets: dict[TileIndex, np.ndarray] = {}
         self.counts: dict[str, int] = {}
-        # tile -> [its GP, observations it was fitted on, observations added since]
-        self._gps: OrderedDict[TileIndex, list] = OrderedDict()
+        self._gps: OrderedDict[TileIndex, CachedTile] = OrderedDict()
         self._cached_bytes = 0
         self._tree: cKDTree | None = None
         self._view: TrainingSet | None = None  # training's view, made once per change
@@ -190,7 +201,7 @@ class MapState:
     # -- the points ---------------------------------------------------------------------------
     @property
     def training(self) -> TrainingSet:
-        """The map's points as a :class:`~gpom.training.TrainingSet` (views: do not modify;
+        """The map's points as a :class:`~gpom.core.training.TrainingSet` (views: do not modify;
         made once after each change: tiles ask for it once each)."""
         if getattr(self, "_view", None) is not None:
             return self._view
@@ -372,8 +383,8 @@ class MapState:
             entry = self._gps.get(t)
             if entry is None:
                 continue
-            entry[2] += more
-            if entry[2] > self.tolerance * entry[1]:
+            entry.added += more
+            if entry.added > self.tolerance * entry.observations:
                 self._drop(t)
         return dirty
 
@@ -407,7 +418,7 @@ class MapState:
         if found is None:
             return None
         self._gps.move_to_end(key)
-        return found[0]
+        return found.value
 
     def keep(
         self, tile: np.ndarray, value: Any, observations: float = 0.0, nbytes: int = 0
@@ -419,7 +430,7 @@ class MapState:
             return
         key = _tile_key(tile)
         self._drop(key)
-        self._gps[key] = [value, float(observations), 0.0, int(nbytes)]
+        self._gps[key] = CachedTile(value, float(observations), 0.0, int(nbytes))
         self._cached_bytes = getattr(self, "_cached_bytes", 0) + int(nbytes)
         while len(self._gps) > self.cache or (
             self._cached_bytes > CACHE_BYTES and len(self._gps) > 1
@@ -428,8 +439,8 @@ class MapState:
 
     def _drop(self, key: TileIndex) -> None:
         entry = self._gps.pop(key, None)
-        if entry is not None and len(entry) > 3:
-            self._cached_bytes = getattr(self, "_cached_bytes", 0) - entry[3]
+        if entry is not None:
+            self._cached_bytes = getattr(self, "_cached_bytes", 0) - entry.nbytes
 
     def forget(self) -> None:
         """Drop every cached tile GP (after the hyperparameters changed)."""

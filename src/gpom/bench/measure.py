@@ -1,0 +1,47 @@
+"""Measuring helpers of the benchmarks: wall seconds and peak resident memory of a call, and
+a one-line description of the machine."""
+
+from __future__ import annotations
+
+import os
+import platform
+import threading
+import time
+from collections.abc import Callable
+
+from gpom.kernels.neural_network import kernel_code
+from gpom.utils.processes import rss_mb
+
+__all__ = ["machine", "measure"]
+
+
+def measure(fn: Callable[[], object]) -> tuple[object, float, float]:
+    """``fn()``, its wall seconds and the process's peak resident memory while it ran [MB]
+    (sampled every 20 ms by a thread: unlike ``tracemalloc`` it does not slow ``fn`` down)."""
+    peak = [rss_mb()]
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.02):
+            peak[0] = max(peak[0], rss_mb())
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    t0 = time.perf_counter()
+    try:
+        out = fn()
+        seconds = time.perf_counter() - t0
+    finally:
+        done.set()
+        thread.join()
+    return out, seconds, max(peak[0], rss_mb())
+
+
+def machine() -> str:
+    """A one-line description of this machine, and of the kernel code that ran."""
+    kernel = kernel_code()
+    return (
+        f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} "
+        f"{platform.python_version()}, {platform.system()} {platform.release()}, "
+        f"kernel: {kernel}"
+    )

@@ -1,0 +1,66 @@
+"""Scoring maps: ROC, AUC, FPR at a TPR, class accuracy and calibration
+(:mod:`gpom.evaluation.metrics`), against a simulated world's truth or at the test points of
+held-out scans (:mod:`gpom.core.held_out`, re-exported here).
+"""
+
+from gpom.core.held_out import (
+    HELD_OUT_FREE_OFFSET,
+    HELD_OUT_FREE_SPACING,
+    HOLD_OUT_BLOCK,
+    HOLD_OUT_GAP,
+    HOLD_OUT_PROTOCOLS,
+    HeldOutPoints,
+    held_out_points,
+    hold_out,
+    split_held_out,
+    uniform_held_out_points,
+)
+from gpom.evaluation.metrics import (
+    CALIBRATION_KEYS,
+    FREE,
+    OCCUPIED,
+    UNSURE,
+    auc,
+    brier_score,
+    calibration_curve,
+    calibration_scores,
+    classification_accuracy,
+    expected_calibration_error,
+    fpr_at_tpr,
+    log_loss,
+    roc_auc_score,
+    roc_curve,
+    score_against_truth,
+    score_held_out,
+    score_points,
+)
+
+__all__ = [
+    "CALIBRATION_KEYS",
+    "FREE",
+    "HELD_OUT_FREE_OFFSET",
+    "HELD_OUT_FREE_SPACING",
+    "HOLD_OUT_BLOCK",
+    "HOLD_OUT_GAP",
+    "HOLD_OUT_PROTOCOLS",
+    "OCCUPIED",
+    "UNSURE",
+    "HeldOutPoints",
+    "auc",
+    "brier_score",
+    "calibration_curve",
+    "calibration_scores",
+    "classification_accuracy",
+    "expected_calibration_error",
+    "fpr_at_tpr",
+    "held_out_points",
+    "hold_out",
+    "log_loss",
+    "roc_auc_score",
+    "roc_curve",
+    "score_against_truth",
+    "score_held_out",
+    "score_points",
+    "split_held_out",
+    "uniform_held_out_points",
+]
