@@ -12,6 +12,7 @@ import os
 import pickle
 import re
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -174,10 +175,10 @@ def test_the_format_version_decides_not_the_gpom_version(saved, tmp_path, monkey
 
     newer = _rewrite(saved, tmp_path / "v.gpom", future)
     _refused(newer, "model file format 99, this gpom reads 3")
-    import gpom
+    import gpom.version
 
-    version = gpom.__version__
-    monkeypatch.setattr(gpom, "__version__", "9.9.9")
+    version = gpom.version.__version__
+    monkeypatch.setattr(gpom.version, "__version__", "9.9.9")
     # a model file is data: another gpom of the same format reads it (robots on two releases)
     assert model_io.load_model(saved).gpom_version == version
     with pytest.raises(GpomError, match=rf"saved by gpom {re.escape(version)}, this is gpom"):
@@ -330,3 +331,21 @@ def test_a_pickle_is_never_unpickled_without_the_flag(tmp_path):
     with pytest.raises(InputError, match="not a gpom model file"):
         model_io.load_model(path, allow_pickle=True)  # what the flag means: it ran
     assert target.exists()
+
+
+def test_a_pickle_of_the_flat_layout_loads_where_its_classes_live_now():
+    """``data/model-0.1.0.pkl`` was pickled by gpom 0.1.0 before its layers: it names
+    ``gpom.mapper.GPOccupancyMap``, ``gpom.map_state.MapState``, ``gpom.tiling.Tiling`` and
+    so on. Read with ``allow_pickle``, it predicts what it predicted then (saved beside it)."""
+    from gpom.io.legacy import MOVED_MODULES
+
+    data = Path(__file__).parent / "data"
+    path = data / "model-0.1.0.pkl"
+    assert b"gpom.mapper" in path.read_bytes() and "gpom.mapper" in MOVED_MODULES
+    _refused(path, "a pickled model file .*--allow-pickle")
+    saved = model_io.load_model(path, allow_pickle=True)
+    assert saved.pickled and type(saved.model) is GPOccupancyMap
+    X = np.array([[0.3, -0.4], [1.0, 1.2], [-2.0, 0.5]])
+    np.testing.assert_array_equal(
+        np.stack(saved.model.predict(X)), np.load(data / "model-0.1.0-predictions.npy")
+    )

@@ -58,7 +58,7 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
             return super().fit(mean, var, y)
 
     monkeypatch.setattr(gpom.core.mapper, "optimize_hyperparameters", spy_optimize)
-    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
+    monkeypatch.setattr(gpom.core.calibration, "PLSC", SpyPLSC)
     m = GPOccupancyMap(**FAST).fit(room)
     quad = seen["quadrature"]
 
@@ -86,7 +86,7 @@ def test_hyperparameters_and_plsc_are_optima_of_their_objectives(room, monkeypat
 
 
 def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch):
-    import gpom.core.mapper
+    import gpom.core.calibration
 
     region = (-3.0, -0.5, 3.0, 0.5)
     centre = np.array([0.0, 0.0])
@@ -97,7 +97,7 @@ def test_a_long_thin_fit_region_uses_only_the_points_inside_it(room, monkeypatch
             fitted_inputs.append(mu + centre)  # the region's points, in its local frame
             return super().fit(mu, S, y, extra_noise)
 
-    monkeypatch.setattr(gpom.core.mapper, "LocalGP", Spy)
+    monkeypatch.setattr(gpom.core.calibration, "LocalGP", Spy)
     kw = dict(FAST, max_points=100_000, optimize=False, fit_region=region)
     m = GPOccupancyMap(**kw).fit(room)
     t = m.training_.mean
@@ -283,87 +283,6 @@ def test_a_raster_answers_for_the_cell_each_point_falls_in(fitted):
     np.testing.assert_array_equal(grid.probability_at(outside), 0.5)
 
 
-def test_calibration_scans_are_every_tenth_block():
-    from gpom.core.mapper import _calibration_scans
-
-    assert _calibration_scans(19) is None  # too few: leave-one-out
-    np.testing.assert_array_equal(
-        np.flatnonzero(_calibration_scans(1000)), np.r_[0:40, 400:440, 800:840]
-    )
-    np.testing.assert_array_equal(np.flatnonzero(_calibration_scans(25)), [0, 1, 20, 21])
-
-
-def test_plsc_is_calibrated_on_scans_the_map_it_predicts_with_has_not_seen(monkeypatch):
-    # scans 0-3 are the calibration block; 0 and 1 alone see a room 30 m away, so a map made
-    # without them has no data there (those points cannot calibrate and are left out), while
-    # the fitted map knows that room
-    import gpom.core.mapper
-    from gpom.core.classifier import PLSC
-    from gpom.evaluation import uniform_held_out_points
-
-    far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
-    near = room_scans(n_poses=38, seed=2)
-    scans = far + near
-    seen = {}
-
-    class SpyPLSC(PLSC):
-        def fit(self, mean, var, y):
-            seen["plsc"] = (mean, var, y)
-            return super().fit(mean, var, y)
-
-    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
-    m = GPOccupancyMap(**FAST).fit(scans)
-    assert m.calibration_ == "held-out"
-    points = uniform_held_out_points(scans[:4], seed=m.random_state)
-    in_far = points.points[:, 0] > 20
-    assert in_far.sum() > 100 and (~in_far).sum() > 100
-    mean, var, y = seen["plsc"]
-    np.testing.assert_array_equal(y, np.where(points.occupied[~in_far], 1.0, -1.0))
-    assert np.all(mean != 0) and np.all(var > 0)
-    # the map itself is made of every scan: it knows the far room
-    assert set(range(4)) <= set(m.training_.scan.tolist())
-    far_mean, _ = m.predict(points.points[in_far])
-    assert np.all(far_mean != 0.0)
-
-
-def test_calibration_falls_back_to_leave_one_out_when_held_out_scans_saw_only_new_places(
-    caplog,
-):
-    import logging
-
-    # 20 scans: the calibration block is scans 0 and 1, which alone see the far room
-    scans = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1) + room_scans(n_poses=18, seed=2)
-    with caplog.at_level(logging.WARNING, logger="gpom.core.mapper"):
-        m = GPOccupancyMap(**FAST).fit(scans)
-    assert m.calibration_ == "leave-one-out"
-    assert any("leave-one-out instead" in r.getMessage() for r in caplog.records)
-    assert GPOccupancyMap(**FAST).fit(scans[2:5]).calibration_ == "leave-one-out"  # 3 scans
-
-
-def test_short_logs_are_calibrated_by_cross_fitted_folds(monkeypatch):
-    import gpom.core.mapper
-    from gpom.core.classifier import PLSC
-    from gpom.core.mapper import _calibration_folds
-
-    np.testing.assert_array_equal(_calibration_folds(9), [1, 2, 3, 4, 1, 2, 3, 4, 1])
-    np.testing.assert_array_equal(_calibration_folds(5), [1, 2, 1, 2, 1])
-    assert _calibration_folds(3) is None
-    np.testing.assert_array_equal(_calibration_folds(20), [1, 1] + [0] * 18)  # one block
-    seen = {}
-
-    class SpyPLSC(PLSC):
-        def fit(self, mean, var, y):
-            seen["n"] = len(y)
-            return super().fit(mean, var, y)
-
-    monkeypatch.setattr(gpom.core.mapper, "PLSC", SpyPLSC)
-    scans = room_scans(n_poses=8, seed=3)
-    m = GPOccupancyMap(**FAST).fit(scans)
-    assert m.calibration_ == "held-out"
-    # every scan was held out once: the PLSC saw points of all four folds, up to its budget
-    assert seen["n"] > 4 * gpom.core.mapper.MIN_CALIBRATION_POINTS
-
-
 def test_default_hyperparameters_end_inside_their_bounds():
     # the first 40 scans of the simulated street, sparse regime: the default kernel (bias
     # fixed, the direction along which bias and length scale trade) learns an interior optimum
@@ -380,30 +299,6 @@ def test_default_hyperparameters_end_inside_their_bounds():
     ]
     assert np.all(theta > bounds[:, 0] + 0.05) and np.all(theta < bounds[:, 1] - 0.05)
     assert m.kernel_.bias == default_kernel().bias == 10.0
-
-
-def test_held_out_predictions_need_only_the_points_near_them():
-    # the second map is built of the points the held-out points' tiles can see: the same
-    # predictions as a map of all the points
-    import copy
-
-    from gpom.core.training import training_points
-    from gpom.evaluation import uniform_held_out_points
-
-    far = room_scans(n_poses=2, shift=(30.0, 0.0), seed=1)
-    near = room_scans(n_poses=38, seed=2, pose_std=(0.05, 0.05, 0.01))
-    scans = far + near
-    m = GPOccupancyMap(**FAST).fit(scans)
-    rest = training_points(scans[4:], merge_resolution=m.merge_resolution, free_spacing=0.6)
-    points = uniform_held_out_points(scans[:4], seed=0)
-    mean, var, y = m._held_out_predictions(rest, points, np.random.default_rng(1))
-    whole = copy.copy(m)
-    whole.state_ = m._new_state(rest)
-    all_mean, all_var, _ = whole._latent(points.points)
-    informed = all_mean != 0
-    np.testing.assert_array_equal(mean, all_mean[informed])
-    np.testing.assert_array_equal(var, all_var[informed])
-    np.testing.assert_array_equal(y, np.where(points.occupied[informed], 1.0, -1.0))
 
 
 @pytest.fixture(scope="module")

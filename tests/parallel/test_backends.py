@@ -14,6 +14,7 @@ from gpom.parallel import backends
 from gpom.parallel.backends import DASK_MISSING
 from gpom.parallel.tile_query import predict_grid, predict_tiles
 from gpom.parallel.tile_store import stored_tiles
+from gpom.utils.processes import PARENT_POLL
 from tile_fixtures import BOUNDS, assert_same, fit_room_model
 
 
@@ -146,7 +147,7 @@ def test_workers_end_with_a_killed_parent(tmp_path):
     from pathlib import Path
 
     psutil = pytest.importorskip("psutil")
-    script = _BUSY_PARENT.format(tests=str(Path(__file__).parent))
+    script = _BUSY_PARENT.format(tests=str(Path(__file__).parents[1]))
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         assert parent.stdout.readline().strip() == "fitted"
@@ -163,7 +164,7 @@ def test_workers_end_with_a_killed_parent(tmp_path):
         parent.kill()  # kill -9: no clean-up in the parent
         parent.wait(10)
         # orphans would go on computing their batch and more; these end within a poll or two
-        _, alive = psutil.wait_procs(workers, timeout=3 * backends.PARENT_POLL + 5)
+        _, alive = psutil.wait_procs(workers, timeout=3 * PARENT_POLL + 5)
         assert not alive, f"workers outlived their parent: {[p.pid for p in alive]}"
     finally:
         if parent.poll() is None:

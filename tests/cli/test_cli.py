@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpom.cli import Bar, main
+from gpom.cli import main
+from gpom.cli.common import Bar
 from gpom.io.map_server import read_map_server
 from gpom.io.outputs import load_npz
 from gpom.parallel.tile_store import stored_tiles

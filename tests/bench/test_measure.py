@@ -1,0 +1,24 @@
+"""The benchmarks' measuring helpers: peak memory seen without slowing the call down."""
+
+import numpy as np
+
+from gpom.bench.measure import machine, measure
+
+
+def test_measure_sees_memory_without_slowing_down():
+    import time
+
+    def hold():
+        a = np.ones(50_000_000 // 8 * 8)  # 400 MB, touched
+        time.sleep(0.15)
+        return a.sum()
+
+    _, seconds, peak = measure(lambda: None)
+    out, seconds, peak_big = measure(hold)
+    assert out == 50_000_000 // 8 * 8 and seconds >= 0.15
+    assert peak_big > peak + 300  # MB
+
+
+def test_machine_names_the_cores_and_the_kernel_code():
+    text = machine()
+    assert "cores" in text and ("kernel: numba" in text or "kernel: numpy" in text)
