@@ -15,7 +15,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 # modules whose __all__ the API reference documents, name by name
-PUBLIC = ("gpom", "gpom.io", "gpom.explore", "gpom.config", "gpom.pipeline")
+PUBLIC = (
+    "gpom",
+    "gpom.io",
+    "gpom.explore",
+    "gpom.config",
+    "gpom.pipeline",
+    "gpom.evaluation",
+    "gpom.baselines",
+    "gpom.poses",
+)
 
 
 def _no_manual() -> bool:

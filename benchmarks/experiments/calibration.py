@@ -3,8 +3,9 @@ protocol) on each development log: the GP's latent mean and variance at the held
 once, then each way of turning them into probabilities (AUC / FPR at TPR 0.95 / log loss /
 expected calibration error). ``python benchmarks/experiments/calibration.py [LOG ...]``.
 
-- ``held-out blocks``: the default (:data:`gpom.core.mapper.CALIBRATION_EVERY`): the PLSC fitted on
-  the predictions of a map made without every 10th block of 40 scans at those scans' points.
+- ``held-out blocks``: the default (:data:`gpom.core.calibration.CALIBRATION_EVERY`): the PLSC
+  fitted on the predictions of a map made without every 10th block of 40 scans at those scans'
+  points.
 - ``held-out scans``: the same with every 10th scan kept out instead of blocks (neighbours of
   the same pass saw what they see).
 - ``offset 0``: the default's predictions, the PLSC's offset fixed at 0 (p = 0.5 where the map
@@ -40,8 +41,8 @@ import sys
 
 import numpy as np
 
-import gpom.core.mapper
-from gpom.bench.scenes import LOGS, LOGS_FOLDER
+import gpom.core.calibration
+from gpom.bench.logs import LOGS, logs_folder
 from gpom.core.classifier import PLSC
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
@@ -66,9 +67,9 @@ def scores(points, p) -> list[float]:
 
 
 def run(name: str, workers: int = 2) -> dict:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
-    gpom.core.mapper.PLSC = CapturingPLSC
+    gpom.core.calibration.PLSC = CapturingPLSC
     with single_blas_thread():
         model = GPOccupancyMap(n_jobs=workers).fit(train)
     held_out_fit = CAPTURED["fit"]
@@ -80,15 +81,15 @@ def run(name: str, workers: int = 2) -> dict:
     with single_blas_thread():  # the same training set and tiles: only the PLSC differs
         loo = GPOccupancyMap(**fixed).fit_training(model.training_)
     out["leave-one-out"] = scores(points, loo.proba_from_latent(mean, var))
-    blocks = gpom.core.mapper._calibration_scans
-    gpom.core.mapper._calibration_scans = lambda n: (
-        np.arange(n) % gpom.core.mapper.CALIBRATION_EVERY == 0
+    blocks = gpom.core.calibration.calibration_scans
+    gpom.core.calibration.calibration_scans = lambda n: (
+        np.arange(n) % gpom.core.calibration.CALIBRATION_EVERY == 0
     )
     try:
         with single_blas_thread():
             every = GPOccupancyMap(n_jobs=workers, **fixed).fit(train)
     finally:
-        gpom.core.mapper._calibration_scans = blocks
+        gpom.core.calibration.calibration_scans = blocks
     out["held-out scans"] = scores(points, every.proba_from_latent(mean, var))
     y = np.where(points.occupied, 1.0, -1.0)
     out["on the test points"] = scores(points, PLSC().fit(mean, var, y).predict_proba(mean, var))

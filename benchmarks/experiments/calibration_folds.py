@@ -25,8 +25,10 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit
 
+import gpom.core.calibration
 import gpom.core.mapper
-from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.bench.logs import LOGS, logs_folder
+from gpom.core.calibration import prior_variance
 from gpom.core.classifier import PLSC
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
@@ -73,14 +75,14 @@ def _scores(points, p, keys=("auc", "nll", "ece")) -> list[float]:
 
 
 def block_folds(k: int):
-    """``gpom.core.mapper._calibration_folds`` with ``k`` folds for a long log: fold ``j`` leaves
-    out every tenth block of 40 scans at offset ``(j - 1) * 10 // k``."""
-    every, default = gpom.core.mapper.CALIBRATION_EVERY, gpom.core.mapper._calibration_folds
+    """``gpom.core.calibration.calibration_folds`` with ``k`` folds for a long log: fold ``j``
+    leaves out every tenth block of 40 scans at offset ``(j - 1) * 10 // k``."""
+    every, default = gpom.core.calibration.CALIBRATION_EVERY, gpom.core.mapper.calibration_folds
 
     def folds(n_scans: int):
         if n_scans < 2 * every:
             return default(n_scans)
-        block = min(gpom.core.mapper.CALIBRATION_BLOCK, n_scans // every)
+        block = min(gpom.core.calibration.CALIBRATION_BLOCK, n_scans // every)
         label = np.zeros(every, dtype=np.int64)
         label[(np.arange(k) * every) // k] = np.arange(1, k + 1)
         return label[(np.arange(n_scans) // block) % every]
@@ -89,20 +91,20 @@ def block_folds(k: int):
 
 
 def run(name: str, folds: list[int], workers: int = 2) -> dict:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
     y = np.where(points.occupied, 1.0, -1.0)
     out = {"log": name}
-    default = gpom.core.mapper._calibration_folds
+    default = gpom.core.mapper.calibration_folds
     try:
         for k in folds:
-            gpom.core.mapper._calibration_folds = block_folds(k)
-            gpom.core.mapper.PLSC = CapturingPLSC
+            gpom.core.mapper.calibration_folds = block_folds(k)
+            gpom.core.calibration.PLSC = CapturingPLSC
             with single_blas_thread():
                 model = GPOccupancyMap(n_jobs=workers).fit(train)
-            gpom.core.mapper.PLSC = PLSC
+            gpom.core.calibration.PLSC = PLSC
             mean, var, _ = predict_tiles(model, points.points, workers=workers)
-            plsc, prior = model.classifier_, model._prior_variance()
+            plsc, prior = model.classifier_, prior_variance(model)
             q0 = float(plsc.predict_proba(np.zeros(1), np.full(1, prior))[0])
             q = plsc.predict_proba(mean, var)
             cal_mean, cal_var, cal_y = CAPTURED["fit"]
@@ -116,8 +118,8 @@ def run(name: str, folds: list[int], workers: int = 2) -> dict:
             points, apply_anchored(theta, q, q0), ("nll", "ece")
         )
     finally:
-        gpom.core.mapper._calibration_folds = default
-        gpom.core.mapper.PLSC = PLSC
+        gpom.core.mapper.calibration_folds = default
+        gpom.core.calibration.PLSC = PLSC
     return out
 
 

@@ -11,7 +11,7 @@ import json
 import sys
 import time
 
-from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.bench.logs import LOGS, logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
@@ -29,7 +29,7 @@ VARIANTS = {
 
 
 def run(name: str, workers: int = 2) -> dict:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
     out = {"log": name}
     for label, settings in VARIANTS.items():

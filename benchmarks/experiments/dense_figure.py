@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.bench.scenes import LOGS_FOLDER
+from gpom.bench.logs import logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.io import read_log
 from gpom.utils.processes import single_blas_thread
@@ -22,7 +22,7 @@ def main(name: str = "fhw", out: str = "docs/images/dense_fhw.png") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     maps = {"one GP per tile": dict(split_points=None), "split tiles (default)": {}}
     fig, axes = plt.subplots(2, 3, figsize=(15, 10), constrained_layout=True)
     for row, (label, settings) in enumerate(maps.items()):

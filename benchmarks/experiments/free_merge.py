@@ -4,7 +4,7 @@ score (``gpom map LOG --hold-out 10``'s protocol, the GP at the points) against
 draws (``random_state``).
 
 ``python benchmarks/experiments/free_merge.py FREE SEED [LOG ...]`` (FREE in metres, ``none``:
-the default; default logs: every log in ``../shared/data/logs``; ``street``: the street demo,
+the default; default logs: every log in ``$GPOM_LOGS``; ``street``: the street demo,
 scored on every cell); one JSON line a log. Results: ``docs/growth.md``.
 """
 
@@ -15,12 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.bench.logs import logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
 from gpom.parallel.tile_query import predict_tiles
-
-LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 
 
 def run(path: Path, free: float | None, seed: int) -> dict:
@@ -66,7 +65,7 @@ def street(free: float | None, seed: int) -> dict:
 def main() -> None:
     free = None if sys.argv[1] == "none" else float(sys.argv[1])
     seed = int(sys.argv[2])
-    paths = [Path(p) for p in sys.argv[3:]] or sorted(LOGS.glob("*.gz"))
+    paths = [Path(p) for p in sys.argv[3:]] or sorted(logs_folder().glob("*.gz"))
     for path in paths:
         result = street(free, seed) if str(path) == "street" else run(path, free, seed)
         print(json.dumps(result), flush=True)

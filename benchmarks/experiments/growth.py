@@ -5,7 +5,7 @@ point appears with its first observation (its ``scan``), and merging does not de
 order of the scans. The area seen is that of the 0.2 m cells holding points.
 
 ``python benchmarks/experiments/growth.py [LOG] [--out FIGURE.png]`` (default:
-``../shared/data/logs/freiburg-079-corrected.log.gz``); prints the table in ``docs/growth.md``.
+``freiburg-079-corrected.log.gz`` in ``$GPOM_LOGS``); prints the table in ``docs/growth.md``.
 """
 
 import argparse
@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from gpom.bench.logs import logs_folder
 from gpom.core.training import merge_anchor, training_points
 from gpom.io import read_log
 
-LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 AREA_CELL = 0.2  # [m]
 LATTICES = {"0.05 m cells (default)": 0.05, "free points on 0.2 m cells": (0.05, 0.2)}
 
@@ -37,10 +37,11 @@ def curves(scans, lattice) -> dict[str, np.ndarray]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("log", nargs="?", default=LOGS / "freiburg-079-corrected.log.gz")
+    parser.add_argument("log", nargs="?", help="default: freiburg-079 in $GPOM_LOGS")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    scans = read_log(args.log).scans
+    path = args.log or logs_folder() / "freiburg-079-corrected.log.gz"
+    scans = read_log(path).scans
     results = {name: curves(scans, lattice) for name, lattice in LATTICES.items()}
     n = len(scans)
     marks = [n // 8, n // 4, n // 2, n - 1]
@@ -67,7 +68,7 @@ def main() -> None:
         twin.plot(x, first["area"], color="grey", alpha=0.6, label="area seen")
         twin.set_ylabel("area seen [m$^2$] (grey)")
         ax.legend(loc="upper left", fontsize=8)
-        ax.set_title(Path(args.log).name.split("-corrected")[0])
+        ax.set_title(Path(path).name.split("-corrected")[0])
         fig.tight_layout()
         fig.savefig(args.out, dpi=110)
 

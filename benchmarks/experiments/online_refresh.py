@@ -9,7 +9,7 @@ warm-started, the PLSC calibrated on the update's scans before they go in: the m
 held-out scans). ``as fitted``: the same updates with the hyperparameters and PLSC of the first
 scans kept. AUC, FPR at TPR 0.95, log loss and ECE at the held-out points.
 ``python benchmarks/experiments/online_refresh.py [LOG ...]`` (default: every log in
-``../shared/data/logs``); results in the README ("Growing a map").
+``$GPOM_LOGS``); results in the README ("Growing a map").
 """
 
 import json
@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from gpom.bench.logs import logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
@@ -25,7 +26,6 @@ from gpom.parallel.tile_query import predict_tiles
 FIT_SCANS = 200
 STEP = 50
 REFRESH = 200
-LOGS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "logs"
 
 
 def _score(model, points) -> dict:
@@ -55,7 +55,7 @@ def run(path: Path) -> dict:
 
 
 def main() -> None:
-    paths = [Path(p) for p in sys.argv[1:]] or sorted(LOGS.glob("*.gz"))
+    paths = [Path(p) for p in sys.argv[1:]] or sorted(logs_folder().glob("*.gz"))
     for path in paths:
         print(json.dumps(run(path)), flush=True)
 

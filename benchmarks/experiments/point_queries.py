@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 import gpom.core.mapper
-from gpom.bench.scenes import LOGS_FOLDER
+from gpom.bench.logs import logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.core.quadtree import build_tile_tree
 from gpom.evaluation import hold_out
@@ -29,7 +29,7 @@ def _whole_trees(*args, at=None, base=None, **kwargs):
 
 
 def run(name: str) -> None:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
     fit_gp = GPOccupancyMap._fit_gp
 

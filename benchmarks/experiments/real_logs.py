@@ -42,7 +42,7 @@ import json
 import sys
 
 from gpom.baselines.log_odds import OccupancyGridMap
-from gpom.bench.scenes import LOGS, LOGS_FOLDER
+from gpom.bench.logs import LOGS, logs_folder
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
 from gpom.io import read_log
@@ -51,7 +51,7 @@ from gpom.utils.processes import single_blas_thread
 
 
 def score(name: str, no_return_range: float | None, workers: int = 2) -> dict:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz", no_return_range=no_return_range)
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz", no_return_range=no_return_range)
     train, _, points = hold_out(log.scans, 10)
     with single_blas_thread():
         model = GPOccupancyMap(n_jobs=workers).fit(train)

@@ -18,8 +18,9 @@ import sys
 
 import numpy as np
 
-import gpom.core.mapper
-from gpom.bench.scenes import LOGS, LOGS_FOLDER
+import gpom.core.calibration
+from gpom.bench.logs import LOGS, logs_folder
+from gpom.core.calibration import prior_variance
 from gpom.core.classifier import PLSC
 from gpom.core.mapper import GPOccupancyMap
 from gpom.evaluation import hold_out, score_points
@@ -39,16 +40,16 @@ class CapturingPLSC(PLSC):
 
 
 def run(name: str, workers: int = 2) -> dict:
-    log = read_log(LOGS_FOLDER / f"{name}-corrected.log.gz")
+    log = read_log(logs_folder() / f"{name}-corrected.log.gz")
     train, _, points = hold_out(log.scans, 10)
-    gpom.core.mapper.PLSC = CapturingPLSC
+    gpom.core.calibration.PLSC = CapturingPLSC
     try:
         with single_blas_thread():
             model = GPOccupancyMap(n_jobs=workers).fit(train)
     finally:
-        gpom.core.mapper.PLSC = PLSC
+        gpom.core.calibration.PLSC = PLSC
     mean, var, _ = predict_tiles(model, points.points, workers=workers)
-    prior = model._prior_variance()
+    prior = prior_variance(model)
     y = np.where(points.occupied, 1.0, -1.0)
     ways = {
         "probit": (PLSC(recalibrate=False), CAPTURED["fit"]),

@@ -54,7 +54,7 @@ def test_killian_dead_reckoning_and_optimisation(killian):
 
     v = killian.graph.vertices
     dr, dr_covs = graph_dead_reckoning(killian, start_cov=1e-6)
-    assert np.linalg.norm(dr[:, :2] - v[:, :2], axis=1).max() > 100  # DESIGN: drifts over 100 m
+    assert np.linalg.norm(dr[:, :2] - v[:, :2], axis=1).max() > 100  # it drifts over 100 m
     poses, covs = optimize_pose_graph(killian, prior_cov=1e-6)
     assert np.linalg.norm(poses[:, :2] - v[:, :2], axis=1).max() < 0.05  # back to the file's
     tr_dr, tr_opt = (np.trace(c[:, :2, :2], axis1=1, axis2=2) for c in (dr_covs, covs))

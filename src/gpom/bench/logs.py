@@ -16,7 +16,7 @@ from gpom.bench.measure import machine, measure
 from gpom.errors import InputError
 from gpom.utils.files import write_text
 
-__all__ = ["LOGS", "data_folder", "format_logs", "run_3d", "run_logs"]
+__all__ = ["LOGS", "data_folder", "format_logs", "logs_folder", "run_3d", "run_logs"]
 
 log = logging.getLogger(__name__)
 
@@ -45,18 +45,26 @@ DATA_3D_ENV = "GPOM_DATA_3D"
 RANGE_3D = 8.0
 
 
-def data_folder(given: str | Path | None, env: str, flag: str, what: str) -> Path:
-    """The folder of a benchmark's data: ``given`` (the option), else the environment variable
-    ``env``; an :class:`~gpom.errors.InputError` naming both when neither is set or the folder
-    is not there."""
+def data_folder(
+    given: str | Path | None, env: str, flag: str | None = None, what: str = "benchmark"
+) -> Path:
+    """The folder of a benchmark's data: ``given`` (the option ``flag``), else the environment
+    variable ``env``; an :class:`~gpom.errors.InputError` naming both when neither is set or the
+    folder is not there."""
     source = flag if given is not None else f"${env}"
     folder = given if given is not None else os.environ.get(env)
     if not folder:
-        raise InputError(f"{what}: no data folder: pass {flag} DIR or set {env}")
+        how = f"pass {flag} DIR or set {env}" if flag else f"set {env}"
+        raise InputError(f"{what}: no data folder: {how}")
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise InputError(f"{what}: {source} {folder}: no such folder")
     return folder
+
+
+def logs_folder() -> Path:
+    """The development logs' folder, ``$GPOM_LOGS`` (the scripts of ``benchmarks/``)."""
+    return data_folder(None, LOGS_ENV, what="the development logs")
 
 
 def run_3d(

@@ -3,10 +3,9 @@
 Each named scene is mapped at a named resolution three ways:
 
 * ``gpom``: :class:`~gpom.core.mapper.GPOccupancyMap` fit, then
-:meth:`~gpom.core.mapper.GPOccupancyMap.grid`;
-* ``grid``: :class:`~gpom.baselines.log_odds.OccupancyGridMap` from the same scans, probabilities at
-the
-  same cells;
+  :meth:`~gpom.core.mapper.GPOccupancyMap.grid`;
+* ``grid``: :class:`~gpom.baselines.log_odds.OccupancyGridMap` from the same scans,
+  probabilities at the same cells;
 * ``naive``: the paper's wording taken literally, one local GP per query cell (KD-tree
   neighbourhood of the cell's own tile-sized window, same cap and hyperparameters as gpom). It is
   timed on a random sample of the cells with data, and cells without data are timed apart; the

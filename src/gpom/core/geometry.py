@@ -174,7 +174,8 @@ def beam_points(
 ) -> np.ndarray:
     """World points at ``ranges`` along beams of a sensor at ``mount`` on a robot at ``pose``.
 
-    This is ``f(z)`` of DESIGN.md with the mounting offset. In 2-D
+    This is the unscented transform's ``f(z)`` (:mod:`gpom.core.uncertainty`) with the
+    mounting offset. In 2-D
     ``p + R(theta) m_xy + r (cos(theta + m_theta + phi), sin(theta + m_theta + phi))``:
     ``pose [..., 3]`` and ``mount [..., 3]`` broadcast against each other, and so do ``ranges``
     and ``bearings`` against ``[...]``; returns ``[..., 2]``. In 3-D (``pose [..., 6]``,

@@ -32,10 +32,11 @@ __all__ = [
     "uniform_held_out_points",
 ]
 
-#: Free test samples along a held-out beam: the first this far short of the hit [m] ...
 HELD_OUT_FREE_OFFSET = 0.25
-#: ... then every this far back towards the sensor [m].
+"""Free test samples along a held-out beam (:func:`held_out_points`): the first this far short
+of the hit [m] ..."""
 HELD_OUT_FREE_SPACING = 0.5
+"""... then every this far back towards the sensor [m]."""
 
 
 @dataclass(frozen=True)
@@ -52,15 +53,16 @@ class HeldOutPoints:
         return int(self.occupied.size)
 
 
-#: Held-out scoring protocols (:func:`hold_out`): ``blocks``, the literature's (Hilbert maps,
-#: Bayesian Hilbert maps: blocks of consecutive scans held out, free points uniform along each
-#: beam up to just short of its hit), and ``every``, every N-th scan with free points at fixed
-#: spacing from 0.25 m short of the hit (easier on walls).
 HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")
-#: Consecutive scans in a held-out block (protocol ``blocks``).
+"""How ``hold_out`` picks its scans and test points (:func:`hold_out`): ``blocks``, the
+literature's (Hilbert maps, Bayesian Hilbert maps: blocks of consecutive scans held out, free
+points uniform along each beam up to just short of its hit); ``every``, every N-th scan with free
+points at fixed spacing from 0.25 m short of the hit (easier on walls); ``scans``, every N-th
+scan with the literature's points (sparse 3-D keyframes)."""
 HOLD_OUT_BLOCK = 40
-#: Free test points of protocol ``blocks`` stop this far short of the hit [m].
+"""Consecutive scans in a held-out block (protocol ``blocks``)."""
 HOLD_OUT_GAP = 0.1
+"""Free test points of protocol ``blocks`` stop this far short of the hit [m]."""
 
 
 def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0, block: int = 1):

@@ -1,6 +1,6 @@
 """The Bayesian occupancy map estimator: ``GPOccupancyMap().fit(scans)``, then predict anywhere.
 
-The pipeline of DESIGN.md section 1, from :mod:`gpom.core.training` (labelled Gaussian inputs)
+The method of ``docs/architecture.md``, from :mod:`gpom.core.training` (labelled Gaussian inputs)
 through hyperparameter learning on a dense sub-region
 (:func:`gpom.core.gp.optimize_hyperparameters`), the PLSC fitted on that region's leave-one-out
 predictions (:mod:`gpom.core.classifier`), to tiled local inference (:mod:`gpom.core.tiling`,
@@ -638,9 +638,7 @@ class GPOccupancyMap:
         m, v = gp.predict(local)
         return m, v, kind
 
-    def _tile_gp(
-        self, tile: np.ndarray, at: np.ndarray | None = None
-    ) -> TileFit:
+    def _tile_gp(self, tile: np.ndarray, at: np.ndarray | None = None) -> TileFit:
         """The fitted GP of ``tile`` (None without data) and what kind of tile it is; kept in
         the state's cache until the tile's data change. Given the query points ``at`` (the
         tile's frame), only the parts of a split tile that reach them are fitted: a point query

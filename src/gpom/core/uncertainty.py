@@ -4,7 +4,7 @@ Each training point is a point at distance ``t * r`` along a beam, where ``r`` i
 range and ``0 < t <= 1`` (``t = 1`` for the hit itself). Its input is the 5-vector
 ``z = (px, py, theta, r, phi)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2)``; the
 world point is ``f(z) = p + R(theta) m_xy + t r (cos(theta + m_theta + phi), sin(...))``
-(DESIGN.md, "Uncertain inputs"). The unscented transform of ``f`` gives the point's mean
+(``docs/architecture.md``, step 1). The unscented transform of ``f`` gives the point's mean
 ``[2]`` and covariance ``[2, 2]``. In 3-D the input is the 9-vector ``(pose [6], r, azimuth,
 elevation)`` with covariance ``blockdiag(S_pose, s_r^2, s_phi^2, s_phi^2)``, ``f`` is
 :func:`gpom.core.geometry.beam_points` in 3-D, and the point's mean is ``[3]``, its covariance

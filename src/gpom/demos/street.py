@@ -1,6 +1,6 @@
 """The street experiment (paper Fig. 1): a street scene of :mod:`gpom.sim.streets` mapped by the
 GP and by the log-odds grid from the same scans in the two sensing regimes (dense and sparse),
-each scored by ROC against the ground truth over every cell (DESIGN.md section 3).
+each scored by ROC against the ground truth over every cell (``docs/benchmarks.md``, the street).
 
 Beside the scores, ``metrics.json`` says how much of the world the sensor reached and what the
 maps made of the rest, per regime:

@@ -1,7 +1,6 @@
 """Scoring maps: ROC, AUC, false-positive rate at a given true-positive rate, class accuracy,
-and calibration: log loss, Brier score, reliability curve, expected calibration error.
-
-See DESIGN.md §3.
+and calibration: log loss, Brier score, reliability curve, expected calibration error. How gpom's
+maps are scored with them: ``docs/benchmarks.md``.
 
 All functions are pure. Labels ``y_true`` are booleans (``True`` = occupied) or numbers coded
 ``{0, 1}`` or ``{-1, +1}`` (positive = occupied); ``scores`` are any finite numbers, larger meaning
@@ -66,9 +65,12 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Class codes of a classified map (as :class:`gpom.core.classifier.Occupancy`).
-# the class codes of gpom.core.classifier.Occupancy, as plain names for this module
-FREE, OCCUPIED, UNSURE = Occupancy.FREE, Occupancy.OCCUPIED, Occupancy.UNSURE
+FREE = Occupancy.FREE
+"""The class code of free space in a classified map (:class:`gpom.core.classifier.Occupancy`)."""
+OCCUPIED = Occupancy.OCCUPIED
+"""The class code of occupied space."""
+UNSURE = Occupancy.UNSURE
+"""The class code of space neither free nor occupied."""
 
 
 def _labels(y_true: np.ndarray, name: str = "y_true") -> np.ndarray:
@@ -296,8 +298,8 @@ def expected_calibration_error(
     return float(np.sum(counts * gaps) / np.sum(counts)), float(gaps.max())
 
 
-#: The calibration keys of :func:`score_points` and :func:`score_against_truth`.
 CALIBRATION_KEYS = ("nll", "brier", "ece", "max_calibration_gap")
+"""The calibration keys of :func:`score_points` and :func:`score_against_truth`."""
 
 
 def calibration_scores(y_true: np.ndarray, p: np.ndarray) -> dict[str, float]:
@@ -373,7 +375,8 @@ def score_against_truth(
     resolution: float,
     extent: tuple[float, float, float, float] | None = None,
 ) -> dict[str, float]:
-    """Score a probability raster on every cell of the ground truth (DESIGN.md §3).
+    """Score a probability raster on every cell of the ground truth (``docs/benchmarks.md``, the
+    simulated scenes).
 
     The evaluation grid is the map's own lattice (same origin phase and resolution) restricted to
     the cells whose centres lie in ``extent`` (default: the whole world). Truth per cell follows
@@ -451,8 +454,8 @@ def score_held_out(
     free_spacing: float = HELD_OUT_FREE_SPACING,
     free_offset: float = HELD_OUT_FREE_OFFSET,
 ) -> dict[str, float]:
-    """Score a map on held-out scans (DESIGN.md section 3): hits are occupied, free samples
-    along the beams are free; ROC over all of them.
+    """Score a map on held-out scans (``docs/benchmarks.md``, real logs): hits are occupied, free
+    samples along the beams are free; ROC over all of them.
 
     Parameters
     ----------

@@ -76,7 +76,7 @@ def score_map(
     progress: Progress | None = None,
 ) -> tuple[dict[str, Any], dict[str, list[Path]], dict[str, float]]:
     """Score a map fitted on ``train`` on the ``held``-out scans' test ``points``
-    (:class:`~gpom.evaluation.HeldOutPoints`: hits occupied, free points along the beams free):
+    (:class:`~gpom.core.held_out.HeldOutPoints`: hits occupied, free points along the beams free):
     the model queried at the points themselves, its raster ``grid`` (the cell holding each
     point), and the classic maps of the same scans at the raster's cells and resolution: the
     log-odds grid (:class:`~gpom.baselines.log_odds.OccupancyGridMap`) and, with ``gpom[octomap]``,

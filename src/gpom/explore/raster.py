@@ -122,9 +122,9 @@ def as_raster(
 
     Parameters
     ----------
-    map_ : a :class:`MapRaster`, an :class:`~gpom.core.grid.OccupancyGrid` (probability, variance
-    and
-        thresholds taken from it), a :class:`~gpom.baselines.log_odds.GridProbability` or fitted
+    map_ : a :class:`MapRaster`, an :class:`~gpom.core.grid.OccupancyGrid` (probability,
+        variance and thresholds taken from it), a
+        :class:`~gpom.baselines.log_odds.GridProbability` or fitted
         :class:`~gpom.baselines.log_odds.OccupancyGridMap`, or a probability array ``[ny, nx]``.
     origin, resolution : for an array (default ``(0, 0)`` and ``1``); override the map's otherwise.
     variance : variance ``[ny, nx]`` to attach (overrides the map's).

@@ -233,7 +233,8 @@ class GaussHermite:
                     if eval_gradient:
                         dK[cols.T, rows.T] = dKb.transpose(1, 0, 2)
         if symmetric:
-            # The diagonal is the single expectation E[k(x_i, x_i)] of one variable (DESIGN.md).
+            # The diagonal is the single expectation E[k(x_i, x_i)] of one variable
+            # (``docs/quadrature.md``).
             for g in a:
                 d = _diag(kernel, g, eval_gradient)
                 if eval_gradient:

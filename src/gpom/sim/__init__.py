@@ -1,4 +1,4 @@
-"""Simulated worlds and a simulated 2D laser range finder (DESIGN.md §2)."""
+"""Simulated worlds and a simulated 2D laser range finder (the scenes of ``docs/benchmarks.md``)."""
 
 from gpom.sim.floorplans import floor_plan
 from gpom.sim.laser import (

@@ -1,4 +1,5 @@
-"""Simulated worlds with a ground-truth occupancy raster and the vehicles' paths (DESIGN.md §2).
+"""Simulated worlds with a ground-truth occupancy raster and the vehicles' paths (the simulated
+scenes of ``docs/benchmarks.md``).
 
 A :class:`World` is a fine boolean raster (``True`` = occupied) plus named polylines the vehicles
 drive along. Shapes are rasterised by the *cell-centre rule*: a fine cell is occupied when its
