@@ -169,3 +169,42 @@ def test_training_point_sets_merge_into_the_points_of_all_scans():
         assert both.counts[key] == whole.counts[key]
     with pytest.raises(InputError, match="group"):
         training_point_sets(scans, np.zeros(5), **kw)
+
+
+def test_a_long_log_streams_through_small_chunks_to_the_same_points(monkeypatch):
+    """Chunks cut by their points (a dense 3-D scan alone is a chunk) and merged chunks folded
+    together as they come give the points of one batch, and the fit the same map."""
+    import gpom.core.training as training
+    from gpom import GPOccupancyMap
+    from scenes import cube_room_scans
+
+    scans = cube_room_scans(n_poses=5, n_azimuth=24, n_elevation=8, pose_std=0.02)
+    kw = dict(merge_resolution=0.1, free_spacing=0.5)
+    batch = training_points(scans, **kw)
+    folds, chunks = [], []
+    spy_combine, spy_chunk = training.combine, training._chunk
+    monkeypatch.setattr(training, "CHUNK_POINTS", 10)  # every scan its own chunk
+    monkeypatch.setattr(training, "FOLD_POINTS", 10)  # folded after every chunk
+    monkeypatch.setattr(
+        training, "combine", lambda p, *a: folds.append(len(p)) or spy_combine(p, *a)
+    )
+    monkeypatch.setattr(
+        training, "_chunk", lambda c, j: chunks.append(len(c[0])) or spy_chunk(c, j)
+    )
+    streamed = training_points(scans, **kw)
+    assert chunks == [1] * 5 and len(folds) >= 4  # one scan a chunk, folded as they came
+
+    def rows(t):
+        order = np.lexsort((*t.mean.T, t.y))
+        return t.mean[order], t.cov[order], t.y[order], t.weight[order]
+
+    for a, b in zip(rows(streamed), rows(batch), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert streamed.counts == batch.counts
+    fast = dict(optimize=False, max_points=80, n_restarts=0, merge_resolution=0.1)
+    X = np.random.default_rng(0).uniform([-1.8, -1.8, 0.2], [1.8, 1.8, 2.3], (200, 3))
+    mean, var = GPOccupancyMap(**fast).fit(scans).predict(X)
+    monkeypatch.undo()
+    mean0, var0 = GPOccupancyMap(**fast).fit(scans).predict(X)
+    np.testing.assert_allclose(mean, mean0, atol=1e-9)
+    np.testing.assert_allclose(var, var0, atol=1e-9)

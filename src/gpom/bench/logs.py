@@ -16,7 +16,16 @@ from gpom.bench.measure import machine, measure
 from gpom.errors import InputError
 from gpom.utils.files import write_text
 
-__all__ = ["LOGS", "data_folder", "format_logs", "logs_folder", "run_3d", "run_logs"]
+__all__ = [
+    "LOGS",
+    "data_folder",
+    "format_lidar",
+    "format_logs",
+    "logs_folder",
+    "run_3d",
+    "run_lidar",
+    "run_logs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +105,40 @@ def run_3d(
     return _run_maps(names, config, hold_out, json_path)
 
 
+def run_lidar(
+    folders: list[Path],
+    hold_out: int = 4,
+    workers: int | None = None,
+    stride: int = 1,
+    json_path: Path | None = None,
+) -> dict:
+    """``gpom map DIR --hold-out 4 --hold-out-protocol rays`` with the defaults on each folder
+    of 3-D scans (KITTI-like LiDAR, PCD, depth frames): every 4th scan held out, at most 2,000
+    random rays of each scored (the hit occupied, one point uniform along the ray up to 0.1 m
+    short of it free), the GP at the points against OctoMap and BGKOctoMap, each at its best
+    setting; the run's seconds (the GP's: read, fit, raster, write and the queries at the test
+    points) and the peak resident memory of the run and its worker processes together.
+    ``stride``: every ``stride``-th scan only (development runs; the benchmark is 1)."""
+    paths = {Path(f).name: Path(f) for f in folders}
+
+    def config(name: str, out: str):
+        from gpom.config import MapConfig
+
+        path = paths[name]
+        if not path.exists():
+            return None
+        return MapConfig(
+            log=str(path),
+            out=out,
+            hold_out=hold_out,
+            hold_out_protocol="rays",
+            stride=int(stride),
+            workers=workers,
+        )
+
+    return _run_maps(tuple(paths), config, hold_out, json_path, children=True)
+
+
 def run_logs(
     folder: Path,
     names: tuple[str, ...] = LOGS,
@@ -119,8 +162,11 @@ def run_logs(
     return _run_maps(names, config, hold_out, json_path)
 
 
-def _run_maps(names, make_config, hold_out: int, json_path: Path | None) -> dict:
-    """Each of ``names`` mapped by ``map_log(make_config(name, out))`` (None: skipped)."""
+def _run_maps(
+    names, make_config, hold_out: int, json_path: Path | None, children: bool = False
+) -> dict:
+    """Each of ``names`` mapped by ``map_log(make_config(name, out))`` (None: skipped);
+    ``children``: the peak memory counts the worker processes too."""
     import tempfile
 
     from gpom.config import validate
@@ -134,7 +180,8 @@ def _run_maps(names, make_config, hold_out: int, json_path: Path | None) -> dict
                 log.warning("benchmark: %s skipped (not found)", name)
                 continue
             config = validate(config)
-            run, _, peak = measure(lambda c=config: map_log(c))
+            every = 0.2 if children else 0.02  # a look at every process costs a few ms
+            run, _, peak = measure(lambda c=config: map_log(c), workers=children, every=every)
         sec = run.seconds
         score = run.counts["score"]
         row = {
@@ -148,6 +195,9 @@ def _run_maps(names, make_config, hold_out: int, json_path: Path | None) -> dict
             "grid_seconds": round(sec.get("score_grid", float("nan")), 2),
             "octomap_seconds": round(sec.get("score_octomap", float("nan")), 2),
             "bgk_seconds": round(sec.get("score_bgk", float("nan")), 2),
+            "gp_seconds": round(
+                sec["total"] - sec.get("score", 0.0) + sec.get("score_gp_points", 0.0), 2
+            ),
             "peak_mb": round(peak),
             "training_points": run.counts["training_points"],
             "no_return": run.counts.get("no_return"),
@@ -179,4 +229,33 @@ def format_logs(result: dict) -> str:
             v = r.get(f"{k}_seconds", float("nan"))
             text += f" {v:9.1f}" if v == v else f" {'-':>9s}"
         lines.append(text)
+    return "\n".join(lines)
+
+
+def format_lidar(result: dict) -> str:
+    """The 3-D sequences benchmark as a text table: each map's AUC, FPR at TPR 0.95, NLL and
+    ECE at the held-out rays, gpom's seconds and OctoMap's (and their ratio), peak memory."""
+    lines = [
+        result["machine"],
+        f"held out: every {result['hold_out']}th scan, at most 2000 rays each; AUC / FPR95 / "
+        "NLL / ECE",
+    ]
+    for r in result["logs"]:
+        lines.append(
+            f"{r['log']}: {r['scans']} scans, {r['training_points']} training points, "
+            f"{r['peak_mb']} MB peak (with workers)"
+        )
+        for k in ("gp_points", "octomap", "bgk"):
+            sc = r["score"].get(k)
+            if sc:
+                lines.append(
+                    f"  {k:10s} {sc['auc']:.3f} / {sc['fpr_at_tpr95']:.3f} / {sc['nll']:.3f} / "
+                    f"{sc['ece']:.3f}"
+                )
+        gp, octo = r["gp_seconds"], r.get("octomap_seconds", float("nan"))
+        ratio = gp / octo if octo == octo and octo > 0 else float("nan")
+        lines.append(
+            f"  seconds: gpom {gp:.1f}, OctoMap {octo:.1f} (x{ratio:.1f}), "
+            f"BGK {r.get('bgk_seconds', float('nan')):.1f}"
+        )
     return "\n".join(lines)

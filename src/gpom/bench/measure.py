@@ -10,20 +10,25 @@ import time
 from collections.abc import Callable
 
 from gpom.kernels.neural_network import kernel_code
-from gpom.utils.processes import rss_mb
+from gpom.utils.processes import rss_mb, tree_rss_mb
 
 __all__ = ["machine", "measure"]
 
 
-def measure(fn: Callable[[], object]) -> tuple[object, float, float]:
+def measure(
+    fn: Callable[[], object], workers: bool = False, every: float = 0.02
+) -> tuple[object, float, float]:
     """``fn()``, its wall seconds and the process's peak resident memory while it ran [MB]
-    (sampled every 20 ms by a thread: unlike ``tracemalloc`` it does not slow ``fn`` down)."""
-    peak = [rss_mb()]
+    (sampled every ``every`` seconds by a thread: unlike ``tracemalloc`` it does not slow ``fn``
+    down); ``workers``: of the process and the worker processes it starts, together
+    (:func:`~gpom.utils.processes.tree_rss_mb`)."""
+    rss = tree_rss_mb if workers else rss_mb
+    peak = [rss()]
     done = threading.Event()
 
     def sample() -> None:
-        while not done.wait(0.02):
-            peak[0] = max(peak[0], rss_mb())
+        while not done.wait(every):
+            peak[0] = max(peak[0], rss())
 
     thread = threading.Thread(target=sample, daemon=True)
     thread.start()
@@ -34,7 +39,7 @@ def measure(fn: Callable[[], object]) -> tuple[object, float, float]:
     finally:
         done.set()
         thread.join()
-    return out, seconds, max(peak[0], rss_mb())
+    return out, seconds, max(peak[0], rss())
 
 
 def machine() -> str:

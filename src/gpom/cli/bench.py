@@ -13,8 +13,10 @@ from gpom.bench.logs import (
     LOGS_ENV,
     ONLINE_LOG,
     data_folder,
+    format_lidar,
     format_logs,
     run_3d,
+    run_lidar,
     run_logs,
 )
 from gpom.bench.measure import machine
@@ -28,7 +30,8 @@ examples:
   gpom bench --scene killian --workers 2 --dask
   gpom bench --scene logs --logs DIR --json logs.json     # gpom map --hold-out 10 on each log
   gpom bench --scene online --logs DIR --replay-out replay
-  gpom bench --scene 3d --json 3d.json"""
+  gpom bench --scene 3d --json 3d.json
+  gpom bench --scene lidar --sequence DIR --json lidar.json   # every 4th scan held out"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,11 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=[*SCENES, "logs", "online", "3d", "explore"],
+        choices=[*SCENES, "logs", "online", "3d", "lidar", "explore"],
         help="repeatable; default: every scene whose data are installed; logs: gpom map "
         "--hold-out 10 on each development log in --logs; online: freiburg-079 of --logs "
         "replayed scan by scan, 180 beams (gpom.bench.online); 3d: gpom map --hold-out 4 "
-        "--hold-out-protocol scans on la3dm's scans in --data-3d; explore: every exploration "
+        "--hold-out-protocol scans on la3dm's scans in --data-3d; lidar: gpom map --hold-out 4 "
+        "--hold-out-protocol rays on each 3-D sequence of --sequence; explore: every exploration "
         "policy in closed loop on the floor plans of --seeds (gpom.bench.explore; with "
         "--json, a stopped run resumes) (none is a default scene)",
     )
@@ -86,6 +90,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help=f"folder of la3dm's 3-D scan folders for --scene 3d (default: ${DATA_3D_ENV})",
     )
+    parser.add_argument(
+        "--sequence",
+        action="append",
+        type=Path,
+        help="lidar: a folder of 3-D scans (KITTI-like LiDAR, PCD, depth frames); repeatable",
+    )
+    parser.add_argument(
+        "--stride",
+        type=int,
+        default=1,
+        help="lidar: every stride-th scan only (development runs; the benchmark is 1)",
+    )
     parser.add_argument("--json", type=Path, help="write the result here (after each scene)")
     parser.add_argument(
         "--naive-sample", type=int, default=200, help="cells timed per naive class (200)"
@@ -109,7 +125,7 @@ def main(args: argparse.Namespace) -> int:
     if (args.workers is not None and args.workers < 1) or args.naive_sample < 1:
         raise InputError("--workers and --naive-sample must be >= 1")
     scenes = list(args.scene) if args.scene else None
-    kinds = [k for k in ("online", "3d", "logs", "explore") if scenes and k in scenes]
+    kinds = [k for k in ("online", "3d", "lidar", "logs", "explore") if scenes and k in scenes]
     simulated = None if scenes is None else [s for s in scenes if s not in kinds]
     several = len(kinds) + (simulated is None or bool(simulated)) > 1
     combined: dict = {"machine": machine()}
@@ -140,6 +156,16 @@ def main(args: argparse.Namespace) -> int:
         sets = run_3d(folder, workers=args.workers, json_path=own_path())
         keep("3d", sets)
         print(format_logs(sets))
+    if "lidar" in kinds:
+        if not args.sequence:
+            raise InputError("--scene lidar: name the sequences: --sequence DIR (repeatable)")
+        if args.stride < 1:
+            raise InputError("--stride must be >= 1")
+        sequences = run_lidar(
+            args.sequence, workers=args.workers, stride=args.stride, json_path=own_path()
+        )
+        keep("lidar", sequences)
+        print(format_lidar(sequences))
     if "logs" in kinds:
         folder = data_folder(args.logs, LOGS_ENV, "--logs", "--scene logs")
         logs = run_logs(folder, workers=args.workers, json_path=own_path())

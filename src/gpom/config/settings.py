@@ -27,10 +27,10 @@ __all__ = [
 
 Region = tuple[float, ...]
 """``(x0, y0, x1, y1)``, or ``(x0, y0, z0, x1, y1, z1)`` for a 3-D map."""
-OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply", "octomap", "rerun")
+OUTPUTS = ("map_server", "npz", "geotiff", "figures", "ply", "octomap", "mesh", "rerun")
 """What ``outputs`` may list: map_server YAML + PGM, arrays (.npz), GeoTIFF rasters, PNG figures
-(2-D maps); arrays, figures (slices), occupied voxels as PLY and OctoMap .ot/.bt (3-D maps); a
-Rerun recording, map.rrd (either, only when listed)."""
+(2-D maps); arrays, figures (slices), occupied voxels as PLY, OctoMap .ot/.bt and the surface
+mesh (mesh.ply, mesh.png) (3-D maps); a Rerun recording, map.rrd (either, only when listed)."""
 
 
 # -- checks: each returns a complaint or None ------------------------------------------------------
@@ -394,8 +394,8 @@ class MapConfig:
     log: str | None = field(
         default=None,
         metadata=doc(
-            "the log file (or ROS 2 bag folder, folder of PCD scans, or of scans with a poses "
-            "file)",
+            "the log file (or ROS 2 bag folder, folder of PCD scans, of scans with a poses "
+            "file, or of depth-camera frames)",
             flag="LOG",
             path=True,
         ),
@@ -404,7 +404,7 @@ class MapConfig:
         default="auto",
         metadata=doc(
             "log format (auto: guessed from the content)",
-            choices=("auto", "g2o", "carmen", "rosbag"),
+            choices=("auto", "g2o", "carmen", "rosbag", "pcd", "clouds", "depth"),
             flag="--format",
         ),
     )
@@ -464,7 +464,8 @@ class MapConfig:
             "blocks: every N-th block of 40 consecutive scans, free test points uniform along "
             "each beam up to 0.1 m short of the hit (the literature's); every: every N-th scan, "
             "free test points every 0.5 m from 0.25 m short of the hit; scans: every N-th scan, "
-            "free test points as blocks' (sparse 3-D keyframes)",
+            "free test points as blocks' (sparse 3-D keyframes); rays: as scans, at most 2000 "
+            "random rays of each held-out scan (dense LiDAR and depth)",
             choices=HOLD_OUT_PROTOCOLS,
             flag="--hold-out-protocol",
         ),

@@ -25,6 +25,7 @@ __all__ = [
     "HOLD_OUT_BLOCK",
     "HOLD_OUT_GAP",
     "HOLD_OUT_PROTOCOLS",
+    "HOLD_OUT_RAYS",
     "HeldOutPoints",
     "held_out_points",
     "hold_out",
@@ -53,16 +54,20 @@ class HeldOutPoints:
         return int(self.occupied.size)
 
 
-HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans")
+HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans", "rays")
 """How ``hold_out`` picks its scans and test points (:func:`hold_out`): ``blocks``, the
 literature's (Hilbert maps, Bayesian Hilbert maps: blocks of consecutive scans held out, free
 points uniform along each beam up to just short of its hit); ``every``, every N-th scan with free
 points at fixed spacing from 0.25 m short of the hit (easier on walls); ``scans``, every N-th
-scan with the literature's points (sparse 3-D keyframes)."""
+scan with the literature's points (sparse 3-D keyframes); ``rays``, the same with at most
+:data:`HOLD_OUT_RAYS` rays of each held-out scan, drawn at random (dense LiDAR and depth
+scans)."""
 HOLD_OUT_BLOCK = 40
 """Consecutive scans in a held-out block (protocol ``blocks``)."""
 HOLD_OUT_GAP = 0.1
 """Free test points of protocol ``blocks`` stop this far short of the hit [m]."""
+HOLD_OUT_RAYS = 2000
+"""Rays of a held-out scan scored by protocol ``rays`` at most (drawn at random)."""
 
 
 def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0, block: int = 1):
@@ -128,21 +133,32 @@ def held_out_points(
 
 
 def uniform_held_out_points(
-    scans: Sequence[Scan], *, gap: float = HOLD_OUT_GAP, seed: int = 0
+    scans: Sequence[Scan],
+    *,
+    gap: float = HOLD_OUT_GAP,
+    seed: int = 0,
+    max_rays: int | None = None,
 ) -> HeldOutPoints:
     """The test points of held-out ``scans`` as the literature draws them (Hilbert maps,
     Bayesian Hilbert maps): for every beam that hit something, the hit (*occupied*) and one free
     point drawn uniformly along the beam between the sensor and ``gap`` short of the hit (so a
     map's wall sharpness counts). No-return and invalid beams give no test points: nothing says
     where their free space ends. Exact inputs at the scans' poses, as :func:`held_out_points`.
+    ``max_rays``: at most this many of each scan's rays that hit, drawn at random (None: all).
     """
     scans = list(scans)
     if not scans:
         raise InputError("held-out scans: none given")
+    if max_rays is not None and int(max_rays) < 1:
+        raise InputError(f"max_rays: must be >= 1 or None, got {max_rays}")
     rng = np.random.default_rng(seed)
     points, occupied, index = [], [], []
     for k, s in enumerate(scans):
         hit = s.hit_mask()
+        if max_rays is not None and hit.sum() > max_rays:
+            keep_rays = np.sort(rng.choice(np.flatnonzero(hit), int(max_rays), replace=False))
+            hit = np.zeros_like(hit)
+            hit[keep_rays] = True
         r, phi = s.ranges[hit], s.bearings[hit]
         t = rng.uniform(0.0, 1.0, r.size) * np.maximum(r - gap, 0.0)
         keep = t > 0
@@ -169,7 +185,9 @@ def hold_out(
     :func:`uniform_held_out_points`. ``every``: every ``every``-th scan, scored on
     :func:`held_out_points`. ``scans``: every ``every``-th scan (the ``every``-th, the
     ``2 every``-th, ...), scored on :func:`uniform_held_out_points`: the protocol of sparse 3-D
-    keyframes (la3dm's sequences: twelve scans, every fourth held out).
+    keyframes (la3dm's sequences: twelve scans, every fourth held out). ``rays``: as ``scans``,
+    at most :data:`HOLD_OUT_RAYS` random rays of each held-out scan (dense LiDAR and depth
+    sequences: tens of thousands of rays a scan).
     """
     if protocol not in HOLD_OUT_PROTOCOLS:
         raise InputError(
@@ -178,9 +196,10 @@ def hold_out(
     if protocol == "every":
         train, held = split_held_out(scans, every)
         return train, held, held_out_points(held) if held else None
-    if protocol == "scans":
+    if protocol in ("scans", "rays"):
         train, held = split_held_out(scans, every, start=int(every) - 1)
-        return train, held, uniform_held_out_points(held) if held else None
+        rays = HOLD_OUT_RAYS if protocol == "rays" else None
+        return train, held, uniform_held_out_points(held, max_rays=rays) if held else None
     every = int(every)
     block = min(HOLD_OUT_BLOCK, max(1, len(scans) // every))
     train, held = split_held_out(scans, every, start=every // 2, block=block)

@@ -46,6 +46,12 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _CHUNK = 100_000  # points per unscented-transform batch (bounds the memory of sigma points)
+#: A chunk of scans (a worker's unit of work) holds at most this many points before merging:
+#: a dense 3-D scan (75,000 beams, 30 m rays) gives millions, so a chunk may be one scan.
+CHUNK_POINTS = 2_000_000
+#: A group's merged chunks are merged together once they hold this many points between them, so
+#: a long log streams through in memory bounded by its map, not by its scans.
+FOLD_POINTS = 8_000_000
 
 
 @dataclass(frozen=True)
@@ -356,19 +362,21 @@ def training_point_sets(
     )
     n_groups = int(group.max()) + 1
     members = [np.flatnonzero(group == g) for g in range(n_groups)]
+    size = _point_estimates(scans, free_spacing, free_offset, len(near_hit_offsets))
     chunks, owner = [], []
     for g, idx in enumerate(members):
-        for lo in range(0, len(idx), scans_per_chunk):
-            part = idx[lo : lo + scans_per_chunk]
+        for part in _chunked(idx, size[idx], scans_per_chunk, CHUNK_POINTS):
             chunks.append(([scans[i] for i in part], part))
             owner.append(g)
     shared = (settings, merge_resolution, anchor)
-    parts: list[TrainingSet] = []
+    pending: list[list[TrainingSet]] = [[] for _ in range(n_groups)]
     done = [0]
 
     def collect(made) -> None:  # the chunks' points in order, as they come
-        for (chunk, _), part in zip(chunks, made, strict=True):
-            parts.append(part)
+        for (chunk, _), g, part in zip(chunks, owner, made, strict=True):
+            pending[g].append(part)
+            if merge_resolution is not None and sum(map(len, pending[g])) > FOLD_POINTS:
+                pending[g] = [combine(pending[g], merge_resolution, anchor)]  # bounded memory
             done[0] += len(chunk)
             if progress is not None:
                 progress(done[0], len(scans))
@@ -395,8 +403,7 @@ def training_point_sets(
     dim = scans[0].dim if isinstance(scans[0], Scan) else 2
     empty = TrainingSet(np.zeros((0, dim)), np.zeros((0, dim, dim)), np.zeros(0), np.zeros(0, int))
     for g in range(n_groups):
-        mine = [p for p, o in zip(parts, owner, strict=True) if o == g]
-        training = combine(mine or [empty], merge_resolution, anchor)
+        training = combine(pending[g] or [empty], merge_resolution, anchor)
         counts = training.counts
         if counts["invalid_beams"]:
             log.info(
@@ -443,6 +450,37 @@ def _rotation_variance(scan: Scan) -> float:
     and yaw (3-D)."""
     cov = scan.pose_cov
     return float(cov[2, 2]) if scan.dim == 2 else float(np.max(np.diag(cov)[3:]))
+
+
+def _point_estimates(
+    scans: Sequence[Scan], spacing: float, offset: float, near: int
+) -> np.ndarray:
+    """About how many training points each scan gives before merging (its beams' free samples,
+    hits and near-hit points): what sizes the chunks of work."""
+    out = np.zeros(len(scans))
+    for i, scan in enumerate(scans):
+        if not isinstance(scan, Scan):  # refused with its index by _chunk_points
+            continue
+        r = np.nan_to_num(np.asarray(scan.ranges, dtype=float), nan=0.0, posinf=0.0)
+        r = np.clip(r, 0.0, scan.sensor.free_length)
+        out[i] = float(np.sum(np.maximum(r - offset, 0.0))) / spacing + r.size * (2 + near)
+    return out
+
+
+def _chunked(
+    index: np.ndarray, size: np.ndarray, max_scans: int, max_points: float
+) -> list[np.ndarray]:
+    """``index`` cut into consecutive runs of at most ``max_scans`` scans and, past the first
+    scan of a run, at most ``max_points`` estimated points (``size`` a scan)."""
+    runs, start, total = [], 0, 0.0
+    for k in range(len(index)):
+        if k > start and (k - start >= max_scans or total + size[k] > max_points):
+            runs.append(index[start:k])
+            start, total = k, 0.0
+        total += size[k]
+    if len(index):
+        runs.append(index[start:])
+    return runs
 
 
 def _chunk(chunk: tuple[list[Scan], np.ndarray], job: tuple[dict, float | None, np.ndarray | None]):

@@ -85,12 +85,14 @@ def score_map(
     at TPR 0.95) and calibration (log loss, Brier score, ECE;
     :func:`~gpom.evaluation.score_points`). Writes ``score.json`` (and, with figures,
     ``roc.png`` and the reliability diagram ``reliability.png``) into ``out``; returns the
-    score, the files and the seconds the classic maps took to build (``grid``, ``octomap``,
-    at their best settings). ``progress("score", done, total)`` follows the points' tiles."""
+    score, the files and the seconds the GP took at the points (``gp_points``) and the classic
+    maps took to build and query (``grid``, ``octomap``, ``bgk``, at their best settings).
+    ``progress("score", done, total)`` follows the points' tiles."""
     from gpom.baselines.log_odds import OccupancyGridMap
     from gpom.evaluation.metrics import calibration_curve, roc_curve, score_points
     from gpom.parallel.tile_query import predict_tiles
 
+    start = time.perf_counter()
     mean, var, _ = predict_tiles(
         model,
         points.points,
@@ -103,7 +105,7 @@ def score_map(
         "gp_points": model.proba_from_latent(mean, var),
         "gp_raster": grid.probability_at(points.points),
     }
-    bounds, seconds, settings = grid.extent, {}, {}
+    bounds, seconds, settings = grid.extent, {"gp_points": time.perf_counter() - start}, {}
     dim = model.dim_
     scores = {k: score_points(points, p) for k, p in probability.items()}
     lengths = {length for length, _ in BASELINE_SETTINGS}

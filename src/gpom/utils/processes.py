@@ -10,7 +10,7 @@ from contextlib import AbstractContextManager
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["PARENT_POLL", "exit_with_parent", "rss_mb", "single_blas_thread"]
+__all__ = ["PARENT_POLL", "exit_with_parent", "rss_mb", "single_blas_thread", "tree_rss_mb"]
 
 _CONTROLLER: ThreadpoolController | None = None
 
@@ -56,3 +56,36 @@ def rss_mb() -> float:
         import resource
 
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10  # KiB on Linux
+
+
+def _proc_rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def tree_rss_mb() -> float:
+    """The resident memory now [MB] of this process and every process it started, and they
+    started (its workers: Linux ``/proc``); elsewhere :func:`rss_mb`."""
+    try:
+        parents: dict[int, list[int]] = {}
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    stat = f.read()
+            except OSError:  # ended meanwhile
+                continue
+            ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+            parents.setdefault(ppid, []).append(int(entry))
+        total, todo = 0.0, [os.getpid()]
+        while todo:
+            pid = todo.pop()
+            try:
+                total += _proc_rss_mb(pid)
+            except (OSError, ValueError, IndexError):
+                continue
+            todo += parents.get(pid, [])
+        return total
+    except (OSError, ValueError, IndexError, AttributeError):
+        return rss_mb()
