@@ -10,6 +10,7 @@ import pytest
 from gpom.config import MapConfig, ModelSettings
 from gpom.core.geometry import beam_points
 from gpom.errors import InputError
+from gpom.io.mesh import surface_mesh
 from gpom.io.outputs import load_npz
 from gpom.io.ply import read_ply
 from gpom.pipeline import map_log
@@ -18,6 +19,7 @@ from scenes import cube_room_scans
 pypcd4 = pytest.importorskip("pypcd4")
 pytest.importorskip("octomap")
 pytest.importorskip("rerun")
+pytest.importorskip("skimage")
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,7 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
         resolution=0.2,
         hold_out=3,
         hold_out_protocol="scans",
-        outputs=["npz", "ply", "figures", "octomap", "rerun"],
+        outputs=["npz", "ply", "figures", "octomap", "mesh", "rerun"],
         workers=1,
     )
     result = map_log(config)
@@ -54,6 +56,17 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
     assert len(voxels) == int((grid.classes == 1).sum()) > 0
     assert np.all(voxels["probability"] >= grid.thresholds[1])
     assert (out / "slices.png").stat().st_size > 0 and (out / "voxels.png").stat().st_size > 0
+    # the surface mesh: its vertices inside the map, each at P(occupied) = the occupied threshold
+    assert (out / "mesh.png").stat().st_size > 0
+    mesh = surface_mesh(grid)
+    assert not mesh.empty and (out / "mesh.ply").read_bytes().count(b"element face") == 1
+    lo, hi = np.reshape(grid.extent, (2, 3))
+    assert np.all((mesh.vertices >= lo) & (mesh.vertices <= hi))
+    from scipy.ndimage import map_coordinates
+
+    index = ((mesh.vertices - grid.origin) / grid.resolution - 0.5)[:, ::-1]  # z, y, x
+    p = map_coordinates(grid.probability, index.T, order=1)
+    np.testing.assert_allclose(p, grid.thresholds[1], atol=1e-5)  # float32 vertices
     # the Rerun recording: one box an occupied voxel
     from rerun.chunk import RrdReader
 

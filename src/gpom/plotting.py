@@ -16,6 +16,7 @@ __all__ = [
     "save_histogram",
     "save_map_figures",
     "save_maps_with_reliability",
+    "save_mesh_figure",
     "save_probability_png",
     "save_raster",
     "save_reliability",
@@ -559,3 +560,109 @@ def save_voxel_figures(
     save_figure(fig, written[-1])
     plt.close(fig)
     return written
+
+
+#: At most this many faces go into :func:`save_mesh_figure` (a coarser mesh beyond).
+MESH_FIGURE_FACES = 40_000
+
+
+def coarse_mesh(
+    vertices: np.ndarray, faces: np.ndarray, values: np.ndarray, max_faces: int, cell: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A mesh of at most ``max_faces`` faces for a figure, by vertex clustering: the vertices
+    in each cube of a lattice (side a multiple of ``cell``, grown until the faces fit) merged
+    into their mean (``values [V]`` too), the faces that collapse dropped. The surface keeps its
+    shape and has no holes the clustering did not make; returns ``(vertices, faces, values,
+    side)`` (side 0: the mesh as it was)."""
+    vertices = np.asarray(vertices, dtype=float).reshape(-1, 3)
+    faces = np.asarray(faces, dtype=np.intp).reshape(-1, 3)
+    values = np.asarray(values, dtype=float).reshape(-1)
+    if len(faces) <= max_faces:
+        return vertices, faces, values, 0.0
+    side = float(cell) * max(1.0, np.sqrt(len(faces) / max(max_faces, 1)))
+    lo = vertices.min(axis=0)
+    while True:
+        keys = np.floor((vertices - lo) / side).astype(np.int64)
+        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        cluster = cluster.reshape(-1)
+        f = cluster[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+        _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+        f = f[np.sort(first)]
+        if len(f) <= max_faces:
+            break
+        side *= 1.25
+    merged = np.zeros((len(counts), 3))
+    np.add.at(merged, cluster, vertices)
+    merged_values = np.bincount(cluster, weights=values, minlength=len(counts))
+    return merged / counts[:, None], f, merged_values / counts, side
+
+
+def save_mesh_figure(
+    path: Path,
+    mesh,
+    title: str | None = None,
+    max_faces: int = MESH_FIGURE_FACES,
+    elev: float = 35.0,
+    azim: float = -60.0,
+) -> Path:
+    """An oblique view (``elev``, ``azim`` in degrees) of a surface mesh
+    (:class:`gpom.io.mesh.Mesh`: ``vertices``, ``faces``, ``variance``, ``variance_max``,
+    ``level``, ``resolution``), each face coloured by its vertices' mean latent variance on
+    viridis from 0 to ``mesh.variance_max`` (the colour bar) and shaded by its tilt to a light
+    above the viewer; equal scales on the three axes. A mesh of more than ``max_faces`` faces
+    is drawn coarser (:func:`coarse_mesh`; the title gives the cluster size). Written
+    atomically; returns the path."""
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    plt = pyplot()
+    path = Path(path)
+    n_faces = len(mesh.faces)
+    cell = float(getattr(mesh, "resolution", 0.0)) or 1.0
+    vertices, faces, variance, side = coarse_mesh(
+        mesh.vertices, mesh.faces, mesh.variance, max_faces, cell
+    )
+    top = float(mesh.variance_max) if mesh.variance_max > 0 else 1.0
+    norm = Normalize(vmin=0.0, vmax=top)
+    cmap = plt.get_cmap("viridis")
+    fig = plt.figure(figsize=(8.0, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    head = f"{title}: " if title else ""
+    if len(faces):
+        tri = vertices[faces]  # [F, 3 corners, 3]
+        colours = cmap(norm(variance[faces].mean(axis=1)))
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+        e, a = np.radians(elev + 20.0), np.radians(azim + 30.0)
+        light = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        colours[:, :3] *= (0.45 + 0.55 * np.abs(normal @ light))[:, None]
+        ax.add_collection3d(
+            Poly3DCollection(tri, facecolors=colours, edgecolors=colours, linewidths=0.1)
+        )
+        corners = tri.reshape(-1, 3)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        span = np.maximum(hi - lo, cell)
+        mid = (lo + hi) / 2
+        ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
+        ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
+        ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
+        ax.set_box_aspect(tuple(span))
+    else:
+        ax.text2D(0.5, 0.5, "no surface at this level", transform=ax.transAxes, ha="center")
+    ax.view_init(elev=elev, azim=azim)
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    sm.set_array([])
+    fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, label="latent variance (0 to the map's largest)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    drawn = f", drawn as {len(faces):,} on {side:.2g} m clusters" if side else ""
+    ax.set_title(
+        f"{head}surface at P(occupied) {mesh.level:g} ({n_faces:,} faces{drawn}), "
+        "coloured by variance, shaded",
+        fontsize=10,
+    )
+    save_figure(fig, path)
+    plt.close(fig)
+    return path

@@ -234,7 +234,7 @@ def test_unknown_tags_skipped(tmp_path):
 def test_registry_and_guessing(tmp_path):
     from gpom.io import READERS
 
-    assert set(READERS) == {"g2o", "carmen", "rosbag", "pcd", "clouds"}
+    assert set(READERS) == {"g2o", "carmen", "rosbag", "pcd", "clouds", "depth"}
     text = tmp_path / "notes.txt"
     text.write_text("hello world\n")
     with pytest.raises(InputError, match="cannot tell the log format"):

@@ -61,3 +61,26 @@ def test_truth_grid_matches_point_queries():
     g = w.truth_at(np.array([0.0, 0.0, 0.0]), 0.5, (5, 10, 20))
     assert g.shape == (5, 10, 20)
     assert g[0, 0, 0] == w.occupied(np.array([[0.25, 0.25, 0.25]]))[0]
+
+
+def test_visible_is_what_the_sensor_could_see():
+    """A wall between the sensor and a point hides it; out of range or out of the field of view
+    a point is not seen; a point just past the surface counts with ``tol``."""
+    from gpom.sim.rooms3d import World3D
+
+    world = World3D(
+        (box((2.0, -1.0, -1.0), (2.2, 1.0, 1.0)),), (-3, -3, -1, 3, 3, 1), np.zeros((1, 2))
+    )
+    pose = np.zeros((1, 6))
+    points = np.array(
+        [[1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [2.05, 0.0, 0.0], [0.0, 1.5, 0.0], [-1.0, 0.0, 0.0]]
+    )
+    wide = BeamPattern(np.array([[-np.pi, -0.3], [np.pi * 0.999, 0.3]]), SensorModel(max_range=5.0))
+    front = BeamPattern(np.array([[-0.5, -0.3], [0.5, 0.3]]), SensorModel(max_range=5.0))
+    short = BeamPattern(wide.angles, SensorModel(max_range=0.8))
+    assert world.visible(pose, wide, points, tol=0.1).tolist() == [True, False, True, True, True]
+    assert world.visible(pose, wide, points).tolist() == [True, False, False, True, True]
+    assert world.visible(pose, front, points, tol=0.1).tolist() == [True, False, True, False, False]
+    assert not world.visible(pose, short, points).any()
+    up = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, np.pi]])
+    assert world.visible(up, front, points).tolist() == [True, False, False, False, True]

@@ -452,9 +452,7 @@ def _rotation_variance(scan: Scan) -> float:
     return float(cov[2, 2]) if scan.dim == 2 else float(np.max(np.diag(cov)[3:]))
 
 
-def _point_estimates(
-    scans: Sequence[Scan], spacing: float, offset: float, near: int
-) -> np.ndarray:
+def _point_estimates(scans: Sequence[Scan], spacing: float, offset: float, near: int) -> np.ndarray:
     """About how many training points each scan gives before merging (its beams' free samples,
     hits and near-hit points): what sizes the chunks of work."""
     out = np.zeros(len(scans))

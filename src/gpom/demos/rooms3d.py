@@ -125,10 +125,16 @@ def run_rooms3d(
         g = gp.grid(world.extent, resolution)
         seconds = time.perf_counter() - t0
         grids[pattern.name] = g
+        seen = world.visible(poses, pattern, cells, tol=resolution)
+        classes = g.classes.ravel()
         row = {
             "scans": len(scans),
             "beams_per_scan": int(scans[0].n_beams),
             "gp": {**score(truth, g.probability)[0], "seconds": round(seconds, 1)},
+            # what the classes say where no sensor could see (the truth's visibility)
+            "seen_share": round(float(seen.mean()), 4),
+            "unseen_classified": round(float((classes[~seen] != 2).mean()), 4),
+            "seen_unsure": round(float((classes[seen] == 2).mean()), 4),
         }
         for name, (s, setting) in _baselines(scans, cells, truth.ravel(), resolution).items():
             row[name] = {**s, "setting": setting}

@@ -10,6 +10,8 @@
 - ``clouds`` (:func:`read_cloud_folder`): 3-D scans in the sensor's frame with a poses file:
   KITTI odometry (``velodyne/*.bin``, ``calib.txt``), or ``.bin``/``.pcd`` scans beside
   ``poses.txt``
+- ``depth`` (:func:`read_depth_folder`): depth-camera frames (16-bit PNGs; ``gpom[depth]``) with
+  their poses and intrinsics: 7-Scenes, TUM RGB-D or ScanNet's export
 
 Text formats may be plain, gzip or zip (holding one log) files; they are read as streams.
 """
@@ -24,6 +26,7 @@ from gpom.errors import InputError
 from gpom.io._text import GZIP_MAGIC, ZIP_MAGIC, open_text, text_lines
 from gpom.io.carmen import read_carmen, write_carmen
 from gpom.io.clouds import read_cloud_folder, scan_folder
+from gpom.io.depth import depth_layout, read_depth_folder
 from gpom.io.g2o import read_g2o, write_g2o
 from gpom.io.log import Edge, Log, PoseGraph
 from gpom.io.pcd import read_pcd, read_pcd_folder
@@ -37,6 +40,7 @@ __all__ = [
     "guess_format",
     "read_carmen",
     "read_cloud_folder",
+    "read_depth_folder",
     "read_g2o",
     "read_log",
     "read_pcd",
@@ -52,6 +56,7 @@ READERS: dict[str, Callable[..., Log]] = {
     "rosbag": read_rosbag,
     "pcd": read_pcd_folder,
     "clouds": read_cloud_folder,
+    "depth": read_depth_folder,
 }
 """Format name -> reader. Every reader takes the path first and returns a :class:`Log`."""
 
@@ -69,7 +74,9 @@ def guess_format(path: str | Path) -> str:
 
     A directory with ``metadata.yaml``, a ROS 1 bag, a ``.db3`` or ``.mcap`` file is ``rosbag``;
     a directory with ``velodyne/`` or ``poses.txt`` (or a KITTI sequence with its
-    ``poses/NN.txt``) is ``clouds``; a PCD file (its header) or another directory of ``.pcd``
+    ``poses/NN.txt``) is ``clouds``; a directory of depth frames (7-Scenes' ``*.depth.png``,
+    TUM's ``depth.txt``, ScanNet's ``depth/`` and ``pose/``: :func:`gpom.io.depth.depth_layout`)
+    is ``depth``; a PCD file (its header) or another directory of ``.pcd``
     files is ``pcd``; a text file (plain,
     gzip or zip) is ``g2o`` if its first lines hold ``VERTEX_SE2`` or ``EDGE_SE2``, ``carmen``
     if they hold CARMEN messages.
@@ -78,6 +85,8 @@ def guess_format(path: str | Path) -> str:
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "rosbag"
+        if depth_layout(path) is not None:
+            return "depth"
         if scan_folder(path) is not None:
             kitti = path.parent.parent / "poses" / f"{path.name}.txt"
             if (path / "velodyne").is_dir() or (path / "poses.txt").is_file() or kitti.is_file():
@@ -86,7 +95,8 @@ def guess_format(path: str | Path) -> str:
             return "pcd"
         raise InputError(
             f"{path}: a directory, but neither a ROS 2 bag (no metadata.yaml), scans with a "
-            "poses file (poses.txt, velodyne/) nor PCD scans"
+            "poses file (poses.txt, velodyne/), depth frames (frame-N.depth.png, depth.txt, "
+            "depth/ and pose/) nor PCD scans"
         )
     if not path.is_file():
         raise InputError(f"{path}: no such file")

@@ -13,8 +13,10 @@
 A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
 horizontal slices of probability, variance and classes; ``voxels.png``: the occupied voxels in
 3-D), ``ply`` (``occupied.ply``: the occupied voxels' centres with their probability and
-variance) and ``octomap`` (``map.ot`` and ``map.bt``, :mod:`gpom.io.octree`; needs
-``gpom[octomap]``); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
+variance), ``octomap`` (``map.ot`` and ``map.bt``, :mod:`gpom.io.octree`; needs
+``gpom[octomap]``) and ``mesh`` (``mesh.ply``, the surface at the occupied threshold by marching
+cubes, coloured by variance, and its figure ``mesh.png``, :mod:`gpom.io.mesh`; needs
+``gpom[mesh]``); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
 """
 
 from __future__ import annotations
@@ -52,18 +54,22 @@ OUTPUT_NEEDS: dict[str, tuple[str, str] | None] = {
     "figures": ("matplotlib", "gpom[plot]"),
     "ply": None,
     "octomap": ("octomap", "gpom[octomap]"),
+    "mesh": ("skimage", "gpom[mesh]"),
     "rerun": ("rerun", "gpom[rerun]"),
 }
 """Output -> (module it needs, extra that brings it), or None."""
 
 DIM_OUTPUTS: dict[int, tuple[str, ...]] = {
     2: ("map_server", "npz", "geotiff", "figures", "rerun"),
-    3: ("npz", "figures", "ply", "octomap", "rerun"),
+    3: ("npz", "figures", "ply", "octomap", "mesh", "rerun"),
 }
 """The outputs of a 2-D and of a 3-D map."""
 
 ON_REQUEST = ("rerun",)
 """Outputs written only when ``outputs`` names them (not by default)."""
+
+QUIET_MISSING = ("mesh",)
+"""Outputs whose missing library a default run notes on one info line, not as a warning."""
 
 NPZ_LAYOUT = (
     "gpom occupancy grid: arrays [ny, nx] with row 0 the lowest y; origin [x, y] is the "
@@ -107,7 +113,8 @@ def resolve_outputs(requested: list[str] | None, dim: int | None = 2) -> list[st
         for k in DIM_OUTPUTS[dim]:
             if k not in chosen and k not in ON_REQUEST:
                 need = OUTPUT_NEEDS[k]
-                logger.warning("no %s output: it needs %s (pip install '%s')", k, *need)
+                say = logger.info if k in QUIET_MISSING else logger.warning
+                say("no %s output: it needs %s (pip install '%s')", k, *need)
         return chosen
     for k in requested:
         if k not in OUTPUT_NEEDS:
@@ -188,6 +195,11 @@ def write_outputs(
             from gpom.io.ply import write_voxels_ply
 
             files[kind] = [write_voxels_ply(out / "occupied.ply", grid)]
+            continue
+        if kind == "mesh":
+            from gpom.io.mesh import write_mesh_files
+
+            files[kind] = write_mesh_files(out, grid, title)
             continue
         if kind == "octomap":
             from gpom.io.octree import write_octree

@@ -1,5 +1,7 @@
-"""Occupied voxels as a PLY point cloud (binary little-endian; CloudCompare, MeshLab, Open3D
-and PCL read it), with each voxel's probability and latent variance as fields."""
+"""PLY files (binary little-endian; CloudCompare, MeshLab, Open3D and PCL read them): the
+occupied voxels as a point cloud, with each voxel's probability and latent variance as fields
+(:func:`write_voxels_ply`), and the one writer of PLY headers and data that gpom's PLY files
+share (:func:`write_ply`; the surface mesh, :mod:`gpom.io.mesh`, is written with it too)."""
 
 from __future__ import annotations
 
@@ -8,11 +10,77 @@ from pathlib import Path
 import numpy as np
 
 from gpom.core.grid import OccupancyGrid
+from gpom.errors import InputError
 from gpom.utils.files import atomic_open
 
-__all__ = ["read_ply", "write_voxels_ply"]
+__all__ = ["read_ply", "write_ply", "write_voxels_ply"]
 
 _FIELDS = ("x", "y", "z", "probability", "variance")
+
+#: numpy kind and size -> PLY scalar type.
+_PLY_TYPES = {
+    "f4": "float",
+    "f8": "double",
+    "i1": "char",
+    "u1": "uchar",
+    "i2": "short",
+    "u2": "ushort",
+    "i4": "int",
+    "u4": "uint",
+}
+
+
+def _ply_type(dtype: np.dtype) -> str:
+    key = f"{dtype.kind}{dtype.itemsize}"
+    if key not in _PLY_TYPES:
+        raise InputError(f"PLY: no PLY type for numpy {dtype}")
+    return _PLY_TYPES[key]
+
+
+def write_ply(
+    path: str | Path, elements: dict[str, np.ndarray], comment: str | None = None
+) -> Path:
+    """Write ``elements`` (PLY element name -> structured array, one row an item, in the order
+    given: ``vertex`` before ``face``) to ``path`` as a binary little-endian PLY, atomically.
+
+    Each field is a property of its element's scalar type (``float`` for float32, ``uchar``
+    for uint8, ...); a field that holds a fixed-length sub-array (a face's ``vertex_indices``,
+    ``("<i4", (3,))``) is written as a PLY list with a ``uchar`` count.
+    """
+    header = ["ply", "format binary_little_endian 1.0"]
+    if comment:
+        header.append(f"comment {comment}")
+    blocks = []
+    for name, data in elements.items():
+        data = np.asarray(data)
+        if data.dtype.names is None:
+            raise InputError(f"PLY element {name!r}: needs a structured array")
+        header.append(f"element {name} {len(data)}")
+        layout = []
+        for field in data.dtype.names:
+            sub = data.dtype.fields[field][0]
+            base = sub.base.newbyteorder("<")
+            if sub.shape:  # a list property: its count first
+                if len(sub.shape) != 1:
+                    raise InputError(f"PLY element {name!r}: {field} must be one-dimensional")
+                header.append(f"property list uchar {_ply_type(base)} {field}")
+                layout += [(f"{field} count", "u1"), (field, base, sub.shape)]
+            else:
+                header.append(f"property {_ply_type(base)} {field}")
+                layout.append((field, base))
+        packed = np.empty(len(data), dtype=layout)  # packed: no alignment padding
+        for field in data.dtype.names:
+            packed[field] = data[field]
+            sub = data.dtype.fields[field][0]
+            if sub.shape:
+                packed[f"{field} count"] = sub.shape[0]
+        blocks.append(packed.tobytes())
+    header.append("end_header\n")
+    with atomic_open(path) as fh:
+        fh.write("\n".join(header).encode("ascii"))
+        for block in blocks:
+            fh.write(block)
+    return Path(path)
 
 
 def write_voxels_ply(
@@ -27,17 +95,7 @@ def write_voxels_ply(
     data["x"], data["y"], data["z"] = centres.T
     data["probability"] = grid.probability[mask]
     data["variance"] = grid.variance[mask]
-    header = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"comment gpom occupied voxels, {grid.resolution:g} m\n"
-        f"element vertex {len(data)}\n"
-        + "".join(f"property float {f}\n" for f in _FIELDS)
-        + "end_header\n"
-    )
-    with atomic_open(path) as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(data.tobytes())
-    return Path(path)
+    return write_ply(path, {"vertex": data}, comment=f"gpom occupied voxels, {grid.resolution:g} m")
 
 
 def read_ply(path: str | Path) -> np.ndarray:

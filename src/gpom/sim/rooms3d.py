@@ -103,6 +103,34 @@ class World3D:
             inside |= solid.contains(points)
         return inside
 
+    def visible(
+        self, poses: np.ndarray, pattern: BeamPattern, points: np.ndarray, tol: float = 0.0
+    ) -> np.ndarray:
+        """Whether each of ``points [M, 3]`` is seen by the sensor ``pattern`` from some true
+        pose of ``poses [K, 6]``: within its range and its field of view (the span of its
+        beams' azimuths and elevations), and no solid between (a point up to ``tol`` past the
+        first surface counts: the surface's own voxel). What a map could know; the rest is
+        unknown to any mapper."""
+        points = np.asarray(points, dtype=float)
+        az, el = pattern.angles[:, 0], pattern.angles[:, 1]
+        full = az.max() - az.min() > 1.9 * np.pi
+        seen = np.zeros(len(points), dtype=bool)
+        for pose in np.asarray(poses, dtype=float):
+            origin = beam_points(pose, np.zeros(6), 0.0, np.zeros(2))
+            v = points - origin
+            d = np.linalg.norm(v, axis=1)
+            local = v @ rotation_matrix(pose[3:])  # into the sensor frame
+            a = np.arctan2(local[:, 1], local[:, 0])
+            e = np.arctan2(local[:, 2], np.hypot(local[:, 0], local[:, 1]))
+            inside = (d > 0) & (d <= pattern.sensor.max_range) & (e >= el.min()) & (e <= el.max())
+            if not full:
+                inside &= (a >= az.min()) & (a <= az.max())
+            idx = np.flatnonzero(inside & ~seen)
+            if idx.size:
+                reach = self.cast(np.broadcast_to(origin, (idx.size, 3)), v[idx] / d[idx, None])
+                seen[idx[reach >= d[idx] - tol]] = True
+        return seen
+
     def truth_at(self, origin: np.ndarray, resolution: float, shape: tuple[int, ...]) -> np.ndarray:
         """Truth ``[nz, ny, nx]`` of the voxels of a grid (its centres in a solid)."""
         nz, ny, nx = shape
