@@ -218,3 +218,26 @@ def test_scans_protocol_holds_out_every_nth_scan_with_uniform_points():
     assert [scans.index(s) for s in held] == [3, 7, 11] and len(train) == 9
     want = uniform_held_out_points(held)
     np.testing.assert_array_equal(points.points, want.points)
+
+
+def test_the_rays_protocol_scores_at_most_2000_random_rays_a_scan():
+    from gpom.core.held_out import HOLD_OUT_RAYS, uniform_held_out_points
+    from scenes import cube_room_scans
+
+    scans = cube_room_scans(n_poses=8, n_azimuth=72, n_elevation=32)  # 2,304 rays a scan
+    train, held, points = hold_out(scans, 4, "rays")
+    assert len(train) == 6 and len(held) == 2
+    hits = points.scan[points.occupied]
+    assert np.bincount(hits).tolist() == [HOLD_OUT_RAYS, HOLD_OUT_RAYS]
+    # the same draw again, and all rays without the cap (the "scans" protocol)
+    again = hold_out(scans, 4, "rays")[2]
+    np.testing.assert_array_equal(again.points, points.points)
+    whole = hold_out(scans, 4, "scans")[2]
+    assert int(whole.occupied.sum()) == 2 * 72 * 32
+    # a capped scan's points are some of its rays' hits
+    capped = uniform_held_out_points(held[:1], max_rays=10)
+    assert int(capped.occupied.sum()) == 10
+    all_hits = uniform_held_out_points(held[:1]).points[: 72 * 32]
+    assert all(np.any(np.all(np.isclose(all_hits, p), axis=1)) for p in capped.points[:10])
+    with pytest.raises(InputError, match="max_rays"):
+        uniform_held_out_points(held, max_rays=0)
