@@ -692,7 +692,7 @@ def query_points(
     )
     seconds["tiles"] = info.pop("seconds")
     p = model.proba_from_latent(mean, var)
-    classes = classify(p, free, occ)
+    classes = model.classes_from_latent(mean, var, (free, occ))
     with _stage(progress, "write", seconds):
         out.parent.mkdir(parents=True, exist_ok=True)
         write_point_predictions(out, points, p, var, classes)

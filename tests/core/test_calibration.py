@@ -109,3 +109,31 @@ def test_held_out_predictions_need_only_the_points_near_them():
     np.testing.assert_array_equal(mean, all_mean[informed])
     np.testing.assert_array_equal(var, all_var[informed])
     np.testing.assert_array_equal(y, np.where(points.occupied[informed], 1.0, -1.0))
+
+
+def test_the_variance_floor_is_the_calibrations_free_points_median(monkeypatch):
+    from gpom.core.calibration import variance_floor
+
+    assert (
+        variance_floor(np.zeros(4), np.array([1.0, 2.0, 3.0, 9.0]), np.array([1, -1, -1, 1])) == 2.5
+    )
+    assert variance_floor(np.zeros(2), np.array([1.0, 3.0]), np.array([1, 1])) == 2.0  # none free
+    seen = {}
+    real = calibration.variance_floor
+
+    def spy(mean, var, y):
+        seen["free"] = np.asarray(var)[np.asarray(y) < 0]
+        return real(mean, var, y)
+
+    monkeypatch.setattr(calibration, "variance_floor", spy)
+    m = GPOccupancyMap(**FAST).fit(room_scans(n_poses=8, seed=3))
+    assert m.variance_floor_ == np.median(seen["free"]) and len(seen["free"]) > 100
+    # a planar map keeps the thresholds alone, even far from every scan
+    from gpom.core.classifier import classify
+
+    far = np.array([[40.0, 40.0], [0.0, 0.0]])
+    mean, var = m.predict(far)
+    assert var[0] >= 5 * m.variance_floor_
+    np.testing.assert_array_equal(
+        m.classify(far), classify(m.proba_from_latent(mean, var), 0.3, 0.7)
+    )

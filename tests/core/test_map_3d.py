@@ -113,3 +113,29 @@ def test_3d_map_grid_and_point_checks(room_map):
     )
     with pytest.raises(InputError, match=r"\[M, 3\] for a 3-D map"):
         room_map.predict(np.zeros((4, 2)))
+
+
+def test_space_no_ray_reached_is_unsure(room_map):
+    """Behind the closed room's walls no ray went: unsure whatever the probability (the latent
+    variance UNSEEN_FLOOR times the seen free space's or more); inside the room, where four
+    sparse scans saw the free space, the classes are the thresholds'; the probabilities are
+    what they were."""
+    from gpom.core.classifier import Occupancy, classify
+    from gpom.core.mapper import UNSEEN_FLOOR
+
+    m = room_map
+    bounds = (-4.0, -4.0, -1.0, 4.0, 4.0, 3.5)
+    g = m.grid(bounds, 0.25)
+    by_threshold = classify(g.probability, m.free_threshold, m.occupied_threshold)
+    unseen = g.variance >= UNSEEN_FLOOR * m.variance_floor_
+    np.testing.assert_array_equal(g.classes[unseen], Occupancy.UNSURE)
+    np.testing.assert_array_equal(g.classes[~unseen], by_threshold[~unseen])
+    centres = grid_points(bounds, 0.25)[0].reshape(*g.shape, 3)
+    outside = np.any((centres < LO - 1.0) | (centres > HI + 1.0), axis=-1)  # a metre past a wall
+    inside = np.all((centres > LO + 0.5) & (centres < HI - 0.5), axis=-1)
+    assert unseen[outside].all() and not unseen[inside].any()
+    assert (by_threshold[outside] != Occupancy.UNSURE).mean() > 0.5  # the rule changed them
+    np.testing.assert_array_equal(m.classify(centres[outside]), g.classes[outside])
+    mean, var = m.predict(centres[inside])
+    np.testing.assert_array_equal(m.classes_from_latent(mean, var), g.classes[inside])
+    np.testing.assert_array_equal(g.probability, m.proba_from_latent(g.mean, g.variance))

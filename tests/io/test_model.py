@@ -349,3 +349,21 @@ def test_a_pickle_of_the_flat_layout_loads_where_its_classes_live_now():
     np.testing.assert_array_equal(
         np.stack(saved.model.predict(X)), np.load(data / "model-0.1.0-predictions.npy")
     )
+
+
+def test_the_variance_floor_is_kept_and_a_file_without_it_still_loads(saved, tmp_path):
+    fitted = model_io.load_model(saved).model
+    assert fitted.variance_floor_ > 0
+
+    def older(d):
+        del d["fitted"]["variance_floor_"]
+
+    path = _rewrite(saved, tmp_path / "older.gpom", older)
+    model = model_io.load_model(path).model
+    assert not hasattr(model, "variance_floor_")  # classes by the thresholds alone
+    X = np.array([[30.0, 30.0], [0.0, 0.0]])
+    mean, var = model.predict(X)
+    from gpom.core.classifier import classify
+
+    expected = classify(model.proba_from_latent(mean, var), 0.3, 0.7)
+    np.testing.assert_array_equal(model.classify(X), expected)

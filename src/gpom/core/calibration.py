@@ -48,6 +48,7 @@ __all__ = [
     "new_plsc",
     "prior_variance",
     "refresh_calibration",
+    "variance_floor",
 ]
 
 log = logging.getLogger(__name__)
@@ -148,13 +149,14 @@ def calibrate(
     regions: list[tuple[TrainingSet, np.ndarray]],
     calibration: Calibration | None,
     rng: np.random.Generator,
-) -> tuple[PLSC, str]:
+) -> tuple[PLSC, str, float]:
     """Fit the PLSC on the predictions of maps of ``calibration``'s training sets at their
     held-out points (:func:`held_out_predictions`; the point budget shared by the folds),
     or, without them or when that fails, on the fit regions' leave-one-out predictions
     (:func:`loo_predictions`). ``model`` is the :class:`~gpom.core.mapper.GPOccupancyMap`
-    being fitted, its hyperparameters learnt. Returns the fitted PLSC and what it was fitted
-    on: ``"held-out"`` or ``"leave-one-out"``."""
+    being fitted, its hyperparameters learnt. Returns the fitted PLSC, what it was fitted
+    on (``"held-out"`` or ``"leave-one-out"``) and the median latent variance of those
+    predictions at free points: what seen free space keeps (:func:`variance_floor`)."""
     source, plsc, labelled = "held-out", None, None
     if isinstance(calibration, tuple):
         calibration = [calibration]
@@ -198,7 +200,15 @@ def calibrate(
         len(labelled[0]),
         source,
     )
-    return plsc, source
+    return plsc, source, variance_floor(*labelled)
+
+
+def variance_floor(mean: np.ndarray, var: np.ndarray, y: np.ndarray) -> float:
+    """The median latent variance ``var`` of the calibration's free points (``y < 0``; all of
+    them if none is free): the variance a map keeps in free space its scans saw, against which
+    a 3-D map's unseen space is told (:data:`gpom.core.mapper.UNSEEN_FLOOR`)."""
+    free = np.asarray(var)[np.asarray(y) < 0]
+    return float(np.median(free if free.size else np.asarray(var)))
 
 
 def new_plsc(model: Any) -> PLSC:

@@ -23,7 +23,7 @@ from gpom.core.calibration import (
     fold_calibration,
     refresh_calibration,
 )
-from gpom.core.classifier import classify
+from gpom.core.classifier import Occupancy, classify
 from gpom.core.geometry import MAX_COORDINATE
 from gpom.core.gp import LocalGP, jitter_reported, optimize_hyperparameters
 from gpom.core.grid import OccupancyGrid, grid_points
@@ -47,6 +47,7 @@ from gpom.kernels import GaussHermite, Kernel, NeuralNetworkKernel
 from gpom.utils.processes import single_blas_thread
 
 __all__ = [
+    "UNSEEN_FLOOR",
     "GPOccupancyMap",
     "default_kernel",
 ]
@@ -63,6 +64,18 @@ class TileFit(NamedTuple):
 
     tree: TileTree | None
     kind: str | None
+
+
+#: In a 3-D map, space whose latent variance is this many times what seen free space keeps (the
+#: median at the calibration's free points, ``variance_floor_``) or more is unsure, whatever its
+#: probability: no ray reached it (behind walls, out of every field of view), and the GP's mean
+#: only carries the walls on into it. Measured against what the sensors could see
+#: (``python benchmarks/experiments/unseen_space.py``, ``docs/3d.md``): of the simulated rooms'
+#: voxels no sensor saw, 16 % (LiDAR) and 14 % (depth camera) stay classified, against 92 % and
+#: 67 % by the thresholds alone; 1.3 % and 0.3 % of the seen ones turn unsure. Planar maps keep
+#: the thresholds alone: there the GP's guesses between and beyond the beams are what a planner
+#: and the exploration scores use (``docs/3d.md``, "Space no ray reached").
+UNSEEN_FLOOR = 5.0
 
 
 def default_kernel() -> NeuralNetworkKernel:
@@ -143,6 +156,9 @@ class GPOccupancyMap:
     ----------
     training_ : the :class:`~gpom.core.training.TrainingSet` of every scan.
     kernel_, noise_ : the learnt hyperparameters (``log_marginal_likelihood_`` their fit's).
+    variance_floor_ : the latent variance seen free space keeps (the median at the
+        calibration's free points); in 3-D, :meth:`classes_from_latent` calls space of
+        :data:`UNSEEN_FLOOR` times it or more unsure.
     classifier_ : the fitted :class:`~gpom.core.classifier.PLSC`; ``calibration_`` says what it was
         fitted on: ``"held-out"`` (scans kept out of a second map,
         :data:`~gpom.core.calibration.CALIBRATION_EVERY`) or ``"leave-one-out"`` (too few scans, or
@@ -292,7 +308,9 @@ class GPOccupancyMap:
         kernel = copy.deepcopy(self.kernel) if self.kernel is not None else default_kernel()
         with single_blas_thread(), jitter_reported("GPOccupancyMap.fit"):  # jitter logged once
             self._fit_hyperparameters(kernel, regions, rng)
-            self.classifier_, self.calibration_ = calibrate(self, regions, calibration, rng)
+            self.classifier_, self.calibration_, self.variance_floor_ = calibrate(
+                self, regions, calibration, rng
+            )
         return self
 
     # -- growing a fitted map ---------------------------------------------------------------
@@ -379,7 +397,9 @@ class GPOccupancyMap:
         with single_blas_thread(), jitter_reported("GPOccupancyMap.refresh"):
             start = copy.deepcopy(self.kernel_)
             self._fit_hyperparameters(start, regions, rng, noise=self.noise_, n_restarts=0)
-            self.classifier_, self.calibration_ = calibrate(self, regions, calibration, rng)
+            self.classifier_, self.calibration_, self.variance_floor_ = calibrate(
+                self, regions, calibration, rng
+            )
         self.state_.forget()
         self.updates_["hyperparameters"] = "refreshed"
 
@@ -698,10 +718,30 @@ class GPOccupancyMap:
         return self.proba_from_latent(*self.predict(X, progress))
 
     def classify(self, X: np.ndarray, progress: Progress | None = None) -> np.ndarray:
-        """:class:`~gpom.core.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``."""
-        return classify(
-            self.predict_proba(X, progress), self.free_threshold, self.occupied_threshold
-        )
+        """:class:`~gpom.core.classifier.Occupancy` codes ``[M]`` at points ``X [M, 2]``
+        (:meth:`classes_from_latent`)."""
+        return self.classes_from_latent(*self.predict(X, progress))
+
+    def classes_from_latent(
+        self,
+        mean: np.ndarray,
+        var: np.ndarray,
+        thresholds: tuple[float, float] | None = None,
+    ) -> np.ndarray:
+        """:class:`~gpom.core.classifier.Occupancy` codes of latent means and variances: the
+        probability against ``thresholds`` (default: the model's); in 3-D, unsure wherever the
+        latent variance is :data:`UNSEEN_FLOOR` times what seen free space keeps
+        (``variance_floor_``) or more, whatever the probability: space no ray reached."""
+        if thresholds is None:
+            thresholds = (self.free_threshold, self.occupied_threshold)
+        return self._classes(self.proba_from_latent(mean, var), var, thresholds)
+
+    def _classes(self, proba: np.ndarray, var: np.ndarray, thresholds) -> np.ndarray:
+        classes = classify(proba, *thresholds)
+        floor = getattr(self, "variance_floor_", None)  # None: a model saved before the rule
+        if self.dim_ == 3 and floor is not None and floor > 0:
+            classes[np.asarray(var) >= UNSEEN_FLOOR * floor] = Occupancy.UNSURE
+        return classes
 
     @property
     def dim_(self) -> int:
@@ -746,7 +786,7 @@ class GPOccupancyMap:
             probability=proba.reshape(shape),
             variance=var.reshape(shape),
             mean=mean.reshape(shape),
-            classes=classify(proba, *thresholds).reshape(shape),
+            classes=self._classes(proba, var, thresholds).reshape(shape),
             origin=origin,
             resolution=float(resolution),
             thresholds=thresholds,

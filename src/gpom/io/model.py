@@ -6,6 +6,7 @@ A model file (``model.gpom``) is data, safe to share: a zip holding one JSON doc
 The document holds the format version, the gpom version that wrote it, the estimator's
 constructor parameters, what the fit learnt (the kernel, named from :data:`KERNELS`, with its
 hyperparameters and bounds; the noise; the quadrature rule; the PLSC; ``calibration_``,
+``variance_floor_`` (optional: files written before it lack it),
 ``updates_``, ``n_scans_``), the map state's settings (tiling, margin, merge lattice, seed) and
 the run's ``info`` (trajectory, bounds, resolution, configuration). The arrays are the training
 points of the map state (``mean``, ``cov``, ``y``, ``scan``, ``weight`` and the merge ``key`` of
@@ -152,6 +153,7 @@ def _document(model: Any, info: dict) -> tuple[dict, dict[str, np.ndarray]]:
             "n_scans_": int(model.n_scans_),
             "fit_regions_": getattr(model, "fit_regions_", None),
             "heading_warned_": getattr(model, "heading_warned_", None),
+            "variance_floor_": getattr(model, "variance_floor_", None),
         },
         "state": {
             "n": n,
@@ -285,13 +287,14 @@ class _Reader:
             raise self.fail(key, f"expected {'a' if kind != 'int' else 'an'} {kind}, got {value!r}")
         return value
 
-    def keys(self, key: str, expected: list[str]) -> dict:
-        """The dict at ``key``, holding exactly the keys ``expected``."""
+    def keys(self, key: str, expected: list[str], optional: tuple[str, ...] = ()) -> dict:
+        """The dict at ``key``, holding exactly the keys ``expected`` (and any of
+        ``optional``: keys a later gpom added to the same format)."""
         found = self.get(key, "dict")
         for name in expected:
             if name not in found:
                 raise self.fail(f"{key}.{name}", "missing")
-        unknown = sorted(set(found) - set(expected))
+        unknown = sorted(set(found) - set(expected) - set(optional))
         if unknown:
             raise self.fail(f"{key}.{unknown[0]}", "unknown key")
         return found
@@ -355,7 +358,7 @@ class _Reader:
             raise InputError(f"{self.path}: {_DOCUMENT}: 'params': {exc}") from None
 
         f = "fitted."
-        self.keys("fitted", list(_FITTED))
+        self.keys("fitted", list(_FITTED), optional=_OPTIONAL_FITTED)
         model.kernel_ = self.kernel(f + "kernel_")
         model.noise_ = self.get(f + "noise_", "number")
         model.log_marginal_likelihood_ = self.get(f + "log_marginal_likelihood_", "number?")
@@ -380,6 +383,10 @@ class _Reader:
         warned = self.get(f + "heading_warned_", "bool?")
         if warned is not None:
             model.heading_warned_ = warned
+        if "variance_floor_" in self.doc["fitted"]:
+            floor = self.get(f + "variance_floor_", "number?")
+            if floor is not None:
+                model.variance_floor_ = float(floor)
 
         s = "state."
         self.keys("state", list(_STATE))
@@ -485,6 +492,8 @@ _FITTED = (
     "fit_regions_",
     "heading_warned_",
 )
+#: Fitted attributes a model file may lack (written by a gpom before them): left unset.
+_OPTIONAL_FITTED = ("variance_floor_",)
 _UPDATES = {
     "fitted_scans": "int",
     "updated_scans": "int",
