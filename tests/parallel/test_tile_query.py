@@ -74,3 +74,32 @@ def test_memory_is_bounded_by_the_band(model, monkeypatch):
     assert whole_mb > 20 * map_mb, whole_mb
     # in bands, more cells add only the grid's own arrays (mean, variance, probability, classes)
     assert finer_mb - banded_mb < 6 * 3 * map_mb, (banded_mb, finer_mb)
+
+
+def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
+    """Far beyond a room's walls (a long return's box) no tile has data: those voxels are not
+    computed but take the prior, the same as the tiles would give up to their frame's prior
+    variance, and are unsure; the voxels near the data are the mapper's, bit for bit."""
+    from gpom import GPOccupancyMap
+    from gpom.core.calibration import prior_variance
+    from gpom.core.classifier import Occupancy
+    from scenes import cube_room_scans
+
+    m = GPOccupancyMap(optimize=False, max_points=80, n_restarts=0).fit(
+        cube_room_scans(n_poses=2, n_azimuth=18, n_elevation=6)
+    )
+    bounds = (-3.0, -3.0, -1.0, 15.0, 3.0, 3.0)  # the room, and 12 m of nothing beside it
+    asked = []
+    informed = m.informed
+    monkeypatch.setattr(m, "informed", lambda X: asked.append(len(X)) or informed(X))
+    g = predict_grid(m, bounds, 0.25)
+    full = m.grid(bounds, 0.25)
+    near = informed(full.cell_centres()).reshape(full.shape)
+    assert 0.1 < near.mean() < 0.7 and g.info["computed_cells"] == int(near.sum())
+    assert sum(asked) >= g.probability.size  # every voxel asked (twice: counted, then run)
+    for name in ("mean", "variance", "probability", "classes"):
+        np.testing.assert_array_equal(getattr(g, name)[near], getattr(full, name)[near])
+    np.testing.assert_array_equal(g.mean[~near], 0.0)
+    np.testing.assert_array_equal(g.variance[~near], prior_variance(m))
+    np.testing.assert_allclose(full.variance[~near], prior_variance(m), rtol=0.05)
+    assert np.all(g.classes[~near] == Occupancy.UNSURE) and np.all(full.mean[~near] == 0.0)

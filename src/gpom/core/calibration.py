@@ -28,6 +28,7 @@ from gpom.core.classifier import PLSC
 from gpom.core.gp import LocalGP
 from gpom.core.held_out import HeldOutPoints, uniform_held_out_points
 from gpom.core.scan import Scan
+from gpom.core.tiling import tile_codes
 from gpom.core.training import Lattice, TrainingSet, combine
 from gpom.errors import ConvergenceWarning
 
@@ -259,7 +260,7 @@ def held_out_predictions(
     offsets = np.stack(np.meshgrid(*([steps] * dim)), -1).reshape(-1, dim)
     near = (picked[:, None, :] + offsets[None]).reshape(-1, dim)
     seen = model.tiling_.index_of(rest.mean)
-    keep = np.isin(_tile_code(seen), _tile_code(near))
+    keep = np.isin(tile_codes(seen), tile_codes(near))
     other = copy.copy(model)
     other.state_ = model._new_state(rest.subset(keep))
     mean, var, stats = other._latent(points.points[pick])
@@ -272,15 +273,3 @@ def held_out_predictions(
         stats["tiles"],
     )
     return mean[informed], var[informed], y[informed]
-
-
-def _tile_code(tiles: np.ndarray) -> np.ndarray:
-    """One integer per tile index ``[K, d]`` (for set operations on tiles): 32 bits an axis in
-    2-D, 21 in 3-D."""
-    tiles = tiles.astype(np.int64)
-    if tiles.shape[1] == 2:
-        return (tiles[:, 0] << 32) + (tiles[:, 1] & 0xFFFFFFFF)
-    code = np.zeros(len(tiles), dtype=np.int64)
-    for k in range(tiles.shape[1]):
-        code = (code << 21) | (tiles[:, k] & 0x1FFFFF)
-    return code

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.core.tiling import Tiling, unique_indices
+from gpom.core.tiling import Tiling, tile_codes, unique_indices
 from gpom.core.training import TrainingSet, merge, merge_keys
 
 __all__ = ["CACHE_BYTES", "TILE_CACHE", "CachedTile", "MapState", "exponential_keys", "point_keys"]
@@ -402,6 +402,21 @@ class MapState:
         d = np.abs(self._mean[rows] - self.tiling.centre(np.array(here)))
         rows = rows[np.all(d <= half, axis=1)]
         return rows[np.argsort(self._key[rows], kind="stable")]
+
+    def near_data(self, tiles: np.ndarray) -> np.ndarray:
+        """Whether each of ``tiles [K, d]`` could hold a GP with data or blend with one: some
+        bucket of points lies within ``reach + 1`` tiles of it (the tiles its points' blend
+        reaches, and their windows). False: every tile a point there takes part of has no
+        training point, and the map there is the prior."""
+        tiles = np.asarray(tiles, dtype=np.int64)
+        dim = tiles.shape[1] if tiles.ndim == 2 else self._mean.shape[1]
+        if not self._buckets or len(tiles) == 0:
+            return np.zeros(len(tiles), dtype=bool)
+        full = np.array(list(self._buckets), dtype=np.int64).reshape(-1, dim)
+        r = np.arange(-self.reach - 1, self.reach + 2)
+        steps = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
+        near = unique_indices((full[:, None, :] + steps[None]).reshape(-1, dim))[0]
+        return np.isin(tile_codes(tiles), tile_codes(near))
 
     def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Rows of the points inside the box from corner ``lo [d]`` to ``hi [d]`` (borders

@@ -597,6 +597,14 @@ class GPOccupancyMap:
         X = self._check_points(X)
         return self.tiling_.blend_groups(X)
 
+    def informed(self, X: np.ndarray) -> np.ndarray:
+        """Whether each of points ``X`` lies where a tile with data takes part of its prediction
+        (``bool [M]``); elsewhere the map is its prior: latent mean 0 and the prior variance
+        (:func:`~gpom.core.calibration.prior_variance`). A 3-D raster computes only these
+        points (:func:`gpom.parallel.tile_query.predict_grid`)."""
+        X = self._check_points(X)
+        return self.state_.near_data(self.tiling_.index_of(X))
+
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""
         with single_blas_thread():

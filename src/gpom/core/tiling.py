@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["BLEND", "Tiling", "blend", "corners", "stratified_subsample"]
+__all__ = ["BLEND", "Tiling", "blend", "corners", "stratified_subsample", "tile_codes"]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
@@ -195,3 +195,15 @@ def _lowest(positions: np.ndarray, priority: np.ndarray, k: int) -> np.ndarray:
     keep = np.flatnonzero(priority <= cut)
     keep = keep[np.argsort(priority[keep], kind="stable")][:k]
     return positions[keep]
+
+
+def tile_codes(tiles: np.ndarray) -> np.ndarray:
+    """One integer per tile index ``[K, d]`` (for set operations on tiles): 32 bits an axis in
+    2-D, 21 in 3-D."""
+    tiles = tiles.astype(np.int64)
+    if tiles.shape[1] == 2:
+        return (tiles[:, 0] << 32) + (tiles[:, 1] & 0xFFFFFFFF)
+    code = np.zeros(len(tiles), dtype=np.int64)
+    for k in range(tiles.shape[1]):
+        code = (code << 21) | (tiles[:, k] & 0x1FFFFF)
+    return code

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from gpom.core.calibration import prior_variance
 from gpom.core.grid import OccupancyGrid, grid_shape
 from gpom.parallel.backends import Runner, Task, choose_backend
 from gpom.parallel.tile_store import TileStore, grid_key, model_digest
@@ -206,8 +207,10 @@ def predict_grid(
     :meth:`~gpom.core.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
     tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
     in bands of whole rows (3-D: slabs of whole layers of voxels; :data:`BAND_CELLS`), so
-    memory beyond the grid's own arrays is bounded by a band. The parameters not listed are
-    those of :func:`predict_tiles`.
+    memory beyond the grid's own arrays is bounded by a band. In 3-D only the voxels a tile
+    with data takes part of are computed (:meth:`~gpom.core.mapper.GPOccupancyMap.informed`);
+    the others are the prior (latent mean 0, :func:`~gpom.core.calibration.prior_variance`),
+    unsure in the classes. The parameters not listed are those of :func:`predict_tiles`.
 
     Parameters
     ----------
@@ -223,22 +226,38 @@ def predict_grid(
     starts = list(range(0, shape[0], rows))
     axes = [origin[k] + (np.arange(n) + 0.5) * resolution for k, n in enumerate(shape[::-1])]
 
-    def band(r0: int) -> Callable[[], np.ndarray]:
+    # a 3-D raster computes only the voxels a tile with data takes part of: the rest is the
+    # prior (most of a LiDAR sequence's box lies beyond its long returns' few rays)
+    skip = len(shape) == 3 and hasattr(model, "informed")
+    computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed
+
+    def band(b: int, r0: int) -> Callable[[], np.ndarray]:
         def points() -> np.ndarray:
             if len(axes) == 2:
                 gx, gy = np.meshgrid(axes[0], axes[1][r0 : r0 + rows])
                 return np.column_stack([gx.ravel(), gy.ravel()])
             gz, gy, gx = np.meshgrid(axes[2][r0 : r0 + rows], axes[1], axes[0], indexing="ij")
-            return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+            pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+            if not skip:
+                return pts
+            computed[b] = model.informed(pts)
+            return pts[computed[b]]
 
         return points
 
     n_cells = int(np.prod(shape))
     mean, var = np.empty(n_cells), np.empty(n_cells)
+    prior = prior_variance(model) if skip else None
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
         lo = starts[b] * per
-        mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
+        if not skip:
+            mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
+            return
+        mask = computed[b]
+        band_mean, band_var = np.zeros(mask.size), np.full(mask.size, prior)
+        band_mean[mask], band_var[mask] = m, v
+        mean[lo : lo + mask.size], var[lo : lo + mask.size] = band_mean, band_var
 
     store = None
     if tile_dir is not None:
@@ -247,7 +266,7 @@ def predict_grid(
     try:
         info = _query(
             model,
-            [band(r0) for r0 in starts],
+            [band(b, r0) for b, r0 in enumerate(starts)],
             finish,
             workers=workers,
             executor=executor,
@@ -262,4 +281,6 @@ def predict_grid(
     if store is not None and not keep_tiles:
         store.remove()
     info["bands"] = len(starts)
+    if skip:
+        info["computed_cells"] = int(sum(int(c.sum()) for c in computed.values()))
     return model.grid_from_latent(mean, var, shape, origin, resolution, thresholds, info)
