@@ -79,7 +79,8 @@ def test_memory_is_bounded_by_the_band(model, monkeypatch):
 def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     """Far beyond a room's walls (a long return's box) no tile has data: those voxels are not
     computed but take the prior, the same as the tiles would give up to their frame's prior
-    variance, and are unsure; the voxels near the data are the mapper's, bit for bit."""
+    variance, and are unsure; the voxels near the data are the mapper's (to the last bits a
+    band's size moves in BLAS)."""
     from gpom import GPOccupancyMap
     from gpom.core.calibration import prior_variance
     from gpom.core.classifier import Occupancy
@@ -97,9 +98,28 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     near = informed(full.cell_centres()).reshape(full.shape)
     assert 0.1 < near.mean() < 0.7 and g.info["computed_cells"] == int(near.sum())
     assert sum(asked) >= g.probability.size  # every voxel asked (twice: counted, then run)
-    for name in ("mean", "variance", "probability", "classes"):
-        np.testing.assert_array_equal(getattr(g, name)[near], getattr(full, name)[near])
+    for name in ("mean", "variance", "probability"):  # bands of other sizes: BLAS's last bits
+        np.testing.assert_allclose(getattr(g, name)[near], getattr(full, name)[near], atol=1e-12)
+    np.testing.assert_array_equal(g.classes[near], full.classes[near])
     np.testing.assert_array_equal(g.mean[~near], 0.0)
     np.testing.assert_array_equal(g.variance[~near], prior_variance(m))
     np.testing.assert_allclose(full.variance[~near], prior_variance(m), rtol=0.05)
     assert np.all(g.classes[~near] == Occupancy.UNSURE) and np.all(full.mean[~near] == 0.0)
+
+
+def test_3d_bands_are_boxes_one_tile_thick_covering_the_grid_once():
+    for shape, res, tile in [
+        ((75, 141, 138), 0.1, 2.0),
+        ((7, 900, 1300), 0.1, 2.0),
+        ((3, 4, 5), 0.5, 2.0),
+    ]:
+        count = np.zeros(shape, dtype=int)
+        boxes = tile_query._boxes(shape, res, tile)
+        for box in boxes:
+            count[box] += 1
+            size = count[box].size
+            assert size <= max(tile_query.BAND_CELLS_3D, 20 * 20 * 20)
+            assert box[0].stop - box[0].start <= round(tile / res)
+        assert np.all(count == 1), shape
+    rows = tile_query._boxes((10, 7), 0.1, 2.0)  # planar: whole rows
+    assert all(box[1] == slice(0, 7) for box in rows)

@@ -45,6 +45,11 @@ crosses a band border is computed for each band's points (its factorisation twic
 tile groups are made twice, once to count them (progress, the backend's share) and once to run."""
 
 
+BAND_CELLS_3D = 4_000_000
+"""Voxels of a 3-D grid query computed together at most (boxes one tile thick), as
+:data:`BAND_CELLS` for planar grids."""
+
+
 def _query(
     model: Any,
     bands: Sequence[Callable[[], np.ndarray]],
@@ -221,22 +226,23 @@ def predict_grid(
         the tile store's key; computed if None.
     """
     shape, origin = grid_shape(tuple(bounds), resolution)
-    per = int(np.prod(shape[1:]))  # cells of a row (2-D) or of a layer of voxels (3-D)
-    rows = max(1, BAND_CELLS // per)
-    starts = list(range(0, shape[0], rows))
     axes = [origin[k] + (np.arange(n) + 0.5) * resolution for k, n in enumerate(shape[::-1])]
-
+    boxes = _boxes(shape, resolution, float(getattr(model, "tile_size", 0.0) or 0.0))
     # a 3-D raster computes only the voxels a tile with data takes part of: the rest is the
     # prior (most of a LiDAR sequence's box lies beyond its long returns' few rays)
     skip = len(shape) == 3 and hasattr(model, "informed")
     computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed
 
-    def band(b: int, r0: int) -> Callable[[], np.ndarray]:
+    def band(b: int) -> Callable[[], np.ndarray]:
+        box = boxes[b]
+
         def points() -> np.ndarray:
             if len(axes) == 2:
-                gx, gy = np.meshgrid(axes[0], axes[1][r0 : r0 + rows])
+                gx, gy = np.meshgrid(axes[0][box[1]], axes[1][box[0]])
                 return np.column_stack([gx.ravel(), gy.ravel()])
-            gz, gy, gx = np.meshgrid(axes[2][r0 : r0 + rows], axes[1], axes[0], indexing="ij")
+            gz, gy, gx = np.meshgrid(
+                axes[2][box[0]], axes[1][box[1]], axes[0][box[2]], indexing="ij"
+            )
             pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
             if not skip:
                 return pts
@@ -245,28 +251,28 @@ def predict_grid(
 
         return points
 
-    n_cells = int(np.prod(shape))
-    mean, var = np.empty(n_cells), np.empty(n_cells)
+    mean, var = np.empty(shape), np.empty(shape)
     prior = prior_variance(model) if skip else None
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
-        lo = starts[b] * per
-        if not skip:
-            mean[lo : lo + len(m)], var[lo : lo + len(v)] = m, v
-            return
-        mask = computed[b]
-        band_mean, band_var = np.zeros(mask.size), np.full(mask.size, prior)
-        band_mean[mask], band_var[mask] = m, v
-        mean[lo : lo + mask.size], var[lo : lo + mask.size] = band_mean, band_var
+        box = boxes[b]
+        size = tuple(len(range(*sl.indices(n))) for sl, n in zip(box, shape, strict=True))
+        if skip:
+            mask = computed[b]
+            full_m, full_v = np.zeros(mask.size), np.full(mask.size, prior)
+            full_m[mask], full_v[mask] = m, v
+            m, v = full_m, full_v
+        mean[box], var[box] = m.reshape(size), v.reshape(size)
 
     store = None
     if tile_dir is not None:
-        key = grid_key(digest or model_digest(model), bounds, resolution, rows)
+        layout = len(boxes) * 1_000_003 + int(np.prod(shape))  # how the grid is cut in bands
+        key = grid_key(digest or model_digest(model), bounds, resolution, layout)
         store = TileStore(tile_dir, key)
     try:
         info = _query(
             model,
-            [band(b, r0) for b, r0 in enumerate(starts)],
+            [band(b) for b in range(len(boxes))],
             finish,
             workers=workers,
             executor=executor,
@@ -280,7 +286,29 @@ def predict_grid(
             store.close()
     if store is not None and not keep_tiles:
         store.remove()
-    info["bands"] = len(starts)
+    info["bands"] = len(boxes)
     if skip:
         info["computed_cells"] = int(sum(int(c.sum()) for c in computed.values()))
-    return model.grid_from_latent(mean, var, shape, origin, resolution, thresholds, info)
+    return model.grid_from_latent(
+        mean.ravel(), var.ravel(), shape, origin, resolution, thresholds, info
+    )
+
+
+def _boxes(shape: tuple[int, ...], resolution: float, tile_size: float) -> list[tuple[slice, ...]]:
+    """The bands of a grid query, as slices of its cell array: whole rows of cells in 2-D
+    (:data:`BAND_CELLS` at most); in 3-D boxes one tile thick and as many tiles wide as
+    :data:`BAND_CELLS_3D` allows, on the tiles' pitch from the grid's corner, so that a tile is
+    factorised in a few bands rather than in every slab of voxel layers it spans."""
+    if len(shape) == 2:
+        rows = max(1, BAND_CELLS // shape[1])
+        return [(slice(r, r + rows), slice(0, shape[1])) for r in range(0, shape[0], rows)]
+    t = max(1, int(np.ceil(tile_size / resolution - 1e-9))) if tile_size > 0 else shape[0]
+    tz = min(t, shape[0])
+    side = max(t, int(np.sqrt(BAND_CELLS_3D / tz)) // t * t)  # whole tiles a side
+    sy, sx = min(side, shape[1]), min(side, shape[2])
+    return [
+        (slice(z, z + tz), slice(y, y + sy), slice(x, x + sx))
+        for z in range(0, shape[0], tz)
+        for y in range(0, shape[1], sy)
+        for x in range(0, shape[2], sx)
+    ]
