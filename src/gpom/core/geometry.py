@@ -21,6 +21,7 @@ __all__ = [
     "inverse",
     "pose_dim",
     "quaternion_rpy",
+    "quaternion_transform",
     "rotation_matrix",
     "rotation_rpy",
     "rpy_quaternion",
@@ -84,6 +85,18 @@ def rotation_rpy(R: np.ndarray) -> np.ndarray:
     pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
     return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def quaternion_transform(translation: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The homogeneous transform ``[4, 4]`` of a ``translation [3]`` and a quaternion ``(w, x,
+    y, z)`` (normalised first; a ``ValueError`` if it is zero), as TUM pose lines give them."""
+    q = np.asarray(q, dtype=float)
+    if not np.linalg.norm(q) > 0:
+        raise ValueError("the quaternion is zero")
+    T = np.eye(4)
+    T[:3, :3] = rotation_matrix(quaternion_rpy(q))
+    T[:3, 3] = np.asarray(translation, dtype=float)
+    return T
 
 
 def quaternion_rpy(q: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.core.geometry import quaternion_rpy, rotation_matrix, rotation_rpy
+from gpom.core.geometry import quaternion_transform, rotation_rpy
 from gpom.core.scan import SensorModel
 from gpom.errors import InputError
 from gpom.io.log import Log
@@ -86,11 +86,10 @@ def read_poses_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
                 if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-3):
                     raise InputError(f"{where}: the rotation is not orthonormal")
             else:
-                q = v[[7, 4, 5, 6]]  # w, x, y, z
-                if not np.linalg.norm(q) > 0:
-                    raise InputError(f"{where}: field qx qy qz qw: the quaternion is zero")
-                T[:3, :3] = rotation_matrix(quaternion_rpy(q))
-                T[:3, 3] = v[1:4]
+                try:
+                    T = quaternion_transform(v[1:4], v[[7, 4, 5, 6]])  # w, x, y, z
+                except ValueError as exc:
+                    raise InputError(f"{where}: field qx qy qz qw: {exc}") from None
                 times.append(v[0])
             poses.append(T)
     if not poses:

@@ -57,7 +57,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from gpom.core.geometry import quaternion_rpy, rotation_matrix, rotation_rpy
+from gpom.core.geometry import quaternion_transform, rotation_matrix, rotation_rpy
 from gpom.core.scan import SensorModel
 from gpom.errors import InputError
 from gpom.io._text import Line, Tally, counted, open_text, text_lines
@@ -311,14 +311,11 @@ def _groundtruth(path: Path) -> tuple[np.ndarray, np.ndarray]:
             v = None
         if v is None or not np.all(np.isfinite(v)):  # name the field at fault
             v = np.array([line.float(k + 1, f) for k, f in enumerate(_GROUNDTRUTH_FIELDS)])
-        q = v[[7, 4, 5, 6]]  # w, x, y, z
-        if not np.linalg.norm(q) > 0:
-            raise line.error("field 'qx qy qz qw': the quaternion is zero")
-        T = np.eye(4)
-        T[:3, :3] = rotation_matrix(quaternion_rpy(q))
-        T[:3, 3] = v[1:4]
+        try:
+            poses.append(quaternion_transform(v[1:4], v[[7, 4, 5, 6]]))  # w, x, y, z
+        except ValueError as exc:
+            raise line.error(f"field 'qx qy qz qw': {exc}") from None
         times.append(v[0])
-        poses.append(T)
     if not times:
         raise InputError(f"{path}: no poses")
     return np.array(times), np.array(poses)
