@@ -136,3 +136,23 @@ def test_scans_with_a_poses_file_map_as_their_pcd_folder_does(pcd_folder, tmp_pa
     # a training point that float32 rounding moves across a tile's edge changes that tile:
     # nearly every voxel is the same, none far off
     assert np.quantile(diff, 0.99) < 1e-3 and diff.max() < 0.05
+
+
+def test_a_folder_reads_only_the_scans_stride_and_max_scans_take(pcd_folder, monkeypatch):
+    """With the log's own poses, ``--stride`` and ``--max-scans`` reach the folder reader: the
+    other scans' files are never read, and the log is the whole one's subset."""
+    import gpom.io.pcd as pcd
+    from gpom.io import read_log
+    from gpom.pipeline import prepared_log
+
+    whole = read_log(pcd_folder)
+    read = []
+    real = pcd.read_pcd
+    monkeypatch.setattr(pcd, "read_pcd", lambda p, *a: read.append(p) or real(p, *a))
+    config = MapConfig(log=str(pcd_folder), stride=2, max_scans=2)
+    log = prepared_log(config, None, {})
+    assert len(read) == 2 == len(log)
+    assert read == sorted(pcd_folder.glob("*.pcd"), key=lambda p: int(p.stem.split("_")[1]))[0:4:2]
+    for a, b in zip(log.scans, whole.scans[0:4:2], strict=True):
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+        np.testing.assert_array_equal(a.pose, b.pose)

@@ -236,20 +236,23 @@ def fit_key(config: MapConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _read(config: MapConfig) -> Log:
+def _read(config: MapConfig, select: slice | None = None) -> tuple[Log, bool]:
+    """The log of ``config`` and whether it holds only the scans ``select`` takes (a folder
+    reader that can skip the others' files was asked to)."""
     path = Path(config.log)
     fmt = guess_format(path) if config.format == "auto" else config.format
     reader = READERS[fmt]
-    allowed = [
-        n for n, p in inspect.signature(reader).parameters.items() if p.kind is p.KEYWORD_ONLY
-    ]
+    params = inspect.signature(reader).parameters
+    allowed = [n for n, p in params.items() if p.kind is p.KEYWORD_ONLY and n != "select"]
     for key in config.reader:
         if key not in allowed:
             raise InputError(
                 f"reader.{key}: the {fmt} reader has no option {key!r}; "
                 f"its options: {', '.join(allowed) or 'none'}"
             )
-    return read_log(path, format=fmt, **config.reader)
+    if select is not None and "select" in params:
+        return read_log(path, format=fmt, select=select, **config.reader), True
+    return read_log(path, format=fmt, **config.reader), False
 
 
 def _cached(path: Path, key: str) -> tuple[Any, dict] | None:
@@ -325,17 +328,23 @@ def output_folder(config: MapConfig | QueryConfig) -> Path:
 
 def prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -> Log:
     """The log read, with the poses, sensor settings, stride and scan limit of ``config``."""
+    taken = slice(0, None if config.max_scans is None else config.max_scans * config.stride)
+    taken = slice(taken.start, taken.stop, config.stride)
+    # a folder of scans reads only those taken when the log's own poses are used (dead
+    # reckoning and loop closure need every scan's pose)
+    early = config.poses == "given" and (config.stride > 1 or config.max_scans is not None)
     with _stage(progress, "read", seconds):
-        log = _read(config)
+        log, selected = _read(config, taken if early else None)
     with _stage(progress, "poses", seconds):
         log = select_poses(
             log, config.poses, config.odometry_noise, config.pose_covariance, config.anchor_radius
         )
         log = apply_sensor(log, config.sensor)
-        if config.stride > 1:
-            log = log.subset(slice(None, None, config.stride))
-        if config.max_scans is not None:
-            log = log.subset(slice(0, config.max_scans))
+        if not selected:
+            if config.stride > 1:
+                log = log.subset(slice(None, None, config.stride))
+            if config.max_scans is not None:
+                log = log.subset(slice(0, config.max_scans))
         if len(log) == 0:
             raise InputError(f"{config.log}: no scans to map")
     return log

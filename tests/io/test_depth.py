@@ -395,3 +395,18 @@ def test_real_7scenes_frames_land_in_a_room():
     stds = np.array([s.sensor.range_std for s in log.scans])
     assert np.all((stds > 0.0012) & (stds < 0.03))
     assert 0.05 < log.skipped["invalid_readings"] / (200 * 40 * 30) < 0.3
+
+
+def test_select_reads_only_the_frames_taken(tmp_path, monkeypatch):
+    import gpom.io.depth as depth
+
+    _seven_scenes(tmp_path, n=5)
+    whole = read_depth_folder(tmp_path)
+    decoded = []
+    real = depth.read_depth_png
+    monkeypatch.setattr(depth, "read_depth_png", lambda p: decoded.append(p) or real(p))
+    some = read_depth_folder(tmp_path, select=slice(1, None, 2))
+    assert len(decoded) == 2 == len(some)
+    for a, b in zip(some.scans, whole.scans[1::2], strict=True):
+        np.testing.assert_array_equal(a.ranges, b.ranges)
+        np.testing.assert_array_equal(a.pose, b.pose)

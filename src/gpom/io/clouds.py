@@ -156,13 +156,16 @@ def read_cloud_folder(
     sensor: SensorModel | None = None,
     poses: str | Path | None = None,
     calibration: str | Path | None = None,
+    *,
+    select: slice | None = None,
 ) -> Log:
     """The scans of a folder with a poses file (see the module notes) as one
     :class:`~gpom.io.log.Log` of format ``clouds``.
 
     ``poses``: the poses file (None: ``poses.txt`` or KITTI's ``poses/NN.txt``);
     ``calibration``: KITTI's ``calib.txt`` (None: the one beside the scans, if any; without one
-    the poses are the sensor's own).
+    the poses are the sensor's own); ``select``: which scans to read, in order (None: all; the
+    log is what reading all and taking ``log.subset(select)`` gives, without reading the rest).
     """
     folder = Path(folder)
     where = scan_folder(folder)
@@ -187,7 +190,8 @@ def read_cloud_folder(
             raise InputError(f"{kitti_times}: {len(times)} times for {len(files)} scans")
     sensor = sensor or SensorModel()
     scans = []
-    for k, path in enumerate(files):
+    for k in range(len(files))[select or slice(None)]:
+        path = files[k]
         points = read_velodyne_bin(path) if path.suffix.lower() == ".bin" else pcd_points(path)
         pose = np.concatenate([T[k, :3, 3], rotation_rpy(T[k, :3, :3])])
         scans.append(

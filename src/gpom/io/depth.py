@@ -451,6 +451,7 @@ def read_depth_folder(
     intrinsics: Any = None,
     up: str = "auto",
     max_time_difference: float = 0.02,
+    select: slice | None = None,
 ) -> Log:
     """The depth frames of a folder (see the module notes) as the 3-D scans of one
     :class:`~gpom.io.log.Log` of format ``depth``, in the frames' order (number, or
@@ -473,6 +474,8 @@ def read_depth_folder(
     up : the data set's axis that points up (``+x`` .. ``-z``), turned into +z; ``auto``: the
         axis nearest the cameras' mean up direction; ``+z`` keeps the data set's world.
     max_time_difference : TUM: the farthest in time a frame's ground-truth pose may be [s].
+    select : which frames to read, in order (None: all; the log is ``log.subset(select)`` of
+        them all, without decoding the others' PNGs).
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -527,7 +530,7 @@ def read_depth_folder(
     fixed = None if sensor is None else replace(sensor, mount=(0.0,) * 6)
     max_range = MAX_RANGE if fixed is None else fixed.max_range
     invalid, beyond, scans = Tally(), 0, []
-    for frame in frames:
+    for frame in frames[select or slice(None)]:
         raw = read_depth_png(frame.depth)
         points, n_invalid = depth_points(raw, K, scale, pixel_stride)
         invalid.add(str(frame.depth), n_invalid)

@@ -158,12 +158,18 @@ def pcd_files(folder: str | Path) -> list[Path]:
 
 
 def read_pcd_folder(
-    folder: str | Path, sensor: SensorModel | None = None, points_frame: str = "world"
+    folder: str | Path,
+    sensor: SensorModel | None = None,
+    points_frame: str = "world",
+    *,
+    select: slice | None = None,
 ) -> Log:
     """Every PCD file of ``folder`` (:func:`pcd_files`' order) as the scans of one
-    :class:`~gpom.io.log.Log`; a single ``.pcd`` file is a log of one scan."""
+    :class:`~gpom.io.log.Log`; a single ``.pcd`` file is a log of one scan. ``select``: which
+    files to read, in order (None: all; as ``log.subset(select)`` of them all)."""
     folder = Path(folder)
     files = [folder] if folder.is_file() else pcd_files(folder)
+    files = files[select or slice(None)]
     sensor = sensor or SensorModel()
     scans = [read_pcd(p, sensor, points_frame) for p in files]
     return Log(scans=scans, source=str(folder), format="pcd", sensor=sensor)
