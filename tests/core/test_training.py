@@ -208,3 +208,24 @@ def test_a_long_log_streams_through_small_chunks_to_the_same_points(monkeypatch)
     mean0, var0 = GPOccupancyMap(**fast).fit(scans).predict(X)
     np.testing.assert_allclose(mean, mean0, atol=1e-9)
     np.testing.assert_allclose(var, var0, atol=1e-9)
+
+
+def test_free_samples_thin_out_far_from_the_beams_end():
+    from gpom.core.training import _free_distances
+
+    end = np.array([30.0, 3.0, 0.4, 80.0])
+    first = np.array([0.05, 0.05, 0.05, 0.0])  # hits' offset; a no-return beam from its end
+    beam, dist = _free_distances(end, first, 0.5)
+    far_beam, far_dist = _free_distances(end, first, 0.5, far=1e6)  # never far: the same
+    np.testing.assert_array_equal(far_beam, beam)
+    np.testing.assert_allclose(far_dist, dist, atol=1e-12)
+    beam, dist = _free_distances(end, first, 0.5, far=2.0)
+    for k in range(4):
+        back = end[k] - dist[beam == k]  # distances from the end, in order
+        assert np.all(dist[beam == k] > 0) and np.isclose(back[0], first[k])
+        gaps = np.diff(back)
+        near = back[1:] <= 2.0 + 1e-9  # both ends within 2 m of the beam's end
+        np.testing.assert_allclose(gaps[near], 0.5)  # free_spacing up to far from the end
+        beyond = back[:-1] >= 2.0  # then a geometric progression of ratio 1 + 0.5 / 2
+        np.testing.assert_allclose(gaps[beyond][1:] / gaps[beyond][:-1], 1.25)
+    assert [(beam == k).sum() for k in range(4)] == [17, 6, 1, 21]  # were 60, 6, 1, 160

@@ -229,6 +229,14 @@ class ModelSettings:
             "no free sample closer to a hit than this many range noise stds", check=_non_negative
         ),
     )
+    free_far: float | None = field(
+        default=_MAPPER["free_far"],
+        metadata=doc(
+            "past this distance from a beam's end free samples thin out, their spacing growing "
+            "with the distance (empty: free_spacing all along) [m]",
+            check=_positive,
+        ),
+    )
     merge_resolution: float | None = field(
         default=_MAPPER["merge_resolution"],
         metadata=doc(
@@ -319,6 +327,7 @@ class ModelSettings:
             free_offset=self.free_offset,
             near_hit_offsets=tuple(self.near_hit_offsets),
             free_noise_margin=self.free_noise_margin,
+            free_far=self.free_far,
             merge_resolution=self.merge_resolution,
             free_merge_resolution=self.free_merge_resolution,
             tile_size=self.tile_size,

@@ -107,6 +107,8 @@ class GPOccupancyMap:
     free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.core.training.training_points`).
+    free_far : past this distance from a beam's end [m] its free samples thin out, their
+        spacing growing in proportion to the distance (None: ``free_spacing`` all along).
     merge_resolution : merge the points of each class in each cell of this size [m] into one
         that carries them all (:func:`gpom.core.training.merge`): hundreds of scans of the same wall
         become one point whose weight counts them; a tile's capped draw picks points in
@@ -181,6 +183,7 @@ class GPOccupancyMap:
         free_offset: float = 0.05,
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
         free_noise_margin: float = 2.0,
+        free_far: float | None = None,
         merge_resolution: float | None = 0.05,
         free_merge_resolution: float | None = None,
         tile_size: float = 2.0,
@@ -210,6 +213,7 @@ class GPOccupancyMap:
         self.free_offset = free_offset
         self.near_hit_offsets = near_hit_offsets
         self.free_noise_margin = free_noise_margin
+        self.free_far = free_far
         self.merge_resolution = merge_resolution
         self.free_merge_resolution = free_merge_resolution
         self.tile_size = tile_size
@@ -409,6 +413,7 @@ class GPOccupancyMap:
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
+            free_far=getattr(self, "free_far", None),  # models saved before it: None
             merge_resolution=self._lattice(),
             workers=self.n_jobs,
         )

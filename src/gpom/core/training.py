@@ -156,14 +156,45 @@ def lattice_corner(point: np.ndarray, resolution: Lattice) -> np.ndarray:
     return free * np.round(np.asarray(point, dtype=float) / free) - 0.5 * res
 
 
-def _free_distances(end: np.ndarray, first: np.ndarray, spacing: float) -> tuple[np.ndarray, ...]:
+def _free_distances(
+    end: np.ndarray, first: np.ndarray, spacing: float, far: float | None = None
+) -> tuple[np.ndarray, ...]:
     """For beams ending at ``end [B]``: free-sample distances ``first, first + spacing, ...`` short
-    of the end while still in front of the sensor. Returns ``(beam index [K], distance [K])``."""
+    of the end while still in front of the sensor. Returns ``(beam index [K], distance [K])``.
+    With ``far``, the spacing grows past ``far`` metres short of the end in proportion to the
+    distance from it (a geometric progression of ratio ``1 + spacing / far``): free space far
+    from any surface is sampled sparsely."""
+    if far is not None:
+        return _free_distances_far(end, first, spacing, float(far))
     n = np.where(end - first > 0, np.floor((end - first) / spacing).astype(int) + 1, 0)
     n = np.where((n > 0) & (end - first - (n - 1) * spacing <= 0), n - 1, n)  # distances > 0
     beam = np.repeat(np.arange(end.size), n)
     k = np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n)
     return beam, end[beam] - first[beam] - k * spacing
+
+
+def _free_distances_far(
+    end: np.ndarray, first: np.ndarray, spacing: float, far: float
+) -> tuple[np.ndarray, ...]:
+    """:func:`_free_distances` with the spacing growing past ``far`` from the end."""
+    ratio = np.log1p(spacing / far)
+
+    def index(d: np.ndarray) -> np.ndarray:  # the sample number at distance d from the end
+        d = np.maximum(d, 0.0)
+        return np.where(
+            d <= far, d / spacing, far / spacing + np.log(np.maximum(d, far) / far) / ratio
+        )
+
+    def distance(u: np.ndarray) -> np.ndarray:  # its inverse
+        return np.where(u <= far / spacing, u * spacing, far * np.exp((u - far / spacing) * ratio))
+
+    u0, u1 = index(first), index(end)  # end: the sensor, as far from the end as it goes
+    n = np.where(end - first > 0, np.floor(u1 - u0).astype(int) + 1, 0)
+    last = distance(u0 + np.maximum(n - 1, 0))
+    n = np.where((n > 0) & (end - last <= 0), n - 1, n)  # distances > 0
+    beam = np.repeat(np.arange(end.size), n)
+    k = np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n)
+    return beam, end[beam] - distance(u0[beam] + k)
 
 
 #: Points are merged only with points whose input spread (the root of the covariance's trace)
@@ -274,6 +305,7 @@ def training_points(
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
     free_noise_margin: float = 2.0,
+    free_far: float | None = None,
     merge_resolution: Lattice | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
@@ -296,6 +328,7 @@ def training_points(
         free_offset=free_offset,
         near_hit_offsets=near_hit_offsets,
         free_noise_margin=free_noise_margin,
+        free_far=free_far,
         merge_resolution=merge_resolution,
         unscented=unscented,
         scans_per_chunk=scans_per_chunk,
@@ -322,6 +355,7 @@ def training_point_sets(
     free_offset: float = 0.05,
     near_hit_offsets: Sequence[float] = (0.15, 0.3),
     free_noise_margin: float = 2.0,
+    free_far: float | None = None,
     merge_resolution: Lattice | None = None,
     unscented: UnscentedTransform | None = None,
     scans_per_chunk: int = 200,
@@ -340,6 +374,8 @@ def training_point_sets(
         )
     if not free_noise_margin >= 0:
         raise InputError(f"free_noise_margin: must be >= 0, got {free_noise_margin}")
+    if free_far is not None and not free_far > 0:
+        raise InputError(f"free_far: must be > 0 or None, got {free_far}")
     if merge_resolution is not None and not min(cell_sizes(merge_resolution)) > 0:
         raise InputError(f"merge_resolution: must be > 0 or None, got {merge_resolution}")
     if len(scans) == 0:
@@ -358,6 +394,7 @@ def training_point_sets(
         free_offset=free_offset,
         near_hit_offsets=tuple(near_hit_offsets),
         free_noise_margin=free_noise_margin,
+        free_far=free_far,
         unscented=ut,
     )
     n_groups = int(group.max()) + 1
@@ -497,6 +534,7 @@ def _chunk_points(
     free_noise_margin: float,
     unscented: UnscentedTransform,
     index: np.ndarray,
+    free_far: float | None = None,
 ) -> TrainingSet:
     """The training set of ``scans``, whose indices in the whole list are ``index``."""
     ut = unscented
@@ -525,7 +563,8 @@ def _chunk_points(
 
     # points along beams: (beam, distance from the sensor, label)
     hb = np.flatnonzero(hit)
-    fb, fd = _free_distances(r, np.where(hit, np.maximum(free_offset, margin), 0.0), free_spacing)
+    first = np.where(hit, np.maximum(free_offset, margin), 0.0)
+    fb, fd = _free_distances(r, first, free_spacing, free_far)
     nb = [hb[d >= margin[hb]] for d in near_hit_offsets]
     nd = [r[b] - d for b, d in zip(nb, near_hit_offsets, strict=True)]
     beam = np.concatenate([hb, fb, *nb])

@@ -346,7 +346,8 @@ class _Reader:
         dim = self.get("dim", "int")
         if dim not in (2, 3):
             raise self.fail("dim", f"expected 2 or 3, got {dim}")
-        params = dict(self.keys("params", _init_names(GPOccupancyMap)))
+        names = [n for n in _init_names(GPOccupancyMap) if n not in _LATER_PARAMS]
+        params = dict(self.keys("params", names, optional=_LATER_PARAMS))
         for name, value in params.items():
             params[name] = _tuples(value)
         if params["kernel"] is not None:
@@ -492,6 +493,8 @@ _FITTED = (
     "fit_regions_",
     "heading_warned_",
 )
+#: Constructor parameters a model file may lack (written by a gpom before them): their defaults.
+_LATER_PARAMS = ("free_far",)
 #: Fitted attributes a model file may lack (written by a gpom before them): left unset.
 _OPTIONAL_FITTED = ("variance_floor_",)
 _UPDATES = {
