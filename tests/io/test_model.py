@@ -367,3 +367,16 @@ def test_the_variance_floor_is_kept_and_a_file_without_it_still_loads(saved, tmp
 
     expected = classify(model.proba_from_latent(mean, var), 0.3, 0.7)
     np.testing.assert_array_equal(model.classify(X), expected)
+
+
+def test_a_file_without_a_later_parameter_takes_its_default(saved, tmp_path):
+    def older(d):
+        del d["params"]["free_far"]
+
+    model = model_io.load_model(_rewrite(saved, tmp_path / "older.gpom", older)).model
+    assert model.free_far is None
+
+    def unknown(d):
+        d["params"]["no_such_parameter"] = 1
+
+    _refused(_rewrite(saved, tmp_path / "unknown.gpom", unknown), "params.no_such_parameter")
