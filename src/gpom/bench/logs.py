@@ -195,6 +195,7 @@ def _run_maps(
             "grid_seconds": round(sec.get("score_grid", float("nan")), 2),
             "octomap_seconds": round(sec.get("score_octomap", float("nan")), 2),
             "bgk_seconds": round(sec.get("score_bgk", float("nan")), 2),
+            "tsdf_seconds": round(sec.get("score_tsdf", float("nan")), 2),
             "gp_seconds": round(
                 sec["total"] - sec.get("score", 0.0) + sec.get("score_gp_points", 0.0), 2
             ),
@@ -217,7 +218,7 @@ def format_logs(result: dict) -> str:
 
     head = f"{'log':24s} {'scans':>5s} {'cells':>9s} {'seconds':>7s} {'peak MB':>7s}"
     head += "".join(f" {SCORED[k][:17]:>17s}" for k in SCORED)
-    head += "".join(f" {k + ' s':>9s}" for k in ("grid", "octomap", "bgk"))
+    head += "".join(f" {k + ' s':>9s}" for k in ("grid", "octomap", "bgk", "tsdf"))
     lines = [result["machine"], f"held out: 1/{result['hold_out']} of the scans, AUC / FPR95", head]
     for r in result["logs"]:
         text = f"{r['log']:24s} {r['scans']:5d} {r['cells']:9d} {r['seconds']:7.1f} "
@@ -225,7 +226,7 @@ def format_logs(result: dict) -> str:
         for k in SCORED:
             s = r["score"].get(k)
             text += f" {s['auc']:9.3f} {s['fpr_at_tpr95']:7.3f}" if s else f" {'-':>17s}"
-        for k in ("grid", "octomap", "bgk"):
+        for k in ("grid", "octomap", "bgk", "tsdf"):
             v = r.get(f"{k}_seconds", float("nan"))
             text += f" {v:9.1f}" if v == v else f" {'-':>9s}"
         lines.append(text)
@@ -234,7 +235,8 @@ def format_logs(result: dict) -> str:
 
 def format_lidar(result: dict) -> str:
     """The 3-D sequences benchmark as a text table: each map's AUC, FPR at TPR 0.95, NLL and
-    ECE at the held-out rays, gpom's seconds and OctoMap's (and their ratio), peak memory."""
+    ECE at the held-out rays, gpom's seconds and OctoMap's (and their ratio), BGK's and the
+    TSDF's, peak memory."""
     lines = [
         result["machine"],
         f"held out: every {result['hold_out']}th scan, at most 2000 rays each; AUC / FPR95 / "
@@ -245,7 +247,7 @@ def format_lidar(result: dict) -> str:
             f"{r['log']}: {r['scans']} scans, {r['training_points']} training points, "
             f"{r['peak_mb']} MB peak (with workers)"
         )
-        for k in ("gp_points", "octomap", "bgk"):
+        for k in ("gp_points", "octomap", "bgk", "tsdf"):
             sc = r["score"].get(k)
             if sc:
                 lines.append(
@@ -256,6 +258,7 @@ def format_lidar(result: dict) -> str:
         ratio = gp / octo if octo == octo and octo > 0 else float("nan")
         lines.append(
             f"  seconds: gpom {gp:.1f}, OctoMap {octo:.1f} (x{ratio:.1f}), "
-            f"BGK {r.get('bgk_seconds', float('nan')):.1f}"
+            f"BGK {r.get('bgk_seconds', float('nan')):.1f}, "
+            f"TSDF {r.get('tsdf_seconds', float('nan')):.1f}"
         )
     return "\n".join(lines)

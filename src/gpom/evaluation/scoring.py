@@ -2,8 +2,9 @@
 ``gpom map --hold-out N`` runs (:func:`score_map`), writing ``score.json`` and its figures.
 
 The GP is scored at the test points themselves and on its raster; the log-odds occupancy grid,
-OctoMap (``gpom[octomap]``) and, in 3-D, BGKOctoMap each at its own best of a few settings
-(:data:`BASELINE_SETTINGS`, :data:`BGK_SUPPORTS`): every baseline judged at its best, not at
+OctoMap (``gpom[octomap]``) and, in 3-D, BGKOctoMap and the TSDF (``gpom[tsdf]``) each at its
+own best of a few settings (:data:`BASELINE_SETTINGS`, :data:`BGK_SUPPORTS`,
+:data:`TSDF_TRUNCATIONS`): every baseline judged at its best, not at
 gpom's choices. The test points and protocols are :mod:`gpom.core.held_out`'s; the scores
 :func:`gpom.evaluation.metrics.score_points`'.
 """
@@ -25,7 +26,14 @@ from gpom.core.grid import OccupancyGrid
 from gpom.core.scan import sensor_replacer
 from gpom.utils.files import write_text
 
-__all__ = ["BASELINE_SETTINGS", "BGK_SUPPORTS", "SCORED", "score_map", "with_no_return_range"]
+__all__ = [
+    "BASELINE_SETTINGS",
+    "BGK_SUPPORTS",
+    "SCORED",
+    "TSDF_TRUNCATIONS",
+    "score_map",
+    "with_no_return_range",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -40,11 +48,16 @@ SCORED = {
     "grid": "occupancy grid",
     "octomap": "OctoMap",
     "bgk": "BGKOctoMap",
+    "tsdf": "TSDF (Open3D)",
 }
 
 #: The supports ``ell`` [m] BGKOctoMap is scored at (3-D maps), the best kept: la3dm's default
 #: 0.2 and two wider ones (sparse scans favour a wide support).
 BGK_SUPPORTS = (0.2, 0.5, 1.0)
+
+#: The truncations [voxels] the TSDF (3-D maps, ``gpom[tsdf]``) is scored at, the best kept:
+#: Open3D's examples use 4 to 8 voxels; a narrow band keeps less of what lies behind surfaces.
+TSDF_TRUNCATIONS = (2, 4, 8)
 
 
 #: The settings each classic map is scored at, the best (by AUC at the test points) kept:
@@ -86,7 +99,9 @@ def score_map(
     :func:`~gpom.evaluation.score_points`). Writes ``score.json`` (and, with figures,
     ``roc.png`` and the reliability diagram ``reliability.png``) into ``out``; returns the
     score, the files and the seconds the GP took at the points (``gp_points``) and the classic
-    maps took to build and query (``grid``, ``octomap``, ``bgk``, at their best settings).
+    maps took to build and query (``grid``, ``octomap``, ``bgk``, ``tsdf``, at their best
+    settings). In 3-D BGKOctoMap and, with ``gpom[tsdf]``, Open3D's TSDF
+    (:class:`~gpom.baselines.tsdf.TSDFBaseline`, at :data:`TSDF_TRUNCATIONS`) are scored too.
     ``progress("score", done, total)`` follows the points' tiles."""
     from gpom.baselines.log_odds import OccupancyGridMap
     from gpom.evaluation.metrics import calibration_curve, roc_curve, score_points
@@ -151,6 +166,23 @@ def score_map(
             )
             for ell in BGK_SUPPORTS
         ]
+        try:
+            from gpom.baselines.tsdf import TSDFBaseline, import_open3d
+
+            import_open3d()
+            candidates["tsdf"] = [
+                (
+                    {"sdf_trunc_voxels": n},
+                    lambda n=n: (
+                        TSDFBaseline(config.resolution, sdf_trunc=n * config.resolution)
+                        .fit(train, bounds=bounds)
+                        .predict_proba(points.points)
+                    ),
+                )
+                for n in TSDF_TRUNCATIONS
+            ]
+        except ImportError:
+            logger.info("Open3D not installed (pip install 'gpom[tsdf]'): TSDF not scored")
     for name, runs in candidates.items():  # each at its own best setting
         best = None
         for setting, run in runs:
