@@ -163,9 +163,11 @@ def test_unscented_transform_3d_matches_monte_carlo(case):
     np.testing.assert_array_less(np.abs(S[0] - mc_cov) / scale, 0.03)
 
 
-def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_transform():
+@pytest.mark.parametrize("exact", [(), (1,), (0, 1, 2)])
+def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_transform(exact):
     # the structured 3-D path against the general one: every sigma point of the 9-vector
     # input put through beam_points, for points of several scans with full pose covariances
+    # (and scans told their poses exactly: their 12 pose sigma points folded onto the mean's)
     from gpom.core.geometry import beam_points
 
     rng = np.random.default_rng(4)
@@ -173,6 +175,7 @@ def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_tran
     pose = np.column_stack([rng.normal(0, 5, (n_scans, 3)), rng.uniform(-0.5, 0.5, (n_scans, 3))])
     a = rng.normal(0, 0.05, (n_scans, 6, 6))
     pose_cov = a @ a.swapaxes(1, 2)
+    pose_cov[list(exact)] = 0.0
     mount = np.column_stack([rng.normal(0, 0.3, (n_scans, 3)), rng.normal(0, 0.2, (n_scans, 3))])
     scan = rng.integers(0, n_scans, n)
     ranges, fraction = rng.uniform(0.5, 20, n), rng.uniform(0.1, 1.0, n)

@@ -41,6 +41,21 @@ def psd_sqrt(cov: np.ndarray) -> np.ndarray:
     return v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
 
 
+#: The sigma points of a 3-D beam point that move its own inputs (range, azimuth, elevation), and
+#: the mean's, in :meth:`UnscentedTransform._beam_sigma_points_3d`'s order.
+_OWN_SIGMAS = np.array([0, 7, 8, 9, 16, 17, 18])
+
+
+def _folded(wm: np.ndarray, wc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 19 sigma weights of a 3-D beam point folded onto :data:`_OWN_SIGMAS`: the 12 pose
+    sigma points (equal to the mean's when the pose is exact) added to the mean's weight."""
+    pose = np.setdiff1d(np.arange(19), _OWN_SIGMAS)
+    fm, fc = wm[_OWN_SIGMAS].copy(), wc[_OWN_SIGMAS].copy()
+    fm[0] += wm[pose].sum()
+    fc[0] += wc[pose].sum()
+    return fm, fc
+
+
 @dataclass(frozen=True)
 class UnscentedTransform:
     """Scaled unscented transform (Julier; van der Merwe) with non-negative weights by default.
@@ -108,12 +123,6 @@ class UnscentedTransform:
         sc = scan[noisy]
         angles = bearings[noisy].reshape(noisy.size, -1)  # [K, 1] or [K, 2]
         n_in = n_pose + 1 + angles.shape[1]
-        mean = np.column_stack([pose[sc], ranges[noisy], angles])  # [K, n_in]
-        root = np.zeros((noisy.size, n_in, n_in))
-        root[:, :n_pose, :n_pose] = pose_root[sc]
-        root[:, n_pose, n_pose] = range_std[noisy]
-        for a in range(n_pose + 1, n_in):
-            root[:, a, a] = bearing_std[noisy]
         if dim == 3:  # the same sigma points, each pose's rotations once (not per point)
             pts = self._beam_sigma_points_3d(
                 pose,
@@ -127,6 +136,12 @@ class UnscentedTransform:
                 fraction[noisy],
             )
         else:
+            mean = np.column_stack([pose[sc], ranges[noisy], angles])  # [K, n_in]
+            root = np.zeros((noisy.size, n_in, n_in))
+            root[:, :n_pose, :n_pose] = pose_root[sc]
+            root[:, n_pose, n_pose] = range_std[noisy]
+            for a in range(n_pose + 1, n_in):
+                root[:, a, a] = bearing_std[noisy]
             sig = self.sigma_points(mean, root)  # [K, 2 n_in + 1, n_in]
             pts = beam_points(
                 sig[..., :n_pose],
@@ -135,14 +150,27 @@ class UnscentedTransform:
                 sig[..., n_pose + 1],
             )
         wm, wc, _ = self.weights(n_in)
+        if dim == 3:
+            # a scan told its pose exactly has its 12 pose sigma points at the mean point: the
+            # sums need them once, weighted 12 times (the same transform, 7 points not 19)
+            told = exact_scan[sc]
+            for rows, idx, w_m, w_c in (
+                (np.flatnonzero(told), _OWN_SIGMAS, *_folded(wm, wc)),
+                (np.flatnonzero(~told), slice(None), wm, wc),
+            ):
+                if rows.size == 0:
+                    continue
+                sub = pts[rows][:, idx]
+                m = np.einsum("k,nkd->nd", w_m, sub)
+                dev = sub - m[:, None, :]
+                c = np.einsum("nki,nkj->nij", dev * w_c[None, :, None], dev)
+                mu[noisy[rows]] = m
+                cov[noisy[rows]] = 0.5 * (c + c.swapaxes(1, 2))
+            return mu, cov
         m = np.einsum("k,nkd->nd", wm, pts)
         dev = pts - m[:, None, :]
         w = dev * wc[None, :, None]
         mu[noisy] = m
-        if dim == 3:
-            c = np.einsum("nki,nkj->nij", w, dev)
-            cov[noisy] = 0.5 * (c + c.swapaxes(1, 2))
-            return mu, cov
         # the three entries of each symmetric 2x2 (a three-operand einsum is 5x slower)
         xy = np.einsum("nk,nk->n", w[..., 0], dev[..., 1])
         cov[noisy, 0, 0] = np.einsum("nk,nk->n", w[..., 0], dev[..., 0])
@@ -174,6 +202,7 @@ class UnscentedTransform:
         _, _, spread = self.weights(9)
         pts = np.empty((len(sc), 19, 3))
         step = spread * pose_root.swapaxes(-1, -2)  # [S, 6, 6], rows are the pose offsets
+        exact = ~np.any(step != 0, axis=(1, 2))  # [S]: no pose sigma moves the pose
         r_mount = rotation_matrix(mount[:, 3:])  # [S, 3, 3]
         order = np.argsort(sc, kind="stable")
         bounds = np.flatnonzero(np.diff(sc[order])) + 1
@@ -195,7 +224,11 @@ class UnscentedTransform:
             near = mount[s, :3] + (t * (ranges[rows] + d_r))[:, None] * u[:, 0]
             far = mount[s, :3] + (t * (ranges[rows] - d_r))[:, None] * u[:, 0]
             # sigma 0 and the 12 pose sigmas move the robot: rotate the measured point by each
-            moved = shift[None] + np.einsum("pij,kj->kpi", rot, local[:, 0])  # [k, 13, 3]
+            # (an exact pose's 12 are its own: one rotation serves, see transform_beam_points)
+            used = 1 if exact[s] else 13
+            moved = shift[None, :used] + np.einsum("pij,kj->kpi", rot[:used], local[:, 0])
+            if used == 1:
+                moved = np.broadcast_to(moved, (len(rows), 13, 3))
             at_mean = shift[0] + np.stack([near, *local[:, 1:3].swapaxes(0, 1)], 1) @ rot[0].T
             back = shift[0] + np.stack([far, *local[:, 3:5].swapaxes(0, 1)], 1) @ rot[0].T
             pts[rows, 0] = moved[:, 0]
