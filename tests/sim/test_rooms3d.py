@@ -84,3 +84,24 @@ def test_visible_is_what_the_sensor_could_see():
     assert not world.visible(pose, short, points).any()
     up = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, np.pi]])
     assert world.visible(up, front, points).tolist() == [True, False, False, False, True]
+
+
+def test_a_raw_64_ring_lidar_drops_some_beams_and_returns_some_late():
+    from gpom.sim.rooms3d import LIDAR64
+
+    world = rooms(0)
+    poses = path_poses(world, 3.0)[:2]
+    assert LIDAR64.angles.shape == (65536, 2)
+    clean = BeamPattern(LIDAR64.angles, SensorModel(range_std=0.0, max_range=120.0), "clean")
+    true = simulate(world, poses, clean, rng=1)
+    noisy = simulate(world, poses, LIDAR64, rng=1)
+    for t, s in zip(true, noisy, strict=True):
+        seen = np.isfinite(t.ranges)
+        dropped = seen & ~np.isfinite(s.ranges)
+        assert 0.015 < dropped.sum() / seen.sum() < 0.025  # about 2 % dark
+        both = seen & np.isfinite(s.ranges)
+        late = s.ranges[both] - t.ranges[both] > 0.3  # far past the range noise
+        assert 0.0003 < late.mean() < 0.003  # about 0.1 % late
+        assert np.all(s.ranges[both][late] - t.ranges[both][late] <= 30.0 + 0.2)
+    # the other sensors draw as before: no extra draws for a pattern without them
+    assert LIDAR16.dropout == LIDAR16.long_returns == DEPTH.dropout == 0.0

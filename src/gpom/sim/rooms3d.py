@@ -25,6 +25,7 @@ from gpom.errors import InputError
 __all__ = [
     "DEPTH",
     "LIDAR16",
+    "LIDAR64",
     "BeamPattern",
     "Solid",
     "World3D",
@@ -215,6 +216,11 @@ class BeamPattern:
     angles: np.ndarray
     sensor: SensorModel = field(default_factory=SensorModel)
     name: str = "sensor"
+    #: share of beams that return nothing (dark or glancing surfaces, rain): no-returns
+    dropout: float = 0.0
+    #: share of beams whose return comes late (multipath, a reflection seen through glass):
+    #: their range lengthened by up to ``max_range / 4``, uniform
+    long_returns: float = 0.0
 
 
 def _grid_angles(az: np.ndarray, el: np.ndarray) -> np.ndarray:
@@ -229,6 +235,18 @@ LIDAR16 = BeamPattern(
     ),
     SensorModel(range_std=0.02, max_range=20.0, name="lidar16"),
     "lidar16",
+)
+#: A raw 64-ring LiDAR of today's robots (Ouster OS1-64-like: elevations -16.6..16.6 degrees,
+#: 1,024 beams a ring, 65,536 a scan at 10 Hz, 120 m, range noise 0.03 m), with 2 % of its beams
+#: dropping out and 0.1 % returning late.
+LIDAR64 = BeamPattern(
+    _grid_angles(
+        np.linspace(-np.pi, np.pi, 1024, endpoint=False), np.radians(np.linspace(-16.6, 16.6, 64))
+    ),
+    SensorModel(range_std=0.03, max_range=120.0, name="lidar64"),
+    "lidar64",
+    dropout=0.02,
+    long_returns=0.001,
 )
 #: A depth camera like la3dm's simulated one: 70 x 50 = 3,500 beams over 58 x 45 degrees, 8 m.
 DEPTH = BeamPattern(
@@ -247,7 +265,8 @@ def simulate(
     rng: np.random.Generator | int | None = 0,
 ) -> list[Scan]:
     """One scan per true pose ``[M, 6]``: each beam's true range to the first solid plus
-    ``N(0, range_std^2)`` (inf beyond ``max_range`` or into nothing); the mapper is told the
+    ``N(0, range_std^2)`` (inf beyond ``max_range`` or into nothing), with the pattern's late
+    returns and dropouts (inf); the mapper is told the
     poses ``told`` (default: the true ones) with covariances ``told_covs [M, 6, 6]`` (default
     zero)."""
     poses = np.asarray(poses, dtype=float)
@@ -263,6 +282,11 @@ def simulate(
         dirs = directions(pattern.angles) @ rotation_matrix(pose[3:]).T
         r = world.cast(np.broadcast_to(origin, dirs.shape), dirs)
         r = r + gen.normal(0.0, sensor.range_std, r.shape)
+        if pattern.long_returns > 0:  # drawn only for a pattern that has them
+            late = gen.random(r.shape) < pattern.long_returns
+            r = np.where(late, r + gen.uniform(0.0, sensor.max_range / 4, r.shape), r)
+        if pattern.dropout > 0:
+            r = np.where(gen.random(r.shape) < pattern.dropout, np.inf, r)
         r = np.where((r >= sensor.max_range) | ~np.isfinite(r), np.inf, np.maximum(r, 0.0))
         scans.append(Scan(told[k], r, pattern.angles, pose_cov=covs[k], sensor=sensor))
     return scans
