@@ -97,8 +97,9 @@ def test_a_raw_64_ring_lidar_drops_some_beams_and_returns_some_late():
     noisy = simulate(world, poses, LIDAR64, rng=1)
     for t, s in zip(true, noisy, strict=True):
         seen = np.isfinite(t.ranges)
-        dropped = seen & ~np.isfinite(s.ranges)
-        assert 0.015 < dropped.sum() / seen.sum() < 0.025  # about 2 % dark
+        dropped = np.isnan(s.ranges)  # missing from the cloud, not no-returns
+        assert 0.015 < dropped.mean() < 0.025  # about 2 % dark
+        assert not np.any(np.isinf(s.ranges) & seen)
         both = seen & np.isfinite(s.ranges)
         late = s.ranges[both] - t.ranges[both] > 0.3  # far past the range noise
         assert 0.0003 < late.mean() < 0.003  # about 0.1 % late

@@ -216,7 +216,9 @@ class BeamPattern:
     angles: np.ndarray
     sensor: SensorModel = field(default_factory=SensorModel)
     name: str = "sensor"
-    #: share of beams that return nothing (dark or glancing surfaces, rain): no-returns
+    #: share of beams that return nothing (dark or glancing surfaces, rain): missing from the
+    #: cloud, as a point-cloud sequence has them (NaN readings, dropped by the mapper), not
+    #: no-returns (which would say the space free out to ``max_range``, through walls)
     dropout: float = 0.0
     #: share of beams whose return comes late (multipath, a reflection seen through glass):
     #: their range lengthened by up to ``max_range / 4``, uniform
@@ -266,7 +268,7 @@ def simulate(
 ) -> list[Scan]:
     """One scan per true pose ``[M, 6]``: each beam's true range to the first solid plus
     ``N(0, range_std^2)`` (inf beyond ``max_range`` or into nothing), with the pattern's late
-    returns and dropouts (inf); the mapper is told the
+    returns and dropouts (NaN: missing); the mapper is told the
     poses ``told`` (default: the true ones) with covariances ``told_covs [M, 6, 6]`` (default
     zero)."""
     poses = np.asarray(poses, dtype=float)
@@ -285,8 +287,9 @@ def simulate(
         if pattern.long_returns > 0:  # drawn only for a pattern that has them
             late = gen.random(r.shape) < pattern.long_returns
             r = np.where(late, r + gen.uniform(0.0, sensor.max_range / 4, r.shape), r)
-        if pattern.dropout > 0:
-            r = np.where(gen.random(r.shape) < pattern.dropout, np.inf, r)
+        dark = gen.random(r.shape) < pattern.dropout if pattern.dropout > 0 else None
         r = np.where((r >= sensor.max_range) | ~np.isfinite(r), np.inf, np.maximum(r, 0.0))
+        if dark is not None:
+            r = np.where(dark, np.nan, r)
         scans.append(Scan(told[k], r, pattern.angles, pose_cov=covs[k], sensor=sensor))
     return scans
