@@ -156,3 +156,21 @@ def test_a_folder_reads_only_the_scans_stride_and_max_scans_take(pcd_folder, mon
     for a, b in zip(log.scans, whole.scans[0:4:2], strict=True):
         np.testing.assert_array_equal(a.ranges, b.ranges)
         np.testing.assert_array_equal(a.pose, b.pose)
+
+
+def test_a_very_large_grid_is_warned_of_before_it_is_computed(
+    pcd_folder, tmp_path, caplog, monkeypatch
+):
+    import logging
+
+    import gpom.pipeline as pipeline
+
+    config = MapConfig(log=str(pcd_folder), out=str(tmp_path / "m"), outputs=["npz"], workers=1)
+    config.model = ModelSettings(optimize=False, max_points=60, n_restarts=0)
+    with caplog.at_level(logging.WARNING, logger="gpom.pipeline"):
+        small = map_log(config)
+        assert "cells at" not in caplog.text
+        monkeypatch.setattr(pipeline, "LARGE_GRID_CELLS", small.grid.probability.size - 1)
+        config.out = str(tmp_path / "again")
+        map_log(config)
+    assert "cells at 0.1 m: about 0 GB" in caplog.text

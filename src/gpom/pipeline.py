@@ -36,7 +36,7 @@ from gpom.config import (
     to_dict,
     validate,
 )
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import OccupancyGrid, grid_shape
 from gpom.core.held_out import hold_out
 from gpom.core.scan import sensor_replacer
 from gpom.errors import InputError
@@ -378,6 +378,16 @@ def sample_and_write(
     ``model_file``; without ``share_file`` they are sent the model instead: a pickled file read
     with ``allow_pickle``), and write the outputs: the step ``gpom map`` and ``gpom query``
     share."""
+    shape, _ = grid_shape(tuple(config.region), config.resolution)
+    cells = int(np.prod(shape))
+    if cells > LARGE_GRID_CELLS:  # a LiDAR's long returns make large boxes: say it at once
+        logger.warning(
+            "the map's region holds %.3g cells at %g m: about %.0f GB for its arrays (a smaller "
+            "--region or a coarser --resolution maps less)",
+            cells,
+            config.resolution,
+            cells * GRID_CELL_BYTES / 2**30,
+        )
     grid = predict_grid(
         model,
         config.region,
@@ -404,6 +414,12 @@ def sample_and_write(
             training=model.training_ if "rerun" in config.outputs else None,
         )
     return grid, files
+
+
+#: A grid of more cells than this is warned of before it is computed (its arrays alone hold
+#: :data:`GRID_CELL_BYTES` a cell: probability, variance and mean in float64, the classes).
+LARGE_GRID_CELLS = 100_000_000
+GRID_CELL_BYTES = 25
 
 
 # -- the commands ----------------------------------------------------------------------------------
