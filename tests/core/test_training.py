@@ -229,3 +229,18 @@ def test_free_samples_thin_out_far_from_the_beams_end():
         beyond = back[:-1] >= 2.0  # then a geometric progression of ratio 1 + 0.5 / 2
         np.testing.assert_allclose(gaps[beyond][1:] / gaps[beyond][:-1], 1.25)
     assert [(beam == k).sum() for k in range(4)] == [17, 6, 1, 21]  # were 60, 6, 1, 160
+
+
+def test_free_far_thins_3d_beams_only():
+    from scenes import cube_room_scans
+
+    flat = room_scans(n_poses=2, n_beams=30)
+    a = training_points(flat, free_far=0.5)
+    b = training_points(flat, free_far=None)
+    for name in ("mean", "cov", "y", "weight"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))  # planar: unchanged
+    cube = cube_room_scans(n_poses=2, n_azimuth=12, n_elevation=4)
+    thin, full = training_points(cube, free_far=0.5), training_points(cube, free_far=None)
+    assert thin.counts["hits"] == full.counts["hits"] and thin.counts["free"] < full.counts["free"]
+    with pytest.raises(InputError, match="free_far"):
+        training_points(cube, free_far=0.0)

@@ -232,8 +232,8 @@ class ModelSettings:
     free_far: float | None = field(
         default=_MAPPER["free_far"],
         metadata=doc(
-            "past this distance from a beam's end free samples thin out, their spacing growing "
-            "with the distance (empty: free_spacing all along) [m]",
+            "past this distance from a 3-D beam's end free samples thin out, their spacing "
+            "growing with the distance (empty: free_spacing all along; planar beams always) [m]",
             check=_positive,
         ),
     )

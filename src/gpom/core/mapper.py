@@ -107,8 +107,10 @@ class GPOccupancyMap:
     free_spacing, free_offset, near_hit_offsets, free_noise_margin : how free samples are laid
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.core.training.training_points`).
-    free_far : past this distance from a beam's end [m] its free samples thin out, their
-        spacing growing in proportion to the distance (None: ``free_spacing`` all along).
+    free_far : past this distance from a 3-D beam's end [m] its free samples thin out, their
+        spacing growing in proportion to the distance (None: ``free_spacing`` all along);
+        planar beams keep ``free_spacing`` all along (``docs/3d.md``: measured on held-out
+        scans and against the simulated rooms' truth, it helps 3-D maps and not planar ones).
     merge_resolution : merge the points of each class in each cell of this size [m] into one
         that carries them all (:func:`gpom.core.training.merge`): hundreds of scans of the same wall
         become one point whose weight counts them; a tile's capped draw picks points in
@@ -413,7 +415,7 @@ class GPOccupancyMap:
             free_offset=self.free_offset,
             near_hit_offsets=self.near_hit_offsets,
             free_noise_margin=self.free_noise_margin,
-            free_far=getattr(self, "free_far", None),  # models saved before it: None
+            free_far=getattr(self, "free_far", None),  # pickles saved before it: None
             merge_resolution=self._lattice(),
             workers=self.n_jobs,
         )

@@ -564,7 +564,8 @@ def _chunk_points(
     # points along beams: (beam, distance from the sensor, label)
     hb = np.flatnonzero(hit)
     first = np.where(hit, np.maximum(free_offset, margin), 0.0)
-    fb, fd = _free_distances(r, first, free_spacing, free_far)
+    far = free_far if scans and scans[0].dim == 3 else None  # planar beams: spacing all along
+    fb, fd = _free_distances(r, first, free_spacing, far)
     nb = [hb[d >= margin[hb]] for d in near_hit_offsets]
     nd = [r[b] - d for b, d in zip(nb, near_hit_offsets, strict=True)]
     beam = np.concatenate([hb, fb, *nb])

@@ -347,7 +347,7 @@ class _Reader:
         if dim not in (2, 3):
             raise self.fail("dim", f"expected 2 or 3, got {dim}")
         names = [n for n in _init_names(GPOccupancyMap) if n not in _LATER_PARAMS]
-        params = dict(self.keys("params", names, optional=_LATER_PARAMS))
+        params = {**_LATER_PARAMS, **self.keys("params", names, optional=tuple(_LATER_PARAMS))}
         for name, value in params.items():
             params[name] = _tuples(value)
         if params["kernel"] is not None:
@@ -493,8 +493,9 @@ _FITTED = (
     "fit_regions_",
     "heading_warned_",
 )
-#: Constructor parameters a model file may lack (written by a gpom before them): their defaults.
-_LATER_PARAMS = ("free_far",)
+#: Constructor parameters a model file may lack (written by a gpom before them), and the value
+#: that gives what that gpom computed (not the parameter's default).
+_LATER_PARAMS = {"free_far": None}
 #: Fitted attributes a model file may lack (written by a gpom before them): left unset.
 _OPTIONAL_FITTED = ("variance_floor_",)
 _UPDATES = {
