@@ -328,23 +328,20 @@ def output_folder(config: MapConfig | QueryConfig) -> Path:
 
 def prepared_log(config: MapConfig, progress: Progress | None, seconds: dict) -> Log:
     """The log read, with the poses, sensor settings, stride and scan limit of ``config``."""
-    taken = slice(0, None if config.max_scans is None else config.max_scans * config.stride)
-    taken = slice(taken.start, taken.stop, config.stride)
+    stop = None if config.max_scans is None else config.max_scans * config.stride
+    taken = slice(0, stop, config.stride)  # every stride-th scan, at most max_scans of them
+    some = config.stride > 1 or config.max_scans is not None
     # a folder of scans reads only those taken when the log's own poses are used (dead
     # reckoning and loop closure need every scan's pose)
-    early = config.poses == "given" and (config.stride > 1 or config.max_scans is not None)
     with _stage(progress, "read", seconds):
-        log, selected = _read(config, taken if early else None)
+        log, selected = _read(config, taken if some and config.poses == "given" else None)
     with _stage(progress, "poses", seconds):
         log = select_poses(
             log, config.poses, config.odometry_noise, config.pose_covariance, config.anchor_radius
         )
         log = apply_sensor(log, config.sensor)
-        if not selected:
-            if config.stride > 1:
-                log = log.subset(slice(None, None, config.stride))
-            if config.max_scans is not None:
-                log = log.subset(slice(0, config.max_scans))
+        if some and not selected:
+            log = log.subset(taken)
         if len(log) == 0:
             raise InputError(f"{config.log}: no scans to map")
     return log

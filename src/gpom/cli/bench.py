@@ -30,7 +30,7 @@ examples:
   gpom bench --scene killian --workers 2 --dask
   gpom bench --scene logs --logs DIR --json logs.json     # gpom map --hold-out 10 on each log
   gpom bench --scene online --logs DIR --replay-out replay
-  gpom bench --scene 3d --json 3d.json
+  gpom bench --scene 3d --data-3d DIR --json 3d.json
   gpom bench --scene lidar --sequence DIR --json lidar.json   # every 4th scan held out"""
 
 
@@ -133,10 +133,12 @@ def main(args: argparse.Namespace) -> int:
     def own_path():
         return None if several else args.json
 
-    def keep(kind: str, result: dict) -> None:
+    def report(kind: str, result: dict, table: str) -> None:
+        """Keep ``result`` in the shared JSON file (several kinds) and print its table."""
         if several and args.json is not None:
             combined[kind] = result
             write_text(Path(args.json), json.dumps(combined, indent=2) + "\n")
+        print(table)
 
     if "online" in kinds:
         from gpom.bench.online import format_online, run_online
@@ -149,13 +151,11 @@ def main(args: argparse.Namespace) -> int:
             out=args.replay_out,
             json_path=own_path(),
         )
-        keep("online", online)
-        print(format_online(online))
+        report("online", online, format_online(online))
     if "3d" in kinds:
         folder = data_folder(args.data_3d, DATA_3D_ENV, "--data-3d", "--scene 3d")
         sets = run_3d(folder, workers=args.workers, json_path=own_path())
-        keep("3d", sets)
-        print(format_logs(sets))
+        report("3d", sets, format_logs(sets))
     if "lidar" in kinds:
         if not args.sequence:
             raise InputError("--scene lidar: name the sequences: --sequence DIR (repeatable)")
@@ -164,13 +164,11 @@ def main(args: argparse.Namespace) -> int:
         sequences = run_lidar(
             args.sequence, workers=args.workers, stride=args.stride, json_path=own_path()
         )
-        keep("lidar", sequences)
-        print(format_lidar(sequences))
+        report("lidar", sequences, format_lidar(sequences))
     if "logs" in kinds:
         folder = data_folder(args.logs, LOGS_ENV, "--logs", "--scene logs")
         logs = run_logs(folder, workers=args.workers, json_path=own_path())
-        keep("logs", logs)
-        print(format_logs(logs))
+        report("logs", logs, format_logs(logs))
     if "explore" in kinds:
         from gpom.bench.explore import (
             GP_POLICIES,
@@ -196,8 +194,7 @@ def main(args: argparse.Namespace) -> int:
             workers=args.workers or available_cores(),
             json_path=own_path(),
         )
-        keep("explore", explored)
-        print(format_explore(explored))
+        report("explore", explored, format_explore(explored))
         if args.figure is not None:
             print(f"curves: {explore_figure(explored, args.figure)}")
         if args.paths_figure is not None:
@@ -210,8 +207,7 @@ def main(args: argparse.Namespace) -> int:
         result = run_benchmark(
             simulated, own_path(), args.naive_sample, dask=args.dask, workers=args.workers or 1
         )
-        keep("scenes", result)
-        print(format_table(result))
+        report("scenes", result, format_table(result))
     return 0
 
 

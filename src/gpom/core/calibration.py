@@ -28,7 +28,7 @@ from gpom.core.classifier import PLSC
 from gpom.core.gp import LocalGP
 from gpom.core.held_out import HeldOutPoints, uniform_held_out_points
 from gpom.core.scan import Scan
-from gpom.core.tiling import tile_codes
+from gpom.core.tiling import tile_codes, tile_steps
 from gpom.core.training import Lattice, TrainingSet, combine
 from gpom.errors import ConvergenceWarning
 
@@ -253,11 +253,9 @@ def held_out_predictions(
     pick = np.sort(order[rank[which.ravel()] < max_tiles][:max_points])
     # the second map needs only the points the picked points' tiles can see (a point's
     # priority depends on the point alone, so those tiles come out as in the whole map)
-    reach = model.state_.reach
     picked = np.unique(tiles[pick], axis=0)
-    steps = np.arange(-reach, reach + 1)
     dim = picked.shape[1]
-    offsets = np.stack(np.meshgrid(*([steps] * dim)), -1).reshape(-1, dim)
+    offsets = tile_steps(model.state_.reach, dim)
     near = (picked[:, None, :] + offsets[None]).reshape(-1, dim)
     seen = model.tiling_.index_of(rest.mean)
     keep = np.isin(tile_codes(seen), tile_codes(near))

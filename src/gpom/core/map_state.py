@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.core.tiling import Tiling, tile_codes, unique_indices
+from gpom.core.tiling import Tiling, tile_codes, tile_steps, unique_indices
 from gpom.core.training import TrainingSet, merge, merge_keys
 
 __all__ = ["CACHE_BYTES", "TILE_CACHE", "CachedTile", "MapState", "exponential_keys", "point_keys"]
@@ -365,8 +365,7 @@ class MapState:
         if len(points) == 0:
             return np.zeros((0, dim), dtype=np.int64)
         base, inverse = unique_indices(self.tiling.index_of(points))
-        r = np.arange(-self.reach, self.reach + 1)
-        steps = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
+        steps = tile_steps(self.reach, dim)
         near = (base[:, None, :] + steps[None]).reshape(-1, dim)
         dirty, which = unique_indices(near)
         if not self._gps:
@@ -409,13 +408,11 @@ class MapState:
         reaches, and their windows). False: every tile a point there takes part of has no
         training point, and the map there is the prior."""
         tiles = np.asarray(tiles, dtype=np.int64)
-        dim = tiles.shape[1] if tiles.ndim == 2 else self._mean.shape[1]
         if not self._buckets or len(tiles) == 0:
             return np.zeros(len(tiles), dtype=bool)
+        dim = tiles.shape[1]
         full = np.array(list(self._buckets), dtype=np.int64).reshape(-1, dim)
-        r = np.arange(-self.reach - 1, self.reach + 2)
-        steps = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
-        near = unique_indices((full[:, None, :] + steps[None]).reshape(-1, dim))[0]
+        near = (full[:, None, :] + tile_steps(self.reach + 1, dim)[None]).reshape(-1, dim)
         return np.isin(tile_codes(tiles), tile_codes(near))
 
     def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -168,7 +168,8 @@ class GPOccupancyMap:
         :data:`~gpom.core.calibration.CALIBRATION_EVERY`) or ``"leave-one-out"`` (too few scans, or
         too few held-out points near the data).
     state_ : the :class:`~gpom.core.map_state.MapState` (points, tiles, priorities, cached tile
-    GPs). n_scans_ : scans in the map (fitted, updated and merged).
+        GPs).
+    n_scans_ : scans in the map (fitted, updated and merged).
     updates_ : how the map grew after :meth:`fit`: ``fitted_scans``, ``updated_scans``,
         ``merged_scans``, ``hyperparameters`` (``"as fitted"`` or ``"refreshed"``),
         ``refreshed_at`` (``n_scans_`` at each refresh).

@@ -14,7 +14,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["BLEND", "Tiling", "blend", "corners", "stratified_subsample", "tile_codes"]
+__all__ = [
+    "BLEND",
+    "Tiling",
+    "blend",
+    "corners",
+    "stratified_subsample",
+    "tile_codes",
+    "tile_steps",
+]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
 #: each point within BLEND tile widths of a tile border mixes the tiles on both sides, so the
@@ -207,3 +215,10 @@ def tile_codes(tiles: np.ndarray) -> np.ndarray:
     for k in range(tiles.shape[1]):
         code = (code << 21) | (tiles[:, k] & 0x1FFFFF)
     return code
+
+
+def tile_steps(reach: int, dim: int) -> np.ndarray:
+    """The index offsets ``[(2 reach + 1)^dim, dim]`` of the tiles within ``reach`` steps of a
+    tile (itself included), in raster order."""
+    r = np.arange(-int(reach), int(reach) + 1)
+    return np.stack(np.meshgrid(*([r] * dim), indexing="ij"), axis=-1).reshape(-1, dim)

@@ -1,5 +1,5 @@
 """A map query run tile by tile: a fitted model sampled on a grid (:func:`predict_grid`, in
-bands of rows) or at points (:func:`predict_tiles`), on a backend (:mod:`gpom.parallel.backends`),
+bands of cells) or at points (:func:`predict_tiles`), on a backend (:mod:`gpom.parallel.backends`),
 each finished tile kept in a :class:`~gpom.parallel.tile_store.TileStore` so that a run that was
 stopped resumes where it was.
 
@@ -246,7 +246,8 @@ def predict_grid(
             pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
             if not skip:
                 return pts
-            computed[b] = model.informed(pts)
+            if b not in computed:  # a band's points are made twice: counted, then run
+                computed[b] = model.informed(pts)
             return pts[computed[b]]
 
         return points
