@@ -329,3 +329,75 @@ def test_mapping_a_log_with_bad_values(tmp_path, caplog):
     ]
     assert result.counts["scans"] == 3
     assert np.isfinite(result.grid.probability).all()
+
+
+# -- LABELS: a class id a beam -------------------------------------------------------------------
+def _robotlaser(ranges, t, pose=ROBOT):
+    n = len(ranges)
+    head = ["ROBOTLASER1", 0, -1.0, 2.0 / max(n - 1, 1) * (n - 1), 2.0 / max(n - 1, 1), 30.0]
+    return fmt(*head, 0.02, 0, n, *ranges, 0, *pose, *pose, 0, 0, 0, 0, 0, t, "host", t)
+
+
+def _labelled_log(tmp_path, *lines):
+    path = tmp_path / "labels.log"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_labels_messages_label_the_laser_message_before_them(tmp_path):
+    path = _labelled_log(
+        tmp_path,
+        _robotlaser([1.0, 2.0, 3.0], 10.0),
+        fmt("ODOM", *ROBOT, 0, 0, 0, 10.0, "host", 10.0),  # other messages may come between
+        fmt("LABELS", 3, 4, 0, 17, 10.0, "host", 10.0),
+        _robotlaser([1.0, 2.0, 3.0], 11.0),  # unlabelled
+        fmt("FLASER", 2, 1.0, 2.0, *ROBOT, *ROBOT, 12.0, "host", 12.0),
+        fmt("LABELS", 2, 9, 9, 12.0),
+    )
+    log = read_carmen(path)
+    assert [None if s.labels is None else s.labels.tolist() for s in log.scans] == [
+        [4, 0, 17],
+        None,
+        [9, 9],
+    ]
+    assert "LABELS" not in log.skipped
+    only = read_carmen(path, lasers={"ROBOTLASER1"})  # the FLASER's LABELS goes with it
+    assert len(only) == 2 and only.skipped == {"FLASER": 1, "LABELS": 1}
+    assert only.scans[0].labels.tolist() == [4, 0, 17]
+    out = tmp_path / "out.log"
+    write_carmen(log, out)
+    back = read_carmen(out)
+    for a, b in zip(back.scans, log.scans, strict=True):
+        assert (a.labels is None and b.labels is None) or a.labels.tolist() == b.labels.tolist()
+
+
+@pytest.mark.parametrize(
+    ("labels", "message"),
+    [
+        (
+            fmt("LABELS", 2, 4, 0, 10.0),
+            r"labels\.log:2: LABELS field 'num_labels': 2 labels for the 3",
+        ),
+        (
+            fmt("LABELS", 3, 4, 0.5, 1, 10.0),
+            r"labels\.log:2: LABELS field 'labels\[1\]': expected an",
+        ),
+        (fmt("LABELS", 3, 4, 0, 1), r"labels\.log:2: LABELS line is truncated"),
+        (fmt("LABELS", 3, 4, 0, 1, 99.0), r"labels\.log:2: LABELS field 'timestamp': 99\.0, but"),
+    ],
+)
+def test_bad_labels_messages_name_the_line_and_field(tmp_path, labels, message):
+    path = _labelled_log(tmp_path, _robotlaser([1.0, 2.0, 3.0], 10.0), labels)
+    with pytest.raises(InputError, match=message):
+        read_carmen(path)
+
+
+def test_labels_without_a_laser_message_of_their_own(tmp_path):
+    first = _labelled_log(tmp_path, fmt("LABELS", 1, 4, 10.0), _robotlaser([1.0], 10.0))
+    with pytest.raises(InputError, match=r"labels\.log:1: LABELS has no laser message of its own"):
+        read_carmen(first)
+    twice = _labelled_log(
+        tmp_path, _robotlaser([1.0], 10.0), fmt("LABELS", 1, 4, 10.0), fmt("LABELS", 1, 5, 10.0)
+    )
+    with pytest.raises(InputError, match=r"labels\.log:3: LABELS has no laser message of its own"):
+        read_carmen(twice)

@@ -126,3 +126,75 @@ def test_folder_errors_name_the_file(tmp_path, caplog):
     (tmp_path / "velodyne" / "000000.bin").unlink()
     with pytest.raises(InputError, match=r"no scan files"):
         read_log(tmp_path, format="clouds")
+
+
+# -- SemanticKITTI labels and class probabilities ------------------------------------------------
+def _semantic_folder(tmp_path, n_scans=2):
+    """A KITTI-like folder: velodyne/*.bin (the second point of each scan NaN), poses.txt."""
+    (tmp_path / "velodyne").mkdir()
+    for k in range(n_scans):
+        pts = np.array([[1.0, 2.0, 0.5], [np.nan, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 4.0, 1.0]])
+        raw = np.column_stack([pts + k, np.ones(len(pts))]).astype("<f4")
+        raw.tofile(tmp_path / "velodyne" / f"{k:06d}.bin")
+    (tmp_path / "poses.txt").write_text("".join(_row(np.eye(4)) + "\n" for _ in range(n_scans)))
+    return tmp_path
+
+
+def test_semantickitti_labels_drop_the_instance_and_follow_the_dropped_points(tmp_path):
+    folder = _semantic_folder(tmp_path)
+    (folder / "labels").mkdir()
+    for k in range(2):
+        semantic = np.array([40, 0, 10, 252]) + k
+        instance = np.array([0, 0, 7, 3])
+        (semantic | (instance << 16)).astype("<u4").tofile(folder / "labels" / f"{k:06d}.label")
+    log = read_log(folder, sensor=SensorModel(max_range=30.0))
+    assert [s.labels.tolist() for s in log.scans] == [[40, 10, 252], [41, 11, 253]]
+    assert all(s.n_beams == 3 and s.label_probabilities is None for s in log.scans)
+    assert read_log(folder, select=slice(1, None)).scans[0].labels.tolist() == [41, 11, 253]
+    np.array([1, 2, 3], dtype="<u4").tofile(folder / "labels" / "000001.label")
+    with pytest.raises(
+        InputError, match=r"labels/000001\.label: 3 labels for the 4 points of .*000001\.bin"
+    ):
+        read_log(folder)
+    (folder / "labels" / "000001.label").unlink()
+    with pytest.raises(InputError, match=r"000001\.label: no such label file"):
+        read_log(folder)
+    (folder / "labels" / "000000.label").write_bytes(b"\x00" * 6)
+    with pytest.raises(InputError, match=r"000000\.label: 6 bytes, not whole labels"):
+        read_log(folder)
+
+
+def test_class_probabilities_beside_the_scans(tmp_path):
+    folder = _semantic_folder(tmp_path, 1)
+    (folder / "probabilities").mkdir()
+    p = np.array([[0.2, 0.8], [0.5, 0.5], [0.9995, 0.0], [0.0, 1.0]], dtype=np.float32)
+    np.save(folder / "probabilities" / "000000.npy", p)
+    scan = read_log(folder).scans[0]
+    assert scan.labels is None and scan.label_probabilities.shape == (3, 2)
+    np.testing.assert_allclose(scan.label_probabilities[1], [1.0, 0.0])  # normalised
+    np.testing.assert_allclose(scan.label_probabilities.sum(axis=1), 1.0, atol=1e-12)
+    np.save(folder / "probabilities" / "000000.npy", p * 0.9)
+    with pytest.raises(InputError, match=r"000000\.npy: row 0 sums to 0\.9, not 1"):
+        read_log(folder)
+    np.save(folder / "probabilities" / "000000.npy", p[:3])
+    with pytest.raises(InputError, match=r"000000\.npy: 3 rows of probabilities for the 4 points"):
+        read_log(folder)
+    np.save(folder / "probabilities" / "000000.npy", p[:, 0])
+    with pytest.raises(InputError, match=r"000000\.npy: expected a \[points, classes\] array"):
+        read_log(folder)
+
+
+def test_pcd_scans_keep_their_label_field_unless_labels_are_given(tmp_path):
+    pypcd4 = pytest.importorskip("pypcd4")
+    pts = np.array([[1, 0, 0], [0, 2, 0]], dtype=np.float32)
+    cloud = pypcd4.PointCloud.from_points(
+        [pts[:, 0], pts[:, 1], pts[:, 2], np.array([5, 6], dtype=np.uint16)],
+        ("x", "y", "z", "label"),
+        (np.float32, np.float32, np.float32, np.uint16),
+    )
+    cloud.save(tmp_path / "scan_0.pcd")
+    (tmp_path / "poses.txt").write_text(_row(np.eye(4)) + "\n")
+    assert read_log(tmp_path, format="clouds").scans[0].labels.tolist() == [5, 6]
+    (tmp_path / "labels").mkdir()
+    np.array([1, 2], dtype="<u4").tofile(tmp_path / "labels" / "scan_0.label")
+    assert read_log(tmp_path, format="clouds").scans[0].labels.tolist() == [1, 2]

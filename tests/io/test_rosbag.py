@@ -323,9 +323,12 @@ def _msg_pose_6(m, p):
     )
 
 
-def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, bad=None):
+def write_cloud_bag(
+    path, ros1, source="odom", float64=False, organised=False, bad=None, labels=False
+):
     """A bag of CLOUD_TIMES clouds (sensor frame 'lidar') and 6-DoF poses; ``bad``: "no_z"
-    (a cloud without a z field) or "short" (its data cut short)."""
+    (a cloud without a z field) or "short" (its data cut short); ``labels``: the fourth field a
+    ``uint32`` ``label`` (the point's index + 100) instead of ``intensity``."""
     from gpom.core.geometry import compose, inverse, rotation_matrix
 
     ts = _typestore(ros1)
@@ -340,9 +343,15 @@ def write_cloud_bag(path, ros1, source="odom", float64=False, organised=False, b
         raw = np.zeros((len(local), 4), dtype="<f8" if float64 else "<f4")
         raw[:, :3] = local
         raw[:, 3] = 7.0  # intensity
+        fourth = "intensity"
+        if labels:  # float32 clouds only
+            raw.view("<u4")[:, 3] = 100 + np.arange(len(local))
+            fourth = "label"
         fields = [
-            T["sensor_msgs/msg/PointField"](name=n, offset=k * size, datatype=kind, count=1)
-            for k, n in enumerate(("x", "y", "z", "intensity"))
+            T["sensor_msgs/msg/PointField"](
+                name=n, offset=k * size, datatype=6 if n == "label" else kind, count=1
+            )
+            for k, n in enumerate(("x", "y", "z", fourth))
         ]
         if bad == "no_z":
             fields = fields[:2]
@@ -455,3 +464,12 @@ def test_point_cloud_topic_choice(tmp_path):
     with pytest.raises(InputError, match=r"cloud topic '/points' .* not in the bag"):
         read_rosbag(laser, cloud_topic="/points")
     assert read_rosbag(laser).scans[0].dim == 2  # a LaserScan bag stays 2-D
+
+
+def test_point_cloud_label_field_becomes_the_scans_labels(tmp_path):
+    path = write_cloud_bag(tmp_path / "c_bag", False, labels=True)
+    log = read_rosbag(path)
+    want = np.delete(100 + np.arange(40), 3)  # the NaN point (index 3) drops its label
+    for scan in log.scans:
+        assert scan.labels is not None and scan.labels.tolist() == want.tolist()
+    assert read_rosbag(write_cloud_bag(tmp_path / "plain", False)).scans[0].labels is None

@@ -46,7 +46,16 @@ def thin_beams(log_: Log, beams: int | None) -> Log:
     scans = []
     for s in log_.scans:
         step = max(1, round(s.n_beams / beams))
-        scans.append(replace(s, ranges=s.ranges[::step], bearings=s.bearings[::step]))
+        labels, probs = s.labels, s.label_probabilities  # thinned with their beams
+        scans.append(
+            replace(
+                s,
+                ranges=s.ranges[::step],
+                bearings=s.bearings[::step],
+                labels=None if labels is None else labels[::step],
+                label_probabilities=None if probs is None else probs[::step],
+            )
+        )
     return replace(log_, scans=scans)
 
 

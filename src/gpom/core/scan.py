@@ -47,6 +47,34 @@ def _check_cov(cov: np.ndarray, shape: tuple[int, int], name: str) -> np.ndarray
     return cov
 
 
+def _check_labels(labels: np.ndarray, n: int) -> np.ndarray:
+    raw = np.asarray(labels)
+    if raw.shape != (n,):
+        raise InputError(f"Scan.labels: expected shape ({n},) (one per beam), got {raw.shape}")
+    if raw.dtype.kind in "iu":
+        if raw.dtype.kind == "u" and raw.size and raw.max() > np.iinfo(np.int64).max:
+            raise InputError("Scan.labels: a class id beyond the int64 range")
+        return raw.astype(np.int64)
+    if raw.dtype.kind == "f" and np.all(np.isfinite(raw)) and np.all(raw == np.round(raw)):
+        return raw.astype(np.int64)
+    raise InputError(f"Scan.labels: expected integer class ids, got dtype {raw.dtype}")
+
+
+def _check_probabilities(probabilities: np.ndarray, n: int) -> np.ndarray:
+    p = np.asarray(probabilities, dtype=float)
+    if p.ndim != 2 or p.shape[0] != n or p.shape[1] < 1:
+        raise InputError(
+            f"Scan.label_probabilities: expected shape ({n}, K) (one row per beam), got {p.shape}"
+        )
+    if not np.all(np.isfinite(p)) or np.any(p < 0):
+        raise InputError("Scan.label_probabilities: NaN, inf or negative values")
+    sums = p.sum(axis=1)
+    if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-6):
+        k = int(np.argmax(np.abs(sums - 1.0)))
+        raise InputError(f"Scan.label_probabilities: row {k} sums to {sums[k]:.9g}, not 1")
+    return p
+
+
 @dataclass(frozen=True)
 class SensorModel:
     """Noise and geometry of one platform's range finder.
@@ -122,6 +150,8 @@ class Scan:
         pose (the default).
     sensor : the sensor model of the platform that took the scan.
     timestamp : seconds, optional.
+    labels : each beam's class id as the data give it (``int64`` ``[n]``), or None.
+    label_probabilities : each beam's class probabilities ``[n, K]`` (rows sum to 1), or None.
     """
 
     pose: np.ndarray
@@ -130,6 +160,8 @@ class Scan:
     pose_cov: np.ndarray | None = None
     sensor: SensorModel = field(default_factory=SensorModel)
     timestamp: float | None = None
+    labels: np.ndarray | None = None
+    label_probabilities: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         pose = np.asarray(self.pose, dtype=float)
@@ -175,6 +207,11 @@ class Scan:
         object.__setattr__(self, "pose_cov", pose_cov)
         if self.timestamp is not None:
             object.__setattr__(self, "timestamp", float(self.timestamp))
+        if self.labels is not None:
+            object.__setattr__(self, "labels", _check_labels(self.labels, ranges.size))
+        if self.label_probabilities is not None:
+            probs = _check_probabilities(self.label_probabilities, ranges.size)
+            object.__setattr__(self, "label_probabilities", probs)
 
     @property
     def dim(self) -> int:

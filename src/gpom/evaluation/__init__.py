@@ -1,6 +1,7 @@
 """Scoring maps: ROC, AUC, FPR at a TPR, class accuracy and calibration
 (:mod:`gpom.evaluation.metrics`), against a simulated world's truth or at the test points of
-held-out scans (:mod:`gpom.core.held_out`, re-exported here).
+held-out scans (:mod:`gpom.core.held_out`, re-exported here); semantic maps by IoU, accuracy,
+NLL and calibration (:mod:`gpom.evaluation.semantic`).
 """
 
 from gpom.core.held_out import (
@@ -35,6 +36,15 @@ from gpom.evaluation.metrics import (
     score_held_out,
     score_points,
 )
+from gpom.evaluation.semantic import (
+    class_iou,
+    confusion_matrix,
+    mean_iou,
+    multiclass_nll,
+    overall_accuracy,
+    semantic_scores,
+    top_label_ece,
+)
 
 __all__ = [
     "CALIBRATION_KEYS",
@@ -52,17 +62,24 @@ __all__ = [
     "brier_score",
     "calibration_curve",
     "calibration_scores",
+    "class_iou",
     "classification_accuracy",
+    "confusion_matrix",
     "expected_calibration_error",
     "fpr_at_tpr",
     "held_out_points",
     "hold_out",
     "log_loss",
+    "mean_iou",
+    "multiclass_nll",
+    "overall_accuracy",
     "roc_auc_score",
     "roc_curve",
     "score_against_truth",
     "score_held_out",
     "score_points",
+    "semantic_scores",
     "split_held_out",
+    "top_label_ece",
     "uniform_held_out_points",
 ]

@@ -14,6 +14,11 @@
   their poses and intrinsics: 7-Scenes, TUM RGB-D or ScanNet's export
 
 Text formats may be plain, gzip or zip (holding one log) files; they are read as streams.
+
+Scans may carry class labels (``Scan.labels``, ``Scan.label_probabilities``): a PCD or
+``PointCloud2`` ``label`` field, SemanticKITTI's ``labels/*.label`` and ``probabilities/*.npy``
+beside ``clouds`` scans, CARMEN ``LABELS`` messages. :func:`read_class_file` reads the classes'
+names and colours (:class:`~gpom.io.classes.ClassTable`).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from typing import Any
 from gpom.errors import InputError
 from gpom.io._text import GZIP_MAGIC, ZIP_MAGIC, open_text, text_lines
 from gpom.io.carmen import read_carmen, write_carmen
+from gpom.io.classes import ClassTable, read_class_file
 from gpom.io.clouds import read_cloud_folder, scan_folder
 from gpom.io.depth import depth_layout, read_depth_folder
 from gpom.io.g2o import read_g2o, write_g2o
@@ -34,11 +40,13 @@ from gpom.io.rosbag import read_rosbag
 
 __all__ = [
     "READERS",
+    "ClassTable",
     "Edge",
     "Log",
     "PoseGraph",
     "guess_format",
     "read_carmen",
+    "read_class_file",
     "read_cloud_folder",
     "read_depth_folder",
     "read_g2o",

@@ -1,4 +1,5 @@
-"""CARMEN log files (``FLASER``, ``RLASER``, ``ROBOTLASER1``, ``ODOM``): reader and writer.
+"""CARMEN log files (``FLASER``, ``RLASER``, ``ROBOTLASER1``, ``ODOM``, and gpom's ``LABELS``):
+reader and writer.
 
 Message layouts (fields separated by whitespace; ``#`` starts a comment line)::
 
@@ -9,6 +10,7 @@ Message layouts (fields separated by whitespace; ``#`` starts a comment line)::
         laser_x laser_y laser_theta robot_x robot_y robot_theta
         tv rv forward_safety_dist side_safety_dist turn_axis timestamp hostname logger_timestamp
     ODOM x y theta tv rv accel timestamp hostname logger_timestamp
+    LABELS n l_1 .. l_n  timestamp [hostname logger_timestamp]
 
 Both laser messages give the laser's pose and the robot's pose in the world; gpom keeps the robot
 pose as ``Scan.pose`` and the laser's pose relative to it as ``SensorModel.mount``. ``FLASER`` says
@@ -18,6 +20,14 @@ degree apart for 180 or 181 readings, 0.5 degree for 360 or 361, 0.25 degree for
 ``pi / (n - 1)`` otherwise; the maximum range is CARMEN's assumed 80 m (``default_max_range``) and
 the range accuracy CARMEN's 0.01 m. ``ROBOTLASER1`` gives all of these. Unknown message types
 (``PARAM``, ``RAWLASER1``, ``TRUEPOS``...) are skipped and counted in ``Log.skipped``.
+
+Class labels (gpom's ``LABELS`` message): the integer class id of each beam of the laser message
+before it (the last ``FLASER``, ``RLASER`` or ``ROBOTLASERn`` line above it; other messages may
+come between), as :attr:`~gpom.core.scan.Scan.labels`; ``n`` must be that message's
+number of readings and ``timestamp`` its timestamp (within 1 ms). A laser message has at most one
+``LABELS``; one whose scan is not read (``lasers=``, an absurd pose) has its ``LABELS`` skipped
+too (counted in ``Log.skipped["LABELS"]``). CARMEN's own tools skip the message as unknown.
+:func:`write_carmen` writes one after each labelled scan.
 
 Bad values: a reading that is NaN, negative (``-inf`` too) or zero measures nothing; it is kept
 in its scan as NaN (an invalid beam, :meth:`Scan.valid_mask`) and counted in
@@ -33,6 +43,7 @@ import logging
 import re
 from collections import Counter
 from collections.abc import Collection
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +223,33 @@ def parse_odom(line: Line) -> tuple[np.ndarray, float]:
     return pose, line.float(7, "timestamp")
 
 
+def parse_labels(line: Line, scan: Scan) -> Scan:
+    """``scan`` with the class ids of a ``LABELS`` line (module notes) as its labels."""
+    line.need(2, "num_labels")
+    n = line.int(1, "num_labels", minimum=0)
+    if n != scan.n_beams:
+        raise line.error(
+            f"field 'num_labels': {n} labels for the {scan.n_beams} readings of the laser "
+            "message before it"
+        )
+    line.need(n + 3, f"{n} labels and a timestamp")
+    tokens = line.tokens[2 : n + 2]
+    try:
+        labels = np.array(tokens, dtype=np.int64).reshape(n)
+    except ValueError:
+        k = next(k for k, t in enumerate(tokens) if not t.lstrip("+-").isdigit())
+        raise line.error(
+            f"field 'labels[{k}]': expected an integer class id, got {tokens[k]!r}"
+        ) from None
+    timestamp = line.float(n + 2, "timestamp")
+    if scan.timestamp is not None and abs(timestamp - scan.timestamp) > 1e-3:
+        raise line.error(
+            f"field 'timestamp': {timestamp!r}, but the laser message before it has "
+            f"{scan.timestamp!r}"
+        )
+    return replace(scan, labels=labels)
+
+
 def read_carmen(
     path: str | Path,
     *,
@@ -235,9 +273,10 @@ def read_carmen(
 
     Returns
     -------
-    Log : scans at the robot (odometry) poses the file gives; ``odometry`` and ``odometry_times``
-        from the ``ODOM`` messages (None without any); ``skipped`` counts the messages not read
-        and the bad values (module notes).
+    Log : scans at the robot (odometry) poses the file gives, with the class ids of their
+        ``LABELS`` messages; ``odometry`` and ``odometry_times`` from the ``ODOM`` messages (None
+        without any); ``skipped`` counts the messages not read and the bad values (module
+        notes).
     """
     wanted = None if lasers is None else {s.upper() for s in lasers}
     sensors = SensorCache()
@@ -246,6 +285,7 @@ def read_carmen(
     odom_times: list[float] = []
     skipped: Counter[str] = Counter()
     invalid, absurd = Tally(), Tally()
+    last = None  # the last laser message: None (none yet), "read", "labelled" or "dropped"
     with open_text(path) as (name, stream):
         for lineno, text in text_lines(name, stream):
             tokens = text.split()
@@ -257,10 +297,26 @@ def read_carmen(
             try:
                 if is_laser and wanted is not None and tag not in wanted:
                     skipped[tag] += 1
+                    last = "dropped"
                 elif tag in ("FLASER", "RLASER"):
+                    last = "dropped"
                     scans.append(parse_flaser(line, sensors, default_max_range, invalid))
+                    last = "read"
                 elif is_laser:
+                    last = "dropped"
                     scans.append(parse_robotlaser(line, sensors, invalid=invalid))
+                    last = "read"
+                elif tag == "LABELS":
+                    if last is None or last == "labelled":
+                        raise line.error(
+                            "has no laser message of its own: a LABELS message follows the "
+                            "laser message it labels, one a laser message"
+                        )
+                    if last == "read":
+                        scans[-1] = parse_labels(line, scans[-1])
+                        last = "labelled"
+                    else:
+                        skipped[tag] += 1
                 elif tag == "ODOM":
                     pose, t = parse_odom(line)
                     odom.append(pose)
@@ -325,9 +381,11 @@ def format_robotlaser(scan: Scan, tag: str = "ROBOTLASER1") -> str:
 
 
 def write_carmen(log: Log, path: str | Path) -> None:
-    """Write ``log`` as a CARMEN log: ``ROBOTLASER1`` per scan, ``ODOM`` per odometry pose.
+    """Write ``log`` as a CARMEN log: ``ROBOTLASER1`` per scan (and ``LABELS`` after a scan
+    with labels), ``ODOM`` per odometry pose.
 
-    Messages are written in time order. Pose covariances are not part of the format.
+    Messages are written in time order. Pose covariances and label probabilities are not part
+    of the format.
     """
     events: list[tuple[float, int, str]] = []
     if log.odometry is not None:
@@ -340,6 +398,9 @@ def write_carmen(log: Log, path: str | Path) -> None:
     for scan in log.scans:
         t = 0.0 if scan.timestamp is None else scan.timestamp
         events.append((t, len(events), format_robotlaser(scan)))
+        if scan.labels is not None:  # right after its laser message
+            labels = " ".join(str(int(v)) for v in scan.labels)
+            events.append((t, len(events), f"LABELS {scan.n_beams} {labels} {t!r} gpom {t!r}"))
     events.sort()
     with Path(path).open("w", encoding="utf-8") as fh:
         fh.write("# CARMEN Logfile written by gpom\n")

@@ -18,6 +18,19 @@ at each, in the scans' order (numeric order of the number their names end with):
 Each scan is read by :func:`gpom.io.pcd.cloud_scan` (points in the sensor's frame): no-return
 readings at ``max_range``, NaN and inf points dropped with one warning per file. The poses carry
 no covariance (SLAM-corrected); set one with :meth:`~gpom.io.log.Log.with_poses`.
+
+Class labels, when the folder has them (points dropped as invalid drop their labels too):
+
+* ``labels/NNNNNN.label`` beside ``velodyne/NNNNNN.bin`` (SemanticKITTI,
+  :func:`read_semantickitti_labels`): one ``uint32`` a point, the semantic class in its lower 16
+  bits (kept as :attr:`~gpom.core.scan.Scan.labels`), the instance in its upper 16 (not kept);
+  without ``labels/``, a ``.pcd`` scan's ``label`` field;
+* ``probabilities/NNNNNN.npy`` (:func:`read_label_probabilities`): a ``[points, classes]`` float
+  array a scan, a segmentation network's class probabilities (kept as
+  :attr:`~gpom.core.scan.Scan.label_probabilities`).
+
+With ``labels/`` (or ``probabilities/``), every scan read needs its file there, one entry a
+point of its scan file (a count that differs is an error naming both).
 """
 
 from __future__ import annotations
@@ -31,19 +44,24 @@ from gpom.core.geometry import quaternion_transform, rotation_rpy
 from gpom.core.scan import SensorModel
 from gpom.errors import InputError
 from gpom.io.log import Log
-from gpom.io.pcd import cloud_scan, numbered_files, pcd_points
+from gpom.io.pcd import cloud_scan, numbered_files, pcd_cloud
 
 __all__ = [
     "SCAN_SUFFIXES",
     "read_cloud_folder",
     "read_kitti_calibration",
+    "read_label_probabilities",
     "read_poses_file",
+    "read_semantickitti_labels",
     "read_velodyne_bin",
     "scan_folder",
 ]
 
 #: Scan files a folder may hold.
 SCAN_SUFFIXES = (".bin", ".pcd")
+
+#: How far a row of class probabilities may sum from 1 and be normalised (farther: an error).
+PROBABILITY_SUM_TOLERANCE = 1e-3
 
 
 def _numbers(tokens: list[str], where: str) -> np.ndarray:
@@ -128,6 +146,61 @@ def read_velodyne_bin(path: str | Path) -> np.ndarray:
     return raw.reshape(-1, 4)[:, :3].astype(float)
 
 
+def read_semantickitti_labels(
+    path: str | Path, n_points: int | None = None, scan: str | Path | None = None
+) -> np.ndarray:
+    """The semantic class ids ``int64 [N]`` of a SemanticKITTI ``.label`` file (``uint32`` a
+    point: the class in the lower 16 bits, the instance in the upper 16, dropped).
+    ``n_points``: the point count of the scan file ``scan``, which the file's must equal."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such label file")
+    size = path.stat().st_size
+    if size % 4:
+        raise InputError(f"{path}: {size} bytes, not whole labels of one uint32 each")
+    raw = np.fromfile(path, dtype="<u4")
+    if n_points is not None and raw.size != n_points:
+        of = f" of {scan}" if scan is not None else ""
+        raise InputError(f"{path}: {raw.size} labels for the {n_points} points{of}")
+    return (raw & 0xFFFF).astype(np.int64)
+
+
+def read_label_probabilities(
+    path: str | Path, n_points: int | None = None, scan: str | Path | None = None
+) -> np.ndarray:
+    """The class probabilities ``[N, K]`` of one scan's ``.npy`` file, each row normalised to sum
+    to 1 (a row must sum within :data:`PROBABILITY_SUM_TOLERANCE` of 1). ``n_points``: the
+    point count of the scan file ``scan``, which the file's rows must equal."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such probabilities file")
+    try:
+        p = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as err:
+        raise InputError(f"{path}: not a readable .npy file ({err})") from None
+    if p.ndim != 2 or p.dtype.kind not in "fiu":
+        raise InputError(f"{path}: expected a [points, classes] array of numbers, got {p.shape}")
+    if n_points is not None and p.shape[0] != n_points:
+        of = f" of {scan}" if scan is not None else ""
+        raise InputError(
+            f"{path}: {p.shape[0]} rows of probabilities for the {n_points} points{of}"
+        )
+    p = p.astype(float)
+    bad = ~np.all(np.isfinite(p) & (p >= 0), axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{path}: row {k}: NaN, inf or a negative probability")
+    sums = p.sum(axis=1)
+    off = np.abs(sums - 1.0) > PROBABILITY_SUM_TOLERANCE
+    if off.any():
+        k = int(np.flatnonzero(off)[0])
+        raise InputError(
+            f"{path}: row {k} sums to {sums[k]:.6g}, not 1 (within {PROBABILITY_SUM_TOLERANCE:g}); "
+            f"{int(off.sum())} rows are off"
+        )
+    return p / sums[:, None]
+
+
 def scan_folder(folder: str | Path) -> Path | None:
     """Where the scans of ``folder`` are (the folder or its ``velodyne/``), or None."""
     folder = Path(folder)
@@ -166,6 +239,8 @@ def read_cloud_folder(
     ``calibration``: KITTI's ``calib.txt`` (None: the one beside the scans, if any; without one
     the poses are the sensor's own); ``select``: which scans to read, in order (None: all; the
     log is what reading all and taking ``log.subset(select)`` gives, without reading the rest).
+    Class labels from ``labels/`` and class probabilities from ``probabilities/`` (module
+    notes), when the folder has them.
     """
     folder = Path(folder)
     where = scan_folder(folder)
@@ -189,10 +264,21 @@ def read_cloud_folder(
         if len(times) != len(files):
             raise InputError(f"{kitti_times}: {len(times)} times for {len(files)} scans")
     sensor = sensor or SensorModel()
+    label_dir, prob_dir = folder / "labels", folder / "probabilities"
     scans = []
     for k in range(len(files))[select or slice(None)]:
         path = files[k]
-        points = read_velodyne_bin(path) if path.suffix.lower() == ".bin" else pcd_points(path)
+        labels, probabilities = None, None
+        if path.suffix.lower() == ".bin":
+            points = read_velodyne_bin(path)
+        else:
+            points, labels, _ = pcd_cloud(path)
+        if label_dir.is_dir():
+            labels = read_semantickitti_labels(label_dir / f"{path.stem}.label", len(points), path)
+        if prob_dir.is_dir():
+            probabilities = read_label_probabilities(
+                prob_dir / f"{path.stem}.npy", len(points), path
+            )
         pose = np.concatenate([T[k, :3, 3], rotation_rpy(T[k, :3, :3])])
         scans.append(
             cloud_scan(
@@ -202,6 +288,8 @@ def read_cloud_folder(
                 points_frame="sensor",
                 timestamp=None if times is None else float(times[k]),
                 source=str(path),
+                labels=labels,
+                label_probabilities=probabilities,
             )
         )
     return Log(scans=scans, source=str(folder), format="clouds", sensor=sensor)

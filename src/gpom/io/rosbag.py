@@ -20,7 +20,8 @@ not) in its ``frame_id``, the robot's 6-DoF pose from Odometry or tf (rotations 
 along the great circle), the sensor's 6-DoF mount from tf, the Odometry's full 6 x 6 pose
 covariance. Points with NaN or inf are dropped with one warning a cloud (as drivers mark
 no-returns); the sensor's ``max_range`` is ``max_range=`` or, by default, just beyond the
-farthest point (every point a hit).
+farthest point (every point a hit). A ``label`` field (any integer type, or a float holding
+whole numbers) becomes the scans' class ids, :attr:`~gpom.core.scan.Scan.labels`.
 
 Bad poses: a non-finite Odometry or ``/tf`` pose is an :class:`InputError`; a pose sample with
 ``|x|`` or ``|y|`` beyond :data:`gpom.io._text.MAX_POSE_XY` is dropped, counted in
@@ -428,6 +429,7 @@ def _clouds(bag, raw, ok, poses, covs, t_scan, mounts, max_range) -> list[Scan]:
                 points_frame="sensor",
                 timestamp=float(t_scan[k]),
                 source=s["where"],
+                labels=s["labels"],
             )
         )
     return scans
@@ -541,14 +543,16 @@ def _laser_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
 
 
 def _cloud_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
-    """What a 3-D scan needs from a ``PointCloud2`` message: its ``x y z`` points ``[N, 3]``."""
+    """What a 3-D scan needs from a ``PointCloud2`` message: its ``x y z`` points ``[N, 3]``
+    and, with a ``label`` field, their class ids ``[N]``."""
     fields = {f.name: f for f in msg.fields}
     missing = [n for n in ("x", "y", "z") if n not in fields]
     if missing:
         raise InputError(
             f"{where}: PointCloud2 field 'fields' lacks {', '.join(missing)} (has {list(fields)})"
         )
-    kinds = [int(fields[n].datatype) for n in ("x", "y", "z")]
+    names = ["x", "y", "z", *(["label"] if "label" in fields else [])]
+    kinds = [int(fields[n].datatype) for n in names]
     if any(k not in _PC2_TYPES for k in kinds):
         raise InputError(f"{where}: PointCloud2 field 'fields': unknown datatype in {kinds}")
     order = ">" if msg.is_bigendian else "<"
@@ -566,17 +570,34 @@ def _cloud_fields(msg: Any, bag_ns: int, where: str) -> dict[str, Any]:
         )
     dtype = np.dtype(
         {
-            "names": ["x", "y", "z"],
+            "names": names,
             "formats": [order + _PC2_TYPES[k] for k in kinds],
-            "offsets": [int(fields[n].offset) for n in ("x", "y", "z")],
+            "offsets": [int(fields[n].offset) for n in names],
             "itemsize": step,
         }
     )
     rows = data[: row * height].reshape(height, row)[:, : width * step]
     pts = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
+    points = np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(float)
+    labels = None
+    if "label" in fields:
+        labels = pts["label"]
+        if labels.dtype.kind == "f":
+            finite = np.all(np.isfinite(points), axis=1)  # a dropped point's label is not read
+            with np.errstate(invalid="ignore"):
+                bad = finite & ~(np.isfinite(labels) & (labels == np.round(labels)))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise InputError(
+                    f"{where}: PointCloud2 field 'label': point {k}: expected a class id (a whole "
+                    f"number), got {labels[k]:g}"
+                )
+            labels = np.where(finite, labels, 0)
+        labels = labels.astype(np.int64)
     return {
         "t": _stamp(msg, bag_ns),
-        "points": np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(float),
+        "points": points,
+        "labels": labels,
         "frame": _frame(msg.header.frame_id),
         "where": where,
     }
