@@ -249,3 +249,18 @@ def test_rerun_output_only_when_asked_and_holds_the_map_and_its_evidence(logs, t
     assert {"/world/map/occupied", "/world/trajectory", "/map/probability"} <= set(entities)
     assert "/world/pose_uncertainty" in entities  # dead reckoning: the covariances grow
     assert entities["/world/scans"] >= 2  # one row per scan with hits, on the scan timeline
+
+
+def test_a_very_large_planar_grid_is_warned_of_before_it_is_computed(
+    logs, tmp_path, caplog, monkeypatch
+):
+    import logging
+
+    import gpom.pipeline as pipeline
+
+    with caplog.at_level(logging.WARNING, logger="gpom.pipeline"):
+        small = map_log(config_for(logs["g2o"], tmp_path / "a", outputs="npz"))
+        assert "cells at" not in caplog.text
+        monkeypatch.setattr(pipeline, "LARGE_GRID_CELLS", small.grid.cells - 1)
+        map_log(config_for(logs["g2o"], tmp_path / "b", outputs="npz"))
+    assert "holds 256 cells at 0.5 m: about 0 GB" in caplog.text

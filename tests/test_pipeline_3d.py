@@ -148,7 +148,7 @@ def test_a_folder_reads_only_the_scans_stride_and_max_scans_take(pcd_folder, mon
     whole = read_log(pcd_folder)
     read = []
     real = pcd.read_pcd
-    monkeypatch.setattr(pcd, "read_pcd", lambda p, *a: read.append(p) or real(p, *a))
+    monkeypatch.setattr(pcd, "read_pcd", lambda p, *a, **k: read.append(p) or real(p, *a, **k))
     config = MapConfig(log=str(pcd_folder), stride=2, max_scans=2)
     log = prepared_log(config, None, {})
     assert len(read) == 2 == len(log)
@@ -158,19 +158,42 @@ def test_a_folder_reads_only_the_scans_stride_and_max_scans_take(pcd_folder, mon
         np.testing.assert_array_equal(a.pose, b.pose)
 
 
-def test_a_very_large_grid_is_warned_of_before_it_is_computed(
-    pcd_folder, tmp_path, caplog, monkeypatch
+def test_a_large_3d_map_is_kept_as_blocks_and_written_as_the_dense_one(
+    pcd_folder, tmp_path, monkeypatch
 ):
-    import logging
+    """Past ``DENSE_CELLS_3D`` voxels the map is kept as blocks; its outputs are those of the
+    same map kept dense: the npz's blocks make its arrays, the PLY, the OctoMap trees, the
+    mesh, the summary's shares; a planar grid that large is warned of before it is computed."""
+    import octomap
 
-    import gpom.pipeline as pipeline
+    import gpom.parallel.tile_query as tile_query
+    from gpom.core.grid import BlockGrid, OccupancyGrid
 
-    config = MapConfig(log=str(pcd_folder), out=str(tmp_path / "m"), outputs=["npz"], workers=1)
+    outputs = ["npz", "ply", "figures", "octomap", "mesh"]
+    config = MapConfig(log=str(pcd_folder), out=str(tmp_path / "dense"), outputs=outputs)
     config.model = ModelSettings(optimize=False, max_points=60, n_restarts=0)
-    with caplog.at_level(logging.WARNING, logger="gpom.pipeline"):
-        small = map_log(config)
-        assert "cells at" not in caplog.text
-        monkeypatch.setattr(pipeline, "LARGE_GRID_CELLS", small.grid.probability.size - 1)
-        config.out = str(tmp_path / "again")
-        map_log(config)
-    assert "cells at 0.1 m: about 0 GB" in caplog.text
+    config.workers = 1
+    dense = map_log(config)
+    monkeypatch.setattr(tile_query, "DENSE_CELLS_3D", dense.grid.cells - 1)
+    config.out = str(tmp_path / "blocks")
+    blocks = map_log(config)
+    assert isinstance(dense.grid, OccupancyGrid) and isinstance(blocks.grid, BlockGrid)
+    a, b = tmp_path / "dense", tmp_path / "blocks"
+    stored = load_npz(b / "map.npz")
+    assert isinstance(stored, BlockGrid) and stored.cells == dense.grid.cells
+    back, want = stored.to_dense(), load_npz(a / "map.npz")
+    for name in ("probability", "variance", "mean", "classes"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(want, name))
+    assert (b / "slices.png").stat().st_size > 0 and (b / "voxels.png").stat().st_size > 0
+    pa, pb = read_ply(a / "occupied.ply"), read_ply(b / "occupied.ply")
+    assert len(pb) == len(pa) > 0
+    np.testing.assert_array_equal(
+        np.sort(pb, order=["x", "y", "z"]), np.sort(pa, order=["x", "y", "z"])
+    )
+    ma, mb = surface_mesh(want), surface_mesh(stored)
+    assert len(mb.faces) == len(ma.faces) > 0 and mb.area == pytest.approx(ma.area, rel=1e-6)
+    ta, tb = (octomap.OcTree.read(str(d / "map.ot").encode()) for d in (a, b))
+    assert ta.size() == tb.size() > 0
+    sa, sb = dense.summary(), blocks.summary()
+    assert sa["classes"] == sb["classes"] and sa["grid"]["cells"] == sb["grid"]["cells"]
+    assert sb["grid"]["stored_cells"] == blocks.grid.stored_cells > 0

@@ -36,7 +36,7 @@ from gpom.config import (
     to_dict,
     validate,
 )
-from gpom.core.grid import OccupancyGrid, grid_shape
+from gpom.core.grid import BlockGrid, OccupancyGrid, grid_shape
 from gpom.core.held_out import hold_out
 from gpom.core.scan import sensor_replacer
 from gpom.errors import InputError
@@ -77,7 +77,7 @@ _OLD_MODEL_CACHE = "model.pkl"  # an earlier gpom's, left by a run it did not fi
 class MapResult:
     """What a run made: the grid, the output files, counts and timings."""
 
-    grid: OccupancyGrid
+    grid: OccupancyGrid | BlockGrid
     config: MapConfig | QueryConfig
     out: Path
     files: dict[str, list[Path]]
@@ -90,9 +90,10 @@ class MapResult:
         from gpom.version import __version__
 
         g = self.grid
-        n = g.classes.size
+        n = g.cells
+        counts = g.class_counts()
         share = {
-            name: float(np.count_nonzero(g.classes == code) / n)
+            name: float(counts[code] / n)
             for name, code in (("free", 0), ("occupied", 1), ("unsure", 2))
         }
         info = {k: v for k, v in g.info.items() if k != "seconds"}
@@ -102,6 +103,7 @@ class MapResult:
             "grid": {
                 "shape": list(g.shape),
                 "cells": int(n),
+                **({"stored_cells": g.stored_cells} if isinstance(g, BlockGrid) else {}),
                 "resolution": g.resolution,
                 "origin": [float(v) for v in g.origin],
                 "extent": [float(v) for v in g.extent],
@@ -370,14 +372,14 @@ def sample_and_write(
     seconds: dict[str, float],
     position_covs: np.ndarray | None = None,
     share_file: bool = True,
-) -> tuple[OccupancyGrid, dict[str, list[Path]]]:
+) -> tuple[OccupancyGrid | BlockGrid, dict[str, list[Path]]]:
     """Sample ``model`` on ``config``'s grid, tiles kept in ``OUT/tiles`` (workers load
     ``model_file``; without ``share_file`` they are sent the model instead: a pickled file read
     with ``allow_pickle``), and write the outputs: the step ``gpom map`` and ``gpom query``
     share."""
     shape, _ = grid_shape(tuple(config.region), config.resolution)
     cells = int(np.prod(shape))
-    if cells > LARGE_GRID_CELLS:  # a LiDAR's long returns make large boxes: say it at once
+    if len(shape) == 2 and cells > LARGE_GRID_CELLS:  # dense: say it at once (3-D: blocks)
         logger.warning(
             "the map's region holds %.3g cells at %g m: about %.0f GB for its arrays (a smaller "
             "--region or a coarser --resolution maps less)",
@@ -413,8 +415,9 @@ def sample_and_write(
     return grid, files
 
 
-#: A grid of more cells than this is warned of before it is computed (its arrays alone hold
-#: :data:`GRID_CELL_BYTES` a cell: probability, variance and mean in float64, the classes).
+#: A planar grid of more cells than this is warned of before it is computed (its arrays alone
+#: hold :data:`GRID_CELL_BYTES` a cell: probability, variance and mean in float64, the classes);
+#: a 3-D grid keeps only the blocks its data inform (:class:`~gpom.core.grid.BlockGrid`).
 LARGE_GRID_CELLS = 100_000_000
 GRID_CELL_BYTES = 25
 

@@ -490,7 +490,8 @@ def save_voxel_figures(
     title: str | None = None,
     heights: list[float] | None = None,
 ) -> list[Path]:
-    """Figures of a 3-D :class:`~gpom.core.grid.OccupancyGrid`: ``slices.png``, horizontal slices
+    """Figures of a 3-D :class:`~gpom.core.grid.OccupancyGrid` or
+    :class:`~gpom.core.grid.BlockGrid`: ``slices.png``, horizontal slices
     at ``heights`` [m] (default :func:`slice_heights`) of the probability, the latent variance
     and the classes, one row per height, the trajectory's footprint on top; and
     ``voxels.png``, the occupied voxels in 3-D coloured by height. Written atomically into
@@ -504,9 +505,9 @@ def save_voxel_figures(
     layers = [grid.layer(h) for h in heights]
     grey = ListedColormap(["#fefefe", "#000000", "#cdcdcd"])
     panels = [
-        ("probability", grid.probability, "P(occupied)", dict(cmap="gray_r", vmin=0, vmax=1)),
-        ("variance", grid.variance, "latent variance", dict(cmap="viridis")),
-        ("classes", grid.classes, "classes", dict(cmap=grey, vmin=-0.5, vmax=2.5)),
+        ("probability", "P(occupied)", dict(cmap="gray_r", vmin=0, vmax=1)),
+        ("variance", "latent variance", dict(cmap="viridis")),
+        ("classes", "classes", dict(cmap=grey, vmin=-0.5, vmax=2.5)),
     ]
     ny, nx = grid.shape[1:]
     w = 4.2
@@ -515,10 +516,11 @@ def save_voxel_figures(
     axes = np.atleast_2d(axes)
     head = f"{title}: " if title else ""
     for row, k in enumerate(layers):
-        for col, (_, volume, label, kw) in enumerate(panels):
+        images = grid.layer_arrays(k)
+        for col, (_, label, kw) in enumerate(panels):
             ax = axes[row, col]
             im = ax.imshow(
-                volume[k], origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest", **kw
+                images[col], origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest", **kw
             )
             if trajectory is not None and len(trajectory):
                 xy = np.asarray(trajectory, dtype=float)
@@ -537,14 +539,14 @@ def save_voxel_figures(
     save_figure(fig, written[-1])
     plt.close(fig)
 
-    occupied = np.argwhere(grid.classes == 1)  # [K, 3]: z, y, x
+    occupied = grid.voxels((1,))[0]  # [K, 3] centres
     n_occupied = len(occupied)
     fig = plt.figure(figsize=(7.5, 6.0))
     ax = fig.add_subplot(projection="3d")
     if len(occupied):
         if len(occupied) > 200_000:  # a figure, not the data: a fixed subsample
             occupied = occupied[np.random.default_rng(0).choice(len(occupied), 200_000, False)]
-        pts = grid.origin + (occupied[:, ::-1] + 0.5) * res
+        pts = occupied
         sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=pts[:, 2], s=1.0, cmap="viridis")
         fig.colorbar(sc, ax=ax, shrink=0.6, label="z [m]")
     if trajectory is not None and len(trajectory) and np.shape(trajectory)[1] >= 3:

@@ -238,3 +238,42 @@ def test_the_mesh_output_is_a_setting():
 def test_mesh_type_is_plain_data():
     m = Mesh(np.zeros((0, 3)), np.zeros((0, 3), int), np.zeros((0, 3)), np.zeros(0), 0.5, 1.0, 0.1)
     assert m.empty and m.area == 0.0
+
+
+def test_a_block_grid_meshes_as_its_dense_grid():
+    """Meshed block by block (the prior between the stored blocks), the surface is the dense
+    grid's: the same faces over the same vertices, welded where blocks meet."""
+    pytest.importorskip("skimage")
+    from gpom.core.grid import BlockGrid
+
+    bounds = (-1.3, 2.1, 0.4, 3.9, 4.5, 2.7)  # the ball at one end, prior at the other
+    pts, shape, origin = grid_points(bounds, RES)
+    d = np.linalg.norm(pts - CENTRE, axis=1)
+    p = np.where(d < RADIUS + 0.4, 1.0 / (1.0 + np.exp((d - RADIUS) / SOFT)), 0.2)
+    var = np.where(d < RADIUS + 0.4, 0.25 + 0.1 * pts[:, 0], 0.3)
+    classes = np.where(p >= 0.65, 1, np.where(p <= 0.35, 0, 2)).astype(np.uint8)
+    dense = OccupancyGrid(
+        probability=p.reshape(shape),
+        variance=var.reshape(shape),
+        mean=np.zeros(shape),
+        classes=classes.reshape(shape),
+        origin=origin,
+        resolution=RES,
+        thresholds=(0.35, 0.65),
+    )
+    blocks = BlockGrid.from_dense(dense, 8, (0.2, 0.3, 0.0, 0))
+    assert 0 < len(blocks.blocks) < np.prod([-(-n // 8) for n in shape])  # some left out
+    np.testing.assert_array_equal(blocks.to_dense().probability, dense.probability)
+    for level in (0.65, 0.15):  # the ball; a surface between the ball's and the prior's
+        want, got = surface_mesh(dense, level), surface_mesh(blocks, level)
+        assert len(got.faces) == len(want.faces) > 100
+        assert got.area == pytest.approx(want.area, rel=1e-6)  # float32 vertices
+        assert got.variance_max == want.variance_max
+        # each vertex is the dense mesh's (to float32's rounding), one to one, as are the faces
+        from scipy.spatial import cKDTree
+
+        dist, match = cKDTree(want.vertices).query(got.vertices)
+        assert dist.max() < 1e-5 and len(np.unique(match)) == len(want.vertices)
+        faces = {tuple(sorted(f)) for f in match[got.faces].tolist()}
+        assert faces == {tuple(sorted(f)) for f in want.faces.tolist()}
+        np.testing.assert_allclose(got.variance, want.variance[match], atol=1e-6)

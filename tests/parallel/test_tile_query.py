@@ -123,3 +123,41 @@ def test_3d_bands_are_boxes_one_tile_thick_covering_the_grid_once():
         assert np.all(count == 1), shape
     rows = tile_query._boxes((10, 7), 0.1, 2.0)  # planar: whole rows
     assert all(box[1] == slice(0, 7) for box in rows)
+
+
+def test_a_large_3d_raster_is_kept_as_the_blocks_its_data_inform():
+    """Over ``dense_cells`` voxels the raster is a BlockGrid holding only the blocks with an
+    informed voxel; densified it is the dense raster, bit for bit, and its lookups, layers,
+    voxels and class counts are the dense grid's."""
+    from gpom import GPOccupancyMap
+    from gpom.core.grid import BlockGrid, OccupancyGrid
+    from scenes import cube_room_scans
+
+    m = GPOccupancyMap(optimize=False, max_points=80, n_restarts=0).fit(
+        cube_room_scans(n_poses=2, n_azimuth=18, n_elevation=6)
+    )
+    bounds = (-3.1, -3.0, -1.0, 15.0, 3.05, 3.0)  # edges off the blocks' pitch
+    dense = predict_grid(m, bounds, 0.25)
+    sparse = predict_grid(m, bounds, 0.25, dense_cells=0)
+    assert isinstance(dense, OccupancyGrid) and isinstance(sparse, BlockGrid)
+    assert sparse.block == 8 and sparse.shape == dense.shape and sparse.cells == dense.cells
+    assert 0 < sparse.stored_cells < 0.8 * sparse.cells  # the blocks beside the room are left out
+    back = sparse.to_dense()
+    for name in ("mean", "variance", "probability", "classes"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(dense, name))
+    assert back.extent == dense.extent
+    rng = np.random.default_rng(0)
+    lo, hi = np.array(bounds[:3]) - 1.0, np.array(bounds[3:]) + 1.0  # some outside the grid
+    pts = rng.uniform(lo, hi, size=(5000, 3))
+    np.testing.assert_array_equal(sparse.probability_at(pts), dense.probability_at(pts))
+    np.testing.assert_array_equal(sparse.class_counts(), dense.class_counts())
+    for k in (0, 7, 8, dense.shape[0] - 1):
+        for a, b in zip(sparse.layer_arrays(k), dense.layer_arrays(k), strict=True):
+            np.testing.assert_array_equal(a, b)
+    for classes in ((1,), (0, 1)):
+        got, want = sparse.voxels(classes), dense.voxels(classes)
+        order = np.lexsort(got[0].T)
+        ref = np.lexsort(want[0].T)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a[order], b[ref], rtol=0, atol=1e-12)
+    assert sparse.max_variance == dense.max_variance

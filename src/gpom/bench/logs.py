@@ -187,7 +187,7 @@ def _run_maps(
         row = {
             "log": name,
             "scans": run.counts["scans"] + score["n_held_out_scans"],
-            "cells": int(run.grid.probability.size),
+            "cells": run.grid.cells,
             "workers": run.config.workers,
             "seconds": round(sec["total"] - sec.get("score", 0.0), 2),
             "fit_seconds": round(sec.get("fit", 0.0), 2),

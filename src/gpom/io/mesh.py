@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import GpomError, InputError
 from gpom.io.ply import write_ply
 
@@ -104,7 +104,7 @@ def _empty(level: float, variance_max: float, resolution: float) -> Mesh:
     )
 
 
-def surface_mesh(grid: OccupancyGrid, level: float | None = None) -> Mesh:
+def surface_mesh(grid: OccupancyGrid | BlockGrid, level: float | None = None) -> Mesh:
     """The surface where the probability of the 3-D ``grid`` crosses ``level`` (default: its
     occupied threshold, ``grid.thresholds[1]``), by marching cubes.
 
@@ -112,7 +112,10 @@ def surface_mesh(grid: OccupancyGrid, level: float | None = None) -> Mesh:
     resolution`` (index ``(i, j, k)`` along x, y, z). Each vertex's latent variance is the
     variance field interpolated linearly at it (``scipy.ndimage.map_coordinates``, order 1).
     A map with no voxel above ``level``, or with every voxel at or above it, has no surface
-    inside the grid: the mesh is empty, with a warning. Needs scikit-image (``gpom[mesh]``).
+    inside the grid: the mesh is empty, with a warning. A :class:`~gpom.core.grid.BlockGrid`
+    is meshed block by block (each with the first voxels of its upper neighbours, the prior
+    where none is stored), its vertices welded where blocks meet: the mesh of its dense grid.
+    Needs scikit-image (``gpom[mesh]``).
     """
     from scipy.ndimage import map_coordinates
 
@@ -122,6 +125,8 @@ def surface_mesh(grid: OccupancyGrid, level: float | None = None) -> Mesh:
     if not np.isfinite(level):
         raise InputError(f"surface_mesh: level must be finite, got {level}")
     marching_cubes = _marching_cubes()
+    if isinstance(grid, BlockGrid):
+        return _block_surface(grid, level, marching_cubes)
     p = np.asarray(grid.probability, dtype=float)
     var = np.asarray(grid.variance, dtype=float)
     if not (np.isfinite(p).all() and np.isfinite(var).all()):
@@ -157,6 +162,84 @@ def surface_mesh(grid: OccupancyGrid, level: float | None = None) -> Mesh:
         faces=np.asarray(faces, dtype=np.int64),
         normals=normals,
         variance=np.asarray(variance, dtype=float),
+        level=level,
+        variance_max=variance_max,
+        resolution=res,
+    )
+
+
+def _block_surface(grid: BlockGrid, level: float, marching_cubes: Any) -> Mesh:
+    """:func:`surface_mesh` of a block grid, one block at a time (see there)."""
+    from scipy.ndimage import map_coordinates
+
+    b, res = grid.block, float(grid.resolution)
+    shape = np.asarray(grid.shape)
+    counts = -(-shape // b)
+    variance_max = grid.max_variance
+    if min(grid.shape) < 2:
+        logger.warning("mesh: the map is %s voxels: empty mesh", "x".join(map(str, shape[::-1])))
+        return _empty(level, variance_max, res)
+    stored = {tuple(k): r for r, k in enumerate(grid.blocks.tolist())}
+    # the cubes between a block's voxels and its upper neighbours' first ones are the block's:
+    # a block not stored but below a stored one has cubes to mesh too
+    steps = np.array([(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    todo = (grid.blocks[:, None, :] - steps[None, :, :]).reshape(-1, 3)
+    todo = np.unique(todo[np.all((todo >= 0) & (todo < counts), axis=1)], axis=0)
+    p_out, v_out = grid.outside[0], grid.outside[1]
+    verts_all, faces_all, normals_all, var_all = [], [], [], []
+    n_verts = 0
+    for q in todo:
+        lo = q * b
+        size = np.minimum(b + 1, shape - lo)
+        if np.any(size < 2):
+            continue
+        p = np.full(tuple(size), p_out)
+        v = np.full(tuple(size), v_out)
+        for d in steps:
+            r = stored.get(tuple(int(t) for t in q + d))
+            if r is None:
+                continue
+            dst = tuple(
+                slice(b * int(e), min(int(n), b * (int(e) + 1)))
+                for e, n in zip(d, size, strict=True)
+            )
+            if any(sl.start >= sl.stop for sl in dst):
+                continue
+            src = (r, *(slice(0, sl.stop - sl.start) for sl in dst))
+            p[dst] = grid.probability[src]
+            v[dst] = grid.variance[src]
+        if not (p.max() > level and p.min() < level):
+            continue
+        verts, faces, normals, _ = marching_cubes(p, level=level, allow_degenerate=False)
+        var_all.append(map_coordinates(v, verts.T.astype(float), order=1, mode="nearest"))
+        verts_all.append(verts.astype(float) + lo)
+        faces_all.append(np.asarray(faces, dtype=np.int64) + n_verts)
+        normals_all.append(normals)
+        n_verts += len(verts)
+    if not faces_all:
+        logger.warning("mesh: no surface at P(occupied) %g in the map's blocks: empty mesh", level)
+        return _empty(level, variance_max, res)
+    verts = np.concatenate(verts_all)
+    # vertices where blocks meet come twice, equal to rounding: welded
+    key = np.round(verts * 2**20).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # welded vertices in the order first met
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    faces = rank[inverse.reshape(-1)][np.concatenate(faces_all)]
+    faces = faces[
+        (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    ]
+    keep = first[order]
+    vertices = np.asarray(grid.origin, dtype=float) + (verts[keep][:, ::-1] + 0.5) * res
+    normals = np.asarray(np.concatenate(normals_all)[keep][:, ::-1], dtype=float)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+    return Mesh(
+        vertices=vertices,
+        faces=faces,
+        normals=normals,
+        variance=np.concatenate(var_all)[keep],
         level=level,
         variance_max=variance_max,
         resolution=res,
@@ -218,7 +301,10 @@ def write_mesh_ply(path: str | Path, mesh: Mesh) -> Path:
 
 
 def write_mesh_files(
-    out: str | Path, grid: OccupancyGrid, title: str | None = None, level: float | None = None
+    out: str | Path,
+    grid: OccupancyGrid | BlockGrid,
+    title: str | None = None,
+    level: float | None = None,
 ) -> list[Path]:
     """The ``mesh`` output of a 3-D map: ``out/mesh.ply`` (:func:`write_mesh_ply`) and, with
     matplotlib installed, ``out/mesh.png`` (:func:`gpom.plotting.save_mesh_figure`); returns

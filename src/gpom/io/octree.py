@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import InputError
 from gpom.utils.files import atomic_path
 
@@ -25,7 +25,7 @@ __all__ = ["CLAMP", "write_octree"]
 CLAMP = 1e-4
 
 
-def write_octree(out: str | Path, grid: OccupancyGrid) -> list[Path]:
+def write_octree(out: str | Path, grid: OccupancyGrid | BlockGrid) -> list[Path]:
     """Write ``grid`` (3-D) as ``out/map.ot`` and ``out/map.bt``, atomically; returns the paths."""
     from gpom.baselines.octomap import import_octomap
 
@@ -35,9 +35,8 @@ def write_octree(out: str | Path, grid: OccupancyGrid) -> list[Path]:
     tree = octomap.OcTree(float(grid.resolution))
     tree.setClampingThresMin(CLAMP)
     tree.setClampingThresMax(1.0 - CLAMP)
-    known = np.argwhere(grid.classes != 2)  # z, y, x
-    centres = grid.origin + (known[:, ::-1] + 0.5) * grid.resolution
-    p = np.clip(grid.probability[tuple(known.T)], CLAMP, 1.0 - CLAMP)
+    centres, p, _ = grid.voxels((0, 1))
+    p = np.clip(p, CLAMP, 1.0 - CLAMP)
     log_odds = np.log(p / (1.0 - p))
     for c, v in zip(centres.tolist(), log_odds.tolist(), strict=True):
         tree.updateNode(c, float(v), True)

@@ -10,10 +10,11 @@
   uncertainty, scans; :mod:`gpom.io.rrd`), written only when asked for; needs rerun-sdk
   (``gpom[rerun]``)
 
-A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``), ``figures`` (``slices.png``:
-horizontal slices of probability, variance and classes; ``voxels.png``: the occupied voxels in
-3-D), ``ply`` (``occupied.ply``: the occupied voxels' centres with their probability and
-variance), ``octomap`` (``map.ot`` and ``map.bt``, :mod:`gpom.io.octree`; needs
+A 3-D map (voxels) writes ``npz`` (arrays ``[nz, ny, nx]``; a large map's
+:class:`~gpom.core.grid.BlockGrid` as its blocks, :data:`NPZ_LAYOUT_BLOCKS`), ``figures``
+(``slices.png``: horizontal slices of probability, variance and classes; ``voxels.png``: the
+occupied voxels in 3-D), ``ply`` (``occupied.ply``: the occupied voxels' centres with their
+probability and variance), ``octomap`` (``map.ot`` and ``map.bt``, :mod:`gpom.io.octree`; needs
 ``gpom[octomap]``) and ``mesh`` (``mesh.ply``, the surface at the occupied threshold by marching
 cubes, coloured by variance, and its figure ``mesh.png``, :mod:`gpom.io.mesh`; needs
 ``gpom[mesh]``); ``map_server`` and ``geotiff`` are planar maps' (:data:`DIM_OUTPUTS`).
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import GpomError, InputError
 from gpom.io.map_server import write_map_server
 from gpom.utils.files import atomic_open
@@ -130,8 +131,36 @@ def resolve_outputs(requested: list[str] | None, dim: int | None = 2) -> list[st
     return list(dict.fromkeys(requested))
 
 
-def save_npz(path: str | Path, grid: OccupancyGrid) -> Path:
-    """Write ``grid`` to ``path`` as an uncompressed ``.npz`` (atomically)."""
+NPZ_LAYOUT_BLOCKS = (
+    "gpom occupancy voxel blocks: a grid of shape [nz, ny, nx] voxels with origin [x, y, z] the "
+    "lowest corner of voxel [0, 0, 0] [m], cut into cubes of b voxels a side from that corner; "
+    "blocks [K, 3] are the stored cubes' indices along z, y, x and probability, variance, mean, "
+    "classes their voxels [K, b, b, b] (z, y, x within a cube); every other voxel holds outside "
+    "(probability, variance, mean, class); classes 0 free, 1 occupied, 2 unsure"
+)
+
+
+def save_npz(path: str | Path, grid: OccupancyGrid | BlockGrid) -> Path:
+    """Write ``grid`` to ``path`` as an uncompressed ``.npz`` (atomically): dense arrays, or a
+    :class:`~gpom.core.grid.BlockGrid`'s blocks (:data:`NPZ_LAYOUT_BLOCKS`)."""
+    if isinstance(grid, BlockGrid):
+        with atomic_open(path) as fh:
+            np.savez(
+                fh,
+                blocks=grid.blocks,
+                probability=grid.probability,
+                variance=grid.variance,
+                mean=grid.mean,
+                classes=grid.classes,
+                shape=np.asarray(grid.shape, dtype=np.int64),
+                outside=np.asarray(grid.outside, dtype=float),
+                origin=np.asarray(grid.origin, dtype=float),
+                resolution=np.float64(grid.resolution),
+                thresholds=np.asarray(grid.thresholds, dtype=float),
+                extent=np.asarray(grid.extent, dtype=float),
+                layout=np.str_(NPZ_LAYOUT_BLOCKS),
+            )
+        return Path(path)
     with atomic_open(path) as fh:
         np.savez(
             fh,
@@ -148,10 +177,25 @@ def save_npz(path: str | Path, grid: OccupancyGrid) -> Path:
     return Path(path)
 
 
-def load_npz(path: str | Path) -> OccupancyGrid:
-    """Read a grid written by :func:`save_npz`."""
+def load_npz(path: str | Path) -> OccupancyGrid | BlockGrid:
+    """Read a grid written by :func:`save_npz` (a :class:`~gpom.core.grid.BlockGrid` where it
+    holds blocks)."""
     try:
         with np.load(path) as data:
+            if "blocks" in data:
+                outside = data["outside"]
+                return BlockGrid(
+                    blocks=data["blocks"],
+                    probability=data["probability"],
+                    variance=data["variance"],
+                    mean=data["mean"],
+                    classes=data["classes"],
+                    shape=tuple(int(n) for n in data["shape"]),
+                    origin=data["origin"],
+                    resolution=float(data["resolution"]),
+                    thresholds=tuple(float(t) for t in data["thresholds"]),
+                    outside=(*(float(v) for v in outside[:3]), int(outside[3])),
+                )
             return OccupancyGrid(
                 probability=data["probability"],
                 variance=data["variance"],
@@ -167,7 +211,7 @@ def load_npz(path: str | Path) -> OccupancyGrid:
 
 def write_outputs(
     out: str | Path,
-    grid: OccupancyGrid,
+    grid: OccupancyGrid | BlockGrid,
     outputs: list[str],
     *,
     trajectory: np.ndarray | None = None,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import InputError
 from gpom.utils.files import atomic_open
 
@@ -84,17 +84,15 @@ def write_ply(
 
 
 def write_voxels_ply(
-    path: str | Path, grid: OccupancyGrid, classes: tuple[int, ...] = (1,)
+    path: str | Path, grid: OccupancyGrid | BlockGrid, classes: tuple[int, ...] = (1,)
 ) -> Path:
     """The centres of the voxels of ``grid`` (3-D) whose class is in ``classes`` (default:
     occupied) as vertices ``x y z probability variance`` (float32), atomically."""
-    mask = np.isin(grid.classes, classes)
-    cells = np.argwhere(mask)  # z, y, x
-    centres = grid.origin + (cells[:, ::-1] + 0.5) * grid.resolution
-    data = np.empty(len(cells), dtype=[(f, "<f4") for f in _FIELDS])
+    centres, probability, variance = grid.voxels(classes)
+    data = np.empty(len(centres), dtype=[(f, "<f4") for f in _FIELDS])
     data["x"], data["y"], data["z"] = centres.T
-    data["probability"] = grid.probability[mask]
-    data["variance"] = grid.variance[mask]
+    data["probability"] = probability
+    data["variance"] = variance
     return write_ply(path, {"vertex": data}, comment=f"gpom occupied voxels, {grid.resolution:g} m")
 
 

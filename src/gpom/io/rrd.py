@@ -5,7 +5,8 @@
 * ``world/map/occupied``: the occupied cells or voxels as boxes coloured by their probability,
   and ``world/map/occupied_variance`` the same boxes coloured by the latent variance (toggle
   one or the other in the viewer);
-* ``world/map/unsure``: the unsure cells or voxels' centres, coloured by variance;
+* ``world/map/unsure``: the unsure cells or voxels' centres (of a block map, its stored
+  voxels'), coloured by variance;
 * ``world/trajectory``: the path, and ``world/pose_uncertainty`` ellipsoids of two standard
   deviations of the position at every ``k``-th pose (at most :data:`MAX_ELLIPSOIDS`);
 * ``world/scans``: each fitted scan's hits (the model's training hits), on the ``scan``
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gpom.core.grid import OccupancyGrid
+from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import GpomError
 from gpom.utils.files import atomic_path
 
@@ -67,12 +68,6 @@ def _xyz(points: np.ndarray) -> np.ndarray:
     return points if points.shape[1] == 3 else np.column_stack([points, np.zeros(len(points))])
 
 
-def _centres(grid: OccupancyGrid, mask: np.ndarray) -> np.ndarray:
-    """The centres ``[N, 3]`` of the cells or voxels where ``mask`` (the grid's shape) holds."""
-    idx = np.argwhere(mask)[:, ::-1]  # (x, y[, z]) indices
-    return _xyz(np.asarray(grid.origin, dtype=float) + (idx + 0.5) * grid.resolution)
-
-
 def _ellipsoids(positions: np.ndarray, covs: np.ndarray):
     """Half sizes (two standard deviations) and rotations (quaternions x, y, z, w) of the
     position covariances ``[N, d, d]``."""
@@ -90,7 +85,7 @@ def _ellipsoids(positions: np.ndarray, covs: np.ndarray):
 
 def write_recording(
     path: str | Path,
-    grid: OccupancyGrid,
+    grid: OccupancyGrid | BlockGrid,
     *,
     trajectory: np.ndarray | None = None,
     position_covs: np.ndarray | None = None,
@@ -110,12 +105,12 @@ def write_recording(
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream("gpom", recording_id=title or path.stem)
         rec.save(str(tmp))
-        occupied = grid.classes == 1
-        centres = _centres(grid, occupied)
-        top = float(np.max(grid.variance)) if grid.variance.size else 1.0
+        centres, probability, variance = grid.voxels((1,))
+        centres = _xyz(centres)
+        top = grid.max_variance
         for name, colours in (
-            ("occupied", colour_ramp(grid.probability[occupied])),
-            ("occupied_variance", colour_ramp(grid.variance[occupied], top)),
+            ("occupied", colour_ramp(probability)),
+            ("occupied_variance", colour_ramp(variance, top)),
         ):
             rec.log(
                 f"world/map/{name}",
@@ -127,12 +122,12 @@ def write_recording(
                 ),
                 static=True,
             )
-        unsure = grid.classes == 2
+        unsure, _, unsure_variance = grid.voxels((2,))
         rec.log(
             "world/map/unsure",
             rr.Points3D(
-                _centres(grid, unsure),
-                colors=colour_ramp(grid.variance[unsure], top),
+                _xyz(unsure),
+                colors=colour_ramp(unsure_variance, top),
                 radii=0.25 * grid.resolution,
             ),
             static=True,

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from gpom.core.calibration import prior_variance
-from gpom.core.grid import OccupancyGrid, grid_shape
+from gpom.core.grid import BlockGrid, OccupancyGrid, grid_shape
 from gpom.parallel.backends import Runner, Task, choose_backend
 from gpom.parallel.tile_store import TileStore, grid_key, model_digest
 
@@ -48,6 +48,14 @@ tile groups are made twice, once to count them (progress, the backend's share) a
 BAND_CELLS_3D = 4_000_000
 """Voxels of a 3-D grid query computed together at most (boxes one tile thick), as
 :data:`BAND_CELLS` for planar grids."""
+
+DENSE_CELLS_3D = 30_000_000
+"""A 3-D grid of at most this many voxels is returned dense (:class:`OccupancyGrid`, about
+0.75 GB at this size); a larger one as the blocks its data inform (:class:`BlockGrid`)."""
+
+BLOCK_VOXELS = 16
+"""Voxels along a :class:`BlockGrid` block's side when the model has no tiles (else a tile's
+side)."""
 
 
 def _query(
@@ -207,19 +215,26 @@ def predict_grid(
     model_file: str | Path | None = None,
     scheduler: str | None = None,
     progress: Progress | None = None,
-) -> OccupancyGrid:
+    dense_cells: int | None = None,
+) -> OccupancyGrid | BlockGrid:
     """Sample a fitted model on a grid over ``bounds`` at ``resolution``, as
     :meth:`~gpom.core.mapper.GPOccupancyMap.grid` does, with a choice of backend and with finished
     tiles kept in ``tile_dir`` (a restarted query takes them up again). The grid is computed
-    in bands of whole rows (3-D: slabs of whole layers of voxels; :data:`BAND_CELLS`), so
-    memory beyond the grid's own arrays is bounded by a band. In 3-D only the voxels a tile
-    with data takes part of are computed (:meth:`~gpom.core.mapper.GPOccupancyMap.informed`);
-    the others are the prior (latent mean 0, :func:`~gpom.core.calibration.prior_variance`),
-    unsure in the classes. The parameters not listed are those of :func:`predict_tiles`.
+    in bands of whole rows (3-D: boxes one tile thick; :data:`BAND_CELLS`,
+    :data:`BAND_CELLS_3D`), so memory beyond the grid's own arrays is bounded by a band.
+
+    In 3-D only the voxels a tile with data takes part of are computed
+    (:meth:`~gpom.core.mapper.GPOccupancyMap.informed`); the others are the prior (latent mean
+    0, :func:`~gpom.core.calibration.prior_variance`), unsure in the classes. The map is kept
+    as the blocks (one tile a side) that hold a computed voxel, a :class:`BlockGrid`, and
+    returned as such when the grid has more than ``dense_cells`` voxels; a smaller one is
+    returned dense (:meth:`BlockGrid.to_dense`, the same values). The parameters not listed
+    are those of :func:`predict_tiles`.
 
     Parameters
     ----------
     thresholds : ``(free, occupied)`` probabilities of the classes (default: the model's).
+    dense_cells : the most voxels of a 3-D grid returned dense (None: :data:`DENSE_CELLS_3D`).
     tile_dir : where finished tiles are kept (None: nowhere).
     keep_tiles : keep ``tile_dir``'s tiles once the grid is complete (else remove them).
     digest : the model's :func:`model_digest` (or any string that changes with the model), for
@@ -231,7 +246,8 @@ def predict_grid(
     # a 3-D raster computes only the voxels a tile with data takes part of: the rest is the
     # prior (most of a LiDAR sequence's box lies beyond its long returns' few rays)
     skip = len(shape) == 3 and hasattr(model, "informed")
-    computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed
+    computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed (bits)
+    counted = 0
 
     def band(b: int) -> Callable[[], np.ndarray]:
         box = boxes[b]
@@ -247,23 +263,32 @@ def predict_grid(
             if not skip:
                 return pts
             if b not in computed:  # a band's points are made twice: counted, then run
-                computed[b] = model.informed(pts)
-            return pts[computed[b]]
+                mask = model.informed(pts)
+                computed[b] = np.packbits(mask)  # a bit a voxel until the band is in
+                nonlocal counted
+                counted += int(mask.sum())
+                return pts[mask]
+            return pts[np.unpackbits(computed[b], count=len(pts)).astype(bool)]
 
         return points
 
-    mean, var = np.empty(shape), np.empty(shape)
-    prior = prior_variance(model) if skip else None
+    blocks: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
+    if skip:  # kept as blocks: those with an informed voxel
+        side = _block_side(resolution, float(getattr(model, "tile_size", 0.0) or 0.0))
+        prior = prior_variance(model)
+    else:
+        mean, var = np.empty(shape), np.empty(shape)
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
         box = boxes[b]
         size = tuple(len(range(*sl.indices(n))) for sl, n in zip(box, shape, strict=True))
-        if skip:
-            mask = computed[b]
-            full_m, full_v = np.zeros(mask.size), np.full(mask.size, prior)
-            full_m[mask], full_v[mask] = m, v
-            m, v = full_m, full_v
-        mean[box], var[box] = m.reshape(size), v.reshape(size)
+        if not skip:
+            mean[box], var[box] = m.reshape(size), v.reshape(size)
+            return
+        mask = np.unpackbits(computed.pop(b), count=int(np.prod(size))).astype(bool)
+        full_m, full_v = np.zeros(mask.size), np.full(mask.size, prior)
+        full_m[mask], full_v[mask] = m, v
+        _cut_blocks(box, size, side, full_m, full_v, mask, prior, blocks)
 
     store = None
     if tile_dir is not None:
@@ -288,11 +313,59 @@ def predict_grid(
     if store is not None and not keep_tiles:
         store.remove()
     info["bands"] = len(boxes)
-    if skip:
-        info["computed_cells"] = int(sum(int(c.sum()) for c in computed.values()))
-    return model.grid_from_latent(
-        mean.ravel(), var.ravel(), shape, origin, resolution, thresholds, info
+    if not skip:
+        return model.grid_from_latent(
+            mean.ravel(), var.ravel(), shape, origin, resolution, thresholds, info
+        )
+    info["computed_cells"] = counted
+    keys = sorted(blocks)
+    index = np.array(keys, dtype=np.int64).reshape(-1, 3)
+    cube = (len(keys), side, side, side)
+    block_mean = np.empty(cube)
+    block_var = np.empty(cube)
+    for r, key in enumerate(keys):
+        block_mean[r], block_var[r] = blocks.pop(key)
+    grid = model.blocks_from_latent(
+        index, block_mean, block_var, shape, origin, resolution, thresholds, info
     )
+    limit = DENSE_CELLS_3D if dense_cells is None else int(dense_cells)
+    return grid.to_dense() if grid.cells <= limit else grid
+
+
+def _block_side(resolution: float, tile_size: float) -> int:
+    """Voxels along a block's side: a tile's (:data:`BLOCK_VOXELS` without tiles)."""
+    if tile_size > 0:
+        return max(1, int(np.ceil(tile_size / resolution - 1e-9)))
+    return BLOCK_VOXELS
+
+
+def _cut_blocks(
+    box: tuple[slice, ...],
+    size: tuple[int, ...],
+    side: int,
+    mean: np.ndarray,
+    var: np.ndarray,
+    mask: np.ndarray,
+    prior: float,
+    blocks: dict,
+) -> None:
+    """Keep the blocks of a computed box (its latent ``mean``, ``var`` and which voxels were
+    ``mask`` computed, flat in the box's order) that hold a computed voxel, each ``[side] * 3``
+    with the prior beyond the grid's edge, in ``blocks[(bz, by, bx)]``."""
+    m, v, k = (a.reshape(size) for a in (mean, var, mask))
+    start = [sl.start for sl in box]
+    for z in range(0, size[0], side):
+        for y in range(0, size[1], side):
+            for x in range(0, size[2], side):
+                part = np.s_[z : z + side, y : y + side, x : x + side]
+                if not k[part].any():
+                    continue
+                key = tuple((s + o) // side for s, o in zip(start, (z, y, x), strict=True))
+                bm, bv = np.zeros((side,) * 3), np.full((side,) * 3, prior)
+                n = k[part].shape
+                bm[: n[0], : n[1], : n[2]] = m[part]
+                bv[: n[0], : n[1], : n[2]] = v[part]
+                blocks[key] = (bm, bv)
 
 
 def _boxes(shape: tuple[int, ...], resolution: float, tile_size: float) -> list[tuple[slice, ...]]:
