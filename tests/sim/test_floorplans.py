@@ -95,3 +95,44 @@ def test_bad_sizes():
         floor_plan(0, size=(8.0, 5.0))
     with pytest.raises(InputError):
         floor_plan(0, door=4.0)
+
+
+# ------------------------------------------------------------------ semantic truth
+#: The rasters before floor plans had classes (sha256 of the packed bits): labels change no
+#: geometry.
+DIGESTS = {0: "db7190fa5220eb2f", 1: "d3e8f52ab47c7573", 2: "8042cd53ae45b77a"}
+
+
+def test_geometry_is_unchanged():
+    import hashlib
+
+    for seed, digest in DIGESTS.items():
+        occ = floor_plan(seed, size=(24.0, 16.0), resolution=0.1).occupied
+        assert hashlib.sha256(np.packbits(occ).tobytes()).hexdigest()[:16] == digest
+
+
+def test_labels_agree_with_occupancy_and_kinds(world):
+    from gpom.sim.floorplans import DOOR_FRAME, FLOORPLAN_CLASSES
+
+    assert world.classes == FLOORPLAN_CLASSES
+    np.testing.assert_array_equal(world.labels > 0, world.occupied)
+    assert set(np.unique(world.labels)) <= {0, 1, 2, 3, 4}
+    assert {1, 2} <= set(np.unique(world.labels))
+    # clutter: boxes are furniture, pillars (square bounding boxes) pillars
+    for x0, y0, x1, y1 in world.features["clutter"]:
+        centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
+        assert world.label_at(centre) == (4 if np.isclose(x1 - x0, y1 - y0, rtol=1e-9) else 3)
+    # the wall either side of every door is its frame, the wall beyond it wall
+    r = world.resolution
+    for x0, y0, x1, y1 in world.features["doors"]:
+        if x1 - x0 < y1 - y0:  # in a vertical wall
+            cx = 0.5 * (x0 + x1)
+            beside = np.array([[cx, y0 - 0.5 * r], [cx, y1 + 0.5 * r]])
+            beyond = np.array([[cx, y0 - DOOR_FRAME - 1.5 * r], [cx, y1 + DOOR_FRAME + 1.5 * r]])
+        else:
+            cy = 0.5 * (y0 + y1)
+            beside = np.array([[x0 - 0.5 * r, cy], [x1 + 0.5 * r, cy]])
+            beyond = np.array([[x0 - DOOR_FRAME - 1.5 * r, cy], [x1 + DOOR_FRAME + 1.5 * r, cy]])
+        assert world.label_at(beside).tolist() == [2, 2]
+        assert set(world.label_at(beyond).tolist()) <= {1, 2}
+    assert (world.labels == 1).sum() > 10 * (world.labels == 2).sum()

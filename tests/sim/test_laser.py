@@ -10,6 +10,7 @@ from gpom.sim import (
     REGIMES,
     SPARSE,
     TWO_PLATFORM_REGIMES,
+    SensingRegime,
     World,
     cast_rays,
     poses_along,
@@ -297,3 +298,120 @@ def test_regime_simulate_on_a_named_path():
     assert scans[0].sensor.max_range == 15.0
     with pytest.raises(InputError, match="path"):
         SPARSE.simulate(w, "nope")
+
+
+# ------------------------------------------------------------------ semantic truth
+def _labelled_world() -> World:
+    w = World.empty((0.0, -4.0, 10.0, 4.0), 0.05, classes={1: "a", 2: "b", 3: "c"})
+    w.fill_rectangle(5.0, -4.0, 5.5, 0.0, label=1).fill_rectangle(5.0, 0.0, 5.5, 4.0, label=2)
+    return w.fill_circle(3.0, 2.0, 0.4, label=3)
+
+
+def test_cast_rays_labels_the_cell_each_ray_hit():
+    w = _labelled_world()
+    rng = np.random.default_rng(11)
+    origins = rng.uniform([0.0, -4.0], [4.5, 4.0], size=(3000, 2))
+    origins = origins[~w.is_occupied(origins)]
+    angles = rng.uniform(-np.pi, np.pi, origins.shape[0])
+    plain = cast_rays(w, origins, angles, 8.0)
+    ranges, labels = cast_rays(w, origins, angles, 8.0, return_labels=True)
+    np.testing.assert_array_equal(ranges, plain)  # bit for bit
+    assert labels.dtype == np.int64
+    np.testing.assert_array_equal(labels == -1, np.isinf(ranges))
+    hit = np.isfinite(ranges)
+    dirs = np.column_stack([np.cos(angles), np.sin(angles)])
+    ends = origins + (ranges[:, None] + 1e-6) * dirs  # just inside the cell entered
+    np.testing.assert_array_equal(labels[hit], w.label_at(ends[hit]))
+    assert set(np.unique(labels[hit])) == {1, 2, 3}
+    empty = cast_rays(w, np.zeros((0, 2)), np.zeros(0), 5.0, return_labels=True)
+    assert empty[0].shape == empty[1].shape == (0,)
+    # a world without classes: every hit is class 1
+    _, labels = cast_rays(
+        _wall_world(), np.array([1.0, 0.0]), np.array([0.0, np.pi]), 30.0, return_labels=True
+    )
+    assert labels.tolist() == [1, -1]
+
+
+def _old_simulate(world, poses, sensor, n_beams, fov, rng):
+    """simulate_scans's ranges recomputed as before scans had labels: the same draws in the same
+    order, cast without labels."""
+    from gpom.core.geometry import beam_points
+
+    bearings = np.linspace(-fov / 2, fov / 2, n_beams, endpoint=fov < 2 * np.pi - 1e-12)
+    m, nb = poses.shape[0], bearings.size
+    gen = np.random.default_rng(rng)
+    bearing_noise = gen.normal(0.0, 1.0, size=(m, nb)) * sensor.bearing_std
+    range_noise = gen.normal(0.0, 1.0, size=(m, nb)) * sensor.range_std
+    origins = beam_points(poses, np.asarray(sensor.mount), 0.0, 0.0)
+    angles = poses[:, 2:3] + sensor.mount[2] + bearings[None, :] + bearing_noise
+    reach = sensor.max_range + 5.0 * sensor.range_std
+    true = cast_rays(world, np.repeat(origins, nb, axis=0), angles.ravel(), reach).reshape(m, nb)
+    with np.errstate(invalid="ignore"):
+        noisy = np.maximum(true + range_noise, 0.0)
+        noisy[~np.isfinite(true) | (noisy >= sensor.max_range)] = np.inf
+    return noisy, bearings
+
+
+def test_simulated_labels_leave_ranges_as_they_were_and_mark_no_returns():
+    w = _labelled_world()
+    poses = np.column_stack([np.full(60, 1.0), np.linspace(-3.0, 3.0, 60), np.zeros(60)])
+    sensor = SensorModel(range_std=0.05, bearing_std=0.01, max_range=6.0)
+    scans = simulate_scans(w, poses, sensor, 91, np.pi, rng=12)
+    ranges, bearings = _old_simulate(w, poses, sensor, 91, np.pi, 12)
+    np.testing.assert_array_equal(np.stack([s.ranges for s in scans]), ranges)
+    for s, pose in zip(scans, poses, strict=True):
+        np.testing.assert_array_equal(s.bearings, bearings)
+        np.testing.assert_array_equal(s.pose, pose)
+        assert s.labels.dtype == np.int64
+        np.testing.assert_array_equal(s.labels == -1, ~s.hit_mask())
+    labels = np.concatenate([s.labels for s in scans])
+    assert set(np.unique(labels)) == {-1, 1, 2, 3}
+    # beyond max_range after the noise: no return, no label
+    far = simulate_scans(w, np.array([[0.6, -3.0, 0.0]]), SensorModel(max_range=4.0), 1, 0.0)[0]
+    assert far.ranges[0] == np.inf and far.labels[0] == -1
+
+
+def _hit_points(scan):
+    from gpom.core.geometry import beam_points
+
+    hit = scan.hit_mask()
+    ends = beam_points(scan.pose, scan.mount, scan.ranges[hit], scan.bearings[hit])
+    a = scan.pose[2] + scan.mount[2] + scan.bearings[hit]
+    return hit, ends, np.column_stack([np.cos(a), np.sin(a)])
+
+
+def _agreement(world, scans) -> float:
+    """Share of hits whose label is the truth at the hit point, or half a cell on along the beam."""
+    agree, total = 0, 0
+    for s in scans:
+        hit, ends, dirs = _hit_points(s)
+        near = np.zeros(hit.sum(), dtype=bool)
+        for step in (1e-6, 0.5 * world.resolution):
+            near |= world.label_at(ends + step * dirs) == s.labels[hit]
+        agree, total = agree + near.sum(), total + hit.sum()
+    assert total > 5000
+    return agree / total
+
+
+def test_simulated_hits_carry_the_truth_of_each_family():
+    from gpom.sim import floor_plan, street, town, two_platform
+
+    fp = floor_plan(0)
+    c = fp.regions["corridor"]
+    path = np.array([[c[0] + 0.5, 0.5 * (c[1] + c[3])], [c[2] - 0.5, 0.5 * (c[1] + c[3])]])
+    around = SensingRegime("fp", spacing=0.5, n_beams=360, fov=2 * np.pi, max_range=8.0)
+    assert _agreement(fp, around.simulate(fp, path, rng=0)) > 0.99
+    for world in (street(0), town(0)):
+        assert _agreement(world, DENSE.simulate(world, "vehicle", rng=0)) > 0.99
+    yard = two_platform(0)
+    exact = TWO_PLATFORM_REGIMES["platform_1"].sensor(range_std=0.0)
+    scans = TWO_PLATFORM_REGIMES["platform_1"].simulate(yard, "platform_1", rng=0, sensor=exact)
+    assert _agreement(yard, scans) > 0.99
+    # with range and bearing noise a hit keeps the class of the cell its beam really hit
+    noisy = TWO_PLATFORM_REGIMES["platform_2"].simulate(yard, "platform_2", rng=0)
+    clean = TWO_PLATFORM_REGIMES["platform_2"].simulate(
+        yard, "platform_2", rng=0, sensor=TWO_PLATFORM_REGIMES["platform_2"].sensor(range_std=0.0)
+    )
+    for a, b in zip(noisy, clean, strict=True):
+        both = a.hit_mask() & b.hit_mask()
+        np.testing.assert_array_equal(a.labels[both], b.labels[both])

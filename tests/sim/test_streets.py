@@ -217,3 +217,46 @@ def test_town_leaves_free_road_cells_out_of_sensor_range(town):
     assert (dist < 10).sum() > 100  # ... and many are close to it
     south = _cells_in(town, town.regions["south"], 2.0)
     assert _distance_to_polyline(south, path).min() > DENSE.max_range
+
+
+# ------------------------------------------------------------------ semantic truth
+#: The rasters before street scenes had classes (sha256 of the packed bits): labels change no
+#: geometry.
+DIGESTS = {
+    ("street", 0): "fbdceb70549183a7",
+    ("street", 5): "b49da8e5e17d4fdd",
+    ("town", 0): "d51031a224c96859",
+    ("town", 5): "9560aae993755aec",
+}
+
+
+def _digest(occupied: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.packbits(np.ascontiguousarray(occupied)).tobytes()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize("kind", ["street", "town"])
+def test_labels_are_buildings_and_vehicles(kind, fig1, town, seed):
+    from gpom.sim import STREET_CLASSES
+
+    world = fig1 if kind == "street" else town
+    assert _digest(world.occupied) == DIGESTS[(kind, seed)]
+    assert world.classes == STREET_CLASSES == {1: "building", 2: "vehicle"}
+    np.testing.assert_array_equal(world.labels > 0, world.occupied)
+    assert set(np.unique(world.labels)) == {0, 1, 2}
+    cars = world.features["parked_cars"]
+    centres = np.column_stack([0.5 * (cars[:, 0] + cars[:, 2]), 0.5 * (cars[:, 1] + cars[:, 3])])
+    assert np.all(world.label_at(centres) == 2)
+    # every vehicle cell lies in a parked car, every other occupied cell is a building's
+    ys, xs = np.nonzero(world.labels == 2)
+    px = world.origin[0] + (xs + 0.5) * world.resolution
+    py = world.origin[1] + (ys + 0.5) * world.resolution
+    in_car = np.zeros(px.size, dtype=bool)
+    for x0, y0, x1, y1 in cars:
+        in_car |= (px >= x0 - 1e-9) & (px < x1) & (py >= y0 - 1e-9) & (py < y1)
+    assert in_car.all()
+    b = world.features["buildings"]
+    centres = np.column_stack([0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3])])
+    got = world.label_at(centres)
+    assert np.all(got[got > 0] == 1) and (got == 1).mean() > 0.8  # (an L-shape's notch is free)

@@ -114,3 +114,90 @@ def test_two_platform_layout(yard):
         rx0, ry0, rx1, ry1 = yard.regions[region]
         inner = (rx0 + 1, ry0 + 1, rx1 - 1, ry1 - 1)
         assert yard.is_occupied(_cells_in(yard, inner, 0.1)).mean() > 0.01, region
+
+
+# ------------------------------------------------------------------ semantic truth
+def test_fills_carry_their_class():
+    w = World.empty((0.0, 0.0, 2.0, 1.0), resolution=0.1)
+    assert w.labels is None
+    w.fill_rectangle(0.0, 0.0, 0.5, 1.0)  # before any class: reads class 1
+    w.fill_rectangle(1.0, 0.0, 1.5, 0.5, label=3).fill_circle(1.5, 0.75, 0.2, label=2)
+    assert w.labels.dtype == np.uint8
+    assert w.label_at(np.array([[0.25, 0.5], [1.25, 0.25], [1.5, 0.75], [0.75, 0.5]])).tolist() == [
+        1,
+        3,
+        2,
+        0,
+    ]
+    w.fill_rectangle(1.0, 0.0, 1.2, 0.5, value=False)  # made free: loses its class
+    assert w.label_at(np.array([1.05, 0.25])) == 0
+    w.label_rectangle(0.0, 0.0, 2.0, 0.3, label=4)  # relabels only occupied cells
+    assert w.label_at(np.array([[0.25, 0.05], [0.75, 0.05], [0.25, 0.5]])).tolist() == [4, 0, 1]
+    assert w.label_at(np.array([[-1.0, 0.5], [5.0, 5.0]])).tolist() == [0, 0]  # outside: free
+    np.testing.assert_array_equal(w.label_raster() > 0, w.occupied)
+    # an unlabelled world, and cells edited through ``occupied``, read class 1
+    plain = World.empty((0.0, 0.0, 1.0, 1.0), resolution=0.1).fill_rectangle(0.0, 0.0, 0.3, 0.3)
+    np.testing.assert_array_equal(plain.label_raster(), plain.occupied.astype(np.uint8))
+    w.occupied[9, 19] = True
+    assert w.label_at(np.array([1.95, 0.95])) == 1
+    w.occupied[0, 0] = False
+    assert w.label_at(np.array([0.05, 0.05])) == 0
+    np.testing.assert_array_equal(w.label_raster() > 0, w.occupied)
+
+
+def test_labels_at_follows_truth_at_by_majority():
+    w = World.empty((0.0, 0.0, 2.0, 2.0), resolution=0.05, classes={1: "a", 2: "b"})
+    w.fill_rectangle(0.0, 0.0, 0.6, 1.0, label=1).fill_rectangle(0.6, 0.0, 1.0, 1.0, label=2)
+    w.fill_rectangle(1.5, 1.5, 1.55, 1.55, label=2)  # one fine cell
+    g = w.labels_at((0.0, 0.0), 1.0, (2, 2))
+    assert g.tolist() == [[1, 0], [0, 2]]  # 12 columns of class 1 against 8 of class 2
+    for res, shape in ((0.2, (10, 10)), (0.5, (5, 6)), (0.03, (70, 70))):
+        np.testing.assert_array_equal(
+            w.labels_at((-0.1, 0.0), res, shape) > 0, w.truth_at((-0.1, 0.0), res, shape)
+        )
+    ties = World.empty((0.0, 0.0, 0.1, 0.05), resolution=0.05)
+    ties.fill_rectangle(0.0, 0.0, 0.05, 0.05, label=3).fill_rectangle(0.05, 0.0, 0.1, 0.05, label=2)
+    assert ties.labels_at((0.0, 0.0), 0.1, (1, 1)).tolist() == [[2]]  # a tie: the smaller id
+
+
+def test_labels_reject_bad_input():
+    with pytest.raises(InputError, match="labels"):
+        World(np.zeros((2, 2), dtype=bool), labels=np.zeros((3, 2), dtype=int))
+    with pytest.raises(InputError, match="labels"):
+        World(np.zeros((2, 2), dtype=bool), labels=np.full((2, 2), 300))
+    with pytest.raises(InputError, match="classes"):
+        World(np.zeros((2, 2), dtype=bool), classes={0: "free"})
+    with pytest.raises(InputError, match="label"):
+        World.empty((0.0, 0.0, 1.0, 1.0)).fill_rectangle(0.0, 0.0, 0.5, 0.5, label=0)
+
+
+def test_two_platform_labels(yard):
+    from gpom.sim import YARD_CLASSES
+
+    assert yard.classes == YARD_CLASSES
+    np.testing.assert_array_equal(yard.labels > 0, yard.occupied)
+    assert set(np.unique(yard.labels)) == {0, 1, 2, 3, 4}
+    assert yard.label_at(np.array([[0.1, 10.0], [71.9, 30.0]])).tolist() == [1, 1]  # outer walls
+    # each obstacle's centre has the class of its kind: pillars are the square bounding boxes
+    for x0, y0, x1, y1 in yard.features["obstacles"]:
+        cls = int(yard.label_at(np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])))
+        if np.isclose(x1 - x0, y1 - y0, rtol=1e-9):
+            assert cls == 3
+        elif min(x1 - x0, y1 - y0) == pytest.approx(0.4):
+            assert cls == 1
+        else:
+            assert cls in (2, 4)
+
+
+#: The rasters before worlds had classes (sha256 of the packed bits): labels change no geometry.
+YARD_DIGESTS = {0: "f72d7af72a59b8a8", 5: "0af0b1b00fbad54b"}
+
+
+def _digest(occupied: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.packbits(np.ascontiguousarray(occupied)).tobytes()).hexdigest()[:16]
+
+
+def test_two_platform_geometry_is_unchanged(yard, seed):
+    assert _digest(yard.occupied) == YARD_DIGESTS[seed]

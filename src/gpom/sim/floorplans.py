@@ -18,6 +18,10 @@ world's cell-centre rule:
 ``features`` hold ``rooms``, ``doors``, ``clutter`` (bounding boxes ``[K, 4]``) and the
 ``corridor`` ``[1, 4]``; ``regions`` the ``corridor`` and a 0.5 m square ``start`` centred where a
 robot starts (the corridor's middle).
+
+The world's semantic truth (``labels``, :data:`FLOORPLAN_CLASSES`): walls; door frames, the wall's
+ends either side of each door (the last :data:`DOOR_FRAME` metres of wall; doors are open gaps,
+no leaf); furniture (the clutter's boxes); pillars.
 """
 
 from __future__ import annotations
@@ -29,11 +33,24 @@ import numpy as np
 from gpom.errors import InputError
 from gpom.sim.worlds import Rect, World
 
-__all__ = ["floor_plan"]
+__all__ = ["DOOR_FRAME", "FLOORPLAN_CLASSES", "FLOORPLAN_CONFUSION", "floor_plan"]
 
 logger = logging.getLogger(__name__)
 
 _EPS = 1e-9
+
+#: The classes of a floor plan (:attr:`~gpom.sim.worlds.World.labels`).
+FLOORPLAN_CLASSES: dict[int, str] = {1: "wall", 2: "door frame", 3: "furniture", 4: "pillar"}
+#: Which floor-plan classes a segmentation network mistakes for which (weights of the wrong label,
+#: :func:`gpom.sim.labels.noisy_labels`): a wall for a door frame most, a door frame for a wall.
+FLOORPLAN_CONFUSION: dict[int, dict[int, float]] = {
+    1: {2: 0.6, 4: 0.25, 3: 0.15},
+    2: {1: 0.8, 3: 0.2},
+    3: {4: 0.5, 1: 0.5},
+    4: {1: 0.5, 3: 0.5},
+}
+#: How far along a wall from a door's edge its cells are door frame [m].
+DOOR_FRAME = 0.1
 
 
 def _partition(
@@ -157,14 +174,19 @@ def floor_plan(
     if room_max < 2 * room_min + wall:
         raise InputError(f"room_max: must be >= 2 room_min + wall ({2 * room_min + wall} m)")
     rng = np.random.default_rng(seed)
-    world = World.empty((0.0, 0.0, width, height), resolution, name=f"floor_plan(seed={seed})")
+    world = World.empty(
+        (0.0, 0.0, width, height),
+        resolution,
+        name=f"floor_plan(seed={seed})",
+        classes=FLOORPLAN_CLASSES,
+    )
     for r in (
         (0.0, 0.0, width, wall),
         (0.0, height - wall, width, height),
         (0.0, 0.0, wall, height),
         (width - wall, 0.0, width, height),
     ):
-        world.fill_rectangle(*r)
+        world.fill_rectangle(*r, label=1)
 
     # the corridor across the middle, along the longer side
     along_x = width >= height
@@ -193,22 +215,32 @@ def floor_plan(
     for side in sides:
         _partition(side, rng, room_min, room_max, wall, split_probability, rooms, walls)
     for r, _ in side_walls + walls:
-        world.fill_rectangle(*r)
+        world.fill_rectangle(*r, label=1)
 
     doors: list[Rect] = []
+    door_kinds: list[str] = []  # the kind of wall each door is in
     for r, kind in walls:  # one door per partition wall joins its two halves
         stretches = [s for s in _stretches(r, kind, walls) if s[1] - s[0] >= door + 0.2]
         if not stretches:
             raise InputError("floor_plan: a wall with no room for a door; raise room_min")
         a, b = stretches[int(rng.integers(len(stretches)))]
         doors.append(_door(r, kind, a, b, door, rng))
+        door_kinds.append(kind)
     for r, kind in side_walls:  # a door into the corridor from every room along it
         for a, b in _stretches(r, kind, walls):
             d = _door(r, kind, a, b, door, rng)
             if d is not None:
                 doors.append(d)
+                door_kinds.append(kind)
     for d in doors:
         world.fill_rectangle(*d, value=False)
+    for d, kind in zip(doors, door_kinds, strict=True):  # the wall's ends beside a door: its frame
+        if kind == "v":
+            jambs = [(d[0], d[1] - DOOR_FRAME, d[2], d[1]), (d[0], d[3], d[2], d[3] + DOOR_FRAME)]
+        else:
+            jambs = [(d[0] - DOOR_FRAME, d[1], d[0], d[3]), (d[2], d[1], d[2] + DOOR_FRAME, d[3])]
+        for jamb in jambs:
+            world.label_rectangle(*jamb, label=2)
 
     placed: list[Rect] = []
     for room in rooms:
@@ -230,9 +262,9 @@ def floor_plan(
                 if any(_overlap(grown, o) for o in placed):
                     continue
                 if pillar:
-                    world.fill_circle(x + 0.5 * w, y + 0.5 * h, 0.5 * w)
+                    world.fill_circle(x + 0.5 * w, y + 0.5 * h, 0.5 * w, label=4)
                 else:
-                    world.fill_rectangle(*rect)
+                    world.fill_rectangle(*rect, label=3)
                 placed.append(rect)
                 break
 

@@ -47,7 +47,9 @@ def cast_rays(
     origins: np.ndarray,
     angles: np.ndarray,
     max_range: float,
-) -> np.ndarray:
+    *,
+    return_labels: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Range to the first occupied cell along each ray, ``inf`` if none within ``max_range``.
 
     Exact traversal of the raster's cells (Amanatides & Woo): the result is the distance from
@@ -60,10 +62,13 @@ def cast_rays(
     origins : ray origins ``[N, 2]`` (or ``[2]``, shared by all rays).
     angles : ray directions in the world frame ``[N]`` [rad].
     max_range : hits farther than this are reported as ``inf`` [m].
+    return_labels : also return the class of the cell each ray hit
+        (:meth:`~gpom.sim.worlds.World.label_raster`), ``int64 [N]``, ``-1`` for no hit.
 
     Returns
     -------
-    ranges : ``[N]``.
+    ranges : ``[N]`` (the same with or without ``return_labels``).
+    labels : ``[N]``, with ``return_labels`` only.
     """
     angles = np.atleast_1d(np.asarray(angles, dtype=float))
     if angles.ndim != 1 or not np.all(np.isfinite(angles)):
@@ -78,8 +83,9 @@ def cast_rays(
     if not max_range > 0:
         raise InputError(f"max_range: must be > 0, got {max_range}")
     ranges = np.full(n, np.inf)
+    hit_labels = np.full(n, -1, dtype=np.int64) if return_labels else None
     if n == 0:
-        return ranges
+        return (ranges, hit_labels) if return_labels else ranges
 
     ny, nx = world.shape
     res = world.resolution
@@ -126,6 +132,12 @@ def cast_rays(
         hit = (v == _OCC) & ~beyond
         if hit.any():
             ranges[ids[hit]] = t_cur[hit]
+            if return_labels:  # the hit cell's class (label_raster's rule: at least 1)
+                row, col = np.divmod(idx[hit], stride)
+                if world.labels is None:
+                    hit_labels[ids[hit]] = 1
+                else:
+                    hit_labels[ids[hit]] = np.maximum(world.labels[row - 1, col - 1], 1)
         done = (v != _FREE) | beyond
         if done.any():
             keep = ~done
@@ -138,7 +150,7 @@ def cast_rays(
         idx = idx + np.where(go_x, d_idx_x, d_idx_y)
         t_max_x = t_max_x + np.where(go_x, t_dx, 0.0)
         t_max_y = t_max_y + np.where(go_x, 0.0, t_dy)
-    return ranges
+    return (ranges, hit_labels) if return_labels else ranges
 
 
 def poses_along(path: np.ndarray, spacing: float) -> np.ndarray:
@@ -212,7 +224,9 @@ def simulate_scans(
     true range plus ``N(0, sensor.range_std^2)``, clipped at 0. Beams that hit nothing, or whose
     noisy range is at or beyond ``sensor.max_range``, read ``inf``. The mapper is *told* a pose
     drawn from ``N(true pose, pose_noise_cov)`` (heading wrapped) and that covariance, in
-    ``Scan.pose_cov``.
+    ``Scan.pose_cov``. ``Scan.labels`` holds the semantic truth of each hit, the class of the cell
+    its beam hit (:meth:`~gpom.sim.worlds.World.label_raster`; 1 everywhere in a world without
+    classes), and ``-1`` for each no-return beam.
 
     Parameters
     ----------
@@ -262,10 +276,14 @@ def simulate_scans(
     origins = beam_points(poses, np.asarray(sensor.mount), 0.0, 0.0)  # [M, 2]
     angles = poses[:, 2:3] + sensor.mount[2] + bearings[None, :] + bearing_noise  # [M, nb]
     reach = sensor.max_range + 5.0 * sensor.range_std
-    true = cast_rays(world, np.repeat(origins, nb, axis=0), angles.ravel(), reach).reshape(m, nb)
+    true, classes = cast_rays(
+        world, np.repeat(origins, nb, axis=0), angles.ravel(), reach, return_labels=True
+    )
+    true, classes = true.reshape(m, nb), classes.reshape(m, nb)
     with np.errstate(invalid="ignore"):
         noisy = np.maximum(true + range_noise, 0.0)
         noisy[~np.isfinite(true) | (noisy >= sensor.max_range)] = np.inf
+    classes[~np.isfinite(noisy)] = -1
 
     told = poses.copy()
     if pose_noise_cov is not None:
@@ -279,6 +297,7 @@ def simulate_scans(
             pose_cov=covs[i],
             sensor=sensor,
             timestamp=stamps[i],
+            labels=classes[i],
         )
         for i in range(m)
     ]

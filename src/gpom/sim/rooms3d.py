@@ -10,6 +10,11 @@ a table (free space under its top) and a ramp; the robot drives a planar path th
 :data:`LIDAR16` (16 rings of 360 beams, 20 m) and :data:`DEPTH` (a 70 x 50 depth camera of
 58 x 45 degrees, 8 m, la3dm's 3,500 points) are the sensors; :func:`simulate` scans from poses
 ``(x, y, z, roll, pitch, yaw)``.
+
+Semantic truth: every solid's class follows from its name (:func:`solid_class`, the classes of
+:data:`ROOMS_CLASSES`); :meth:`World3D.label_at` and :meth:`World3D.labels_at` give the class
+at points and voxels, and :func:`simulate` fills each scan's ``labels`` with the class of the
+solid each beam hit (``-1`` for a beam that returned nothing or dropped out).
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ __all__ = [
     "DEPTH",
     "LIDAR16",
     "LIDAR64",
+    "ROOMS_CLASSES",
+    "ROOMS_CONFUSION",
     "BeamPattern",
     "Solid",
     "World3D",
@@ -33,8 +40,58 @@ __all__ = [
     "path_poses",
     "rooms",
     "simulate",
+    "solid_class",
     "wedge",
 ]
+
+#: The classes of the 3-D rooms (:func:`solid_class` of each solid's name); ``other``: a solid
+#: whose name names none of the rest.
+ROOMS_CLASSES: dict[int, str] = {
+    1: "floor",
+    2: "wall",
+    3: "ceiling",
+    4: "box",
+    5: "pillar",
+    6: "table",
+    7: "ramp",
+    8: "other",
+}
+#: Which room classes a segmentation network mistakes for which (weights of the wrong label,
+#: :func:`gpom.sim.labels.noisy_labels`): the floor for the ramp, a wall for the ceiling or a
+#: pillar, a box for the table...
+ROOMS_CONFUSION: dict[int, dict[int, float]] = {
+    1: {7: 0.6, 2: 0.4},
+    2: {3: 0.4, 5: 0.4, 1: 0.2},
+    3: {2: 1.0},
+    4: {6: 0.5, 5: 0.3, 8: 0.2},
+    5: {2: 0.6, 4: 0.4},
+    6: {4: 0.7, 1: 0.3},
+    7: {1: 0.7, 4: 0.3},
+    8: {4: 1.0},
+}
+#: Name keywords -> class, the first that the (lower-case) name holds wins.
+_NAME_CLASSES = (
+    ("floor", 1),
+    ("ceiling", 3),
+    ("wall", 2),
+    ("partition", 2),
+    ("lintel", 2),
+    ("box", 4),
+    ("pillar", 5),
+    ("table", 6),
+    ("ramp", 7),
+)
+
+
+def solid_class(name: str) -> int:
+    """The class (:data:`ROOMS_CLASSES`) of a solid named ``name``: ``floor``; ``wall`` for the
+    walls, partitions and the lintel; ``ceiling``; ``box``; ``pillar``; ``table`` for its top and
+    legs; ``ramp``; ``other`` for any other name."""
+    low = name.lower()
+    for word, cls in _NAME_CLASSES:
+        if word in low:
+            return cls
+    return 8
 
 
 @dataclass(frozen=True)
@@ -90,6 +147,11 @@ class World3D:
     name: str = "world"
     sensor_height: float = 0.5
 
+    @property
+    def solid_classes(self) -> np.ndarray:
+        """The class of each solid, ``int64 [len(solids)]`` (:func:`solid_class` of its name)."""
+        return np.array([solid_class(solid.name) for solid in self.solids], dtype=np.int64)
+
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         """The distance ``[N]`` along each ray to the first solid (inf: none)."""
         t = np.full(len(origins), np.inf)
@@ -97,12 +159,36 @@ class World3D:
             t = np.minimum(t, solid.entry(origins, dirs))
         return t
 
+    def cast_labelled(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`cast`'s distances ``[N]`` (the same numbers) and the class ``int64 [N]`` of the
+        solid each ray meets first (of two met at once, the first listed), ``-1`` for none."""
+        t = np.full(len(origins), np.inf)
+        which = np.full(len(origins), -1, dtype=np.intp)
+        for k, solid in enumerate(self.solids):
+            e = solid.entry(origins, dirs)
+            which = np.where(e < t, k, which)
+            t = np.minimum(t, e)
+        classes = np.append(self.solid_classes, -1)
+        return t, classes[which]
+
     def occupied(self, points: np.ndarray) -> np.ndarray:
         """Whether each of ``points [M, 3]`` lies in a solid."""
         inside = np.zeros(len(points), dtype=bool)
         for solid in self.solids:
             inside |= solid.contains(points)
         return inside
+
+    def label_at(self, points: np.ndarray) -> np.ndarray:
+        """Semantic truth at ``points [M, 3]`` -> ``int64 [M]``: the class of the solid holding
+        each point (of several, the first listed), 0 outside every solid; ``> 0`` exactly where
+        :meth:`occupied`."""
+        points = np.asarray(points, dtype=float)
+        out = np.zeros(len(points), dtype=np.int64)
+        for solid, cls in zip(self.solids, self.solid_classes, strict=True):
+            free = out == 0
+            if free.any():
+                out[np.flatnonzero(free)[solid.contains(points[free])]] = cls
+        return out
 
     def visible(
         self, poses: np.ndarray, pattern: BeamPattern, points: np.ndarray, tol: float = 0.0
@@ -139,6 +225,17 @@ class World3D:
         gz, gy, gx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
         pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
         return self.occupied(pts).reshape(shape)
+
+    def labels_at(
+        self, origin: np.ndarray, resolution: float, shape: tuple[int, ...]
+    ) -> np.ndarray:
+        """Semantic truth ``int64 [nz, ny, nx]`` of the voxels of a grid: the class at each
+        centre (:meth:`label_at`), 0 free; ``> 0`` exactly where :meth:`truth_at`."""
+        nz, ny, nx = shape
+        axes = [origin[k] + (np.arange(n) + 0.5) * resolution for k, n in enumerate((nx, ny, nz))]
+        gz, gy, gx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+        pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+        return self.label_at(pts).reshape(shape)
 
 
 def rooms(seed: int = 0) -> World3D:
@@ -270,7 +367,9 @@ def simulate(
     ``N(0, range_std^2)`` (inf beyond ``max_range`` or into nothing), with the pattern's late
     returns and dropouts (NaN: missing); the mapper is told the
     poses ``told`` (default: the true ones) with covariances ``told_covs [M, 6, 6]`` (default
-    zero)."""
+    zero). ``Scan.labels``: the class of the solid each beam hit (:meth:`World3D.cast_labelled`;
+    a late return keeps the class of the surface it came from), ``-1`` for a no-return or a
+    dropped beam."""
     poses = np.asarray(poses, dtype=float)
     if poses.ndim != 2 or poses.shape[1] != 6:
         raise InputError(f"poses: expected [M, 6], got {poses.shape}")
@@ -282,7 +381,7 @@ def simulate(
     for k, pose in enumerate(poses):
         origin = beam_points(pose, np.zeros(6), 0.0, np.zeros(2))
         dirs = directions(pattern.angles) @ rotation_matrix(pose[3:]).T
-        r = world.cast(np.broadcast_to(origin, dirs.shape), dirs)
+        r, classes = world.cast_labelled(np.broadcast_to(origin, dirs.shape), dirs)
         r = r + gen.normal(0.0, sensor.range_std, r.shape)
         if pattern.long_returns > 0:  # drawn only for a pattern that has them
             late = gen.random(r.shape) < pattern.long_returns
@@ -291,5 +390,8 @@ def simulate(
         r = np.where((r >= sensor.max_range) | ~np.isfinite(r), np.inf, np.maximum(r, 0.0))
         if dark is not None:
             r = np.where(dark, np.nan, r)
-        scans.append(Scan(told[k], r, pattern.angles, pose_cov=covs[k], sensor=sensor))
+        classes = np.where(np.isfinite(r), classes, -1)
+        scans.append(
+            Scan(told[k], r, pattern.angles, pose_cov=covs[k], sensor=sensor, labels=classes)
+        )
     return scans

@@ -10,7 +10,9 @@ of a vehicle that maps them, generated in code from a seed (deterministic, no fi
   streets and most building backs beyond its sensor's reach: a harder scene, where inference far
   from any data gives out.
 
-See :class:`gpom.sim.worlds.World` for the raster and coordinate conventions.
+See :class:`gpom.sim.worlds.World` for the raster and coordinate conventions. Both scenes label
+what they build (``labels``, :data:`STREET_CLASSES`): buildings and parked vehicles, the only
+solids the generators place (no poles, bins or trees).
 """
 
 from __future__ import annotations
@@ -21,9 +23,15 @@ import numpy as np
 
 from gpom.sim.worlds import Rect, World, overlaps
 
-__all__ = ["street", "town"]
+__all__ = ["STREET_CLASSES", "STREET_CONFUSION", "street", "town"]
 
 logger = logging.getLogger(__name__)
+
+#: The classes of :func:`street` and :func:`town` (:attr:`~gpom.sim.worlds.World.labels`).
+STREET_CLASSES: dict[int, str] = {1: "building", 2: "vehicle"}
+#: Which street classes a segmentation network mistakes for which (weights of the wrong label,
+#: :func:`gpom.sim.labels.noisy_labels`): a building for a vehicle and back.
+STREET_CONFUSION: dict[int, dict[int, float]] = {1: {2: 1.0}, 2: {1: 1.0}}
 
 
 # ---------------------------------------------------------------------------- shared parts
@@ -140,7 +148,9 @@ def town(seed: int = 0, resolution: float = 0.05) -> World:
     """
     rng = np.random.default_rng(seed)
     size = _TOWN_SIZE
-    world = World.empty((0.0, 0.0, size, size), resolution, name=f"town(seed={seed})")
+    world = World.empty(
+        (0.0, 0.0, size, size), resolution, name=f"town(seed={seed})", classes=STREET_CLASSES
+    )
     # main roads: vertical at x ~ 35, 80; horizontal at y ~ 18, 55 (main), 92
     vc = [35.0 + rng.uniform(-3, 3), 80.0 + rng.uniform(-3, 3)]
     vw = [rng.uniform(9, 11), rng.uniform(8, 10)]
@@ -219,7 +229,7 @@ def town(seed: int = 0, resolution: float = 0.05) -> World:
     for lot in lots:
         parts = _building(lot, rng)
         for part in parts:
-            world.fill_rectangle(*part)
+            world.fill_rectangle(*part, label=1)
         if parts:
             bb = np.array(parts)
             buildings.append((bb[:, 0].min(), bb[:, 1].min(), bb[:, 2].max(), bb[:, 3].max()))
@@ -235,7 +245,7 @@ def town(seed: int = 0, resolution: float = 0.05) -> World:
         horizontal = (rect[2] - rect[0]) > (rect[3] - rect[1])
         cars += _cars_along(rect, horizontal, int(rng.choice([-1, 1])), roads, rng)
     for car in cars:
-        world.fill_rectangle(*car)
+        world.fill_rectangle(*car, label=2)
 
     path = np.array(
         [
@@ -372,7 +382,9 @@ def street(seed: int = 0, resolution: float = 0.05) -> World:
     xe = np.cumsum([0.0, band_w, sw, w_cw, sw, length, sw, w_ce, sw, band_e])
     ye = np.cumsum([0.0, band_s, sw, w_a, sw, row_a + row_b, sw, w_b, sw, band_n])
     width, height = float(xe[-1]), float(ye[-1])
-    world = World.empty((0.0, 0.0, width, height), resolution, name=f"street(seed={seed})")
+    world = World.empty(
+        (0.0, 0.0, width, height), resolution, name=f"street(seed={seed})", classes=STREET_CLASSES
+    )
     # the ring of roads the vehicle drives (carriageways, kerb to kerb)
     road_a: Rect = (xe[2], ye[2], xe[7], ye[3])
     road_b: Rect = (xe[2], ye[6], xe[7], ye[7])
@@ -421,7 +433,7 @@ def street(seed: int = 0, resolution: float = 0.05) -> World:
             if not parts:
                 continue
             for part in parts:
-                world.fill_rectangle(*part)
+                world.fill_rectangle(*part, label=1)
             bb = np.array(parts)
             buildings.append((bb[:, 0].min(), bb[:, 1].min(), bb[:, 2].max(), bb[:, 3].max()))
 
@@ -438,7 +450,7 @@ def street(seed: int = 0, resolution: float = 0.05) -> World:
     for r, vertical in zip(side_streets, side_vertical, strict=True):
         cars += _cars_along(r, not vertical, int(rng.choice([-1, 1])), roads, rng)
     for car in cars:
-        world.fill_rectangle(*car)
+        world.fill_rectangle(*car, label=2)
 
     ya, yb = 0.5 * (ye[2] + ye[3]), 0.5 * (ye[6] + ye[7])
     xw, xc = 0.5 * (xe[2] + xe[3]), 0.5 * (xe[6] + xe[7])
