@@ -57,6 +57,7 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
     assert np.all(voxels["probability"] >= grid.thresholds[1])
     assert (out / "slices.png").stat().st_size > 0 and (out / "voxels.png").stat().st_size > 0
     # the surface mesh: its vertices inside the map, each at P(occupied) = the occupied threshold
+    # (space no ray reached held below it)
     assert (out / "mesh.png").stat().st_size > 0
     mesh = surface_mesh(grid)
     assert not mesh.empty and (out / "mesh.ply").read_bytes().count(b"element face") == 1
@@ -65,7 +66,10 @@ def test_gpom_map_of_pcd_scans_writes_voxels_and_scores_against_octomap_and_bgk(
     from scipy.ndimage import map_coordinates
 
     index = ((mesh.vertices - grid.origin) / grid.resolution - 0.5)[:, ::-1]  # z, y, x
-    p = map_coordinates(grid.probability, index.T, order=1)
+    from gpom.io.mesh import seen_field
+
+    field = seen_field(grid.probability, grid.classes, grid.thresholds, grid.thresholds[1])
+    p = map_coordinates(field, index.T, order=1)
     np.testing.assert_allclose(p, grid.thresholds[1], atol=1e-5)  # float32 vertices
     # the Rerun recording: one box an occupied voxel
     from rerun.chunk import RrdReader
@@ -133,9 +137,13 @@ def test_scans_with_a_poses_file_map_as_their_pcd_folder_does(pcd_folder, tmp_pa
         maps[name] = map_log(config).grid
     assert maps["kitti"].shape == maps["pcd"].shape
     diff = np.abs(maps["kitti"].probability - maps["pcd"].probability)
-    # a training point that float32 rounding moves across a tile's edge changes that tile:
-    # nearly every voxel is the same, none far off
-    assert np.quantile(diff, 0.99) < 1e-3 and diff.max() < 0.05
+    # a training point that float32 rounding moves across a tile's edge changes that tile, or
+    # across the edge of the raster's reach (a voxel computed in one map is the prior in the
+    # other, unsure in both): nearly every voxel is the same, none far off where it is classified
+    assert np.quantile(diff, 0.99) < 1e-3
+    off = diff > 0.05
+    assert off.mean() < 0.01
+    assert np.all(maps["kitti"].classes[off] == 2) and np.all(maps["pcd"].classes[off] == 2)
 
 
 def test_a_folder_reads_only_the_scans_stride_and_max_scans_take(pcd_folder, monkeypatch):

@@ -30,3 +30,29 @@ def test_make_exact_drops_the_kept_tiles_and_the_tolerance():
     state.make_exact()
     assert state.tolerance == 0.0 and state.cached(np.array([0, 0])) is None
     assert state._cached_bytes == 0
+
+
+def test_near_points_are_those_within_reach_cells_of_a_training_point():
+    """Against brute force: a point is near when some training point's cell is within
+    ``reach`` cells of its own along every axis; the lattice follows points added later."""
+    from gpom import GPOccupancyMap
+    from scenes import cube_room_scans
+
+    scans = cube_room_scans(n_poses=3, n_azimuth=12, n_elevation=4)
+    m = GPOccupancyMap(optimize=False, max_points=60, n_restarts=0).fit(scans[:2])
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-6.0, 6.0, size=(3000, 3))
+
+    def brute(points, cell, reach):
+        mine = np.floor(X / cell).astype(int)
+        theirs = np.unique(np.floor(points / cell).astype(int), axis=0)
+        gap = np.abs(mine[:, None, :] - theirs[None, :, :]).max(axis=2)
+        return (gap <= reach).any(axis=1)
+
+    for cell, reach in ((0.5, 1), (0.5, 2), (0.3, 0)):
+        got = m.state_.near_points(X, cell, reach)
+        want = brute(m.training_.mean, cell, reach)
+        np.testing.assert_array_equal(got, want)
+        assert 0 < got.mean() < 0.98
+    m.update(scans[2:])
+    np.testing.assert_array_equal(m.state_.near_points(X, 0.5, 1), brute(m.training_.mean, 0.5, 1))

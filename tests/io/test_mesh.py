@@ -277,3 +277,31 @@ def test_a_block_grid_meshes_as_its_dense_grid():
         faces = {tuple(sorted(f)) for f in match[got.faces].tolist()}
         assert faces == {tuple(sorted(f)) for f in want.faces.tolist()}
         np.testing.assert_allclose(got.variance, want.variance[match], atol=1e-6)
+
+
+def test_space_no_ray_reached_is_outside_the_surface():
+    """Voxels the map calls unsure although their probability is past the occupied threshold
+    (the 3-D rule for space no ray reached) are not meshed: the surface bounds what the map
+    calls occupied, in a dense grid and in blocks alike."""
+    pytest.importorskip("skimage")
+    from gpom.core.grid import BlockGrid
+
+    grid = sphere_grid()
+    x = grid.cell_centres()[:, 0].reshape(grid.shape)
+    classes = grid.classes.copy()
+    classes[(x > CENTRE[0]) & (classes == 1)] = 2  # the far half of the ball: unseen
+    cut = OccupancyGrid(
+        probability=grid.probability,
+        variance=grid.variance,
+        mean=grid.mean,
+        classes=classes,
+        origin=grid.origin,
+        resolution=RES,
+        thresholds=grid.thresholds,
+    )
+    whole, half = surface_mesh(grid), surface_mesh(cut)
+    assert np.all(half.vertices[:, 0] <= CENTRE[0] + RES)
+    assert 0.4 * whole.area < half.area < 0.8 * whole.area  # a half shell and its cut face
+    blocks = surface_mesh(BlockGrid.from_dense(cut, 8, (0.0, 0.0, 0.0, 0)))
+    assert len(blocks.faces) == len(half.faces)
+    assert blocks.area == pytest.approx(half.area, rel=1e-6)

@@ -77,9 +77,10 @@ def test_memory_is_bounded_by_the_band(model, monkeypatch):
 
 
 def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
-    """Far beyond a room's walls (a long return's box) no tile has data: those voxels are not
-    computed but take the prior, the same as the tiles would give up to their frame's prior
-    variance, and are unsure; the voxels near the data are the mapper's (to the last bits a
+    """Far beyond a room's walls (a long return's box) no tile has data, and within a tile some
+    voxels lie beyond reach of every training point: those voxels are not computed but take
+    the prior (where no tile has data, what the tiles would give up to their frame's prior
+    variance), and are unsure; the voxels near the data are the mapper's (to the last bits a
     band's size moves in BLAS)."""
     from gpom import GPOccupancyMap
     from gpom.core.calibration import prior_variance
@@ -95,7 +96,8 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     monkeypatch.setattr(m, "informed", lambda X: asked.append(len(X)) or informed(X))
     g = predict_grid(m, bounds, 0.25)
     full = m.grid(bounds, 0.25)
-    near = informed(full.cell_centres()).reshape(full.shape)
+    centres = full.cell_centres()
+    near = informed(centres).reshape(full.shape)
     assert 0.1 < near.mean() < 0.7 and g.info["computed_cells"] == int(near.sum())
     assert sum(asked) >= g.probability.size  # every voxel asked (twice: counted, then run)
     for name in ("mean", "variance", "probability"):  # bands of other sizes: BLAS's last bits
@@ -103,8 +105,23 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     np.testing.assert_array_equal(g.classes[near], full.classes[near])
     np.testing.assert_array_equal(g.mean[~near], 0.0)
     np.testing.assert_array_equal(g.variance[~near], prior_variance(m))
-    np.testing.assert_allclose(full.variance[~near], prior_variance(m), rtol=0.05)
-    assert np.all(g.classes[~near] == Occupancy.UNSURE) and np.all(full.mean[~near] == 0.0)
+    assert np.all(g.classes[~near] == Occupancy.UNSURE)
+    # where no tile has data the mapper's own grid is the prior too
+    no_tile = ~m.state_.near_data(m.tiling_.index_of(centres)).reshape(full.shape)
+    assert no_tile.any() and not near[no_tile].any()
+    np.testing.assert_allclose(full.variance[no_tile], prior_variance(m), rtol=0.05)
+    assert np.all(full.mean[no_tile] == 0.0)
+    # within a tile with data: a voxel within REACH_CELLS cells of free_spacing of a training
+    # point (along every axis) is computed, one beyond REACH_CELLS + 1 cells' diagonal is not
+    from scipy.spatial import cKDTree
+
+    from gpom.core.mapper import REACH_CELLS
+
+    dist = cKDTree(m.training_.mean).query(centres)[0].reshape(full.shape)
+    cell = m.free_spacing
+    assert np.all(dist[near] <= (REACH_CELLS + 1) * cell * np.sqrt(3) + 1e-9)
+    assert np.all(near[dist <= REACH_CELLS * cell])
+    assert (~near[~no_tile]).any()  # some voxels of tiles with data are beyond reach
 
 
 def test_3d_bands_are_boxes_one_tile_thick_covering_the_grid_once():

@@ -193,6 +193,7 @@ class MapState:
         state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
         state["_cached_bytes"] = 0
         state["_view"] = None
+        state["_reach"] = None
         return state
 
     def __len__(self) -> int:
@@ -414,6 +415,22 @@ class MapState:
         full = np.array(list(self._buckets), dtype=np.int64).reshape(-1, dim)
         near = (full[:, None, :] + tile_steps(self.reach + 1, dim)[None]).reshape(-1, dim)
         return np.isin(tile_codes(tiles), tile_codes(near))
+
+    def near_points(self, X: np.ndarray, cell: float, reach: int = 1) -> np.ndarray:
+        """Whether each of points ``X [M, d]`` lies within ``reach`` cells (of side ``cell``,
+        on a lattice from the origin; diagonals included) of a cell that holds a point."""
+        key = (self.n, float(cell), int(reach))
+        found = getattr(self, "_reach", None)
+        if found is None or found[0] != key:
+            dim = self._mean.shape[1]
+            cells = np.unique(np.floor(self._mean[: self.n] / cell).astype(np.int64), axis=0)
+            near = (cells[:, None, :] + tile_steps(int(reach), dim)[None]).reshape(-1, dim)
+            found = self._reach = (key, np.unique(tile_codes(near)))
+        codes = found[1]
+        if len(codes) == 0:
+            return np.zeros(len(X), dtype=bool)
+        want = tile_codes(np.floor(np.asarray(X, dtype=float) / cell).astype(np.int64))
+        return codes[np.minimum(np.searchsorted(codes, want), len(codes) - 1)] == want
 
     def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Rows of the points inside the box from corner ``lo [d]`` to ``hi [d]`` (borders

@@ -78,6 +78,13 @@ class TileFit(NamedTuple):
 #: and the exploration scores use (``docs/3d.md``, "Space no ray reached").
 UNSEEN_FLOOR = 5.0
 
+#: A 3-D raster computes the voxels within this many cells of side ``free_spacing`` of a
+#: training point (diagonals included; None: every voxel of a tile with data). Beyond it the
+#: map is its prior, unsure: on the simulated rooms no voxel's class changes and the scores
+#: over every voxel hold; a LiDAR sequence's raster computes a third of the voxels
+#: (``docs/3d.md``, "Large maps").
+REACH_CELLS: int | None = 2
+
 
 def default_kernel() -> NeuralNetworkKernel:
     """The map's default covariance: the neural-network kernel with its bias fixed at 10 and
@@ -109,9 +116,10 @@ class GPOccupancyMap:
         along each beam; none closer to a hit than ``free_noise_margin`` range standard
         deviations (see :func:`gpom.core.training.training_points`).
     free_far : past this distance from a 3-D beam's end [m] its free samples thin out, their
-        spacing growing in proportion to the distance (None: ``free_spacing`` all along);
-        planar beams keep ``free_spacing`` all along (``docs/3d.md``: measured on held-out
-        scans and against the simulated rooms' truth, it helps 3-D maps and not planar ones).
+        spacing growing in proportion to the distance (None: ``free_spacing`` all along; a
+        LiDAR's 30 m ray 17 samples, not 60); planar beams keep ``free_spacing`` all along
+        (``docs/3d.md``: measured on held-out scans and against the simulated rooms' truth, it
+        helps 3-D maps and not planar ones).
     merge_resolution : merge the points of each class in each cell of this size [m] into one
         that carries them all (:func:`gpom.core.training.merge`): hundreds of scans of the same wall
         become one point whose weight counts them; a tile's capped draw picks points in
@@ -187,7 +195,7 @@ class GPOccupancyMap:
         free_offset: float = 0.05,
         near_hit_offsets: Sequence[float] = (0.15, 0.3),
         free_noise_margin: float = 2.0,
-        free_far: float | None = None,
+        free_far: float | None = 2.0,
         merge_resolution: float | None = 0.05,
         free_merge_resolution: float | None = None,
         tile_size: float = 2.0,
@@ -608,11 +616,15 @@ class GPOccupancyMap:
 
     def informed(self, X: np.ndarray) -> np.ndarray:
         """Whether each of points ``X`` lies where a tile with data takes part of its prediction
-        (``bool [M]``); elsewhere the map is its prior: latent mean 0 and the prior variance
-        (:func:`~gpom.core.calibration.prior_variance`). A 3-D raster computes only these
-        points (:func:`gpom.parallel.tile_query.predict_grid`)."""
+        and, in 3-D, within :data:`REACH_CELLS` cells of side ``free_spacing`` of a training
+        point (``bool [M]``); elsewhere a 3-D raster takes the map's prior: latent mean 0 and
+        the prior variance (:func:`~gpom.core.calibration.prior_variance`). A 3-D raster
+        computes only these points (:func:`gpom.parallel.tile_query.predict_grid`)."""
         X = self._check_points(X)
-        return self.state_.near_data(self.tiling_.index_of(X))
+        near = self.state_.near_data(self.tiling_.index_of(X))
+        if self.dim_ == 3 and REACH_CELLS is not None and near.any():
+            near[near] = self.state_.near_points(X[near], float(self.free_spacing), REACH_CELLS)
+        return near
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""

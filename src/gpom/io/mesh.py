@@ -32,6 +32,7 @@ from gpom.io.ply import write_ply
 __all__ = [
     "MESH_MISSING",
     "Mesh",
+    "seen_field",
     "surface_mesh",
     "variance_colours",
     "write_mesh_files",
@@ -111,6 +112,8 @@ def surface_mesh(grid: OccupancyGrid | BlockGrid, level: float | None = None) ->
     Vertices are in world coordinates: a voxel's centre is ``origin + (index + 0.5) *
     resolution`` (index ``(i, j, k)`` along x, y, z). Each vertex's latent variance is the
     variance field interpolated linearly at it (``scipy.ndimage.map_coordinates``, order 1).
+    Space the map calls unsure for want of data (the 3-D rule on the variance) is outside the
+    surface, whatever the GP guesses there (:func:`seen_field`).
     A map with no voxel above ``level``, or with every voxel at or above it, has no surface
     inside the grid: the mesh is empty, with a warning. A :class:`~gpom.core.grid.BlockGrid`
     is meshed block by block (each with the first voxels of its upper neighbours, the prior
@@ -127,7 +130,7 @@ def surface_mesh(grid: OccupancyGrid | BlockGrid, level: float | None = None) ->
     marching_cubes = _marching_cubes()
     if isinstance(grid, BlockGrid):
         return _block_surface(grid, level, marching_cubes)
-    p = np.asarray(grid.probability, dtype=float)
+    p = seen_field(grid.probability, grid.classes, grid.thresholds, level)
     var = np.asarray(grid.variance, dtype=float)
     if not (np.isfinite(p).all() and np.isfinite(var).all()):
         raise InputError("surface_mesh: the map's probability and variance must be finite")
@@ -168,6 +171,20 @@ def surface_mesh(grid: OccupancyGrid | BlockGrid, level: float | None = None) ->
     )
 
 
+def seen_field(
+    probability: np.ndarray, classes: np.ndarray, thresholds: tuple[float, float], level: float
+) -> np.ndarray:
+    """The probability a mesh is drawn on: a voxel the map calls unsure although its probability
+    is past a threshold (space no ray reached, :data:`gpom.core.mapper.UNSEEN_FLOOR`) is held
+    just below ``level``, so that the surface bounds what the map calls occupied, not the GP's
+    guesses beyond the rays."""
+    p = np.array(probability, dtype=float)
+    free, occ = thresholds
+    unseen = (np.asarray(classes) == 2) & ((p >= occ) | (p <= free)) & (p >= level)
+    p[unseen] = level - 1e-6
+    return p
+
+
 def _block_surface(grid: BlockGrid, level: float, marching_cubes: Any) -> Mesh:
     """:func:`surface_mesh` of a block grid, one block at a time (see there)."""
     from scipy.ndimage import map_coordinates
@@ -206,7 +223,7 @@ def _block_surface(grid: BlockGrid, level: float, marching_cubes: Any) -> Mesh:
             if any(sl.start >= sl.stop for sl in dst):
                 continue
             src = (r, *(slice(0, sl.stop - sl.start) for sl in dst))
-            p[dst] = grid.probability[src]
+            p[dst] = seen_field(grid.probability[src], grid.classes[src], grid.thresholds, level)
             v[dst] = grid.variance[src]
         if not (p.max() > level and p.min() < level):
             continue
