@@ -69,6 +69,7 @@ from gpom.utils.processes import single_blas_thread
 
 __all__ = [
     "CALIBRATION_HITS",
+    "CONFUSION_COUNT",
     "LINKS",
     "PRIOR_COUNT",
     "ClassField",
@@ -93,6 +94,9 @@ _BEAM_CHUNK = 100_000
 #: Pseudo-count of each class in the class prior: a class the labels never name keeps a
 #: probability above 0.
 PRIOR_COUNT = 1.0
+#: Pseudo-count of the identity in each row of the labels' confusion (a class the map decides at
+#: few held-out hits keeps its labels as they are).
+CONFUSION_COUNT = 10.0
 #: The link's parameter is searched within these bounds (``beta`` of the softmax, ``lam`` of the
 #: clip).
 _BETA_BOUNDS = (1e-2, 1e3)
@@ -912,8 +916,9 @@ class SemanticGPMap:
             decided = np.argmax(m, axis=1)
             for c in range(k):
                 rows = decided == c
-                if rows.any():
-                    confusion[c] = targets[rows].mean(axis=0)
+                confusion[c] = (targets[rows].sum(axis=0) + CONFUSION_COUNT * confusion[c]) / (
+                    rows.sum() + CONFUSION_COUNT
+                )
         self.confusion_ = confusion
         if self.link == "softmax":
             bounds, link = _BETA_BOUNDS, _softmax_link
