@@ -21,19 +21,22 @@ Scored (``gpom.evaluation.semantic``): mIoU, accuracy, NLL of the true class, to
   against ``P(k | occupied)``; the ``network`` row is the noisy labels there (its NLL and ECE
   from its probabilities).
 
-Maps: the semantic GP (one-hot labels; softmax link, calibrated on held-out scans; the clip
-link; the softmax link uncalibrated at ``beta = 5``; the network's probabilities as labels),
-S-BKI at ``ell`` 0.3, 0.5, 1.0 m and S-CSM, the baselines on the cells' resolution.
+Maps: the semantic GP as it comes (one-hot labels, the softmax link calibrated on held-out
+scans through the labels' confusion), the same with the labels' noise left out of the
+calibration, and with the network's probabilities as the label vectors; with ``--variants``
+also the clip link, the softmax link uncalibrated at ``beta = 5`` and a class GP with its own
+squared-exponential kernel; S-BKI at ``ell`` 0.3, 0.5, 1.0 m and S-CSM (free points every cell),
+on the cells' resolution. The occupancy map is fitted once and shared by the GP's rows.
 
-``python benchmarks/experiments/semantic_model.py`` (all three scenes, a few minutes on two
-cores); ``--scene floorplan`` for one. Results in ``docs/semantic.md``.
+``python benchmarks/experiments/semantic_model.py`` (all three scenes, about 5 minutes on two
+cores; ``--variants`` about 8); ``--scene floorplan`` for one. Results in ``docs/semantic.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
@@ -45,6 +48,7 @@ from gpom.core.mapper import GPOccupancyMap
 from gpom.core.scan import Scan, SensorModel
 from gpom.core.semantic import SemanticGPMap
 from gpom.evaluation.semantic import semantic_scores
+from gpom.kernels import SquaredExponentialKernel
 from gpom.sim import rooms3d
 from gpom.sim.floorplans import FLOORPLAN_CLASSES, floor_plan
 from gpom.sim.labels import noisy_labels
@@ -66,6 +70,7 @@ class Scene:
     resolution: float
     classes: list[int]
     family: str
+    names: list[str]
 
 
 # -- scenes ---------------------------------------------------------------------------------
@@ -106,8 +111,9 @@ POSE_COV_2D = np.diag([0.03**2, 0.03**2, 0.01**2])
 def _planar(world, poses, sensor, n_beams, fov, family, classes, name, seed, resolution):
     scans = simulate_scans(world, poses, sensor, n_beams, fov, POSE_COV_2D, rng=seed)
     noisy = noisy_labels(scans, family, seed, probabilities=True)
+    names = [world.classes[c] for c in classes]
     return Scene(
-        name, scans, noisy, poses, world.label_at, world.extent, resolution, classes, family
+        name, scans, noisy, poses, world.label_at, world.extent, resolution, classes, family, names
     )
 
 
@@ -145,8 +151,9 @@ def rooms_scene(seed: int = 0, spacing: float = 1.0) -> Scene:
     scans = rooms3d.simulate(world, poses, rooms3d.LIDAR16, told, covs, rng=rng)
     noisy = noisy_labels(scans, "rooms", seed, probabilities=True)
     classes = sorted(rooms3d.ROOMS_CLASSES)
+    names = [rooms3d.ROOMS_CLASSES[c] for c in classes]
     return Scene(
-        "3-D rooms", scans, noisy, poses, world.label_at, world.extent, 0.2, classes, "rooms"
+        "3-D rooms", scans, noisy, poses, world.label_at, world.extent, 0.2, classes, "rooms", names
     )
 
 
@@ -231,7 +238,6 @@ def run_scene(scene: Scene, gp_variants: bool = True) -> list[tuple[str, dict, f
     full_y = to_cat(truth[full])
     # held-out hits: the told end points, the true classes, and the noisy labels given there
     h_pts, _, h_true, _ = _hits(test_true)
-    _, _, h_noisy, _ = _hits(test_noisy)
     h_prob = np.vstack([s.label_probabilities[s.hit_mask()] for s in test_noisy])
     h_y = to_cat(h_true) - 1
     print(
@@ -239,51 +245,80 @@ def run_scene(scene: Scene, gp_variants: bool = True) -> list[tuple[str, dict, f
         f"{free.sum()} free cells, {len(h_pts)} held-out hits ({time.perf_counter() - t0:.0f} s)"
     )
     rows = []
-    k = len(scene.classes)
-    net = np.zeros((len(h_y), k))
-    net[np.arange(len(h_y)), to_cat(h_noisy) - 1] = 1.0
     rows.append(
         ("network (noisy labels)", {"held-out hits": _score(h_y, h_prob)}, 0.0)
     )  # argmax of the probabilities is the noisy label
-    surface_x, full_x = cells[surface], cells[full]
+    full_x = cells[full]
 
     def score_all(name, proba_fn, seconds):
         res = {}
         p_full = proba_fn(full_x)
         res["full"] = _score(full_y, p_full)
+        occupied = full_y > 0
+        p_occ = np.clip(1.0 - p_full[:, 0], 1e-12, 1 - 1e-12)
+        res["full"]["occ_nll"] = float(
+            -np.mean(np.where(occupied, np.log(p_occ), np.log1p(-p_occ)))
+        )
+        res["full"]["iou"] = semantic_scores(full_y, np.clip(p_full, 0, 1))["iou"]
         idx = np.flatnonzero(surface[full])
         res["surface"] = _score(surface_y - 1, _conditional(p_full[idx]))
         res["held-out hits"] = _score(h_y, _conditional(proba_fn(h_pts)))
         rows.append((name, res, seconds))
         print(f"  {name}: {seconds:.0f} s", {m: round(v["miou"], 3) for m, v in res.items()})
 
-    # the semantic GP
+    # the semantic GP: the occupancy map's probability once, each variant's classes on it
     t = time.perf_counter()
     occ = GPOccupancyMap(random_state=0).fit(train)
     t_occ = time.perf_counter() - t
-    print(f"  occupancy map: {t_occ:.0f} s, {occ.kernel_}, noise {occ.noise_:.3f}")
-    one_hot = [replace(s, label_probabilities=None) for s in train]
-    variants = [("GP softmax", {}, one_hot)]
+    t = time.perf_counter()
+    p_occ = {"full": occ.predict_proba(full_x), "hits": occ.predict_proba(h_pts)}
+    t_occ_predict = time.perf_counter() - t
+    print(
+        f"  occupancy map: fit {t_occ:.0f} s, predict {t_occ_predict:.0f} s, {occ.kernel_}, "
+        f"noise {occ.noise_:.3f}"
+    )
+    one_hot = {"use_probabilities": False}
+    variants = [
+        ("GP", one_hot),
+        ("GP, labels' noise left out", {**one_hot, "label_noise": False}),
+        ("GP, probabilities in", {}),
+    ]
     if gp_variants:
+        se = SquaredExponentialKernel(0.25, 0.3, (1e-3, 100.0), (0.05, 3.0))
         variants += [
-            ("GP softmax, no label noise", {"label_noise": False}, one_hot),
-            ("GP clip", {"link": "clip"}, one_hot),
-            ("GP clip, no label noise", {"link": "clip", "label_noise": False}, one_hot),
-            ("GP softmax beta 5 (uncalibrated)", {"calibrate": False}, one_hot),
-            ("GP softmax, probabilities in", {}, [replace(s, labels=None) for s in train]),
+            ("GP, clip link", {**one_hot, "link": "clip"}),
+            ("GP, beta 5 (uncalibrated)", {**one_hot, "calibrate": False}),
+            ("GP, own SE kernel", {**one_hot, "kernel": se}),
         ]
-    for name, kw, data in variants:
+    for k_variant, (name, kw) in enumerate(variants):
         t = time.perf_counter()
-        model = SemanticGPMap(occ, **{"classes": scene.classes, **kw}).fit(data)
+        model = SemanticGPMap(occ, **{"classes": scene.classes, **kw}).fit(train)
         fit_s = time.perf_counter() - t
         print(
             f"    {name}: {model.kernel_}, noise {model.noise_:.3f}, link {model.beta_:.3g} "
-            f"({model.calibration_}), {len(model.hits_)} hits, fit {fit_s:.0f} s"
+            f"gamma {model.gamma_:.3g} ({model.calibration_}), {len(model.hits_)} hits, "
+            f"fit {fit_s:.0f} s"
         )
+
+        def proba(x, model=model):
+            p = p_occ["full"] if x is full_x else p_occ["hits"]
+            q = model.predict_class_proba(x)
+            return np.column_stack([1.0 - p, p[:, None] * q])
+
+        if k_variant == 0:  # the same numbers as the model's own predict_proba
+            some = full_x[:: max(1, len(full_x) // 300)]
+            pick = np.arange(len(full_x))[:: max(1, len(full_x) // 300)]
+            want = np.column_stack(
+                [
+                    1 - p_occ["full"][pick],
+                    p_occ["full"][pick, None] * model.predict_class_proba(some),
+                ]
+            )
+            np.testing.assert_allclose(model.predict_proba(some), want, atol=1e-12)
         t = time.perf_counter()
-        score_all(name, model.predict_proba, fit_s + time.perf_counter() - t)
+        score_all(name, proba, t_occ + t_occ_predict + fit_s + time.perf_counter() - t)
     # the baselines
-    pts, org, lab, _ = _hits(one_hot)
+    pts, org, lab, _ = _hits(train)
     for ell in BKI_SUPPORTS:
         t = time.perf_counter()
         bki = SemanticBKIBaseline(resolution=scene.resolution, ell=ell, classes=scene.classes)
@@ -299,12 +334,12 @@ def run_scene(scene: Scene, gp_variants: bool = True) -> list[tuple[str, dict, f
 
 
 def print_table(scene: Scene, rows) -> None:
-    print(f"\n{scene.name}")
+    print(f"\n{scene.name}: {', '.join(f'{k + 1} {c}' for k, c in enumerate(scene.names))}")
     header = f"{'map':34s}"
     for part in ("surface", "full", "held-out hits"):
         header += f" | {part:^27s}"
-    print(header + " |    s")
-    print(f"{'':34s}" + " | mIoU   acc    NLL    ECE " * 3 + "|")
+    print(header + " | occ NLL |    s")
+    print(f"{'':34s}" + " | mIoU   acc    NLL    ECE " * 3 + "| (full)  |")
     for name, res, seconds in rows:
         line = f"{name:34s}"
         for part in ("surface", "full", "held-out hits"):
@@ -313,14 +348,22 @@ def print_table(scene: Scene, rows) -> None:
                 line += " | " + " " * 26
             else:
                 line += f" | {s['miou']:.3f}  {s['accuracy']:.3f}  {s['nll']:.3f}  {s['ece']:.3f}"
-        print(line + f" | {seconds:4.0f}")
+        occ = res.get("full", {}).get("occ_nll")
+        line += " |  " + ("     " if occ is None else f"{occ:.3f}") + "  "
+        print(line + f" | {seconds:5.1f}")
+    print("  full IoU per category (0 free):")
+    for name, res, _ in rows:
+        if "full" in res:
+            print(f"    {name:32s}", np.round(res["full"]["iou"], 3))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scene", choices=("floorplan", "street", "rooms", "all"), default="all")
     parser.add_argument("--rooms-spacing", type=float, default=1.5)
-    parser.add_argument("--no-variants", action="store_true", help="only the default GP")
+    parser.add_argument(
+        "--variants", action="store_true", help="also the clip link, beta 5 and an SE kernel"
+    )
     args = parser.parse_args()
     makers = {
         "floorplan": floorplan_scene,
@@ -332,7 +375,7 @@ def main() -> None:
     start = time.perf_counter()
     for name in names:
         scene = makers[name]()
-        tables.append((scene, run_scene(scene, not args.no_variants)))
+        tables.append((scene, run_scene(scene, args.variants)))
     for scene, rows in tables:
         print_table(scene, rows)
     print(f"\n{time.perf_counter() - start:.0f} s in all")

@@ -178,3 +178,9 @@ def test_a_large_3d_raster_is_kept_as_the_blocks_its_data_inform():
         for a, b in zip(got, want, strict=True):
             np.testing.assert_allclose(a[order], b[ref], rtol=0, atol=1e-12)
     assert sparse.max_variance == dense.max_variance
+    for grid in (sparse, dense):  # in pieces (a writer's memory): the same voxels, in order
+        whole = grid.voxels((0, 1))
+        pieces = list(grid.voxel_chunks((0, 1), size=1000))
+        assert len(pieces) > 3
+        for a, b in zip(whole, (np.concatenate(p) for p in zip(*pieces, strict=True)), strict=True):
+            np.testing.assert_array_equal(a, b)

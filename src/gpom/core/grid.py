@@ -44,6 +44,10 @@ def grid_shape(bounds: tuple[float, ...], resolution: float) -> tuple[tuple[int,
     return tuple(counts[::-1]), lo
 
 
+CHUNK_VOXELS = 1_000_000
+"""Voxels a grid hands out at a time (``voxel_chunks``): a writer's memory."""
+
+
 class _Lattice:
     """What a grid's geometry gives: its ``origin``, ``resolution`` and ``shape``."""
 
@@ -141,6 +145,18 @@ class OccupancyGrid(_Lattice):
         cells = np.argwhere(mask)  # z, y, x
         centres = self.origin + (cells[:, ::-1] + 0.5) * self.resolution
         return centres, self.probability[mask], self.variance[mask]
+
+    def voxel_chunks(self, classes: tuple[int, ...] = (1,), size: int = CHUNK_VOXELS):
+        """:meth:`voxels` in pieces of about ``size`` cells of the grid at a time (rows of
+        cells; layers of voxels), in the same order: memory bounded by a piece."""
+        step = max(1, int(size) // max(1, int(np.prod(self.shape[1:]))))
+        for k in range(0, self.shape[0], step):
+            part = slice(k, k + step)
+            mask = np.isin(self.classes[part], classes)
+            cells = np.argwhere(mask)
+            cells[:, 0] += k
+            centres = self.origin + (cells[:, ::-1] + 0.5) * self.resolution
+            yield centres, self.probability[part][mask], self.variance[part][mask]
 
     def layer_arrays(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Layer ``k`` of a 3-D grid: probability, variance and classes ``[ny, nx]``."""
@@ -267,11 +283,12 @@ class BlockGrid(_Lattice):
         counts[int(self.outside[3])] += self.cells - int(inner.sum())
         return counts
 
-    def _inside_mask(self) -> np.ndarray:
-        """``bool [K, b, b, b]``: the stored voxels that lie in the grid."""
+    def _inside_mask(self, rows: slice = slice(None)) -> np.ndarray:
+        """``bool [K, b, b, b]``: the stored voxels (of blocks ``rows``) that lie in the grid."""
         b = self.block
         local = np.arange(b)
-        masks = [(self.blocks[:, a, None] * b + local[None, :]) < self.shape[a] for a in range(3)]
+        blocks = self.blocks[rows]
+        masks = [(blocks[:, a, None] * b + local[None, :]) < self.shape[a] for a in range(3)]
         return masks[0][:, :, None, None] & masks[1][:, None, :, None] & masks[2][:, None, None, :]
 
     def _centres(self, rows: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -281,10 +298,21 @@ class BlockGrid(_Lattice):
     def voxels(self, classes: tuple[int, ...] = (1,)) -> tuple[np.ndarray, ...]:
         """The stored voxels whose class is in ``classes`` (the prior's voxels outside the
         blocks are left out): centres ``[M, 3]``, probability and latent variance ``[M]``."""
-        mask = np.isin(self.classes, classes) & self._inside_mask()
-        where = np.argwhere(mask)  # block row, z, y, x
-        centres = self._centres(where[:, 0], where[:, 1:])
-        return centres, self.probability[mask], self.variance[mask]
+        parts = list(self.voxel_chunks(classes))
+        if not parts:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+
+    def voxel_chunks(self, classes: tuple[int, ...] = (1,), size: int = CHUNK_VOXELS):
+        """:meth:`voxels` in pieces of about ``size`` stored voxels at a time (whole blocks),
+        in the same order: memory bounded by a piece."""
+        step = max(1, int(size) // max(1, self.block**3))
+        for r in range(0, len(self.blocks), step):
+            rows = slice(r, r + step)
+            mask = np.isin(self.classes[rows], classes) & self._inside_mask(rows)
+            where = np.argwhere(mask)  # block row, z, y, x
+            centres = self._centres(where[:, 0] + r, where[:, 1:])
+            yield centres, self.probability[rows][mask], self.variance[rows][mask]
 
     def layer_arrays(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Layer ``k``: probability, variance and classes ``[ny, nx]``."""

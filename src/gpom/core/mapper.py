@@ -21,13 +21,12 @@ from gpom.core.calibration import (
     calibrate,
     calibration_folds,
     fold_calibration,
-    prior_variance,
     refresh_calibration,
 )
 from gpom.core.classifier import Occupancy, classify
 from gpom.core.geometry import MAX_COORDINATE
 from gpom.core.gp import LocalGP, jitter_reported, optimize_hyperparameters
-from gpom.core.grid import BlockGrid, OccupancyGrid, grid_points
+from gpom.core.grid import OccupancyGrid, grid_points
 from gpom.core.map_state import TILE_CACHE, MapState
 from gpom.core.quadtree import TileTree, build_tile_tree
 from gpom.core.scan import Scan
@@ -793,41 +792,6 @@ class GPOccupancyMap:
         points, shape, origin = grid_points(bounds, resolution)
         mean, var, stats = self._predict(points, progress)
         return self.grid_from_latent(mean, var, shape, origin, resolution, info=stats)
-
-    def blocks_from_latent(
-        self,
-        blocks: np.ndarray,
-        mean: np.ndarray,
-        var: np.ndarray,
-        shape: tuple[int, int, int],
-        origin: np.ndarray,
-        resolution: float,
-        thresholds: tuple[float, float] | None = None,
-        info: dict | None = None,
-    ) -> BlockGrid:
-        """The :class:`BlockGrid` of latent means and variances ``[K, b, b, b]`` of the voxel
-        blocks ``blocks [K, 3]`` of a 3-D grid of ``shape``; every other voxel is the prior
-        (latent mean 0, :func:`~gpom.core.calibration.prior_variance`)."""
-        if thresholds is None:
-            thresholds = (self.free_threshold, self.occupied_threshold)
-        thresholds = (float(thresholds[0]), float(thresholds[1]))
-        prior = np.array([prior_variance(self)])
-        p0 = self.proba_from_latent(np.zeros(1), prior)
-        c0 = self._classes(p0, prior, thresholds)
-        proba = self.proba_from_latent(mean.ravel(), var.ravel())
-        return BlockGrid(
-            blocks=np.asarray(blocks, dtype=np.int64),
-            probability=proba.reshape(mean.shape),
-            variance=var,
-            mean=mean,
-            classes=self._classes(proba, var.ravel(), thresholds).reshape(mean.shape),
-            shape=tuple(int(n) for n in shape),
-            origin=np.asarray(origin, dtype=float),
-            resolution=float(resolution),
-            thresholds=thresholds,
-            outside=(float(p0[0]), float(prior[0]), 0.0, int(c0[0])),
-            info=info or {},
-        )
 
     def grid_from_latent(
         self,

@@ -56,7 +56,7 @@ from scipy.special import log_softmax, ndtr, owens_t
 
 from gpom.core.calibration import calibration_folds
 from gpom.core.gp import LocalGP, jitter_reported
-from gpom.core.map_state import exponential_keys, point_keys
+from gpom.core.map_state import CACHE_BYTES, exponential_keys, point_keys
 from gpom.core.mapper import GPOccupancyMap
 from gpom.core.quadtree import TileTree, build_tile_tree, child_weights
 from gpom.core.scan import Scan
@@ -97,10 +97,11 @@ PRIOR_COUNT = 1.0
 #: Pseudo-count of the identity in each row of the labels' confusion (a class the map decides at
 #: few held-out hits keeps its labels as they are).
 CONFUSION_COUNT = 10.0
-#: The link's parameter is searched within these bounds (``beta`` of the softmax, ``lam`` of the
-#: clip).
+#: The link's parameters are searched within these bounds: ``beta`` of the softmax, ``lam`` of the
+#: clip, and ``gamma``, the power of the data's share ``rho``.
 _BETA_BOUNDS = (1e-2, 1e3)
 _LAMBDA_BOUNDS = (1e-6, 1.0)
+_GAMMA_BOUNDS = (1e-2, 1.0)
 
 
 # -- the hits and their label vectors -------------------------------------------------------
@@ -168,11 +169,11 @@ def _encode(classes: np.ndarray, labels: np.ndarray, where: str) -> np.ndarray:
     return order[pos]
 
 
-def _scan_label_vectors(scan: Scan, classes: np.ndarray, index: int):
+def _scan_label_vectors(scan: Scan, classes: np.ndarray, index: int, probabilities: bool):
     """The beams of ``scan`` that give labelled hits and their label vectors ``[h, K]``."""
     hit = scan.hit_mask()
     k = len(classes)
-    if scan.label_probabilities is not None:
+    if probabilities and scan.label_probabilities is not None:
         p = scan.label_probabilities
         if p.shape[1] != k:
             raise InputError(
@@ -246,6 +247,7 @@ def hit_labels(
     anchor: np.ndarray,
     group: np.ndarray | None = None,
     unscented: UnscentedTransform | None = None,
+    probabilities: bool = True,
 ) -> list[HitLabels]:
     """The labelled hits of ``scans``, one :class:`HitLabels` per group of scans (``group
     [n_scans]``: labels 0, 1, ...; default one group), each merged on the lattice of
@@ -254,10 +256,11 @@ def hit_labels(
     A hit is a beam that :meth:`~gpom.core.scan.Scan.hit_mask` keeps; its input the beam's end
     point through the unscented transform of the scan's pose, range and bearing noise, as
     :func:`gpom.core.training.training_points` makes the occupancy map's hits; its label vector
-    the scan's ``label_probabilities`` row (columns in ``classes`` order), or else the one-hot
-    vector of its label (``classes[k]`` is column ``k``; a negative label: an unlabelled hit,
-    left out). Scans are put through the transform a chunk at a time and each group merged as
-    it grows: memory is bounded by the merged hits.
+    the scan's ``label_probabilities`` row (columns in ``classes`` order; with ``probabilities``,
+    where the scan has them), or else the one-hot vector of its label (``classes[k]`` is
+    column ``k``; a negative label: an unlabelled hit, left out). Scans are put through the
+    transform a chunk at a time and each group merged as it grows: memory is bounded by the
+    merged hits.
     """
     scans = list(scans)
     classes = np.asarray(classes)
@@ -276,7 +279,7 @@ def hit_labels(
         vectors = []
         for i in chunk:
             scan = scans[i]
-            beams, v = _scan_label_vectors(scan, classes, i)
+            beams, v = _scan_label_vectors(scan, classes, i, probabilities)
             cols["scan"].append(np.full(beams.size, i))
             cols["range"].append(scan.ranges[beams])
             cols["bearing"].append(scan.bearings[beams])
@@ -460,6 +463,10 @@ def _tree_predict(node: TileTree, X: np.ndarray, k: int) -> tuple[np.ndarray, np
     return _blend_multi(len(X), k, weights, results)
 
 
+def _nbytes(tree: TileTree | None) -> int:
+    return 0 if tree is None else int(tree.nbytes)
+
+
 class ClassField:
     """The class GP of a set of hits: tiles of multi-output GPs on the occupancy map's lattice,
     blended as its tiles are; the latent means (the prior ``pi`` added) and variance anywhere.
@@ -473,7 +480,8 @@ class ClassField:
     max_points, split_points, min_tile_size : a tile's cap and its splits
         (:func:`gpom.core.quadtree.build_tile_tree`).
     seed : the seed of the hits' draw priorities.
-    cache : tile GPs kept between queries (least recently used out first).
+    cache : tile GPs kept between queries (least recently used out first), at most
+        :data:`~gpom.core.map_state.CACHE_BYTES` of them.
     """
 
     def __init__(
@@ -507,6 +515,7 @@ class ClassField:
         self.tree = cKDTree(hits.mean) if len(hits) else None
         self.targets = hits.labels - self.prior  # centred: every row sums to 0
         self._trees: OrderedDict[tuple[int, ...], TileTree | None] = OrderedDict()
+        self._bytes = 0
 
     @property
     def n_classes(self) -> int:
@@ -553,9 +562,14 @@ class ClassField:
                 base=base,
             )
         if self.cache > 0:
+            if key in self._trees:
+                self._bytes -= _nbytes(self._trees.pop(key))
             self._trees[key] = found
-            while len(self._trees) > self.cache:
-                self._trees.popitem(last=False)
+            self._bytes += _nbytes(found)
+            while len(self._trees) > self.cache or (
+                self._bytes > CACHE_BYTES and len(self._trees) > 1
+            ):
+                self._bytes -= _nbytes(self._trees.popitem(last=False)[1])
         return found
 
     def latent(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -580,16 +594,17 @@ class ClassField:
 
 
 # -- links ----------------------------------------------------------------------------------
-def _softmax_link(m, rho, prior, beta):
+def _softmax_link(m, share, prior, beta):
     soft = np.exp(log_softmax(beta * m, axis=1))
-    return (1.0 - rho)[:, None] * prior + rho[:, None] * soft
+    return (1.0 - share)[:, None] * prior + share[:, None] * soft
 
 
-def _clip_link(m, rho, prior, lam):
+def _clip_link(m, share, prior, lam):
     q = np.clip(m, 0.0, None)
     s = q.sum(axis=1, keepdims=True)
     q = np.where(s > 0, q / np.where(s > 0, s, 1.0), prior)
-    return (1.0 - lam) * q + lam * prior
+    q = (1.0 - lam) * q + lam * prior
+    return (1.0 - share)[:, None] * prior + share[:, None] * q
 
 
 def _cross_entropy(q: np.ndarray, targets: np.ndarray) -> float:
@@ -609,6 +624,11 @@ class SemanticGPMap:
     classes : the class ids, in category order (column ``k + 1`` of :meth:`predict_proba` is
         ``classes[k]``); None: the ids the scans' labels hold, sorted. Scans with
         ``label_probabilities`` need it unless their labels name every column's class.
+    kernel : the class GP's covariance: None (the default) the occupancy map's fitted kernel,
+        its signal variance learnt within ``variance_bounds``; a kernel: its free
+        hyperparameters learnt from its values (e.g. a squared exponential's length scale).
+    use_probabilities : a scan's ``label_probabilities``, where it has them, are its hits'
+        label vectors (else its labels, one-hot).
     link : ``"softmax"`` or ``"clip"`` (module notes).
     calibrate : fit the link's parameter on held-out scans (the occupancy map's calibration
         folds, :func:`gpom.core.calibration.calibration_folds`; leave-one-out predictions on the
@@ -648,6 +668,8 @@ class SemanticGPMap:
         occupancy: GPOccupancyMap | None = None,
         classes: Sequence[int] | None = None,
         *,
+        kernel: Kernel | None = None,
+        use_probabilities: bool = True,
         link: str = "softmax",
         calibrate: bool = True,
         beta: float = 5.0,
@@ -667,6 +689,8 @@ class SemanticGPMap:
     ) -> None:
         self.occupancy = occupancy
         self.classes = classes
+        self.kernel = kernel
+        self.use_probabilities = use_probabilities
         self.link = link
         self.calibrate = calibrate
         self.beta = beta
@@ -722,7 +746,12 @@ class SemanticGPMap:
         folds = calibration_folds(len(scans)) if self.calibrate else None
         group = np.zeros(len(scans), dtype=np.int64) if folds is None else folds
         sets = hit_labels(
-            scans, self.classes_, merge_resolution=res, anchor=occupancy.anchor_, group=group
+            scans,
+            self.classes_,
+            merge_resolution=res,
+            anchor=occupancy.anchor_,
+            group=group,
+            probabilities=bool(self.use_probabilities),
         )
         hits = merge_hits(sets, res, occupancy.anchor_) if any(map(len, sets)) else None
         if hits is None:
@@ -833,8 +862,11 @@ class SemanticGPMap:
         return regions
 
     def _fit_hyperparameters(self, hits: HitLabels, seed: int) -> None:
-        start = _class_kernel(self.occupancy_.kernel_, self.variance_bounds)
-        start = start.with_theta(np.log([np.clip(0.25, *self.variance_bounds)]))
+        if self.kernel is None:  # the occupancy map's shape, its own variance
+            start = _class_kernel(self.occupancy_.kernel_, self.variance_bounds)
+            start = start.with_theta(np.log([np.clip(0.25, *self.variance_bounds)]))
+        else:
+            start = copy.deepcopy(self.kernel)
         noise = float(self.noise)
         lml = None
         if self.optimize and len(hits) >= 2:
@@ -850,6 +882,8 @@ class SemanticGPMap:
     # -- calibration ------------------------------------------------------------------------
     def _calibrate(self, sets: list[HitLabels], folds: np.ndarray | None, seed: int) -> None:
         self.beta_ = float(self.beta if self.link == "softmax" else self.lam)
+        self.gamma_ = 1.0
+        self.confusion_ = np.eye(self.n_classes_)
         self.calibration_ = "given"
         if not self.calibrate:
             return
@@ -862,10 +896,16 @@ class SemanticGPMap:
             source = "leave-one-out"
         if labelled is None:
             return
-        self.beta_ = self._fit_link(*labelled)
+        self.beta_, self.gamma_ = self._fit_link(*labelled)
         self.calibration_ = source
+        n = len(labelled[2])
         log.info(
-            "class link %s: %.4g (on %d %s hits)", self.link, self.beta_, len(labelled[2]), source
+            "class link %s: %.4g, gamma %.4g (on %d %s hits)",
+            self.link,
+            self.beta_,
+            self.gamma_,
+            n,
+            source,
         )
 
     def _held_out(self, sets: list[HitLabels], n_folds: int, seed: int):
@@ -906,8 +946,11 @@ class SemanticGPMap:
         v0 = float(self.kernel_.diag(np.zeros((1, self.occupancy_.dim_)))[0])
         return np.clip(1.0 - np.asarray(v) / v0, 0.0, 1.0)
 
-    def _fit_link(self, m: np.ndarray, v: np.ndarray, targets: np.ndarray) -> float:
-        from scipy.optimize import minimize_scalar
+    def _fit_link(self, m: np.ndarray, v: np.ndarray, targets: np.ndarray) -> tuple[float, float]:
+        """The link's ``(beta or lam, gamma)`` minimising the cross-entropy of ``targets``
+        (through the labels' confusion, with ``label_noise``) at latent means ``m`` and
+        variances ``v``."""
+        from scipy.optimize import minimize
 
         rho, prior = self._rho(v), self.prior_
         k = prior.size
@@ -921,15 +964,24 @@ class SemanticGPMap:
                 )
         self.confusion_ = confusion
         if self.link == "softmax":
-            bounds, link = _BETA_BOUNDS, _softmax_link
+            first, link, starts = _BETA_BOUNDS, _softmax_link, (5.0, 20.0, 2.0)
         else:
-            bounds, link = _LAMBDA_BOUNDS, _clip_link
+            first, link, starts = _LAMBDA_BOUNDS, _clip_link, (0.01, 0.1, 1e-4)
+        bounds = np.log([first, _GAMMA_BOUNDS])
+
+        n = len(targets)
 
         def objective(t):
-            return _cross_entropy(link(m, rho, prior, np.exp(t)) @ confusion, targets)
+            share = rho ** np.exp(t[1])
+            ce = _cross_entropy(link(m, share, prior, np.exp(t[0])) @ confusion, targets)
+            return ce + 0.5 * t[1] ** 2 / n  # gamma's log-normal prior: 1 unless data say
 
-        res = minimize_scalar(objective, bounds=tuple(np.log(bounds)), method="bounded")
-        return float(np.exp(res.x))
+        found = [
+            minimize(objective, np.log([a, g]), method="Nelder-Mead", bounds=bounds)
+            for a, g in zip(starts, (1.0, 0.3, 0.05), strict=True)
+        ]
+        best = min(found, key=lambda r: r.fun)
+        return float(np.exp(best.x[0])), float(np.exp(best.x[1]))
 
     # -- prediction -------------------------------------------------------------------------
     def _check_fitted(self) -> None:
@@ -960,11 +1012,11 @@ class SemanticGPMap:
         """``P(k | occupied)`` ``[M, K]`` (rows sum to 1) from the class GP's latent means
         ``[M, K]`` and variance ``[M]`` (:meth:`predict_class_latent`), through the link."""
         self._check_fitted()
-        rho = self._rho(var)
+        share = self._rho(var) ** self.gamma_
         if self.link == "softmax":
-            q = _softmax_link(np.asarray(mean), rho, self.prior_, self.beta_)
+            q = _softmax_link(np.asarray(mean), share, self.prior_, self.beta_)
         else:
-            q = _clip_link(np.asarray(mean), rho, self.prior_, self.beta_)
+            q = _clip_link(np.asarray(mean), share, self.prior_, self.beta_)
         return q / q.sum(axis=1, keepdims=True)
 
     def class_variance(self, q: np.ndarray, var: np.ndarray) -> np.ndarray:

@@ -35,11 +35,11 @@ def write_octree(out: str | Path, grid: OccupancyGrid | BlockGrid) -> list[Path]
     tree = octomap.OcTree(float(grid.resolution))
     tree.setClampingThresMin(CLAMP)
     tree.setClampingThresMax(1.0 - CLAMP)
-    centres, p, _ = grid.voxels((0, 1))
-    p = np.clip(p, CLAMP, 1.0 - CLAMP)
-    log_odds = np.log(p / (1.0 - p))
-    for c, v in zip(centres.tolist(), log_odds.tolist(), strict=True):
-        tree.updateNode(c, float(v), True)
+    for centres, p, _ in grid.voxel_chunks((0, 1)):  # a piece at a time: bounded memory
+        p = np.clip(p, CLAMP, 1.0 - CLAMP)
+        log_odds = np.log(p / (1.0 - p))
+        for c, v in zip(centres.tolist(), log_odds.tolist(), strict=True):
+            tree.updateNode(c, float(v), True)
     tree.updateInnerOccupancy()
     paths = []
     for name, write in (("map.ot", tree.write), ("map.bt", tree.writeBinary)):

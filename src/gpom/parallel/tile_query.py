@@ -53,10 +53,6 @@ DENSE_CELLS_3D = 30_000_000
 """A 3-D grid of at most this many voxels is returned dense (:class:`OccupancyGrid`, about
 0.75 GB at this size); a larger one as the blocks its data inform (:class:`BlockGrid`)."""
 
-BLOCK_VOXELS = 16
-"""Voxels along a :class:`BlockGrid` block's side when the model has no tiles (else a tile's
-side)."""
-
 
 def _query(
     model: Any,
@@ -245,7 +241,8 @@ def predict_grid(
     boxes = _boxes(shape, resolution, float(getattr(model, "tile_size", 0.0) or 0.0))
     # a 3-D raster computes only the voxels a tile with data takes part of: the rest is the
     # prior (most of a LiDAR sequence's box lies beyond its long returns' few rays)
-    skip = len(shape) == 3 and hasattr(model, "informed")
+    tile = float(getattr(model, "tile_size", 0.0) or 0.0)
+    skip = len(shape) == 3 and hasattr(model, "informed") and tile > 0
     computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed (bits)
     counted = 0
 
@@ -267,16 +264,16 @@ def predict_grid(
                 computed[b] = np.packbits(mask)  # a bit a voxel until the band is in
                 nonlocal counted
                 counted += int(mask.sum())
+                wanted.update(_box_blocks(box, mask, shape, side))
                 return pts[mask]
             return pts[np.unpackbits(computed[b], count=len(pts)).astype(bool)]
 
         return points
 
-    blocks: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
-    if skip:  # kept as blocks: those with an informed voxel
-        side = _block_side(resolution, float(getattr(model, "tile_size", 0.0) or 0.0))
-        prior = prior_variance(model)
-    else:
+    wanted: set[tuple[int, int, int]] = set()  # the blocks with a computed voxel
+    kept: dict = {}  # their arrays, made once every band is counted
+    side = max(1, int(np.ceil(tile / resolution - 1e-9))) if tile > 0 else 0  # a tile's voxels
+    if not skip:
         mean, var = np.empty(shape), np.empty(shape)
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
@@ -285,10 +282,12 @@ def predict_grid(
         if not skip:
             mean[box], var[box] = m.reshape(size), v.reshape(size)
             return
+        if not kept:
+            kept.update(_block_arrays(model, sorted(wanted), side, thresholds))
         mask = np.unpackbits(computed.pop(b), count=int(np.prod(size))).astype(bool)
-        full_m, full_v = np.zeros(mask.size), np.full(mask.size, prior)
+        full_m, full_v = np.zeros(mask.size), np.full(mask.size, kept["outside"][1])
         full_m[mask], full_v[mask] = m, v
-        _cut_blocks(box, size, side, full_m, full_v, mask, prior, blocks)
+        _fill_blocks(model, box, size, side, full_m, full_v, mask, kept, thresholds)
 
     store = None
     if tile_dir is not None:
@@ -318,42 +317,82 @@ def predict_grid(
             mean.ravel(), var.ravel(), shape, origin, resolution, thresholds, info
         )
     info["computed_cells"] = counted
-    keys = sorted(blocks)
-    index = np.array(keys, dtype=np.int64).reshape(-1, 3)
-    cube = (len(keys), side, side, side)
-    block_mean = np.empty(cube)
-    block_var = np.empty(cube)
-    for r, key in enumerate(keys):
-        block_mean[r], block_var[r] = blocks.pop(key)
-    grid = model.blocks_from_latent(
-        index, block_mean, block_var, shape, origin, resolution, thresholds, info
+    if not kept:  # no band finished: no block
+        kept.update(_block_arrays(model, sorted(wanted), side, thresholds))
+    grid = BlockGrid(
+        blocks=kept["blocks"],
+        probability=kept["probability"],
+        variance=kept["variance"],
+        mean=kept["mean"],
+        classes=kept["classes"],
+        shape=tuple(int(n) for n in shape),
+        origin=np.asarray(origin, dtype=float),
+        resolution=float(resolution),
+        thresholds=kept["thresholds"],
+        outside=kept["outside"],
+        info=info,
     )
     limit = DENSE_CELLS_3D if dense_cells is None else int(dense_cells)
     return grid.to_dense() if grid.cells <= limit else grid
 
 
-def _block_side(resolution: float, tile_size: float) -> int:
-    """Voxels along a block's side: a tile's (:data:`BLOCK_VOXELS` without tiles)."""
-    if tile_size > 0:
-        return max(1, int(np.ceil(tile_size / resolution - 1e-9)))
-    return BLOCK_VOXELS
+def _box_blocks(
+    box: tuple[slice, ...], mask: np.ndarray, shape: tuple[int, ...], side: int
+) -> set[tuple[int, int, int]]:
+    """The blocks (indices along z, y, x) of a box with a computed voxel (``mask``, flat in the
+    box's order)."""
+    size = tuple(len(range(*sl.indices(n))) for sl, n in zip(box, shape, strict=True))
+    k = mask.reshape(size)
+    start = [sl.start for sl in box]
+    found = set()
+    for z in range(0, size[0], side):
+        for y in range(0, size[1], side):
+            for x in range(0, size[2], side):
+                if k[z : z + side, y : y + side, x : x + side].any():
+                    found.add(tuple((s + o) // side for s, o in zip(start, (z, y, x), strict=True)))
+    return found
 
 
-def _cut_blocks(
+def _block_arrays(model: Any, keys: list, side: int, thresholds) -> dict:
+    """The arrays of the blocks ``keys`` (sorted), the prior in every voxel, and the prior's
+    ``outside`` values (probability, variance, mean, class)."""
+    if thresholds is None:
+        thresholds = (model.free_threshold, model.occupied_threshold)
+    thresholds = (float(thresholds[0]), float(thresholds[1]))
+    prior = np.array([prior_variance(model)])
+    p0 = model.proba_from_latent(np.zeros(1), prior)
+    c0 = model.classes_from_latent(np.zeros(1), prior, thresholds)
+    cube = (len(keys), side, side, side)
+    return dict(
+        blocks=np.array(keys, dtype=np.int64).reshape(-1, 3),
+        rows={key: r for r, key in enumerate(keys)},
+        probability=np.full(cube, p0[0]),
+        variance=np.full(cube, prior[0]),
+        mean=np.zeros(cube),
+        classes=np.full(cube, c0[0], dtype=c0.dtype),
+        outside=(float(p0[0]), float(prior[0]), 0.0, int(c0[0])),
+        thresholds=thresholds,
+    )
+
+
+def _fill_blocks(
+    model: Any,
     box: tuple[slice, ...],
     size: tuple[int, ...],
     side: int,
     mean: np.ndarray,
     var: np.ndarray,
     mask: np.ndarray,
-    prior: float,
-    blocks: dict,
+    kept: dict,
+    thresholds,
 ) -> None:
-    """Keep the blocks of a computed box (its latent ``mean``, ``var`` and which voxels were
-    ``mask`` computed, flat in the box's order) that hold a computed voxel, each ``[side] * 3``
-    with the prior beyond the grid's edge, in ``blocks[(bz, by, bx)]``."""
+    """Write a computed box (its latent ``mean``, ``var`` and which voxels were computed,
+    ``mask``, flat in the box's order) into its blocks of ``kept``: the latent values, the
+    probability and the classes of each block with a computed voxel (the prior beyond the
+    grid's edge)."""
     m, v, k = (a.reshape(size) for a in (mean, var, mask))
     start = [sl.start for sl in box]
+    rows = []
     for z in range(0, size[0], side):
         for y in range(0, size[1], side):
             for x in range(0, size[2], side):
@@ -361,11 +400,16 @@ def _cut_blocks(
                 if not k[part].any():
                     continue
                 key = tuple((s + o) // side for s, o in zip(start, (z, y, x), strict=True))
-                bm, bv = np.zeros((side,) * 3), np.full((side,) * 3, prior)
+                r = kept["rows"][key]
                 n = k[part].shape
-                bm[: n[0], : n[1], : n[2]] = m[part]
-                bv[: n[0], : n[1], : n[2]] = v[part]
-                blocks[key] = (bm, bv)
+                kept["mean"][r, : n[0], : n[1], : n[2]] = m[part]
+                kept["variance"][r, : n[0], : n[1], : n[2]] = v[part]
+                rows.append(r)
+    if rows:
+        rows = np.array(rows)
+        bm, bv = kept["mean"][rows], kept["variance"][rows]
+        kept["probability"][rows] = model.proba_from_latent(bm, bv)
+        kept["classes"][rows] = model.classes_from_latent(bm, bv, kept["thresholds"])
 
 
 def _boxes(shape: tuple[int, ...], resolution: float, tile_size: float) -> list[tuple[slice, ...]]:
