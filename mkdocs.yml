@@ -66,6 +66,7 @@ nav:
       - Quadrature: quadrature.md
       - Dense logs and split tiles: dense.md
       - How a map grows: growth.md
+      - "Semantic maps: classes anywhere": semantic.md
   - Benchmarks: benchmarks.md
   - API reference:
       - api/index.md

@@ -190,14 +190,15 @@ def test_a_large_3d_map_is_kept_as_blocks_and_written_as_the_dense_one(
     stored = load_npz(b / "map.npz")
     assert isinstance(stored, BlockGrid) and stored.cells == dense.grid.cells
     back, want = stored.to_dense(), load_npz(a / "map.npz")
-    for name in ("probability", "variance", "mean", "classes"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(want, name))
+    for name in ("probability", "variance", "mean"):  # float32 blocks
+        np.testing.assert_allclose(getattr(back, name), getattr(want, name), rtol=2e-7, atol=1e-12)
+    np.testing.assert_array_equal(back.classes, want.classes)
     assert (b / "slices.png").stat().st_size > 0 and (b / "voxels.png").stat().st_size > 0
-    pa, pb = read_ply(a / "occupied.ply"), read_ply(b / "occupied.ply")
+    pa, pb = read_ply(a / "occupied.ply"), read_ply(b / "occupied.ply")  # float32 fields
     assert len(pb) == len(pa) > 0
-    np.testing.assert_array_equal(
-        np.sort(pb, order=["x", "y", "z"]), np.sort(pa, order=["x", "y", "z"])
-    )
+    pa, pb = np.sort(pa, order=["x", "y", "z"]), np.sort(pb, order=["x", "y", "z"])
+    for name in pa.dtype.names:
+        np.testing.assert_allclose(pb[name], pa[name], rtol=2e-7)
     ma, mb = surface_mesh(want), surface_mesh(stored)
     assert len(mb.faces) == len(ma.faces) > 0 and mb.area == pytest.approx(ma.area, rel=1e-6)
     ta, tb = (octomap.OcTree.read(str(d / "map.ot").encode()) for d in (a, b))

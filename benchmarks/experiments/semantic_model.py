@@ -24,7 +24,8 @@ Scored (``gpom.evaluation.semantic``): mIoU, accuracy, NLL of the true class, to
 Maps: the semantic GP as it comes (one-hot labels, the softmax link calibrated on held-out
 scans through the labels' confusion), the same with the labels' noise left out of the
 calibration, and with the network's probabilities as the label vectors; with ``--variants``
-also the clip link, the softmax link uncalibrated at ``beta = 5`` and a class GP with its own
+also ``gamma`` fixed at 1 and free in [0.01, 100] (``gpom.core.semantic.GAMMA_BOUNDS``), the
+clip link, the softmax link uncalibrated at ``beta = 5`` and a class GP with its own
 squared-exponential kernel; S-BKI at ``ell`` 0.3, 0.5, 1.0 m and S-CSM (free points every cell),
 on the cells' resolution. The occupancy map is fitted once and shared by the GP's rows.
 
@@ -42,6 +43,7 @@ import numpy as np
 from scipy import ndimage
 
 from gpom.baselines.semantic import SemanticBKIBaseline, SemanticCSMBaseline
+from gpom.core import semantic
 from gpom.core.geometry import beam_points
 from gpom.core.grid import grid_points
 from gpom.core.mapper import GPOccupancyMap
@@ -286,13 +288,21 @@ def run_scene(scene: Scene, gp_variants: bool = True) -> list[tuple[str, dict, f
     if gp_variants:
         se = SquaredExponentialKernel(0.25, 0.3, (1e-3, 100.0), (0.05, 3.0))
         variants += [
+            ("GP, gamma fixed at 1", {**one_hot, "gamma_bounds": (1.0, 1.0)}),
+            ("GP, gamma free in [0.01, 100]", {**one_hot, "gamma_bounds": (0.01, 100.0)}),
             ("GP, clip link", {**one_hot, "link": "clip"}),
             ("GP, beta 5 (uncalibrated)", {**one_hot, "calibrate": False}),
             ("GP, own SE kernel", {**one_hot, "kernel": se}),
         ]
     for k_variant, (name, kw) in enumerate(variants):
         t = time.perf_counter()
-        model = SemanticGPMap(occ, **{"classes": scene.classes, **kw}).fit(train)
+        kw = dict(kw)
+        bounds = kw.pop("gamma_bounds", semantic.GAMMA_BOUNDS)
+        kept, semantic.GAMMA_BOUNDS = semantic.GAMMA_BOUNDS, bounds
+        try:
+            model = SemanticGPMap(occ, **{"classes": scene.classes, **kw}).fit(train)
+        finally:
+            semantic.GAMMA_BOUNDS = kept
         fit_s = time.perf_counter() - t
         print(
             f"    {name}: {model.kernel_}, noise {model.noise_:.3f}, link {model.beta_:.3g} "

@@ -119,11 +119,13 @@ def test_a_point_query_is_the_same_point_in_a_batch(walls, fitted):
     order = np.random.default_rng(2).permutation(len(X))
     shuffled = fresh.predict_proba(X[order])
     np.testing.assert_allclose(shuffled, batch[0][order], rtol=0, atol=1e-12)
-    # the scans in another order: the same hits, the same map
+    # the scans in another order: the same hits, the same class GP (the link's calibration
+    # depends on which scans are held out, and so on their order)
     again = SemanticGPMap(fitted.occupancy_).fit(walls[::-1])
-    np.testing.assert_allclose(
-        again.predict_class_proba(X), fitted.predict_class_proba(X), atol=1e-9
-    )
+    for got, want in zip(
+        again.predict_class_latent(X), fitted.predict_class_latent(X), strict=True
+    ):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 
 
 def test_a_fitted_occupancy_map_is_used_as_it_is(walls, fitted):
@@ -255,3 +257,19 @@ def test_the_occupancy_variance_is_the_probit_s_over_the_latent_gaussian(offset,
     p = ndtr((f - offset) / scale) if scale > 0 else (f > offset).astype(float)
     np.testing.assert_allclose(p.mean(axis=0), plsc.predict_proba(mean, var), atol=3e-3)
     np.testing.assert_allclose(got, p.var(axis=0), atol=3e-3)
+
+
+def test_the_class_gp_s_likelihood_sums_its_outputs():
+    from gpom.core.gp import log_marginal_likelihood
+    from gpom.core.semantic import _multi_output_lml
+    from gpom.kernels import NeuralNetworkKernel
+
+    kernel = NeuralNetworkKernel(0.3, 10.0, 0.2, (1e-3, 10.0), "fixed", "fixed")
+    rng = np.random.default_rng(0)
+    mu = rng.uniform(-1, 1, (25, 2))
+    S = np.zeros((25, 2, 2))
+    Y = rng.normal(size=(25, 3))
+    lml, grad = _multi_output_lml(kernel, 0.2, mu, S, Y, None, True)
+    parts = [log_marginal_likelihood(kernel, 0.2, mu, S, y, eval_gradient=True) for y in Y.T]
+    np.testing.assert_allclose(lml, sum(p[0] for p in parts), rtol=1e-10)
+    np.testing.assert_allclose(grad, sum(p[1] for p in parts), rtol=1e-8)

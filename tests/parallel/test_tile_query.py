@@ -144,8 +144,9 @@ def test_3d_bands_are_boxes_one_tile_thick_covering_the_grid_once():
 
 def test_a_large_3d_raster_is_kept_as_the_blocks_its_data_inform():
     """Over ``dense_cells`` voxels the raster is a BlockGrid holding only the blocks with an
-    informed voxel; densified it is the dense raster, bit for bit, and its lookups, layers,
-    voxels and class counts are the dense grid's."""
+    informed voxel, in float32; densified it is the dense raster to float32's rounding (the
+    classes exactly: they are made before the rounding), and its lookups, layers, voxels and
+    class counts are the dense grid's."""
     from gpom import GPOccupancyMap
     from gpom.core.grid import BlockGrid, OccupancyGrid
     from scenes import cube_room_scans
@@ -157,27 +158,33 @@ def test_a_large_3d_raster_is_kept_as_the_blocks_its_data_inform():
     dense = predict_grid(m, bounds, 0.25)
     sparse = predict_grid(m, bounds, 0.25, dense_cells=0)
     assert isinstance(dense, OccupancyGrid) and isinstance(sparse, BlockGrid)
+    assert dense.probability.dtype == np.float64 and sparse.probability.dtype == np.float32
     assert sparse.block == 8 and sparse.shape == dense.shape and sparse.cells == dense.cells
     assert 0 < sparse.stored_cells < 0.8 * sparse.cells  # the blocks beside the room are left out
+
+    def close(a, b):
+        np.testing.assert_allclose(a, b, rtol=2e-7, atol=1e-12)
+
     back = sparse.to_dense()
-    for name in ("mean", "variance", "probability", "classes"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(dense, name))
+    for name in ("mean", "variance", "probability"):
+        close(getattr(back, name), getattr(dense, name))
+    np.testing.assert_array_equal(back.classes, dense.classes)
     assert back.extent == dense.extent
     rng = np.random.default_rng(0)
     lo, hi = np.array(bounds[:3]) - 1.0, np.array(bounds[3:]) + 1.0  # some outside the grid
     pts = rng.uniform(lo, hi, size=(5000, 3))
-    np.testing.assert_array_equal(sparse.probability_at(pts), dense.probability_at(pts))
+    close(sparse.probability_at(pts), dense.probability_at(pts))
     np.testing.assert_array_equal(sparse.class_counts(), dense.class_counts())
     for k in (0, 7, 8, dense.shape[0] - 1):
         for a, b in zip(sparse.layer_arrays(k), dense.layer_arrays(k), strict=True):
-            np.testing.assert_array_equal(a, b)
+            close(a, b)
     for classes in ((1,), (0, 1)):
         got, want = sparse.voxels(classes), dense.voxels(classes)
         order = np.lexsort(got[0].T)
         ref = np.lexsort(want[0].T)
         for a, b in zip(got, want, strict=True):
-            np.testing.assert_allclose(a[order], b[ref], rtol=0, atol=1e-12)
-    assert sparse.max_variance == dense.max_variance
+            close(a[order], b[ref])
+    close(sparse.max_variance, dense.max_variance)
     for grid in (sparse, dense):  # in pieces (a writer's memory): the same voxels, in order
         whole = grid.voxels((0, 1))
         pieces = list(grid.voxel_chunks((0, 1), size=1000))

@@ -20,18 +20,28 @@ The model factors the joint as ``P(k | x) = P(occupied | x) P(k | occupied, x)``
   latent means sum to 1 at every point.
 
 The latent means ``m [K]`` and the latent variance ``v`` (one for every output: they share the
-kernel and the inputs) become a distribution over the classes through a link calibrated on scans
-the class GP did not see (the occupancy map's held-out scans, :mod:`gpom.core.calibration`):
+kernel and the inputs) become a distribution over the classes through a link, with
+``rho = clip(1 - v / v0, 0, 1)`` the share of the prior variance ``v0`` the hits near the point
+explain and ``s = rho^gamma``:
 
-* ``"softmax"`` (the default): ``q = (1 - rho) pi + rho softmax(beta m)``, ``beta`` fitted by the
-  cross-entropy of the held-out scans' hit labels, ``rho = clip(1 - v / v0, 0, 1)`` the share of
-  the prior variance ``v0`` the data explain: the prior where no hit is near;
-* ``"clip"``: ``q = (1 - lam) max(m, 0) / sum(max(m, 0)) + lam pi``, the mixing weight ``lam``
-  fitted alike.
+* ``"softmax"`` (the default): ``q = (1 - s) pi + s softmax(beta m)``: the prior where no hit
+  is near, the class GP's decision, as sharp as ``beta`` says, where they are;
+* ``"clip"``: ``q = (1 - s) pi + s ((1 - lam) max(m, 0) / sum(max(m, 0)) + lam pi)``.
 
-The calibration targets are the held-out scans' labels, as the data give them: with noisy
-labels, ``q`` says how often the next scan's label would be each class, not how often the world
-is (``docs/semantic.md``).
+``beta`` (or ``lam``) and ``gamma`` are fitted on scans a second class GP did not see (the
+occupancy map's calibration folds, :func:`gpom.core.calibration.calibration_folds`; the fit
+windows' leave-one-out predictions for fewer than four scans): they minimise the cross-entropy
+of the held-out scans' hit labels. Those labels are noisy (a network's), so with ``label_noise``
+(the default) the link's ``q`` is the distribution of the *true* class and a held-out label is
+drawn from it through the labels' confusion ``C`` (``P(label l | class k) = C[k, l]``),
+estimated on the same held-out hits: row ``k`` the mean label vector of the hits the class GP
+decides are ``k`` (:data:`CONFUSION_COUNT` of the identity added). The fit minimises the
+cross-entropy of ``q C`` (the "forward correction" of learning with noisy labels); without it,
+``q`` would say how often the next label is each class, and a map that has seen a wall a
+hundred times would still say 85 % wall where the labels are 15 % wrong. ``gamma`` lies in
+``(0, 1]``, with a log-normal prior (unit spread) about 1: the fit may trust the class GP
+farther from its hits than ``rho`` says, where held-out hits show it right there, and stays at
+1 where they cannot tell (``docs/semantic.md``).
 
 Variances: the class probabilities are a moment-matched Dirichlet, mean ``q`` and total
 variance the GP's ``K v``, so ``Var[q_k] = q_k (1 - q_k) / (a0 + 1)`` with
@@ -70,6 +80,7 @@ from gpom.utils.processes import single_blas_thread
 __all__ = [
     "CALIBRATION_HITS",
     "CONFUSION_COUNT",
+    "GAMMA_BOUNDS",
     "LINKS",
     "PRIOR_COUNT",
     "ClassField",
@@ -98,10 +109,13 @@ PRIOR_COUNT = 1.0
 #: few held-out hits keeps its labels as they are).
 CONFUSION_COUNT = 10.0
 #: The link's parameters are searched within these bounds: ``beta`` of the softmax, ``lam`` of the
-#: clip, and ``gamma``, the power of the data's share ``rho``.
+#: clip ...
 _BETA_BOUNDS = (1e-2, 1e3)
 _LAMBDA_BOUNDS = (1e-6, 1.0)
-_GAMMA_BOUNDS = (1e-2, 1.0)
+#: ... and ``gamma``, the power of the data's share ``rho``: at most 1, trusting the class GP at
+#: least as far from its hits as its variance says (``docs/semantic.md``: free above 1, the floor
+#: plan's fit distrusted it and lost 2.4 points of held-out mIoU).
+GAMMA_BOUNDS = (1e-2, 1.0)
 
 
 # -- the hits and their label vectors -------------------------------------------------------
@@ -630,11 +644,14 @@ class SemanticGPMap:
     use_probabilities : a scan's ``label_probabilities``, where it has them, are its hits'
         label vectors (else its labels, one-hot).
     link : ``"softmax"`` or ``"clip"`` (module notes).
-    calibrate : fit the link's parameter on held-out scans (the occupancy map's calibration
+    calibrate : fit the link's parameters on held-out scans (the occupancy map's calibration
         folds, :func:`gpom.core.calibration.calibration_folds`; leave-one-out predictions on the
         fit windows with fewer than four scans); False: ``beta`` (softmax) or ``lam`` (clip)
         as given.
-    beta, lam : the link's parameter when not calibrated.
+    beta, lam : the link's parameter when not calibrated (``gamma`` 1).
+    label_noise : calibrate through the labels' confusion, estimated on the held-out hits
+        (module notes): ``P(k | occupied)`` is then the true class's probability, not the next
+        label's.
     noise, noise_bounds : the class GP's noise standard deviation (of a label vector's entry)
         and its bounds, or ``"fixed"``.
     variance_bounds : bounds of the class GP's signal variance; the kernel's other
@@ -658,8 +675,10 @@ class SemanticGPMap:
     hits_ : the merged hits (:class:`HitLabels`).
     kernel_, noise_ : the class GP's covariance and noise (``log_marginal_likelihood_`` their
         fit's).
-    beta_ : the link's parameter (``beta`` or ``lam``); ``calibration_`` what it was fitted on:
-        ``"held-out"``, ``"leave-one-out"`` or ``"given"``.
+    beta_, gamma_ : the link's parameters (``beta`` or ``lam``, and ``gamma``; module notes);
+        ``calibration_`` what they were fitted on: ``"held-out"``, ``"leave-one-out"`` or
+        ``"given"``; ``confusion_`` the labels' confusion ``[K, K]`` estimated there (the
+        identity without ``label_noise`` or calibration).
     field_ : the class GP (:class:`ClassField`).
     """
 
@@ -804,7 +823,7 @@ class SemanticGPMap:
         widths = {
             s.label_probabilities.shape[1] for s in scans if s.label_probabilities is not None
         }
-        if widths and widths != {classes.size}:
+        if self.use_probabilities and widths and widths != {classes.size}:
             raise InputError(
                 f"scans: label_probabilities have {sorted(widths)} columns and the labels name "
                 f"{classes.size} classes ({classes.tolist()}): give classes="
@@ -967,7 +986,7 @@ class SemanticGPMap:
             first, link, starts = _BETA_BOUNDS, _softmax_link, (5.0, 20.0, 2.0)
         else:
             first, link, starts = _LAMBDA_BOUNDS, _clip_link, (0.01, 0.1, 1e-4)
-        bounds = np.log([first, _GAMMA_BOUNDS])
+        bounds = np.log([first, GAMMA_BOUNDS])
 
         n = len(targets)
 
@@ -977,7 +996,12 @@ class SemanticGPMap:
             return ce + 0.5 * t[1] ** 2 / n  # gamma's log-normal prior: 1 unless data say
 
         found = [
-            minimize(objective, np.log([a, g]), method="Nelder-Mead", bounds=bounds)
+            minimize(
+                objective,
+                np.clip(np.log([a, g]), bounds[:, 0], bounds[:, 1]),
+                method="Nelder-Mead",
+                bounds=bounds,
+            )
             for a, g in zip(starts, (1.0, 0.3, 0.05), strict=True)
         ]
         best = min(found, key=lambda r: r.fun)

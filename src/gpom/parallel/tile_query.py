@@ -50,8 +50,9 @@ BAND_CELLS_3D = 4_000_000
 :data:`BAND_CELLS` for planar grids."""
 
 DENSE_CELLS_3D = 30_000_000
-"""A 3-D grid of at most this many voxels is returned dense (:class:`OccupancyGrid`, about
-0.75 GB at this size); a larger one as the blocks its data inform (:class:`BlockGrid`)."""
+"""A 3-D grid of at most this many voxels is returned dense (:class:`OccupancyGrid`, float64,
+about 0.75 GB at this size); a larger one as the blocks its data inform (:class:`BlockGrid`,
+float32)."""
 
 
 def _query(
@@ -275,6 +276,9 @@ def predict_grid(
     side = max(1, int(np.ceil(tile / resolution - 1e-9))) if tile > 0 else 0  # a tile's voxels
     if not skip:
         mean, var = np.empty(shape), np.empty(shape)
+    limit = DENSE_CELLS_3D if dense_cells is None else int(dense_cells)
+    # a map returned dense keeps float64, as the planar grids; a large one float32 blocks
+    dtype = np.float64 if int(np.prod(shape)) <= limit else np.float32
 
     def finish(b: int, m: np.ndarray, v: np.ndarray) -> None:
         box = boxes[b]
@@ -283,7 +287,7 @@ def predict_grid(
             mean[box], var[box] = m.reshape(size), v.reshape(size)
             return
         if not kept:
-            kept.update(_block_arrays(model, sorted(wanted), side, thresholds))
+            kept.update(_block_arrays(model, sorted(wanted), side, thresholds, dtype))
         mask = np.unpackbits(computed.pop(b), count=int(np.prod(size))).astype(bool)
         full_m, full_v = np.zeros(mask.size), np.full(mask.size, kept["outside"][1])
         full_m[mask], full_v[mask] = m, v
@@ -318,7 +322,7 @@ def predict_grid(
         )
     info["computed_cells"] = counted
     if not kept:  # no band finished: no block
-        kept.update(_block_arrays(model, sorted(wanted), side, thresholds))
+        kept.update(_block_arrays(model, sorted(wanted), side, thresholds, dtype))
     grid = BlockGrid(
         blocks=kept["blocks"],
         probability=kept["probability"],
@@ -332,7 +336,6 @@ def predict_grid(
         outside=kept["outside"],
         info=info,
     )
-    limit = DENSE_CELLS_3D if dense_cells is None else int(dense_cells)
     return grid.to_dense() if grid.cells <= limit else grid
 
 
@@ -353,9 +356,9 @@ def _box_blocks(
     return found
 
 
-def _block_arrays(model: Any, keys: list, side: int, thresholds) -> dict:
-    """The arrays of the blocks ``keys`` (sorted), the prior in every voxel, and the prior's
-    ``outside`` values (probability, variance, mean, class)."""
+def _block_arrays(model: Any, keys: list, side: int, thresholds, dtype=np.float64) -> dict:
+    """The arrays of the blocks ``keys`` (sorted; values in ``dtype``), the prior in every
+    voxel, and the prior's ``outside`` values (probability, variance, mean, class)."""
     if thresholds is None:
         thresholds = (model.free_threshold, model.occupied_threshold)
     thresholds = (float(thresholds[0]), float(thresholds[1]))
@@ -366,9 +369,9 @@ def _block_arrays(model: Any, keys: list, side: int, thresholds) -> dict:
     return dict(
         blocks=np.array(keys, dtype=np.int64).reshape(-1, 3),
         rows={key: r for r, key in enumerate(keys)},
-        probability=np.full(cube, p0[0]),
-        variance=np.full(cube, prior[0]),
-        mean=np.zeros(cube),
+        probability=np.full(cube, p0[0], dtype=dtype),
+        variance=np.full(cube, prior[0], dtype=dtype),
+        mean=np.zeros(cube, dtype=dtype),
         classes=np.full(cube, c0[0], dtype=c0.dtype),
         outside=(float(p0[0]), float(prior[0]), 0.0, int(c0[0])),
         thresholds=thresholds,
@@ -389,10 +392,11 @@ def _fill_blocks(
     """Write a computed box (its latent ``mean``, ``var`` and which voxels were computed,
     ``mask``, flat in the box's order) into its blocks of ``kept``: the latent values, the
     probability and the classes of each block with a computed voxel (the prior beyond the
-    grid's edge)."""
+    grid's edge), the probability and classes from the latent values before any rounding to
+    the blocks' type."""
     m, v, k = (a.reshape(size) for a in (mean, var, mask))
     start = [sl.start for sl in box]
-    rows = []
+    rows, parts = [], []
     for z in range(0, size[0], side):
         for y in range(0, size[1], side):
             for x in range(0, size[2], side):
@@ -402,12 +406,16 @@ def _fill_blocks(
                 key = tuple((s + o) // side for s, o in zip(start, (z, y, x), strict=True))
                 r = kept["rows"][key]
                 n = k[part].shape
-                kept["mean"][r, : n[0], : n[1], : n[2]] = m[part]
-                kept["variance"][r, : n[0], : n[1], : n[2]] = v[part]
+                bm = np.zeros((side,) * 3)
+                bv = np.full((side,) * 3, kept["outside"][1])
+                bm[: n[0], : n[1], : n[2]] = m[part]
+                bv[: n[0], : n[1], : n[2]] = v[part]
                 rows.append(r)
+                parts.append((bm, bv))
     if rows:
         rows = np.array(rows)
-        bm, bv = kept["mean"][rows], kept["variance"][rows]
+        bm, bv = np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts])
+        kept["mean"][rows], kept["variance"][rows] = bm, bv
         kept["probability"][rows] = model.proba_from_latent(bm, bv)
         kept["classes"][rows] = model.classes_from_latent(bm, bv, kept["thresholds"])
 
