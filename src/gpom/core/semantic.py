@@ -114,7 +114,7 @@ _BETA_BOUNDS = (1e-2, 1e3)
 _LAMBDA_BOUNDS = (1e-6, 1.0)
 #: ... and ``gamma``, the power of the data's share ``rho``: at most 1, trusting the class GP at
 #: least as far from its hits as its variance says (``docs/semantic.md``: free above 1, the floor
-#: plan's fit distrusted it and lost 2.4 points of held-out mIoU).
+#: plan's fit distrusted it and lost 2.2 points of held-out mIoU).
 GAMMA_BOUNDS = (1e-2, 1.0)
 
 
