@@ -66,8 +66,9 @@ logger = logging.getLogger(__name__)
 Progress = Callable[[str, int, int | None], None]
 """``progress(stage, done, total)``: stages ``read``, ``poses``, ``training`` (scans turned
 into training points), ``fit`` (the rest of the fit), ``tiles``, ``write`` and, with
-``hold_out``, ``score`` (``training`` counts scans, ``tiles`` and ``score`` count tiles; the
-others report ``(0, 1)`` when they start and ``(1, 1)`` when they end)."""
+``hold_out``, ``score``, and for labelled scans ``semantic`` (``training`` counts scans,
+``tiles`` and ``score`` count tiles; the others report ``(0, 1)`` when they start and ``(1, 1)``
+when they end)."""
 
 _MODEL_CACHE = "model.gpom"
 _OLD_MODEL_CACHE = "model.pkl"  # an earlier gpom's, left by a run it did not finish
@@ -84,6 +85,8 @@ class MapResult:
     counts: dict[str, Any] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
     resumed: bool = False
+    semantic: Any = None
+    """The semantic map (:class:`gpom.io.semantic.SemanticRaster`) where the run made one."""
 
     def summary(self) -> dict[str, Any]:
         """Plain data for ``summary.json`` and the closing lines of the CLI."""
@@ -110,11 +113,20 @@ class MapResult:
                 "thresholds": list(g.thresholds),
             },
             "classes": share,
+            **({"semantic": _semantic_summary(self.semantic)} if self.semantic is not None else {}),
             "tiles": info,
             "model_reused": self.resumed,
             "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
             "files": {k: [p.name for p in v] for k, v in self.files.items()},
         }
+
+
+def _semantic_summary(raster: Any) -> dict[str, Any]:
+    return {
+        "class_ids": [int(c) for c in raster.class_ids],
+        "class_names": list(raster.class_names),
+        "shares": raster.shares(),
+    }
 
 
 # -- steps -----------------------------------------------------------------------------------------
@@ -441,6 +453,12 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         raise InputError(f"{log_path}: no such file or folder")
     out = output_folder(config)
     config.log, config.out = str(log_path), str(out)
+    if config.classes:  # read before the fit: a bad class file fails at once
+        config.classes = str(Path(config.classes).expanduser().resolve())
+        if config.semantic != "off":
+            from gpom.io.classes import read_class_file
+
+            read_class_file(config.classes)
     config.outputs = resolve_outputs(config.outputs, dim=None)  # the map's dimension: below
     check_writable(out)
 
@@ -456,6 +474,9 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         logger.info("resuming: the model fitted by the previous run is in %s", cache)
     else:
         log = prepared_log(config, progress, seconds)
+        labelled = any(s.labels is not None for s in log.scans)
+        if config.semantic == "on" and not labelled:
+            raise InputError(f"semantic: on, but the scans of {log_path} carry no class labels")
         if log.scans:  # the outputs of the map's dimension, before the fit
             config.outputs = resolve_outputs(config.outputs, dim=log.scans[0].dim)
         split = _split(log, config)
@@ -486,6 +507,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         counts = dict(model.training_.counts)
         info = {
             "fit_key": key,
+            "labelled": labelled,
             **model_info(log, log_path, config.poses, model, trajectory),
             "counts": {
                 "scans": len(fit_scans),
@@ -517,6 +539,15 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             saved = dict(info, bounds=list(bounds), resolution=config.resolution)
             saved["config"] = to_dict(config)
             files["model"] = [save_model(out / "model.gpom", model, saved)]
+    raster = None
+    if config.semantic == "on" or (config.semantic == "auto" and info.get("labelled")):
+        if split is None:  # resumed: the scans were not read this time
+            split = _split(prepared_log(config, progress, seconds), config)
+        with _stage(progress, "semantic", seconds):
+            raster, semantic_files = semantic_map(
+                model, split[0], grid, config, out, info.get("trajectory"), title
+            )
+        files.update(semantic_files)
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
     if info.get("no_return"):
         counts["no_return"] = info["no_return"]
@@ -532,12 +563,59 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         seconds.update({f"score_{k}": v for k, v in classic.items()})
         files.update(score_files)
         counts["score"] = score
-    result = MapResult(grid, config, out, files, counts, seconds, resumed)
+    result = MapResult(grid, config, out, files, counts, seconds, resumed, raster)
     header = (
         f"gpom {__version__}: the resolved configuration of this map (defaults < --config file "
         "< flags).\nRepeat the run with: gpom map --config config.yaml"
     )
     return finish_run(result, out, config, header, tiles, config.keep_tiles)
+
+
+def semantic_map(
+    model: Any,
+    scans: list,
+    grid: OccupancyGrid | BlockGrid,
+    config: MapConfig,
+    out: Path,
+    trajectory: np.ndarray | None,
+    title: str,
+) -> tuple[Any, dict[str, list[Path]]]:
+    """The semantic map of the labelled ``scans`` (those the occupancy ``model`` was fitted on):
+    a :class:`~gpom.core.semantic.SemanticGPMap` on the fitted ``model`` (not fitted again),
+    sampled on the cells of ``grid`` (:func:`gpom.io.semantic.semantic_raster`) and written
+    into ``out`` (:func:`gpom.io.semantic.write_semantic_outputs`). Returns the raster (None:
+    nothing written) and output -> files (``semantic``). A large 3-D map's
+    :class:`~gpom.core.grid.BlockGrid` has no dense raster: its semantic outputs are skipped
+    with a warning."""
+    from gpom.core.semantic import SemanticGPMap
+    from gpom.io.classes import read_class_file
+    from gpom.io.semantic import prepare_labels, semantic_raster, write_semantic_outputs
+
+    if isinstance(grid, BlockGrid):
+        logger.warning(
+            "semantic: the map is a sparse voxel grid (%s stored of %s voxels): no semantic "
+            "outputs (a smaller --region or a coarser --resolution makes a dense one)",
+            f"{grid.stored_cells:,}",
+            f"{grid.cells:,}",
+        )
+        return None, {}
+    table = None
+    if config.classes:
+        table = read_class_file(Path(config.classes).expanduser())
+    labelled = [s for s in prepare_labels(list(scans), table) if s.labels is not None]
+    if not labelled:
+        raise InputError("semantic: no scan to fit on carries class labels")
+    if len(labelled) < len(scans):
+        logger.warning(
+            "semantic: %d of %d scans carry no labels: the semantic map is fitted on the rest",
+            len(scans) - len(labelled),
+            len(scans),
+        )
+    with single_blas_thread():
+        semantic = SemanticGPMap(occupancy=model).fit(labelled)
+        raster = semantic_raster(semantic, grid, table)
+    outputs = config.outputs or []
+    return raster, {"semantic": write_semantic_outputs(out, raster, outputs, trajectory, title)}
 
 
 def model_updates(model: Any) -> dict[str, Any]:

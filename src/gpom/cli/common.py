@@ -49,6 +49,7 @@ _LABELS = {
     "tiles": "tiles",
     "write": "writing",
     "score": "scoring",
+    "semantic": "semantic map",
     "replay": "replaying",
 }
 _COUNTED = {
@@ -280,6 +281,11 @@ def print_summary(result, command: str) -> None:
         f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
         f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
     )
+    if "semantic" in s:
+        shares = s["semantic"]["shares"]
+        names = s["semantic"]["class_names"]
+        shown = ", ".join(f"{name} {100 * shares[name]:.1f} %" for name in names)
+        print(f"  semantic: {len(names)} classes, {shown}  (of all cells; see semantic.npz)")
     ext, d = g["extent"], len(g["shape"])
     spans = ", ".join(f"{a} {ext[k]:g} .. {ext[d + k]:g} m" for k, a in enumerate("xyz"[:d]))
     print(f"  extent {spans}")

@@ -31,6 +31,8 @@ FLAGS = {
     "seed": "model.seed",
     "outputs": "outputs",
     "keep_tiles": "keep_tiles",
+    "semantic": "semantic",
+    "classes": "classes",
 }
 
 EXAMPLES = """\
@@ -44,8 +46,10 @@ examples:
 outputs (in --out): map.yaml + map.pgm (ROS map_server / Nav2, trinary), map.npz
 (probability, variance, mean, classes, origin, resolution), probability/variance/classes .tif
 (GeoTIFF) and .png (figures with the trajectory), config.yaml (the resolved settings),
-summary.json, model.gpom (--save-model). A run that was stopped (Ctrl-C, kill -9) resumes when
-the same command is started again: finished tiles are kept in OUT/tiles/.
+summary.json, model.gpom (--save-model); for scans with class labels, semantic.npz (label
+raster, class probabilities), semantic.png and, in 3-D, semantic.ply (--semantic, --classes).
+A run that was stopped (Ctrl-C, kill -9) resumes when the same command is started again:
+finished tiles are kept in OUT/tiles/.
 
 every setting has a key in the --config YAML file (flags override it); 'gpom map --set
 KEY=VALUE' sets any of them, e.g. --set model.margin=1.5 --set odometry_noise.trans=0.1."""
@@ -76,5 +80,7 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
     m.add_argument(
         "--hold-out-protocol", metavar="NAME", help=field_help(MapConfig, "hold_out_protocol")
     )
+    m.add_argument("--semantic", metavar="WHEN", help=field_help(MapConfig, "semantic"))
+    m.add_argument("--classes", metavar="FILE", help=field_help(MapConfig, "classes"))
     m.set_defaults(func=run)
     return m

@@ -16,6 +16,7 @@ __all__ = [
     "KERNELS",
     "OUTPUTS",
     "POSES",
+    "SEMANTIC",
     "MapConfig",
     "ModelSettings",
     "OdometryNoise",
@@ -345,6 +346,8 @@ class ModelSettings:
 
 
 EXECUTORS = ("auto", "serial", "process", "dask")
+SEMANTIC = ("auto", "on", "off")
+"""What ``semantic`` may be: a semantic map when the log's scans carry labels, always, never."""
 
 
 # -- how a map is computed: the same settings in gpom map and gpom query ---------------------------
@@ -517,6 +520,25 @@ class MapConfig:
         default=False,
         metadata=doc(
             "also write the fitted model (model.gpom: data, safe to share)", flag="--save-model"
+        ),
+    )
+    semantic: str = field(
+        default="auto",
+        metadata=doc(
+            "the semantic map of the beams' class labels: semantic.npz, semantic.png (figures), "
+            "semantic.ply (3-D, ply); auto: when the log's scans carry labels; on: the log must "
+            "carry them",
+            choices=SEMANTIC,
+            flag="--semantic",
+        ),
+    )
+    classes: str | None = field(
+        default=None,
+        metadata=doc(
+            "class file naming and colouring the label ids (gpom's or SemanticKITTI's YAML; its "
+            "learning_map and ignored id applied; default: 'class N', distinct colours)",
+            flag="--classes",
+            path=True,
         ),
     )
     prior: str | None = field(
