@@ -173,3 +173,100 @@ def test_semantic_outputs_of_labelled_pcd_scans(tmp_path):
     z = voxels["z"]
     assert np.mean(voxels["label"][z < 0.2] == 1) > 0.7
     assert np.mean(voxels["label"][(z > 0.8) & (z < 1.7)] == 2) > 0.7
+
+
+# -- --hold-out: the semantic maps scored on the held-out scans ---------------------------------
+def _check_semantic_block(sem, categories):
+    from gpom.evaluation.semantic_scoring import BKI_SUPPORTS
+
+    assert sem["categories"] == categories
+    assert sem["n_hits"] > 0 and sem["n_free"] > 0
+    assert set(sem) >= {"gp", "s_bki", "s_csm"} and "network" not in sem  # labels as given
+    for key in ("gp", "s_bki", "s_csm"):
+        r = sem[key]
+        assert 0.0 <= r["miou"] <= 1.0 and 0.0 <= r["accuracy"] <= 1.0
+        assert 0.0 <= r["ece"] <= 1.0 and np.isfinite(r["nll"]) and r["seconds"] >= 0
+        assert list(r["iou"]) == categories
+        assert all(v is None or 0.0 <= v <= 1.0 for v in r["iou"].values())
+    assert sem["s_bki"]["ell"] in BKI_SUPPORTS
+    assert sem["gp"]["nll"] < sem["s_csm"]["nll"]
+
+
+def test_hold_out_scores_the_semantic_maps(tmp_path, capsys):
+    from gpom.cli.common import print_summary
+
+    log = tmp_path / "room.log"
+    write_carmen(labelled_room_log(n_poses=8), log)
+    (tmp_path / "classes.yaml").write_text(CLASS_FILE)
+    config = config_for(
+        log, tmp_path / "out", classes=str(tmp_path / "classes.yaml"), hold_out=4, resolution=0.25
+    )
+    result = map_log(config)
+    score = json.loads((tmp_path / "out" / "score.json").read_text())
+    sem = score["semantic"]
+    assert sem["classes"] == [WALL_X, WALL_Y]
+    _check_semantic_block(sem, ["free", "side", "end"])
+    assert sem["gp"]["miou"] > 0.5
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["score"]["semantic"] == sem
+    assert 0 < summary["seconds"]["score_semantic"] <= summary["seconds"]["score"]
+    print_summary(result, "map")
+    shown = capsys.readouterr().out
+    assert "semantic, " in shown and "S-BKI (ell" in shown and "S-CSM" in shown
+    # semantics off, and an unlabelled log: no semantic block
+    off = tmp_path / "off"
+    map_log(config_for(log, off, semantic="off", hold_out=4, resolution=0.25))
+    assert "semantic" not in json.loads((off / "score.json").read_text())
+    plain = tmp_path / "plain.log"
+    write_carmen(room_log(n_poses=8), plain)
+    map_log(config_for(plain, tmp_path / "plain", hold_out=4, resolution=0.25))
+    assert "semantic" not in json.loads((tmp_path / "plain" / "score.json").read_text())
+
+
+def write_labelled_rooms(folder, n_scans: int = 12, azimuths: int = 60, rings: int = 8):
+    """``n_scans`` sparse labelled scans of :func:`gpom.sim.rooms3d.rooms` (``rings`` of
+    ``azimuths`` beams, 20 m) as a folder of ASCII PCD files, in three classes: floor 1, wall 2,
+    the rest 3."""
+    from gpom.core.geometry import beam_points
+    from gpom.io.pcd import rpy_quaternion
+    from gpom.sim import rooms3d
+
+    folder.mkdir()
+    world = rooms3d.rooms(0)
+    poses = rooms3d.path_poses(world, 0.8)[:n_scans]
+    az, el = np.meshgrid(
+        np.linspace(-np.pi, np.pi, azimuths, endpoint=False),
+        np.radians(np.linspace(-15, 15, rings)),
+    )
+    angles = np.column_stack([az.ravel(), el.ravel()])
+    pattern = rooms3d.BeamPattern(angles, rooms3d.LIDAR16.sensor, "sparse")
+    for k, s in enumerate(rooms3d.simulate(world, poses, pattern, rng=0), start=1):
+        hit = s.hit_mask()
+        world_pts = beam_points(s.pose, s.mount, s.ranges[hit], s.bearings[hit])
+        label = np.select([s.labels[hit] == 1, s.labels[hit] == 2], [1, 2], 3)
+        view = " ".join(f"{v:.9g}" for v in (*s.pose[:3], *rpy_quaternion(s.pose[3:])))
+        head = (
+            "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z label\nSIZE 4 4 4 4\nTYPE F F F U\n"
+            f"COUNT 1 1 1 1\nWIDTH {len(world_pts)}\nHEIGHT 1\nVIEWPOINT {view}\n"
+            f"POINTS {len(world_pts)}\nDATA ascii\n"
+        )
+        rows = "".join(
+            f"{x:.6f} {y:.6f} {z:.6f} {c}\n" for (x, y, z), c in zip(world_pts, label, strict=True)
+        )
+        (folder / f"rooms_{k:02d}.pcd").write_text(head + rows)
+    return folder
+
+
+def test_hold_out_scores_the_semantic_maps_of_sparse_3d_scans(tmp_path):
+    """Twelve sparse simulated scans, three classes, every 4th held out (la3dm's protocol)."""
+    folder = write_labelled_rooms(tmp_path / "rooms")
+    out = tmp_path / "map"
+    config = config_for(folder, out, hold_out=4, hold_out_protocol="scans", resolution=0.25)
+    config.model.tile_size = 2.0
+    map_log(config)
+    score = json.loads((out / "score.json").read_text())
+    assert score["n_held_out_scans"] == 3
+    sem = score["semantic"]
+    assert sem["classes"] == [1, 2, 3]
+    _check_semantic_block(sem, ["free", "class 1", "class 2", "class 3"])
+    assert sem["gp"]["miou"] > sem["s_csm"]["miou"]

@@ -539,13 +539,17 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
             saved = dict(info, bounds=list(bounds), resolution=config.resolution)
             saved["config"] = to_dict(config)
             files["model"] = [save_model(out / "model.gpom", model, saved)]
-    raster = None
+    raster = fitted = None
     if config.semantic == "on" or (config.semantic == "auto" and info.get("labelled")):
         if split is None:  # resumed: the scans were not read this time
             split = _split(prepared_log(config, progress, seconds), config)
         with _stage(progress, "semantic", seconds):
+            if config.hold_out:  # fitted here (also for a sparse grid): scored below
+                start = time.perf_counter()
+                fitted = fit_semantic(model, split[0], config)
+                fitted_seconds = time.perf_counter() - start
             raster, semantic_files = semantic_map(
-                model, split[0], grid, config, out, info.get("trajectory"), title
+                model, split[0], grid, config, out, info.get("trajectory"), title, fitted
             )
         files.update(semantic_files)
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
@@ -558,7 +562,13 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         if split is None:  # resumed: the held-out scans were not read this time
             split = _split(prepared_log(config, progress, seconds), config)
         start = time.perf_counter()
-        score, score_files, classic = score_map(model, *split, grid, config, out, progress)
+        semantic_score = None
+        if fitted is not None:
+            semantic_score = score_semantic_map(fitted, split[0], split[1], config, fitted_seconds)
+            seconds["score_semantic"] = time.perf_counter() - start
+        score, score_files, classic = score_map(
+            model, *split, grid, config, out, progress, semantic=semantic_score
+        )
         seconds["score"] = time.perf_counter() - start
         seconds.update({f"score_{k}": v for k, v in classic.items()})
         files.update(score_files)
@@ -571,38 +581,26 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
     return finish_run(result, out, config, header, tiles, config.keep_tiles)
 
 
-def semantic_map(
-    model: Any,
-    scans: list,
-    grid: OccupancyGrid | BlockGrid,
-    config: MapConfig,
-    out: Path,
-    trajectory: np.ndarray | None,
-    title: str,
-) -> tuple[Any, dict[str, list[Path]]]:
-    """The semantic map of the labelled ``scans`` (those the occupancy ``model`` was fitted on):
-    a :class:`~gpom.core.semantic.SemanticGPMap` on the fitted ``model`` (not fitted again),
-    sampled on the cells of ``grid`` (:func:`gpom.io.semantic.semantic_raster`) and written
-    into ``out`` (:func:`gpom.io.semantic.write_semantic_outputs`). Returns the raster (None:
-    nothing written) and output -> files (``semantic``). A large 3-D map's
-    :class:`~gpom.core.grid.BlockGrid` has no dense raster: its semantic outputs are skipped
-    with a warning."""
-    from gpom.core.semantic import SemanticGPMap
+def _class_table(config: MapConfig) -> Any:
+    """The class file of ``config`` (:func:`gpom.io.classes.read_class_file`), or None."""
+    if not config.classes:
+        return None
     from gpom.io.classes import read_class_file
-    from gpom.io.semantic import prepare_labels, semantic_raster, write_semantic_outputs
 
-    if isinstance(grid, BlockGrid):
-        logger.warning(
-            "semantic: the map is a sparse voxel grid (%s stored of %s voxels): no semantic "
-            "outputs (a smaller --region or a coarser --resolution makes a dense one)",
-            f"{grid.stored_cells:,}",
-            f"{grid.cells:,}",
-        )
-        return None, {}
-    table = None
-    if config.classes:
-        table = read_class_file(Path(config.classes).expanduser())
-    labelled = [s for s in prepare_labels(list(scans), table) if s.labels is not None]
+    return read_class_file(Path(config.classes).expanduser())
+
+
+def fit_semantic(model: Any, scans: list, config: MapConfig) -> Any:
+    """A :class:`~gpom.core.semantic.SemanticGPMap` on the fitted occupancy ``model`` (not
+    fitted again), fitted on the labelled ``scans`` (labels through ``config``'s class file,
+    :func:`gpom.io.semantic.prepare_labels`); scans without labels are left out, with a
+    warning."""
+    from gpom.core.semantic import SemanticGPMap
+    from gpom.io.semantic import prepare_labels
+
+    labelled = [
+        s for s in prepare_labels(list(scans), _class_table(config)) if s.labels is not None
+    ]
     if not labelled:
         raise InputError("semantic: no scan to fit on carries class labels")
     if len(labelled) < len(scans):
@@ -612,7 +610,65 @@ def semantic_map(
             len(scans),
         )
     with single_blas_thread():
-        semantic = SemanticGPMap(occupancy=model).fit(labelled)
+        return SemanticGPMap(occupancy=model).fit(labelled)
+
+
+def score_semantic_map(
+    semantic: Any, train: list, held: list, config: MapConfig, fit_seconds: float = 0.0
+) -> dict:
+    """The semantic block of ``score.json`` (:func:`gpom.evaluation.semantic_scoring.
+    score_semantic`): the fitted ``semantic`` map (its class fit took ``fit_seconds``) and
+    S-CSM and S-BKI of the ``train`` scans at the labelled hits of the ``held``-out scans
+    (labels through ``config``'s class file)."""
+    from gpom.evaluation.semantic_scoring import score_semantic
+    from gpom.io.semantic import class_colors, prepare_labels
+
+    table = _class_table(config)
+    names, _ = class_colors(semantic.classes_, table)
+    with single_blas_thread():
+        return score_semantic(
+            semantic,
+            prepare_labels(list(train), table),
+            prepare_labels(list(held), table),
+            config.resolution,
+            config.hold_out_protocol,
+            class_names=names,
+            fit_seconds=fit_seconds,
+        )
+
+
+def semantic_map(
+    model: Any,
+    scans: list,
+    grid: OccupancyGrid | BlockGrid,
+    config: MapConfig,
+    out: Path,
+    trajectory: np.ndarray | None,
+    title: str,
+    semantic: Any = None,
+) -> tuple[Any, dict[str, list[Path]]]:
+    """The semantic map of the labelled ``scans`` (those the occupancy ``model`` was fitted on):
+    a :class:`~gpom.core.semantic.SemanticGPMap` on the fitted ``model`` (not fitted again;
+    :func:`fit_semantic`, or ``semantic`` where it is already fitted), sampled on the cells of
+    ``grid`` (:func:`gpom.io.semantic.semantic_raster`) and written into ``out``
+    (:func:`gpom.io.semantic.write_semantic_outputs`). Returns the raster (None: nothing
+    written) and output -> files (``semantic``). A large 3-D map's
+    :class:`~gpom.core.grid.BlockGrid` has no dense raster: its semantic outputs are skipped
+    with a warning."""
+    from gpom.io.semantic import semantic_raster, write_semantic_outputs
+
+    if isinstance(grid, BlockGrid):
+        logger.warning(
+            "semantic: the map is a sparse voxel grid (%s stored of %s voxels): no semantic "
+            "outputs (a smaller --region or a coarser --resolution makes a dense one)",
+            f"{grid.stored_cells:,}",
+            f"{grid.cells:,}",
+        )
+        return None, {}
+    table = _class_table(config)
+    if semantic is None:
+        semantic = fit_semantic(model, scans, config)
+    with single_blas_thread():
         raster = semantic_raster(semantic, grid, table)
     outputs = config.outputs or []
     return raster, {"semantic": write_semantic_outputs(out, raster, outputs, trajectory, title)}

@@ -305,6 +305,19 @@ def print_summary(result, command: str) -> None:
                     f"    {name:17s} AUC {r['auc']:.3f}, FPR at TPR 0.95 {r['fpr_at_tpr95']:.3f}, "
                     f"NLL {r['nll']:.3f}, ECE {r['ece']:.3f}"
                 )
+        if "semantic" in sc:
+            from gpom.evaluation.semantic_scoring import SEMANTIC_SCORED
+
+            sem = sc["semantic"]
+            print(f"  semantic, {sem['n_hits']:,} labelled hits and {sem['n_free']:,} free points:")
+            for key, name in SEMANTIC_SCORED.items():
+                if key in sem:
+                    r = sem[key]
+                    at = f" (ell {r['ell']:g} m)" if "ell" in r else ""
+                    print(
+                        f"    {name + at:17s} mIoU {r['miou']:.3f}, accuracy {r['accuracy']:.3f}, "
+                        f"NLL {r['nll']:.3f}, ECE {r['ece']:.3f}, {r['seconds']:.1f} s"
+                    )
     for kind, paths in result.files.items():
         print(f"  {kind:11s} {' '.join(show_path(p) for p in paths)}")
 

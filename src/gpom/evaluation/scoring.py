@@ -87,6 +87,7 @@ def score_map(
     config: MapConfig,
     out: Path,
     progress: Progress | None = None,
+    semantic: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, list[Path]], dict[str, float]]:
     """Score a map fitted on ``train`` on the ``held``-out scans' test ``points``
     (:class:`~gpom.core.held_out.HeldOutPoints`: hits occupied, free points along the beams free):
@@ -102,7 +103,9 @@ def score_map(
     maps took to build and query (``grid``, ``octomap``, ``bgk``, ``tsdf``, at their best
     settings). In 3-D BGKOctoMap and, with ``gpom[tsdf]``, Open3D's TSDF
     (:class:`~gpom.baselines.tsdf.TSDFBaseline`, at :data:`TSDF_TRUNCATIONS`) are scored too.
-    ``progress("score", done, total)`` follows the points' tiles."""
+    ``progress("score", done, total)`` follows the points' tiles. ``semantic``: the semantic
+    maps' scores (:func:`gpom.evaluation.semantic_scoring.score_semantic`), written into
+    ``score.json`` as its ``semantic`` block."""
     from gpom.baselines.log_odds import OccupancyGridMap
     from gpom.evaluation.metrics import calibration_curve, roc_curve, score_points
     from gpom.parallel.tile_query import predict_tiles
@@ -200,6 +203,7 @@ def score_map(
         "n_fit_scans": len(train),
         **scores,
         "baseline_settings": settings,
+        **({"semantic": semantic} if semantic is not None else {}),
     }
     files = {"score": [out / "score.json"]}
     write_text(out / "score.json", json.dumps(score, indent=2) + "\n")
