@@ -525,6 +525,8 @@ def save_voxel_figures(
             if trajectory is not None and len(trajectory):
                 xy = np.asarray(trajectory, dtype=float)
                 ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=1.0)
+                ax.set_xlim(x0, x1)  # the map's region, not the whole path's
+                ax.set_ylim(y0, y1)
             if col < 2:
                 fig.colorbar(im, ax=ax, shrink=0.8)
             ax.set_title(f"{label}, z = {z0 + (k + 0.5) * res:.2f} m", fontsize=9)

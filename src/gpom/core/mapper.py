@@ -21,6 +21,7 @@ from gpom.core.calibration import (
     calibrate,
     calibration_folds,
     fold_calibration,
+    prior_variance,
     refresh_calibration,
 )
 from gpom.core.classifier import Occupancy, classify
@@ -48,6 +49,7 @@ from gpom.utils.processes import single_blas_thread
 
 __all__ = [
     "UNSEEN_FLOOR",
+    "UNSEEN_PRIOR",
     "GPOccupancyMap",
     "default_kernel",
 ]
@@ -76,6 +78,12 @@ class TileFit(NamedTuple):
 #: the thresholds alone: there the GP's guesses between and beyond the beams are what a planner
 #: and the exploration scores use (``docs/3d.md``, "Space no ray reached").
 UNSEEN_FLOOR = 5.0
+
+#: ... or at least this share of the prior variance, where that is less: a map whose seen free
+#: space keeps much of the prior's variance (a short learnt length scale on sparse outdoor
+#: keyframes: a fifth to a third of it) would otherwise classify space no ray reached by the
+#: prior's probability alone.
+UNSEEN_PRIOR = 0.5
 
 #: A 3-D raster computes the voxels within this many cells of side ``free_spacing`` of a
 #: training point (diagonals included; None: every voxel of a tile with data). Beyond it the
@@ -170,7 +178,8 @@ class GPOccupancyMap:
     kernel_, noise_ : the learnt hyperparameters (``log_marginal_likelihood_`` their fit's).
     variance_floor_ : the latent variance seen free space keeps (the median at the
         calibration's free points); in 3-D, :meth:`classes_from_latent` calls space of
-        :data:`UNSEEN_FLOOR` times it or more unsure.
+        :data:`UNSEEN_FLOOR` times it (or :data:`UNSEEN_PRIOR` of the prior variance, where
+        less) or more unsure.
     classifier_ : the fitted :class:`~gpom.core.classifier.PLSC`; ``calibration_`` says what it was
         fitted on: ``"held-out"`` (scans kept out of a second map,
         :data:`~gpom.core.calibration.CALIBRATION_EVERY`) or ``"leave-one-out"`` (too few scans, or
@@ -768,7 +777,8 @@ class GPOccupancyMap:
         classes = classify(proba, *thresholds)
         floor = getattr(self, "variance_floor_", None)  # None: a model saved before the rule
         if self.dim_ == 3 and floor is not None and floor > 0:
-            classes[np.asarray(var) >= UNSEEN_FLOOR * floor] = Occupancy.UNSURE
+            limit = min(UNSEEN_FLOOR * floor, UNSEEN_PRIOR * prior_variance(self))
+            classes[np.asarray(var) >= limit] = Occupancy.UNSURE
         return classes
 
     @property

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from gpom.core.calibration import prior_variance
+from gpom.core.classifier import Occupancy
 from gpom.core.grid import BlockGrid, OccupancyGrid, grid_shape
 from gpom.parallel.backends import Runner, Task, choose_backend
 from gpom.parallel.tile_store import TileStore, grid_key, model_digest
@@ -364,7 +365,8 @@ def _block_arrays(model: Any, keys: list, side: int, thresholds, dtype=np.float6
     thresholds = (float(thresholds[0]), float(thresholds[1]))
     prior = np.array([prior_variance(model)])
     p0 = model.proba_from_latent(np.zeros(1), prior)
-    c0 = model.classes_from_latent(np.zeros(1), prior, thresholds)
+    # a voxel not computed is one the data do not reach: unsure, whatever the prior's probability
+    c0 = np.full(1, Occupancy.UNSURE, dtype=model.classes_from_latent(np.zeros(1), prior).dtype)
     cube = (len(keys), side, side, side)
     return dict(
         blocks=np.array(keys, dtype=np.int64).reshape(-1, 3),
@@ -410,14 +412,18 @@ def _fill_blocks(
                 bv = np.full((side,) * 3, kept["outside"][1])
                 bm[: n[0], : n[1], : n[2]] = m[part]
                 bv[: n[0], : n[1], : n[2]] = v[part]
+                bk = np.zeros((side,) * 3, dtype=bool)
+                bk[: n[0], : n[1], : n[2]] = k[part]
                 rows.append(r)
-                parts.append((bm, bv))
+                parts.append((bm, bv, bk))
     if rows:
         rows = np.array(rows)
         bm, bv = np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts])
         kept["mean"][rows], kept["variance"][rows] = bm, bv
         kept["probability"][rows] = model.proba_from_latent(bm, bv)
-        kept["classes"][rows] = model.classes_from_latent(bm, bv, kept["thresholds"])
+        classes = model.classes_from_latent(bm, bv, kept["thresholds"])
+        classes[~np.stack([p[2] for p in parts])] = Occupancy.UNSURE  # not computed
+        kept["classes"][rows] = classes
 
 
 def _boxes(shape: tuple[int, ...], resolution: float, tile_size: float) -> list[tuple[slice, ...]]:
