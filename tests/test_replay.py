@@ -248,7 +248,12 @@ def test_the_3d_window_is_the_grid_of_its_cube_and_reuses_unchanged_tiles():
         atol=1e-9,
     )
     assert window.predicted > before
-    assert np.ptp(again.probability) > 0.5  # walls and free space, not the prior
+    # the room's free space, not the prior: nearly every voxel far from the prior's probability
+    from gpom.core.calibration import prior_variance
+
+    p_prior = model.proba_from_latent(np.zeros(1), np.array([prior_variance(model)]))[0]
+    assert np.mean(np.abs(again.probability - p_prior) > 0.1) > 0.9
+    assert np.mean(again.classes == 0) > 0.5
 
 
 def test_gpom_replay_grows_a_3d_map_from_pcd_scans(tmp_path, capsys):
