@@ -49,3 +49,13 @@ def test_replay_growth_plots(log, tmp_path):
     pytest.importorskip("matplotlib")
     path = _example("replay_growth").main(str(log), str(tmp_path / "replay"))
     assert path.stat().st_size > 0
+
+
+def test_semantic_floor_plan_maps_and_scores_the_classes(tmp_path):
+    pytest.importorskip("matplotlib")
+    import json
+
+    out = _example("semantic_floor_plan").main(str(tmp_path / "semantic"), spacing=1.5)
+    assert (out / "semantic.png").stat().st_size > 0 and (out / "semantic.npz").is_file()
+    score = json.loads((out / "score.json").read_text())["semantic"]
+    assert {"gp", "s_bki", "s_csm"} <= set(score) and 0 < score["gp"]["miou"] <= 1
