@@ -36,7 +36,7 @@ from gpom.core.geometry import beam_points
 from gpom.core.scan import Scan
 from gpom.errors import InputError, NotFittedError
 
-__all__ = ["BGKBaseline", "sparse_kernel"]
+__all__ = ["BGKBaseline", "free_points", "sparse_kernel"]
 
 _PAIRS = 5_000_000  # kernel pairs (voxel, training point) held at once
 
@@ -58,6 +58,26 @@ def _downsample(points: np.ndarray, size: float) -> np.ndarray:
     inverse = inverse.ravel()
     sums = np.stack([np.bincount(inverse, points[:, k]) for k in range(points.shape[1])], 1)
     return sums / counts[:, None]
+
+
+def free_points(
+    hits: np.ndarray, origins: np.ndarray, free_resolution: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The free points along the rays ``origins [N, d] -> hits [N, d]``, origins excluded: every
+    ``free_resolution`` from the origin while short of the hit, and one ``free_resolution`` short
+    of it (la3dm's and S-BKI's ``beam_sample``). Returns the points ``[F, d]`` and the ray of each
+    ``[F]``."""
+    ray = hits - origins
+    length = np.linalg.norm(ray, axis=1)
+    unit = ray / np.where(length > 0, length, 1.0)[:, None]
+    fr = float(free_resolution)
+    n = np.maximum(np.ceil(length / fr).astype(np.int64) - 1, 0)
+    beam = np.repeat(np.arange(len(length)), n)
+    step = (np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n) + 1) * fr
+    last = np.flatnonzero(length > fr)
+    beam = np.concatenate([beam, last])
+    step = np.concatenate([step, length[last] - fr])
+    return origins[beam] + unit[beam] * step[:, None], beam
 
 
 class BGKBaseline:
@@ -111,18 +131,9 @@ class BGKBaseline:
             ray = ends - origin
             length = np.linalg.norm(ray, axis=1)
             keep = (length <= scan.sensor.max_range) & (length > 0)
-            ends, ray, length = ends[keep], ray[keep], length[keep]
-            unit = ray / length[:, None]
-            fr = float(self.free_resolution)
-            # every free_resolution from the sensor while short of the hit ...
-            n = np.maximum(np.ceil(length / fr).astype(np.int64) - 1, 0)
-            beam = np.repeat(np.arange(len(length)), n)
-            step = (np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n) + 1) * fr
-            # ... and one free_resolution short of it
-            last = np.flatnonzero(length > fr)
-            beam = np.concatenate([beam, last])
-            step = np.concatenate([step, length[last] - fr])
-            free = np.vstack([origin[None], origin + unit[beam] * step[:, None]])
+            ends = ends[keep]
+            along, _ = free_points(ends, np.broadcast_to(origin, ends.shape), self.free_resolution)
+            free = np.vstack([origin[None], along])
             free = _downsample(free, self.ds_resolution)
             points += [ends, free]
             labels += [np.ones(len(ends)), np.zeros(len(free))]

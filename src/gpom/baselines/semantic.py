@@ -47,10 +47,10 @@ from typing import Any, Self
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gpom.baselines.bgk import sparse_kernel
+from gpom.baselines.bgk import free_points, sparse_kernel
 from gpom.errors import InputError, NotFittedError
 
-__all__ = ["CHUNK_PAIRS", "SemanticBKIBaseline", "SemanticCSMBaseline", "free_points"]
+__all__ = ["CHUNK_PAIRS", "SemanticBKIBaseline", "SemanticCSMBaseline"]
 
 CHUNK_PAIRS = 4_000_000
 """Kernel pairs (voxel, training point) :class:`SemanticBKIBaseline` holds at once (memory)."""
@@ -114,26 +114,6 @@ def _downsample(
     first = np.ones(m, dtype=bool)
     first[1:] = voxel[order][1:] != voxel[order][:-1]
     return centres, cat[order][first]
-
-
-def free_points(
-    hits: np.ndarray, origins: np.ndarray, free_resolution: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The free points along the rays ``origins [N, d] -> hits [N, d]``, origins excluded: every
-    ``free_resolution`` from the origin while short of the hit, and one ``free_resolution`` short
-    of it (la3dm's and S-BKI's ``beam_sample``). Returns the points ``[F, d]`` and the ray of each
-    ``[F]``."""
-    ray = hits - origins
-    length = np.linalg.norm(ray, axis=1)
-    unit = ray / np.where(length > 0, length, 1.0)[:, None]
-    fr = float(free_resolution)
-    n = np.maximum(np.ceil(length / fr).astype(np.int64) - 1, 0)
-    beam = np.repeat(np.arange(len(length)), n)
-    step = (np.arange(beam.size) - np.repeat(np.cumsum(n) - n, n) + 1) * fr
-    last = np.flatnonzero(length > fr)
-    beam = np.concatenate([beam, last])
-    step = np.concatenate([step, length[last] - fr])
-    return origins[beam] + unit[beam] * step[:, None], beam
 
 
 # -- the shared Dirichlet map ---------------------------------------------------------------

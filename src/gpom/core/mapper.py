@@ -764,14 +764,19 @@ class GPOccupancyMap:
         mean: np.ndarray,
         var: np.ndarray,
         thresholds: tuple[float, float] | None = None,
+        proba: np.ndarray | None = None,
     ) -> np.ndarray:
         """:class:`~gpom.core.classifier.Occupancy` codes of latent means and variances: the
         probability against ``thresholds`` (default: the model's); in 3-D, unsure wherever the
         latent variance is :data:`UNSEEN_FLOOR` times what seen free space keeps
-        (``variance_floor_``) or more, whatever the probability: space no ray reached."""
+        (``variance_floor_``) or more (or :data:`UNSEEN_PRIOR` of the prior's, where less),
+        whatever the probability: space no ray reached. ``proba``: their probability, where
+        already computed (:meth:`proba_from_latent`)."""
         if thresholds is None:
             thresholds = (self.free_threshold, self.occupied_threshold)
-        return self._classes(self.proba_from_latent(mean, var), var, thresholds)
+        if proba is None:
+            proba = self.proba_from_latent(mean, var)
+        return self._classes(proba, var, thresholds)
 
     def _classes(self, proba: np.ndarray, var: np.ndarray, thresholds) -> np.ndarray:
         classes = classify(proba, *thresholds)

@@ -1014,13 +1014,7 @@ class SemanticGPMap:
 
     def _check_points(self, X: np.ndarray) -> np.ndarray:
         self._check_fitted()
-        X = np.asarray(X, dtype=float)
-        dim = self.dim_
-        if X.ndim != 2 or X.shape[1] != dim:
-            raise InputError(f"points: expected shape [M, {dim}] for a {dim}-D map, got {X.shape}")
-        if not np.all(np.isfinite(X)):
-            raise InputError("points: contain NaN or inf")
-        return X
+        return self.occupancy_._check_points(X)  # the same space as its occupancy map
 
     @property
     def dim_(self) -> int:

@@ -420,8 +420,9 @@ def _fill_blocks(
         rows = np.array(rows)
         bm, bv = np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts])
         kept["mean"][rows], kept["variance"][rows] = bm, bv
-        kept["probability"][rows] = model.proba_from_latent(bm, bv)
-        classes = model.classes_from_latent(bm, bv, kept["thresholds"])
+        proba = model.proba_from_latent(bm, bv)
+        kept["probability"][rows] = proba
+        classes = model.classes_from_latent(bm, bv, kept["thresholds"], proba=proba)
         classes[~np.stack([p[2] for p in parts])] = Occupancy.UNSURE  # not computed
         kept["classes"][rows] = classes
 

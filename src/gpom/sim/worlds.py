@@ -167,6 +167,15 @@ class World:
                 self.labels = self.occupied.astype(_LABEL_DTYPE)
         return self.labels
 
+    def _rectangle(self, x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice]:
+        """The row and column slices of the cells whose centres lie in the rectangle."""
+        if not (x1 > x0 and y1 > y0):
+            raise InputError(f"rectangle: need x0 < x1 and y0 < y1, got {(x0, y0, x1, y1)}")
+        ny, nx = self.shape
+        sx = _centre_range(x0, x1, self.origin[0], self.resolution, nx)
+        sy = _centre_range(y0, y1, self.origin[1], self.resolution, ny)
+        return sy, sx
+
     def fill_rectangle(
         self,
         x0: float,
@@ -180,11 +189,7 @@ class World:
 
         ``label``: the class of the cells made occupied (default 1 in a world with classes); cells
         made free lose theirs."""
-        if not (x1 > x0 and y1 > y0):
-            raise InputError(f"rectangle: need x0 < x1 and y0 < y1, got {(x0, y0, x1, y1)}")
-        ny, nx = self.shape
-        sx = _centre_range(x0, x1, self.origin[0], self.resolution, nx)
-        sy = _centre_range(y0, y1, self.origin[1], self.resolution, ny)
+        sy, sx = self._rectangle(x0, y0, x1, y1)
         labels = self._label_raster_for(label)
         self.occupied[sy, sx] = value
         if labels is not None:
@@ -213,11 +218,7 @@ class World:
     def label_rectangle(self, x0: float, y0: float, x1: float, y1: float, label: int) -> World:
         """Give the *occupied* cells whose centres lie in the rectangle the class ``label``
         (free cells stay free); returns ``self``."""
-        if not (x1 > x0 and y1 > y0):
-            raise InputError(f"rectangle: need x0 < x1 and y0 < y1, got {(x0, y0, x1, y1)}")
-        ny, nx = self.shape
-        sx = _centre_range(x0, x1, self.origin[0], self.resolution, nx)
-        sy = _centre_range(y0, y1, self.origin[1], self.resolution, ny)
+        sy, sx = self._rectangle(x0, y0, x1, y1)
         labels = self._label_raster_for(label)
         view = labels[sy, sx]
         view[self.occupied[sy, sx]] = int(label)
@@ -259,6 +260,38 @@ class World:
             return occ.astype(np.int64)
         return np.where(occ, np.maximum(self.labels[iy, ix], 1), 0).astype(np.int64)
 
+    def _fine_to_grid(self, grid_origin, grid_resolution, shape):
+        """The grid row of every fine row centre and column of every fine column centre (the
+        rule is separable), and the grid's checked ``(ny, nx)``."""
+        gx0, gy0 = (float(v) for v in np.asarray(grid_origin, dtype=float).ravel()[:2])
+        g = float(grid_resolution)
+        if not (np.isfinite(g) and g > 0):
+            raise InputError(f"grid_resolution: must be finite and > 0, got {grid_resolution}")
+        gny, gnx = (int(v) for v in shape)
+        if gny < 1 or gnx < 1:
+            raise InputError(f"shape: expected two positive sizes, got {shape}")
+        ny, nx = self.shape
+        r = self.resolution
+        ox, oy = self.origin
+        col = np.floor((ox + (np.arange(nx) + 0.5) * r - gx0) / g).astype(np.intp)
+        row = np.floor((oy + (np.arange(ny) + 0.5) * r - gy0) / g).astype(np.intp)
+        return row, col, (gny, gnx)
+
+    @staticmethod
+    def _fill_empty(out, row, col, grid_origin, grid_resolution, at) -> np.ndarray:
+        """``out`` with each grid cell no fine cell belongs to set to ``at`` its centre."""
+        gny, gnx = out.shape
+        gx0, gy0 = (float(v) for v in np.asarray(grid_origin, dtype=float).ravel()[:2])
+        g = float(grid_resolution)
+        n_col = np.bincount(col[(col >= 0) & (col < gnx)], minlength=gnx)
+        n_row = np.bincount(row[(row >= 0) & (row < gny)], minlength=gny)
+        empty = (n_row[:, None] == 0) | (n_col[None, :] == 0)
+        if empty.any():
+            ei, ej = np.nonzero(empty)
+            centres = np.column_stack([gx0 + (ej + 0.5) * g, gy0 + (ei + 0.5) * g])
+            out[ei, ej] = at(centres)
+        return out
+
     def truth_at(
         self,
         grid_origin: tuple[float, float],
@@ -278,32 +311,13 @@ class World:
         grid_resolution : the grid's cell size [m].
         shape : ``(ny, nx)`` of the grid.
         """
-        gx0, gy0 = (float(v) for v in np.asarray(grid_origin, dtype=float).ravel()[:2])
-        g = float(grid_resolution)
-        if not (np.isfinite(g) and g > 0):
-            raise InputError(f"grid_resolution: must be finite and > 0, got {grid_resolution}")
-        gny, gnx = (int(v) for v in shape)
-        if gny < 1 or gnx < 1:
-            raise InputError(f"shape: expected two positive sizes, got {shape}")
-        ny, nx = self.shape
-        r = self.resolution
-        ox, oy = self.origin
-        # grid column/row of every fine column/row centre (separable)
-        col = np.floor((ox + (np.arange(nx) + 0.5) * r - gx0) / g).astype(np.intp)
-        row = np.floor((oy + (np.arange(ny) + 0.5) * r - gy0) / g).astype(np.intp)
+        row, col, (gny, gnx) = self._fine_to_grid(grid_origin, grid_resolution, shape)
         out = np.zeros((gny, gnx), dtype=bool)
         fy, fx = np.nonzero(self.occupied)
         gi, gj = row[fy], col[fx]
         keep = (gi >= 0) & (gi < gny) & (gj >= 0) & (gj < gnx)
         out[gi[keep], gj[keep]] = True
-        n_col = np.bincount(col[(col >= 0) & (col < gnx)], minlength=gnx)
-        n_row = np.bincount(row[(row >= 0) & (row < gny)], minlength=gny)
-        empty = (n_row[:, None] == 0) | (n_col[None, :] == 0)
-        if empty.any():
-            ei, ej = np.nonzero(empty)
-            centres = np.column_stack([gx0 + (ej + 0.5) * g, gy0 + (ei + 0.5) * g])
-            out[ei, ej] = self.is_occupied(centres)
-        return out
+        return self._fill_empty(out, row, col, grid_origin, grid_resolution, self.is_occupied)
 
     def labels_at(
         self,
@@ -318,18 +332,7 @@ class World:
         (ties: the smallest id); a grid cell no fine cell belongs to takes the class at its own
         centre. ``(labels_at(...) > 0) == truth_at(...)``.
         """
-        gx0, gy0 = (float(v) for v in np.asarray(grid_origin, dtype=float).ravel()[:2])
-        g = float(grid_resolution)
-        if not (np.isfinite(g) and g > 0):
-            raise InputError(f"grid_resolution: must be finite and > 0, got {grid_resolution}")
-        gny, gnx = (int(v) for v in shape)
-        if gny < 1 or gnx < 1:
-            raise InputError(f"shape: expected two positive sizes, got {shape}")
-        ny, nx = self.shape
-        r = self.resolution
-        ox, oy = self.origin
-        col = np.floor((ox + (np.arange(nx) + 0.5) * r - gx0) / g).astype(np.intp)
-        row = np.floor((oy + (np.arange(ny) + 0.5) * r - gy0) / g).astype(np.intp)
+        row, col, (gny, gnx) = self._fine_to_grid(grid_origin, grid_resolution, shape)
         raster = self.label_raster()
         fy, fx = np.nonzero(raster)
         gi, gj = row[fy], col[fx]
@@ -340,14 +343,7 @@ class World:
             (gi[keep] * gnx + gj[keep]) * n_cls + cls, minlength=gny * gnx * n_cls
         ).reshape(gny, gnx, n_cls)
         out = np.argmax(counts, axis=2).astype(np.int64)  # 0 where no occupied fine cell
-        n_col = np.bincount(col[(col >= 0) & (col < gnx)], minlength=gnx)
-        n_row = np.bincount(row[(row >= 0) & (row < gny)], minlength=gny)
-        empty = (n_row[:, None] == 0) | (n_col[None, :] == 0)
-        if empty.any():
-            ei, ej = np.nonzero(empty)
-            centres = np.column_stack([gx0 + (ej + 0.5) * g, gy0 + (ei + 0.5) * g])
-            out[ei, ej] = self.label_at(centres)
-        return out
+        return self._fill_empty(out, row, col, grid_origin, grid_resolution, self.label_at)
 
 
 # ---------------------------------------------------------------------------- helpers
