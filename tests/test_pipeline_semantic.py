@@ -270,3 +270,204 @@ def test_hold_out_scores_the_semantic_maps_of_sparse_3d_scans(tmp_path):
     assert sem["classes"] == [1, 2, 3]
     _check_semantic_block(sem, ["free", "class 1", "class 2", "class 3"])
     assert sem["gp"]["miou"] > sem["s_csm"]["miou"]
+
+
+# -- a semantic model travels: saved, queried, merged, continued ----------------------------------
+def _labelled_logs(d, n_poses=6):
+    """The labelled room's scans in two logs (its first and last poses) and the class file."""
+    from gpom.io.log import Log
+
+    log = labelled_room_log(n_poses=n_poses)
+    half = n_poses // 2
+    paths = []
+    for name, part in (("a", slice(0, half)), ("b", slice(half, n_poses))):
+        scans = log.scans[part]
+        write_carmen(
+            Log(scans, source=name, format="carmen", sensor=scans[0].sensor), d / f"{name}.log"
+        )
+        paths.append(d / f"{name}.log")
+    (d / "classes.yaml").write_text(CLASS_FILE)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def saved_models(tmp_path_factory):
+    """The two halves of the labelled room mapped with --save-model, and both in one log."""
+    d = tmp_path_factory.mktemp("models")
+    a, b = _labelled_logs(d)
+    write_carmen(labelled_room_log(), d / "both.log")
+    classes = str(d / "classes.yaml")
+    for log in (a, b):
+        map_log(config_for(log, d / log.stem, classes=classes, outputs=["npz"], save_model=True))
+    return d
+
+
+def test_a_saved_semantic_model_is_queried_at_points_and_on_a_grid(saved_models):
+    from gpom.config import QueryConfig
+    from gpom.io.model import load_model
+    from gpom.pipeline import query_model, query_points
+
+    d = saved_models
+    model = d / "a" / "model.gpom"
+    saved = load_model(model)
+    assert saved.semantic is not None and saved.semantic.occupancy_ is saved.model
+    assert saved.info["class_table"] == {
+        "ids": [WALL_X, WALL_Y],
+        "names": ["side", "end"],
+        "colors": [[200, 30, 30], [30, 30, 200]],
+    }
+    pts = np.vstack(
+        [np.random.default_rng(0).uniform(-3.4, 3.4, (60, 2)), [[3.3, 0.0], [0.0, 3.3]]]
+    )
+    (d / "pts.csv").write_text("x,y\n" + "".join(f"{x!r},{y!r}\n" for x, y in pts.tolist()))
+    result = query_points(model, d / "pts.csv", d / "p.csv", workers=1)
+    lines = (d / "p.csv").read_text().splitlines()
+    assert lines[0] == f"x,y,p,variance,class,p_free,p_{WALL_X},p_{WALL_Y},label,entropy"
+    table = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    p, cls, proba, label, entropy = (
+        table[:, 2],
+        table[:, 4],
+        table[:, 5:8],
+        table[:, 8],
+        table[:, 9],
+    )
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+    # the classes add up to the occupancy map's P(occupied) at the same points
+    np.testing.assert_allclose(proba[:, 1:].sum(axis=1), p, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p, saved.model.predict_proba(pts), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(proba, saved.semantic.predict_proba(pts), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(label == 0, cls == 0)
+    np.testing.assert_array_equal(label == 3, cls == 2)
+    occupied = cls == 1
+    np.testing.assert_array_equal(label[occupied], 1 + np.argmax(proba[occupied, 1:], axis=1))
+    assert label[-2] == 1 and label[-1] == 2  # the side wall, the end wall
+    logs = np.log(np.where(proba > 0, proba, 1.0))
+    np.testing.assert_allclose(entropy, -(proba * logs).sum(axis=1), rtol=1e-12, atol=1e-15)
+    assert list(result["semantic"]["shares"]) == ["free", "side", "end", "unsure"]
+    # the grid: the semantic outputs as gpom map wrote them, with the map's class names
+    q = query_model(
+        QueryConfig(model_file=str(model), out=str(d / "q"), outputs=["npz", "figures"], workers=1)
+    )
+    assert [f.name for f in q.files["semantic"]] == ["semantic.npz", "semantic.png"]
+    got, want = (
+        load_semantic_npz(d / "q" / "semantic.npz"),
+        load_semantic_npz(d / "a" / "semantic.npz"),
+    )
+    assert got.class_names == ("side", "end") and got.colors.tolist() == want.colors.tolist()
+    for name in ("label", "proba", "variance"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+    summary = json.loads((d / "q" / "summary.json").read_text())
+    assert summary["semantic"]["class_names"] == ["side", "end"]
+
+
+def test_merged_semantic_models_are_the_merge_of_their_maps(saved_models):
+    from gpom.io.model import load_model
+    from gpom.pipeline import merge_models
+
+    d = saved_models
+    paths = [d / "a" / "model.gpom", d / "b" / "model.gpom"]
+    out, _ = merge_models(paths, d / "ab.gpom")
+    merged = load_model(out)
+    a, b = (load_model(p) for p in paths)
+    expect = a.semantic.merge(b.semantic)
+    assert merged.semantic.n_scans_ == 6 and merged.model.n_scans_ == 6
+    assert merged.semantic.hits_.weight.sum() == a.semantic.hits_.weight.sum()
+    assert merged.info["class_table"] == a.info["class_table"]
+    X = np.random.default_rng(2).uniform(-3.5, 3.5, (300, 2))
+    for got, want in zip(
+        merged.semantic.predict_distribution(X), expect.predict_distribution(X), strict=True
+    ):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_a_semantic_prior_is_continued_with_a_labelled_log(saved_models):
+    from gpom.io import read_log
+    from gpom.io.model import load_model
+
+    d = saved_models
+    prior = d / "a" / "model.gpom"
+    config = config_for(
+        d / "b.log",
+        d / "ab-prior",
+        classes=str(d / "classes.yaml"),
+        outputs=["npz"],
+        save_model=True,
+        prior=str(prior),
+    )
+    result = map_log(config)
+    assert [p.name for p in result.files["semantic"]] == ["semantic.npz"]
+    cont = load_model(d / "ab-prior" / "model.gpom")
+    again = load_model(prior).semantic
+    again.update(read_log(d / "b.log").scans)  # the occupancy map and the class GP
+    assert cont.semantic.n_scans_ == again.n_scans_ == 6
+    assert cont.semantic.beta_ == again.beta_ and cont.semantic.kernel_.theta == again.kernel_.theta
+    X = np.random.default_rng(3).uniform(-3.5, 3.5, (300, 2))
+    for got, want in zip(
+        cont.semantic.predict_distribution(X), again.predict_distribution(X), strict=True
+    ):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_semantic_and_occupancy_models_do_not_mix(saved_models, tmp_path):
+    from gpom.pipeline import merge_models
+
+    d = saved_models
+    map_log(config_for(d / "b.log", tmp_path / "plain", semantic="off", save_model=True))
+    plain, sem = tmp_path / "plain" / "model.gpom", d / "a" / "model.gpom"
+    with pytest.raises(InputError, match=rf"^{plain}: not a semantic map, and {sem} is one"):
+        merge_models([sem, plain], tmp_path / "x.gpom")
+    with pytest.raises(InputError, match=rf"^{plain}: not a semantic map"):
+        merge_models([plain, sem], tmp_path / "x.gpom")
+    assert not (tmp_path / "x.gpom").exists()
+    # other classes: the end walls labelled 7
+    log = labelled_room_log(n_poses=3)
+    log = replace(
+        log, scans=[replace(s, labels=np.where(s.labels == WALL_Y, 7, s.labels)) for s in log.scans]
+    )
+    write_carmen(log, tmp_path / "other.log")
+    map_log(config_for(tmp_path / "other.log", tmp_path / "other", save_model=True))
+    other = tmp_path / "other" / "model.gpom"
+    with pytest.raises(InputError, match=rf"^{other}: a semantic map of classes \[3, 7\]"):
+        merge_models([sem, other], tmp_path / "x.gpom")
+    # --prior: an occupancy model with a labelled log, a semantic one with an unlabelled log
+    with pytest.raises(InputError, match=rf"^{plain}: not a semantic map .* carry labels"):
+        map_log(config_for(d / "a.log", tmp_path / "p1", prior=str(plain)))
+    unlabelled = tmp_path / "plain.log"
+    write_carmen(room_log(n_poses=3), unlabelled)
+    with pytest.raises(InputError, match=rf"^{unlabelled}: its scans carry no class labels"):
+        map_log(config_for(unlabelled, tmp_path / "p2", prior=str(sem)))
+    # a label the prior's classes do not hold: named with the prior
+    with pytest.raises(InputError, match=rf"^{sem}: the semantic map of classes \[3, 5\]"):
+        map_log(config_for(tmp_path / "other.log", tmp_path / "p3", prior=str(sem)))
+    # semantics off: the occupancy map alone continued, no semantic part saved
+    off = config_for(unlabelled, tmp_path / "p4", prior=str(sem), semantic="off", save_model=True)
+    map_log(off)
+    from gpom.io.model import load_model
+
+    assert load_model(tmp_path / "p4" / "model.gpom").semantic is None
+
+
+def test_a_block_map_writes_its_semantic_outputs(tmp_path, monkeypatch):
+    """A 3-D map large enough to be kept as voxel blocks (here: any, the limit set to 0)."""
+    import gpom.parallel.tile_query as tile_query
+    from gpom.io.semantic import SemanticBlocks
+
+    monkeypatch.setattr(tile_query, "DENSE_CELLS_3D", 0)
+    folder = write_labelled_rooms(tmp_path / "rooms", n_scans=6)
+    out = tmp_path / "map"
+    config = config_for(folder, out, resolution=0.3, outputs=["npz", "ply"], save_model=True)
+    config.model.tile_size = 2.0
+    result = map_log(config)
+    assert [p.name for p in result.files["semantic"]] == ["semantic.npz", "semantic.ply"]
+    grid = load_npz(out / "map.npz")
+    sem = load_semantic_npz(out / "semantic.npz")
+    assert isinstance(sem, SemanticBlocks) and sem.blocks.tolist() == grid.blocks.tolist()
+    np.testing.assert_allclose(sem.proba[1:].sum(axis=0), grid.probability, atol=1e-5)
+    np.testing.assert_array_equal(sem.label == 0, grid.classes == 0)
+    raw = (out / "semantic.ply").read_bytes()
+    voxels = np.frombuffer(raw[raw.index(b"end_header\n") + 11 :], dtype=SEMANTIC_PLY_DTYPE)
+    assert len(voxels) == len(grid.voxels((1,))[0]) > 0
+    assert set(voxels["label"].tolist()) <= {1, 2, 3}
+    summary = json.loads((out / "summary.json").read_text())
+    assert sum(summary["semantic"]["shares"].values()) == pytest.approx(1.0)
+    assert summary["semantic"]["shares"]["unsure"] == pytest.approx(summary["classes"]["unsure"])

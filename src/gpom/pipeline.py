@@ -4,7 +4,8 @@
 sensor settings, fits a :class:`~gpom.core.mapper.GPOccupancyMap`, samples it tile by tile
 (:mod:`gpom.parallel.tile_query`) and writes the outputs (:mod:`gpom.io.outputs`), the resolved
 configuration (``config.yaml``) and a ``summary.json``. :func:`query_model` re-samples a saved
-model at another resolution or region without refitting.
+model at another resolution or region without refitting (a semantic model's semantic outputs
+too).
 
 Nothing is lost to an interruption: the fitted model and every finished tile go to
 ``OUT/tiles/`` as they are made, and the same command started again takes them up (the fitted
@@ -488,6 +489,7 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
                 prior = load_model(
                     Path(config.prior).expanduser(), allow_pickle=config.allow_pickle
                 )
+                _check_prior_semantic(prior, config, labelled, log_path)
                 model = prior.model  # its settings kept, but for how it is refreshed
                 model.n_jobs = config.workers
                 model.refresh_every = config.model.refresh_every
@@ -533,25 +535,26 @@ def map_log(config: MapConfig, progress: Progress | None = None) -> MapResult:
         seconds,
         position_covs=info.get("position_covs"),
     )
-    if config.save_model:
-        with _stage(progress, "write", seconds):
-            model.free_threshold, model.occupied_threshold = config.thresholds
-            saved = dict(info, bounds=list(bounds), resolution=config.resolution)
-            saved["config"] = to_dict(config)
-            files["model"] = [save_model(out / "model.gpom", model, saved)]
     raster = fitted = None
     if config.semantic == "on" or (config.semantic == "auto" and info.get("labelled")):
         if split is None:  # resumed: the scans were not read this time
             split = _split(prepared_log(config, progress, seconds), config)
         with _stage(progress, "semantic", seconds):
-            if config.hold_out:  # fitted here (also for a sparse grid): scored below
-                start = time.perf_counter()
-                fitted = fit_semantic(model, split[0], config)
-                fitted_seconds = time.perf_counter() - start
+            start = time.perf_counter()
+            fitted = fit_semantic(model, split[0], config)
+            fitted_seconds = time.perf_counter() - start
             raster, semantic_files = semantic_map(
                 model, split[0], grid, config, out, info.get("trajectory"), title, fitted
             )
         files.update(semantic_files)
+    if config.save_model:
+        with _stage(progress, "write", seconds):
+            model.free_threshold, model.occupied_threshold = config.thresholds
+            saved = dict(info, bounds=list(bounds), resolution=config.resolution)
+            saved["config"] = to_dict(config)
+            if raster is not None:  # the classes' names and colours, for gpom query
+                saved["class_table"] = _class_table_info(raster)
+            files["model"] = [save_model(out / "model.gpom", model, saved, semantic=fitted)]
     counts = {"command": "map", "log": str(log_path), "format": info["format"]}
     if info.get("no_return"):
         counts["no_return"] = info["no_return"]
@@ -594,7 +597,9 @@ def fit_semantic(model: Any, scans: list, config: MapConfig) -> Any:
     """A :class:`~gpom.core.semantic.SemanticGPMap` on the fitted occupancy ``model`` (not
     fitted again), fitted on the labelled ``scans`` (labels through ``config``'s class file,
     :func:`gpom.io.semantic.prepare_labels`); scans without labels are left out, with a
-    warning."""
+    warning. With ``config.prior`` (a semantic model file: ``model`` is its occupancy map
+    updated with ``scans``), the prior's semantic map continued with the labelled scans
+    (:meth:`~gpom.core.semantic.SemanticGPMap.update`: its class GP's fit kept)."""
     from gpom.core.semantic import SemanticGPMap
     from gpom.io.semantic import prepare_labels
 
@@ -610,7 +615,78 @@ def fit_semantic(model: Any, scans: list, config: MapConfig) -> Any:
             len(scans),
         )
     with single_blas_thread():
-        return SemanticGPMap(occupancy=model).fit(labelled)
+        if not config.prior:
+            return SemanticGPMap(occupancy=model).fit(labelled)
+        path = Path(config.prior).expanduser()
+        prior = load_model(path, allow_pickle=config.allow_pickle)
+        _check_prior_semantic(prior, config, True, Path(config.log))
+        semantic = prior.semantic
+        semantic.occupancy = semantic.occupancy_ = model  # the prior's map, updated
+        try:
+            return semantic.update(labelled, occupancy=False)
+        except InputError as exc:
+            raise InputError(
+                f"{path}: the semantic map of classes {semantic.classes_.tolist()} cannot take "
+                f"the labels of {config.log}: {exc}"
+            ) from None
+
+
+def _check_prior_semantic(prior: Any, config: MapConfig, labelled: bool, log: Path) -> None:
+    """Refuse a ``--prior`` model and a log of which one is semantic and the other not, or
+    whose class tables differ (unless semantics are off)."""
+    if config.semantic == "off":
+        return
+    path = Path(config.prior).expanduser()
+    if prior.semantic is None:
+        if labelled:
+            raise InputError(
+                f"{path}: not a semantic map (saved from scans without class labels, or by a "
+                f"gpom before semantic models), and the scans of {log} carry labels: continue "
+                "it with --semantic off, or map the log without --prior"
+            )
+        return
+    if not labelled:
+        raise InputError(
+            f"{log}: its scans carry no class labels and the prior {path} is a semantic map: "
+            "label them, or continue the occupancy map alone with --semantic off (the saved "
+            "model then has no semantic part)"
+        )
+    table = _class_table(config)
+    saved = prior.info.get("class_table")
+    if table is not None and saved is not None:
+        from gpom.io.semantic import class_colors
+
+        names, colors = class_colors(prior.semantic.classes_, table)
+        if list(names) != list(saved["names"]) or colors.tolist() != saved["colors"]:
+            raise InputError(
+                f"{path}: its classes are {_table_text(saved)}, the class file {config.classes} "
+                f"makes them {_table_text({'ids': saved['ids'], 'names': names})}: give the "
+                "class file the model was made with"
+            )
+
+
+def _table_text(table: dict) -> str:
+    return ", ".join(f"{i} {n}" for i, n in zip(table["ids"], table["names"], strict=True))
+
+
+def _class_table_info(raster: Any) -> dict[str, list]:
+    """The classes of a semantic raster as a model file's ``info`` keeps them."""
+    return {
+        "ids": [int(c) for c in raster.class_ids],
+        "names": [str(n) for n in raster.class_names],
+        "colors": np.asarray(raster.colors, dtype=int).tolist(),
+    }
+
+
+def _saved_names(saved: Any) -> tuple[tuple[str, ...], np.ndarray] | None:
+    """The names and colours of a semantic model file's classes (``info["class_table"]``),
+    or None (the default names and palette then)."""
+    table = saved.info.get("class_table")
+    ids = [int(c) for c in saved.semantic.classes_]
+    if not isinstance(table, dict) or table.get("ids") != ids:
+        return None
+    colors = np.asarray(table["colors"], dtype=np.uint8).reshape(-1, 3)
+    return tuple(str(n) for n in table["names"]), colors
 
 
 def score_semantic_map(
@@ -646,30 +722,23 @@ def semantic_map(
     trajectory: np.ndarray | None,
     title: str,
     semantic: Any = None,
+    named: tuple[tuple[str, ...], np.ndarray] | None = None,
 ) -> tuple[Any, dict[str, list[Path]]]:
     """The semantic map of the labelled ``scans`` (those the occupancy ``model`` was fitted on):
     a :class:`~gpom.core.semantic.SemanticGPMap` on the fitted ``model`` (not fitted again;
     :func:`fit_semantic`, or ``semantic`` where it is already fitted), sampled on the cells of
-    ``grid`` (:func:`gpom.io.semantic.semantic_raster`) and written into ``out``
-    (:func:`gpom.io.semantic.write_semantic_outputs`). Returns the raster (None: nothing
-    written) and output -> files (``semantic``). A large 3-D map's
-    :class:`~gpom.core.grid.BlockGrid` has no dense raster: its semantic outputs are skipped
-    with a warning."""
+    ``grid`` (:func:`gpom.io.semantic.semantic_raster`; a large 3-D map's
+    :class:`~gpom.core.grid.BlockGrid` on its blocks) and written into ``out``
+    (:func:`gpom.io.semantic.write_semantic_outputs`). The classes are named by ``named``
+    (names, colours) or ``config``'s class file. Returns the raster and output -> files
+    (``semantic``)."""
     from gpom.io.semantic import semantic_raster, write_semantic_outputs
 
-    if isinstance(grid, BlockGrid):
-        logger.warning(
-            "semantic: the map is a sparse voxel grid (%s stored of %s voxels): no semantic "
-            "outputs (a smaller --region or a coarser --resolution makes a dense one)",
-            f"{grid.stored_cells:,}",
-            f"{grid.cells:,}",
-        )
-        return None, {}
-    table = _class_table(config)
+    table = _class_table(config) if isinstance(config, MapConfig) else None
     if semantic is None:
         semantic = fit_semantic(model, scans, config)
     with single_blas_thread():
-        raster = semantic_raster(semantic, grid, table)
+        raster = semantic_raster(semantic, grid, table, named)
     outputs = config.outputs or []
     return raster, {"semantic": write_semantic_outputs(out, raster, outputs, trajectory, title)}
 
@@ -718,10 +787,14 @@ def merge_models(
     if len(paths) < 2:
         raise InputError("merge: give at least two model files")
     saved = [load_model(p, allow_pickle=allow_pickle) for p in paths]
-    model = saved[0].model
+    model, semantic = saved[0].model, saved[0].semantic
     for p, other in zip(paths[1:], saved[1:], strict=True):
+        _check_semantic_pair(paths[0], saved[0], p, other)
         try:
-            model.merge(other.model)
+            if semantic is not None:  # both semantic: the class GP's hits merged too
+                semantic.merge(other.semantic)
+            else:
+                model.merge(other.model)
         except InputError as exc:
             raise InputError(f"{p}: {exc}") from None
     info = dict(saved[0].info)
@@ -736,7 +809,53 @@ def merge_models(
     info["updates"] = model_updates(model)
     info["scans"] = int(model.n_scans_)
     info["training_points"] = len(model.training_)
-    return save_model(out, model, info), info
+    return save_model(out, model, info, semantic=semantic), info
+
+
+def point_semantics(semantic: Any, points: np.ndarray, p: np.ndarray, classes: np.ndarray):
+    """The semantic columns of a point query (:class:`gpom.io.points.PointSemantics`): the
+    fitted ``semantic`` map's class GP at ``points [M, d]`` with the occupancy's probability
+    ``p [M]`` and classes ``[M]`` (the query's), as the semantic raster combines them."""
+    from gpom.io.points import PointSemantics
+
+    q = semantic.predict_class_proba(points)
+    k = semantic.n_classes_
+    proba = np.empty((len(points), k + 1))
+    proba[:, 0] = 1.0 - p
+    proba[:, 1:] = p[:, None] * q
+    label = np.zeros(len(points), dtype=np.int64)
+    occupied = classes == 1
+    label[occupied] = 1 + np.argmax(proba[occupied, 1:], axis=1)
+    label[classes == 2] = k + 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(proba > 0, proba * np.log(np.where(proba > 0, proba, 1.0)), 0.0)
+    entropy = -terms.sum(axis=1)
+    return PointSemantics(np.asarray(semantic.classes_, dtype=np.int64), proba, label, entropy)
+
+
+def _check_semantic_pair(first_path: Path, first: Any, path: Path, other: Any) -> None:
+    """Refuse to merge a semantic model with one that is not, or with other classes."""
+    if (first.semantic is None) == (other.semantic is None):
+        if first.semantic is None:
+            return
+        a, b = first.semantic.classes_.tolist(), other.semantic.classes_.tolist()
+        if a != b:
+            raise InputError(
+                f"{path}: a semantic map of classes {b}, {first_path} of classes {a}: merge "
+                "maps of one class table"
+            )
+        ta, tb = first.info.get("class_table"), other.info.get("class_table")
+        if ta is not None and tb is not None and ta != tb:
+            raise InputError(
+                f"{path}: its classes are {_table_text(tb)}, {first_path}'s {_table_text(ta)}: "
+                "merge maps of one class table"
+            )
+        return
+    semantic, plain = (path, first_path) if first.semantic is None else (first_path, path)
+    raise InputError(
+        f"{plain}: not a semantic map, and {semantic} is one: merge semantic maps with "
+        "semantic maps, occupancy maps with occupancy maps"
+    )
 
 
 def query_model(config: QueryConfig, progress: Progress | None = None) -> MapResult:
@@ -777,9 +896,24 @@ def query_model(config: QueryConfig, progress: Progress | None = None) -> MapRes
         position_covs=info.get("position_covs"),
         share_file=not saved.pickled,
     )
+    raster = None
+    if saved.semantic is not None:  # a semantic model: its outputs as gpom map writes them
+        with _stage(progress, "semantic", seconds):
+            raster, semantic_files = semantic_map(
+                model,
+                [],
+                grid,
+                config,
+                out,
+                info.get("trajectory"),
+                title,
+                saved.semantic,
+                _saved_names(saved),
+            )
+        files.update(semantic_files)
     counts = {"command": "query", "model": str(path), "log": info.get("log")}
     counts.update(info.get("counts", {}))
-    result = MapResult(grid, config, out, files, counts, seconds, resumed=True)
+    result = MapResult(grid, config, out, files, counts, seconds, resumed=True, semantic=raster)
     header = (
         f"gpom {__version__}: the resolved configuration of this query.\n"
         "Repeat it with: gpom query --config config.yaml"
@@ -806,12 +940,16 @@ def query_points(
     writes ``x,y[,z],p,variance,class`` to ``out_file``, atomically
     (:func:`gpom.io.points.write_point_predictions`): ``p`` the probability of occupancy,
     ``variance`` the latent variance, ``class`` 0 free, 1 occupied, 2 unsure by ``thresholds``
-    (free, occupied; default: the model's). Bad input raises
+    (free, occupied; default: the model's). A semantic model adds the columns ``p_free``,
+    ``p_<id>`` for each class, ``label`` and ``entropy`` (:func:`point_semantics`,
+    :mod:`gpom.io.points`). Bad input raises
     :class:`~gpom.errors.InputError` before anything is written. ``allow_pickle``: also read
     a pickled model file of an earlier gpom (:func:`~gpom.io.model.load_model`).
 
     Returns plain data: ``points`` (count), ``model``, ``points_file``, ``out`` (a
-    :class:`~pathlib.Path`), ``thresholds``, ``classes`` (shares), ``tiles`` and ``seconds``.
+    :class:`~pathlib.Path`), ``thresholds``, ``classes`` (shares), ``tiles`` and ``seconds``;
+    of a semantic model also ``semantic``: ``class_ids``, ``class_names`` and ``shares`` (of
+    the points of each label: ``free``, each class by name, ``unsure``).
     """
     from gpom.config.settings import EXECUTORS
     from gpom.core.classifier import classify
@@ -852,11 +990,24 @@ def query_points(
     seconds["tiles"] = info.pop("seconds")
     p = model.proba_from_latent(mean, var)
     classes = model.classes_from_latent(mean, var, (free, occ))
+    semantic = None
+    if saved.semantic is not None:
+        with _stage(progress, "semantic", seconds), single_blas_thread():
+            semantic = point_semantics(saved.semantic, points, p, classes)
     with _stage(progress, "write", seconds):
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_point_predictions(out, points, p, var, classes)
+        write_point_predictions(out, points, p, var, classes, semantic=semantic)
     seconds["total"] = sum(seconds.values())
+    extra = {}
+    if semantic is not None:
+        named = _saved_names(saved)
+        ids = semantic.class_ids.tolist()
+        names = list(named[0]) if named is not None else [f"class {c}" for c in ids]
+        counts = np.bincount(semantic.label, minlength=len(ids) + 2) / len(points)
+        shares = dict(zip(["free", *names, "unsure"], counts.tolist(), strict=True))
+        extra["semantic"] = {"class_ids": ids, "class_names": names, "shares": shares}
     return {
+        **extra,
         "command": "query",
         "model": str(path),
         "points_file": str(points_path),

@@ -1,9 +1,12 @@
 """Held-out scoring of real logs: the split, the test points, and the scores of limiting maps."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from gpom.baselines.log_odds import OccupancyGridMap
+from gpom.core.geometry import beam_points
 from gpom.core.scan import Scan, SensorModel
 from gpom.errors import InputError
 from gpom.evaluation import (
@@ -241,3 +244,39 @@ def test_the_rays_protocol_scores_at_most_2000_random_rays_a_scan():
     assert all(np.any(np.all(np.isclose(all_hits, p), axis=1)) for p in capped.points[:10])
     with pytest.raises(InputError, match="max_rays"):
         uniform_held_out_points(held, max_rays=0)
+
+
+def test_the_points_protocol_holds_out_every_nth_beam_of_every_scan():
+    from gpom.core.held_out import split_beams
+    from scenes import room_scans
+
+    scans = room_scans(n_poses=3, seed=5)
+    labelled = [replace(s, labels=np.arange(s.n_beams) % 3) for s in scans]
+    train, held, points = hold_out(labelled, 4, "points")
+    assert len(train) == len(held) == 3  # every scan in both, by its beams
+    for s, fit, out in zip(labelled, train, held, strict=True):
+        beams = np.arange(s.n_beams)
+        out_idx, fit_idx = beams[beams % 4 == 3], beams[beams % 4 != 3]
+        np.testing.assert_array_equal(out.ranges, s.ranges[out_idx])
+        np.testing.assert_array_equal(out.bearings, s.bearings[out_idx])
+        np.testing.assert_array_equal(out.labels, s.labels[out_idx])
+        np.testing.assert_array_equal(fit.ranges, s.ranges[fit_idx])
+        np.testing.assert_array_equal(fit.labels, s.labels[fit_idx])
+        np.testing.assert_array_equal(fit.pose, s.pose)
+        np.testing.assert_array_equal(fit.pose_cov, s.pose_cov)
+        assert fit.sensor is s.sensor and out.n_beams + fit.n_beams == s.n_beams
+    # the test points: each held-out hit and one uniform free point along its beam
+    np.testing.assert_array_equal(points.points, uniform_held_out_points(held).points)
+    assert int(points.occupied.sum()) == sum(int(s.hit_mask().sum()) for s in held)
+    # no held-out beam is fitted on: the fit scans' end points are not the held-out hits
+    fit_hits = np.vstack([beam_points(s.pose, s.mount, s.ranges, s.bearings) for s in train])
+    near = np.min(np.linalg.norm(points.points[points.occupied][:, None] - fit_hits, axis=2), 1)
+    assert np.all(near > 1e-9)
+    # one scan is enough; scans without labels too; a scan of fewer beams than every
+    one = hold_out(scans[:1], 4, "points")
+    assert len(one[0]) == len(one[1]) == 1 and one[1][0].labels is None
+    short = replace(scans[0], ranges=scans[0].ranges[:2], bearings=scans[0].bearings[:2])
+    fit_short, held_short = split_beams([short], 4)
+    assert held_short == [] and fit_short[0].n_beams == 2
+    with pytest.raises(InputError, match="every"):
+        split_beams(scans, 1)

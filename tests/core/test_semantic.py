@@ -273,3 +273,100 @@ def test_the_class_gp_s_likelihood_sums_its_outputs():
     parts = [log_marginal_likelihood(kernel, 0.2, mu, S, y, eval_gradient=True) for y in Y.T]
     np.testing.assert_allclose(lml, sum(p[0] for p in parts), rtol=1e-10)
     np.testing.assert_allclose(grad, sum(p[1] for p in parts), rtol=1e-8)
+
+
+# -- growing a fitted map: update and merge ----------------------------------------------------
+def _with_fit_of(model, like):
+    """``model`` with ``like``'s fit: the occupancy map's hyperparameters and PLSC, the class
+    GP's kernel, noise, link and confusion (its class GP made again with them)."""
+    occ, src = model.occupancy_, like.occupancy_
+    occ.kernel_, occ.noise_, occ.classifier_ = src.kernel_, src.noise_, src.classifier_
+    for name in ("kernel_", "noise_", "beta_", "gamma_", "confusion_"):
+        setattr(model, name, getattr(like, name))
+    model.field_ = model._field(model.hits_, model.seed_)
+    return model
+
+
+def _assert_same_hits(a, b):
+    oa, ob = np.argsort(a.hits_.key), np.argsort(b.hits_.key)
+    np.testing.assert_array_equal(a.hits_.key[oa], b.hits_.key[ob])
+    np.testing.assert_array_equal(a.hits_.weight[oa], b.hits_.weight[ob])
+    np.testing.assert_allclose(a.hits_.mean[oa], b.hits_.mean[ob], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.hits_.labels[oa], b.hits_.labels[ob], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.prior_, b.prior_, rtol=1e-12)
+
+
+GRID = np.vstack([AT_A, AT_B, FAR, np.random.default_rng(3).uniform(-4, 4, size=(200, 2))])
+
+
+def test_fit_then_update_gives_the_map_of_one_fit_on_all_scans():
+    scans = two_walls(n_poses=9)
+    online = SemanticGPMap(GPOccupancyMap(**FAST)).fit(scans[:4])
+    fitted = (online.kernel_, online.beta_, online.gamma_)
+    online.update(scans[4:6]).update(scans[6:])
+    assert (online.kernel_, online.beta_, online.gamma_) == fitted  # the fit kept
+    assert online.n_scans_ == 9 and online.occupancy_.n_scans_ == 9
+    batch = _with_fit_of(SemanticGPMap(GPOccupancyMap(**FAST)).fit(scans), online)
+    _assert_same_hits(online, batch)
+    got, want = online.predict_distribution(GRID), batch.predict_distribution(GRID)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-9)
+    assert np.ptp(got[0][:, 1]) > 0.5  # a map, not a flat prior
+    # the occupancy map updated elsewhere (e.g. with unlabelled scans too): occupancy=False
+    alone = SemanticGPMap(GPOccupancyMap(**FAST)).fit(scans[:4])
+    alone.occupancy_.update(scans[4:])
+    alone.update(scans[4:], occupancy=False)
+    np.testing.assert_allclose(alone.predict_proba(GRID), got[0], rtol=0, atol=1e-9)
+
+
+def test_an_update_with_an_unknown_class_changes_nothing(walls, fitted):
+    m = SemanticGPMap(GPOccupancyMap(**FAST)).fit(walls[:4])
+    before, n = m.predict_proba(GRID), m.occupancy_.n_scans_
+    with pytest.raises(InputError, match=r"label ids \[11\] are not among the classes \[7, 9\]"):
+        m.update(two_walls(n_poses=2, labels=(A, 11)))
+    assert m.occupancy_.n_scans_ == n and m.n_scans_ == 4
+    np.testing.assert_array_equal(m.predict_proba(GRID), before)
+
+
+def _noisy(scans, shift, seed):
+    """``scans`` from poses moved by ``shift``, their ranges with a little noise (no hit on a
+    window's edge, where the merged means' last bits would decide)."""
+    rng = np.random.default_rng(seed)
+    return [
+        Scan(
+            s.pose + shift,
+            s.ranges + rng.normal(0.0, 0.01, s.n_beams),
+            s.bearings,
+            sensor=s.sensor,
+            labels=s.labels,
+        )
+        for s in scans
+    ]
+
+
+def test_merging_two_maps_gives_the_map_of_one_fit_on_both():
+    a_scans = _noisy(two_walls(n_poses=6), [0.0, 0.0, 0.0], 0)
+    b_scans = _noisy(two_walls(n_poses=5), [0.1, 1.2, 0.0], 1)
+    a = SemanticGPMap(GPOccupancyMap(**FAST)).fit(a_scans)
+    b = SemanticGPMap(GPOccupancyMap(**FAST)).fit(b_scans)
+    merged = a.merge(b)
+    assert merged.n_scans_ == 11 and merged.occupancy_.updates_["merged_scans"] == 5
+    both = _with_fit_of(SemanticGPMap(GPOccupancyMap(**FAST)).fit(a_scans + b_scans), merged)
+    _assert_same_hits(merged, both)
+    Y = np.vstack([GRID, [[3.0, 1.5], [-3.0, 1.8]]])
+    for g, w in zip(merged.predict_distribution(Y), both.predict_distribution(Y), strict=True):
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-9)
+
+
+def test_merge_refuses_other_classes_and_occupancy_maps(walls, fitted):
+    a = SemanticGPMap(GPOccupancyMap(**FAST)).fit(walls[:3])
+    other = SemanticGPMap(GPOccupancyMap(**FAST)).fit(two_walls(n_poses=3, labels=(A, 11)))
+    before = a.predict_proba(GRID)
+    with pytest.raises(InputError, match=r"classes differ \(\[7, 9\] and \[7, 11\]\)"):
+        a.merge(other)
+    with pytest.raises(InputError, match="a GPOccupancyMap, not a semantic map"):
+        a.merge(other.occupancy_)
+    assert a.occupancy_.n_scans_ == 3  # nothing merged
+    np.testing.assert_array_equal(a.predict_proba(GRID), before)
+    with pytest.raises(NotFittedError):
+        SemanticGPMap().update(walls)

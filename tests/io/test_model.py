@@ -380,3 +380,91 @@ def test_a_file_without_a_later_parameter_takes_its_default(saved, tmp_path):
         d["params"]["no_such_parameter"] = 1
 
     _refused(_rewrite(saved, tmp_path / "unknown.gpom", unknown), "params.no_such_parameter")
+
+
+# -- semantic maps ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def semantic():
+    """A semantic map of two walls of two classes (its occupancy map fitted with it)."""
+    from core.test_semantic import two_walls
+    from gpom.core.semantic import SemanticGPMap
+
+    scans = two_walls(n_poses=8)
+    return SemanticGPMap(GPOccupancyMap(**FAST)).fit(scans[:6]), scans
+
+
+def _assert_same_semantic(a, b, X):
+    assert sorted(vars(a)) == sorted(vars(b))
+    for x, y in zip(a.predict_distribution(X), b.predict_distribution(X), strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(a.predict_class_latent(X), b.predict_class_latent(X), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_a_semantic_map_round_trips_bit_for_bit_and_grows_as_the_saved_one(semantic, tmp_path):
+    sem, scans = semantic
+    path = model_io.save_model(tmp_path / "sem.gpom", sem.occupancy_, INFO, semantic=sem)
+    loaded = model_io.load_model(path)
+    assert loaded.semantic.occupancy_ is loaded.model and loaded.semantic.occupancy is loaded.model
+    X = np.vstack([np.random.default_rng(4).uniform(-4, 4, size=(300, 2)), [[3.0, 0.0]]])
+    _assert_same_semantic(sem, loaded.semantic, X)
+    np.testing.assert_array_equal(loaded.semantic.classes_, sem.classes_)
+    assert loaded.semantic.calibration_ == sem.calibration_ == "held-out"
+    # saved again: the same bytes
+    again = model_io.model_bytes(loaded.model, INFO, loaded.semantic)
+    assert again == model_io.model_bytes(sem.occupancy_, INFO, sem)
+    # an update after loading is the update of the map that was saved
+    grown = copy.deepcopy(sem).update(scans[6:])
+    loaded.semantic.update(scans[6:])
+    _assert_same_semantic(grown, loaded.semantic, X)
+    with zipfile.ZipFile(path) as zf:
+        doc = json.loads(zf.read("model.json"))
+        names = set(zf.namelist())
+    assert doc["format"] == model_io.MODEL_FORMAT and doc["semantic"]["n_classes"] == 2
+    assert {"arrays/semantic.labels.npy", "arrays/semantic.classes_.npy"} <= names
+
+
+def test_a_3d_semantic_map_round_trips(tmp_path):
+    from core.test_semantic import two_walls_3d
+    from gpom.core.semantic import SemanticGPMap
+
+    sem = SemanticGPMap(GPOccupancyMap(**FAST)).fit(two_walls_3d())
+    loaded = model_io.load_model(
+        model_io.save_model(tmp_path / "s3.gpom", sem.occupancy_, None, sem)
+    )
+    X = np.random.default_rng(5).uniform([-4, -1, 0], [4, 1, 2], size=(200, 3))
+    _assert_same_semantic(sem, loaded.semantic, X)
+
+
+def test_an_occupancy_file_has_no_semantic_part(saved, semantic, tmp_path):
+    assert model_io.load_model(saved).semantic is None
+    with zipfile.ZipFile(saved) as zf:
+        assert "semantic" not in json.loads(zf.read("model.json"))
+    sem, scans = semantic
+    other = GPOccupancyMap(**FAST).fit(scans[:3])
+    with pytest.raises(InputError, match="not fitted on this occupancy map"):
+        model_io.save_model(tmp_path / "x.gpom", other, None, semantic=sem)
+    assert not (tmp_path / "x.gpom").exists()
+
+
+def test_refuses_a_damaged_semantic_part(semantic, tmp_path):
+    sem, _ = semantic
+    path = model_io.save_model(tmp_path / "sem.gpom", sem.occupancy_, None, semantic=sem)
+
+    def drop(d):
+        del d["semantic"]["fitted"]["gamma_"]
+
+    def unknown(d):
+        d["semantic"]["params"]["no_such"] = 1
+
+    _refused(_rewrite(path, tmp_path / "a.gpom", drop), "'semantic.fitted.gamma_': missing")
+    _refused(_rewrite(path, tmp_path / "b.gpom", unknown), "'semantic.params.no_such': unknown")
+    n = len(sem.hits_)
+    _refused(
+        _rewrite(path, tmp_path / "c.gpom", arrays={"semantic.labels": np.zeros((n, 3))}),
+        rf"array 'semantic.labels': expected float64 of shape \[{n}, 2\]",
+    )
+    _refused(
+        _rewrite(path, tmp_path / "d.gpom", drop=("arrays/semantic.key.npy",)),
+        "array 'semantic.key': missing",
+    )

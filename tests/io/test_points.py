@@ -123,3 +123,21 @@ def test_3d_points_read_and_write_with_z(tmp_path):
     )
     lines = out.read_text().splitlines()
     assert lines[0] == "x,y,z,p,variance,class" and lines[1] == "0.25,2.0,1.5,0.1,1.0,0"
+
+
+def test_a_semantic_map_s_columns(tmp_path):
+    from gpom.io.points import PointSemantics
+
+    points = np.array([[0.5, 1.0], [2.0, -1.0]])
+    proba = np.array([[0.9, 0.06, 0.04], [0.1, 0.1, 0.8]])
+    semantic = PointSemantics(np.array([3, 12]), proba, np.array([0, 2]), np.array([0.4, 0.6]))
+    path = write_point_predictions(
+        tmp_path / "s.csv", points, 1.0 - proba[:, 0], np.ones(2), np.array([0, 1]), semantic
+    )
+    lines = path.read_text().splitlines()
+    assert lines[0] == "x,y,p,variance,class,p_free,p_3,p_12,label,entropy"
+    values = [float(v) for v in lines[2].split(",")]
+    assert values[5:] == [0.1, 0.1, 0.8, 2.0, 0.6]  # exact: shortest round-trip text
+    bad = PointSemantics(np.array([3]), proba, np.array([0, 2]), np.array([0.4, 0.6]))
+    with pytest.raises(InputError, match=r"proba: expected shape \(2, 2\)"):
+        write_point_predictions(tmp_path / "b.csv", points, proba[:, 0], np.ones(2), [0, 1], bad)

@@ -294,8 +294,12 @@ def print_summary(result, command: str) -> None:
 
         sc = s["score"]
         n = sc["n_held_out_scans"]
+        held = f"{n:,} of {n + sc['n_fit_scans']:,} scans"
+        if sc["protocol"] == "points":  # beams of every scan held out
+            n = sc["n_held_out_beams"]
+            held = f"{n:,} of {n + sc['n_fit_beams']:,} beams of {sc['n_fit_scans']:,} scans"
         print(
-            f"  held out {n:,} of {n + sc['n_fit_scans']:,} scans ({sc['protocol']}), "
+            f"  held out {held} ({sc['protocol']}), "
             f"{sc['gp_points']['n_occupied'] + sc['gp_points']['n_free']:,} test points:"
         )
         for key, name in SCORED.items():

@@ -33,7 +33,9 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="fuse saved models of one frame (several robots or logs) into one",
         description="Merge the training points of models saved by 'gpom map --save-model' "
         "(same frame, same model settings) into one model: the map of one fit on all their "
-        "scans, with the first model's hyperparameters and PLSC. Sample it with gpom query.",
+        "scans, with the first model's hyperparameters and PLSC (semantic models: their "
+        "labelled hits too, with the first one's class fit; all of one class table). Sample it "
+        "with gpom query.",
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -35,7 +35,10 @@ examples:
 in any order, other columns ignored; or two columns x,y without a header; '#' comments) and
 write --out FILE.csv with the header x,y,p,variance,class: p the probability of occupancy,
 variance the GP's latent variance, class the code 0 free, 1 occupied, 2 unsure (by
---thresholds, default the map's). Not with --region, --resolution, --outputs, --keep-tiles.
+--thresholds, default the map's). A semantic model (made by 'gpom map' on labelled scans) adds
+the columns p_free, p_<id> for each class id, label (0 free, k the class of the k-th p_<id>
+column, K + 1 unsure, as semantic.npz) and entropy (of p_free and the p_<id>, in nats).
+Not with --region, --resolution, --outputs, --keep-tiles.
 
 The model comes from 'gpom map ... --save-model'. Model files are data (a zip of JSON and
 numeric arrays), safe to share; a model.pkl of an earlier gpom is a pickle, read only with
@@ -102,6 +105,10 @@ def _query_points(args: argparse.Namespace) -> int:
             f"  free {100 * c['free']:.1f} %, occupied {100 * c['occupied']:.1f} %, unsure "
             f"{100 * c['unsure']:.1f} %  (P <= {free:g} free, >= {occ:g} occupied)"
         )
+        if "semantic" in result:
+            shares = result["semantic"]["shares"]
+            shown = ", ".join(f"{name} {100 * v:.1f} %" for name, v in shares.items())
+            print(f"  semantic: {shown}")
         print(f"  {'points':11s} {show_path(result['out'])}")
     return 0
 

@@ -477,7 +477,9 @@ class MapConfig:
             "each beam up to 0.1 m short of the hit (the literature's); every: every N-th scan, "
             "free test points every 0.5 m from 0.25 m short of the hit; scans: every N-th scan, "
             "free test points as blocks' (sparse 3-D keyframes); rays: as scans, at most 2000 "
-            "random rays of each held-out scan (dense LiDAR and depth)",
+            "random rays of each held-out scan (dense LiDAR and depth); points: every N-th "
+            "beam of every scan held out, the rest fitted, free test points as blocks' (one "
+            "scan, or a few)",
             choices=HOLD_OUT_PROTOCOLS,
             flag="--hold-out-protocol",
         ),

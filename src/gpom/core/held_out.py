@@ -29,6 +29,7 @@ __all__ = [
     "HeldOutPoints",
     "held_out_points",
     "hold_out",
+    "split_beams",
     "split_held_out",
     "uniform_held_out_points",
 ]
@@ -54,14 +55,16 @@ class HeldOutPoints:
         return int(self.occupied.size)
 
 
-HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans", "rays")
+HOLD_OUT_PROTOCOLS = ("blocks", "every", "scans", "rays", "points")
 """How ``hold_out`` picks its scans and test points (:func:`hold_out`): ``blocks``, the
 literature's (Hilbert maps, Bayesian Hilbert maps: blocks of consecutive scans held out, free
 points uniform along each beam up to just short of its hit); ``every``, every N-th scan with free
 points at fixed spacing from 0.25 m short of the hit (easier on walls); ``scans``, every N-th
 scan with the literature's points (sparse 3-D keyframes); ``rays``, the same with at most
 :data:`HOLD_OUT_RAYS` rays of each held-out scan, drawn at random (dense LiDAR and depth
-scans)."""
+scans); ``points``, every N-th beam of every scan held out (:func:`split_beams`), the rest
+fitted, with the literature's points: a single scan, or a few, scored on the beams the map did
+not see."""
 HOLD_OUT_BLOCK = 40
 """Consecutive scans in a held-out block (protocol ``blocks``)."""
 HOLD_OUT_GAP = 0.1
@@ -93,6 +96,42 @@ def split_held_out(scans: Sequence[Scan], every: int = 10, start: int = 0, block
     return [s for s, h in zip(scans, held, strict=True) if not h], [
         s for s, h in zip(scans, held, strict=True) if h
     ]
+
+
+def split_beams(scans: Sequence[Scan], every: int) -> tuple[list[Scan], list[Scan]]:
+    """Split every scan of ``scans`` by its beams: the ``every``-th, ``2 every``-th, ... beam
+    (beam indices ``every - 1, 2 every - 1, ...``, in the scan's own order) held out, the rest
+    kept. Each part keeps its beams' ranges, bearings, labels and label probabilities, and the
+    scan's pose, covariance, sensor and time.
+
+    Returns
+    -------
+    (train, held_out) : the scans with the kept beams and the scans with the held-out beams,
+        one of each for every scan (a part with no beam is left out).
+    """
+    every = int(every)
+    if every < 2:
+        raise InputError(f"every: must be >= 2 (1 would hold out every beam), got {every}")
+    train, held = [], []
+    for s in scans:
+        out = np.arange(s.n_beams) % every == every - 1
+        for part, keep in ((held, out), (train, ~out)):
+            if keep.any():
+                part.append(_beams(s, keep))
+    return train, held
+
+
+def _beams(scan: Scan, keep: np.ndarray) -> Scan:
+    """``scan`` with only the beams ``keep`` (a mask)."""
+    labels = None if scan.labels is None else scan.labels[keep]
+    probabilities = scan.label_probabilities
+    return replace(
+        scan,
+        ranges=scan.ranges[keep],
+        bearings=scan.bearings[keep],
+        labels=labels,
+        label_probabilities=None if probabilities is None else probabilities[keep],
+    )
 
 
 def held_out_points(
@@ -187,7 +226,10 @@ def hold_out(
     ``2 every``-th, ...), scored on :func:`uniform_held_out_points`: the protocol of sparse 3-D
     keyframes (la3dm's sequences: twelve scans, every fourth held out). ``rays``: as ``scans``,
     at most :data:`HOLD_OUT_RAYS` random rays of each held-out scan (dense LiDAR and depth
-    sequences: tens of thousands of rays a scan).
+    sequences: tens of thousands of rays a scan). ``points``: every ``every``-th beam of every
+    scan held out (:func:`split_beams`; the scans to fit on and the held-out scans are the
+    kept and the held-out beams of each scan), scored on :func:`uniform_held_out_points`: one
+    labelled LiDAR scan, or a few, with every fourth point held out.
     """
     if protocol not in HOLD_OUT_PROTOCOLS:
         raise InputError(
@@ -196,6 +238,9 @@ def hold_out(
     if protocol == "every":
         train, held = split_held_out(scans, every)
         return train, held, held_out_points(held) if held else None
+    if protocol == "points":
+        train, held = split_beams(scans, every)
+        return train, held, uniform_held_out_points(held) if held else None
     if protocol in ("scans", "rays"):
         train, held = split_held_out(scans, every, start=int(every) - 1)
         rays = HOLD_OUT_RAYS if protocol == "rays" else None

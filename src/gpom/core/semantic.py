@@ -87,6 +87,7 @@ __all__ = [
     "HitLabels",
     "SemanticGPMap",
     "class_hyperparameters",
+    "class_prior",
     "hit_labels",
     "merge_hits",
     "occupancy_variance",
@@ -350,6 +351,13 @@ def hit_labels(
         merge_hits(s, merge_resolution, anchor) if s else HitLabels.empty(dim, n_classes)
         for s in sets
     ]
+
+
+def class_prior(hits: HitLabels) -> np.ndarray:
+    """The class prior ``[K]``: the hits' label frequencies (weighted by the observations each
+    stands for), :data:`PRIOR_COUNT` of each class added."""
+    counts = (hits.weight[:, None] * hits.labels).sum(axis=0) + PRIOR_COUNT
+    return counts / counts.sum()
 
 
 # -- the class GP's hyperparameters ---------------------------------------------------------
@@ -680,6 +688,7 @@ class SemanticGPMap:
         ``"given"``; ``confusion_`` the labels' confusion ``[K, K]`` estimated there (the
         identity without ``label_noise`` or calibration).
     field_ : the class GP (:class:`ClassField`).
+    n_scans_ : the labelled scans the map holds (fitted, updated and merged).
     """
 
     def __init__(
@@ -760,7 +769,7 @@ class SemanticGPMap:
         if occupancy.dim_ != scans[0].dim:
             raise InputError(f"occupancy: a {occupancy.dim_}-D map for {scans[0].dim}-D scans")
         self.occupancy_ = occupancy
-        seed = occupancy.random_state if self.random_state is None else self.random_state
+        seed = self.seed_
         res = occupancy.merge_resolution
         folds = calibration_folds(len(scans)) if self.calibrate else None
         group = np.zeros(len(scans), dtype=np.int64) if folds is None else folds
@@ -776,12 +785,100 @@ class SemanticGPMap:
         if hits is None:
             raise InputError("scans: no labelled hits")
         self.hits_ = hits
-        counts = (hits.weight[:, None] * hits.labels).sum(axis=0) + PRIOR_COUNT
-        self.prior_ = counts / counts.sum()
+        self.prior_ = class_prior(hits)
         self._fit_hyperparameters(hits, seed)
         self.field_ = self._field(hits, seed)
         self._calibrate(sets, folds, seed)
+        self.n_scans_ = len(scans)
         return self
+
+    # -- growing a fitted map ---------------------------------------------------------------
+    def update(
+        self, scans: Sequence[Scan], progress: Progress | None = None, *, occupancy: bool = True
+    ) -> SemanticGPMap:
+        """Add labelled ``scans`` (taken after those already in the map, same frame): their
+        hits merged into the class GP's as one fit on all the scans merges them, the class prior
+        counted again over all the hits; the class GP's hyperparameters, the link and the
+        labels' confusion stay as fitted (as :meth:`GPOccupancyMap.update
+        <gpom.core.mapper.GPOccupancyMap.update>` keeps the occupancy map's). With
+        ``occupancy`` the occupancy map is updated with the same scans first (False: it was
+        updated already, e.g. with unlabelled scans as well). Raises
+        :class:`~gpom.errors.InputError` for a scan without labels or with a label id not among
+        :attr:`classes_` (nothing changed then)."""
+        self._check_fitted()
+        scans = list(scans)
+        if not scans:
+            return self
+        occ = self.occupancy_
+        (new,) = hit_labels(
+            scans,
+            self.classes_,
+            merge_resolution=occ.merge_resolution,
+            anchor=occ.anchor_,
+            probabilities=bool(self.use_probabilities),
+        )
+        if occupancy:
+            occ.update(scans, progress)
+        self._grow(self._renumbered(new, self.n_scans_), len(scans))
+        return self
+
+    def merge(self, other: SemanticGPMap, *, occupancy: bool = True) -> SemanticGPMap:
+        """Fuse another fitted semantic map of the same frame and classes into this one: its
+        hits merged into this map's as if its scans had come after this map's, and (with
+        ``occupancy``) its occupancy map into this one's
+        (:meth:`~gpom.core.mapper.GPOccupancyMap.merge`); this map's hyperparameters, link and
+        confusion are kept. Raises :class:`~gpom.errors.InputError` when the other is not a
+        semantic map or its classes differ (nothing changed then)."""
+        self._check_fitted()
+        if not isinstance(other, SemanticGPMap):
+            raise InputError(f"merge: a {type(other).__name__}, not a semantic map")
+        other._check_fitted()
+        if not np.array_equal(self.classes_, other.classes_):
+            raise InputError(
+                f"merge: the maps' classes differ ({self.classes_.tolist()} and "
+                f"{other.classes_.tolist()})"
+            )
+        if other.dim_ != self.dim_:
+            raise InputError(f"merge: a {other.dim_}-D map into a {self.dim_}-D one")
+        if occupancy:
+            self.occupancy_.merge(other.occupancy_)
+        self._grow(self._renumbered(other.hits_, self.n_scans_), other.n_scans_)
+        return self
+
+    def _renumbered(self, hits: HitLabels, offset: int) -> HitLabels:
+        """``hits`` of scans counted from ``offset``, their keys on this map's merge lattice."""
+        occ = self.occupancy_
+        scan = hits.scan + int(offset)
+        points = TrainingSet(hits.mean, hits.cov, np.ones(len(hits)), scan)
+        res = occ.merge_resolution
+        if res is None:
+            key = point_keys(points, None, occ.anchor_)
+        else:
+            key = merge_keys(points, res, occ.anchor_)
+        return HitLabels(hits.mean, hits.cov, hits.labels, hits.weight, key, scan)
+
+    def _grow(self, hits: HitLabels, n_scans: int) -> None:
+        """Merge ``hits`` of ``n_scans`` new scans into the map's; the prior and the class GP
+        made again from all of them."""
+        occ = self.occupancy_
+        if len(hits):
+            self.hits_ = merge_hits([self.hits_, hits], occ.merge_resolution, occ.anchor_)
+            self.prior_ = class_prior(self.hits_)
+            self.field_ = self._field(self.hits_, self.seed_)
+        self.n_scans_ += int(n_scans)
+
+    @property
+    def seed_(self) -> int:
+        """The seed of the hits' draw priorities (``random_state``, or the occupancy map's)."""
+        occ = self.occupancy_
+        return int(occ.random_state if self.random_state is None else self.random_state)
+
+    def prior_latent(self) -> tuple[np.ndarray, float]:
+        """The class GP's latent means ``[K]`` and variance where no hit is near: the class
+        prior and the kernel's variance (:meth:`class_proba_from_latent` gives the prior)."""
+        self._check_fitted()
+        v0 = float(self.kernel_.diag(np.zeros((1, self.occupancy_.dim_)))[0])
+        return self.prior_.copy(), v0
 
     def _check_params(self) -> None:
         if self.link not in LINKS:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from gpom.demos.killian import run_killian
 from gpom.demos.rooms3d import run_rooms3d
+from gpom.demos.semantic import run_semantic
 from gpom.demos.street import run_street, run_town
 from gpom.demos.two_platform import run_two_platform
 from gpom.errors import InputError
@@ -18,6 +19,7 @@ __all__ = [
     "run_demo",
     "run_killian",
     "run_rooms3d",
+    "run_semantic",
     "run_street",
     "run_town",
     "run_two_platform",
@@ -29,6 +31,7 @@ SCENES: dict[str, Callable[..., dict]] = {
     "two-platform": run_two_platform,
     "killian": run_killian,
     "3d": run_rooms3d,
+    "semantic": run_semantic,
 }
 
 

@@ -14,6 +14,7 @@ from gpom.core.held_out import (
     HeldOutPoints,
     held_out_points,
     hold_out,
+    split_beams,
     split_held_out,
     uniform_held_out_points,
 )
@@ -79,6 +80,7 @@ __all__ = [
     "score_held_out",
     "score_points",
     "semantic_scores",
+    "split_beams",
     "split_held_out",
     "top_label_ece",
     "uniform_held_out_points",

@@ -103,7 +103,9 @@ def score_map(
     maps took to build and query (``grid``, ``octomap``, ``bgk``, ``tsdf``, at their best
     settings). In 3-D BGKOctoMap and, with ``gpom[tsdf]``, Open3D's TSDF
     (:class:`~gpom.baselines.tsdf.TSDFBaseline`, at :data:`TSDF_TRUNCATIONS`) are scored too.
-    ``progress("score", done, total)`` follows the points' tiles. ``semantic``: the semantic
+    ``progress("score", done, total)`` follows the points' tiles. ``score.json`` counts the
+    held-out and fit scans and their beams (protocol ``points``: every scan is in both, with its
+    held-out and its kept beams). ``semantic``: the semantic
     maps' scores (:func:`gpom.evaluation.semantic_scoring.score_semantic`), written into
     ``score.json`` as its ``semantic`` block."""
     from gpom.baselines.log_odds import OccupancyGridMap
@@ -201,6 +203,9 @@ def score_map(
         "protocol": config.hold_out_protocol,
         "n_held_out_scans": len(held),
         "n_fit_scans": len(train),
+        # protocol points: the scans' held-out and fitted beams (each scan in both lists)
+        "n_held_out_beams": int(sum(s.n_beams for s in held)),
+        "n_fit_beams": int(sum(s.n_beams for s in train)),
         **scores,
         "baseline_settings": settings,
         **({"semantic": semantic} if semantic is not None else {}),
@@ -219,6 +224,8 @@ def score_map(
                 reliability[label] = calibration_curve(points.occupied, p)
         title = (
             f"held out: {len(held)} of {len(held) + len(train)} scans ({config.hold_out_protocol})"
+            if config.hold_out_protocol != "points"
+            else f"held out: every {config.hold_out}-th beam of {len(train)} scans (points)"
         )
         files["score"].append(plotting.save_roc(out / "roc.png", curves, title))
         files["score"].append(

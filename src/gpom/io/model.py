@@ -11,10 +11,21 @@ hyperparameters and bounds; the noise; the quadrature rule; the PLSC; ``calibrat
 the run's ``info`` (trajectory, bounds, resolution, configuration). The arrays are the training
 points of the map state (``mean``, ``cov``, ``y``, ``scan``, ``weight`` and the merge ``key`` of
 each), the lattice corners and the arrays of ``info``. Loading builds the objects from these
-(:meth:`~gpom.core.map_state.MapState.restore`: the tile cache empty): the loaded model predicts and
-updates exactly as the saved one; nothing in a file chooses what code runs. Loading refuses
+(:meth:`~gpom.core.map_state.MapState.restore`: the tile cache empty): the loaded model predicts
+and updates exactly as the saved one; nothing in a file chooses what code runs. Loading refuses
 another format version and, by default, another gpom version (a release may change what a
 model computes: refit rather than trust an old file).
+
+A semantic map (:class:`~gpom.core.semantic.SemanticGPMap` on the file's occupancy map) adds
+the part ``semantic`` to the document (its constructor parameters but the occupancy map, the
+class GP's kernel and noise, the link's ``beta_`` and ``gamma_``, ``calibration_``,
+``n_scans_``) and the arrays ``semantic.classes_``, ``semantic.prior_``,
+``semantic.confusion_`` and its merged hits (``semantic.mean``, ``semantic.cov``,
+``semantic.labels``, ``semantic.weight``, ``semantic.key``, ``semantic.scan``): loaded, it is
+:attr:`SavedModel.semantic`, predicting and growing as the saved one. The part is optional
+within the format: a file without it (an occupancy map, or a file of a gpom before semantic
+maps) loads with ``semantic`` None, and a gpom before it reads a semantic file's occupancy map
+alone.
 
 Model files of earlier gpom versions (pickles, ``model.pkl``) are read only with
 ``allow_pickle=True`` (``--allow-pickle``): unpickling runs code chosen by whoever wrote the
@@ -62,33 +73,43 @@ KERNELS: dict[str, type] = {k.__name__: k for k in (NeuralNetworkKernel, Squared
 class SavedModel:
     """A model file's content: the fitted ``model``, the ``gpom_version`` that wrote it and
     ``info`` (e.g. ``trajectory [N, 2]``, ``bounds``, ``resolution``, ``config``); ``pickled``:
-    read from a pickle (``allow_pickle=True``)."""
+    read from a pickle (``allow_pickle=True``); ``semantic``: the semantic map on ``model``
+    (a :class:`~gpom.core.semantic.SemanticGPMap` whose ``occupancy_`` is ``model``), or None."""
 
     model: Any
     gpom_version: str
     info: dict = field(default_factory=dict)
     pickled: bool = False
+    semantic: Any = None
 
 
 # -- writing -------------------------------------------------------------------------------------
-def model_bytes(model: Any, info: dict | None = None) -> bytes:
-    """The bytes of a model file for ``model`` (fitted) and ``info``."""
+def model_bytes(model: Any, info: dict | None = None, semantic: Any = None) -> bytes:
+    """The bytes of a model file for ``model`` (fitted), ``info`` and ``semantic``."""
     buffer = io.BytesIO()
-    _write(buffer, model, info)
+    _write(buffer, model, info, semantic)
     return buffer.getvalue()
 
 
-def save_model(path: str | Path, model: Any, info: dict | None = None) -> Path:
-    """Write a fitted model (and ``info``) to ``path``, atomically."""
+def save_model(
+    path: str | Path, model: Any, info: dict | None = None, semantic: Any = None
+) -> Path:
+    """Write a fitted model (and ``info``; with ``semantic``, the fitted
+    :class:`~gpom.core.semantic.SemanticGPMap` on ``model``) to ``path``, atomically."""
     if not hasattr(model, "classifier_"):  # before the file is opened
         raise InputError("save_model: the model is not fitted")
+    if semantic is not None and getattr(semantic, "occupancy_", None) is not model:
+        raise InputError("save_model: the semantic map is not fitted on this occupancy map")
     with atomic_open(path) as fh:
-        _write(fh, model, info)
+        _write(fh, model, info, semantic)
     return Path(path)
 
 
-def _write(fh: BinaryIO, model: Any, info: dict | None) -> None:
+def _write(fh: BinaryIO, model: Any, info: dict | None, semantic: Any = None) -> None:
     doc, arrays = _document(model, dict(info or {}))
+    if semantic is not None:
+        doc["semantic"], parts = _semantic_document(semantic)
+        arrays.update({f"semantic.{k}": v for k, v in parts.items()})
     text = json.dumps(doc, default=_plain, indent=1)
     with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         # no time stamp (1980-01-01): the same model and info make the same bytes
@@ -183,6 +204,50 @@ def _document(model: Any, info: dict) -> tuple[dict, dict[str, np.ndarray]]:
         if info[key].dtype.kind not in "biuf":
             raise InputError(f"save_model: info[{key!r}] is not numeric ({info[key].dtype})")
         arrays[f"info.{key}"] = info[key]
+    return doc, arrays
+
+
+def _semantic_document(semantic: Any) -> tuple[dict, dict[str, np.ndarray]]:
+    """The ``semantic`` part of the document and its arrays (their names less ``semantic.``)."""
+    from gpom.core.semantic import SemanticGPMap
+
+    if type(semantic) is not SemanticGPMap:
+        raise InputError(f"save_model: a {type(semantic).__name__}, not a SemanticGPMap")
+    if not hasattr(semantic, "field_"):
+        raise InputError("save_model: the semantic map is not fitted")
+    params = {}
+    for name in _init_names(SemanticGPMap):
+        if name == "occupancy":  # the file's occupancy map
+            continue
+        value = getattr(semantic, name)
+        params[name] = _kernel_doc(value) if name == "kernel" and value is not None else value
+    hits = semantic.hits_
+    doc = {
+        "estimator": "SemanticGPMap",
+        "n": len(hits),
+        "n_classes": int(semantic.n_classes_),
+        "params": params,
+        "fitted": {
+            "kernel_": _kernel_doc(semantic.kernel_),
+            "noise_": float(semantic.noise_),
+            "log_marginal_likelihood_": semantic.log_marginal_likelihood_,
+            "beta_": float(semantic.beta_),
+            "gamma_": float(semantic.gamma_),
+            "calibration_": semantic.calibration_,
+            "n_scans_": int(semantic.n_scans_),
+        },
+    }
+    arrays = {
+        "classes_": np.asarray(semantic.classes_, dtype=np.int64),
+        "prior_": semantic.prior_,
+        "confusion_": semantic.confusion_,
+        "mean": hits.mean,
+        "cov": hits.cov,
+        "labels": hits.labels,
+        "weight": hits.weight,
+        "key": hits.key,
+        "scan": hits.scan,
+    }
     return doc, arrays
 
 
@@ -433,7 +498,53 @@ class _Reader:
         info = dict(self.get("info", "dict"))
         for key in self.get("info_arrays", "list"):
             info[str(key)] = self.array(f"info.{key}", "n")
-        return SavedModel(model, version, info)
+        semantic = self.semantic(model) if "semantic" in self.doc else None
+        return SavedModel(model, version, info, semantic=semantic)
+
+    def semantic(self, occupancy: Any) -> Any:
+        """The semantic map of the document's ``semantic`` part, on ``occupancy``."""
+        from gpom.core.semantic import HitLabels, SemanticGPMap
+
+        s = "semantic."
+        self.keys("semantic", ["estimator", "n", "n_classes", "params", "fitted"])
+        if self.get(s + "estimator", "str") != "SemanticGPMap":
+            raise self.fail(
+                s + "estimator", f"unknown estimator {self.doc['semantic']['estimator']!r}"
+            )
+        n, k = self.get(s + "n", "int"), self.get(s + "n_classes", "int")
+        if n < 1 or k < 1:
+            raise self.fail(s + "n", f"expected hits and classes, got {n} and {k}")
+        names = [p for p in _init_names(SemanticGPMap) if p != "occupancy"]
+        params = {p: _tuples(v) for p, v in self.keys(s + "params", names).items()}
+        if params["kernel"] is not None:
+            params["kernel"] = self.kernel(s + "params.kernel")
+        semantic = SemanticGPMap(occupancy, **params)
+        try:
+            semantic._check_params()
+        except (InputError, TypeError, ValueError) as exc:
+            raise InputError(f"{self.path}: {_DOCUMENT}: 'semantic.params': {exc}") from None
+        f = s + "fitted."
+        self.keys(s + "fitted", list(_SEMANTIC_FITTED))
+        for name, kind in _SEMANTIC_FITTED.items():
+            if name != "kernel_":
+                setattr(semantic, name, self.get(f + name, kind))
+        semantic.kernel_ = self.kernel(f + "kernel_")
+        dim = occupancy.dim_
+        a = "semantic."
+        semantic.occupancy_ = occupancy
+        semantic.classes_ = self.array(a + "classes_", "i", (k,))
+        semantic.prior_ = self.array(a + "prior_", "f", (k,))
+        semantic.confusion_ = self.array(a + "confusion_", "f", (k, k))
+        semantic.hits_ = HitLabels(
+            self.array(a + "mean", "f", (n, dim)),
+            self.array(a + "cov", "f", (n, dim, dim)),
+            self.array(a + "labels", "f", (n, k)),
+            self.array(a + "weight", "f", (n,)),
+            self.array(a + "key", "i", (n,)),
+            self.array(a + "scan", "i", (n,)),
+        )
+        semantic.field_ = semantic._field(semantic.hits_, semantic.seed_)
+        return semantic
 
     def kernel(self, key: str) -> Any:
         spec = self.keys(key, ["type", "params"])
@@ -514,6 +625,18 @@ _STATE = {
     "cache": "int",
     "tolerance": "number",
     "counts": "dict",
+}
+
+
+#: The semantic map's fitted attributes in a model file, with their kinds.
+_SEMANTIC_FITTED = {
+    "kernel_": "dict",
+    "noise_": "number",
+    "log_marginal_likelihood_": "number?",
+    "beta_": "number",
+    "gamma_": "number",
+    "calibration_": "str",
+    "n_scans_": "int",
 }
 
 

@@ -8,7 +8,10 @@ gzip or zip files. Every error names the file, the line and the field, e.g.
 
 :func:`write_point_predictions` writes ``x,y[,z],p,variance,class`` per point, atomically:
 floats in their shortest exact form (they read back bit for bit), ``class`` as the code of
-:class:`~gpom.core.classifier.Occupancy` (0 free, 1 occupied, 2 unsure).
+:class:`~gpom.core.classifier.Occupancy` (0 free, 1 occupied, 2 unsure). A semantic map's
+(:class:`PointSemantics`) adds ``p_free``, ``p_<id>`` for each class id (in the map's class
+order), ``label`` (the code of ``semantic.npz``: 0 free, ``k`` the class of the ``k``-th
+``p_<id>`` column, ``K + 1`` unsure) and ``entropy`` (of ``p_free, p_<id>...``, in nats).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +29,26 @@ from gpom.errors import InputError
 from gpom.io._text import open_text, text_lines
 from gpom.utils.files import write_text
 
-__all__ = ["COLUMNS", "read_points", "write_point_predictions"]
+__all__ = ["COLUMNS", "PointSemantics", "read_points", "write_point_predictions"]
 
 COLUMNS = ("x", "y", "p", "variance", "class")
 """The header of a planar map's predictions file (a 3-D map's has ``z`` after ``y``)."""
+
+
+@dataclass(frozen=True)
+class PointSemantics:
+    """A semantic map's predictions at query points: the ``class_ids [K]``, ``proba [M, K + 1]``
+    (column 0 ``P(free)``, column ``k`` ``P(class_ids[k - 1])``), ``label [M]`` (0 free, ``k``
+    the class ``class_ids[k - 1]``, ``K + 1`` unsure) and ``entropy [M]`` (nats)."""
+
+    class_ids: np.ndarray
+    proba: np.ndarray
+    label: np.ndarray
+    entropy: np.ndarray
+
+    def columns(self) -> list[str]:
+        """The header's semantic columns."""
+        return ["p_free", *(f"p_{int(c)}" for c in self.class_ids), "label", "entropy"]
 
 
 def _number(token: str) -> float | None:
@@ -138,9 +158,10 @@ def write_point_predictions(
     p: np.ndarray,
     variance: np.ndarray,
     classes: np.ndarray,
+    semantic: PointSemantics | None = None,
 ) -> Path:
     """Write ``x,y,p,variance,class`` lines (``x,y,z,...`` for 3-D points; with that header)
-    to ``path``, atomically.
+    to ``path``, atomically; with ``semantic``, its columns after them (module notes).
 
     Parameters
     ----------
@@ -148,22 +169,36 @@ def write_point_predictions(
     p : ``[M]`` probability of occupancy.
     variance : ``[M]`` latent variance.
     classes : ``[M]`` :class:`~gpom.core.classifier.Occupancy` codes (0 free, 1 occupied, 2 unsure).
+    semantic : a semantic map's predictions at the points, or None.
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] not in (2, 3):
         raise InputError(f"points: expected an array [M, 2] or [M, 3], got shape {points.shape}")
     m = len(points)
     columns = {"p": p, "variance": variance, "classes": classes}
+    if semantic is not None:
+        columns.update(label=semantic.label, entropy=semantic.entropy)
+        k = len(semantic.class_ids)
+        if np.shape(semantic.proba) != (m, k + 1):
+            raise InputError(f"proba: expected shape ({m}, {k + 1}), got {semantic.proba.shape}")
     for key, value in columns.items():
         if np.shape(value) != (m,):
             raise InputError(f"{key}: expected shape ({m},), got {np.shape(value)}")
     floats = [*points.T, np.asarray(p, float), np.asarray(variance, float)]
     codes = np.asarray(classes).astype(int).tolist()
-    header = COLUMNS if points.shape[1] == 2 else ("x", "y", "z", *COLUMNS[2:])
-    lines = [",".join(header)]
+    header = list(COLUMNS if points.shape[1] == 2 else ("x", "y", "z", *COLUMNS[2:]))
     # repr: the shortest text that reads back as the same float
-    lines += [
+    rows = [
         ",".join(repr(v) for v in row) + f",{c}"
         for *row, c in zip(*(a.tolist() for a in floats), codes, strict=True)
     ]
-    return write_text(path, "\n".join(lines) + "\n")
+    if semantic is not None:
+        header += semantic.columns()
+        proba = np.asarray(semantic.proba, float).tolist()
+        label = np.asarray(semantic.label).astype(int).tolist()
+        entropy = np.asarray(semantic.entropy, float).tolist()
+        rows = [
+            f"{row},{','.join(map(repr, q))},{c},{e!r}"
+            for row, q, c, e in zip(rows, proba, label, entropy, strict=True)
+        ]
+    return write_text(path, "\n".join([",".join(header), *rows]) + "\n")
