@@ -76,12 +76,25 @@ AT_A, AT_B = np.array([[3.0, 0.0], [3.0, -0.4]]), np.array([[-3.0, 0.0], [-3.0, 
 FAR = np.array([[20.0, 20.0], [-15.0, 30.0]])
 
 
-def test_each_wall_is_its_own_class_and_far_away_the_prior(fitted):
+def test_each_wall_is_its_own_class_and_far_away_the_nearest_wall_s(fitted):
     assert fitted.classes_.tolist() == [A, B]
     np.testing.assert_allclose(fitted.prior_, [0.5, 0.5])  # as many hits of each
     q = fitted.predict_class_proba(np.vstack([AT_A, AT_B, FAR]))
     assert np.all(q[:2, 0] > 0.95) and np.all(q[2:4, 1] > 0.95)
-    np.testing.assert_allclose(q[4:], np.tile(fitted.prior_, (2, 1)), atol=1e-12)
+    # beyond the class GP's reach: the nearest hits' class through the link (FAR[0] is nearer
+    # wall A, FAR[1] wall B), not the prior; without the nearest hits, the prior
+    near = fitted.predict_nearest_labels(FAR)
+    np.testing.assert_allclose(near, [[1.0, 0.0], [0.0, 1.0]], atol=1 / 17 + 1e-12)
+    sharp = np.exp(fitted.beta_ * near) / np.exp(fitted.beta_ * near).sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(q[4:], sharp, atol=1e-12)
+    m_far, v_far = fitted.predict_class_latent(FAR)
+    np.testing.assert_allclose(
+        fitted.class_proba_from_latent(m_far, v_far), np.tile(fitted.prior_, (2, 1)), atol=1e-12
+    )
+    # where the class GP knows the point, the nearest hits change nothing
+    m_at, v_at = fitted.predict_class_latent(AT_A)
+    assert fitted._rho(v_at).min() > 0.1
+    np.testing.assert_array_equal(q[:2], fitted.class_proba_from_latent(m_at, v_at))
     # the latent means are the label fractions: about 1 on each wall, and sum to 1 anywhere
     m, v = fitted.predict_class_latent(np.vstack([AT_A, AT_B, FAR]))
     np.testing.assert_allclose(m.sum(axis=1), 1.0, atol=1e-12)
@@ -104,8 +117,12 @@ def test_columns_sum_to_the_occupancy_maps_probability(fitted):
     assert np.all(variance >= 0) and np.all(variance <= 0.25)
     # far from every hit the classes know nothing: the Bernoulli's variance of their prior
     q = fitted.prior_
-    far = fitted.class_variance(fitted.predict_class_proba(FAR), np.full(2, 1e9))
+    prior = np.tile(q, (2, 1))
+    far = fitted.class_variance(prior, np.full(2, 1e9))
     np.testing.assert_allclose(far, np.tile(q * (1 - q), (2, 1)))
+    # and far away each class's probability is P(occupied) times the nearest hits' class
+    q_far = fitted.predict_class_proba(FAR)
+    np.testing.assert_allclose(proba[-2:, 1:], occupied[-2:, None] * q_far, atol=1e-12)
 
 
 def test_a_point_query_is_the_same_point_in_a_batch(walls, fitted):
@@ -208,7 +225,9 @@ def test_a_3d_map_is_the_same_engine():
     at = np.array([[3.0, 0.0, 1.0], [-3.0, 0.1, 1.0], [25.0, 25.0, 25.0]])
     q = m.predict_class_proba(at)
     assert q[0, 0] > 0.95 and q[1, 1] > 0.95
-    np.testing.assert_allclose(q[2], m.prior_, atol=1e-12)
+    assert q[2, 0] > 0.95  # far away: the nearest wall's class (A, at x = 3)
+    mean, var = m.predict_class_latent(at[2:])
+    np.testing.assert_allclose(m.class_proba_from_latent(mean, var)[0], m.prior_, atol=1e-12)
     proba = m.predict_proba(at)
     np.testing.assert_allclose(
         proba[:, 1:].sum(axis=1), m.occupancy_.predict_proba(at), rtol=0, atol=1e-12
@@ -370,3 +389,28 @@ def test_merge_refuses_other_classes_and_occupancy_maps(walls, fitted):
     np.testing.assert_array_equal(a.predict_proba(GRID), before)
     with pytest.raises(NotFittedError):
         SemanticGPMap().update(walls)
+
+
+def test_a_rare_class_seen_by_a_handful_of_hits_is_predicted_at_them():
+    """The end of wall A (y > 1.1) is a rare class C, a handful of hits of the 360: the class
+    GP still decides C there, though its prior is a few per cent."""
+    C = 11
+    scans, hits = [], []
+    for s in two_walls():
+        y = s.pose[1] + s.ranges * np.sin(s.bearings)
+        rare = (np.cos(s.bearings) > 0) & (y > 1.1)
+        scans.append(
+            Scan(s.pose, s.ranges, s.bearings, sensor=s.sensor, labels=np.where(rare, C, s.labels))
+        )
+        hits.append(np.column_stack([s.pose[0] + s.ranges * np.cos(s.bearings), y])[rare])
+    hits = np.vstack(hits)
+    assert 3 <= len(hits) <= 12
+    model = SemanticGPMap(GPOccupancyMap(**FAST)).fit(scans)
+    assert model.classes_.tolist() == [A, B, C]
+    assert model.prior_[2] < 0.05
+    q = model.predict_class_proba(hits)
+    assert np.all(np.argmax(q, axis=1) == 2), q
+    proba = model.predict_proba(hits)
+    np.testing.assert_allclose(
+        proba[:, 1:].sum(axis=1), model.occupancy_.predict_proba(hits), atol=1e-12
+    )

@@ -28,6 +28,12 @@ explain and ``s = rho^gamma``:
   is near, the class GP's decision, as sharp as ``beta`` says, where they are;
 * ``"clip"``: ``q = (1 - s) pi + s ((1 - lam) max(m, 0) / sum(max(m, 0)) + lam pi)``.
 
+Where the class GP explains little (``rho`` below :data:`NEAREST_RHO`) the link's fallback ``pi``
+moves, as ``rho`` falls to 0, to the :data:`NEAREST_HITS` nearest hits' mean label vector ``n``
+through the same sharpening (``softmax(beta n)``): a cell no beam reached inside a building is
+the building's class, not the street's mix (:meth:`SemanticGPMap.predict_nearest_labels`;
+``class_proba_from_latent`` without them keeps ``pi``).
+
 ``beta`` (or ``lam``) and ``gamma`` are fitted on scans a second class GP did not see (the
 occupancy map's calibration folds, :func:`gpom.core.calibration.calibration_folds`; the fit
 windows' leave-one-out predictions for fewer than four scans): they minimise the cross-entropy
@@ -82,6 +88,8 @@ __all__ = [
     "CONFUSION_COUNT",
     "GAMMA_BOUNDS",
     "LINKS",
+    "NEAREST_HITS",
+    "NEAREST_RHO",
     "PRIOR_COUNT",
     "ClassField",
     "HitLabels",
@@ -117,6 +125,13 @@ _LAMBDA_BOUNDS = (1e-6, 1.0)
 #: least as far from its hits as its variance says (``docs/semantic.md``: free above 1, the floor
 #: plan's fit distrusted it and lost 2.2 points of held-out mIoU).
 GAMMA_BOUNDS = (1e-2, 1.0)
+#: Where the class GP explains less than this share of its prior variance (``rho``), the link's
+#: fallback moves from the class prior to the class of the nearest hits ...
+NEAREST_RHO = 0.1
+#: ... these many of them (merged hits), their mean label vector (:data:`PRIOR_COUNT` of the
+#: prior added) through the link: the inside of a building no beam reached is the building's
+#: class, not the street's mix of classes (``docs/semantic.md``).
+NEAREST_HITS = 16
 
 
 # -- the hits and their label vectors -------------------------------------------------------
@@ -614,19 +629,49 @@ class ClassField:
         mean, var = _blend_multi(len(X), k, weights, results)
         return mean + self.prior, var
 
+    def nearest(self, X: np.ndarray, n: int = NEAREST_HITS) -> np.ndarray:
+        """The mean label vector ``[M, K]`` of the ``n`` merged hits nearest each of ``X [M, d]``
+        (by their inputs' means), :data:`PRIOR_COUNT` of the prior added (rows sum to 1; the
+        prior with no hits)."""
+        X = np.asarray(X, dtype=float)
+        if self.tree is None or len(X) == 0:
+            return np.broadcast_to(self.prior, (len(X), self.n_classes)).copy()
+        n = min(int(n), len(self.hits))
+        _, idx = self.tree.query(X, k=n)
+        idx = np.asarray(idx).reshape(len(X), n)
+        total = self.hits.labels[idx].sum(axis=1) + PRIOR_COUNT * self.prior
+        return total / (n + PRIOR_COUNT)
+
 
 # -- links ----------------------------------------------------------------------------------
+def _softmax(m, prior, beta):
+    return np.exp(log_softmax(beta * m, axis=1))
+
+
+def _clip(m, prior, lam):
+    q = np.clip(m, 0.0, None)
+    s = q.sum(axis=1, keepdims=True)
+    q = np.where(s > 0, q / np.where(s > 0, s, 1.0), prior)
+    return (1.0 - lam) * q + lam * prior
+
+
 def _softmax_link(m, share, prior, beta):
-    soft = np.exp(log_softmax(beta * m, axis=1))
+    soft = _softmax(m, prior, beta)
     return (1.0 - share)[:, None] * prior + share[:, None] * soft
 
 
 def _clip_link(m, share, prior, lam):
-    q = np.clip(m, 0.0, None)
-    s = q.sum(axis=1, keepdims=True)
-    q = np.where(s > 0, q / np.where(s > 0, s, 1.0), prior)
-    q = (1.0 - lam) * q + lam * prior
+    q = _clip(m, prior, lam)
     return (1.0 - share)[:, None] * prior + share[:, None] * q
+
+
+def _fallback(prior, nearest, rho, sharpen, param):
+    """The link's fallback ``[M, K]``: the class prior where the class GP explains
+    :data:`NEAREST_RHO` of its prior variance or more, moving to the nearest hits' mean label
+    vector ``nearest [M, K]`` through the link's ``sharpen(m, prior, param)`` as ``rho`` falls
+    to 0."""
+    u = np.clip(1.0 - np.asarray(rho) / NEAREST_RHO, 0.0, 1.0)[:, None]
+    return (1.0 - u) * prior + u * sharpen(nearest, prior, param)
 
 
 def _cross_entropy(q: np.ndarray, targets: np.ndarray) -> float:
@@ -1123,16 +1168,31 @@ class SemanticGPMap:
         """``K``, the classes (the categories are ``K + 1``: free and the classes)."""
         return len(self.classes_)
 
-    def class_proba_from_latent(self, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+    def class_proba_from_latent(
+        self, mean: np.ndarray, var: np.ndarray, nearest: np.ndarray | None = None
+    ) -> np.ndarray:
         """``P(k | occupied)`` ``[M, K]`` (rows sum to 1) from the class GP's latent means
-        ``[M, K]`` and variance ``[M]`` (:meth:`predict_class_latent`), through the link."""
+        ``[M, K]`` and variance ``[M]`` (:meth:`predict_class_latent`), through the link.
+        ``nearest [M, K]``: the nearest hits' mean label vectors at the points
+        (:meth:`predict_nearest_labels`), the link's fallback where the class GP explains
+        little (module notes); None: the class prior there."""
         self._check_fitted()
-        share = self._rho(var) ** self.gamma_
-        if self.link == "softmax":
-            q = _softmax_link(np.asarray(mean), share, self.prior_, self.beta_)
+        mean = np.asarray(mean)
+        rho = self._rho(var)
+        share = rho**self.gamma_
+        sharpen = _softmax if self.link == "softmax" else _clip
+        if nearest is None:
+            base = np.broadcast_to(self.prior_, mean.shape)
         else:
-            q = _clip_link(np.asarray(mean), share, self.prior_, self.beta_)
+            base = _fallback(self.prior_, np.asarray(nearest), rho, sharpen, self.beta_)
+        q = (1.0 - share)[:, None] * base + share[:, None] * sharpen(mean, self.prior_, self.beta_)
         return q / q.sum(axis=1, keepdims=True)
+
+    def predict_nearest_labels(self, X: np.ndarray) -> np.ndarray:
+        """The mean label vector ``[M, K]`` of the :data:`NEAREST_HITS` merged hits nearest each
+        of ``X [M, d]`` (:data:`PRIOR_COUNT` of the prior added): the link's fallback where the
+        class GP explains little."""
+        return self.field_.nearest(self._check_points(X))
 
     def class_variance(self, q: np.ndarray, var: np.ndarray) -> np.ndarray:
         """``Var[P(k | occupied)]`` ``[M, K]`` of class probabilities ``q [M, K]`` whose latent
@@ -1149,7 +1209,9 @@ class SemanticGPMap:
 
     def predict_class_proba(self, X: np.ndarray) -> np.ndarray:
         """``P(k | occupied, x)`` ``[M, K]`` at points ``X [M, d]`` (rows sum to 1)."""
-        return self.class_proba_from_latent(*self.predict_class_latent(X))
+        X = self._check_points(X)
+        m, v = self.field_.latent(X)
+        return self.class_proba_from_latent(m, v, self.field_.nearest(X))
 
     def predict_distribution(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict_proba` and :meth:`predict_variance` at once (one pass over the
@@ -1159,7 +1221,7 @@ class SemanticGPMap:
         p = self.occupancy_.proba_from_latent(mean, var)
         vp = occupancy_variance(self.occupancy_.classifier_, mean, var)
         m, v = self.field_.latent(X)
-        q = self.class_proba_from_latent(m, v)
+        q = self.class_proba_from_latent(m, v, self.field_.nearest(X))
         vq = self.class_variance(q, v)
         proba = np.empty((len(X), self.n_classes_ + 1))
         proba[:, 0] = 1.0 - p

@@ -329,7 +329,8 @@ def semantic_raster(
     for start in range(0, n, CHUNK_CELLS):
         s = slice(start, min(start + CHUNK_CELLS, n))
         m, v = semantic.predict_class_latent(centres[s])
-        proba[:, s], variance[:, s] = _distribution(semantic, p[s], mean[s], var[s], m, v)
+        near = semantic.predict_nearest_labels(centres[s])
+        proba[:, s], variance[:, s] = _distribution(semantic, p[s], mean[s], var[s], m, v, near)
     label = _labels(np.asarray(grid.classes).ravel(), proba, k, dtype)
     return SemanticRaster(
         label=label.reshape(shape),
@@ -339,12 +340,13 @@ def semantic_raster(
     )
 
 
-def _distribution(semantic: Any, p, mean, var, m, v) -> tuple[np.ndarray, np.ndarray]:
+def _distribution(semantic: Any, p, mean, var, m, v, nearest=None) -> tuple[np.ndarray, np.ndarray]:
     """``proba`` and ``variance [K + 1, M]`` of cells whose occupancy is ``p``, latent ``mean``
-    and ``var`` ``[M]`` and whose class GP gives ``m [M, K]``, ``v [M]``."""
+    and ``var`` ``[M]`` and whose class GP gives ``m [M, K]``, ``v [M]`` (``nearest [M, K]``:
+    the nearest hits' label vectors, the link's fallback; None: the class prior)."""
     from gpom.core.semantic import occupancy_variance
 
-    q = semantic.class_proba_from_latent(m, v)
+    q = semantic.class_proba_from_latent(m, v, nearest)
     vq = semantic.class_variance(q, v)
     vp = occupancy_variance(semantic.occupancy_.classifier_, mean, var)
     proba = np.vstack([1.0 - p, (p[:, None] * q).T])
@@ -402,6 +404,7 @@ def _semantic_blocks(semantic: Any, grid: BlockGrid, dtype, common: dict) -> Sem
             np.asarray(grid.variance[rows][mask], dtype=float),
             m,
             v,
+            semantic.predict_nearest_labels(centres),
         )
         lab = np.full(mask.shape, lo, dtype=dtype)
         lab[mask] = _labels(np.asarray(grid.classes[rows][mask]), pr[:, mask], k, dtype)
