@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from gpom.core import map_state
 from gpom.core.tiling import Tiling
 
 
@@ -32,7 +33,7 @@ def test_make_exact_drops_the_kept_tiles_and_the_tolerance():
     assert state._cached_bytes == 0
 
 
-def test_near_points_are_those_within_reach_cells_of_a_training_point():
+def test_near_points_are_those_within_reach_cells_of_a_training_point(monkeypatch):
     """Against brute force: a point is near when some training point's cell is within
     ``reach`` cells of its own along every axis; the lattice follows points added later."""
     from gpom import GPOccupancyMap
@@ -49,10 +50,12 @@ def test_near_points_are_those_within_reach_cells_of_a_training_point():
         gap = np.abs(mine[:, None, :] - theirs[None, :, :]).max(axis=2)
         return (gap <= reach).any(axis=1)
 
-    for cell, reach in ((0.5, 1), (0.5, 2), (0.3, 0)):
-        got = m.state_.near_points(X, cell, reach)
+    for cell, reach in ((0.5, 1), (0.5, 2), (0.3, 0), (0.2, 4)):
         want = brute(m.training_.mean, cell, reach)
-        np.testing.assert_array_equal(got, want)
-        assert 0 < got.mean() < 0.98
+        np.testing.assert_array_equal(m.state_.near_points(X, cell, reach), want)  # one box
+        with monkeypatch.context() as patch:  # too large a box: the KD-tree of the cells
+            patch.setattr(map_state, "NEAR_LATTICE_CELLS", 10)
+            np.testing.assert_array_equal(m.state_.near_points(X, cell, reach), want)
+        assert 0 < want.mean() < 0.98
     m.update(scans[2:])
     np.testing.assert_array_equal(m.state_.near_points(X, 0.5, 1), brute(m.training_.mean, 0.5, 1))

@@ -17,6 +17,7 @@ from gpom.io.depth import (
     INVALID_DEPTHS,
     MAX_RANGE,
     PIXEL_STRIDE,
+    SEVEN_SCENES_INTRINSICS,
     TUM_INTRINSICS,
     camera_pose,
     depth_layout,
@@ -110,6 +111,29 @@ def test_7scenes_frames_end_where_their_pixels_back_project(tmp_path, caplog):
     warnings = [r.getMessage() for r in caplog.records]
     assert len(warnings) == 1 and "6 invalid depth readings" in warnings[0]
     assert "frame-000000.depth.png" in warnings[0]
+
+
+def test_a_7scenes_scene_reads_its_sequences_in_order_with_the_kinects_intrinsics(tmp_path):
+    """A scene as 7-Scenes ships it: seq-NN folders of frames, no intrinsics file; the
+    sequences read in their order (seq-2 after seq-1, whatever the folders' listing), each
+    pixel back-projected through 7-Scenes' stated Kinect intrinsics; a file says otherwise."""
+    scene = tmp_path / "chess"
+    second = _seven_scenes(scene / "seq-02", n=2)
+    first = _seven_scenes(scene / "seq-01", n=1)
+    (scene / "notes").mkdir()  # not a sequence
+    for seq in ("seq-01", "seq-02"):
+        (scene / seq / "camera-intrinsics.txt").unlink()
+    assert guess_format(scene) == "depth" and depth_layout(scene) == "7scenes"
+    log = read_log(scene, pixel_stride=1, up="+z")
+    fx, fy, cx, cy = SEVEN_SCENES_INTRINSICS
+    kinect = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    assert len(log) == 3
+    for scan, (raw, T) in zip(log.scans, first + second, strict=True):
+        want = _back_project(raw, T, 1000.0, intrinsics=kinect)
+        np.testing.assert_allclose(_ends(scan), want, atol=1e-9)
+    (scene / "camera-intrinsics.txt").write_text(_matrix_text(K))
+    log = read_log(scene, pixel_stride=1, up="+z")
+    np.testing.assert_allclose(_ends(log.scans[0]), _back_project(*first[0], 1000.0), atol=1e-9)
 
 
 def test_camera_pose_round_trips_with_gpoms_rotation_matrix():

@@ -85,9 +85,11 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     from gpom import GPOccupancyMap
     from gpom.core.calibration import prior_variance
     from gpom.core.classifier import Occupancy
+    from gpom.kernels import NeuralNetworkKernel
     from scenes import cube_room_scans
 
-    m = GPOccupancyMap(optimize=False, max_points=80, n_restarts=0).fit(
+    kernel = NeuralNetworkKernel(lengthscale=0.15, bias=10.0)  # a reach of 0.6 m
+    m = GPOccupancyMap(kernel=kernel, optimize=False, max_points=80, n_restarts=0).fit(
         cube_room_scans(n_poses=2, n_azimuth=18, n_elevation=6)
     )
     bounds = (-3.0, -3.0, -1.0, 15.0, 3.0, 3.0)  # the room, and 12 m of nothing beside it
@@ -111,16 +113,18 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     assert no_tile.any() and not near[no_tile].any()
     np.testing.assert_allclose(full.variance[no_tile], prior_variance(m), rtol=0.05)
     assert np.all(full.mean[no_tile] == 0.0)
-    # within a tile with data: a voxel within REACH_CELLS cells of free_spacing of a training
-    # point (along every axis) is computed, one beyond REACH_CELLS + 1 cells' diagonal is not
+    # within a tile with data: a voxel within REACH_LENGTHS length scales of a training point
+    # (along every axis) is computed, one beyond (REACH_STEPS + 1) cells' diagonal is not
     from scipy.spatial import cKDTree
 
-    from gpom.core.mapper import REACH_CELLS
+    from gpom.core.mapper import REACH_LENGTHS, REACH_STEPS
 
+    cell = m.reach_cell()
+    assert cell == pytest.approx(REACH_LENGTHS * m.kernel_.lengthscale / REACH_STEPS)
     dist = cKDTree(m.training_.mean).query(centres)[0].reshape(full.shape)
-    cell = m.free_spacing
-    assert np.all(dist[near] <= (REACH_CELLS + 1) * cell * np.sqrt(3) + 1e-9)
-    assert np.all(near[dist <= REACH_CELLS * cell])
+    linf = cKDTree(m.training_.mean).query(centres, p=np.inf)[0].reshape(full.shape)
+    assert np.all(dist[near] <= (REACH_STEPS + 1) * cell * np.sqrt(3) + 1e-9)
+    assert np.all(near[(linf <= REACH_STEPS * cell) & ~no_tile])
     assert (~near[~no_tile]).any()  # some voxels of tiles with data are beyond reach
 
 

@@ -28,6 +28,7 @@ from itertools import product
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from gpom.core.tiling import Tiling, tile_codes, tile_steps, unique_indices
@@ -43,6 +44,9 @@ TILE_CACHE = 64
 #: ... and at most this many bytes of them: a split tile is many GPs (up to 64 in 2-D and 512
 #: in 3-D), and 64 of them held 2.7 GB on freiburg-079.
 CACHE_BYTES = 512 * 2**20
+#: The largest box of cells (in the lattice of :meth:`MapState.near_points`) that a query marks
+#: and dilates at once (a byte a cell); a query spanning more asks a KD-tree.
+NEAR_LATTICE_CELLS = 50_000_000
 
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -418,19 +422,37 @@ class MapState:
 
     def near_points(self, X: np.ndarray, cell: float, reach: int = 1) -> np.ndarray:
         """Whether each of points ``X [M, d]`` lies within ``reach`` cells (of side ``cell``,
-        on a lattice from the origin; diagonals included) of a cell that holds a point."""
-        key = (self.n, float(cell), int(reach))
+        on a lattice from the origin; diagonals included) of a cell that holds a point.
+
+        The cells that hold a point are kept (per ``cell``, until points are added); a query
+        whose cells span a box of at most :data:`NEAR_LATTICE_CELLS` (a raster's band) marks
+        them on that box's lattice and dilates it by ``reach`` (a separable maximum filter), any
+        other (scattered points) asks a KD-tree of them: the same answer, memory bounded by the
+        points' cells and the box, not by their dilation."""
+        X = np.asarray(X, dtype=float)
+        reach = int(reach)
+        key = (self.n, float(cell))
         found = getattr(self, "_reach", None)
         if found is None or found[0] != key:
             dim = self._mean.shape[1]
-            cells = np.unique(np.floor(self._mean[: self.n] / cell).astype(np.int64), axis=0)
-            near = (cells[:, None, :] + tile_steps(int(reach), dim)[None]).reshape(-1, dim)
-            found = self._reach = (key, np.unique(tile_codes(near)))
-        codes = found[1]
-        if len(codes) == 0:
+            held = np.floor(self._mean[: self.n] / cell).astype(np.int64).reshape(-1, dim)
+            found = self._reach = (key, np.unique(held, axis=0), None)
+        held = found[1]
+        if len(held) == 0 or len(X) == 0:
             return np.zeros(len(X), dtype=bool)
-        want = tile_codes(np.floor(np.asarray(X, dtype=float) / cell).astype(np.int64))
-        return codes[np.minimum(np.searchsorted(codes, want), len(codes) - 1)] == want
+        q = np.floor(X / cell).astype(np.int64)
+        lo, hi = q.min(axis=0) - reach, q.max(axis=0) + reach + 1
+        if float(np.prod((hi - lo).astype(float))) <= NEAR_LATTICE_CELLS:
+            inside = held[np.all((held >= lo) & (held < hi), axis=1)] - lo
+            box = np.zeros(tuple(hi - lo), dtype=np.uint8)
+            box[tuple(inside.T)] = 1
+            if reach > 0:
+                box = ndimage.maximum_filter(box, size=2 * reach + 1, mode="constant")
+            return box[tuple((q - lo).T)].astype(bool)
+        if found[2] is None:
+            found = self._reach = (key, held, cKDTree(held))
+        gap, _ = found[2].query(q, k=1, p=np.inf, distance_upper_bound=reach + 0.5)
+        return np.isfinite(gap)
 
     def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Rows of the points inside the box from corner ``lo [d]`` to ``hi [d]`` (borders

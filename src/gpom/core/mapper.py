@@ -85,12 +85,17 @@ UNSEEN_FLOOR = 5.0
 #: prior's probability alone.
 UNSEEN_PRIOR = 0.5
 
-#: A 3-D raster computes the voxels within this many cells of side ``free_spacing`` of a
-#: training point (diagonals included; None: every voxel of a tile with data). Beyond it the
-#: map is its prior, unsure: on the simulated rooms no voxel's class changes and the scores
-#: over every voxel hold; a LiDAR sequence's raster computes a third of the voxels
-#: (``docs/3d.md``, "Large maps").
-REACH_CELLS: int | None = 2
+#: A 3-D raster computes the voxels within about this many of the kernel's length scales of a
+#: training point (its smallest ``lengthscale``; None: every voxel of a tile with data). Beyond
+#: it the map is its prior, unsure, as the GP's own variance says there: on the simulated rooms
+#: and on real LiDAR keyframes every voxel farther than four length scales from the training
+#: points is unsure when computed (``docs/3d.md``, "Large maps").
+REACH_LENGTHS: float | None = 4.0
+#: ... measured on a lattice of cells of ``REACH_LENGTHS / REACH_STEPS`` length scales: a voxel
+#: is computed when a cell holding a training point is within ``REACH_STEPS`` cells of its own
+#: along every axis: every voxel within the reach of a training point along every axis is,
+#: none beyond ``(REACH_STEPS + 1) / REACH_STEPS`` of it.
+REACH_STEPS = 4
 
 
 def default_kernel() -> NeuralNetworkKernel:
@@ -624,15 +629,25 @@ class GPOccupancyMap:
 
     def informed(self, X: np.ndarray) -> np.ndarray:
         """Whether each of points ``X`` lies where a tile with data takes part of its prediction
-        and, in 3-D, within :data:`REACH_CELLS` cells of side ``free_spacing`` of a training
-        point (``bool [M]``); elsewhere a 3-D raster takes the map's prior: latent mean 0 and
-        the prior variance (:func:`~gpom.core.calibration.prior_variance`). A 3-D raster
-        computes only these points (:func:`gpom.parallel.tile_query.predict_grid`)."""
+        and, in 3-D, within :data:`REACH_LENGTHS` of the kernel's length scales of a training
+        point (``bool [M]``; :meth:`reach_cell`); elsewhere a 3-D raster takes the map's prior:
+        latent mean 0 and the prior variance (:func:`~gpom.core.calibration.prior_variance`).
+        A 3-D raster computes only these points (:func:`gpom.parallel.tile_query.predict_grid`)."""
         X = self._check_points(X)
         near = self.state_.near_data(self.tiling_.index_of(X))
-        if self.dim_ == 3 and REACH_CELLS is not None and near.any():
-            near[near] = self.state_.near_points(X[near], float(self.free_spacing), REACH_CELLS)
+        cell = self.reach_cell()
+        if cell is not None and near.any():
+            near[near] = self.state_.near_points(X[near], cell, REACH_STEPS)
         return near
+
+    def reach_cell(self) -> float | None:
+        """The side [m] of the lattice on which a 3-D raster's reach is measured
+        (:data:`REACH_LENGTHS` / :data:`REACH_STEPS` of the kernel's smallest length scale), or
+        None: no reach (a planar map, a kernel without a length scale)."""
+        scale = getattr(self.kernel_, "lengthscale", None)
+        if self.dim_ != 3 or REACH_LENGTHS is None or scale is None:
+            return None
+        return float(REACH_LENGTHS * np.min(scale) / REACH_STEPS)
 
     def predict_tile(self, tile: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` of the GP of ``tile`` at points ``X``."""

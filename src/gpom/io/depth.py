@@ -6,7 +6,11 @@ the optical axis) in units of ``1 / depth_scale`` m. Three layouts, told apart b
 
 * ``7scenes`` (Microsoft 7-Scenes, as tsdf-fusion packages it): ``frame-NNNNNN.depth.png``
   (millimetres), ``frame-NNNNNN.pose.txt`` (the 4 x 4 camera-to-world transform) and
-  ``camera-intrinsics.txt`` (the 3 x 3 matrix ``K``);
+  ``camera-intrinsics.txt`` (the 3 x 3 matrix ``K``); or a scene as 7-Scenes ships it, its
+  sequences' frames in ``seq-NN/`` folders (one world frame for them all, read in sequence
+  order), without an intrinsics file: 7-Scenes' stated Kinect intrinsics,
+  :data:`SEVEN_SCENES_INTRINSICS` (fx = fy = 585, cx = 320, cy = 240), unless a
+  ``camera-intrinsics.txt`` is there (or in the first sequence) or ``intrinsics=`` says;
 * ``tum`` (TUM RGB-D): ``depth.txt`` (lines ``timestamp filename``, ``#`` comments),
   ``groundtruth.txt`` (``timestamp tx ty tz qx qy qz qw``, the camera's pose) and the PNGs it
   names (5000 per metre). Each frame takes the ground-truth pose nearest in time, if within
@@ -70,6 +74,7 @@ __all__ = [
     "LAYOUTS",
     "MAX_RANGE",
     "PIXEL_STRIDE",
+    "SEVEN_SCENES_INTRINSICS",
     "TUM_INTRINSICS",
     "camera_pose",
     "depth_layout",
@@ -96,6 +101,11 @@ MAX_RANGE = 4.0
 """A Kinect's specified range [m]: readings at or beyond it are no hits, free space up to it."""
 
 TUM_INTRINSICS = (525.0, 525.0, 319.5, 239.5)
+#: 7-Scenes' Kinect (fx, fy, cx, cy), as the data set's page states them: its scenes ship no
+#: intrinsics file.
+SEVEN_SCENES_INTRINSICS = (585.0, 585.0, 320.0, 240.0)
+#: A 7-Scenes scene's sequence folders (``seq-01``, ...).
+_7SCENES_SEQUENCE = re.compile(r"^seq-?(\d+)$", re.IGNORECASE)
 """TUM RGB-D's recommended intrinsics for its registered depth images (ROS's defaults):
 ``(fx, fy, cx, cy)``."""
 
@@ -142,7 +152,7 @@ class _Frame(NamedTuple):
 def depth_layout(folder: str | Path) -> str | None:
     """The layout of a folder of depth frames (a key of :data:`LAYOUTS`), or None: ``tum`` with
     a ``depth.txt``, ``scannet`` with ``depth/`` and ``pose/`` folders, ``7scenes`` with
-    ``*.depth.png`` files."""
+    ``*.depth.png`` files (or ``seq-NN`` folders of them)."""
     folder = Path(folder)
     if not folder.is_dir():
         return None
@@ -150,9 +160,26 @@ def depth_layout(folder: str | Path) -> str | None:
         return "tum"
     if (folder / "depth").is_dir() and (folder / "pose").is_dir():
         return "scannet"
-    if any(_7SCENES_DEPTH.match(p.name) for p in folder.iterdir()):
+    if _7scenes_folders(folder):
         return "7scenes"
     return None
+
+
+def _has_7scenes_frames(folder: Path) -> bool:
+    return any(_7SCENES_DEPTH.match(p.name) for p in folder.iterdir())
+
+
+def _7scenes_folders(folder: Path) -> list[Path]:
+    """The folders of 7-Scenes frames: ``folder`` itself if it holds frames, else its
+    ``seq-NN`` folders that do, in sequence order; [] if neither."""
+    if _has_7scenes_frames(folder):
+        return [folder]
+    found = []
+    for p in folder.iterdir():
+        m = _7SCENES_SEQUENCE.match(p.name)
+        if m and p.is_dir() and _has_7scenes_frames(p):
+            found.append((int(m.group(1)), p.name, p))
+    return [p for _, _, p in sorted(found)]
 
 
 def _lines(path: Path, tag: str) -> list[Line]:
@@ -262,6 +289,13 @@ def _intrinsics(option: Any, folder: Path, layout: str) -> np.ndarray:
     if layout == "tum" and not here.is_file():
         fx, fy, cx, cy = TUM_INTRINSICS
         return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    sequences = _7scenes_folders(folder) if layout == "7scenes" else []
+    if sequences and sequences[0] != folder and not here.is_file():  # a scene of seq-NN folders
+        inner = sequences[0] / "camera-intrinsics.txt"
+        if inner.is_file():
+            return read_intrinsics(inner)
+        fx, fy, cx, cy = SEVEN_SCENES_INTRINSICS  # as 7-Scenes ships a scene
+        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
     if not here.is_file():
         raise InputError(
             f"{here}: no such intrinsics file (the 3 x 3 camera matrix K); add it, or give the "
@@ -272,18 +306,18 @@ def _intrinsics(option: Any, folder: Path, layout: str) -> np.ndarray:
 
 
 def _7scenes_frames(folder: Path) -> list[_Frame]:
-    found = []
-    for p in folder.iterdir():
-        m = _7SCENES_DEPTH.match(p.name)
-        if m and p.is_file():
-            found.append(
-                (int(m.group(2)), p.name, p, folder / f"{m.group(1)}{m.group(2)}.pose.txt")
-            )
     frames = []
-    for _, _, depth, pose in sorted(found):
-        if not pose.is_file():
-            raise InputError(f"{pose}: no such pose file (the pose of {depth.name})")
-        frames.append(_Frame(depth, _pose_file(pose), None))
+    for here in _7scenes_folders(folder):
+        found = []
+        for p in here.iterdir():
+            m = _7SCENES_DEPTH.match(p.name)
+            if m and p.is_file():
+                pose = here / f"{m.group(1)}{m.group(2)}.pose.txt"
+                found.append((int(m.group(2)), p.name, p, pose))
+        for _, _, depth, pose in sorted(found):
+            if not pose.is_file():
+                raise InputError(f"{pose}: no such pose file (the pose of {depth.name})")
+            frames.append(_Frame(depth, _pose_file(pose), None))
     return frames
 
 
