@@ -17,7 +17,7 @@ from gpom.config import (
     to_dict,
     validate,
 )
-from gpom.core.mapper import GPOccupancyMap
+from gpom.core.mapper import GPOccupancyMap, default_kernel
 from gpom.errors import InputError
 
 yaml = pytest.importorskip("yaml")
@@ -30,6 +30,10 @@ def test_model_defaults_are_the_mappers():
         if p.default is not inspect.Parameter.empty
     }
     kwargs = ModelSettings().mapper_kwargs()
+    # the mapper's kernel None is default_kernel(): the NN kernel with its bias fixed at 10
+    assert defaults["kernel"] is None
+    assert vars(kwargs["kernel"]) == vars(default_kernel())
+    assert kwargs["kernel"].bias_bounds == "fixed" and kwargs["kernel"].bias == 10.0
     for key, value in kwargs.items():
         if key == "kernel":
             continue

@@ -310,10 +310,11 @@ class ModelSettings:
 
     def mapper_kwargs(self) -> dict[str, Any]:
         """Keywords for :class:`~gpom.core.mapper.GPOccupancyMap`."""
-        from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
+        from gpom.core.mapper import default_kernel
+        from gpom.kernels import SquaredExponentialKernel
 
-        kernel = {
-            "neural_network": NeuralNetworkKernel,
+        kernel = {  # the estimator's own: the NN kernel with its bias fixed (default_kernel)
+            "neural_network": default_kernel,
             "squared_exponential": SquaredExponentialKernel,
         }
         return dict(
