@@ -46,6 +46,28 @@ def test_uncertain_inputs_use_the_expected_gram():
     assert Ks[0, 0] == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(len(mc)))
 
 
+def test_spread_inputs_nn_gp_is_the_dense_gp_of_its_expected_grams(monkeypatch):
+    # the NN kernel's GP on spread inputs (its nodes computed once for the fit and every
+    # prediction; compiled sums with gpom[fast]) against the dense GP of the grouped sums'
+    # expected Gram and test covariances
+    from gpom.kernels import quadrature
+
+    kernel, rule = NeuralNetworkKernel(1.3, 10.0, 0.15), GaussHermite(2)
+    Sw = S * 4.0  # up to 8 nodes an axis at this length scale
+    gp = LocalGP(kernel, 0.2, rule).fit(MU, Sw, Y)
+    mean, var = gp.predict(XQ)
+    mean2, _ = gp.predict(XQ[:4])  # the kept nodes serve every prediction
+    monkeypatch.setattr(quadrature, "FUSED", False)
+    K = kernel.expected(MU, Sw, quadrature=rule)
+    Ks = kernel.expected(MU, Sw, XQ, quadrature=rule)
+    ref_mean, ref_var = dense_gp(K, Ks, kernel.diag(XQ), Y, 0.2)
+    np.testing.assert_allclose(mean, ref_mean, atol=1e-9)
+    np.testing.assert_allclose(var, ref_var, atol=1e-9)
+    np.testing.assert_array_equal(mean2, mean[:4])
+    if kernel.fuses_nodes:  # kept nodes of mixed counts
+        assert len(np.unique(np.diff(gp.nodes_.offsets))) > 2
+
+
 def test_loo_closed_form_equals_explicit_refits():
     kernel = NeuralNetworkKernel(1.0, 1.0, 0.5)
     quad = GaussHermite(3)

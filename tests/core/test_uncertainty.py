@@ -196,3 +196,43 @@ def test_3d_sigma_points_rotate_each_scans_poses_once_and_match_the_general_tran
     dev = pts - want[:, None]
     np.testing.assert_allclose(mean, want, rtol=0, atol=1e-11)
     np.testing.assert_allclose(cov, np.einsum("k,nki,nkj->nij", wc, dev, dev), rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("exact", [(), (1,)])
+def test_2d_sigma_points_share_each_scans_poses_and_match_the_general_transform(exact):
+    # the planar path (each scan's 7 sigma poses' sensor positions once, no sigma points of a
+    # point's own) against every sigma point of the 5-vector input put through beam_points,
+    # for points of several scans with full pose covariances, mounts, fractions along the beam
+    # and beams without range noise (no return): the same bits
+    from gpom.core.geometry import beam_points
+
+    rng = np.random.default_rng(5)
+    n_scans, n = 4, 300
+    pose = np.column_stack([rng.normal(0, 50, (n_scans, 2)), rng.uniform(-np.pi, np.pi, n_scans)])
+    a = rng.normal(0, 0.2, (n_scans, 3, 3))
+    pose_cov = a @ a.swapaxes(1, 2)
+    pose_cov[list(exact)] = 0.0
+    mount = np.column_stack([rng.normal(0, 0.3, (n_scans, 2)), rng.normal(0, 0.2, n_scans)])
+    scan = rng.integers(0, n_scans, n)
+    ranges, fraction = rng.uniform(0.5, 40, n), rng.uniform(0.05, 1.0, n)
+    bearings = rng.uniform(-np.pi, np.pi, n)
+    range_std = np.where(rng.random(n) < 0.2, 0.0, rng.uniform(0.01, 0.1, n))
+    bearing_std = rng.uniform(0.001, 0.01, n)
+    ut = UnscentedTransform()
+    mean, cov = ut.transform_beam_points(
+        pose, pose_cov, ranges, bearings, range_std, bearing_std, fraction, mount, scan
+    )
+    root = np.zeros((n, 5, 5))
+    root[:, :3, :3] = psd_sqrt(pose_cov)[scan]
+    root[:, 3, 3], root[:, 4, 4] = range_std, bearing_std
+    sig = ut.sigma_points(np.column_stack([pose[scan], ranges, bearings]), root)
+    at = fraction[:, None] * sig[..., 3]
+    pts = beam_points(sig[..., :3], mount[scan][:, None], at, sig[..., 4])
+    wm, wc, _ = ut.weights(5)
+    want = np.einsum("k,nkd->nd", wm, pts)
+    dev = pts - want[:, None]
+    np.testing.assert_array_equal(mean, want)
+    w = dev * wc[None, :, None]  # the transform's own sums (three entries of each 2 x 2)
+    np.testing.assert_array_equal(cov[:, 0, 0], np.einsum("nk,nk->n", w[..., 0], dev[..., 0]))
+    np.testing.assert_array_equal(cov[:, 0, 1], np.einsum("nk,nk->n", w[..., 0], dev[..., 1]))
+    np.testing.assert_array_equal(cov[:, 1, 1], np.einsum("nk,nk->n", w[..., 1], dev[..., 1]))

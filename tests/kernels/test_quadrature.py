@@ -214,3 +214,31 @@ def test_mixed_node_counts_equal_each_pairs_own_double_sum(symmetric):
     np.testing.assert_allclose(K, ref, rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(dK, dref, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(gh.expectation(nn, *args), ref, rtol=1e-11, atol=1e-13)
+
+
+def test_principal_axes_in_closed_form_match_lapack():
+    # 2 x 2 covariances: round, thin, singular, axis-aligned, zero
+    from gpom.kernels.quadrature import _axes, _axes_2
+
+    rng = np.random.default_rng(6)
+    A = rng.normal(size=(200, 2, 2)) * rng.choice([1e-4, 0.1, 1.0], (200, 1, 1))
+    S = A @ A.swapaxes(1, 2)
+    S[:20, 1] *= 1e-5  # thin
+    S[:20, :, 1] *= 1e-5
+    S[20:30] = np.diag([0.3, 0.1])  # axis-aligned
+    S[30:35] = np.eye(2) * 0.2  # round: any axes
+    S[35:40] = 0.0
+    S[40:45] = [[0.25, 0.5], [0.5, 1.0]]  # singular
+    sd, V = _axes_2(S)
+    lam, W = np.linalg.eigh(S)
+    np.testing.assert_allclose(sd, np.sqrt(np.clip(lam, 0, None)), rtol=1e-9, atol=1e-12)
+    # the axes carry the covariance back, and are orthonormal
+    np.testing.assert_allclose((V * sd[:, None] ** 2) @ V.swapaxes(1, 2), S, atol=1e-14)
+    eye = np.broadcast_to(np.eye(2), S.shape)
+    np.testing.assert_allclose(V.swapaxes(1, 2) @ V, eye, atol=1e-14)
+    # the major axis is LAPACK's up to its sign, wherever the two differ
+    distinct = lam[:, 1] - lam[:, 0] > 1e-9 * lam[:, 1]
+    np.testing.assert_allclose(
+        np.abs(np.einsum("ni,ni->n", V[distinct, :, 1], W[distinct, :, 1])), 1.0, atol=1e-9
+    )
+    assert _axes(S)[0] is not None  # 2-D inputs take the closed form

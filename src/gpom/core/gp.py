@@ -86,6 +86,10 @@ def jitter_reported(what: str) -> Iterator[JitterRecord]:
 def _cholesky(K: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor, with a little jitter added if rounding made ``K`` indefinite
     (counted for :func:`jitter_reported`)."""
+    if len(K):  # LAPACK's potrf as scipy's cholesky calls it, without its checks a tile
+        L, info = lapack.dpotrf(K, lower=1, clean=1)
+        if info == 0:
+            return L
     try:
         return cholesky(K, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
@@ -241,24 +245,36 @@ class LocalGP:
     ) -> LocalGP:
         """Factorise ``K = Kt + diag(noise^2 + extra)`` (R&W Algorithm 2.1, lines 2-3)."""
         self.mu_, self.S_ = mu, S
-        K = self.kernel.expected(mu, S, quadrature=self.quadrature)
-        K[np.diag_indices_from(K)] += _noise_vector(self.noise, len(y), extra_noise)
+        # the inputs' quadrature nodes, once for the fit and every prediction (None: unused)
+        self.nodes_ = self.kernel.nodes(mu, S, self.quadrature)
+        K = self.kernel.expected(mu, S, quadrature=self.quadrature, nodes=self.nodes_)
+        idx = np.arange(len(y))
+        K[idx, idx] += _noise_vector(self.noise, len(y), extra_noise)
         with jitter_reported("GP fit"):
             self.L_ = _cholesky(K)
-        self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
+        if len(y):  # LAPACK's potrs as cho_solve calls it
+            self.alpha_, _ = lapack.dpotrs(self.L_, np.asarray(y, dtype=float), lower=1)
+        else:
+            self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
         self.y_ = y
         return self
 
     @property
     def nbytes(self) -> int:
         """Bytes of the fitted arrays (the factor dominates: 8 n^2)."""
-        return sum(getattr(self, a).nbytes for a in ("mu_", "S_", "L_", "alpha_", "y_"))
+        nodes = getattr(self, "nodes_", None)
+        extra = 0 if nodes is None else nodes.X.nbytes + nodes.w.nbytes + nodes.offsets.nbytes
+        return extra + sum(getattr(self, a).nbytes for a in ("mu_", "S_", "L_", "alpha_", "y_"))
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance ``[M]`` at deterministic points ``X [M, d]`` (lines 4-6)."""
-        Ks = self.kernel.expected(self.mu_, self.S_, X, quadrature=self.quadrature)  # [N, M]
+        nodes = getattr(self, "nodes_", None)  # a GP fitted before nodes were kept: None
+        Ks = self.kernel.expected(self.mu_, self.S_, X, quadrature=self.quadrature, nodes=nodes)
         mean = Ks.T @ self.alpha_
-        v = solve_triangular(self.L_, Ks, lower=True, check_finite=False)
+        if Ks.size:  # LAPACK's trtrs as solve_triangular calls it, in place of Ks
+            v, _ = lapack.dtrtrs(self.L_, Ks, lower=1, overwrite_b=1)
+        else:
+            v = solve_triangular(self.L_, Ks, lower=True, check_finite=False)
         var = self.kernel.diag(X) - np.einsum("nm,nm->m", v, v)
         return mean, np.clip(var, 0.0, None)
 

@@ -136,18 +136,16 @@ class UnscentedTransform:
                 fraction[noisy],
             )
         else:
-            mean = np.column_stack([pose[sc], ranges[noisy], angles])  # [K, n_in]
-            root = np.zeros((noisy.size, n_in, n_in))
-            root[:, :n_pose, :n_pose] = pose_root[sc]
-            root[:, n_pose, n_pose] = range_std[noisy]
-            for a in range(n_pose + 1, n_in):
-                root[:, a, a] = bearing_std[noisy]
-            sig = self.sigma_points(mean, root)  # [K, 2 n_in + 1, n_in]
-            pts = beam_points(
-                sig[..., :n_pose],
-                mount[sc][:, None, :],
-                fraction[noisy, None] * sig[..., n_pose],
-                sig[..., n_pose + 1],
+            pts = self._beam_sigma_points_2d(
+                pose,
+                pose_root,
+                mount,
+                sc,
+                ranges[noisy],
+                angles[:, 0],
+                range_std[noisy],
+                bearing_std[noisy],
+                fraction[noisy],
             )
         wm, wc, _ = self.weights(n_in)
         if dim == 3:
@@ -177,6 +175,56 @@ class UnscentedTransform:
         cov[noisy, 1, 1] = np.einsum("nk,nk->n", w[..., 1], dev[..., 1])
         cov[noisy, 0, 1] = cov[noisy, 1, 0] = xy
         return mu, cov
+
+    def _beam_sigma_points_2d(
+        self,
+        pose: np.ndarray,
+        pose_root: np.ndarray,
+        mount: np.ndarray,
+        sc: np.ndarray,
+        ranges: np.ndarray,
+        bearings: np.ndarray,
+        range_std: np.ndarray,
+        bearing_std: np.ndarray,
+        fraction: np.ndarray,
+    ) -> np.ndarray:
+        """:func:`~gpom.core.geometry.beam_points` at the 11 sigma points ``[K, 11, 2]`` of
+        planar beam points, in :meth:`sigma_points`' order (the centre; pose +, range +,
+        bearing +; pose -, range -, bearing -), to the bit as the general transform makes them.
+
+        A sigma point moves either the pose (6 of them, shared by a scan's points: their
+        sensor positions once a scan) or one of the point's own two inputs (the range sigmas
+        share the centre's direction), so a point needs 9 sines and cosines and no sigma
+        points of its own, where the general transform builds 11 5-vectors a point.
+        """
+        _, _, spread = self.weights(5)
+        step = spread * pose_root.swapaxes(-1, -2)  # [S, 3, 3], rows are the pose offsets
+        poses = np.concatenate([pose[:, None], pose[:, None] + step, pose[:, None] - step], 1)
+        c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])  # [S, 7]
+        sx = poses[..., 0] + c * mount[:, None, 0] - s * mount[:, None, 1]  # the sensor [S, 7]
+        sy = poses[..., 1] + s * mount[:, None, 0] + c * mount[:, None, 1]
+        d_r, d_phi = spread * range_std, spread * bearing_std
+        # the 7 poses' beams, then the bearing sigmas' (from the centre pose): [K, 9]
+        heading = poses[sc, :, 2] + mount[sc, None, 2]  # [K, 7]
+        angle = np.concatenate(
+            [
+                heading + bearings[:, None],
+                heading[:, :1] + (bearings + d_phi)[:, None],
+                heading[:, :1] + (bearings - d_phi)[:, None],
+            ],
+            axis=1,
+        )
+        ca, sa = np.cos(angle), np.sin(angle)
+        rho = fraction * ranges
+        # sigma point -> (its pose among the 7, its angle among the 9, its range)
+        which = np.array([0, 1, 2, 3, 0, 0, 4, 5, 6, 0, 0])
+        angle_of = np.array([0, 1, 2, 3, 0, 7, 4, 5, 6, 0, 8])
+        reach = np.repeat(rho[:, None], 11, axis=1)
+        reach[:, 4], reach[:, 9] = fraction * (ranges + d_r), fraction * (ranges - d_r)
+        pts = np.empty((len(sc), 11, 2))
+        pts[..., 0] = sx[sc][:, which] + reach * ca[:, angle_of]
+        pts[..., 1] = sy[sc][:, which] + reach * sa[:, angle_of]
+        return pts
 
     def _beam_sigma_points_3d(
         self,

@@ -1,5 +1,6 @@
-"""The neural-network kernel's Gram matrix, and its gradient, as compiled loops: the hot paths of
-prediction and of the hyperparameter fit.
+"""The neural-network kernel's Gram matrix, its gradient and its expected Gram over quadrature
+nodes, as compiled loops: the hot paths of prediction, of the tiles' GPs on spread inputs and of
+the hyperparameter fit.
 
 ``K[i, j] = scale * asin(clip((bias2 + a_i . b_j) * ra_i * rb_j, -1, 1))``, with ``a [N, d]``,
 ``b [M, d]`` (d = 2 or 3) the inputs already divided by the length scales and ``ra``, ``rb`` the
@@ -9,14 +10,23 @@ vectorised loop with a branch-free arcsine (the FreeBSD msun / musl rational app
 within 2.3e-16 of the C library's): a 300 x 900 Gram took 7.2 ms in numpy and 1.25 ms compiled
 on the development machine. The loops are compiled on first use (~2.5 s) and cached beside this
 module (or in ``NUMBA_CACHE_DIR``); a cached load takes ~0.3 s a process. Without numba the
-numpy code runs; tests hold the two to each other.
+numpy code runs; tests hold the two to each other. The expected Gram
+(:func:`arcsine_expected`) sums each pair of inputs' nodes as it evaluates them, with no array
+of the kernel at every pair of nodes; without numba the quadrature's grouped sums
+(:mod:`gpom.kernels.quadrature`) do it, and tests hold the two to each other too.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMPILED", "arcsine_gram", "arcsine_gram_gradient", "arcsine_gram_numpy"]
+__all__ = [
+    "COMPILED",
+    "arcsine_expected",
+    "arcsine_gram",
+    "arcsine_gram_gradient",
+    "arcsine_gram_numpy",
+]
 
 
 def arcsine_gram_numpy(
@@ -150,6 +160,88 @@ if COMPILED:
                     for j in range(i):
                         G[p, i, j] = G[p, j, i]
         return G
+
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    def _expected_t(a, wa, offa, b, wb, offb, bias2, ra, rb, scale, symmetric):  # pragma: no cover
+        """The expected Gram's transpose ``[Nb, Na]`` from the nodes of each input, summed as
+        they are evaluated (no ``[Ta, Tb]`` array of the kernel at every pair of nodes).
+
+        ``a [d, Ta]`` (d = 2 or 3, one row per coordinate), ``b [Tb, d]``: the nodes of the
+        inputs in a row, input ``i``'s from ``offa[i]`` to ``offa[i + 1]``; ``wa``, ``wb``
+        their weights (each input's summing to one); ``ra``, ``rb`` the nodes' normalisers.
+        ``symmetric`` (``b`` is ``a``): the pairs ``i < j`` are evaluated, once each, and
+        mirrored; the diagonal is left 0 (the caller's single expectation goes there).
+        """
+        dim, n, m = a.shape[0], offa.shape[0] - 1, offb.shape[0] - 1
+        Kt = np.zeros((m, n))
+        acc = np.empty(a.shape[1])
+        a0, a1 = a[0], a[1]
+        a2 = a[2] if dim == 3 else a[1]
+        for j in range(m):
+            i_end = j if symmetric else n  # inputs of a paired with input j
+            end = offa[i_end]
+            if end == 0:
+                continue
+            acc[:end] = 0.0
+            for s in range(offb[j], offb[j + 1]):
+                b0, b1, w, r = b[s, 0], b[s, 1], wb[s], rb[s]
+                if dim == 3:
+                    b2 = b[s, 2]
+                    for k in range(end):
+                        u = (bias2 + a0[k] * b0 + a1[k] * b1 + a2[k] * b2) * (ra[k] * r)
+                        acc[k] += w * _asin(min(1.0, max(-1.0, u)))
+                else:
+                    for k in range(end):
+                        u = (bias2 + a0[k] * b0 + a1[k] * b1) * (ra[k] * r)
+                        acc[k] += w * _asin(min(1.0, max(-1.0, u)))
+            row = Kt[j]
+            for i in range(i_end):
+                t = 0.0
+                for k in range(offa[i], offa[i + 1]):
+                    t += wa[k] * acc[k]
+                row[i] = scale * t
+        if symmetric:
+            for j in range(m):
+                for i in range(j):
+                    Kt[i, j] = Kt[j, i]
+        return Kt
+
+
+def arcsine_expected(
+    a: np.ndarray,
+    wa: np.ndarray,
+    offa: np.ndarray,
+    b: np.ndarray,
+    wb: np.ndarray,
+    offb: np.ndarray,
+    bias2: float,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    scale: float,
+    symmetric: bool = False,
+) -> np.ndarray:
+    """Compiled: the expected Gram ``[Na, Nb]`` (in column order) of inputs given by their
+    quadrature nodes: ``K[i, j] = sum_r sum_s wa_r wb_s k(a_r, b_s)`` over input ``i``'s nodes
+    ``r`` (rows ``offa[i]:offa[i + 1]`` of ``a [Ta, d]``) and input ``j``'s ``s``, nodes
+    already divided by the length scales, ``ra``, ``rb`` their normalisers (as
+    :func:`arcsine_gram`'s). ``symmetric``: ``b`` is ``a`` (``ra`` a multiple of ``rb``); each
+    pair is evaluated once and the diagonal left 0. Without numba, or inputs not 2-D or 3-D:
+    None (the quadrature's own sums, :mod:`gpom.kernels.quadrature`, then do it)."""
+    if not COMPILED or a.shape[1] not in (2, 3):
+        return None
+    return _expected_t(
+        np.ascontiguousarray(np.asarray(a, dtype=float).T),
+        np.ascontiguousarray(wa, dtype=float),
+        np.ascontiguousarray(offa, dtype=np.int64),
+        np.ascontiguousarray(b, dtype=float),
+        np.ascontiguousarray(wb, dtype=float),
+        np.ascontiguousarray(offb, dtype=np.int64),
+        float(bias2),
+        np.ascontiguousarray(ra, dtype=float),
+        np.ascontiguousarray(rb, dtype=float),
+        float(scale),
+        bool(symmetric),
+    ).T
 
 
 def arcsine_gram_gradient(

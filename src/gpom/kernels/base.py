@@ -20,7 +20,7 @@ import numpy as np
 from gpom.errors import InputError
 
 if TYPE_CHECKING:
-    from gpom.kernels.quadrature import GaussHermite
+    from gpom.kernels.quadrature import GaussHermite, NodeSet
 
 __all__ = ["Hyperparameter", "Kernel"]
 
@@ -142,6 +142,18 @@ class Kernel:
         (:class:`~gpom.kernels.quadrature.GaussHermite`); None: unknown, a fixed rule."""
         return None
 
+    #: Whether :meth:`node_expectation` sums nodes itself (a class's constant).
+    fuses_nodes: ClassVar[bool] = False
+
+    def node_expectation(self, A, B, symmetric: bool) -> np.ndarray | None:
+        """The expected Gram ``[N_A, N_B]`` of inputs given by their quadrature nodes
+        (:class:`~gpom.kernels.quadrature.NodeSet` ``A``, ``B``: each entry the weighted sum of
+        the kernel over both inputs' nodes; ``symmetric``: ``B`` is ``A``, its diagonal left to
+        the caller), for kernels that sum the nodes themselves (compiled, without the kernel's
+        array at every pair of nodes); None: the quadrature sums them
+        (:meth:`GaussHermite.expectation <gpom.kernels.quadrature.GaussHermite.expectation>`)."""
+        return None
+
     def expected(
         self,
         mu1: np.ndarray,
@@ -151,6 +163,7 @@ class Kernel:
         *,
         eval_gradient: bool = False,
         quadrature: GaussHermite | None = None,
+        nodes: NodeSet | None = None,
     ):
         """Expected covariance between Gaussian inputs ``N(mu1_i, S1_i)`` and ``N(mu2_j, S2_j)``.
 
@@ -158,10 +171,25 @@ class Kernel:
         off-diagonal entries are the double expectation ``E[k(x_i, x_j)]`` of independent inputs
         and whose diagonal is the single expectation ``E[k(x_i, x_i)]``. With ``S2`` omitted the
         second set is deterministic (test points). This base implementation uses Gauss-Hermite
-        quadrature; kernels with a closed form override it.
+        quadrature; kernels with a closed form override it. ``nodes``: the first set's
+        quadrature nodes from :meth:`nodes` with the same ``quadrature``, computed once for many
+        calls (a GP's fit and its predictions).
         """
         from gpom.kernels.quadrature import GaussHermite
 
         return (quadrature or GaussHermite()).expectation(
-            self, mu1, S1, mu2, S2, eval_gradient=eval_gradient
+            self, mu1, S1, mu2, S2, eval_gradient=eval_gradient, nodes=nodes
         )
+
+    def nodes(
+        self, mu: np.ndarray, S: np.ndarray, quadrature: GaussHermite | None = None
+    ) -> NodeSet | None:
+        """The quadrature nodes of inputs ``N(mu_i, S_i)`` for :meth:`expected` to reuse; None
+        for kernels that do not sum nodes themselves (``fuses_nodes``: a closed form, or the
+        NN kernel without numba), which have no use for them."""
+        if not self.fuses_nodes:
+            return None
+        from gpom.kernels.quadrature import GaussHermite
+
+        q = quadrature or GaussHermite()
+        return q.node_set(mu, S, self.quadrature_scale() if q.scale is None else q.scale)

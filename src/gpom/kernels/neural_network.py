@@ -11,7 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from gpom.kernels import _arcsine
-from gpom.kernels._arcsine import COMPILED, arcsine_gram, arcsine_gram_gradient
+from gpom.kernels._arcsine import (
+    COMPILED,
+    arcsine_expected,
+    arcsine_gram,
+    arcsine_gram_gradient,
+)
 from gpom.kernels.base import Bounds, Kernel
 
 __all__ = ["NeuralNetworkKernel", "kernel_code"]
@@ -35,6 +40,7 @@ class NeuralNetworkKernel(Kernel):
     """
 
     hyperparameter_names = ("variance", "bias", "lengthscale")
+    fuses_nodes = COMPILED
 
     def __init__(
         self,
@@ -77,6 +83,30 @@ class NeuralNetworkKernel(Kernel):
         by = 1.0 + 2.0 * (p[0] + np.einsum("nd,nd->n", Ys, Ys))
         scale = self.variance * 2.0 / np.pi
         return arcsine_gram(Xs, Ys, p[0], 2.0 / np.sqrt(bx), 1.0 / np.sqrt(by), scale, Y is X)
+
+    def node_expectation(self, A, B, symmetric: bool) -> np.ndarray | None:
+        """See :meth:`gpom.kernels.base.Kernel.node_expectation`: the compiled loop
+        (:func:`~gpom.kernels._arcsine.arcsine_expected`), or None without numba."""
+        if not COMPILED:
+            return None
+        p = self._p(A.X.shape[1])
+        As, Bs = A.X * np.sqrt(p[1:]), B.X * np.sqrt(p[1:])
+        ba = 1.0 + 2.0 * (p[0] + np.einsum("nd,nd->n", As, As))  # 1 + 2 xt^T P xt
+        bb = 1.0 + 2.0 * (p[0] + np.einsum("nd,nd->n", Bs, Bs))
+        scale = self.variance * 2.0 / np.pi
+        return arcsine_expected(
+            As,
+            A.w,
+            A.offsets,
+            Bs,
+            B.w,
+            B.offsets,
+            p[0],
+            2.0 / np.sqrt(ba),
+            1.0 / np.sqrt(bb),
+            scale,
+            symmetric,
+        )
 
     def _diag(self, X: np.ndarray, eval_gradient: bool):
         p = self._p(X.shape[1])

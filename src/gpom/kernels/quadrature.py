@@ -18,8 +18,11 @@ mean), and an input whose every axis does is a point. Giving each axis its own c
 height, 2 x 2 x 1 nodes instead of 2^3. SLAM-corrected poses give points almost everywhere;
 dead-reckoned ones need up to 8 nodes along their widest axes.
 
-Inputs are grouped by their counts. Within a group every input has the same nodes' layout, so
-the expected Gram block between two groups is a reshape and two weighted sums of the kernel at
+A kernel that sums nodes itself (the NN kernel with numba: ``fuses_nodes``) gets each input's
+nodes in input order (:meth:`GaussHermite.node_set`, kept by a GP for its fit and predictions)
+and computes the whole expected Gram in one compiled loop. Otherwise (and for gradients) inputs
+are grouped by their counts: within a group every input has the same nodes' layout, so the
+expected Gram block between two groups is a reshape and two weighted sums of the kernel at
 the nodes, ``[n_a, q_a] x [n_b, q_b]``, evaluated in row blocks to bound memory.
 """
 
@@ -32,7 +35,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 
-__all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "spread"]
+from gpom.kernels._nodes import build_nodes, build_nodes_2
+
+__all__ = ["POINT_SPREAD", "SPREAD_LIMITS", "GaussHermite", "NodeGroup", "NodeSet", "spread"]
 
 
 class Kernel(Protocol):
@@ -50,6 +55,16 @@ class Kernel(Protocol):
 
     def quadrature_scale(self) -> float | None: ...
 
+    def node_expectation(self, A: Any, B: Any, symmetric: bool) -> np.ndarray | None: ...
+
+    @property
+    def fuses_nodes(self) -> bool: ...
+
+
+#: Let a kernel that sums its nodes itself (:meth:`Kernel.node_expectation`: the NN kernel's
+#: compiled loop) compute the expected Gram without gradients; False: the grouped sums of
+#: :func:`_block` for every kernel (the reference that loop is tested against).
+FUSED = True
 
 _BLOCK = 2_000_000  # kernel entries (times gradient components) evaluated at once
 
@@ -91,9 +106,30 @@ def _largest_eigenvalue_3(S: np.ndarray) -> np.ndarray:
 
 def _axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Standard deviations ``[N, d]`` along the principal axes of ``S [N, d, d]`` (ascending)
-    and the axes as columns ``[N, d, d]``."""
+    and the axes as columns ``[N, d, d]`` (2-D: :func:`_axes_2`)."""
+    if S.shape[-1] == 2:
+        return _axes_2(S)
     lam, V = np.linalg.eigh(S) if len(S) else (np.zeros(S.shape[:-1]), np.zeros(S.shape))
     return np.sqrt(np.clip(lam, 0.0, None)), V
+
+
+def _axes_2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_axes` of 2 x 2 covariances in closed form, without a LAPACK call a matrix: the
+    larger eigenvalue from the trace and determinant, the smaller as the determinant over it
+    (no cancellation for thin inputs), the major axis at ``atan2(2 b, a - c) / 2``. An axis's
+    sign may differ from LAPACK's; the Hermite nodes are symmetric, so the nodes are the same."""
+    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    half = 0.5 * (a - c)
+    top = 0.5 * (a + c) + np.hypot(half, b)
+    det = np.clip(a * c - b * b, 0.0, None)
+    low = np.divide(det, top, out=np.zeros_like(top), where=top > 0)
+    sd = np.sqrt(np.clip(np.column_stack([np.minimum(low, top), top]), 0.0, None))
+    angle = 0.5 * np.arctan2(b, half)  # atan2(2b, a - c) / 2
+    cos, sin = np.cos(angle), np.sin(angle)
+    V = np.empty(S.shape)
+    V[:, 0, 0], V[:, 1, 0] = -sin, cos  # the minor axis
+    V[:, 0, 1], V[:, 1, 1] = cos, sin  # the major axis
+    return sd, V
 
 
 @functools.lru_cache(maxsize=64)
@@ -124,6 +160,38 @@ class NodeGroup:
     @property
     def q(self) -> int:
         return len(self.w)
+
+
+@dataclass(frozen=True)
+class NodeSet:
+    """The quadrature nodes of ``N`` inputs in input order: input ``i``'s are the rows
+    ``offsets[i]:offsets[i + 1]`` of ``X [T, d]``, with weights ``w [T]`` (each input's summing
+    to one). What a kernel that sums its nodes itself takes
+    (:meth:`~gpom.kernels.base.Kernel.node_expectation`)."""
+
+    X: np.ndarray
+    w: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.offsets) - 1
+
+
+def _node_set(groups: list[NodeGroup], n: int) -> NodeSet:
+    """The groups' nodes gathered in input order."""
+    q = np.zeros(n, dtype=np.int64)
+    for g in groups:
+        q[g.index] = g.q
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(q, out=offsets[1:])
+    X = np.empty((int(offsets[-1]), groups[0].X.shape[1]))
+    w = np.empty(len(X))
+    for g in groups:
+        rows = (offsets[g.index][:, None] + np.arange(g.q)).ravel()
+        X[rows] = g.X
+        w[rows] = np.tile(g.w, g.n)
+    return NodeSet(X, w, offsets)
 
 
 @dataclass(frozen=True)
@@ -166,29 +234,44 @@ class GaussHermite:
         counts[rho <= POINT_SPREAD] = 1
         return counts
 
+    def _all_points(self, S: np.ndarray, scale: float | None) -> bool:
+        """Whether every input is a point (its widest spread <= its trace's root): no axes, no
+        sorting."""
+        if not len(S) or scale is None:
+            return False
+        top = float(np.max(np.trace(S, axis1=-2, axis2=-1)))
+        return top <= (POINT_SPREAD * scale) ** 2 * (1.0 - 1e-9)
+
     def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
         """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]``, grouped by their
         node counts per principal axis."""
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
-        if len(S) and scale is not None:
-            # every input a point (its widest spread <= its trace's root): one group, no sorting
-            top = float(np.max(np.trace(S, axis1=-2, axis2=-1)))
-            if top <= (POINT_SPREAD * scale) ** 2 * (1.0 - 1e-9):
-                return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
+        if self._all_points(S, scale):
+            return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
+        sd, V = _axes(S)
+        return _groups(mu, sd, V, self._counts(sd, scale))
+
+    def node_set(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> NodeSet:
+        """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]`` in input order (as
+        :meth:`groups` makes them, gathered by one compiled loop where numba is installed). A
+        GP computes them once for its fit and its predictions (:class:`gpom.core.gp.LocalGP`)."""
+        mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
+        n = len(mu)
+        if self._all_points(S, scale):
+            return NodeSet(mu, np.ones(n), np.arange(n + 1))
+        most = max(self.n_points, self.max_points)
+        if mu.shape[1] == 2:  # axes, counts and nodes in one compiled loop
+            built = build_nodes_2(mu, S, scale, SPREAD_LIMITS, self.n_points, most, POINT_SPREAD)
+            if built is not None:
+                return NodeSet(*built)
         sd, V = _axes(S)
         counts = self._counts(sd, scale)
-        keys, inverse = np.unique(counts, axis=0, return_inverse=True)
-        out = []
-        for k, key in enumerate(keys):
-            index = np.flatnonzero(inverse.ravel() == k)
-            if np.all(key == 1):
-                out.append(NodeGroup(index, mu[index], np.ones(1)))
-                continue
-            xi, w = _rule(tuple(int(c) for c in key))
-            L = V[index] * sd[index][:, None, :]  # [K, d, d]: the axes scaled by their spreads
-            X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, d]
-            out.append(NodeGroup(index, X.reshape(-1, mu.shape[1]), w))
-        return out
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.prod(counts, axis=1), out=offsets[1:])
+        built = build_nodes(mu, sd, V, counts, offsets)
+        if built is None:
+            return _node_set(_groups(mu, sd, V, counts), n)
+        return NodeSet(built[0], built[1], offsets)
 
     def expectation(
         self,
@@ -199,9 +282,24 @@ class GaussHermite:
         S2: np.ndarray | None = None,
         *,
         eval_gradient: bool = False,
+        nodes: NodeSet | None = None,
     ):
-        """See :meth:`gpom.kernels.base.Kernel.expected`."""
+        """See :meth:`gpom.kernels.base.Kernel.expected`; ``nodes``: the first set's, from
+        :meth:`node_set` with this rule and scale (used where the kernel sums nodes itself)."""
         scale = kernel.quadrature_scale() if self.scale is None else self.scale
+        symmetric = mu2 is None
+        if not eval_gradient and FUSED and getattr(kernel, "fuses_nodes", False):
+            A = self.node_set(mu1, S1, scale) if nodes is None else nodes
+            if symmetric:
+                B = A
+            elif S2 is None:  # deterministic points: one node each
+                mu2 = np.asarray(mu2, dtype=float)
+                B = NodeSet(mu2, np.ones(len(mu2)), np.arange(len(mu2) + 1))
+            else:
+                B = self.node_set(mu2, S2, scale)
+            K = _fused(kernel, A, B, symmetric)
+            if K is not None:
+                return K
         a = self.groups(mu1, S1, scale)
         n_a = len(mu1)
         if mu2 is None:
@@ -218,7 +316,6 @@ class GaussHermite:
             return _points(kernel, a[0], None if mu2 is None else b[0], eval_gradient)
         K = np.zeros((n_a, n_b))
         dK = np.zeros((n_a, n_b, n_par)) if eval_gradient else None
-        symmetric = mu2 is None
         for i, ga in enumerate(a):
             for j, gb in enumerate(b):
                 if symmetric and j < i:
@@ -242,6 +339,43 @@ class GaussHermite:
                 else:
                     K[g.index, g.index] = d
         return (K, dK) if eval_gradient else K
+
+
+def _groups(mu: np.ndarray, sd: np.ndarray, V: np.ndarray, counts: np.ndarray) -> list[NodeGroup]:
+    """The nodes of inputs ``mu [N, d]`` along axes ``V`` scaled by ``sd``, grouped by their
+    ``counts [N, d]``."""
+    # one integer a combination of counts (each below `base`), the groups in its order
+    base = int(counts.max(initial=1)) + 1
+    code = counts @ base ** np.arange(counts.shape[1] - 1, -1, -1)
+    order = np.argsort(code, kind="stable")
+    starts = np.flatnonzero(np.diff(code[order])) + 1
+    out = []
+    for index in np.split(order, starts) if len(order) else []:
+        key = counts[index[0]]
+        if np.all(key == 1):
+            out.append(NodeGroup(index, mu[index], np.ones(1)))
+            continue
+        xi, w = _rule(tuple(int(c) for c in key))
+        L = V[index] * sd[index][:, None, :]  # [K, d, d]: the axes scaled by their spreads
+        X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, d]
+        out.append(NodeGroup(index, X.reshape(-1, mu.shape[1]), w))
+    return out
+
+
+def _fused(kernel: Kernel, A: NodeSet, B: NodeSet, symmetric: bool) -> np.ndarray | None:
+    """The expected Gram from the kernel's own sums over the nodes (``B`` is ``A`` when
+    ``symmetric``: the single expectation on the diagonal); points alone: the plain kernel.
+    None where the kernel cannot (the grouped sums then do it)."""
+    if len(A.X) == A.n and len(B.X) == B.n:  # every input a point
+        K = kernel(A.X, None if symmetric else B.X)
+    else:
+        K = kernel.node_expectation(A, B, symmetric)
+        if K is None:
+            return None
+    if symmetric:
+        idx = np.arange(A.n)
+        K[idx, idx] = np.add.reduceat(A.w * kernel.diag(A.X), A.offsets[:-1]) if A.n else 0.0
+    return K
 
 
 def _points(kernel: Kernel, a: NodeGroup, b: NodeGroup | None, eval_gradient: bool):

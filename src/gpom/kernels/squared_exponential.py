@@ -66,10 +66,12 @@ class SquaredExponentialKernel(Kernel):
         n_l = np.size(self.lengthscale)
         return d, np.column_stack([d, np.zeros((len(X), n_l))])
 
-    def expected(self, mu1, S1, mu2=None, S2=None, *, eval_gradient=False, quadrature=None):
+    def expected(
+        self, mu1, S1, mu2=None, S2=None, *, eval_gradient=False, quadrature=None, nodes=None
+    ):
         """Closed-form expected covariance; see :meth:`gpom.kernels.base.Kernel.expected`.
 
-        ``quadrature`` is ignored: the closed form is exact.
+        ``quadrature`` and ``nodes`` are ignored: the closed form is exact.
         """
         mu1, S1 = np.asarray(mu1, dtype=float), np.asarray(S1, dtype=float)
         symmetric = mu2 is None
