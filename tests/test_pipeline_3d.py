@@ -132,7 +132,9 @@ def test_scans_with_a_poses_file_map_as_their_pcd_folder_does(pcd_folder, tmp_pa
             resolution=0.2,
             outputs=["npz"],
             workers=1,
-            model=ModelSettings(optimize=False),  # the fit's optimum is not what is compared
+            # the hyperparameters learnt, as gpom map does: the unfitted default kernel (1 m
+            # length scale, bias 10) has a nearly singular Gram, on which the points' float32
+            # rounding alone moves 1 % of the voxels by more than 1e-3
         )
         maps[name] = map_log(config).grid
     assert maps["kitti"].shape == maps["pcd"].shape
