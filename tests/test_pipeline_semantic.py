@@ -126,10 +126,26 @@ def test_semantic_off_and_a_bad_class_file(tmp_path):
         map_log(config_for(log, tmp_path / "bad", classes=str(tmp_path / "bad.yaml")))
 
 
+def write_labelled_pcd(path, pose, points, label):
+    """An ASCII PCD of world ``points`` with a ``label`` field, its sensor at ``pose`` (the
+    VIEWPOINT), as S-BKI's data sets write them."""
+    from gpom.io.pcd import rpy_quaternion
+
+    view = " ".join(f"{v:.9g}" for v in (*pose[:3], *rpy_quaternion(pose[3:])))
+    head = (
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z label\nSIZE 4 4 4 4\nTYPE F F F U\n"
+        f"COUNT 1 1 1 1\nWIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT {view}\n"
+        f"POINTS {len(points)}\nDATA ascii\n"
+    )
+    rows = "".join(
+        f"{x:.6f} {y:.6f} {z:.6f} {c}\n" for (x, y, z), c in zip(points, label, strict=True)
+    )
+    path.write_text(head + rows)
+
+
 def test_semantic_outputs_of_labelled_pcd_scans(tmp_path):
     """3-D: a folder of ASCII PCD scans with a ``label`` field (floor and ceiling 1, walls 2)."""
     from gpom.core.geometry import beam_points
-    from gpom.io.pcd import rpy_quaternion
     from scenes import cube_room_scans
 
     folder = tmp_path / "room"
@@ -137,16 +153,7 @@ def test_semantic_outputs_of_labelled_pcd_scans(tmp_path):
     for k, s in enumerate(cube_room_scans(n_poses=4, range_std=0.0, seed=4), start=1):
         world = beam_points(s.pose, s.mount, s.ranges, s.bearings)
         label = np.where((world[:, 2] < 0.05) | (world[:, 2] > 2.45), 1, 2)
-        view = " ".join(f"{v:.9g}" for v in (*s.pose[:3], *rpy_quaternion(s.pose[3:])))
-        head = (
-            "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z label\nSIZE 4 4 4 4\nTYPE F F F U\n"
-            f"COUNT 1 1 1 1\nWIDTH {len(world)}\nHEIGHT 1\nVIEWPOINT {view}\n"
-            f"POINTS {len(world)}\nDATA ascii\n"
-        )
-        rows = "".join(
-            f"{x:.6f} {y:.6f} {z:.6f} {c}\n" for (x, y, z), c in zip(world, label, strict=True)
-        )
-        (folder / f"room_{k}.pcd").write_text(head + rows)
+        write_labelled_pcd(folder / f"room_{k}.pcd", s.pose, world, label)
     out = tmp_path / "map"
     config = config_for(folder, out, resolution=0.25, outputs=["npz", "ply", "figures"])
     config.model.tile_size = 2.0
@@ -228,7 +235,6 @@ def write_labelled_rooms(folder, n_scans: int = 12, azimuths: int = 60, rings: i
     ``azimuths`` beams, 20 m) as a folder of ASCII PCD files, in three classes: floor 1, wall 2,
     the rest 3."""
     from gpom.core.geometry import beam_points
-    from gpom.io.pcd import rpy_quaternion
     from gpom.sim import rooms3d
 
     folder.mkdir()
@@ -244,16 +250,7 @@ def write_labelled_rooms(folder, n_scans: int = 12, azimuths: int = 60, rings: i
         hit = s.hit_mask()
         world_pts = beam_points(s.pose, s.mount, s.ranges[hit], s.bearings[hit])
         label = np.select([s.labels[hit] == 1, s.labels[hit] == 2], [1, 2], 3)
-        view = " ".join(f"{v:.9g}" for v in (*s.pose[:3], *rpy_quaternion(s.pose[3:])))
-        head = (
-            "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z label\nSIZE 4 4 4 4\nTYPE F F F U\n"
-            f"COUNT 1 1 1 1\nWIDTH {len(world_pts)}\nHEIGHT 1\nVIEWPOINT {view}\n"
-            f"POINTS {len(world_pts)}\nDATA ascii\n"
-        )
-        rows = "".join(
-            f"{x:.6f} {y:.6f} {z:.6f} {c}\n" for (x, y, z), c in zip(world_pts, label, strict=True)
-        )
-        (folder / f"rooms_{k:02d}.pcd").write_text(head + rows)
+        write_labelled_pcd(folder / f"rooms_{k:02d}.pcd", s.pose, world_pts, label)
     return folder
 
 
