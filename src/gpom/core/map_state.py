@@ -87,6 +87,31 @@ def point_keys(training: TrainingSet, resolution: float | None, anchor: np.ndarr
     return h.view(np.int64)
 
 
+def _unique_rows(cells: np.ndarray) -> np.ndarray:
+    """The distinct rows of integer cells ``[N, d]``, sorted as ``np.unique(axis=0)`` sorts
+    them; through one integer a row where the cells span under 2^21 an axis (a sort of
+    integers, many times faster than the rows')."""
+    if len(cells) == 0:
+        return cells.reshape(0, cells.shape[1])
+    lo = cells.min(axis=0)
+    span = cells.max(axis=0) - lo
+    if np.any(span >= 1 << 21):
+        return np.unique(cells, axis=0)
+    code = np.sort(tile_codes(cells - lo))  # in the rows' lexicographic order
+    code = code[np.r_[True, code[1:] != code[:-1]]]
+    dim = cells.shape[1]
+    bits = 32 if dim == 2 else 21
+    axes = [(code >> (bits * (dim - 1 - k))) & ((1 << bits) - 1) for k in range(dim)]
+    return np.column_stack(axes) + lo
+
+
+def _has_repeats(keys: np.ndarray) -> bool:
+    """Whether a value of ``keys [N]`` occurs twice (a sort: numpy's ``unique`` hashes, many
+    times slower on millions of distinct keys)."""
+    ordered = np.sort(keys)
+    return bool(np.any(ordered[1:] == ordered[:-1]))
+
+
 @dataclass(slots=True)
 class CachedTile:
     """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), the
@@ -290,7 +315,7 @@ class MapState:
             return np.zeros((0, dim), dtype=np.int64)
         res = self.merge_resolution
         keys = point_keys(training, res, self.anchor)
-        if res is not None and np.unique(keys).size < len(keys):  # not merged yet
+        if res is not None and _has_repeats(keys):  # not merged yet
             training = merge(training, res, self.anchor)
             keys = point_keys(training, res, self.anchor)
         n = self.n
@@ -436,7 +461,7 @@ class MapState:
         if found is None or found[0] != key:
             dim = self._mean.shape[1]
             held = np.floor(self._mean[: self.n] / cell).astype(np.int64).reshape(-1, dim)
-            found = self._reach = (key, np.unique(held, axis=0), None)
+            found = self._reach = (key, _unique_rows(held), None)
         held = found[1]
         if len(held) == 0 or len(X) == 0:
             return np.zeros(len(X), dtype=bool)
