@@ -64,6 +64,7 @@ nav:
       - The method, step by step: architecture.md
       - Calibration: calibration.md
       - Quadrature: quadrature.md
+      - "Shared pose errors": shared_errors.md
       - Dense logs and split tiles: dense.md
       - How a map grows: growth.md
       - "Semantic maps: classes anywhere": semantic.md
