@@ -52,6 +52,48 @@ def test_the_window_is_the_grid_of_its_bounds_and_reuses_unchanged_tiles(scans):
     assert np.ptp(got.probability) > 0.5  # a map, not the prior
 
 
+def test_a_region_reuses_tiles_whose_gp_the_map_let_go_until_their_data_change(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:4])
+    window = LocalWindow(model, 7.0, 0.25)
+    centre = np.array([0.3, -0.2])
+    first = window.around(centre)
+    before = window.predicted
+    model.state_.forget()  # every GP let go: not a change of data...
+    model.state_._epoch -= 1  # ...as the cache's eviction lets them go (hyperparameters kept)
+    again = window.around(centre)
+    assert window.predicted == before  # the blocks stand: a refit would predict the same
+    np.testing.assert_array_equal(again.probability, first.probability)
+    model.state_.forget()  # the hyperparameters changed: every block predicted again
+    window.around(centre)
+    assert window.predicted > before
+    before = window.predicted
+    model.state_.forget()
+    model.state_._epoch -= 1
+    few = room_scans(n_poses=1, n_beams=2, seed=5)  # two beams: new data in a few tiles
+    model.update(few)  # those are predicted again, only those
+    _window_equals_grid(model, window, centre)
+    again = window.predicted - before
+    assert 0 < again < len(window._blocks)
+
+
+def test_the_refit_share_counts_what_was_added_after_the_cache_let_the_gp_go(scans):
+    model = GPOccupancyMap(**FAST).fit(scans[:4])
+    state = model.state_
+    state.cache, state.tolerance = 2, 1e9  # GPs let go at once; nothing added is enough
+    window = LocalWindow(model, 7.0, 0.25)
+    centre = np.array([0.3, -0.2])
+    window.around(centre)
+    assert len(state._gps) <= 2 < len(window._blocks)
+    before = window.predicted
+    model.update(scans[4:6])  # within the tolerance: every block stands, kept GP or not
+    window.around(centre)
+    assert window.predicted == before
+    state.tolerance = 1e-9  # now any addition is too much: the tiles it reaches again
+    model.update(room_scans(n_poses=1, n_beams=2, seed=5))
+    window.around(centre)
+    assert 0 < window.predicted - before < len(window._blocks)
+
+
 def test_prepare_readies_a_region_a_few_tiles_at_a_time(scans):
     model = GPOccupancyMap(**FAST).fit(scans[:6])
     window = LocalWindow(model, 7.0, 0.25)

@@ -5,12 +5,12 @@ The scans go to the map one at a time, in the order of their timestamps: the fir
 later one is added by :meth:`~gpom.core.mapper.GPOccupancyMap.update`, and after each the square of
 ``window`` metres around the robot is brought up to date (:class:`LocalWindow`). Every ``every``
 seconds of log time the whole map is written as a snapshot (``snapshots/map_<t>s.yaml`` + PGM,
-and a PNG); at the end the snapshots make an animation of the map growing and the final map is
-written as ``gpom map`` writes it (the same files). What the replay measured goes to
-``summary.json`` (``replay``) and ``replay.json``: each scan's update and window seconds, their
-medians and 99th percentiles, the real-time factor (log seconds over replay seconds) and the
-growth of the model against the scans (points, tiles with data, state and resident memory),
-drawn in ``growth.png``.
+and a PNG), predicting again only the tiles whose data changed since the last; at the end the
+snapshots make an animation of the map growing and the final map is written as ``gpom map``
+writes it (the same files). What the replay measured goes to ``summary.json`` (``replay``) and
+``replay.json``: each scan's update and window seconds, their medians and 99th percentiles, the
+real-time factor (log seconds over replay seconds) and the growth of the model against the scans
+(points, tiles with data, state and resident memory), drawn in ``growth.png``.
 
 While the log plays, a tile's GP is refitted only once the observations added near it pass
 ``refit_share`` of those it was fitted on (:attr:`gpom.core.map_state.MapState.tolerance`): one more
@@ -298,9 +298,13 @@ def replay_log(config: ReplayConfig, progress=None, log: Log | None = None):
                 config.fit_scans,
             )
 
+        # the snapshots' tiles kept between them: a snapshot predicts again only the tiles
+        # whose data changed since the last (what model.grid gives on the same bounds)
+        whole = LocalWindow(model, config.window, resolution)
+
         def snapshot(t: float, done: int) -> None:
             a = time.perf_counter()
-            grid = model.grid(default_bounds(model, resolution), resolution)
+            grid = whole.region(default_bounds(model, resolution))
             stem = f"map_{round(t):06d}s"
             comment = f"gpom {__version__} replay of {log_path.name}: {done} scans, {t:.1f} s"
             layer = None

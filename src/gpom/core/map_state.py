@@ -22,6 +22,7 @@ points, not of the order they came in.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from itertools import product
@@ -114,13 +115,14 @@ def _has_repeats(keys: np.ndarray) -> bool:
 
 @dataclass(slots=True)
 class CachedTile:
-    """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), the
-    observations it was fitted on, those added near it since, and its size in bytes."""
+    """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), its
+    size in bytes, the number the state gave it and the tile's data version it was fitted at
+    (:meth:`MapState.fit_of`)."""
 
     value: Any
-    observations: float
-    added: float
     nbytes: int
+    serial: int = 0
+    version: tuple[int, int] = (0, 0)
 
 
 def _tile_key(tile: np.ndarray) -> TileIndex:
@@ -178,6 +180,12 @@ class MapState:
         self.counts: dict[str, int] = {}
         self._gps: OrderedDict[TileIndex, CachedTile] = OrderedDict()
         self._cached_bytes = 0
+        self._serial = 0  # the number of the last GP kept
+        self._versions: dict[TileIndex, int] = {}  # changes of each tile's GP
+        self._epoch = 0  # changes of every tile's GP (hyperparameters)
+        #: per tile fitted: [observations it was fitted on, observations added since], kept
+        #: when the cache lets the GP go (the tolerance counts what was added since its fit)
+        self._ledger: dict[TileIndex, list[float]] = {}
         self._tree: cKDTree | None = None
         self._view: TrainingSet | None = None  # training's view, made once per change
         #: how far a point reaches: the tiles within this many steps of its own see it
@@ -220,7 +228,10 @@ class MapState:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_gps"], state["_tree"] = OrderedDict(), None  # rebuilt where needed
-        state["_cached_bytes"] = 0
+        state["_cached_bytes"], state["_ledger"] = 0, {}
+        # what the versions and numbers of kept GPs are for (the predictions of a window) does
+        # not travel either
+        state["_serial"], state["_epoch"], state["_versions"] = 0, 0, {}
         state["_view"] = None
         state["_reach"] = None
         return state
@@ -398,23 +409,25 @@ class MapState:
         steps = tile_steps(self.reach, dim)
         near = (base[:, None, :] + steps[None]).reshape(-1, dim)
         dirty, which = unique_indices(near)
-        if not self._gps:
-            return dirty
+        tiles = list(map(tuple, dirty.tolist()))
         if self.tolerance <= 0 or added is None:
-            for t in map(tuple, dirty.tolist()):
-                self._drop(t)
-            return dirty
-        per_base = np.bincount(inverse.ravel(), weights=added, minlength=len(base))
-        per_tile = np.bincount(
-            which.ravel(), weights=np.repeat(per_base, len(steps)), minlength=len(dirty)
-        )
-        for t, more in zip(map(tuple, dirty.tolist()), per_tile.tolist(), strict=True):
-            entry = self._gps.get(t)
-            if entry is None:
-                continue
-            entry.added += more
-            if entry.added > self.tolerance * entry.observations:
-                self._drop(t)
+            more = [math.inf] * len(tiles)
+        else:
+            per_base = np.bincount(inverse.ravel(), weights=added, minlength=len(base))
+            more = np.bincount(
+                which.ravel(), weights=np.repeat(per_base, len(steps)), minlength=len(dirty)
+            ).tolist()
+        versions = self.__dict__.setdefault("_versions", {})  # (a state saved before them)
+        ledger = self.__dict__.setdefault("_ledger", {})
+        for t, m in zip(tiles, more, strict=True):
+            entry = ledger.get(t)
+            if entry is not None:
+                entry[1] += m
+                if entry[1] <= self.tolerance * entry[0]:
+                    continue  # within the tolerance: the tile's GP stands, kept or not
+                del ledger[t]
+            versions[t] = versions.get(t, 0) + 1
+            self._drop(t)
         return dirty
 
     def neighbours(self, tile: np.ndarray) -> np.ndarray:
@@ -487,6 +500,20 @@ class MapState:
         return rows[np.argsort(self._key[rows], kind="stable")]
 
     # -- the tiles' GPs -----------------------------------------------------------------------
+    def data_version(self, tile: np.ndarray) -> tuple[int, int]:
+        """A number that changes whenever ``tile``'s GP changes: points added in its data
+        region beyond the ``tolerance`` (any, at tolerance 0), a refit on points added within
+        it, new hyperparameters; whether or not a GP of it is kept. At tolerance 0 predictions
+        made at one version are those of any GP fitted at it."""
+        return (getattr(self, "_epoch", 0), getattr(self, "_versions", {}).get(_tile_key(tile), 0))
+
+    def fit_of(self, tile: np.ndarray) -> tuple[int, tuple[int, int]] | None:
+        """The number :meth:`keep` gave the GP kept for ``tile`` (each kept GP its own) and the
+        tile's :meth:`data_version` it was fitted at, or None: none kept. Unlike
+        :meth:`cached` it does not count as a use."""
+        found = self._gps.get(_tile_key(tile))
+        return None if found is None else (found.serial, found.version)
+
     def cached(self, tile: np.ndarray) -> Any:
         """The value kept for ``tile`` by :meth:`keep`, or None."""
         key = _tile_key(tile)
@@ -500,13 +527,23 @@ class MapState:
         self, tile: np.ndarray, value: Any, observations: float = 0.0, nbytes: int = 0
     ) -> None:
         """Keep ``value`` (a tile's fitted GP, fitted on ``observations``, ``nbytes`` large)
-        until the tile's data change (by more than ``tolerance`` of them); the least recently
-        used go first beyond ``cache`` tiles or :data:`CACHE_BYTES` (the newest stays)."""
+        until the tile's data change (by more than ``tolerance`` of them, counted from this
+        fit whether or not the GP is still kept); the least recently used go first beyond
+        ``cache`` tiles or :data:`CACHE_BYTES` (the newest stays). A GP that replaces one
+        fitted before data were added within the tolerance is a new version of the tile
+        (:meth:`data_version`)."""
+        key = _tile_key(tile)
+        ledger = self.__dict__.setdefault("_ledger", {})
+        before = ledger.get(key)
+        if before is not None and before[1] > 0:  # refitted on data the last fit had not seen
+            versions = self.__dict__.setdefault("_versions", {})
+            versions[key] = versions.get(key, 0) + 1
+        ledger[key] = [float(observations), 0.0]
         if self.cache <= 0:
             return
-        key = _tile_key(tile)
         self._drop(key)
-        self._gps[key] = CachedTile(value, float(observations), 0.0, int(nbytes))
+        self._serial = getattr(self, "_serial", 0) + 1
+        self._gps[key] = CachedTile(value, int(nbytes), self._serial, self.data_version(tile))
         self._cached_bytes = getattr(self, "_cached_bytes", 0) + int(nbytes)
         while len(self._gps) > self.cache or (
             self._cached_bytes > CACHE_BYTES and len(self._gps) > 1
@@ -522,6 +559,8 @@ class MapState:
         """Drop every cached tile GP (after the hyperparameters changed)."""
         self._gps.clear()
         self._cached_bytes = 0
+        self._ledger = {}
+        self._epoch = getattr(self, "_epoch", 0) + 1
 
     def make_exact(self) -> None:
         """From now on, queries give the map of the current points exactly: ``tolerance`` 0 and

@@ -19,12 +19,15 @@ __all__ = ["Block", "LocalWindow"]
 class Block(NamedTuple):
     """A tile's predictions kept by a :class:`LocalWindow`: its first cell on the window's
     lattice ``[d]``, the latent mean and variance on the cells of its blend region (``[h, w]``,
-    3-D ``[l, h, w]``) and the fitted GP they are of (the map state's, kept while it is)."""
+    3-D ``[l, h, w]``), the number of the map state's GP they are of (None: a tile without
+    data) and the tile's data version that GP was fitted at (for a tile without data, the
+    version then; :meth:`~gpom.core.map_state.MapState.fit_of`)."""
 
     first: np.ndarray
     mean: np.ndarray
     var: np.ndarray
-    fit: Any
+    serial: int | None
+    version: tuple[int, int]
 
 
 class LocalWindow:
@@ -35,9 +38,11 @@ class LocalWindow:
     origin), so a tile's
     predictions on its cells (every cell of its blend region) are the same wherever the window
     is: they are kept as long as the map keeps the tile's GP
-    (:meth:`gpom.core.map_state.MapState.cached`), and a window after an update predicts only the
-    tiles whose GP was refitted. :meth:`around` gives what :meth:`GPOccupancyMap.grid
-    <gpom.core.mapper.GPOccupancyMap.grid>` gives on the same bounds.
+    (:meth:`gpom.core.map_state.MapState.cached`), or, once the map has let the GP go, as long
+    as the tile's data have not changed since (what a refit would predict), and a window after
+    an update predicts only the tiles whose GP was refitted. :meth:`around` gives what
+    :meth:`GPOccupancyMap.grid <gpom.core.mapper.GPOccupancyMap.grid>` gives on the same
+    bounds.
     """
 
     def __init__(
@@ -99,7 +104,7 @@ class LocalWindow:
         used, weights, results = {}, [], []
         for tile, rows in tiling.blend_groups(X):
             key = tuple(int(v) for v in tile)
-            first, m, v, _ = block = self._block(key, tile)
+            first, m, v = (block := self._block(key, tile))[:3]
             at = tuple((cells[rows] - first).T[::-1])  # block index, slowest axis first
             results.append((m[at], v[at]))
             weights.append((rows, tiling.blend_weights(X[rows], tile)))
@@ -128,18 +133,25 @@ class LocalWindow:
                 left += 1
                 continue
             self._blocks[key] = block = self._block(key, tile)
-            budget -= block.fit is not None  # a fitted GP: a tile with data
+            budget -= block.serial is not None  # a fitted GP: a tile with data
         return left
 
     def _kept(self, key: tuple[int, ...], tile: np.ndarray) -> Block | None:
-        """The block kept for ``tile`` while the map keeps the GP it is of, else None."""
-        old, gp = self._blocks.get(key), self.model.state_.cached(tile)
-        return old if old is not None and gp is not None and old.fit is gp else None
+        """The block kept for ``tile`` while the map keeps the GP it is of, or while the tile's
+        data are as they were when it was predicted (a GP the map let go, refitted, would
+        predict the same), else None."""
+        old = self._blocks.get(key)
+        if old is None:
+            return None
+        state = self.model.state_
+        if old.version == state.data_version(tile):
+            return old
+        fit = state.fit_of(tile)
+        return old if fit is not None and old.serial == fit[0] else None
 
     def _block(self, key: tuple[int, ...], tile: np.ndarray) -> Block:
-        """``(first cell [d], mean, variance, the GP they are of)``, the mean and variance on
-        the cells of ``tile``'s blend region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused
-        while the map keeps that GP."""
+        """The :class:`Block` of ``tile``: the mean and variance on the cells of its blend
+        region (arrays ``[h, w]``, 3-D ``[l, h, w]``); reused while :meth:`_kept` keeps it."""
         kept = self._kept(key, tile)
         if kept is not None:
             return kept
@@ -154,4 +166,6 @@ class LocalWindow:
         X = np.column_stack([g.ravel() for g in grids[::-1]])
         m, v = self.model.predict_tile(tile, X)  # one BLAS thread: tile-sized algebra
         self.predicted += 1
-        return Block(lo, m.reshape(grids[0].shape), v.reshape(grids[0].shape), state.cached(tile))
+        shape = grids[0].shape
+        serial, version = state.fit_of(tile) or (None, state.data_version(tile))
+        return Block(lo, m.reshape(shape), v.reshape(shape), serial, version)
