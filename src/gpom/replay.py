@@ -63,7 +63,9 @@ FRAME_CELLS = 1_000_000
 def log_times(log: Log) -> tuple[np.ndarray, np.ndarray, str]:
     """The scans' log times ``[N]`` [s] from the first, in time order, the order ``[N]`` that
     sorts the scans so, and where the times come from: ``"timestamps"``, or ``"scan index"``
-    (one second a scan, with a warning) when some scan has none."""
+    (one second a scan, in the log's order, with a warning) when some scan has none, or when
+    more than half the scans share their timestamp with the one before (a log that writes 0,
+    or times rounded to 10^4 s): such times neither order the scans nor pace them."""
     n = len(log)
     if n == 0:
         raise InputError(f"{log.source}: the log has no scans")
@@ -78,6 +80,18 @@ def log_times(log: Log) -> tuple[np.ndarray, np.ndarray, str]:
         )
         return np.arange(n, dtype=float), np.arange(n), "scan index"
     order = np.argsort(t, kind="stable")
+    same = int(np.count_nonzero(np.diff(t[order]) == 0))
+    if n > 1 and same > (n - 1) / 2:
+        logger.warning(
+            "%s: %d of %d scans carry the timestamp of the scan before (from %.10g to %.10g): "
+            "log time is the scan index (one second a scan), in the log's order",
+            log.source,
+            same,
+            n,
+            float(t.min()),
+            float(t.max()),
+        )
+        return np.arange(n, dtype=float), np.arange(n), "scan index"
     if np.any(order != np.arange(n)):
         logger.warning("%s: scans are not in time order: replayed sorted by timestamp", log.source)
     t = t[order]
