@@ -346,3 +346,15 @@ def test_gpom_replay_grows_a_3d_map_from_pcd_scans(tmp_path, capsys):
     saved.state_.forget()
     again = saved.grid(grid.extent, grid.resolution)
     np.testing.assert_allclose(grid.probability, again.probability, atol=1e-9)
+
+
+def test_a_window_given_another_map_predicts_its_tiles_again(scans):
+    a = GPOccupancyMap(**FAST).fit(scans[:4])
+    b = GPOccupancyMap(**FAST).fit(scans[:6])  # the same tiles, other data
+    window = LocalWindow(a, 7.0, 0.25)
+    centre = np.array([0.3, -0.2])
+    window.around(centre)
+    before = window.predicted
+    window.model = b  # as an explorer swaps in its refitted map
+    _window_equals_grid(b, window, centre)
+    assert window.predicted - before == len(window._blocks)

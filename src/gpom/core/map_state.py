@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from itertools import product
+from itertools import count, product
 from typing import Any
 
 import numpy as np
@@ -113,6 +113,9 @@ def _has_repeats(keys: np.ndarray) -> bool:
     return bool(np.any(ordered[1:] == ordered[:-1]))
 
 
+_STATES = count(1)  # each state's token (MapState.data_version)
+
+
 @dataclass(slots=True)
 class CachedTile:
     """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), its
@@ -122,7 +125,7 @@ class CachedTile:
     value: Any
     nbytes: int
     serial: int = 0
-    version: tuple[int, int] = (0, 0)
+    version: tuple[int, int, int] = (0, 0, 0)
 
 
 def _tile_key(tile: np.ndarray) -> TileIndex:
@@ -232,6 +235,7 @@ class MapState:
         # what the versions and numbers of kept GPs are for (the predictions of a window) does
         # not travel either
         state["_serial"], state["_epoch"], state["_versions"] = 0, 0, {}
+        state["_token"] = None  # a copy is a state of its own
         state["_view"] = None
         state["_reach"] = None
         return state
@@ -500,14 +504,19 @@ class MapState:
         return rows[np.argsort(self._key[rows], kind="stable")]
 
     # -- the tiles' GPs -----------------------------------------------------------------------
-    def data_version(self, tile: np.ndarray) -> tuple[int, int]:
+    def data_version(self, tile: np.ndarray) -> tuple[int, int, int]:
         """A number that changes whenever ``tile``'s GP changes: points added in its data
         region beyond the ``tolerance`` (any, at tolerance 0), a refit on points added within
         it, new hyperparameters; whether or not a GP of it is kept. At tolerance 0 predictions
-        made at one version are those of any GP fitted at it."""
-        return (getattr(self, "_epoch", 0), getattr(self, "_versions", {}).get(_tile_key(tile), 0))
+        made at one version are those of any GP fitted at it. Versions of two states (two
+        maps, a map and its copy) never compare equal."""
+        token = getattr(self, "_token", None)
+        if token is None:
+            token = self._token = next(_STATES)
+        epoch = getattr(self, "_epoch", 0)
+        return (token, epoch, getattr(self, "_versions", {}).get(_tile_key(tile), 0))
 
-    def fit_of(self, tile: np.ndarray) -> tuple[int, tuple[int, int]] | None:
+    def fit_of(self, tile: np.ndarray) -> tuple[int, tuple[int, int, int]] | None:
         """The number :meth:`keep` gave the GP kept for ``tile`` (each kept GP its own) and the
         tile's :meth:`data_version` it was fitted at, or None: none kept. Unlike
         :meth:`cached` it does not count as a use."""
