@@ -102,3 +102,54 @@ def test_bad_input():
     with pytest.raises(InputError):
         frontier_mask(np.zeros((3, 3), dtype=np.int8), adjacency=6)
     assert frontiers(np.zeros((3, 3), dtype=np.int8)) == []
+
+
+def test_speckle_broken_frontier_joins_with_a_gap():
+    """A room open to unknown space on the right, its frontier column broken every third cell by
+    a speckle of occupied cells (as a real map's is): pieces of two cells, dropped by
+    ``min_size=3``, unless ``gap`` joins them."""
+    c = np.full((14, 12), O, dtype=np.int8)
+    c[1:13, 1:8] = F
+    c[1:13, 8:] = U
+    c[1:13:3, 7] = O  # speckle on the frontier column
+    assert frontiers(c, min_size=3) == []
+    joined = frontiers(c, min_size=3, gap=1)
+    assert len(joined) == 1 and joined[0].size == int(frontier_mask(c).sum())
+    # cells two apart do not join with gap 0, do with gap 1; three apart need gap 2
+    assert len(frontiers(c, gap=1)) == 1 and len(frontiers(c)) > 1
+    with pytest.raises(InputError):
+        frontiers(c, gap=-1)
+
+
+def test_a_thin_band_of_unknown_is_no_frontier_with_min_width():
+    """The GP map's unsure band along a wall (one or two cells) makes frontier cells; unknown
+    space a few cells wide still does with ``min_width=3``."""
+    c = np.full((12, 20), F, dtype=np.int8)
+    c[0, :] = c[-1, :] = c[:, 0] = O
+    c[5:7, 1:10] = O  # a wall ...
+    c[4, 1:10] = U  # ... with a band of unsure cells along it
+    c[3:9, 14:19] = U  # an unexplored pocket 5 x 6 cells
+    band, pocket = frontier_mask(c), frontier_mask(c, min_width=3)
+    assert band[3, 1:10].any() and band[7:10, 13].any()
+    assert not pocket[:4, :12].any()  # the band is gone
+    assert pocket[3:9, 13].all()  # the pocket is not
+    assert frontier_mask(c, min_width=3, edge_unknown=True).shape == c.shape
+    with pytest.raises(InputError):
+        frontier_mask(c, min_width=0)
+
+
+def test_unknown_variance_finds_unobserved_cells_a_gp_calls_occupied():
+    """Behind a wall a GP map's mean may say occupied where no beam went; its variance says
+    unobserved, and with ``unknown_variance`` that space has a frontier."""
+    p = np.full((10, 16), 0.05)
+    p[:, 8:] = 0.9  # classified occupied ...
+    var = np.full(p.shape, 0.1)
+    var[:, 8:] = 2.0  # ... but never observed from column 8 on
+    raster = MapRaster(p, (0.0, 0.0), 0.1, variance=var)
+    assert frontiers(raster) == []
+    found = frontiers(raster, unknown_variance=0.5)
+    assert len(found) == 1 and set(found[0].cells[:, 1]) == {7}
+    # a free cell of high variance is unknown too: the cells beside it are frontier cells
+    var[:, 5] = 2.0
+    found = frontiers(MapRaster(p, (0.0, 0.0), 0.1, variance=var), unknown_variance=0.5)
+    assert {int(c) for f in found for c in f.cells[:, 1]} == {4, 6, 7}

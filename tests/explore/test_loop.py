@@ -21,6 +21,7 @@ from gpom.explore.loop import (
     grow_map,
     load_world,
     odometry_covariance,
+    start_pose,
 )
 from gpom.explore.metrics import checkpoints, metres_to, reachable_area, score_run
 from gpom.sim.laser import simulate_scans
@@ -139,7 +140,7 @@ def test_incremental_grid_is_the_batch_grid(world):
 def test_gp_explorer_covers_the_box(world, gp_run):
     run = gp_run
     assert run.collisions == 0
-    assert run.stop in ("explored", "no-gain", "budget")
+    assert run.stop in ("explored", "unreachable", "budget")
     assert len(run.scans) == len(run.true_poses) == len(run.metres)
     assert np.all(np.diff(run.metres) >= 0) and run.distance <= 30.0 + 1e-9
     # it went through the gap into the right half
@@ -299,3 +300,94 @@ def test_grow_map_refits_whenever_the_scans_double():
     assert chunked.calls[:2] == [("update", 3), ("fit", 8)]
     plain = _Recorder()
     assert grow_map(plain, scans, 4, 40, 4, None) == 4 and plain.calls == [("update", 36)]
+
+
+# ---------------------------------------------------------------------------- stop rules
+def two_rooms(width: float) -> World:
+    """Two rooms (3.8 m x 3.6 m) joined by a passage 2 m long and ``width`` metres wide."""
+    w = World.empty((0.0, 0.0, 10.0, 4.0), 0.05, name="two-rooms")
+    for r in [(0, 0, 10, 0.2), (0, 3.8, 10, 4), (0, 0, 0.2, 4), (9.8, 0, 10, 4)]:
+        w.fill_rectangle(*r)
+    w.fill_rectangle(4.0, 0.2, 6.0, 2.0 - width / 2)
+    w.fill_rectangle(4.0, 2.0 + width / 2, 6.0, 3.8)
+    return w
+
+
+@pytest.mark.parametrize("policy", ["grid-frontier", "grid-mi"])
+def test_a_room_behind_a_narrow_passage_is_explored(policy):
+    run = explore(two_rooms(0.8), policy, start=START, seed=0, budget_m=60.0)
+    assert run.collisions == 0
+    assert run.true_poses[:, 0].max() > 7.0  # through the passage, well into the far room
+    assert run.stop in ("explored", "budget")
+
+
+def test_a_room_seen_through_a_slit_too_narrow_ends_unreachable():
+    """The far room is seen through a 0.3 m slit the robot (0.4 m across) cannot pass: its
+    frontiers are left, the robot looks from the slit's mouth, then stops with "unreachable"
+    (not "explored", not at the budget)."""
+    last = {}
+    run = explore(
+        two_rooms(0.3),
+        "grid-frontier",
+        start=START,
+        seed=0,
+        budget_m=60.0,
+        callback=lambda d, r: last.update(goal=d.goal, fronts=len(d.nbv.frontiers)),
+    )
+    assert run.stop == "unreachable" and run.distance < 60.0 and run.collisions == 0
+    assert run.true_poses[:, 0].max() < 4.0
+    assert last["goal"] is None and last["fronts"] >= 1
+    # the frontier's goal, a cell near the slit the robot could reach, was reached, and not
+    # chosen again
+    assert len(run.excluded) >= 1 and np.any(run.excluded[:, 0] > 3.0)
+    assert run.summary()["excluded_goals"] == len(run.excluded)
+
+
+def test_gains_that_tell_no_view_apart_send_the_robot_to_the_nearest_frontier():
+    # min_gain so high that every gain after the first decision's is below it: the robot goes
+    # to the nearest reachable frontier each time, and on through the passage, instead of
+    # stopping
+    run = explore(two_rooms(0.8), "grid-mi", start=START, seed=0, budget_m=60.0, min_gain=1e9)
+    assert not run.decisions[0].fallback
+    assert all(d.fallback for d in run.decisions[1:] if d.goal is not None)
+    assert run.stop in ("explored", "unreachable", "budget")
+    assert run.true_poses[:, 0].max() > 7.0
+    assert run.decisions[1].record()["fallback"] is True
+
+
+def test_a_speckled_map_server_floor_plan(tmp_path):
+    """The two rooms as a map_server file with 0.1 m specks of clutter, as a real map has: the
+    explorer gets into the far room and stops for a reason."""
+    from gpom.core.grid import grid_shape
+    from gpom.io.map_server import write_map_server
+
+    w = two_rooms(1.0)
+    shape, origin = grid_shape(w.extent, 0.05)
+    classes = w.truth_at(origin, 0.05, shape).astype(np.int8)
+    rng = np.random.default_rng(0)
+    rows, cols = np.nonzero(classes == 0)
+    for k in rng.choice(rows.size, size=15, replace=False):
+        x, y = origin[0] + cols[k] * 0.05, origin[1] + rows[k] * 0.05
+        if np.hypot(x - START[0], y - START[1]) > 0.6:
+            classes[rows[k] : rows[k] + 2, cols[k] : cols[k] + 2] = 1
+    path, _ = write_map_server(tmp_path / "specks.yaml", classes, origin, 0.05)
+    world = load_world(str(path))
+    run = explore(world, "grid-mi", start=START, seed=0, budget_m=40.0)
+    assert run.collisions == 0 and run.true_poses[:, 0].max() > 6.5
+    assert run.stop in ("explored", "unreachable", "budget")
+
+
+def test_load_world_sizes_and_a_start_clear_of_clutter():
+    w = load_world("floorplan:2:24x16")
+    assert w.name == "floorplan:2:24x16"
+    assert w.extent[2] - w.extent[0] == pytest.approx(24.0, abs=0.1)
+    with pytest.raises(InputError):
+        load_world("floorplan:2:24")
+    # a map whose middle is a closet 0.3 m across: the start is in the open room beside it
+    m = World.empty((0.0, 0.0, 6.0, 4.0), 0.05, name="closet")
+    for r in [(0, 0, 6, 0.2), (0, 3.8, 6, 4), (0, 0, 0.2, 4), (5.8, 0, 6, 4)]:
+        m.fill_rectangle(*r)
+    m.fill_rectangle(2.5, 1.5, 3.5, 2.5)
+    m.occupied[40:42, 58:62] = False  # a closet 0.1 m x 0.2 m in the block, at the middle
+    start = start_pose(m)
+    assert not collides(m, start[None, :2], 0.4)[0]

@@ -210,3 +210,69 @@ def test_gp_map_and_log_odds_grid_of_the_same_scans():
         assert raster.free[r, c]
         assert np.all(raster.free[nbv.path.cells[:, 0], nbv.path.cells[:, 1]])
         assert np.all(np.isfinite(nbv.table.gain))
+
+
+def test_keep_open_opens_the_way_the_robot_came():
+    free = _l_corridor(3)
+    res = 0.1
+    assert np.all(np.isinf(path_costs(free, (3, 3), robot_radius=0.25, resolution=res).costs))
+    track = np.zeros_like(free)
+    track[3, 3:25] = True
+    track[3:25, 24] = True
+    pc = path_costs(free, (3, 3), robot_radius=0.25, resolution=res, keep_open=track)
+    assert np.isfinite(pc.costs[24, 24]) and not np.isfinite(pc.costs[2, 10])
+    path = pc.path_to((24, 24))
+    assert np.all(track[path.cells[:, 0], path.cells[:, 1]])
+    # an obstacle on the track stays one
+    blocked = free.copy()
+    blocked[3, 12] = False
+    pc = path_costs(blocked, (3, 3), robot_radius=0.25, resolution=res, keep_open=track)
+    assert np.isinf(pc.costs[24, 24])
+    with pytest.raises(InputError):
+        path_costs(free, (3, 3), keep_open=track[:5])
+
+
+def _room_with_a_slit() -> MapRaster:
+    """A room (rows 3-15, cols 3-20) walled in; a slit one cell wide (row 9) through its
+    five-cell right wall to unknown space (cols 26-36); above its top wall (rows 16-17) a strip
+    of free cells (row 18) next to unknown space (row 19), seen but with no way round."""
+    p = np.full((20, 40), 0.95)
+    p[3:16, 3:21] = 0.05
+    p[9, 21:26] = 0.05
+    p[3:16, 26:37] = 0.5
+    p[18, 5:16] = 0.05
+    p[19, 5:16] = 0.5
+    return MapRaster(p, (0.0, 0.0), 0.1)
+
+
+def test_a_frontier_beyond_the_eroded_space_takes_a_reachable_cell_near_it():
+    room = _room_with_a_slit()
+    robot = room.centre(9, 10)
+    nbv = next_best_view(
+        room, robot, gain="frontier_size", robot_radius=0.25, snap_distance=1.0, n_beams=8
+    )
+    t = nbv.table
+    slit = [k for k, f in enumerate(t.frontier) if tuple(nbv.frontiers[f].goal_cell) == (9, 25)]
+    strip = [k for k, f in enumerate(t.frontier) if nbv.frontiers[f].goal_cell[0] == 18]
+    assert len(slit) == 1 and len(strip) == 1
+    # the slit's frontier lies in the margin the radius erodes: the robot stands where the
+    # slit opens into the room, the nearest cell it can reach through free space
+    k = slit[0]
+    assert np.isfinite(t.cost[k]) and tuple(t.cells[k]) == (9, 18)
+    assert np.isfinite(nbv.costs.costs[tuple(t.cells[k])]) and nbv.index == k
+    # the strip is 0.5 m from the room in a straight line, through the wall: unreachable
+    assert np.isinf(t.cost[strip[0]]) and t.utility[strip[0]] == -np.inf
+    # within the default snap distance (the radius and two cells) the slit is too far
+    near = next_best_view(room, robot, gain="frontier_size", robot_radius=0.25, n_beams=8)
+    assert near.pose is None
+    # a goal excluded (failed or reached before) is not chosen again
+    ex = next_best_view(
+        room,
+        robot,
+        gain="frontier_size",
+        robot_radius=0.25,
+        snap_distance=1.0,
+        exclude=t.poses[k : k + 1, :2] + 0.1,
+        exclude_radius=0.5,
+    )
+    assert ex.table.excluded[k] and ex.table.utility[k] == -np.inf and ex.pose is None

@@ -19,13 +19,19 @@ EXAMPLES = """\
 examples:
   gpom explore --out fp3                          # floorplan:0, gp-variance, 120 m
   gpom explore floorplan:7 --out fp7 --policy grid-frontier --budget 80
+  gpom explore floorplan:7:40x30 --out big --budget 400   # a 40 m x 30 m floor plan
   gpom explore office.yaml --start 2.0,3.5,0 --out office --policy gp-mi
   gpom explore two-platform --out yard --budget 300 --range 15
 
-worlds: floorplan[:SEED] (a seeded 20 m x 15 m floor plan), two-platform (the 72 m x 48 m
-yard), street (the 140 m x 65 m street), or a map_server YAML + PGM floor plan (occupied and
-unknown pixels are obstacles, free pixels free; --start x,y,theta, default the free cell
-nearest its middle).
+worlds: floorplan[:SEED[:WxH]] (a seeded floor plan, 20 m x 15 m unless WxH says), two-platform
+(the 72 m x 48 m yard), street (the 140 m x 65 m street), or a map_server YAML + PGM floor plan,
+such as gpom map writes (occupied and unknown pixels are obstacles, free pixels free; --start
+x,y,theta, default: the cell nearest its middle of those at least 0.5 m from any obstacle, in
+the largest open area).
+
+stops: budget (the metres are driven), explored (no frontier left), unreachable (frontiers
+left, none the robot can reach, or each one left already reached or given up), stuck (no step
+possible in ten decisions in a row).
 
 policies: gp-variance, gp-mi (next best view on the GP map: expected variance reduction or
 mutual information, utility gain * exp(-lambda * path metres)), grid-frontier (explore_lite's
@@ -110,7 +116,7 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         nargs="?",
         default="floorplan",
         metavar="WORLD",
-        help="floorplan[:SEED] (default), two-platform, street, or a map YAML",
+        help="floorplan[:SEED[:WxH]] (default), two-platform, street, or a map YAML",
     )
     p.add_argument("--out", metavar="DIR", help="output folder (default ./gpom-explore)")
     p.add_argument(
@@ -184,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
             f"{s['scans']} scans, {s['decisions']} decisions, stopped: {s['stop']}"
         )
         print(
-            f"  collisions {s['collisions']}, blocked steps {s['blocked']}; seconds a decision "
+            f"  collisions {s['collisions']}, blocked steps {s['blocked']}, goals excluded "
+            f"{s.get('excluded_goals', 0)}; seconds a decision "
             f"median {s['decision_seconds_median']:.3f} (max {s['decision_seconds_max']:.3f}), "
             f"an update median {s['update_seconds_median']:.4f}, fit {s['fit_seconds']:.2f}"
         )

@@ -3,7 +3,13 @@
 One definition for every map (:mod:`gpom.explore.raster`): a cell is *free* if ``p <= free
 threshold``, *occupied* if ``p >= occupied threshold``, *unknown* otherwise (gpom's classes: 0
 free, 1 occupied, 2 unsure; the log-odds grid's never-observed cells are ``p = 0.5``). A
-*frontier cell* is a free cell 4- or 8-adjacent (``adjacency``) to an unknown cell; frontier cells
+*frontier cell* is a free cell 4- or 8-adjacent (``adjacency``) to an unknown cell (with
+``min_width`` > 1, to an unknown cell of a region at least that many cells wide: the unknown
+cells a morphological opening by a square of that side keeps; the band of unsure cells a GP map
+keeps along every wall, one or two cells wide, and a grid's lone unseen cells are no unexplored
+space). With ``unknown_variance``, a cell whose latent variance exceeds it is unknown whatever
+its class: a GP map's mean reaches into space no beam has seen (behind a wall it may well say
+occupied), its variance tells that no observation is near. Frontier cells
 are clustered by ``scipy.ndimage.label`` (``connectivity`` 4 or 8). Each cluster has its size
 (cells), its centroid (the mean of its cell centres, metres) and a *goal*: the cluster's own cell
 nearest the centroid (a free cell the robot can drive to, where the centroid of a curved frontier
@@ -16,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from gpom.core.classifier import Occupancy
 from gpom.errors import InputError
@@ -84,6 +92,8 @@ def frontier_mask(
     occupied_threshold: float | None = None,
     adjacency: int = 8,
     edge_unknown: bool = False,
+    min_width: int = 1,
+    unknown_variance: float | None = None,
 ) -> np.ndarray:
     """Frontier cells ``bool [ny, nx]``: free cells ``adjacency``-adjacent to an unknown cell.
 
@@ -95,15 +105,50 @@ def frontier_mask(
     adjacency : 4 or 8.
     edge_unknown : count the space outside the raster as unknown (default: it is nothing; a grid
         sized to its data may want True).
+    min_width : only unknown regions at least this many cells wide count (the unknown cells
+        ``scipy.ndimage.binary_opening`` by a ``min_width`` square keeps; 1: every unknown cell).
+    unknown_variance : cells whose variance exceeds this are unknown, whatever their class
+        (maps with a variance; None: by class only).
     """
-    classes, *_ = _classes_and_raster(map_, None, None, free_threshold, occupied_threshold)
+    if int(min_width) < 1:
+        raise InputError(f"min_width: must be >= 1, got {min_width}")
+    classes, raster, *_ = _classes_and_raster(map_, None, None, free_threshold, occupied_threshold)
     unknown = classes == Occupancy.UNSURE
-    if edge_unknown:
-        unknown = np.pad(unknown, 1, constant_values=True)
+    if unknown_variance is not None and raster is not None and raster.variance is not None:
+        unknown = unknown | (np.asarray(raster.variance) > float(unknown_variance))
+    free = (classes == Occupancy.FREE) & ~unknown
+    w = int(min_width)
+    if edge_unknown:  # a margin wide enough for the opening and the adjacency
+        unknown = np.pad(unknown, w, constant_values=True)
+    if w > 1:
+        unknown = ndimage.binary_opening(unknown, structure=np.ones((w, w), dtype=bool))
     near = ndimage.binary_dilation(unknown, structure=_structure(adjacency, "adjacency"))
     if edge_unknown:
-        near = near[1:-1, 1:-1]
-    return near & (classes == Occupancy.FREE)
+        near = near[w:-w, w:-w]
+    return near & free
+
+
+def _label(mask: np.ndarray, connectivity: int, gap: int) -> tuple[np.ndarray, int]:
+    """``ndimage.label`` of ``mask``, or with ``gap`` > 0 its cells at most ``gap + 1`` apart
+    (Chebyshev distance) joined: the connected components of that neighbour graph."""
+    structure = _structure(connectivity, "connectivity")
+    if gap <= 0:
+        return ndimage.label(mask, structure=structure)
+    from scipy.spatial import cKDTree
+
+    rows, cols = np.nonzero(mask)
+    labels = np.zeros(mask.shape, dtype=np.int32)
+    if rows.size == 0:
+        return labels, 0
+    pairs = cKDTree(np.column_stack([rows, cols])).query_pairs(
+        gap + 1.0, p=np.inf, output_type="ndarray"
+    )
+    graph = coo_matrix(
+        (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(rows.size, rows.size)
+    )
+    n, lab = connected_components(graph, directed=False)
+    labels[rows, cols] = lab + 1
+    return labels, int(n)
 
 
 def frontiers(
@@ -117,6 +162,9 @@ def frontiers(
     adjacency: int = 8,
     connectivity: int = 8,
     edge_unknown: bool = False,
+    gap: int = 0,
+    min_width: int = 1,
+    unknown_variance: float | None = None,
 ) -> list[Frontier]:
     """The frontier clusters of a map, largest first (ties: lowest row, then column, first).
 
@@ -132,18 +180,31 @@ def frontiers(
     adjacency : 4 or 8: which neighbours of a free cell make it a frontier cell if unknown.
     connectivity : 4 or 8: how frontier cells join into clusters.
     edge_unknown : count the space outside the raster as unknown.
+    gap : frontier cells with at most this many cells between them join one cluster (0: only
+        ``connectivity`` neighbours), before ``min_size`` is applied.
+    min_width : only unknown regions at least this many cells wide make frontiers
+        (:func:`frontier_mask`).
+    unknown_variance : cells whose variance exceeds this count as unknown (:func:`frontier_mask`).
 
     Returns
     -------
     list of :class:`Frontier`.
     """
-    classes, _, org, res = _classes_and_raster(
+    classes, raster, org, res = _classes_and_raster(
         map_, origin, resolution, free_threshold, occupied_threshold
     )
     if int(min_size) < 1:
         raise InputError(f"min_size: must be >= 1, got {min_size}")
-    mask = frontier_mask(classes, adjacency=adjacency, edge_unknown=edge_unknown)
-    labels, n = ndimage.label(mask, structure=_structure(connectivity, "connectivity"))
+    if int(gap) < 0:
+        raise InputError(f"gap: must be >= 0, got {gap}")
+    mask = frontier_mask(
+        classes if raster is None else raster,
+        adjacency=adjacency,
+        edge_unknown=edge_unknown,
+        min_width=min_width,
+        unknown_variance=unknown_variance,
+    )
+    labels, n = _label(mask, connectivity, int(gap))
     if n == 0:
         return []
     rows, cols = np.nonzero(labels)  # row-major: the first cell of a label is its lowest row

@@ -14,9 +14,22 @@
 3. the robot follows the planned cell path in steps of ``step_m`` metres, scanning after every
    step and adding the scan to the map (``GPOccupancyMap.update``: only touched tiles refit);
 4. it decides again when the goal is reached, when the path is blocked, or every
-   ``replan_every`` steps; it stops when the budget (metres driven) is spent, when no candidate
-   is reachable, or when the best candidate's gain falls below ``min_gain`` times the first
-   decision's.
+   ``replan_every`` steps. It goes on while a frontier it can reach is left
+   (:func:`~gpom.explore.frontiers.frontiers` with ``frontier_gap`` and ``frontier_width``;
+   goals moved onto the nearest reachable cell, :func:`~gpom.explore.planning.next_best_view`):
+   when the policy's best gain falls below ``min_gain`` times the first decision's (its gains
+   no longer tell views apart), the robot drives to the nearest reachable frontier instead. A
+   goal the robot could not drive towards, made no headway to, or reached and would choose
+   again is excluded (``blacklist_radius``). It stops when the budget (metres driven) is spent
+   (``"budget"``), when no frontier is left (``"explored"``), or when frontiers are left but
+   none can be reached (``"unreachable"``).
+
+**The way back.** The cells the robot's centre has passed (its odometry track) are free and
+traversable for the planner whatever the map and the radius, except near what blocked a step:
+the robot fitted there, and a door it came through must not close behind it when the map's
+walls grow a cell thicker as it sees them again, or a GP map's door jambs spread over the
+doorway (on real floor plans, and on a 40 m x 30 m one, a robot otherwise ended up shut in a
+room, or in a pocket of clutter, with every frontier out of reach).
 
 **Motion and odometry.** A step turns the robot towards the next point of its path and drives
 ``d <= step_m`` metres. The odometry integrates the commanded motion; the true motion adds
@@ -57,7 +70,8 @@ from gpom.core.scan import Scan, SensorModel
 from gpom.core.window import LocalWindow
 from gpom.errors import InputError
 from gpom.explore.frontiers import frontiers
-from gpom.explore.planning import NextBestView, next_best_view, path_costs
+from gpom.explore.gain import variance_floor
+from gpom.explore.planning import NextBestView, next_best_view
 from gpom.explore.raster import MapRaster, as_raster
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
@@ -143,10 +157,28 @@ class ExploreConfig:
     resolution : cell size of the decision raster [m] (also the scores', :mod:`.metrics`).
     replan_every : steps after which the robot decides again even on its way.
     n_initial : scans on the spot before the first decision (the GP map's ``fit``).
-    min_gain : stop when the best candidate's gain is below this share of the first decision's.
+    min_gain : when the best candidate's gain is below this share of the first decision's, the
+        robot drives to the nearest reachable frontier instead (policies with gains in their
+        own units: not ``frontier_size``, ``random``).
     n_samples : free cells drawn as candidates besides the frontier goals (policies with
         ``samples``).
     min_frontier_size : frontier clusters of fewer cells are no candidates.
+    frontier_gap : frontier cells at most this many cells apart are one frontier (a real map's
+        speckle breaks frontiers up; :func:`~gpom.explore.frontiers.frontiers`' ``gap``).
+    frontier_width : on the GP map, only unknown regions at least this many decision cells
+        wide make frontiers (``min_width``: not the unsure band the GP map keeps along every
+        wall; on the grid every unknown cell counts, a cell no beam has crossed).
+    unobserved_variance : on the GP map, cells whose latent variance exceeds this many times
+        the variance floor (:func:`~gpom.explore.gain.variance_floor`, the median of the free
+        cells') are unknown for the frontiers whatever their class (``unknown_variance``: the
+        GP's mean reaches into space no beam has seen; on the floor plans a seen cell's
+        variance stays under 3 floors, 99 % of them).
+    snap_distance : a goal the robot cannot reach moves to the nearest reachable cell within
+        this many metres through free space (None: the planner's radius plus two cells).
+    blacklist_radius : goals within this many metres of a goal that failed (no step possible,
+        no headway in ``max_tries`` decisions) or that the robot reached are not chosen again.
+    max_tries : decisions in a row towards one goal without getting ``step_m`` closer before
+        it is excluded.
     gain_beams : beams of the scan the gains assume (None: ``n_beams // 2``).
     gp : :class:`~gpom.core.mapper.GPOccupancyMap` settings over :func:`gp_model`'s.
     max_steps : a hard cap on steps (None: from the budget).
@@ -184,6 +216,12 @@ class ExploreConfig:
     min_gain: float = 0.02
     n_samples: int = 20
     min_frontier_size: int = 3
+    frontier_gap: int = 1
+    frontier_width: int = 3
+    unobserved_variance: float = 4.0
+    snap_distance: float | None = 1.0
+    blacklist_radius: float = 0.5
+    max_tries: int = 3
     gain_beams: int | None = None
     gp: dict = field(default_factory=dict)
     max_steps: int | None = None
@@ -202,7 +240,9 @@ class Decision:
     ``raster`` is the decision raster (with the GP's variance); ``nbv`` the
     :class:`~gpom.explore.planning.NextBestView` (None for a random frontier); ``goal`` ``[3]``
     or None when nothing was left; ``path_xy`` ``[K, 2]`` the cell centres to drive through;
-    ``fitted_scans`` the scans of the last fit of the GP map it was made on (None: the grid)."""
+    ``fitted_scans`` the scans of the last fit of the GP map it was made on (None: the grid);
+    ``fallback`` whether the goal is the nearest reachable frontier (the policy's gains fell
+    below ``min_gain``)."""
 
     step: int
     metres: float
@@ -217,6 +257,7 @@ class Decision:
     nbv: NextBestView | None = None
     path_xy: np.ndarray | None = None
     fitted_scans: int | None = None
+    fallback: bool = False
 
     def record(self) -> dict:
         return {
@@ -230,6 +271,7 @@ class Decision:
             "seconds": round(self.seconds, 4),
             "map_seconds": round(self.map_seconds, 4),
             "fitted_scans": self.fitted_scans,
+            "fallback": self.fallback,
         }
 
 
@@ -249,8 +291,13 @@ class ExploreRun:
     collisions : true poses whose disc overlapped the truth (checked every 2 cm);
         ``collision_points`` ``[C, 2]`` where.
     blocked : steps the local check on the latest scan stopped.
-    stop : why it stopped: ``"budget"``, ``"explored"`` (no reachable frontier left),
-        ``"no-gain"``, ``"no-candidate"``, ``"stuck"``, ``"max-steps"``.
+    stop : why it stopped: ``"budget"`` (the metres are driven), ``"explored"`` (no frontier
+        left), ``"unreachable"`` (frontiers left, none of them reachable, or each one left
+        already reached or given up), ``"stuck"`` (no step possible in ten decisions in a
+        row), ``"max-steps"``.
+    excluded : ``[K, 2]`` the goals excluded at the end (given up, or reached).
+    recoveries : times no frontier was reachable and the cells that blocked steps and the
+        goals given up were forgotten, to try again.
     model : the final map (``GPOccupancyMap`` or :class:`IncrementalGrid`).
     """
 
@@ -271,6 +318,8 @@ class ExploreRun:
     blocked: int
     stop: str
     model: object = None
+    excluded: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    recoveries: int = 0
 
     @property
     def distance(self) -> float:
@@ -290,6 +339,8 @@ class ExploreRun:
             "collisions": int(self.collisions),
             "blocked": int(self.blocked),
             "stop": self.stop,
+            "excluded_goals": len(self.excluded),
+            "recoveries": int(self.recoveries),
             "seconds": round(float(self.seconds[-1]) if len(self.seconds) else 0.0, 3),
             "decision_seconds_median": round(float(np.median(ds)), 4),
             "decision_seconds_max": round(float(np.max(ds)), 4),
@@ -327,7 +378,10 @@ def odometry_covariance(
 
 def start_pose(world: World) -> np.ndarray:
     """Where a robot starts in ``world``: the middle of ``regions["start"]`` (floor plans), else
-    the first point of its first path, else the free cell nearest the middle; heading 0."""
+    the first point of its first path, else (a map file) the cell nearest the middle of those
+    at least 0.5 m from every obstacle (or half the largest clearance, if less) in the largest
+    connected area of them, so that a real map's speckle or a closet does not hold the start;
+    heading 0."""
     if "start" in world.regions:
         s = world.regions["start"]
         return np.array([0.5 * (s[0] + s[2]), 0.5 * (s[1] + s[3]), 0.0])
@@ -336,6 +390,12 @@ def start_pose(world: World) -> np.ndarray:
         return np.array([p[0, 0], p[0, 1], 0.0])
     ny, nx = world.shape
     free = ~world.occupied
+    clear = ndimage.distance_transform_edt(free) * world.resolution
+    if clear.max() > 0:
+        roomy = clear >= min(0.5, 0.5 * float(clear.max()))
+        labels, n = ndimage.label(roomy)
+        if n:
+            free = labels == 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
     _, (ir, ic) = ndimage.distance_transform_edt(~free, return_indices=True)
     r, c = int(ir[ny // 2, nx // 2]), int(ic[ny // 2, nx // 2])
     return np.array(
@@ -348,18 +408,28 @@ def start_pose(world: World) -> np.ndarray:
 
 
 def load_world(spec: str, seed: int = 0, size: tuple[float, float] = (20.0, 15.0)) -> World:
-    """A world by name: ``floorplan[:SEED]`` (a ``size`` floor plan, 0.05 m), ``two-platform``,
-    ``street``, or the path of a map_server YAML (its occupied and unknown pixels are the truth's
-    obstacles; free pixels are free)."""
+    """A world by name: ``floorplan[:SEED[:WxH]]`` (a ``size`` or ``W`` m x ``H`` m floor plan,
+    0.05 m), ``two-platform``, ``street``, or the path of a map_server YAML (its occupied and
+    unknown pixels are the truth's obstacles; free pixels are free)."""
     from gpom.sim.floorplans import floor_plan
     from gpom.sim.streets import street
     from gpom.sim.worlds import two_platform
 
     name, _, arg = spec.partition(":")
     if name in ("floorplan", "floor-plan", "floor_plan"):
-        s = int(arg) if arg else seed
+        arg, _, dims = arg.partition(":")
+        try:
+            s = int(arg) if arg else seed
+            if dims:
+                size = tuple(float(v) for v in dims.lower().split("x"))
+        except ValueError:
+            size = ()
+        if len(size) != 2 or not all(np.isfinite(v) and v > 0 for v in size):
+            raise InputError(
+                f"world: expected floorplan[:SEED[:WxH]] (e.g. floorplan:7:40x30), got {spec!r}"
+            )
         w = floor_plan(s, size=size, resolution=0.05)
-        w.name = f"floorplan:{s}"
+        w.name = f"floorplan:{s}" if not dims else f"floorplan:{s}:{size[0]:g}x{size[1]:g}"
         return w
     if name in ("two-platform", "two_platform"):
         return two_platform(int(arg) if arg else seed, resolution=0.05)
@@ -509,6 +579,30 @@ def _hits_robot_frame(scan: Scan) -> np.ndarray:
     )
 
 
+#: Sideways offsets [m] of a blocked step tried before it counts as blocked (a passage a few
+#: centimetres off the planned cell centres: on real floor plans, gaps the robot fits through
+#: with little to spare).
+_NUDGES = (0.05, -0.05, 0.1, -0.1, 0.15, -0.15)
+
+
+def _escapes(hits: np.ndarray, odom_poses: list, here: np.ndarray, co: float, si: float):
+    """Moves [m, world frame] a boxed-in robot tries: back to the previous scan's pose, then
+    0.1 and 0.2 m straight away from the nearest hit and 45 degrees either side of that."""
+    if len(odom_poses) > 1:
+        back = np.asarray(odom_poses[-2][:2], dtype=float) - here
+        if float(np.hypot(*back)) > 1e-6:
+            yield back
+    if hits.size == 0:
+        return
+    h = hits[int(np.argmin((hits**2).sum(-1)))]
+    away = -np.array([co * h[0] - si * h[1], si * h[0] + co * h[1]])
+    away /= max(float(np.hypot(*away)), 1e-9)
+    for dist in (0.1, 0.2):
+        for turn in (0.0, np.pi / 4, -np.pi / 4):
+            c, s = np.cos(turn), np.sin(turn)
+            yield dist * np.array([c * away[0] - s * away[1], s * away[0] + c * away[1]])
+
+
 def _blocked(hits: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray | None:
     """The hits (indices) that driving from the origin to ``target`` (robot frame) would bring
     within ``radius`` (closer than they are now), None if none."""
@@ -524,36 +618,35 @@ def _blocked(hits: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray 
     return np.flatnonzero(close) if close.any() else None
 
 
-def _random_frontier(raster: MapRaster, pose, cfg: ExploreConfig, rng, radius: float):
-    rr, rc, _ = raster.cell_of(np.asarray(pose)[:2])
-    pc = path_costs(
-        raster.free, (int(rr), int(rc)), radius, raster.resolution, obstacles=raster.occupied
-    )
-    found = frontiers(raster, min_size=cfg.min_frontier_size)
-    goals = []
-    for f in found:
-        cells = f.cells
-        cost = pc.costs[cells[:, 0], cells[:, 1]]
-        ok = np.isfinite(cost) & (cost >= cfg.step_m) & pc.traversable[cells[:, 0], cells[:, 1]]
-        if ok.any():
-            pick = cells[np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 2]]
-            goals.append((f.size, tuple(int(v) for v in pick)))
-        else:  # the frontier's own goal, snapped as next_best_view snaps it
-            limit = (radius + 2.0 * raster.resolution) / raster.resolution
-            if pc.traversable.any():
-                dist, (ir, ic) = ndimage.distance_transform_edt(
-                    ~pc.traversable, return_indices=True
-                )
-                g = f.goal_cell
-                cost = pc.costs[ir[g], ic[g]]
-                if dist[g] <= limit and np.isfinite(cost) and cost >= cfg.step_m:
-                    goals.append((f.size, (int(ir[g]), int(ic[g]))))
-    if not goals:
-        return None, None, 0.0, len(found)
-    size, cell = goals[int(rng.integers(len(goals)))]
-    path = pc.path_to(cell)
-    xy = raster.centre(np.array(cell[0]), np.array(cell[1]))
-    return np.array([xy[0], xy[1], 0.0]), path, float(size) * raster.resolution, len(found)
+def _track_cells(
+    raster: MapRaster, points: list[np.ndarray], blockers: list[np.ndarray], radius: float
+) -> np.ndarray:
+    """``bool [ny, nx]``: the raster cells of the robot's track (``points``, each ``[K, 2]``,
+    sampled every quarter cell along its path), with a side cell added at every diagonal step
+    so that the planner, which cuts no corners, can follow it; less the cells within ``radius``
+    of what blocked a step (``blockers``): where the local check stopped the robot, the way is
+    not open after all."""
+    mask = np.zeros(raster.shape, dtype=bool)
+    if not points:
+        return mask
+    r, c, inside = raster.cell_of(np.concatenate(points))
+    r, c = r[inside], c[inside]
+    mask[r, c] = True
+    diag = (r[1:] != r[:-1]) & (c[1:] != c[:-1])
+    mask[r[:-1][diag], c[1:][diag]] = True
+    if blockers:
+        br, bc, bin_ = raster.cell_of(np.concatenate(blockers))
+        hit = np.zeros(raster.shape, dtype=bool)
+        hit[br[bin_], bc[bin_]] = True
+        clear = ndimage.distance_transform_edt(~hit) * raster.resolution
+        mask &= clear > radius
+    return mask
+
+
+def _along(a: np.ndarray, b: np.ndarray, resolution: float) -> np.ndarray:
+    """Points every quarter cell from ``a`` to ``b`` (both ``[2]``), ``b`` included."""
+    n = max(1, int(np.ceil(float(np.hypot(*(b - a))) / (0.25 * resolution))))
+    return a[None, :] + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a)[None, :]
 
 
 def explore(
@@ -735,6 +828,8 @@ def explore(
             blocked=blocked,
             stop=stop,
             model=model,
+            excluded=np.array(reached + failed, dtype=float).reshape(-1, 2),
+            recoveries=recoveries,
         )
 
     # the first scans, turning on the spot
@@ -753,6 +848,12 @@ def explore(
     max_steps = cfg.max_steps or int(np.ceil(cfg.budget_m / cfg.step_m * 3)) + 10
     steps = 0
     stuck = 0
+    reached: list[np.ndarray] = []  # goals reached: not chosen again
+    failed: list[np.ndarray] = []  # goals given up: not chosen again, unless cleared
+    cleared_at = 0.0  # metres driven when the blocked cells and failed goals were last cleared
+    recoveries = 0
+    track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (odometry frame)
+    attempt = None  # [goal xy, its least path cost so far, decisions without headway]
     while True:
         # -- decide
         td = time.perf_counter()
@@ -762,41 +863,91 @@ def explore(
         gain_name, gain_kwargs = pol.gain, pol.gain_kwargs
         if unfitted and pol.gain == "variance":
             gain_name, gain_kwargs = "entropy", {}
-        map_s = time.perf_counter() - td
         if pol.gain == "random":
-            goal, path, gain, n_cand = _random_frontier(raster, odom_pose, cfg, rng, radius)
-            nbv, util = None, gain
-        else:
-            nbv = next_best_view(
+            gain_name = "frontier_size"
+        # the robot's track is free, whatever the map makes of it (a GP map's door jambs can
+        # spread over the doorway the robot came through), and stays open to the planner
+        keep = _track_cells(raster, track, blockers, radius)
+        if keep.any():
+            prob = raster.probability.copy()
+            prob[keep] = np.minimum(prob[keep], 0.5 * float(raster.thresholds[0]))
+            raster = replace(raster, probability=prob)
+        # on the GP map the frontiers that decide whether the run goes on leave out its unsure
+        # band along walls and count unobserved cells unknown; its candidates keep every
+        # frontier's goal (views next to what it is unsure of)
+        unexplored = None
+        if raster.variance is not None:
+            unexplored = frontiers(
                 raster,
-                odom_pose,
-                gain=gain_name,
-                utility=pol.utility,
-                lambda_=pol.lambda_,
-                n_beams=gain_beams,
-                max_range=cfg.max_range,
-                fov=cfg.fov,
-                robot_radius=radius,
-                min_frontier_size=cfg.min_frontier_size,
-                n_samples=cfg.n_samples if pol.samples else 0,
-                seed=int(rng.integers(1 << 31)),
-                gain_kwargs=gain_kwargs,
-                min_distance=cfg.step_m,
+                min_size=cfg.min_frontier_size,
+                gap=cfg.frontier_gap,
+                min_width=cfg.frontier_width,
+                unknown_variance=cfg.unobserved_variance * variance_floor(raster),
             )
-            goal, path, n_cand = nbv.pose, nbv.path, len(nbv.table.gain)
-            gain = float(nbv.table.gain[nbv.index]) if nbv.index >= 0 else 0.0
-            util = nbv.utility
-            reach = np.isfinite(nbv.table.utility)
-            if not np.any(reach & (nbv.table.source == "frontier")):
-                goal, path = None, None  # no frontier left to reach: explored
-                stop = "explored"
-            elif pol.gain != "frontier_size" and not unfitted:  # gains in the policy's units
-                best = float(np.max(np.where(reach, nbv.table.gain, 0)))
-                if first_gain is None:
-                    first_gain = best
-                elif best < cfg.min_gain * first_gain:
-                    goal, path = None, None
-                    stop = "no-gain"
+        map_s = time.perf_counter() - td
+        nbv = next_best_view(
+            raster,
+            odom_pose,
+            gain=gain_name,
+            utility=pol.utility,
+            lambda_=pol.lambda_,
+            n_beams=gain_beams,
+            max_range=cfg.max_range,
+            fov=cfg.fov,
+            robot_radius=radius,
+            min_frontier_size=cfg.min_frontier_size,
+            n_samples=cfg.n_samples if pol.samples else 0,
+            seed=int(rng.integers(1 << 31)),
+            snap_distance=cfg.snap_distance,
+            gain_kwargs=gain_kwargs,
+            min_distance=cfg.step_m,
+            keep_open=keep,
+            exclude=np.array(reached + failed).reshape(-1, 2),
+            exclude_radius=cfg.blacklist_radius,
+            exclude_sources=("frontier", "unexplored"),
+            frontier_gap=cfg.frontier_gap if unexplored is None else 0,
+            extra_frontiers=unexplored,
+        )
+        table = nbv.table
+        n_cand = len(table.gain)
+        reach = np.isfinite(table.utility)
+        kind = "frontier" if unexplored is None else "unexplored"
+        open_fronts = np.flatnonzero(reach & (table.source == kind))
+        left = nbv.frontiers if unexplored is None else unexplored
+        pick, fallback = nbv.index, False
+        # a policy with gains of its own (not explore_lite's frontier size) goes on while they
+        # are worth it, frontiers or none; below min_gain of the first decision's, they tell
+        # no view apart, and the nearest reachable frontier is the goal
+        worth = False
+        if pol.gain not in ("frontier_size", "random") and not unfitted:
+            best = float(np.max(np.where(reach, table.gain, 0))) if reach.any() else 0.0
+            first = first_gain is None
+            if first:
+                first_gain = best
+            worth = nbv.index >= 0 and (first or best >= cfg.min_gain * first_gain)
+        stranded = bool(left) and open_fronts.size == 0 and not worth
+        if stranded and (blockers or failed) and driven > cleared_at:
+            # frontiers left, none reachable: forget what blocked steps and the goals given up,
+            # and try again (move_base's clear-costmap recovery); once between two steps
+            blockers.clear()
+            failed.clear()
+            cleared_at, attempt = driven, None
+            recoveries += 1
+            continue
+        if open_fronts.size == 0 and not worth:
+            # no frontier left, or none the robot can reach
+            pick, stop = -1, "explored" if not left else "unreachable"
+        elif pol.gain == "random":
+            pick = int(open_fronts[int(rng.integers(open_fronts.size))])
+        elif pol.gain != "frontier_size" and not unfitted and not worth:
+            pick = int(open_fronts[np.argmin(table.cost[open_fronts])])
+            fallback = True
+        goal = path = None
+        gain, util = 0.0, -np.inf
+        if pick >= 0:
+            goal = table.poses[pick].copy()
+            path = nbv.path if pick == nbv.index else nbv.costs.path_to(tuple(table.cells[pick]))
+            gain, util = float(table.gain[pick]), float(table.utility[pick])
         path_xy = None
         if path is not None:
             path_xy = raster.centre(path.cells[:, 0], path.cells[:, 1]).reshape(-1, 2)
@@ -804,7 +955,7 @@ def explore(
             step=len(scans) - 1,
             metres=driven,
             pose=odom_pose.copy(),
-            goal=None if goal is None else np.asarray(goal, dtype=float).copy(),
+            goal=goal,
             gain=gain,
             utility=float(util),
             n_candidates=int(n_cand),
@@ -814,6 +965,7 @@ def explore(
             nbv=nbv,
             path_xy=path_xy,
             fitted_scans=None if window is None else int(window.model.updates_["fitted_scans"]),
+            fallback=fallback,
         )
         decisions.append(dec)
         if callback is not None:
@@ -821,9 +973,20 @@ def explore(
         if not keep_rasters:
             dec.raster, dec.nbv = None, None
         if goal is None:
-            if stop not in ("no-gain", "explored"):
-                stop = "explored" if pol.gain == "random" else "no-candidate"
             break
+        # a goal the robot keeps heading for without getting closer is given up
+        cost = float(table.cost[pick])
+        if attempt is not None and np.hypot(*(goal[:2] - attempt[0])) < cfg.blacklist_radius:
+            if cost < attempt[1] - cfg.step_m:
+                attempt[1], attempt[2] = cost, 0
+            else:
+                attempt[2] += 1
+        else:
+            attempt = [goal[:2].copy(), cost, 0]
+        if attempt[2] >= cfg.max_tries:
+            failed.append(goal[:2].copy())
+            attempt = None
+            continue
         # -- drive
         waypoints = list(path_xy[1:]) if len(path_xy) > 1 else [path_xy[0]]
         waypoints.append(np.asarray(goal[:2], dtype=float))
@@ -871,6 +1034,31 @@ def explore(
             local = np.array([co * delta[0] + si * delta[1], -si * delta[0] + co * delta[1]])
             hits = _hits_robot_frame(scans[-1])
             near = _blocked(hits, local, cfg.robot_radius + cfg.clearance)
+            if near is not None:  # a step a little to the side, as a local planner would
+                side = np.array([-delta[1], delta[0]]) / d
+                for off in _NUDGES:
+                    moved = target + off * side - here
+                    lm = np.array([co * moved[0] + si * moved[1], -si * moved[0] + co * moved[1]])
+                    if _blocked(hits, lm, cfg.robot_radius + cfg.clearance) is None:
+                        target, delta, near = target + off * side, moved, None
+                        d = float(np.hypot(*delta))
+                        heading = float(np.arctan2(delta[1], delta[0]))
+                        break
+            backing = False
+            if near is not None:
+                # boxed in: back up the way it came (a step it made a moment ago), or else
+                # step away from the nearest hit, if that keeps the robot's disc off every
+                # hit, and decide again from there
+                room = min(cfg.step_m, cfg.budget_m - driven)
+                for moved in _escapes(hits, odom_poses, here, co, si):
+                    if float(np.hypot(*moved)) > room + 1e-9:
+                        continue
+                    lm = np.array([co * moved[0] + si * moved[1], -si * moved[0] + co * moved[1]])
+                    if _blocked(hits, lm, cfg.robot_radius) is None:
+                        target, delta, near, backing = here + moved, moved, None, True
+                        d = float(np.hypot(*delta))
+                        heading = float(np.arctan2(delta[1], delta[0]))
+                        break
             if near is not None:
                 blocked += 1
                 # remember what blocked it, as a costmap's obstacle layer would
@@ -886,6 +1074,7 @@ def explore(
                 reason = "blocked"
                 break
             # the commanded motion: turn by dtheta, drive d; true motion adds noise
+            track.append(_along(here, target, res))
             dtheta = wrap_angle(heading - odom_pose[2])
             odom_pose = np.array([target[0], target[1], heading])
             odom_cov = odometry_covariance(odom_cov, d, heading, cfg.odometry_noise)
@@ -907,14 +1096,23 @@ def explore(
             k_steps += 1
             moved_any = True
             take_scan()
+            if backing:
+                blocked += 1
+                reason = "blocked"
+                break
         if reason in ("budget", "max-steps"):
             stop = reason
             break
         if driven >= cfg.budget_m - 1e-9:
             stop = "budget"
             break
+        # reached, or no step towards it possible (not for a blocked step: what blocked it is
+        # now an obstacle, and the next plan goes round it; max_tries gives up on the goal)
+        if not waypoints or (not moved_any and reason != "blocked"):
+            (reached if not waypoints else failed).append(np.asarray(goal[:2], dtype=float))
+            attempt = None
         stuck = 0 if moved_any else stuck + 1
-        if stuck >= 5:
+        if stuck >= 10:
             stop = "stuck"
             break
     return run_so_far(stop)

@@ -153,6 +153,7 @@ def path_costs(
     *,
     obstacles: np.ndarray | None = None,
     corner_cutting: bool = False,
+    keep_open: np.ndarray | None = None,
 ) -> PathCosts:
     """Shortest path lengths [m] from ``start`` to every cell over the traversable free space.
 
@@ -166,12 +167,21 @@ def path_costs(
     obstacles : ``bool [ny, nx]`` cells the radius keeps clear of (default ``~free_mask``; pass
         the occupied cells to let the robot drive up to unknown space).
     corner_cutting : allow a diagonal step past a blocked side cell.
+    keep_open : ``bool [ny, nx]`` cells traversable whatever the radius, unless they are
+        obstacles (the cells a robot's centre has passed: it fitted there, and the way it came
+        stays open when the map's walls thicken as it sees them again).
 
     Returns
     -------
     :class:`PathCosts`.
     """
     ok = traversable_mask(free_mask, robot_radius, resolution, obstacles)
+    if keep_open is not None:
+        keep = np.asarray(keep_open, dtype=bool)
+        if keep.shape != ok.shape:
+            raise InputError(f"keep_open: expected shape {ok.shape}, got {keep.shape}")
+        obst = ~np.asarray(free_mask, dtype=bool) if obstacles is None else obstacles
+        ok = ok | (keep & ~np.asarray(obst, dtype=bool))
     ny, nx = ok.shape
     r, c = (int(v) for v in start)
     if not (0 <= r < ny and 0 <= c < nx):
@@ -214,8 +224,10 @@ class CandidateTable:
     cells : ``int [N, 2]`` ``(row, col)``.
     gain, cost, utility : ``[N]``; the cost is the path length [m] (``inf``: unreachable, utility
         ``-inf``).
-    source : ``[N]`` ``"frontier"``, ``"sample"`` or ``"given"``.
+    source : ``[N]`` ``"frontier"``, ``"unexplored"`` (``extra_frontiers``), ``"sample"`` or
+        ``"given"``.
     frontier : ``int [N]``: index into ``NextBestView.frontiers``, -1 for other candidates.
+    excluded : ``bool [N]``: within ``exclude_radius`` of an excluded point (utility ``-inf``).
     """
 
     poses: np.ndarray
@@ -225,6 +237,7 @@ class CandidateTable:
     utility: np.ndarray
     source: np.ndarray
     frontier: np.ndarray
+    excluded: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -239,6 +252,7 @@ class NextBestView:
     index : its row in ``table``, -1 when none.
     table : :class:`CandidateTable` of every candidate.
     frontiers : the map's frontiers (when candidates were generated from them).
+    costs : the :class:`PathCosts` from the robot (paths to any other candidate).
     """
 
     pose: np.ndarray | None
@@ -247,15 +261,64 @@ class NextBestView:
     index: int
     table: CandidateTable
     frontiers: list[Frontier] = field(default_factory=list)
+    costs: PathCosts | None = None
 
 
-def _snap(ok: np.ndarray, rows: np.ndarray, cols: np.ndarray, limit_cells: float):
-    """Move cells onto the nearest traversable cell within ``limit_cells``; -1 where none."""
-    if ok.all() or rows.size == 0:
-        return rows, cols
-    dist, (ir, ic) = ndimage.distance_transform_edt(~ok, return_indices=True)
-    far = dist[rows, cols] > limit_cells
-    return np.where(far, -1, ir[rows, cols]), np.where(far, -1, ic[rows, cols])
+class _Snap:
+    """Where a candidate cell moves to: the reachable cell nearest it, within ``limit`` [m].
+
+    The distance is measured through the free cells (8-connected, corners cut; a path of free
+    cells too close to obstacles for the robot, the margin the radius erodes, or a gap the
+    robot does not fit through), so a candidate does not snap through a wall; a candidate on a
+    cell that is not free (given candidates) takes the nearest reachable cell in a straight
+    line. Reachable cells stay where they are.
+    """
+
+    def __init__(self, free: np.ndarray, reach: np.ndarray, resolution: float, limit: float):
+        self.reach, self.res, self.limit = reach, float(resolution), float(limit)
+        ny, nx = reach.shape
+        self.dist = np.full(reach.size, np.inf)
+        self.near = np.full(reach.size, -1, dtype=np.intp)
+        src = np.flatnonzero(reach)
+        if src.size:
+            graph = _grid_graph(free | reach, self.res, corner_cutting=True)
+            d, _, sources = dijkstra(
+                graph,
+                directed=False,
+                indices=src,
+                min_only=True,
+                return_predecessors=True,
+                limit=self.limit + 1e-9,
+            )
+            ok = np.isfinite(d)
+            self.dist[ok], self.near[ok] = d[ok], sources[ok]
+        self.dist, self.near = self.dist.reshape(ny, nx), self.near.reshape(ny, nx)
+        self.free = free
+        self._line = None
+
+    def cells(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Snapped ``(rows, cols)``; -1 where no reachable cell is near enough."""
+        flat = self.near[rows, cols].copy()
+        off = ~self.free[rows, cols] & ~self.reach[rows, cols]
+        if off.any() and self.reach.any():
+            if self._line is None:
+                d, (ir, ic) = ndimage.distance_transform_edt(~self.reach, return_indices=True)
+                self._line = (d * self.res, ir * self.reach.shape[1] + ic)
+            d, idx = self._line
+            flat[off] = np.where(
+                d[rows[off], cols[off]] <= self.limit + 1e-9, idx[rows[off], cols[off]], -1
+            )
+        nx = self.reach.shape[1]
+        return np.where(flat >= 0, flat // nx, -1), np.where(flat >= 0, flat % nx, -1)
+
+    def frontier(self, f: Frontier) -> tuple[int, int] | None:
+        """The reachable cell nearest any of a frontier's cells (None if none is near enough)."""
+        d = self.dist[f.cells[:, 0], f.cells[:, 1]]
+        k = int(np.argmin(d))
+        if not np.isfinite(d[k]):
+            return None
+        flat = int(self.near[f.cells[k, 0], f.cells[k, 1]])
+        return flat // self.reach.shape[1], flat % self.reach.shape[1]
 
 
 def next_best_view(
@@ -279,6 +342,14 @@ def next_best_view(
     gain_scale: float = 1.0,
     gain_kwargs: dict | None = None,
     min_distance: float = 0.0,
+    keep_open: np.ndarray | None = None,
+    exclude: np.ndarray | None = None,
+    exclude_radius: float = 0.5,
+    exclude_sources: tuple[str, ...] = ("frontier", "sample", "given"),
+    frontier_gap: int = 0,
+    frontier_width: int = 1,
+    frontier_variance: float | None = None,
+    extra_frontiers: list[Frontier] | None = None,
 ) -> NextBestView:
     """Choose where to look next: the candidate of best utility (module docstring).
 
@@ -287,9 +358,10 @@ def next_best_view(
     map_ : any map :func:`~gpom.explore.raster.as_raster` takes.
     robot_pose : ``(x, y[, heading])`` of the robot.
     candidates : view poses ``[N, 2|3]`` [m]; default: the frontier goals (plus ``n_samples`` free
-        cells drawn with ``seed``). A candidate off the traversable space is moved to the nearest
-        traversable cell within ``snap_distance`` (default ``robot_radius`` plus two cells), else
-        it is unreachable.
+        cells drawn with ``seed``). A candidate the robot cannot reach is moved to the nearest
+        reachable cell within ``snap_distance`` (default ``robot_radius`` plus two cells) through
+        free space (:class:`_Snap`), else it is unreachable; a frontier whose goal cell has no
+        reachable cell that near takes the reachable cell nearest any of its cells.
     gain : ``"mi"`` (:func:`~gpom.explore.gain.scan_information`), ``"variance"`` or
         ``"entropy"`` (:func:`~gpom.explore.gain.variance_reduction`), or ``"frontier_size"``
         (explore_lite's: the frontier's size [m]; 0 for other candidates).
@@ -307,6 +379,16 @@ def next_best_view(
         ``clear_free``, ...).
     min_distance : candidates whose path is shorter than this [m] are not chosen (utility
         ``-inf``; a closed loop that stands on its best view would choose it again).
+    keep_open : cells traversable whatever the radius (:func:`path_costs`).
+    exclude, exclude_radius : points ``[K, 2]`` [m]: candidates (where they snapped to) within
+        ``exclude_radius`` of one are not chosen (utility ``-inf``; a closed loop's goals that
+        failed, or that it reached and would choose again).
+    exclude_sources : the candidates ``exclude`` applies to, by source (``"frontier"``,
+        ``"sample"``, ``"given"``).
+    frontier_gap, frontier_width, frontier_variance : :func:`~gpom.explore.frontiers.frontiers`'
+        ``gap``, ``min_width`` and ``unknown_variance``.
+    extra_frontiers : more frontiers (found by other rules) whose goals are candidates too, of
+        source ``"unexplored"`` (with ``candidates`` None; appended to ``frontiers``).
 
     Returns
     -------
@@ -330,13 +412,29 @@ def next_best_view(
     rr, rc, inside = raster.cell_of(rp[:2])
     if not inside:
         raise InputError(f"robot_pose: {rp[:2]} lies outside the map")
-    pc = path_costs(raster.free, (int(rr), int(rc)), robot_radius, res, obstacles=raster.occupied)
+    pc = path_costs(
+        raster.free,
+        (int(rr), int(rc)),
+        robot_radius,
+        res,
+        obstacles=raster.occupied,
+        keep_open=keep_open,
+    )
 
     found: list[Frontier] = []
     if candidates is None:
-        found = frontiers(raster, min_size=min_frontier_size)
-        cells = [np.array([f.goal_cell for f in found], dtype=np.intp).reshape(-1, 2)]
+        found = frontiers(
+            raster,
+            min_size=min_frontier_size,
+            gap=frontier_gap,
+            min_width=frontier_width,
+            unknown_variance=frontier_variance,
+        )
         source = ["frontier"] * len(found)
+        if extra_frontiers:
+            found = found + list(extra_frontiers)
+            source += ["unexplored"] * len(extra_frontiers)
+        cells = [np.array([f.goal_cell for f in found], dtype=np.intp).reshape(-1, 2)]
         front = list(range(len(found)))
         if n_samples > 0:
             fr, fcol = np.nonzero(pc.traversable)
@@ -363,8 +461,14 @@ def next_best_view(
         source = ["given"] * len(cand)
         front = [-1] * len(cand)
 
-    limit = (robot_radius + 2.0 * res if snap_distance is None else snap_distance) / res
-    sr, sc = _snap(pc.traversable, cells[:, 0], cells[:, 1], limit)
+    limit = robot_radius + 2.0 * res if snap_distance is None else float(snap_distance)
+    snap = _Snap(raster.free, np.isfinite(pc.costs), res, limit)
+    sr, sc = snap.cells(cells[:, 0], cells[:, 1])
+    for k, f in enumerate(front):
+        if f >= 0 and sr[k] < 0:  # the goal cell is too far: the frontier's nearest cell
+            cell = snap.frontier(found[f])
+            if cell is not None:
+                sr[k], sc[k] = cell
     n = len(cells)
     reach = sr >= 0
     xy = raster.centre(np.where(reach, sr, cells[:, 0]), np.where(reach, sc, cells[:, 1]))
@@ -402,7 +506,14 @@ def next_best_view(
             util = gains * np.exp(-lambda_ * costs)
         else:
             util = gain_scale * gains - potential_scale * costs
-    util = np.where(np.isfinite(costs) & (costs >= min_distance), util, -np.inf)
+    excluded = np.zeros(n, dtype=bool)
+    if exclude is not None and n:
+        ex = np.asarray(exclude, dtype=float).reshape(-1, 2)
+        if len(ex):
+            d2 = ((xy[:, None, :] - ex[None, :, :]) ** 2).sum(-1)
+            excluded = np.any(d2 < float(exclude_radius) ** 2, axis=1)
+            excluded &= np.isin(np.array(source, dtype=str), list(exclude_sources))
+    util = np.where(np.isfinite(costs) & (costs >= min_distance) & ~excluded, util, -np.inf)
     table = CandidateTable(
         poses=np.column_stack([xy, best_heading]) if n else np.zeros((0, 3)),
         cells=np.column_stack([np.where(reach, sr, cells[:, 0]), np.where(reach, sc, cells[:, 1])])
@@ -413,9 +524,10 @@ def next_best_view(
         utility=util,
         source=np.array(source, dtype=str),
         frontier=np.array(front, dtype=np.intp),
+        excluded=excluded,
     )
     if n == 0 or not np.isfinite(util).any():
-        return NextBestView(None, -np.inf, None, -1, table, found)
+        return NextBestView(None, -np.inf, None, -1, table, found, pc)
     best = int(np.argmax(util))
     path = pc.path_to(tuple(table.cells[best]))
-    return NextBestView(table.poses[best].copy(), float(util[best]), path, best, table, found)
+    return NextBestView(table.poses[best].copy(), float(util[best]), path, best, table, found, pc)
