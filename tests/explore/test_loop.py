@@ -343,6 +343,26 @@ def test_a_room_seen_through_a_slit_too_narrow_ends_unreachable():
     assert run.summary()["excluded_goals"] == len(run.excluded)
 
 
+def test_a_robot_stopped_at_the_same_spot_again_and_again_ends_unreachable():
+    """With no inflation the planner takes the robot into the 0.8 m passage; the local check
+    (0.35 m clearance) stops it at the mouth every time. What blocked it is forgotten once the
+    far room is out of reach, and again only after the robot has been two steps away: it stops
+    with "unreachable" and budget left, rather than blocking and clearing the same cells until
+    its budget is spent (before: 11 recoveries, the 30 m driven at the mouth)."""
+    run = explore(
+        two_rooms(0.8),
+        "grid-frontier",
+        start=START,
+        seed=0,
+        budget_m=30.0,
+        inflation=0.0,
+        clearance=0.35,
+    )
+    assert run.collisions == 0 and run.blocked >= 1 and run.true_poses[:, 0].max() < 4.0
+    assert run.stop == "unreachable" and run.distance < 20.0
+    assert 1 <= run.recoveries <= 2
+
+
 def test_gains_that_tell_no_view_apart_send_the_robot_to_the_nearest_frontier():
     # min_gain so high that every gain after the first decision's is below it: the robot goes
     # to the nearest reachable frontier each time, and on through the passage, instead of
@@ -353,6 +373,19 @@ def test_gains_that_tell_no_view_apart_send_the_robot_to_the_nearest_frontier():
     assert run.stop in ("explored", "unreachable", "budget")
     assert run.true_poses[:, 0].max() > 7.0
     assert run.decisions[1].record()["fallback"] is True
+
+
+def test_a_gp_explorer_with_nothing_left_to_see_stops_explored(world, gp_run):
+    """No frontier left and every view's gain under ``min_gain`` of the first decision's: the
+    run ends "explored" with budget left, rather than driving on and seeing the walls again from
+    poses that have drifted further (on the floor plans that lowers the GP map's share
+    correct, docs/explore.md)."""
+    assert gp_run.stop == "explored" and gp_run.distance < 0.5 * gp_run.config.budget_m
+    assert gp_run.decisions[-1].goal is None and not gp_run.decisions[-1].fallback
+    # the gain decides: with a threshold it never falls below, the robot drives on
+    on = explore(world, "gp-variance", start=START, seed=0, budget_m=15.0, min_gain=0.0)
+    assert on.stop == "budget" and on.collisions == 0
+    assert on.distance > gp_run.distance
 
 
 def test_a_speckled_map_server_floor_plan(tmp_path):

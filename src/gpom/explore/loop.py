@@ -851,6 +851,8 @@ def explore(
     reached: list[np.ndarray] = []  # goals reached: not chosen again
     failed: list[np.ndarray] = []  # goals given up: not chosen again, unless cleared
     cleared_at = 0.0  # metres driven when the blocked cells and failed goals were last cleared
+    cleared_xy = None  # where the robot was then (odometry frame)
+    moved_on = True  # whether it has been two steps away from there since
     recoveries = 0
     track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (odometry frame)
     attempt = None  # [goal xy, its least path cost so far, decisions without headway]
@@ -926,12 +928,14 @@ def explore(
                 first_gain = best
             worth = nbv.index >= 0 and (first or best >= cfg.min_gain * first_gain)
         stranded = bool(left) and open_fronts.size == 0 and not worth
-        if stranded and (blockers or failed) and driven > cleared_at:
+        if stranded and (blockers or failed) and driven > cleared_at and moved_on:
             # frontiers left, none reachable: forget what blocked steps and the goals given up,
-            # and try again (move_base's clear-costmap recovery); once between two steps
+            # and try again (move_base's clear-costmap recovery); again only once the robot has
+            # been two steps away from here (going back and forth a step at one spot, it would
+            # clear and block the same cells until its budget is spent)
             blockers.clear()
             failed.clear()
-            cleared_at, attempt = driven, None
+            cleared_at, cleared_xy, moved_on, attempt = driven, odom_pose[:2].copy(), False, None
             recoveries += 1
             continue
         if open_fronts.size == 0 and not worth:
@@ -1045,10 +1049,14 @@ def explore(
                         heading = float(np.arctan2(delta[1], delta[0]))
                         break
             backing = False
+            seen = None
             if near is not None:
                 # boxed in: back up the way it came (a step it made a moment ago), or else
                 # step away from the nearest hit, if that keeps the robot's disc off every
-                # hit, and decide again from there
+                # hit, and decide again from there; what blocked the step is remembered either
+                # way (else the next plan takes the same step, and the robot goes back and
+                # forth between two poses until its budget is spent)
+                seen = hits[near]
                 room = min(cfg.step_m, cfg.budget_m - driven)
                 for moved in _escapes(hits, odom_poses, here, co, si):
                     if float(np.hypot(*moved)) > room + 1e-9:
@@ -1059,10 +1067,8 @@ def explore(
                         d = float(np.hypot(*delta))
                         heading = float(np.arctan2(delta[1], delta[0]))
                         break
-            if near is not None:
-                blocked += 1
+            if seen is not None:
                 # remember what blocked it, as a costmap's obstacle layer would
-                seen = hits[near]
                 blockers.append(
                     np.column_stack(
                         [
@@ -1071,6 +1077,8 @@ def explore(
                         ]
                     )
                 )
+            if near is not None:
+                blocked += 1
                 reason = "blocked"
                 break
             # the commanded motion: turn by dtheta, drive d; true motion adds noise
@@ -1095,6 +1103,8 @@ def explore(
             steps += 1
             k_steps += 1
             moved_any = True
+            if not moved_on:
+                moved_on = float(np.hypot(*(odom_pose[:2] - cleared_xy))) > 2.0 * cfg.step_m
             take_scan()
             if backing:
                 blocked += 1
