@@ -27,7 +27,7 @@ class Block(NamedTuple):
     mean: np.ndarray
     var: np.ndarray
     serial: int | None
-    version: tuple[int, int]
+    version: tuple[int, int, int]
 
 
 class LocalWindow:
