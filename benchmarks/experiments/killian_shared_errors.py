@@ -48,10 +48,11 @@ from gpom.core.calibration import calibration_folds, fold_calibration
 from gpom.core.gp import LocalGP, _cholesky, jitter_reported
 from gpom.core.mapper import GPOccupancyMap
 from gpom.core.training import TrainingSet, training_points
+from gpom.core.uncertainty import beam_jacobians
 from gpom.demos.killian import ANCHOR_RADIUS, HYPER_STRIDE, KILLIAN_MAPPER, _bounds, _exact
 from gpom.evaluation import score_points, split_held_out, uniform_held_out_points
 from gpom.io import datasets
-from gpom.kernels.shared import beam_jacobians, chain_pose_covariance, joint_expected_gram
+from gpom.kernels.shared import chain_pose_covariance, joint_expected_gram
 from gpom.parallel.tile_query import predict_tiles
 from gpom.poses import (
     compose_jacobians,

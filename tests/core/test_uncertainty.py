@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from gpom.core.uncertainty import UnscentedTransform, psd_sqrt
+from gpom.core.geometry import beam_points
+from gpom.core.uncertainty import UnscentedTransform, beam_jacobians, psd_sqrt
 from reference import monte_carlo_beam_point
 
 CASES = [
@@ -236,3 +237,15 @@ def test_2d_sigma_points_share_each_scans_poses_and_match_the_general_transform(
     np.testing.assert_array_equal(cov[:, 0, 0], np.einsum("nk,nk->n", w[..., 0], dev[..., 0]))
     np.testing.assert_array_equal(cov[:, 0, 1], np.einsum("nk,nk->n", w[..., 0], dev[..., 1]))
     np.testing.assert_array_equal(cov[:, 1, 1], np.einsum("nk,nk->n", w[..., 1], dev[..., 1]))
+
+
+def test_beam_jacobians_rotate_about_the_sensor():
+    pose = np.array([[1.0, 2.0, 0.3]])
+    cov = np.diag([0.01, 0.02, 1e-6])[None]
+    r, phi = np.array([1.0, 3.0]), np.array([0.2, -1.0])
+    J = beam_jacobians(pose, cov, np.zeros((1, 3)), r, phi, np.zeros(2, dtype=int))
+    d = beam_points(pose[[0, 0]], np.zeros(3), r, phi) - pose[0, :2]
+    expected = np.zeros((2, 2, 3))
+    expected[:, 0, 0] = expected[:, 1, 1] = 1.0
+    expected[:, 0, 2], expected[:, 1, 2] = -d[:, 1], d[:, 0]
+    np.testing.assert_allclose(J, expected, atol=1e-5)

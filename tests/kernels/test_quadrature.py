@@ -218,7 +218,7 @@ def test_mixed_node_counts_equal_each_pairs_own_double_sum(symmetric):
 
 def test_principal_axes_in_closed_form_match_lapack():
     # 2 x 2 covariances: round, thin, singular, axis-aligned, zero
-    from gpom.kernels.quadrature import _axes, _axes_2
+    from gpom.kernels.quadrature import _axes_2, principal_axes
 
     rng = np.random.default_rng(6)
     A = rng.normal(size=(200, 2, 2)) * rng.choice([1e-4, 0.1, 1.0], (200, 1, 1))
@@ -241,4 +241,4 @@ def test_principal_axes_in_closed_form_match_lapack():
     np.testing.assert_allclose(
         np.abs(np.einsum("ni,ni->n", V[distinct, :, 1], W[distinct, :, 1])), 1.0, atol=1e-9
     )
-    assert _axes(S)[0] is not None  # 2-D inputs take the closed form
+    assert principal_axes(S)[0] is not None  # 2-D inputs take the closed form

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from gpom.core.geometry import beam_points
+from gpom.core.uncertainty import beam_jacobians
 from gpom.kernels import NeuralNetworkKernel, SquaredExponentialKernel
 from gpom.kernels.shared import (
-    beam_jacobians,
     chain_pose_covariance,
     joint_expected_gram,
     marginal_covariance,
@@ -80,18 +80,6 @@ def test_chain_pose_covariance_is_the_chains_joint_covariance():
     covs = np.stack([big[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] for k in range(4)])
     P = chain_pose_covariance(F, covs)
     np.testing.assert_allclose(P.transpose(0, 2, 1, 3).reshape(12, 12), big, atol=1e-12)
-
-
-def test_beam_jacobians_rotate_about_the_sensor():
-    pose = np.array([[1.0, 2.0, 0.3]])
-    cov = np.diag([0.01, 0.02, 1e-6])[None]
-    r, phi = np.array([1.0, 3.0]), np.array([0.2, -1.0])
-    J = beam_jacobians(pose, cov, np.zeros((1, 3)), r, phi, np.zeros(2, dtype=int))
-    d = beam_points(pose[[0, 0]], np.zeros(3), r, phi) - pose[0, :2]
-    expected = np.zeros((2, 2, 3))
-    expected[:, 0, 0] = expected[:, 1, 1] = 1.0
-    expected[:, 0, 2], expected[:, 1, 2] = -d[:, 1], d[:, 0]
-    np.testing.assert_allclose(J, expected, atol=1e-5)
 
 
 def test_se_matches_the_closed_form_of_jointly_gaussian_inputs():

@@ -19,7 +19,7 @@ import numpy as np
 
 from gpom.core.geometry import beam_points, directions, rotation_matrix
 
-__all__ = ["HEADING_STD_LIMIT", "UnscentedTransform", "psd_sqrt"]
+__all__ = ["HEADING_STD_LIMIT", "UnscentedTransform", "beam_jacobians", "psd_sqrt"]
 
 #: The regime of the unscented transform: up to this angular standard deviation [rad] of a
 #: beam (its pose's heading and its bearing together) a point's covariance is within 5% of the
@@ -283,3 +283,44 @@ class UnscentedTransform:
             pts[rows, 1:7], pts[rows, 7:10] = moved[:, 1:7], at_mean
             pts[rows, 10:16], pts[rows, 16:19] = moved[:, 7:13], back
         return pts
+
+
+def beam_jacobians(
+    pose: np.ndarray,
+    pose_cov: np.ndarray,
+    mount: np.ndarray,
+    ranges: np.ndarray,
+    bearings: np.ndarray,
+    scan: np.ndarray,
+    fraction: np.ndarray | float = 1.0,
+) -> np.ndarray:
+    """Linear maps ``J_i [N, d, p]`` from a scan's pose error to its beam points' positions (what
+    :func:`gpom.kernels.shared.joint_expected_gram` takes), by
+    the statistical linearisation of the unscented transform at its pose sigma points (gpom's
+    beam transform, :class:`~gpom.core.uncertainty.UnscentedTransform`: ``+-sqrt(n)`` standard
+    deviations, ``n`` the transform's input length): ``J_i L = (f(pose + c L) - f(pose - c L))
+    / 2c`` along each column of ``L``, ``L L^T = pose_cov``; directions outside ``L``'s range
+    map to zero.
+
+    Parameters
+    ----------
+    pose, pose_cov, mount : per scan, ``[S, p]``, ``[S, p, p]``, ``[S, p]``.
+    ranges, bearings, scan : per point ``[N]`` (bearings ``[N, 2]`` in 3-D), as
+        :meth:`~gpom.core.uncertainty.UnscentedTransform.transform_beam_points` takes them.
+    fraction : the point's distance along its beam as a share of the range.
+    """
+    pose, mount = np.asarray(pose, dtype=float), np.asarray(mount, dtype=float)
+    p = pose.shape[-1]
+    n_in = p + (1 if p == 3 else 3)  # pose, range and bearing(s)
+    c = np.sqrt(n_in)
+    root = psd_sqrt(np.asarray(pose_cov, dtype=float))  # [S, p, p]
+    pinv = np.linalg.pinv(root, rcond=1e-12)
+    reach = np.asarray(fraction * np.asarray(ranges, dtype=float))
+    cols = []
+    for k in range(p):
+        step = c * root[scan, :, k]
+        plus = beam_points(pose[scan] + step, mount[scan], reach, bearings)
+        minus = beam_points(pose[scan] - step, mount[scan], reach, bearings)
+        cols.append((plus - minus) / (2.0 * c))
+    JL = np.stack(cols, axis=-1)  # [N, d, p]
+    return JL @ pinv[scan]

@@ -35,7 +35,7 @@ if COMPILED:
     def _build(mu, sd, V, counts, offsets, xi, wi):  # pragma: no cover - compiled
         """Nodes ``[T, d]`` and weights ``[T]`` of inputs ``mu [N, d]`` along the axes ``V``
         scaled by ``sd``, ``counts [N, d]`` nodes per axis, input ``i``'s from ``offsets[i]``;
-        the first axis's index varies slowest (the order of ``quadrature._rule``)."""
+        the first axis's index varies slowest (the order of ``quadrature.product_rule``)."""
         n, d = mu.shape
         X = np.empty((offsets[n], d))
         w = np.empty(offsets[n])

@@ -104,7 +104,7 @@ def _largest_eigenvalue_3(S: np.ndarray) -> np.ndarray:
     return np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
 
 
-def _axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def principal_axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Standard deviations ``[N, d]`` along the principal axes of ``S [N, d, d]`` (ascending)
     and the axes as columns ``[N, d, d]`` (2-D: :func:`_axes_2`)."""
     if S.shape[-1] == 2:
@@ -114,10 +114,11 @@ def _axes(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _axes_2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_axes` of 2 x 2 covariances in closed form, without a LAPACK call a matrix: the
-    larger eigenvalue from the trace and determinant, the smaller as the determinant over it
-    (no cancellation for thin inputs), the major axis at ``atan2(2 b, a - c) / 2``. An axis's
-    sign may differ from LAPACK's; the Hermite nodes are symmetric, so the nodes are the same."""
+    """:func:`principal_axes` of 2 x 2 covariances in closed form, without a LAPACK call a
+    matrix: the larger eigenvalue from the trace and determinant, the smaller as the determinant
+    over it (no cancellation for thin inputs), the major axis at ``atan2(2 b, a - c) / 2``. An
+    axis's sign may differ from LAPACK's; the Hermite nodes are symmetric, so the nodes are the
+    same."""
     a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
     half = 0.5 * (a - c)
     top = 0.5 * (a + c) + np.hypot(half, b)
@@ -133,7 +134,7 @@ def _axes_2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=64)
-def _rule(counts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+def product_rule(counts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The tensor product of ``counts[k]`` probabilists' Hermite nodes on axis ``k`` (one node:
     the axis's mean), weights summing to one."""
     axes = [hermegauss(n) if n > 1 else (np.zeros(1), np.ones(1)) for n in counts]
@@ -219,7 +220,7 @@ class GaussHermite:
     def node_counts(self, S: np.ndarray, scale: float | None) -> np.ndarray:
         """Nodes ``[N, d]`` along each principal axis of covariances ``S [N, d, d]``, the axes in
         ascending order of spread."""
-        sd, _ = _axes(np.asarray(S, dtype=float))
+        sd, _ = principal_axes(np.asarray(S, dtype=float))
         return self._counts(sd, scale)
 
     def _counts(self, sd: np.ndarray, scale: float | None) -> np.ndarray:
@@ -248,7 +249,7 @@ class GaussHermite:
         mu, S = np.asarray(mu, dtype=float), np.asarray(S, dtype=float)
         if self._all_points(S, scale):
             return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
-        sd, V = _axes(S)
+        sd, V = principal_axes(S)
         return _groups(mu, sd, V, self._counts(sd, scale))
 
     def node_set(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> NodeSet:
@@ -264,7 +265,7 @@ class GaussHermite:
             built = build_nodes_2(mu, S, scale, SPREAD_LIMITS, self.n_points, most, POINT_SPREAD)
             if built is not None:
                 return NodeSet(*built)
-        sd, V = _axes(S)
+        sd, V = principal_axes(S)
         counts = self._counts(sd, scale)
         offsets = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.prod(counts, axis=1), out=offsets[1:])
@@ -333,7 +334,7 @@ class GaussHermite:
             # The diagonal is the single expectation E[k(x_i, x_i)] of one variable
             # (``docs/quadrature.md``).
             for g in a:
-                d = _diag(kernel, g, eval_gradient)
+                d = group_diagonal(kernel, g, eval_gradient)
                 if eval_gradient:
                     K[g.index, g.index], dK[g.index, g.index, :] = d
                 else:
@@ -355,7 +356,7 @@ def _groups(mu: np.ndarray, sd: np.ndarray, V: np.ndarray, counts: np.ndarray) -
         if np.all(key == 1):
             out.append(NodeGroup(index, mu[index], np.ones(1)))
             continue
-        xi, w = _rule(tuple(int(c) for c in key))
+        xi, w = product_rule(tuple(int(c) for c in key))
         L = V[index] * sd[index][:, None, :]  # [K, d, d]: the axes scaled by their spreads
         X = mu[index][:, None, :] + np.einsum("kij,qj->kqi", L, xi)  # [K, Q, d]
         out.append(NodeGroup(index, X.reshape(-1, mu.shape[1]), w))
@@ -380,7 +381,7 @@ def _fused(kernel: Kernel, A: NodeSet, B: NodeSet, symmetric: bool) -> np.ndarra
 
 def _points(kernel: Kernel, a: NodeGroup, b: NodeGroup | None, eval_gradient: bool):
     """Every input a point (one group of one node each; ``b`` None: ``a`` with itself): the
-    plain kernel, its diagonal as the general path writes it (:func:`_diag`), without the
+    plain kernel, its diagonal as the general path writes it (:func:`group_diagonal`), without the
     grouping's copies."""
     out = kernel(a.X, None if b is None else b.X, eval_gradient=eval_gradient)
     if b is not None:
@@ -388,9 +389,9 @@ def _points(kernel: Kernel, a: NodeGroup, b: NodeGroup | None, eval_gradient: bo
     K, dK = out if eval_gradient else (out, None)
     idx = np.arange(a.n)
     if eval_gradient:
-        K[idx, idx], dK[idx, idx, :] = _diag(kernel, a, True)
+        K[idx, idx], dK[idx, idx, :] = group_diagonal(kernel, a, True)
         return K, dK
-    K[idx, idx] = _diag(kernel, a, False)
+    K[idx, idx] = group_diagonal(kernel, a, False)
     return K
 
 
@@ -424,7 +425,7 @@ def _block(kernel: Kernel, a: NodeGroup, b: NodeGroup, symmetric: bool, n_par: i
     return K, dK
 
 
-def _diag(kernel: Kernel, g: NodeGroup, eval_gradient: bool):
+def group_diagonal(kernel: Kernel, g: NodeGroup, eval_gradient: bool):
     """``E[k(x_i, x_i)]`` ``[n]`` of each input of a group, from its own nodes."""
     if not eval_gradient:
         return kernel.diag(g.X).reshape(g.n, g.q) @ g.w

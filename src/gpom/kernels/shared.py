@@ -45,13 +45,18 @@ from numpy.polynomial.hermite_e import hermegauss
 from gpom.errors import InputError
 from gpom.kernels.base import Kernel
 from gpom.kernels.neural_network import NeuralNetworkKernel
-from gpom.kernels.quadrature import GaussHermite, NodeSet, _axes, _diag, _rule
+from gpom.kernels.quadrature import (
+    GaussHermite,
+    NodeSet,
+    group_diagonal,
+    principal_axes,
+    product_rule,
+)
 from gpom.kernels.squared_exponential import SquaredExponentialKernel
 
 __all__ = [
     "RULES",
     "SIGMA_POINTS",
-    "beam_jacobians",
     "chain_pose_covariance",
     "joint_expected_gram",
     "marginal_covariance",
@@ -124,48 +129,6 @@ def chain_pose_covariance(transitions: np.ndarray, covs: np.ndarray) -> np.ndarr
     return out
 
 
-def beam_jacobians(
-    pose: np.ndarray,
-    pose_cov: np.ndarray,
-    mount: np.ndarray,
-    ranges: np.ndarray,
-    bearings: np.ndarray,
-    scan: np.ndarray,
-    fraction: np.ndarray | float = 1.0,
-) -> np.ndarray:
-    """Linear maps ``J_i [N, d, p]`` from a scan's pose error to its beam points' positions, by
-    the statistical linearisation of the unscented transform at its pose sigma points (gpom's
-    beam transform, :class:`~gpom.core.uncertainty.UnscentedTransform`: ``+-sqrt(n)`` standard
-    deviations, ``n`` the transform's input length): ``J_i L = (f(pose + c L) - f(pose - c L))
-    / 2c`` along each column of ``L``, ``L L^T = pose_cov``; directions outside ``L``'s range
-    map to zero.
-
-    Parameters
-    ----------
-    pose, pose_cov, mount : per scan, ``[S, p]``, ``[S, p, p]``, ``[S, p]``.
-    ranges, bearings, scan : per point ``[N]`` (bearings ``[N, 2]`` in 3-D), as
-        :meth:`~gpom.core.uncertainty.UnscentedTransform.transform_beam_points` takes them.
-    fraction : the point's distance along its beam as a share of the range.
-    """
-    from gpom.core.geometry import beam_points  # kernels sit below core: imported on use
-
-    pose, mount = np.asarray(pose, dtype=float), np.asarray(mount, dtype=float)
-    p = pose.shape[-1]
-    n_in = p + (1 if p == 3 else 3)  # pose, range and bearing(s)
-    c = np.sqrt(n_in)
-    root = _psd_sqrt(np.asarray(pose_cov, dtype=float))  # [S, p, p]
-    pinv = np.linalg.pinv(root, rcond=1e-12)
-    reach = np.asarray(fraction * np.asarray(ranges, dtype=float))
-    cols = []
-    for k in range(p):
-        step = c * root[scan, :, k]
-        plus = beam_points(pose[scan] + step, mount[scan], reach, bearings)
-        minus = beam_points(pose[scan] - step, mount[scan], reach, bearings)
-        cols.append((plus - minus) / (2.0 * c))
-    JL = np.stack(cols, axis=-1)  # [N, d, p]
-    return JL @ pinv[scan]
-
-
 def joint_expected_gram(
     kernel: Kernel,
     mean: np.ndarray,
@@ -187,7 +150,7 @@ def joint_expected_gram(
     mean : input means ``mu_i [N, d]``.
     own_cov : each input's own (independent) covariance ``A_i [N, d, d]``.
     jacobian : ``J_i [N, d, p]``, the input's position as a linear map of its scan's pose error
-        (:func:`beam_jacobians`).
+        (:func:`gpom.core.uncertainty.beam_jacobians`).
     scan : the scan ``s_i`` of each input ``[N]``, integers in ``[0, S)``.
     pose_cov : the scans' pose covariances, joint ``[S, S, p, p]``
         (:func:`chain_pose_covariance`) or per scan ``[S, p, p]`` (scans independent).
@@ -423,7 +386,7 @@ def _expected_diagonal(kernel, mean, cov, q) -> np.ndarray:
         return np.full(len(mean), float(kernel.variance))
     out = np.empty(len(mean))
     for g in q.groups(mean, cov, q.scale):
-        out[g.index] = _diag(kernel, g, False)
+        out[g.index] = group_diagonal(kernel, g, False)
     return out
 
 
@@ -431,8 +394,8 @@ def _pairwise_expected(kernel, mu_a, S_a, mu_b, S_b, q) -> np.ndarray:
     """``E[k(x_a, x_b)]`` ``[M]`` of independent pairs ``N(mu_a[m], S_a[m])``,
     ``N(mu_b[m], S_b[m])``: each pair its own tensor Gauss-Hermite rule (node counts per axis
     by :class:`GaussHermite`), pairs with the same counts at once."""
-    sd_a, V_a = _axes(S_a)
-    sd_b, V_b = _axes(S_b)
+    sd_a, V_a = principal_axes(S_a)
+    sd_b, V_b = principal_axes(S_b)
     ca, cb = q._counts(sd_a, q.scale), q._counts(sd_b, q.scale)
     keys = np.concatenate([ca, cb], axis=1)
     out = np.empty(len(mu_a))
@@ -440,8 +403,8 @@ def _pairwise_expected(kernel, mu_a, S_a, mu_b, S_b, q) -> np.ndarray:
     uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
     for g, key in enumerate(uniq):
         idx = np.flatnonzero(inverse.ravel() == g)
-        xa, wa = _rule(tuple(int(c) for c in key[:d]))
-        xb, wb = _rule(tuple(int(c) for c in key[d:]))
+        xa, wa = product_rule(tuple(int(c) for c in key[:d]))
+        xb, wb = product_rule(tuple(int(c) for c in key[d:]))
         step = max(1, _PAIRS // (len(wa) * len(wb)))
         for lo in range(0, idx.size, step):
             m = idx[lo : lo + step]
