@@ -187,6 +187,28 @@ def test_scans_carry_their_dead_reckoned_covariance(world, gp_run):
     assert nll(run.scans) < nll(told_exact)
 
 
+def test_scans_are_told_their_drift_since_the_first_visit_of_their_place():
+    """``pose_covariance="relative"``: a scan's covariance given the first scan within
+    ``anchor_radius`` of it, the dead-reckoned one less what the two share; ``"marginal"``
+    the whole of it. A grid policy drives the same path either way."""
+    hall = World.empty((0.0, 0.0, 16.0, 3.0), 0.05, name="hall")
+    for r in [(0, 0, 16, 0.2), (0, 2.8, 16, 3), (0, 0, 0.2, 3), (15.8, 0, 16, 3)]:
+        hall.fill_rectangle(*r)
+    start = np.array([1.0, 1.5, 0.0])
+    kw = dict(start=start, seed=0, budget_m=14.0, anchor_radius=3.0)
+    rel = explore(hall, "grid-frontier", pose_covariance="relative", **kw)
+    mar = explore(hall, "grid-frontier", pose_covariance="marginal", **kw)
+    assert np.array_equal([s.pose for s in rel.scans], [s.pose for s in mar.scans])
+    r = np.array([np.trace(s.pose_cov[:2, :2]) for s in rel.scans])
+    m = np.array([np.trace(s.pose_cov[:2, :2]) for s in mar.scans])
+    assert np.all(r <= m + 1e-15)
+    far = np.hypot(*(np.array([s.pose[:2] for s in rel.scans]) - start[:2]).T) > 4.0
+    assert far.any() and np.all(r[far] < m[far])  # only the drift since the first visit
+    assert r[-1] < 0.5 * m[-1]
+    with pytest.raises(InputError, match="pose_covariance"):
+        explore(hall, "grid-frontier", pose_covariance="global", **kw)
+
+
 def test_odometry_covariance_matches_monte_carlo():
     """The linearised covariance against the motion model simulated 20,000 times."""
     noise = (0.05, 0.02)

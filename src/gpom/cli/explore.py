@@ -138,6 +138,13 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="odometry noise per sqrt(metre): metres, radians (default %(default)s)",
     )
     p.add_argument(
+        "--pose-covariance",
+        default=d.pose_covariance,
+        choices=("relative", "marginal"),
+        help="the covariance the scans are told: given the first scan within 5 m (relative), "
+        "or the whole dead-reckoned one (marginal) (default %(default)s)",
+    )
+    p.add_argument(
         "--score-every",
         type=float,
         default=4.0,
@@ -159,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = ExploreConfig(
         **{name: getattr(args, name) for _, name, *_ in CONFIG_FLAGS},
         odometry_noise=(float(trans_rot[0]), float(trans_rot[1])),
+        pose_covariance=args.pose_covariance,
     )
     out = Path(args.out or "gpom-explore")
     bars: dict = {}

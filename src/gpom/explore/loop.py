@@ -36,10 +36,12 @@ room, or in a pocket of clutter, with every frontier out of reach).
 ``N(0, trans^2 d)`` along and across the heading and ``N(0, rot^2 d)`` to the heading
 (``odometry_noise = (trans [m / sqrt m], rot [rad / sqrt m])``); a turn on the spot adds
 ``N(0, (rot / 10)^2)``. Scans are simulated at the true pose and told the odometry pose with its
-dead-reckoned covariance (:func:`odometry_covariance`: the robot knows its odometry's noise, so
-the GP spreads each scan's points by how far its pose may have drifted; the map is built in the
-odometry frame, as a robot without SLAM builds it; the scores compare it with the truth in the
-world frame).
+covariance given the first scan of its place (``pose_covariance="relative"``: the dead-reckoned
+covariance, :func:`odometry_covariance`, conditioned on the pose of the first scan within
+``anchor_radius``; the robot knows its odometry's noise, so the GP spreads each scan's points
+by how far its pose may have drifted since it was first there, as ``gpom map`` does by
+default); the map is built in the odometry frame, as a robot without SLAM builds it; the scores
+compare it with the truth in the world frame).
 
 **Collisions.** A true pose *collides* when the robot's disc (``robot_radius``) overlaps a
 truth-occupied cell of the world raster; every true pose along a step (every 2 cm) is checked and
@@ -73,6 +75,7 @@ from gpom.explore.frontiers import frontiers
 from gpom.explore.gain import variance_floor
 from gpom.explore.planning import NextBestView, next_best_view
 from gpom.explore.raster import MapRaster, as_raster
+from gpom.poses import chain_conditional_covariances
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
 
@@ -147,6 +150,12 @@ class ExploreConfig:
     step_m : metres between scans.
     n_beams, fov, max_range, range_std : the laser (``fov`` [rad], full circle by default).
     odometry_noise : ``(trans [m / sqrt m], rot [rad / sqrt m])`` (module docstring).
+    pose_covariance : the covariance a scan is told its odometry pose has: ``"relative"``, given
+        the pose of the first scan within ``anchor_radius`` [m] of it (the drift since the robot
+        was last where it is first seen, :func:`gpom.poses.chain_conditional_covariances`; as
+        ``gpom map --pose-covariance relative``), or ``"marginal"``, the whole dead-reckoned
+        covariance (grows with the path: after 100 m about a metre at the default noise, and
+        the GP map blurs to unsure everywhere on a large floor plan).
     robot_radius : the robot's disc [m].
     inflation : extra clearance the planner keeps from occupied cells' centres [m] (None: half
         a decision cell).
@@ -207,6 +216,8 @@ class ExploreConfig:
     max_range: float = 6.0
     range_std: float = 0.02
     odometry_noise: tuple[float, float] = (0.01, 0.002)
+    pose_covariance: str = "relative"
+    anchor_radius: float = 5.0
     robot_radius: float = 0.2
     inflation: float | None = None
     clearance: float = 0.05
@@ -703,8 +714,13 @@ def explore(
     noise_rng = np.random.default_rng([seed, 2])
     trans_std, rot_std = (float(v) for v in cfg.odometry_noise)
 
+    if cfg.pose_covariance not in ("relative", "marginal"):
+        raise InputError(
+            f"pose_covariance: expected relative or marginal, got {cfg.pose_covariance!r}"
+        )
     true_pose, odom_pose = pose0.copy(), pose0.copy()
     odom_cov = np.zeros((3, 3))
+    marginal_covs: list[np.ndarray] = []  # each scan's dead-reckoned covariance
     true_poses, odom_poses, metres, seconds, upd_s = [], [], [], [], []
     scans: list[Scan] = []
     decisions: list[Decision] = []
@@ -778,6 +794,22 @@ def explore(
             side = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
             window = LocalWindow(model, side, res, origin=bounds[:2])
 
+    def told_covariance() -> np.ndarray:
+        """The covariance the next scan is told (``pose_covariance``): given its anchor's."""
+        marginal_covs.append(odom_cov.copy())
+        if cfg.pose_covariance == "marginal" or not odom_poses:
+            return odom_cov.copy()
+        seen = np.asarray(odom_poses, dtype=float)
+        near = np.flatnonzero(
+            np.hypot(*(seen[:, :2] - odom_pose[:2]).T) <= float(cfg.anchor_radius)
+        )
+        if near.size == 0:  # a place first seen: its own anchor
+            return np.zeros((3, 3))
+        a = int(near[0])
+        pair = np.stack([seen[a], odom_pose])
+        covs = np.stack([marginal_covs[a], odom_cov])
+        return chain_conditional_covariances(pair, covs, np.array([0, 0]))[1]
+
     def take_scan() -> Scan:
         scan = simulate_scans(
             world,
@@ -792,7 +824,7 @@ def explore(
             pose=odom_pose.copy(),
             ranges=scan.ranges,
             bearings=scan.bearings,
-            pose_cov=odom_cov.copy(),
+            pose_cov=told_covariance(),
             sensor=sensor,
             timestamp=scan.timestamp,
         )
