@@ -6,7 +6,8 @@ first N scans, with ``run_killian(covariance=...)``.
 
 Prints the held-out scores (AUC / NLL / ECE) of the GP, the same GP told its poses are exact and
 the grid, at their own (dead-reckoned) poses and at the loop-closed poses; the demo's files go
-to ``/tmp/killian_<covariance>_<N>``. Results in ``docs/benchmarks.md`` ("Killian Court").
+to ``killian_<covariance>_<N>`` in the working folder. Results in ``docs/benchmarks.md``
+("Killian Court").
 """
 
 import sys
@@ -19,7 +20,7 @@ def main() -> None:
 
     covariance = sys.argv[1] if len(sys.argv) > 1 else "marginal"
     n = sys.argv[2] if len(sys.argv) > 2 else "1000"
-    out = Path(f"/tmp/killian_{covariance}_{n}")
+    out = Path(f"killian_{covariance}_{n}")
     out.mkdir(exist_ok=True)
     start = time.perf_counter()
     m = run_killian(

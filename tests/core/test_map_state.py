@@ -59,16 +59,3 @@ def test_near_points_are_those_within_reach_cells_of_a_training_point(monkeypatc
         assert 0 < want.mean() < 0.98
     m.update(scans[2:])
     np.testing.assert_array_equal(m.state_.near_points(X, 0.5, 1), brute(m.training_.mean, 0.5, 1))
-
-
-def test_unique_rows_match_numpy_in_both_code_paths():
-    from gpom.core.map_state import _unique_rows
-
-    rng = np.random.default_rng(3)
-    for dim in (2, 3):
-        cells = rng.integers(-50, 50, size=(5_000, dim))
-        assert np.array_equal(_unique_rows(cells), np.unique(cells, axis=0))
-        wide = cells.copy()
-        wide[0, 0] = 1 << 22  # beyond one code's axis: numpy's rows
-        assert np.array_equal(_unique_rows(wide), np.unique(wide, axis=0))
-    assert _unique_rows(np.zeros((0, 3), dtype=np.int64)).shape == (0, 3)

@@ -63,3 +63,16 @@ def test_unique_indices_and_lowest_match_numpy():
     for k in (0, 1, 7, 399, 400, 500):
         ref = positions[np.argsort(priority, kind="stable")[:k]]
         np.testing.assert_array_equal(_lowest(positions, priority, k), ref)
+
+
+def test_unique_rows_match_numpy():
+    from gpom.core.tiling import unique_rows
+
+    rng = np.random.default_rng(3)
+    for dim in (2, 3):
+        cells = rng.integers(-50, 50, size=(5_000, dim))
+        assert np.array_equal(unique_rows(cells), np.unique(cells, axis=0))
+        wide = cells.copy()
+        wide[0, 0] = 1 << 22  # a wide span
+        assert np.array_equal(unique_rows(wide), np.unique(wide, axis=0))
+    assert unique_rows(np.zeros((0, 3), dtype=np.int64)).shape == (0, 3)

@@ -32,7 +32,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from gpom.core.tiling import Tiling, tile_codes, tile_steps, unique_indices
+from gpom.core.tiling import Tiling, tile_codes, tile_steps, unique_indices, unique_rows
 from gpom.core.training import TrainingSet, merge, merge_keys
 
 __all__ = ["CACHE_BYTES", "TILE_CACHE", "CachedTile", "MapState", "exponential_keys", "point_keys"]
@@ -88,24 +88,6 @@ def point_keys(training: TrainingSet, resolution: float | None, anchor: np.ndarr
     return h.view(np.int64)
 
 
-def _unique_rows(cells: np.ndarray) -> np.ndarray:
-    """The distinct rows of integer cells ``[N, d]``, sorted as ``np.unique(axis=0)`` sorts
-    them; through one integer a row where the cells span under 2^21 an axis (a sort of
-    integers, many times faster than the rows')."""
-    if len(cells) == 0:
-        return cells.reshape(0, cells.shape[1])
-    lo = cells.min(axis=0)
-    span = cells.max(axis=0) - lo
-    if np.any(span >= 1 << 21):
-        return np.unique(cells, axis=0)
-    code = np.sort(tile_codes(cells - lo))  # in the rows' lexicographic order
-    code = code[np.r_[True, code[1:] != code[:-1]]]
-    dim = cells.shape[1]
-    bits = 32 if dim == 2 else 21
-    axes = [(code >> (bits * (dim - 1 - k))) & ((1 << bits) - 1) for k in range(dim)]
-    return np.column_stack(axes) + lo
-
-
 def _has_repeats(keys: np.ndarray) -> bool:
     """Whether a value of ``keys [N]`` occurs twice (a sort: numpy's ``unique`` hashes, many
     times slower on millions of distinct keys)."""
@@ -118,14 +100,11 @@ _STATES = count(1)  # each state's token (MapState.data_version)
 
 @dataclass(slots=True)
 class CachedTile:
-    """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``), its
-    size in bytes, the number the state gave it and the tile's data version it was fitted at
-    (:meth:`MapState.fit_of`)."""
+    """What the state keeps of a tile (:meth:`MapState.keep`): its fitted GP (``value``) and its
+    size in bytes."""
 
     value: Any
     nbytes: int
-    serial: int = 0
-    version: tuple[int, int, int] = (0, 0, 0)
 
 
 def _tile_key(tile: np.ndarray) -> TileIndex:
@@ -183,7 +162,6 @@ class MapState:
         self.counts: dict[str, int] = {}
         self._gps: OrderedDict[TileIndex, CachedTile] = OrderedDict()
         self._cached_bytes = 0
-        self._serial = 0  # the number of the last GP kept
         self._versions: dict[TileIndex, int] = {}  # changes of each tile's GP
         self._epoch = 0  # changes of every tile's GP (hyperparameters)
         #: per tile fitted: [observations it was fitted on, observations added since], kept
@@ -234,7 +212,7 @@ class MapState:
         state["_cached_bytes"], state["_ledger"] = 0, {}
         # what the versions and numbers of kept GPs are for (the predictions of a window) does
         # not travel either
-        state["_serial"], state["_epoch"], state["_versions"] = 0, 0, {}
+        state["_epoch"], state["_versions"] = 0, {}
         state["_token"] = None  # a copy is a state of its own
         state["_view"] = None
         state["_reach"] = None
@@ -478,7 +456,7 @@ class MapState:
         if found is None or found[0] != key:
             dim = self._mean.shape[1]
             held = np.floor(self._mean[: self.n] / cell).astype(np.int64).reshape(-1, dim)
-            found = self._reach = (key, _unique_rows(held), None)
+            found = self._reach = (key, unique_rows(held), None)
         held = found[1]
         if len(held) == 0 or len(X) == 0:
             return np.zeros(len(X), dtype=bool)
@@ -516,13 +494,6 @@ class MapState:
         epoch = getattr(self, "_epoch", 0)
         return (token, epoch, getattr(self, "_versions", {}).get(_tile_key(tile), 0))
 
-    def fit_of(self, tile: np.ndarray) -> tuple[int, tuple[int, int, int]] | None:
-        """The number :meth:`keep` gave the GP kept for ``tile`` (each kept GP its own) and the
-        tile's :meth:`data_version` it was fitted at, or None: none kept. Unlike
-        :meth:`cached` it does not count as a use."""
-        found = self._gps.get(_tile_key(tile))
-        return None if found is None else (found.serial, found.version)
-
     def cached(self, tile: np.ndarray) -> Any:
         """The value kept for ``tile`` by :meth:`keep`, or None."""
         key = _tile_key(tile)
@@ -551,8 +522,7 @@ class MapState:
         if self.cache <= 0:
             return
         self._drop(key)
-        self._serial = getattr(self, "_serial", 0) + 1
-        self._gps[key] = CachedTile(value, int(nbytes), self._serial, self.data_version(tile))
+        self._gps[key] = CachedTile(value, int(nbytes))
         self._cached_bytes = getattr(self, "_cached_bytes", 0) + int(nbytes)
         while len(self._gps) > self.cache or (
             self._cached_bytes > CACHE_BYTES and len(self._gps) > 1

@@ -22,6 +22,7 @@ __all__ = [
     "stratified_subsample",
     "tile_codes",
     "tile_steps",
+    "unique_rows",
 ]
 
 #: Half-width of the band, in tile widths, across which neighbouring tiles' GPs are blended:
@@ -165,6 +166,18 @@ def unique_indices(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     uniq, inverse = np.unique(keys, return_inverse=True)
     tiles = _unkey(uniq, lo, span)
     return tiles.astype(idx.dtype, copy=False), inverse.ravel()
+
+
+def unique_rows(idx: np.ndarray) -> np.ndarray:
+    """``np.unique(idx, axis=0)`` for integer indices ``[M, d]`` (rows sorted lexicographically),
+    through one integer key per row: a flat sort (numpy's ``unique`` of many distinct rows, or of
+    their keys without an inverse, is many times slower)."""
+    if len(idx) == 0:
+        return idx.reshape(0, idx.shape[1] if idx.ndim == 2 else 2)
+    keys, lo, span = _row_keys(idx)
+    keys = np.sort(keys)
+    keys = keys[np.r_[True, keys[1:] != keys[:-1]]]
+    return _unkey(keys, lo, span).astype(idx.dtype, copy=False)
 
 
 def stratified_subsample(

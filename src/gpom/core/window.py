@@ -19,14 +19,13 @@ __all__ = ["Block", "LocalWindow"]
 class Block(NamedTuple):
     """A tile's predictions kept by a :class:`LocalWindow`: its first cell on the window's
     lattice ``[d]``, the latent mean and variance on the cells of its blend region (``[h, w]``,
-    3-D ``[l, h, w]``), the number of the map state's GP they are of (None: a tile without
-    data) and the tile's data version that GP was fitted at (for a tile without data, the
-    version then; :meth:`~gpom.core.map_state.MapState.fit_of`)."""
+    3-D ``[l, h, w]``), whether the tile has a fitted GP (data) and the tile's
+    :meth:`~gpom.core.map_state.MapState.data_version` they are of."""
 
     first: np.ndarray
     mean: np.ndarray
     var: np.ndarray
-    serial: int | None
+    fitted: bool
     version: tuple[int, int, int]
 
 
@@ -133,21 +132,17 @@ class LocalWindow:
                 left += 1
                 continue
             self._blocks[key] = block = self._block(key, tile)
-            budget -= block.serial is not None  # a fitted GP: a tile with data
+            budget -= block.fitted  # a fitted GP: a tile with data
         return left
 
     def _kept(self, key: tuple[int, ...], tile: np.ndarray) -> Block | None:
-        """The block kept for ``tile`` while the map keeps the GP it is of, or while the tile's
-        data are as they were when it was predicted (a GP the map let go, refitted, would
-        predict the same), else None."""
+        """The block kept for ``tile`` while the tile's GP is the one it was predicted from
+        (the same :meth:`~gpom.core.map_state.MapState.data_version`: a GP the map let go,
+        fitted again, predicts the same), else None."""
         old = self._blocks.get(key)
-        if old is None:
-            return None
-        state = self.model.state_
-        if old.version == state.data_version(tile):
+        if old is not None and old.version == self.model.state_.data_version(tile):
             return old
-        fit = state.fit_of(tile)
-        return old if fit is not None and old.serial == fit[0] else None
+        return None
 
     def _block(self, key: tuple[int, ...], tile: np.ndarray) -> Block:
         """The :class:`Block` of ``tile``: the mean and variance on the cells of its blend
@@ -166,6 +161,5 @@ class LocalWindow:
         X = np.column_stack([g.ravel() for g in grids[::-1]])
         m, v = self.model.predict_tile(tile, X)  # one BLAS thread: tile-sized algebra
         self.predicted += 1
-        shape = grids[0].shape
-        serial, version = state.fit_of(tile) or (None, state.data_version(tile))
-        return Block(lo, m.reshape(shape), v.reshape(shape), serial, version)
+        shape, fitted = grids[0].shape, state.cached(tile) is not None
+        return Block(lo, m.reshape(shape), v.reshape(shape), fitted, state.data_version(tile))
