@@ -162,19 +162,20 @@ def test_log_times_sort_by_timestamp_or_fall_back_to_the_scan_index(scans, caplo
     stamped = [
         replace(s, timestamp=t) for s, t in zip(scans[:4], (5.0, 6.0, 5.5, 9.0), strict=True)
     ]
-    t, order, source = log_times(Log(stamped, source="x.log", format="carmen"))
+    with caplog.at_level(logging.WARNING, logger="gpom.replay"):
+        t, order, source = log_times(Log(stamped, source="x.log", format="carmen"))
     assert source == "timestamps" and list(order) == [0, 2, 1, 3]
     np.testing.assert_array_equal(t, [0.0, 0.5, 1.0, 4.0])
     assert "not in time order" in caplog.text
     caplog.clear()
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.WARNING, logger="gpom.replay"):
         t, order, source = log_times(Log(list(scans[:4]), source="y.log", format="g2o"))
     assert source == "scan index" and list(t) == [0, 1, 2, 3]
     assert "y.log: 4 of 4 scans carry no timestamp" in caplog.text
     caplog.clear()
     for times in ((0.0, 0.0, 0.0, 0.0), (1.13486e9, 1.13486e9, 1.13486e9, 1.13487e9)):
         coarse = [replace(s, timestamp=v) for s, v in zip(scans[:4], times, strict=True)]
-        with caplog.at_level(logging.WARNING):
+        with caplog.at_level(logging.WARNING, logger="gpom.replay"):
             t, order, source = log_times(Log(coarse, source="z.log", format="carmen"))
         assert source == "scan index" and list(t) == [0, 1, 2, 3] and list(order) == [0, 1, 2, 3]
         assert "z.log: " in caplog.text and "carry the timestamp of the scan before" in caplog.text
