@@ -208,3 +208,35 @@ def test_a_coarser_free_lattice_keeps_updates_and_merges_exact(scans):
     assert batch.training_.weight.sum() == fine.weight.sum()  # ...carrying every observation
     with pytest.raises(InputError, match="free_merge_resolution"):
         GPOccupancyMap(**dict(FAST, free_merge_resolution=0.07)).fit(scans[:4])
+
+
+def test_repose_refits_only_the_tiles_whose_scans_moved():
+    """A pose graph moved some scans: the map of the same scans at the new poses, the tiles far
+    from them keeping their GPs, and the predictions those of a map refitted everywhere."""
+    from dataclasses import replace
+
+    near, far = room_scans(n_poses=4, seed=1), room_scans(n_poses=2, shift=(30.0, 0.0), seed=2)
+    scans = near + far
+    model = GPOccupancyMap(optimize=False, **FAST).fit(scans)
+    model.grid((-4, -4, 4, 4), 0.25)
+    model.grid((26, -4, 34, 4), 0.25)
+    near_tiles = {t for t in model.state_._gps if t[0] < 8}
+    far_tiles = {t for t in model.state_._gps if t[0] >= 8}
+    assert near_tiles and far_tiles
+    version = {t: model.state_.data_version(np.array(t)) for t in near_tiles | far_tiles}
+    model.repose(scans)  # nothing moved: every GP stays
+    assert set(model.state_._gps) == near_tiles | far_tiles
+    moved = list(scans)
+    moved[-1] = replace(scans[-1], pose=scans[-1].pose + np.array([0.1, -0.05, 0.02]))
+    model.repose(moved)
+    assert set(model.state_._gps) == near_tiles  # the far room's tiles are refitted
+    assert all(model.state_.data_version(np.array(t)) == version[t] for t in near_tiles)
+    assert all(model.state_.data_version(np.array(t)) != version[t] for t in far_tiles)
+    Y = np.vstack([X, X + np.array([30.0, 0.0])])
+    p = model.predict_proba(Y)
+    fresh = _same_fit(GPOccupancyMap(optimize=False, **FAST).fit(moved), model)
+    np.testing.assert_allclose(p, fresh.predict_proba(Y), atol=1e-9)
+    before = _same_fit(GPOccupancyMap(optimize=False, **FAST).fit(scans), model)
+    assert np.max(np.abs(p - before.predict_proba(Y))) > 0.05  # the move is seen
+    with pytest.raises(InputError, match="expected the map's 6 scans"):
+        model.repose(moved[:-1])

@@ -45,7 +45,8 @@ def world():
 
 @pytest.fixture(scope="module")
 def gp_run(world):
-    return explore(world, "gp-variance", start=START, seed=0, budget_m=30.0)
+    # dead reckoning: the scans keep the odometry's poses and covariances (loops: test_slam.py)
+    return explore(world, "gp-variance", start=START, seed=0, budget_m=30.0, loop_closure=False)
 
 
 def _last_fit(n_scans: int, first: int = 4, growth: float = 1.5) -> int:
@@ -337,7 +338,8 @@ def two_rooms(width: float) -> World:
 
 @pytest.mark.parametrize("policy", ["grid-frontier", "grid-mi"])
 def test_a_room_behind_a_narrow_passage_is_explored(policy):
-    run = explore(two_rooms(0.8), policy, start=START, seed=0, budget_m=60.0)
+    # the planner through the passage, on dead reckoning (loops closed change the path drawn)
+    run = explore(two_rooms(0.8), policy, start=START, seed=0, budget_m=60.0, loop_closure=False)
     assert run.collisions == 0
     assert run.true_poses[:, 0].max() > 7.0  # through the passage, well into the far room
     assert run.stop in ("explored", "budget")
@@ -427,7 +429,7 @@ def test_a_speckled_map_server_floor_plan(tmp_path):
             classes[rows[k] : rows[k] + 2, cols[k] : cols[k] + 2] = 1
     path, _ = write_map_server(tmp_path / "specks.yaml", classes, origin, 0.05)
     world = load_world(str(path))
-    run = explore(world, "grid-mi", start=START, seed=0, budget_m=40.0)
+    run = explore(world, "grid-mi", start=START, seed=0, budget_m=40.0, loop_closure=False)
     assert run.collisions == 0 and run.true_poses[:, 0].max() > 6.5
     assert run.stop in ("explored", "unreachable", "budget")
 

@@ -350,6 +350,44 @@ class MapState:
         self._tree = self._view = None
         return self._invalidate(np.concatenate(changed), np.concatenate(added))
 
+    def replace(self, training: TrainingSet) -> np.ndarray:
+        """Make ``training`` the map's points (merged as :meth:`add` merges them), as after a pose
+        graph moved some of the scans: the state stays the same state (its data versions go
+        on), and only the tiles whose data region holds a point that is not as it was (moved,
+        gone, new, or merged with other weights) are dropped and given new versions, whatever
+        the ``tolerance``; the others keep their GPs. Returns those tiles ``[K, d]``."""
+        fresh = MapState.build(
+            training,
+            tiling=self.tiling,
+            margin=self.margin,
+            merge_resolution=self.merge_resolution,
+            anchor=self.anchor,
+            seed=self.seed,
+            cache=0,
+        )
+        old, new = self.training, fresh.training
+        new_keys = fresh.keys
+        # each new point's twin among the old (same identity), and whether it is the same point
+        same = np.zeros(len(new_keys), dtype=bool)
+        twin = np.zeros(len(new_keys), dtype=np.int64)
+        if self.n:
+            pos = np.minimum(np.searchsorted(self.sorted_keys, new_keys), self.n - 1)
+            found = self.sorted_keys[pos] == new_keys
+            twin = self._sorted[pos]
+            same = found & (old.y[twin] == new.y)
+            same &= np.all(np.isclose(old.mean[twin], new.mean, rtol=0.0, atol=1e-9), axis=1)
+            same &= np.isclose(old.weight[twin], new.weight, rtol=1e-12, atol=0.0)
+            same &= np.all(np.isclose(old.cov[twin], new.cov, rtol=1e-9, atol=1e-15), axis=(1, 2))
+        kept = np.zeros(self.n, dtype=bool)
+        kept[twin[same]] = True
+        changed = np.concatenate([old.mean[~kept], new.mean[~same]])
+        for name in ("n", "_mean", "_cov", "_y", "_scan", "_weight", "_key", "_e", "_priority"):
+            setattr(self, name, getattr(fresh, name))
+        self._sorted, self._sorted_keys = fresh._sorted, fresh.sorted_keys
+        self._buckets, self.counts = fresh._buckets, dict(fresh.counts)
+        self._tree = self._view = None
+        return self._invalidate(changed)
+
     def _fold(self, rows: np.ndarray, new: TrainingSet) -> None:
         """Fold ``new``'s points into the points at ``rows`` (the batch merge's arithmetic)."""
         w1, w2 = self._weight[rows], new.weight

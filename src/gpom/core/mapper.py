@@ -405,6 +405,30 @@ class GPOccupancyMap:
         self.updates_["merged_scans"] += other.n_scans_
         return self
 
+    def repose(self, scans: Sequence[Scan], progress: Progress | None = None) -> GPOccupancyMap:
+        """The map of the same scans with new poses or pose covariances (a pose graph closed a
+        loop and moved them): ``scans`` are the map's scans, in their order. Their training
+        points are made again; the tiles whose data are as they were keep their GPs, the others
+        are refitted when next queried; the hyperparameters and the PLSC stay as fitted."""
+        self._check_fitted()
+        scans = list(scans)
+        if len(scans) != self.n_scans_ or self.updates_.get("merged_scans", 0):
+            raise InputError(
+                f"repose: expected the map's {self.n_scans_} scans, got {len(scans)}"
+                + (" (a merged map cannot be reposed)" if self.updates_.get("merged_scans") else "")
+            )
+        (training,) = training_point_sets(
+            scans,
+            np.zeros(len(scans), dtype=np.int64),
+            progress=progress,
+            check_spread=False,
+            **self._point_settings(),
+        )
+        dirty = self.state_.replace(training)
+        self.updates_["reposed"] = self.updates_.get("reposed", 0) + 1
+        log.debug("map reposed: %d tiles to refit", len(dirty))
+        return self
+
     def refresh(self) -> GPOccupancyMap:
         """Relearn the hyperparameters on the map's current fit regions, starting from the
         current ones (no restarts), and the PLSC on those regions' leave-one-out predictions;

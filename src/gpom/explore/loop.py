@@ -67,7 +67,7 @@ import numpy as np
 from scipy import ndimage
 
 from gpom.baselines.log_odds import OccupancyGridMap
-from gpom.core.geometry import wrap_angle
+from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.core.scan import Scan, SensorModel
 from gpom.core.window import LocalWindow
 from gpom.errors import InputError
@@ -75,7 +75,8 @@ from gpom.explore.frontiers import frontiers
 from gpom.explore.gain import variance_floor
 from gpom.explore.planning import NextBestView, next_best_view
 from gpom.explore.raster import MapRaster, as_raster
-from gpom.poses import chain_conditional_covariances
+from gpom.explore.slam import ScanGraph
+from gpom.poses import chain_conditional_covariances, first_visit_anchors
 from gpom.sim.laser import simulate_scans
 from gpom.sim.worlds import World
 
@@ -100,6 +101,16 @@ __all__ = [
 #: The log-odds grid's free / occupied thresholds: a cell a beam passed once (p = 0.40) is free,
 #: a cell hit once (p = 0.70) occupied (``docs/explore.md``).
 GRID_THRESHOLDS = (0.45, 0.55)
+
+#: With ``loop_closure``, a loop is looked for every this many scans (each look matches the new
+#: scan to its nearest candidate): a revisited corridor closes a loop every few metres, not at
+#: every step.
+LOOP_EVERY = 5
+
+#: A loop moves a scan in the map when its solved pose differs from the one the map has by more
+#: than this [m, rad], or its told covariance's standard deviations by more (what moves its
+#: points by less than about a centimetre at the laser's range is left as it was).
+REPOSE_TOLERANCE = (0.01, 0.002)
 
 
 @dataclass(frozen=True)
@@ -199,6 +210,15 @@ class ExploreConfig:
         learnt again, :meth:`~gpom.core.mapper.GPOccupancyMap.fit`) once their number reaches this
         many times the number of its last fit (:func:`grow_map`; None: never, the first fit's
         are kept); the scores map the scans the same way.
+    loop_closure : keep a pose graph of the odometry and of the loops closed by matching each
+        new scan to the earlier scans near it (:class:`~gpom.explore.slam.ScanGraph`): when a
+        loop closes, the graph is solved, the robot's pose estimate and the scans' poses and
+        covariances follow it, and the map follows them (the GP map by
+        :meth:`~gpom.core.mapper.GPOccupancyMap.repose`: only the tiles whose data moved are
+        refitted; the grid made again). False: the map stays in the odometry frame.
+    loop_radius, loop_gap : a loop candidate lies within ``loop_radius`` metres of the new
+        scan (plus three standard deviations of their relative position) and at least
+        ``loop_gap`` scans back (:class:`~gpom.explore.slam.ScanGraph`).
     warm_tiles : while a new fit's decision map is made ready, this many of its tiles with data
         a scan (:meth:`gpom.core.window.LocalWindow.prepare`), the previous map (updated with every
         scan) serves the decisions, as a robot would keep planning on the old map while a new
@@ -239,6 +259,9 @@ class ExploreConfig:
     refit_share: float = 0.5
     refit_growth: float | None = 1.5
     warm_tiles: int | None = 8
+    loop_closure: bool = True
+    loop_radius: float = 2.0
+    loop_gap: int = 20
 
     def sensor(self) -> SensorModel:
         return SensorModel(range_std=self.range_std, max_range=self.max_range, name="sim")
@@ -309,6 +332,12 @@ class ExploreRun:
     excluded : ``[K, 2]`` the goals excluded at the end (given up, or reached).
     recoveries : times no frontier was reachable and the cells that blocked steps and the
         goals given up were forgotten, to try again.
+    loops : the loops closed (``loop_closure``): per loop, the scan (``scan``) matched to an
+        earlier one (``to``), the match's ``inliers`` and ``rmse`` [m], and how far the solved
+        graph moved the new scan's pose (``correction`` [m]) and the scans' at most
+        (``largest`` [m]).
+    graph : the pose graph (:class:`~gpom.explore.slam.ScanGraph`; None without
+        ``loop_closure``): its odometry increments, loop edges and final estimates.
     model : the final map (``GPOccupancyMap`` or :class:`IncrementalGrid`).
     """
 
@@ -331,6 +360,8 @@ class ExploreRun:
     model: object = None
     excluded: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     recoveries: int = 0
+    loops: list[dict] = field(default_factory=list)
+    graph: ScanGraph | None = None
 
     @property
     def distance(self) -> float:
@@ -352,6 +383,7 @@ class ExploreRun:
             "stop": self.stop,
             "excluded_goals": len(self.excluded),
             "recoveries": int(self.recoveries),
+            "loops": len(self.loops),
             "seconds": round(float(self.seconds[-1]) if len(self.seconds) else 0.0, 3),
             "decision_seconds_median": round(float(np.median(ds)), 4),
             "decision_seconds_max": round(float(np.max(ds)), 4),
@@ -741,6 +773,12 @@ def explore(
     serving = None  # while a new fit's window warms: the previous map, serving decisions
     warming = None  # ... and the new map's window, made ready warm_tiles a scan
     turns = 0  # ... and the scans its warm-up may still take
+    graph = (
+        ScanGraph(pose0, radius=cfg.loop_radius, min_gap=cfg.loop_gap) if cfg.loop_closure else None
+    )
+    own_hits: list[np.ndarray] = []  # each scan's hits in its own frame (loop matching)
+    loops: list[dict] = []
+    last_look = -LOOP_EVERY
 
     def fitted_on(n: int) -> None:
         nonlocal fitted_at
@@ -799,6 +837,13 @@ def explore(
         marginal_covs.append(odom_cov.copy())
         if cfg.pose_covariance == "marginal" or not odom_poses:
             return odom_cov.copy()
+        if graph is not None and graph.loops_:  # the graph's, loops included
+            seen = np.asarray(odom_poses, dtype=float)
+            d = np.hypot(*(seen[:, :2] - odom_pose[:2]).T)
+            near = np.flatnonzero(d <= float(cfg.anchor_radius))
+            if near.size == 0:
+                return np.zeros((3, 3))
+            return graph.relative_covariance(int(near[0]), len(graph) - 1)
         seen = np.asarray(odom_poses, dtype=float)
         near = np.flatnonzero(
             np.hypot(*(seen[:, :2] - odom_pose[:2]).T) <= float(cfg.anchor_radius)
@@ -810,7 +855,83 @@ def explore(
         covs = np.stack([marginal_covs[a], odom_cov])
         return chain_conditional_covariances(pair, covs, np.array([0, 0]))[1]
 
+    def odometry_vertex() -> None:
+        """The new scan's vertex in the pose graph: the commanded increment since the last
+        scan, with the motion model's covariance (module docstring)."""
+        if graph is None or not odom_poses:
+            return
+        u = compose(inverse(odom_poses[-1]), odom_pose)
+        d = float(np.hypot(u[0], u[1]))
+        if d > 0.0:
+            q = np.diag([trans_std**2 * d, trans_std**2 * d, rot_std**2 * d])
+        else:
+            q = np.diag([0.0, 0.0, (0.1 * rot_std) ** 2])
+        graph.add_odometry(u, q)
+
+    def close_loop() -> None:
+        """Look for a loop at the newest scan; when one is kept, the poses, the scans and the
+        map follow the solved graph (``loop_closure``)."""
+        nonlocal odom_pose, odom_cov, model, early, track, last_look
+        k = len(scans) - 1
+        if graph is None or k - last_look < LOOP_EVERY:
+            return
+        candidates = graph.loop_candidates(k)
+        if candidates.size == 0:
+            return
+        last_look = k
+        j = int(candidates[0])
+        match, kept, _ = graph.try_loop(k, j, own_hits)
+        if not kept:
+            return
+        before = graph.poses_.copy()
+        after = graph.add_loop(j, k, match)
+        moved = np.hypot(*(after[:, :2] - before[:, :2]).T)
+        loops.append(
+            dict(
+                scan=k,
+                to=j,
+                inliers=round(float(match.inliers), 3),
+                rmse=round(float(match.rmse), 4),
+                correction=round(float(moved[-1]), 4),
+                largest=round(float(moved.max()), 4),
+                metres=round(driven, 2),
+            )
+        )
+        odom_pose = after[-1].copy()
+        odom_poses[:] = [p.copy() for p in after]
+        odom_cov = graph.covs_[-1].copy()
+        marginal_covs[:] = [c.copy() for c in graph.covs_]
+        if cfg.pose_covariance == "marginal":
+            told = graph.covs_
+        else:
+            told = graph.conditional_covariances(first_visit_anchors(after, cfg.anchor_radius))
+        tol_xy, tol_th = REPOSE_TOLERANCE
+        changed = False
+        for i, scan in enumerate(scans):
+            dp = np.abs(after[i] - scan.pose)
+            dp[2] = abs(float(wrap_angle(after[i, 2] - scan.pose[2])))
+            old_sd = np.sqrt(np.clip(np.diag(scan.pose_cov), 0.0, None))
+            new_sd = np.sqrt(np.clip(np.diag(told[i]), 0.0, None))
+            dsd = np.abs(new_sd - old_sd)
+            if max(dp[0], dp[1], dsd[0], dsd[1]) > tol_xy or max(dp[2], dsd[2]) > tol_th:
+                scans[i] = replace(scan, pose=after[i].copy(), pose_cov=told[i].copy())
+                changed = True
+        track = [after[:1, :2].copy()] + [
+            _along(after[i - 1, :2], after[i, :2], res) for i in range(1, len(after))
+        ]
+        if not changed:
+            return
+        if pol.map_kind == "grid":
+            model = IncrementalGrid(bounds, res).update(scans)
+        elif fitted_at:
+            model.repose(scans)
+            if serving is not None:
+                serving.repose(scans)
+        else:
+            early = IncrementalGrid(bounds, res).update(scans)
+
     def take_scan() -> Scan:
+        odometry_vertex()
         scan = simulate_scans(
             world,
             true_pose[None],
@@ -831,12 +952,14 @@ def explore(
         scans.append(scan)
         true_poses.append(true_pose.copy())
         odom_poses.append(odom_pose.copy())
+        own_hits.append(_hits_robot_frame(scan))
         metres.append(driven)
         ts = time.perf_counter()
         if fitted_at:
             grow_scan(scan)
         elif len(scans) >= cfg.n_initial:
             fit_first()
+        close_loop()
         upd_s.append(time.perf_counter() - ts)
         seconds.append(time.perf_counter() - t0)
         return scan
@@ -862,6 +985,8 @@ def explore(
             model=model,
             excluded=np.array(reached + failed, dtype=float).reshape(-1, 2),
             recoveries=recoveries,
+            loops=list(loops),
+            graph=graph,
         )
 
     # the first scans, turning on the spot
@@ -1141,6 +1266,9 @@ def explore(
             if backing:
                 blocked += 1
                 reason = "blocked"
+                break
+            if loops and loops[-1]["scan"] == len(scans) - 1:
+                reason = "loop"  # the pose estimate moved: plan again from where it is now
                 break
         if reason in ("budget", "max-steps"):
             stop = reason
