@@ -1,6 +1,7 @@
 """``gpom explore`` on a tiny map_server floor plan: files, JSON, no collisions."""
 
 import csv
+import importlib.util
 import json
 
 import numpy as np
@@ -60,6 +61,11 @@ def test_explore_cli_writes_its_outputs(tmp_path, capsys):
         rows = list(csv.DictReader(fh))
     assert len(rows) == doc["summary"]["scans"]
     assert float(rows[0]["true_x"]) == 1.5
+    # the estimate (odom_*) and the odometry alone (dead_*) start together
+    assert float(rows[0]["dead_x"]) == float(rows[0]["odom_x"]) == 1.5
+    assert isinstance(doc["loops"], list) and doc["config"]["loop_closure"] is True
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert "loops.png" in doc["files"]
     files = doc["files"]
     if "animation.gif" in files:
         assert (out / "animation.gif").stat().st_size > 0

@@ -145,6 +145,13 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "or the whole dead-reckoned one (marginal) (default %(default)s)",
     )
     p.add_argument(
+        "--loop-closure",
+        default="on" if d.loop_closure else "off",
+        choices=("on", "off"),
+        help="keep a pose graph and close loops by matching scans; the map follows the graph "
+        "(off: the map stays in the odometry frame) (default %(default)s)",
+    )
+    p.add_argument(
         "--score-every",
         type=float,
         default=4.0,
@@ -167,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
         **{name: getattr(args, name) for _, name, *_ in CONFIG_FLAGS},
         odometry_noise=(float(trans_rot[0]), float(trans_rot[1])),
         pose_covariance=args.pose_covariance,
+        loop_closure=args.loop_closure == "on",
     )
     out = Path(args.out or "gpom-explore")
     bars: dict = {}

@@ -1,7 +1,8 @@
 """An exploration run's files: :func:`run_explore` runs the closed loop
 (:func:`~gpom.explore.loop.explore`), scores it with both maps
 (:func:`~gpom.explore.metrics.score_run`) and writes, in its folder, ``explore.json``,
-``trajectory.csv``, ``snapshots/decision_<k>.png`` and ``animation.gif`` (figures need
+``trajectory.csv``, ``loops.png`` (with loop closure), ``snapshots/decision_<k>.png`` and
+``animation.gif`` (figures need
 matplotlib, the animation pillow; without them they are skipped and ``explore.json`` says so).
 ``gpom explore`` (:mod:`gpom.cli.explore`) is this call from the command line.
 """
@@ -25,9 +26,17 @@ from gpom.explore.loop import (
     load_world,
 )
 from gpom.explore.metrics import score_run
+from gpom.poses import dead_reckoning
 from gpom.utils.files import write_text
 
-__all__ = ["Frame", "run_explore", "save_explore_animation", "save_snapshot"]
+__all__ = [
+    "Frame",
+    "dead_reckoned",
+    "run_explore",
+    "save_explore_animation",
+    "save_loops_figure",
+    "save_snapshot",
+]
 
 
 @dataclass
@@ -136,16 +145,61 @@ def save_explore_animation(path: Path, frames: list[Frame], world_extent, vmax_u
     return path
 
 
+def dead_reckoned(run: ExploreRun) -> np.ndarray:
+    """The run's poses ``[N, 3]`` by its odometry alone (its pose graph's increments composed;
+    without loop closure, the poses the robot had)."""
+    if run.graph is None or len(run.graph) < 2:
+        return run.odom_poses.copy()
+    poses, _ = dead_reckoning(np.array(run.graph.increments_), start=run.graph.start)
+    return poses
+
+
 def _csv(run: ExploreRun) -> str:
     head = "scan,metres,seconds,true_x,true_y,true_theta,odom_x,odom_y,odom_theta,update_seconds"
-    rows = [head]
+    rows = [head + ",dead_x,dead_y,dead_theta"]
+    dead = dead_reckoned(run)
     for i in range(len(run.scans)):
-        t, o = run.true_poses[i], run.odom_poses[i]
+        t, o, r = run.true_poses[i], run.odom_poses[i], dead[i]
         rows.append(
             f"{i},{run.metres[i]:.4f},{run.seconds[i]:.4f},{t[0]:.4f},{t[1]:.4f},{t[2]:.5f},"
-            f"{o[0]:.4f},{o[1]:.4f},{o[2]:.5f},{run.update_seconds[i]:.5f}"
+            f"{o[0]:.4f},{o[1]:.4f},{o[2]:.5f},{run.update_seconds[i]:.5f},"
+            f"{r[0]:.4f},{r[1]:.4f},{r[2]:.5f}"
         )
     return "\n".join(rows) + "\n"
+
+
+def save_loops_figure(path: Path, run: ExploreRun, world) -> Path:
+    """The pose graph's corrections: the true path, the odometry's alone and the estimate after
+    the loops closed (the poses the map was made with), each loop's edge between its two
+    scans' estimated positions, on the world's obstacles."""
+    from gpom.plotting import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    (x0, y0, x1, y1) = world.extent
+    ax.imshow(world.occupied, origin="lower", extent=(x0, x1, y0, y1), cmap="gray_r", alpha=0.5)
+    dead, est, true = dead_reckoned(run), run.odom_poses, run.true_poses
+    ax.plot(true[:, 0], true[:, 1], color="k", lw=1.0, label="true path")
+    ax.plot(dead[:, 0], dead[:, 1], color="tab:red", lw=0.9, label="odometry alone")
+    ax.plot(est[:, 0], est[:, 1], color="tab:blue", lw=0.9, label="estimate (pose graph)")
+    for k, loop in enumerate(run.loops):
+        a, b = est[loop["to"], :2], est[loop["scan"], :2]
+        ax.plot(
+            [a[0], b[0]], [a[1], b[1]], color="tab:green", lw=0.8, label="loop" if k == 0 else None
+        )
+    err = [float(np.max(np.hypot(*(p[:, :2] - true[:, :2]).T))) for p in (dead, est)]
+    ax.set_title(
+        f"{len(run.loops)} loops closed; largest error {err[0]:.2f} m by odometry alone, "
+        f"{err[1]:.2f} m estimated",
+        fontsize=9,
+    )
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=8)
+    save_figure(fig, Path(path))
+    plt.close(fig)
+    return Path(path)
 
 
 def _have(module: str) -> bool:
@@ -202,11 +256,15 @@ def run_explore(
         "config": config_record(cfg),
         "summary": run.summary(),
         "collision_points": run.collision_points.tolist(),
+        "loops": run.loops,
         "decisions": [d.record() for d in run.decisions],
         "scores": {k: v.record() for k, v in scores.items()},
         "files": ["explore.json", "trajectory.csv"],
     }
     write_text(out / "trajectory.csv", _csv(run))
+    if want_figs and run.graph is not None:
+        save_loops_figure(out / "loops.png", run, world)
+        doc["files"].append("loops.png")
     if want_figs and frames:
         vmax = float(max(np.nanmax(f.uncertainty) for f in frames)) or 1.0
         snaps = out / "snapshots"
