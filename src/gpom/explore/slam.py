@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.errors import InputError
 from gpom.io.log import Edge, PoseGraph
-from gpom.poses import conditional_covariances, optimize_pose_graph
+from gpom.poses import compose_jacobians, conditional_covariances, optimize_pose_graph
 
 __all__ = ["CHI2_3_999", "Match", "ScanGraph", "match_scan", "to_frame"]
 
@@ -214,6 +214,8 @@ class ScanGraph:
     poses_ : ``[V, 3]`` the current estimate of every scan's pose.
     covs_ : ``[V, 3, 3]`` their marginal covariances (world frame; given the first pose).
     loops_ : the loop edges added, as :class:`~gpom.io.log.Edge`.
+    increments_, increment_covs_ : each odometry edge's increment ``[3]`` and its covariance
+        ``[3, 3]`` (the frame of the pose before), in scan order.
     """
 
     start: np.ndarray
@@ -245,9 +247,7 @@ class ScanGraph:
         q = np.asarray(covariance, dtype=float).reshape(3, 3)
         last, cov = self.poses_[-1], self.covs_[-1]
         pose = compose(last, u)
-        c, s = np.cos(last[2]), np.sin(last[2])
-        ja = np.array([[1.0, 0.0, -(pose[1] - last[1])], [0.0, 1.0, pose[0] - last[0]], [0, 0, 1]])
-        jb = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        ja, jb = compose_jacobians(last, u)
         self.increments_.append(u)
         self.increment_covs_.append(q)
         self.poses_ = np.vstack([self.poses_, pose])
