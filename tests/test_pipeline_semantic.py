@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import replace
 
@@ -155,11 +156,15 @@ def test_semantic_outputs_of_labelled_pcd_scans(tmp_path):
         label = np.where((world[:, 2] < 0.05) | (world[:, 2] > 2.45), 1, 2)
         write_labelled_pcd(folder / f"room_{k}.pcd", s.pose, world, label)
     out = tmp_path / "map"
-    config = config_for(folder, out, resolution=0.25, outputs=["npz", "ply", "figures"])
+    rerun = importlib.util.find_spec("rerun") is not None
+    outputs = ["npz", "ply", "figures"] + (["rerun"] if rerun else [])
+    config = config_for(folder, out, resolution=0.25, outputs=outputs)
     config.model.tile_size = 2.0
     result = map_log(config)
     names = [p.name for p in result.files["semantic"]]
-    assert names == ["semantic.npz", "semantic.png", "semantic.ply"]
+    assert names == ["semantic.npz", "semantic.png", "semantic.ply"] + (
+        ["semantic.rrd"] if rerun else []
+    )
     grid = load_npz(out / "map.npz")
     sem = load_semantic_npz(out / "semantic.npz")
     assert grid.dim == 3 and sem.label.shape == grid.shape

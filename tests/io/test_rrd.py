@@ -91,3 +91,45 @@ def test_colour_ramp_ends_and_clips():
         [[68, 1, 84], [253, 231, 37], [253, 231, 37], [68, 1, 84]],
     )
     assert colour_ramp(np.zeros((2, 3))).shape == (2, 3, 3)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_semantic_recording_has_a_layer_per_class(tmp_path, dim):
+    from gpom.io.rrd import write_semantic_recording
+    from gpom.io.semantic import SemanticRaster
+
+    shape = (4, 5) if dim == 2 else (2, 4, 5)
+    rng = np.random.default_rng(2)
+    label = rng.integers(0, 4, size=shape).astype(np.uint8)  # free, two classes, unsure
+    proba = rng.dirichlet(np.ones(3), size=shape).astype(np.float32)
+    proba = np.moveaxis(proba, -1, 0)
+    raster = SemanticRaster(
+        label=label,
+        proba=proba,
+        variance=np.zeros_like(proba),
+        class_ids=np.array([7, 9]),
+        class_names=("wall", "door frame"),
+        colors=np.array([[200, 10, 10], [10, 10, 200]], dtype=np.uint8),
+        origin=np.arange(1.0, 1.0 + dim),
+        resolution=0.5,
+        thresholds=(0.3, 0.7),
+    )
+    path = write_semantic_recording(tmp_path / "semantic.rrd", raster, title="run")
+    data = _read(path)
+    for k, layer in enumerate(("7_wall", "9_door_frame")):
+        batches = data[f"/world/semantic/{layer}"]
+        centres = _values(batches, "Boxes3D:centers").reshape(-1, 3)
+        idx = np.argwhere(label == k + 1)[:, ::-1]
+        want = raster.origin + (idx + 0.5) * raster.resolution
+        if dim == 2:
+            want = np.column_stack([want, np.zeros(len(want))])
+        assert len(centres) == (label == k + 1).sum() > 0
+        np.testing.assert_allclose(np.sort(centres, axis=0), np.sort(want, axis=0), atol=1e-6)
+        r, g, b = (int(v) for v in raster.colors[k])
+        assert set(_values(batches, "Boxes3D:colors")) == {(r << 24) | (g << 16) | (b << 8) | 255}
+        by_p = _values(data[f"/world/semantic_probability/{layer}"], "Boxes3D:colors")
+        rgb = colour_ramp(proba[k + 1][label == k + 1]).astype(np.uint32)
+        np.testing.assert_array_equal(
+            np.sort(by_p), np.sort((rgb[:, 0] << 24) | (rgb[:, 1] << 16) | (rgb[:, 2] << 8) | 255)
+        )
+    assert ("/map/semantic" in data) == ("/map/p_7" in data) == (dim == 2)

@@ -15,12 +15,21 @@
 * ``gpom replay``'s snapshots: ``map/growth``, the map's probability as it grew, and
   ``world/robot``, where the robot was, on the ``log_time`` timeline.
 
+A semantic map goes into ``semantic.rrd`` (:func:`write_semantic_recording`), a recording of the
+same id, so that ``rerun map.rrd semantic.rrd`` shows both as one scene: a layer per class,
+``world/semantic/<id>_<name>`` (the name's characters other than letters, digits, ``-``, ``.``
+as ``_``), its cells or voxels as boxes in the class's colour (toggle each
+in the viewer), and ``world/semantic_probability/<id>_<name>`` the same boxes coloured by the
+class's probability; a 2-D map's ``map/semantic`` (the label raster in the classes' colours) and
+``map/p_<id>`` (each class's probability) as images.
+
 Colours: probability and variance through a fixed viridis-like ramp, variance from 0 to the
 largest in the map. The file is written whole, then moved into place.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,7 +43,7 @@ from gpom.utils.files import atomic_path
 if TYPE_CHECKING:
     from gpom.core.grid import Frame
 
-__all__ = ["MAX_ELLIPSOIDS", "colour_ramp", "write_recording"]
+__all__ = ["MAX_ELLIPSOIDS", "colour_ramp", "write_recording", "write_semantic_recording"]
 
 #: The most pose-uncertainty ellipsoids a recording holds (every k-th pose beyond that).
 MAX_ELLIPSOIDS = 500
@@ -168,6 +177,49 @@ def write_recording(
             if trajectory is not None and 0 < frame.scans <= len(trajectory):
                 where = _xyz(np.asarray(trajectory)[frame.scans - 1 : frame.scans])
                 rec.log("world/robot", rr.Points3D(where, radii=4 * grid.resolution))
+        rec.flush()
+        rec.disconnect()
+    return path
+
+
+def write_semantic_recording(path: str | Path, raster, *, title: str | None = None) -> Path:
+    """Write a semantic map (:class:`gpom.io.semantic.SemanticRaster`; a block map's as its
+    dense raster) as a Rerun recording at ``path``, a layer per class (see the module notes).
+    ``title`` is the recording's id: give the one of the map's ``map.rrd`` (its ``title``) and
+    the viewer shows both files as one scene."""
+    rr = _import_rerun()
+    path = Path(path)
+    to_dense = getattr(raster, "to_dense", None)
+    raster = to_dense() if to_dense is not None else raster
+    dim = len(raster.shape)
+    half = np.full(3, 0.5 * raster.resolution)
+    if dim == 2:
+        half[2] = 0.05 * raster.resolution
+    centres, codes, proba = raster.labelled_voxels()
+    centres = _xyz(centres) if len(centres) else np.zeros((0, 3))
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream("gpom", recording_id=title or "map")
+        rec.save(str(tmp))
+        for k, (cid, name) in enumerate(zip(raster.class_ids, raster.class_names, strict=True)):
+            rows = np.flatnonzero(codes == k + 1)
+            layer = f"{int(cid)}_" + re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name))
+            boxes = dict(
+                centers=centres[rows],
+                half_sizes=np.tile(half, (len(rows), 1)),
+                fill_mode=rr.components.FillMode.Solid,
+            )
+            colour = np.tile(np.asarray(raster.colors[k], dtype=np.uint8), (len(rows), 1))
+            rec.log(f"world/semantic/{layer}", rr.Boxes3D(colors=colour, **boxes), static=True)
+            rec.log(
+                f"world/semantic_probability/{layer}",
+                rr.Boxes3D(colors=colour_ramp(proba[k + 1, rows]), **boxes),
+                static=True,
+            )
+        if dim == 2:
+            rec.log("map/semantic", rr.Image(raster.rgb()[::-1]), static=True)
+            for k, cid in enumerate(raster.class_ids):
+                image = colour_ramp(raster.proba[k + 1])[::-1]
+                rec.log(f"map/p_{int(cid)}", rr.Image(image), static=True)
         rec.flush()
         rec.disconnect()
     return path

@@ -568,11 +568,16 @@ def write_semantic_outputs(
     title: str | None = None,
 ) -> list[Path]:
     """Write the semantic files into ``out``: ``semantic.npz`` always, ``semantic.png`` with
-    ``figures`` in ``outputs``, ``semantic.ply`` for a 3-D map with ``ply``; returns them."""
+    ``figures`` in ``outputs``, ``semantic.ply`` for a 3-D map with ``ply``, ``semantic.rrd``
+    with ``rerun`` (a recording of id ``title``, as ``map.rrd``'s); returns them."""
     out = Path(out)
     files = [save_semantic_npz(out / "semantic.npz", raster)]
     if "figures" in outputs:
         files.append(save_semantic_figure(out / "semantic.png", raster, trajectory, title))
     if len(raster.shape) == 3 and "ply" in outputs:
         files.append(write_semantic_ply(out / "semantic.ply", raster))
+    if "rerun" in outputs:
+        from gpom.io.rrd import write_semantic_recording
+
+        files.append(write_semantic_recording(out / "semantic.rrd", raster, title=title))
     return files
