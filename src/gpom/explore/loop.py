@@ -102,6 +102,10 @@ __all__ = [
 #: a cell hit once (p = 0.70) occupied (``docs/explore.md``).
 GRID_THRESHOLDS = (0.45, 0.55)
 
+#: Metres of the budget below which it is spent (a step is at least this long: shorter, it is
+#: not taken).
+BUDGET_TOLERANCE = 1e-6
+
 #: With ``loop_closure``, a loop is looked for every this many scans (each look matches the new
 #: scan to its nearest candidate): a revisited corridor closes a loop every few metres, not at
 #: every step.
@@ -1155,7 +1159,9 @@ def explore(
         k_steps = 0
         reason = None
         while waypoints and k_steps < cfg.replan_every:
-            if driven >= cfg.budget_m - 1e-9:
+            # the budget is spent to a micrometre: a step shorter than that is no step (and
+            # would be tried again and again)
+            if driven >= cfg.budget_m - BUDGET_TOLERANCE:
                 reason = "budget"
                 break
             if steps >= max_steps:
@@ -1186,8 +1192,10 @@ def explore(
                     break
             delta = target - here
             d = float(np.hypot(*delta))
-            if d < 1e-6:
-                if not waypoints:
+            if d < BUDGET_TOLERANCE:
+                # the next waypoint is here (popped: go on), or what is left of the budget
+                # is no step
+                if not waypoints or cfg.budget_m - driven < 2.0 * BUDGET_TOLERANCE:
                     break
                 continue
             heading = float(np.arctan2(delta[1], delta[0]))
@@ -1273,7 +1281,7 @@ def explore(
         if reason in ("budget", "max-steps"):
             stop = reason
             break
-        if driven >= cfg.budget_m - 1e-9:
+        if driven >= cfg.budget_m - BUDGET_TOLERANCE:
             stop = "budget"
             break
         # reached, or no step towards it possible (not for a blocked step: what blocked it is
