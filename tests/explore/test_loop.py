@@ -448,3 +448,13 @@ def test_load_world_sizes_and_a_start_clear_of_clutter():
     m.occupied[40:42, 58:62] = False  # a closet 0.1 m x 0.2 m in the block, at the middle
     start = start_pose(m)
     assert not collides(m, start[None, :2], 0.4)[0]
+
+
+def test_a_budget_left_under_a_micrometre_ends_the_run():
+    """Steps of 0.5 m down a hall and a budget 0.5 micrometres over six of them: the remainder
+    is no step, and the run ends at the budget (it used to try that step forever)."""
+    hall = World.empty((0.0, 0.0, 16.0, 3.0), 0.05, name="hall")
+    for r in [(0, 0, 16, 0.2), (0, 2.8, 16, 3), (0, 0, 0.2, 3), (15.8, 0, 16, 3)]:
+        hall.fill_rectangle(*r)
+    run = explore(hall, "grid-frontier", start=np.array([1.0, 1.5, 0.0]), budget_m=3.0000005)
+    assert run.stop == "budget" and abs(run.distance - 3.0) < 1e-9
