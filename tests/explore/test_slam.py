@@ -1,11 +1,14 @@
 """The explorer's SLAM: scan matching, the pose graph, loops closed in the closed loop."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from gpom.core.geometry import compose, inverse
 from gpom.core.scan import SensorModel
 from gpom.explore.loop import _hits_robot_frame, explore
+from gpom.explore.metrics import score_run
 from gpom.explore.slam import ScanGraph, match_scan, to_frame
 from gpom.poses import dead_reckoning
 from gpom.sim.floorplans import floor_plan
@@ -139,3 +142,17 @@ def test_loops_close_while_exploring_and_the_pose_error_falls():
         true = compose(inverse(slam.true_poses[i]), slam.true_poses[j])
         assert np.hypot(*(est[:2] - true[:2])) < 0.15
     assert slam.summary()["loops"] == len(slam.loops)
+    # the map follows: the grid of the scans at the graph's poses is right about more of the
+    # world than the grid of the same scans at their poses by odometry alone
+    covs = [s.pose_cov for s in slam.scans]
+    alone = replace(
+        slam,
+        scans=[replace(s, pose=p) for s, p in zip(slam.scans, reckoned, strict=True)],
+        odom_poses=reckoned,
+    )
+    assert all(np.array_equal(a.pose_cov, c) for a, c in zip(alone.scans, covs, strict=True))
+    right = [
+        score_run(r, plan, maps=("grid",), every_m=1000.0)["grid"].correct[-1]
+        for r in (slam, alone)
+    ]
+    assert right[0] > right[1] + 0.01
