@@ -40,8 +40,10 @@ covariance given the first scan of its place (``pose_covariance="relative"``: th
 covariance, :func:`odometry_covariance`, conditioned on the pose of the first scan within
 ``anchor_radius``; the robot knows its odometry's noise, so the GP spreads each scan's points
 by how far its pose may have drifted since it was first there, as ``gpom map`` does by
-default); the map is built in the odometry frame, as a robot without SLAM builds it; the scores
-compare it with the truth in the world frame).
+default). With ``loop_closure`` (the default) the robot keeps a pose graph and closes loops by
+matching scans (:mod:`gpom.explore.slam`); its pose estimate, its scans and its map follow the
+solved graph. Without, the map is built in the odometry frame, as a robot without SLAM builds
+it. The scores compare it with the truth in the world frame.
 
 **Collisions.** A true pose *collides* when the robot's disc (``robot_radius``) overlaps a
 truth-occupied cell of the world raster; every true pose along a step (every 2 cm) is checked and
@@ -321,10 +323,13 @@ class ExploreRun:
     ----------
     world : the world's name; ``bounds`` its extent ``(x0, y0, x1, y1)``.
     policy, config, seed : what drove it.
-    true_poses, odom_poses : ``[N, 3]``, the pose of every scan (true, and as odometry told it).
+    true_poses, odom_poses : ``[N, 3]``, the pose of every scan: true, and the robot's estimate
+        at the end of the run (the odometry, moved by the loops closed; without
+        ``loop_closure`` the odometry itself).
     metres : ``[N]`` metres driven (true) when each scan was taken; ``seconds`` ``[N]`` wall
         seconds since the start; ``update_seconds`` ``[N]`` the map update after each scan.
-    scans : the ``N`` scans (told the odometry poses and their dead-reckoned covariance).
+    scans : the ``N`` scans, told the estimated poses and their covariances (as the map has
+        them at the end).
     decisions : every :class:`Decision` (rasters dropped unless ``keep_rasters``).
     collisions : true poses whose disc overlapped the truth (checked every 2 cm);
         ``collision_points`` ``[C, 2]`` where.
