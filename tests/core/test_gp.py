@@ -179,3 +179,22 @@ def test_jitter_is_reported_once_with_its_size(caplog):
     caplog.clear()
     LocalGP(kernel, 0.3).fit(MU, S, Y)
     assert not caplog.records
+
+
+def test_jitter_in_worker_threads_is_reported_once_by_the_block(caplog):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from gpom.core.gp import jitter_collected
+
+    kernel = SquaredExponentialKernel(1.0, 5.0)  # singular without noise (above)
+    caplog.set_level(logging.INFO, logger="gpom.core.gp")
+
+    def fit(_):
+        with jitter_collected(rec):
+            LocalGP(kernel, 0.0).fit(MU, np.zeros_like(S), Y)
+
+    with jitter_reported("threaded fits") as rec:
+        with ThreadPoolExecutor(3) as pool:
+            list(pool.map(fit, range(6)))
+    jitter = [r.getMessage() for r in caplog.records if "jitter" in r.getMessage()]
+    assert len(jitter) == 1 and jitter[0].startswith("threaded fits: 6 covariance matrices")

@@ -372,3 +372,25 @@ def test_absurd_query_coordinates_are_refused_not_overflowed(fitted):
     with pytest.raises(InputError, match=r"point 1 at \[1e\+308, 0.0\] is beyond 1e\+06 m"):
         fitted.predict_proba(np.array([[0.0, 0.0], [1e308, 0.0], [0.0, -2e6]]))
     assert np.isfinite(fitted.predict_proba(np.array([[9e5, 0.0]]))).all()
+
+
+def test_tiles_on_threads_give_the_same_bits_and_a_consistent_cache():
+    """``n_jobs`` threads compute a query's tiles: the same bits as one thread, the cache's byte
+    count the sum of what it holds."""
+    import copy
+
+    from scenes import room_scans
+
+    scans = room_scans(n_poses=12, n_beams=90, seed=5, pose_std=(0.03, 0.03, 0.01))
+    one = GPOccupancyMap(quadrature_points=2, max_points=150, n_restarts=0).fit(scans)
+    many = copy.deepcopy(one)
+    many.n_jobs = 3
+    one.state_.forget()
+    many.state_.forget()
+    X = np.random.default_rng(4).uniform(-4.5, 4.5, (3000, 2))
+    a, b = one.predict(X), many.predict(X)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    state = many.state_
+    assert state._gps and state._cached_bytes == sum(e.nbytes for e in state._gps.values())
+    np.testing.assert_array_equal(many.predict(X)[0], a[0])  # from the cache

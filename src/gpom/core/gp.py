@@ -25,6 +25,7 @@ from gpom.kernels import GaussHermite, Kernel
 __all__ = [
     "JitterRecord",
     "LocalGP",
+    "jitter_collected",
     "jitter_reported",
     "log_marginal_likelihood",
     "optimize_hyperparameters",
@@ -81,6 +82,26 @@ def jitter_reported(what: str) -> Iterator[JitterRecord]:
                 rec.count,
                 rec.largest,
             )
+
+
+@contextlib.contextmanager
+def jitter_collected(into: JitterRecord) -> Iterator[None]:
+    """In a worker thread of a :func:`jitter_reported` block (its record ``into``): count the
+    jitter of this block into that record, which the block's end reports, instead of logging
+    it here."""
+    rec = _record()
+    saved = (rec.depth, rec.count, rec.largest)
+    rec.depth, rec.count, rec.largest = 1, 0, 0.0
+    try:
+        yield
+    finally:
+        with _COLLECT:
+            into.count += rec.count
+            into.largest = max(into.largest, rec.largest)
+        rec.depth, rec.count, rec.largest = saved
+
+
+_COLLECT = threading.Lock()
 
 
 def _cholesky(K: np.ndarray) -> np.ndarray:

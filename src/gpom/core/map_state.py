@@ -23,6 +23,7 @@ points, not of the order they came in.
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from itertools import count, product
@@ -216,6 +217,7 @@ class MapState:
         state["_token"] = None  # a copy is a state of its own
         state["_view"] = None
         state["_reach"] = None
+        state.pop("_lock", None)
         return state
 
     def __len__(self) -> int:
@@ -532,14 +534,21 @@ class MapState:
         epoch = getattr(self, "_epoch", 0)
         return (token, epoch, getattr(self, "_versions", {}).get(_tile_key(tile), 0))
 
+    @property
+    def _guard(self) -> threading.RLock:
+        """The lock of the tile cache (tiles queried from several threads; not pickled)."""
+        lock = self.__dict__.get("_lock")
+        return lock if lock is not None else self.__dict__.setdefault("_lock", threading.RLock())
+
     def cached(self, tile: np.ndarray) -> Any:
         """The value kept for ``tile`` by :meth:`keep`, or None."""
         key = _tile_key(tile)
-        found = self._gps.get(key)
-        if found is None:
-            return None
-        self._gps.move_to_end(key)
-        return found.value
+        with self._guard:
+            found = self._gps.get(key)
+            if found is None:
+                return None
+            self._gps.move_to_end(key)
+            return found.value
 
     def keep(
         self, tile: np.ndarray, value: Any, observations: float = 0.0, nbytes: int = 0
@@ -551,6 +560,10 @@ class MapState:
         fitted before data were added within the tolerance is a new version of the tile
         (:meth:`data_version`)."""
         key = _tile_key(tile)
+        with self._guard:
+            self._keep(key, value, observations, nbytes)
+
+    def _keep(self, key: TileIndex, value: Any, observations: float, nbytes: int) -> None:
         ledger = self.__dict__.setdefault("_ledger", {})
         before = ledger.get(key)
         if before is not None and before[1] > 0:  # refitted on data the last fit had not seen

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -26,7 +27,7 @@ from gpom.core.calibration import (
 )
 from gpom.core.classifier import Occupancy, classify
 from gpom.core.geometry import MAX_COORDINATE
-from gpom.core.gp import LocalGP, jitter_reported, optimize_hyperparameters
+from gpom.core.gp import LocalGP, jitter_collected, jitter_reported, optimize_hyperparameters
 from gpom.core.grid import OccupancyGrid, grid_points
 from gpom.core.map_state import TILE_CACHE, MapState
 from gpom.core.quadtree import TileTree, build_tile_tree
@@ -165,8 +166,10 @@ class GPOccupancyMap:
     free_threshold, occupied_threshold : probabilities at or below / at or above which
         :meth:`classify` says free / occupied.
     random_state : seed of every random choice (subsamples, restarts).
-    n_jobs : processes building the training points in :meth:`fit` (the same points either
-        way; tiles are spread by :mod:`gpom.parallel.backends`).
+    n_jobs : processes building the training points in :meth:`fit`, and threads computing the
+        tiles of a query (:meth:`predict` and the rest, the PLSC's calibration in :meth:`fit`);
+        the same points and the same bits either way. A whole raster's tiles are spread over
+        processes by :mod:`gpom.parallel.backends`.
     refresh_every : in :meth:`update`, relearn the hyperparameters (warm-started from the
         current ones) and the PLSC once this many new scans have come, in the update that
         brings them, before its scans go in: the PLSC is calibrated on the map's predictions
@@ -707,15 +710,30 @@ class GPOccupancyMap:
         stats = dict(tiles=0, empty_tiles=0, single_class_tiles=0)
         groups = self.tiling_.blend_groups(X)
         results = []
-        with single_blas_thread(), jitter_reported("GPOccupancyMap.predict"):  # once, not per tile
-            for t, (tile, rows) in enumerate(groups):
-                m, v, kind = self._predict_tile(tile, X[rows])
-                results.append((m, v))
-                stats["tiles"] += 1
-                if kind:
-                    stats[kind] += 1
-                if progress is not None:
-                    progress(t + 1, len(groups))
+        threads = min(int(self.n_jobs or 1), len(groups))
+        # once, not per tile
+        with single_blas_thread(), jitter_reported("GPOccupancyMap.predict") as jitter:
+            if threads > 1:  # the kernels and LAPACK release the GIL: tiles on n_jobs threads
+
+                def one(group):
+                    with jitter_collected(jitter):
+                        return self._predict_tile(group[0], X[group[1]])
+
+                pool = ThreadPoolExecutor(threads, thread_name_prefix="gpom-tiles")
+                done = pool.map(one, groups)
+            else:
+                pool, done = None, (self._predict_tile(t, X[rows]) for t, rows in groups)
+            try:
+                for t, (m, v, kind) in enumerate(done):  # in the groups' order: the same bits
+                    results.append((m, v))
+                    stats["tiles"] += 1
+                    if kind:
+                        stats[kind] += 1
+                    if progress is not None:
+                        progress(t + 1, len(groups))
+            finally:
+                if pool is not None:
+                    pool.shutdown(cancel_futures=True)
         if stats["empty_tiles"]:
             log.info(
                 "%d of %d tiles had no training data: prior predictions there",

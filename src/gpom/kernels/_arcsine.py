@@ -89,7 +89,7 @@ if COMPILED:
         r = 0.5 * np.pi - 2.0 * r if big else r
         return r if x >= 0.0 else -r
 
-    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True, nogil=True)
     def _gram_t(a0, a1, b, bias2, ra, rb, scale, symmetric):  # pragma: no cover - compiled
         """The transpose ``[M, N]``, one row per point of ``b``: stored, it is ``K`` in column
         order, which the triangular solve of the variance takes without a copy."""
@@ -107,7 +107,7 @@ if COMPILED:
                     Kt[j, i] = Kt[i, j]
         return Kt
 
-    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True, nogil=True)
     def _gram_t3(a0, a1, a2, b, bias2, ra, rb, scale, symmetric):  # pragma: no cover - compiled
         """:func:`_gram_t` of 3-D inputs."""
         n, m = a0.shape[0], b.shape[0]
@@ -124,7 +124,7 @@ if COMPILED:
                     Kt[j, i] = Kt[i, j]
         return Kt
 
-    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True, nogil=True)
     def _gradient(a, b, bias2, variance, per_axis, symmetric):  # pragma: no cover - compiled
         """``K [N, M]`` and ``dK/dlog(variance, bias, lengthscale[s])`` as ``[P, N, M]``."""
         n, m = a.shape[0], b.shape[0]
@@ -161,7 +161,7 @@ if COMPILED:
                         G[p, i, j] = G[p, j, i]
         return G
 
-    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True)
+    @numba.njit(fastmath=_FLAGS, error_model="numpy", cache=True, nogil=True)
     def _expected_t(a, wa, offa, b, wb, offb, bias2, ra, rb, scale, symmetric):  # pragma: no cover
         """The expected Gram's transpose ``[Nb, Na]`` from the nodes of each input, summed as
         they are evaluated (no ``[Ta, Tb]`` array of the kernel at every pair of nodes).

@@ -31,7 +31,7 @@ def rule_tables(most: int) -> tuple[np.ndarray, np.ndarray]:
 
 if COMPILED:
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def _build(mu, sd, V, counts, offsets, xi, wi):  # pragma: no cover - compiled
         """Nodes ``[T, d]`` and weights ``[T]`` of inputs ``mu [N, d]`` along the axes ``V``
         scaled by ``sd``, ``counts [N, d]`` nodes per axis, input ``i``'s from ``offsets[i]``;
@@ -61,7 +61,7 @@ if COMPILED:
                         o += 1
         return X, w
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def _build_2(mu, S, scale, limits, most, fewest, point, xi, wi):  # pragma: no cover
         """:func:`_build` of 2-D inputs from their covariances ``S [N, 2, 2]``: the principal
         axes in closed form (``quadrature._axes_2``'s formulas) and each axis's count from its
