@@ -156,3 +156,28 @@ def test_loops_close_while_exploring_and_the_pose_error_falls():
         for r in (slam, alone)
     ]
     assert right[0] > right[1] + 0.01
+
+
+def test_relative_covariance_after_a_loop_is_the_whole_graphs():
+    """After a loop, the covariance of a later pose given an earlier one, carried on along the
+    odometry from the solved graph's last pose, is the whole graph's joint marginal's."""
+    graph = ScanGraph(np.zeros(3), min_gap=5)
+    cov = np.diag([0.01**2, 0.01**2, 0.005**2])
+    truth = [np.zeros(3)]
+    for k in range(30):
+        u = np.array([0.5, 0.0, 0.2 if k % 6 == 5 else 0.0])
+        truth.append(compose(truth[-1], u))
+        graph.add_odometry(u + np.array([0.0, 0.0, 0.004]), cov)
+
+    class Exact:
+        pose = compose(inverse(truth[2]), truth[-1])
+        covariance = np.diag([0.01**2, 0.01**2, 0.002**2])
+
+    graph.add_loop(2, 30, Exact)
+    for _ in range(6):  # on along the odometry
+        graph.add_odometry(np.array([0.5, 0.0, 0.05]), cov)
+    for i, j in [(0, 33), (4, 36), (2, 30), (31, 35)]:
+        anchors = np.arange(len(graph))
+        anchors[j] = i
+        whole = graph.conditional_covariances(anchors)[j]
+        np.testing.assert_allclose(graph.relative_covariance(i, j), whole, atol=1e-9, rtol=1e-6)

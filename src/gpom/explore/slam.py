@@ -230,6 +230,9 @@ class ScanGraph:
     loops_: list[Edge] = field(init=False, default_factory=list)
     increments_: list[np.ndarray] = field(init=False, default_factory=list)
     increment_covs_: list[np.ndarray] = field(init=False, default_factory=list)
+    # the last solve's last vertex, and the conditional of its pose given each anchor asked for
+    _solved: int | None = field(init=False, default=None, repr=False)
+    _given: dict[int, np.ndarray] = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         self.start = np.asarray(self.start, dtype=float).reshape(3)
@@ -267,20 +270,43 @@ class ScanGraph:
         # a turn on the spot has no translation noise: a floor keeps the factor proper
         return q + np.diag([1e-10, 1e-10, 1e-12])
 
+    def _chain(self, i: int, j: int) -> np.ndarray:
+        """Covariance of pose ``j`` given pose ``i`` where only odometry joins them (``j``
+        later, no loop touching the poses between): ``C_j - F C_i F^T``."""
+        f = np.eye(3)
+        f[0, 2] = -(self.poses_[j, 1] - self.poses_[i, 1])
+        f[1, 2] = self.poses_[j, 0] - self.poses_[i, 0]
+        out = self.covs_[j] - f @ self.covs_[i] @ f.T
+        return 0.5 * (out + out.T)
+
     def relative_covariance(self, i: int, j: int) -> np.ndarray:
-        """Covariance of pose ``j`` given pose ``i`` along the graph (world frame): the chain's
-        in closed form while no loop is closed, the graph's joint marginal after."""
-        if not self.loops_:
-            f = np.eye(3)
-            f[0, 2] = -(self.poses_[j, 1] - self.poses_[i, 1])
-            f[1, 2] = self.poses_[j, 0] - self.poses_[i, 0]
-            out = self.covs_[j] - f @ self.covs_[i] @ f.T
-            return 0.5 * (out + out.T)
-        anchors = np.arange(len(self.poses_))
-        anchors[j] = i
-        return conditional_covariances(
-            self.graph(), self.poses_, anchors, odometry_covs=self._odometry_covs()
-        )[j]
+        """Covariance of pose ``j`` given pose ``i`` (``i < j``) along the graph (world frame):
+        the chain's in closed form while no loop is closed; after, the solved graph's
+        conditional of its last pose given ``i`` (GTSAM's joint marginals, once per anchor and
+        solve), carried on along the odometry since, ``F C F^T`` plus the chain's own."""
+        last = self._solved
+        if not self.loops_ or last is None or i >= last:
+            return self._chain(i, j)
+        given = self._given.get(i)
+        if given is None:
+            anchors = np.arange(last + 1)
+            anchors[last] = i
+            graph = self.graph()
+            head = PoseGraph(
+                graph.vertices[: last + 1],
+                graph.vertex_ids[: last + 1],
+                graph.sequential[:last],
+                [e for e in graph.loops if max(e.i, e.j) <= last],
+            )
+            given = conditional_covariances(
+                head, self.poses_[: last + 1], anchors, odometry_covs=self._odometry_covs()[:last]
+            )[last]
+            self._given[i] = given
+        f = np.eye(3)
+        f[0, 2] = -(self.poses_[j, 1] - self.poses_[last, 1])
+        f[1, 2] = self.poses_[j, 0] - self.poses_[last, 0]
+        out = f @ given @ f.T + (self._chain(last, j) if j > last else 0.0)
+        return 0.5 * (out + out.T)
 
     def odometry_covs(self) -> np.ndarray:
         """The odometry edges' increment covariances ``[V-1, 3, 3]`` (a floor on each)."""
@@ -353,4 +379,5 @@ class ScanGraph:
             self.graph(), odometry_covs=self._odometry_covs(), initial=self.poses_
         )
         self.poses_, self.covs_ = poses, covs
+        self._solved, self._given = len(poses) - 1, {}  # relative_covariance's
         return poses
