@@ -205,6 +205,12 @@ def run(args: argparse.Namespace) -> int:
             f"gpom explore: {doc['world']}, {doc['policy']}: {s['metres']:.1f} m driven, "
             f"{s['scans']} scans, {s['decisions']} decisions, stopped: {s['stop']}"
         )
+        if doc["config"].get("loop_closure"):
+            loops = doc.get("loops", [])
+            moved = max((lp["largest"] for lp in loops), default=0.0)
+            print(
+                f"  loops closed {len(loops)} (the pose graph moved a scan {moved:.2f} m at most)"
+            )
         print(
             f"  collisions {s['collisions']}, blocked steps {s['blocked']}, goals excluded "
             f"{s.get('excluded_goals', 0)}; seconds a decision "
