@@ -41,6 +41,7 @@ def test_explore_cli_writes_its_outputs(tmp_path, capsys):
     captured = capsys.readouterr()
     printed = captured.out
     assert "gpom explore: box, grid-frontier" in printed and "collisions 0" in printed
+    assert "loops closed" in printed
     # progress: the metres of the budget, then each map's checkpoints, each bar to its end
     last: dict[str, str] = {}  # each bar's last line: label -> done/total
     for line in (ln for ln in captured.err.splitlines() if "[" in ln):
