@@ -265,9 +265,10 @@ class ScanGraph:
         n = len(self.poses_)
         return PoseGraph(self.poses_.copy(), np.arange(n), seq, list(self.loops_))
 
-    def _odometry_covs(self) -> np.ndarray:
+    def odometry_covs(self) -> np.ndarray:
+        """The odometry edges' increment covariances ``[V-1, 3, 3]`` (a floor on each: a turn
+        on the spot has no translation noise, and the factor must stay proper)."""
         q = np.array(self.increment_covs_).reshape(-1, 3, 3)
-        # a turn on the spot has no translation noise: a floor keeps the factor proper
         return q + np.diag([1e-10, 1e-10, 1e-12])
 
     def _chain(self, i: int, j: int) -> np.ndarray:
@@ -299,7 +300,7 @@ class ScanGraph:
                 [e for e in graph.loops if max(e.i, e.j) <= last],
             )
             given = conditional_covariances(
-                head, self.poses_[: last + 1], anchors, odometry_covs=self._odometry_covs()[:last]
+                head, self.poses_[: last + 1], anchors, odometry_covs=self.odometry_covs()[:last]
             )[last]
             self._given[i] = given
         f = np.eye(3)
@@ -307,10 +308,6 @@ class ScanGraph:
         f[1, 2] = self.poses_[j, 0] - self.poses_[last, 0]
         out = f @ given @ f.T + (self._chain(last, j) if j > last else 0.0)
         return 0.5 * (out + out.T)
-
-    def odometry_covs(self) -> np.ndarray:
-        """The odometry edges' increment covariances ``[V-1, 3, 3]`` (a floor on each)."""
-        return self._odometry_covs()
 
     def conditional_covariances(self, anchors: np.ndarray) -> np.ndarray:
         """Each pose's covariance given its anchor's ``[V, 3, 3]`` (world frame) along the whole
@@ -320,7 +317,7 @@ class ScanGraph:
             self.poses_,
             np.asarray(anchors, dtype=np.int64),
             loops=bool(self.loops_),
-            odometry_covs=self._odometry_covs(),
+            odometry_covs=self.odometry_covs(),
         )
 
     def loop_candidates(self, k: int | None = None) -> np.ndarray:
@@ -376,7 +373,7 @@ class ScanGraph:
         info = np.linalg.inv(rot @ match.covariance @ rot.T)
         self.loops_.append(Edge(int(j), int(k), z, 0.5 * (info + info.T)))
         poses, covs = optimize_pose_graph(
-            self.graph(), odometry_covs=self._odometry_covs(), initial=self.poses_
+            self.graph(), odometry_covs=self.odometry_covs(), initial=self.poses_
         )
         self.poses_, self.covs_ = poses, covs
         self._solved, self._given = len(poses) - 1, {}  # relative_covariance's
