@@ -1017,10 +1017,10 @@ def explore(
     reached: list[np.ndarray] = []  # goals reached: not chosen again
     failed: list[np.ndarray] = []  # goals given up: not chosen again, unless cleared
     cleared_at = 0.0  # metres driven when the blocked cells and failed goals were last cleared
-    cleared_xy = None  # where the robot was then (odometry frame)
+    cleared_xy = None  # where the robot was then (the pose estimate's frame)
     moved_on = True  # whether it has been two steps away from there since
     recoveries = 0
-    track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (odometry frame)
+    track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (the pose estimate's frame)
     attempt = None  # [goal xy, its least path cost so far, decisions without headway]
     while True:
         # -- decide
