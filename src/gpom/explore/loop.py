@@ -1020,7 +1020,7 @@ def explore(
     cleared_xy = None  # where the robot was then (the pose estimate's frame)
     moved_on = True  # whether it has been two steps away from there since
     recoveries = 0
-    track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (the pose estimate's frame)
+    track = [odom_pose[None, :2].copy()]  # where the robot's centre has been (estimate's frame)
     attempt = None  # [goal xy, its least path cost so far, decisions without headway]
     while True:
         # -- decide
