@@ -223,7 +223,7 @@ class ExploreConfig:
         :meth:`~gpom.core.mapper.GPOccupancyMap.repose`: only the tiles whose data moved are
         refitted; the grid made again). False: the map stays in the odometry frame.
     loop_radius, loop_gap : a loop candidate lies within ``loop_radius`` metres of the new
-        scan (plus three standard deviations of their relative position) and at least
+        scan (plus three standard deviations of its position) and at least
         ``loop_gap`` scans back (:class:`~gpom.explore.slam.ScanGraph`).
     warm_tiles : while a new fit's decision map is made ready, this many of its tiles with data
         a scan (:meth:`gpom.core.window.LocalWindow.prepare`), the previous map (updated with every

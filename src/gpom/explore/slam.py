@@ -8,8 +8,8 @@ covariance), and a loop edge wherever a scan matches an earlier one.
 
 - **Candidates** (:meth:`ScanGraph.loop_candidates`): earlier scans, at least ``min_gap`` scans
   back along the chain, whose estimated position lies within ``radius`` metres of the new scan's
-  plus three standard deviations of their relative position (the drift the chain allows
-  between them).
+  plus three standard deviations of the new scan's position (its marginal covariance: at least
+  the drift the chain allows between the two).
 - **Verification** (:func:`match_scan`): the new scan's hits are matched to those of the
   candidate and its neighbours along the chain (a local map in the candidate's frame) by
   point-to-line ICP (Gauss-Newton on the distances of the points to the reference's local lines,
@@ -202,7 +202,7 @@ class ScanGraph:
     ----------
     start : the first scan's pose ``[3]`` (the graph's gauge: fixed there).
     radius : a loop candidate lies within this many metres of the new scan (plus three
-        standard deviations of their relative position).
+        standard deviations of the new scan's position, its marginal).
     min_gap : ... and at least this many scans back along the chain.
     max_distance, min_inliers, min_eigenvalue : a match's correspondence distance [m], the
         share of the scan's points it must match, and the smallest information per point it
