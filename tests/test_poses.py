@@ -10,6 +10,7 @@ from gpom.errors import InputError
 from gpom.io import Edge, PoseGraph
 from gpom.poses import (
     body_to_world_cov,
+    chain_conditional_covariances,
     compose_jacobians,
     dead_reckoning,
     edge_covariance,
@@ -216,3 +217,71 @@ def test_missing_gtsam(monkeypatch):
     graph, _ = square_loop()
     with pytest.raises(GpomError, match=r"pip install gpom\[slam\]"):
         optimize_pose_graph(graph)
+
+
+# -- 6-DoF chains (3-D scans' poses) -------------------------------------------------------------
+def _chain6(k=15, seed=0):
+    rng = np.random.default_rng(seed)
+    u = np.column_stack(
+        [
+            rng.uniform(0.3, 0.6, k),
+            rng.normal(0, 0.05, k),
+            rng.normal(0, 0.05, k),
+            rng.normal(0, 0.05, k),
+            rng.normal(0, 0.05, k),
+            rng.normal(0, 0.3, k),
+        ]
+    )
+    q = proportional_covs(u, trans=0.02, rot=0.02, rot_per_m=0.005, min_std=(0.002, 0.001))
+    return u, q
+
+
+def _sampled(u, q, start, n, rng):
+    """Poses ``[n, K+1, 6]`` of ``n`` noisy drives: each increment plus its noise."""
+    noise = np.einsum("kij,nkj->nki", np.linalg.cholesky(q), rng.standard_normal((n, *u.shape)))
+    out = np.empty((n, len(u) + 1, 6))
+    out[:, 0] = start
+    for k in range(len(u)):
+        out[:, k + 1] = compose(out[:, k], u[k] + noise[:, k])
+    return out
+
+
+def _sample_cov(x, mean):
+    d = x - mean
+    d[..., 3:] = wrap_angle(d[..., 3:])
+    return np.einsum("ni,nj->ij", d, d) / len(d)
+
+
+def test_6dof_dead_reckoning_covariance_against_monte_carlo():
+    u, q = _chain6()
+    start = np.array([1.0, -2.0, 0.5, 0.1, -0.05, 0.7])
+    poses, covs = dead_reckoning(u, q, start=start)
+    drives = _sampled(u, q, start, 20000, np.random.default_rng(1))
+    for k in (5, 10, 15):
+        mc = _sample_cov(drives[:, k], poses[k])
+        scale = np.sqrt(np.outer(np.diag(mc), np.diag(mc)))
+        assert np.max(np.abs(covs[k] - mc) / scale) < 0.05, k  # 20,000 draws: ~2 % noise
+
+
+def test_6dof_chain_in_the_plane_is_the_planar_chain():
+    u, q = _chain6()
+    u[:, 2:5] = 0.0
+    planar = u[:, [0, 1, 5]]
+    q3 = q[:, [0, 1, 5]][:, :, [0, 1, 5]]
+    p3, c3 = dead_reckoning(planar, q3)
+    p6, c6 = dead_reckoning(u, q)
+    np.testing.assert_allclose(p6[:, [0, 1, 5]], p3, atol=1e-12)
+    np.testing.assert_allclose(c6[:, [0, 1, 5]][:, :, [0, 1, 5]], c3, atol=1e-9)
+
+
+def test_6dof_conditional_covariance_against_monte_carlo():
+    """Given pose 6 (drives from its estimate on), pose 14's spread is the chain formula's."""
+    u, q = _chain6(seed=3)
+    poses, covs = dead_reckoning(u, q)
+    anchors = np.minimum(np.arange(len(poses)), 6)
+    given = chain_conditional_covariances(poses, covs, anchors)
+    drives = _sampled(u[6:], q[6:], poses[6], 20000, np.random.default_rng(2))
+    mc = _sample_cov(drives[:, 14 - 6], poses[14])
+    scale = np.sqrt(np.outer(np.diag(mc), np.diag(mc)))
+    assert np.max(np.abs(given[14] - mc) / scale) < 0.05
+    assert np.all(given[:7] == 0.0)

@@ -78,15 +78,18 @@ def compose_jacobians(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndar
 
     Parameters
     ----------
-    a, b : poses ``[..., 3]``.
+    a, b : poses ``[..., 3]``, or ``[..., 6]`` (``x, y, z, roll, pitch, yaw``: central
+        differences of the composition, the angles' differences wrapped).
 
     Returns
     -------
-    (J_a, J_b) : each ``[..., 3, 3]``.
+    (J_a, J_b) : each ``[..., 3, 3]`` (``[..., 6, 6]``).
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     a, b = np.broadcast_arrays(a, b)
+    if a.shape[-1] == 6:
+        return _numeric_jacobian(a, b, 0), _numeric_jacobian(a, b, 1)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     j_a = np.zeros((*a.shape[:-1], 3, 3))
     j_a[..., 0, 0] = j_a[..., 1, 1] = j_a[..., 2, 2] = 1.0
@@ -95,20 +98,38 @@ def compose_jacobians(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndar
     return j_a, _rotation_jacobian(a[..., 2])
 
 
+_STEP = 1e-6  # central differences of a 6-DoF composition [m, rad]
+
+
+def _numeric_jacobian(a: np.ndarray, b: np.ndarray, which: int) -> np.ndarray:
+    """``d compose(a, b) / d (a or b)`` of 6-DoF poses ``[..., 6]`` by central differences."""
+    out = np.empty((*a.shape, 6))
+    for k in range(6):
+        step = np.zeros(6)
+        step[k] = _STEP
+        args_hi, args_lo = [a, b], [a, b]
+        args_hi[which], args_lo[which] = args_hi[which] + step, args_lo[which] - step
+        d = compose(*args_hi) - compose(*args_lo)
+        d[..., 3:] = wrap_angle(d[..., 3:])
+        out[..., :, k] = d / (2.0 * _STEP)
+    return out
+
+
 def relative_increments(poses: np.ndarray) -> np.ndarray:
-    """Increments ``u_k`` with ``poses[k+1] = poses[k] (+) u_k``: ``[K+1, 3] -> [K, 3]``."""
+    """Increments ``u_k`` with ``poses[k+1] = poses[k] (+) u_k``: ``[K+1, 3] -> [K, 3]`` (6-DoF
+    poses ``[K+1, 6] -> [K, 6]``)."""
     poses = np.asarray(poses, dtype=float)
-    if poses.ndim != 2 or poses.shape[1] != 3:
-        raise InputError(f"relative_increments: expected poses [K+1, 3], got {poses.shape}")
+    if poses.ndim != 2 or poses.shape[1] not in (3, 6):
+        raise InputError(f"relative_increments: expected poses [K+1, 3 or 6], got {poses.shape}")
     return compose(inverse(poses[:-1]), poses[1:])
 
 
-def _as_cov(cov: float | np.ndarray, name: str) -> np.ndarray:
+def _as_cov(cov: float | np.ndarray, name: str, dim: int = 3) -> np.ndarray:
     cov = np.asarray(cov, dtype=float)
     if cov.ndim == 0:
-        return float(cov) * np.eye(3)
-    if cov.shape != (3, 3):
-        raise InputError(f"{name}: expected a scalar or shape (3, 3), got {cov.shape}")
+        return float(cov) * np.eye(dim)
+    if cov.shape != (dim, dim):
+        raise InputError(f"{name}: expected a scalar or shape ({dim}, {dim}), got {cov.shape}")
     return cov
 
 
@@ -125,40 +146,54 @@ def dead_reckoning(
 
     Parameters
     ----------
-    increments : ``[K, 3]`` increments ``(dx, dy, dtheta)``, each in the frame of the pose before.
-    increment_covs : ``[K, 3, 3]`` their covariances; None for exact increments.
-    start : the first pose ``[3]``.
-    start_cov : its covariance, ``[3, 3]`` or a scalar times the identity.
+    increments : ``[K, 3]`` increments ``(dx, dy, dtheta)``, each in the frame of the pose before
+        (6-DoF: ``[K, 6]``, ``(dx, dy, dz, droll, dpitch, dyaw)``, the pose's 6-vector as
+        :func:`gpom.core.geometry.compose` takes it).
+    increment_covs : ``[K, 3, 3]`` (``[K, 6, 6]``) their covariances; None for exact increments.
+    start : the first pose ``[3]`` (``[6]``; default the origin).
+    start_cov : its covariance, ``[3, 3]`` (``[6, 6]``) or a scalar times the identity.
 
     Returns
     -------
-    (poses, covs) : ``[K+1, 3]`` and ``[K+1, 3, 3]``, world frame.
+    (poses, covs) : ``[K+1, 3]`` and ``[K+1, 3, 3]`` (6-DoF ``[K+1, 6]``, ``[K+1, 6, 6]``: of the
+    world-frame 6-vector, as ``Scan.pose_cov``), world frame.
     """
     u = np.asarray(increments, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 3:
-        raise InputError(f"dead_reckoning: expected increments [K, 3], got {u.shape}")
-    k = u.shape[0]
+    if u.ndim != 2 or u.shape[1] not in (3, 6):
+        raise InputError(f"dead_reckoning: expected increments [K, 3 or 6], got {u.shape}")
+    k, dim = u.shape
     if increment_covs is None:
-        q = np.zeros((k, 3, 3))
+        q = np.zeros((k, dim, dim))
     else:
         q = np.asarray(increment_covs, dtype=float)
-        if q.shape != (k, 3, 3):
-            raise InputError(f"dead_reckoning: expected increment_covs [{k}, 3, 3], got {q.shape}")
+        if q.shape != (k, dim, dim):
+            raise InputError(
+                f"dead_reckoning: expected increment_covs [{k}, {dim}, {dim}], got {q.shape}"
+            )
     start = np.asarray(start, dtype=float)
-    if start.shape != (3,):
-        raise InputError(f"dead_reckoning: expected start [3], got {start.shape}")
-    # The means in closed form: headings are cumulative sums, positions sums of rotated steps.
-    theta = start[2] + np.concatenate([[0.0], np.cumsum(u[:, 2])])
-    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
-    steps = np.stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]], axis=-1)
-    poses = np.empty((k + 1, 3))
-    poses[:, :2] = start[:2] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-    poses[:, 2] = wrap_angle(theta)
+    if dim == 6 and start.shape == (3,) and not np.any(start):
+        start = np.zeros(6)  # the default origin
+    if start.shape != (dim,):
+        raise InputError(f"dead_reckoning: expected start [{dim}], got {start.shape}")
+    if dim == 3:
+        # The means in closed form: headings are cumulative sums, positions sums of rotated
+        # steps.
+        theta = start[2] + np.concatenate([[0.0], np.cumsum(u[:, 2])])
+        c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
+        steps = np.stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]], axis=-1)
+        poses = np.empty((k + 1, 3))
+        poses[:, :2] = start[:2] + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+        poses[:, 2] = wrap_angle(theta)
+    else:
+        poses = np.empty((k + 1, 6))
+        poses[0] = start
+        for n in range(k):
+            poses[n + 1] = compose(poses[n], u[n])
     # The covariances by the recursion, with every step's Jacobians computed at once.
     j_a, j_b = compose_jacobians(poses[:-1], u)
     added = j_b @ q @ np.swapaxes(j_b, -1, -2)
-    covs = np.empty((k + 1, 3, 3))
-    covs[0] = _as_cov(start_cov, "dead_reckoning: start_cov")
+    covs = np.empty((k + 1, dim, dim))
+    covs[0] = _as_cov(start_cov, "dead_reckoning: start_cov", dim)
     for n in range(k):
         covs[n + 1] = j_a[n] @ covs[n] @ j_a[n].T + added[n]
     covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
@@ -176,6 +211,8 @@ def proportional_covs(
 
     ``sigma_x = sigma_y = trans * d + min_std[0]`` and
     ``sigma_theta = rot * |dtheta| + rot_per_m * d + min_std[1]``, ``d = hypot(dx, dy)``.
+    6-DoF increments ``[K, 6]``: ``[K, 6, 6]``, each of ``x, y, z`` as ``sigma_x`` with ``d``
+    the 3-D step, each angle as ``sigma_theta`` with its own change.
 
     Parameters
     ----------
@@ -186,8 +223,14 @@ def proportional_covs(
     min_std : floors ``(translation [m], rotation [rad])`` per increment.
     """
     u = np.asarray(increments, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 3:
-        raise InputError(f"proportional_covs: expected increments [K, 3], got {u.shape}")
+    if u.ndim != 2 or u.shape[1] not in (3, 6):
+        raise InputError(f"proportional_covs: expected increments [K, 3 or 6], got {u.shape}")
+    if u.shape[1] == 6:
+        d = np.linalg.norm(u[:, :3], axis=1)
+        sd = np.empty((len(u), 6))
+        sd[:, :3] = (trans * d + min_std[0])[:, None]
+        sd[:, 3:] = rot * np.abs(wrap_angle(u[:, 3:])) + (rot_per_m * d + min_std[1])[:, None]
+        return sd[:, :, None] * np.eye(6) * sd[:, None, :]
     d = np.hypot(u[:, 0], u[:, 1])
     s_xy = trans * d + min_std[0]
     s_th = rot * np.abs(wrap_angle(u[:, 2])) + rot_per_m * d + min_std[1]
@@ -391,15 +434,17 @@ def optimize_pose_graph(
 def first_visit_anchors(poses: np.ndarray, radius: float = 5.0) -> np.ndarray:
     """For each pose, the index of the earliest pose within ``radius`` [m] of it (itself if none
     is earlier), in the same pose estimate: the scan whose part of the map a later scan of the
-    same place is measured against. ``poses [V, 3]`` in time order -> ``[V]`` indices."""
+    same place is measured against. ``poses [V, 3]`` (6-DoF ``[V, 6]``: distances in 3-D) in time
+    order -> ``[V]`` indices."""
     from scipy.spatial import cKDTree
 
     poses = np.asarray(poses, dtype=float)
-    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
-        raise InputError(f"first_visit_anchors: expected poses [V, 3], got {poses.shape}")
+    if poses.ndim != 2 or poses.shape[1] not in (3, 6) or len(poses) == 0:
+        raise InputError(f"first_visit_anchors: expected poses [V, 3 or 6], got {poses.shape}")
     if not radius > 0:
         raise InputError(f"first_visit_anchors: radius must be > 0, got {radius}")
-    near = cKDTree(poses[:, :2]).query_ball_point(poses[:, :2], float(radius))
+    xyz = poses[:, : 2 if poses.shape[1] == 3 else 3]
+    near = cKDTree(xyz).query_ball_point(xyz, float(radius))
     return np.array([min(found) for found in near], dtype=np.int64)
 
 
@@ -409,22 +454,33 @@ def chain_conditional_covariances(
     """World-frame covariance of each pose of a dead-reckoning chain given its anchor's:
     ``C_k - F C_a F^T``, ``F`` the Jacobian of pose ``k`` with respect to the earlier pose ``a``
     (the increments between them are independent of ``a``). ``poses [V, 3]``, ``covs
-    [V, 3, 3]`` as :func:`dead_reckoning` returns them, ``anchors [V]`` with
-    ``anchors[k] <= k`` -> ``[V, 3, 3]``; zero where a pose is its own anchor."""
+    [V, 3, 3]`` as :func:`dead_reckoning` returns them (6-DoF: ``[V, 6]``, ``[V, 6, 6]``),
+    ``anchors [V]`` with ``anchors[k] <= k`` -> ``[V, 3, 3]`` (``[V, 6, 6]``); zero where a pose
+    is its own anchor."""
     poses = np.asarray(poses, dtype=float)
     covs = np.asarray(covs, dtype=float)
     anchors = np.asarray(anchors, dtype=np.int64)
     n = len(poses)
-    if poses.shape != (n, 3) or covs.shape != (n, 3, 3) or anchors.shape != (n,):
+    dim = poses.shape[1] if poses.ndim == 2 else 0
+    if (
+        dim not in (3, 6)
+        or poses.shape != (n, dim)
+        or covs.shape != (n, dim, dim)
+        or anchors.shape != (n,)
+    ):
         raise InputError(
-            f"chain_conditional_covariances: expected poses [V, 3], covs [V, 3, 3], anchors [V]; "
-            f"got {poses.shape}, {covs.shape}, {anchors.shape}"
+            "chain_conditional_covariances: expected poses [V, 3 or 6], covs [V, d, d], "
+            f"anchors [V]; got {poses.shape}, {covs.shape}, {anchors.shape}"
         )
     if n and (anchors.min() < 0 or np.any(anchors > np.arange(n))):
         raise InputError("chain_conditional_covariances: each anchor must be an earlier pose")
-    f = np.tile(np.eye(3), (n, 1, 1))
-    f[:, 0, 2] = -(poses[:, 1] - poses[anchors, 1])
-    f[:, 1, 2] = poses[:, 0] - poses[anchors, 0]
+    if dim == 6:  # pose k = pose a (+) their fixed relative pose
+        rel = compose(inverse(poses[anchors]), poses)
+        f = compose_jacobians(poses[anchors], rel)[0]
+    else:
+        f = np.tile(np.eye(3), (n, 1, 1))
+        f[:, 0, 2] = -(poses[:, 1] - poses[anchors, 1])
+        f[:, 1, 2] = poses[:, 0] - poses[anchors, 0]
     out = covs - f @ covs[anchors] @ np.swapaxes(f, -1, -2)
     out[anchors == np.arange(n)] = 0.0
     return _clip_psd(out)

@@ -198,3 +198,28 @@ def test_pcd_scans_keep_their_label_field_unless_labels_are_given(tmp_path):
     (tmp_path / "labels").mkdir()
     np.array([1, 2], dtype="<u4").tofile(tmp_path / "labels" / "scan_0.label")
     assert read_log(tmp_path, format="clouds").scans[0].labels.tolist() == [1, 2]
+
+
+def test_another_poses_file_by_name_and_dead_reckoning_in_6_dof(tmp_path):
+    """``reader.poses`` names a second poses file in the folder (a LIO's odometry beside the
+    loop-closed poses); ``--poses odometry`` dead-reckons the 6-DoF chain with covariances."""
+    from gpom.poses import select_poses
+
+    (tmp_path / "velodyne").mkdir()
+    velo, world = _world()
+    for k, (T, pts) in enumerate(zip(velo, world, strict=True)):
+        raw = np.column_stack([_sensor_frame(T, pts), np.ones(len(pts))]).astype("<f4")
+        raw.tofile(tmp_path / "velodyne" / f"{k:06d}.bin")
+    (tmp_path / "poses.txt").write_text("\n".join(map(_row, velo)) + "\n")
+    drifted = [_transform(T[:3, 3] + [0.1 * k, 0.0, 0.0], [0, 0, 0]) for k, T in enumerate(velo)]
+    (tmp_path / "odom_poses.txt").write_text("\n".join(map(_row, drifted)) + "\n")
+    sensor = SensorModel(max_range=100.0)
+    log = read_log(tmp_path, sensor=sensor, poses="odom_poses.txt")
+    np.testing.assert_allclose(log.scans[2].pose[:3], drifted[2][:3, 3], atol=1e-9)
+    odo = select_poses(log, "odometry", covariance="marginal")
+    np.testing.assert_allclose(odo.poses, log.poses, atol=1e-9)  # the chain of its own poses
+    covs = odo.pose_covs
+    assert covs.shape == (3, 6, 6) and np.allclose(covs[0], 0.0)
+    assert np.all(np.linalg.eigvalsh(covs[1:]) > 0) and np.trace(covs[2]) > np.trace(covs[1])
+    rel = select_poses(log, "odometry", covariance="relative", anchor_radius=100.0)
+    assert np.allclose(rel.pose_covs, covs)  # every scan anchored at the first

@@ -227,15 +227,16 @@ def _poses_path(folder: Path) -> Path:
 def read_cloud_folder(
     folder: str | Path,
     sensor: SensorModel | None = None,
+    *,
     poses: str | Path | None = None,
     calibration: str | Path | None = None,
-    *,
     select: slice | None = None,
 ) -> Log:
     """The scans of a folder with a poses file (see the module notes) as one
     :class:`~gpom.io.log.Log` of format ``clouds``.
 
-    ``poses``: the poses file (None: ``poses.txt`` or KITTI's ``poses/NN.txt``);
+    ``poses``: the poses file, a path or a name in the folder (None: ``poses.txt`` or KITTI's
+    ``poses/NN.txt``; ``gpom map --set reader.poses=odom_poses.txt``);
     ``calibration``: KITTI's ``calib.txt`` (None: the one beside the scans, if any; without one
     the poses are the sensor's own); ``select``: which scans to read, in order (None: all; the
     log is what reading all and taking ``log.subset(select)`` gives, without reading the rest).
@@ -248,7 +249,12 @@ def read_cloud_folder(
         suffixes = ", ".join(SCAN_SUFFIXES)
         raise InputError(f"{folder}: no scan files ({suffixes}) here or in velodyne/")
     files = numbered_files(where, SCAN_SUFFIXES)
-    poses_path = Path(poses) if poses is not None else _poses_path(folder)
+    if poses is not None:
+        poses_path = Path(poses)
+        if not poses_path.is_absolute() and not poses_path.exists():
+            poses_path = folder / poses_path  # a name in the folder
+    else:
+        poses_path = _poses_path(folder)
     T, times = read_poses_file(poses_path)
     if len(T) != len(files):
         raise InputError(
