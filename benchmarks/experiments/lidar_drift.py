@@ -60,7 +60,7 @@ def main() -> None:
     exact = [replace(s, pose_cov=np.zeros_like(s.pose_cov)) for s in train]
     sd = np.sqrt(np.trace(told.pose_covs[:, :3, :3], axis1=1, axis2=2))  # position, 3-D
     out: dict = {
-        "folder": str(args.folder),
+        "folder": args.folder.name,
         "stride": args.stride,
         "every": args.every,
         "noise": [trans, rot, per_m],
