@@ -38,10 +38,12 @@ mutual information, utility gain * exp(-lambda * path metres)), grid-frontier (e
 nearest-frontier cost on the log-odds grid), grid-mi (the same MI on the grid's
 probabilities), random-frontier (a reachable frontier of the grid at random).
 
-outputs (in --out): explore.json (settings, run summary, every decision, the scores of the
-GP map and of the grid built from the run's scans along the metres driven), trajectory.csv
-(every scan: metres, seconds, true and odometry pose, update seconds), snapshots/*.png (the
-decision map, its variance or entropy, the robot, the path and the next goal), animation.gif."""
+outputs (in --out): explore.json (settings, run summary, every decision, the loops closed, the
+scores of the GP map and of the grid built from the run's scans along the metres driven),
+trajectory.csv (every scan: metres, seconds, the true pose, the estimate the map was made with,
+update seconds, the odometry alone), loops.png (the true path, the odometry alone, the estimate
+and the loops closed), snapshots/*.png (the decision map, its variance or entropy, the robot,
+the path and the next goal), animation.gif."""
 
 
 def _floats(text: str, n: tuple[int, ...], flag: str) -> np.ndarray:
