@@ -41,7 +41,9 @@ def test_explore_cli_writes_its_outputs(tmp_path, capsys):
     captured = capsys.readouterr()
     printed = captured.out
     assert "gpom explore: box, grid-frontier" in printed and "collisions 0" in printed
-    assert "loops closed" in printed
+    # loops are closed by default where GTSAM is installed (the test extras install it)
+    gtsam = importlib.util.find_spec("gtsam") is not None
+    assert ("loops closed" in printed) is gtsam
     # progress: the metres of the budget, then each map's checkpoints, each bar to its end
     last: dict[str, str] = {}  # each bar's last line: label -> done/total
     for line in (ln for ln in captured.err.splitlines() if "[" in ln):
@@ -64,7 +66,7 @@ def test_explore_cli_writes_its_outputs(tmp_path, capsys):
     assert float(rows[0]["true_x"]) == 1.5
     # the estimate (odom_*) and the odometry alone (dead_*) start together
     assert float(rows[0]["dead_x"]) == float(rows[0]["odom_x"]) == 1.5
-    assert isinstance(doc["loops"], list) and doc["config"]["loop_closure"] is True
+    assert isinstance(doc["loops"], list) and doc["summary"]["loop_closure"] is gtsam
     if importlib.util.find_spec("matplotlib") is not None:
         assert "loops.png" in doc["files"]
     files = doc["files"]

@@ -181,3 +181,28 @@ def test_relative_covariance_after_a_loop_is_the_whole_graphs():
         anchors[j] = i
         whole = graph.conditional_covariances(anchors)[j]
         np.testing.assert_allclose(graph.relative_covariance(i, j), whole, atol=1e-9, rtol=1e-6)
+
+
+def test_without_gtsam_the_default_explores_without_loops_and_says_so(monkeypatch, caplog):
+    """The graph is solved by GTSAM, an extra: without it the default explores on odometry
+    (one warning), and asking for loop closure is an error before the robot moves."""
+    import logging
+    import sys
+
+    from gpom.errors import GpomError
+    from gpom.explore import loop
+
+    monkeypatch.setitem(sys.modules, "gtsam", None)
+    monkeypatch.setattr(loop.importlib.util, "find_spec", lambda name: None)
+    loop.loop_closure_available.cache_clear()
+    try:
+        plan = floor_plan(2, size=(16.0, 12.0))
+        kw = dict(seed=1, budget_m=60.0, odometry_noise=(0.02, 0.005))
+        with caplog.at_level(logging.WARNING, logger="gpom.explore.loop"):
+            run = explore(plan, "grid-frontier", **kw)
+        assert run.graph is None and not run.loops and not run.summary()["loop_closure"]
+        assert "GTSAM is not installed" in caplog.text
+        with pytest.raises(GpomError, match="pip install gpom\\[slam\\]"):
+            explore(plan, "grid-frontier", loop_closure=True, **kw)
+    finally:
+        loop.loop_closure_available.cache_clear()

@@ -148,10 +148,11 @@ def add_parser(sub, common: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--loop-closure",
-        default="on" if d.loop_closure else "off",
-        choices=("on", "off"),
+        default="auto",
+        choices=("auto", "on", "off"),
         help="keep a pose graph and close loops by matching scans; the map follows the graph "
-        "(off: the map stays in the odometry frame) (default %(default)s)",
+        "(GTSAM solves it, gpom[slam]; auto: when GTSAM is installed; off: the map stays in the "
+        "odometry frame) (default %(default)s)",
     )
     p.add_argument(
         "--score-every",
@@ -176,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         **{name: getattr(args, name) for _, name, *_ in CONFIG_FLAGS},
         odometry_noise=(float(trans_rot[0]), float(trans_rot[1])),
         pose_covariance=args.pose_covariance,
-        loop_closure=args.loop_closure == "on",
+        loop_closure={"auto": None, "on": True, "off": False}[args.loop_closure],
     )
     out = Path(args.out or "gpom-explore")
     bars: dict = {}
@@ -207,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
             f"gpom explore: {doc['world']}, {doc['policy']}: {s['metres']:.1f} m driven, "
             f"{s['scans']} scans, {s['decisions']} decisions, stopped: {s['stop']}"
         )
-        if doc["config"].get("loop_closure"):
+        if s.get("loop_closure"):
             loops = doc.get("loops", [])
             moved = max((lp["largest"] for lp in loops), default=0.0)
             print(

@@ -59,6 +59,9 @@ decides again (:attr:`ExploreRun.blocked`). Neither check uses the truth to stee
 from __future__ import annotations
 
 import copy
+import functools
+import importlib.util
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -72,7 +75,7 @@ from gpom.baselines.log_odds import OccupancyGridMap
 from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.core.scan import Scan, SensorModel
 from gpom.core.window import LocalWindow
-from gpom.errors import InputError
+from gpom.errors import GpomError, InputError
 from gpom.explore.frontiers import frontiers
 from gpom.explore.gain import variance_floor
 from gpom.explore.planning import NextBestView, next_best_view
@@ -96,9 +99,12 @@ __all__ = [
     "gp_model",
     "grow_map",
     "load_world",
+    "loop_closure_available",
     "odometry_covariance",
     "start_pose",
 ]
+
+log = logging.getLogger(__name__)
 
 #: The log-odds grid's free / occupied thresholds: a cell a beam passed once (p = 0.40) is free,
 #: a cell hit once (p = 0.70) occupied (``docs/explore.md``).
@@ -221,7 +227,9 @@ class ExploreConfig:
         loop closes, the graph is solved, the robot's pose estimate and the scans' poses and
         covariances follow it, and the map follows them (the GP map by
         :meth:`~gpom.core.mapper.GPOccupancyMap.repose`: only the tiles whose data moved are
-        refitted; the grid made again). False: the map stays in the odometry frame.
+        refitted; the grid made again). The graph is solved by GTSAM (``gpom[slam]``): None
+        (the default) closes loops when GTSAM is installed and says once that it does not
+        otherwise; True requires it; False: the map stays in the odometry frame.
     loop_radius, loop_gap : a loop candidate lies within ``loop_radius`` metres of the new
         scan (plus three standard deviations of its position) and at least
         ``loop_gap`` scans back (:class:`~gpom.explore.slam.ScanGraph`).
@@ -265,7 +273,7 @@ class ExploreConfig:
     refit_share: float = 0.5
     refit_growth: float | None = 1.5
     warm_tiles: int | None = 8
-    loop_closure: bool = True
+    loop_closure: bool | None = None
     loop_radius: float = 2.0
     loop_gap: int = 20
 
@@ -392,6 +400,7 @@ class ExploreRun:
             "stop": self.stop,
             "excluded_goals": len(self.excluded),
             "recoveries": int(self.recoveries),
+            "loop_closure": self.graph is not None,
             "loops": len(self.loops),
             "seconds": round(float(self.seconds[-1]) if len(self.seconds) else 0.0, 3),
             "decision_seconds_median": round(float(np.median(ds)), 4),
@@ -403,6 +412,18 @@ class ExploreRun:
 
 
 # ---------------------------------------------------------------------------- worlds
+@functools.cache
+def loop_closure_available() -> bool:
+    """Whether the explorer can close loops (GTSAM installed); says so once when it cannot."""
+    if importlib.util.find_spec("gtsam") is not None:
+        return True
+    log.warning(
+        "exploring without loop closure: GTSAM is not installed (pip install 'gpom[slam]'); "
+        "the map stays in the odometry frame"
+    )
+    return False
+
+
 def odometry_covariance(
     cov: np.ndarray, distance: float, heading: float, noise: tuple[float, float]
 ) -> np.ndarray:
@@ -782,9 +803,10 @@ def explore(
     serving = None  # while a new fit's window warms: the previous map, serving decisions
     warming = None  # ... and the new map's window, made ready warm_tiles a scan
     turns = 0  # ... and the scans its warm-up may still take
-    graph = (
-        ScanGraph(pose0, radius=cfg.loop_radius, min_gap=cfg.loop_gap) if cfg.loop_closure else None
-    )
+    closing = loop_closure_available() if cfg.loop_closure is None else bool(cfg.loop_closure)
+    if closing and not loop_closure_available():
+        raise GpomError("loop_closure: the pose graph is solved by GTSAM: pip install gpom[slam]")
+    graph = ScanGraph(pose0, radius=cfg.loop_radius, min_gap=cfg.loop_gap) if closing else None
     own_hits: list[np.ndarray] = []  # each scan's hits in its own frame (loop matching)
     loops: list[dict] = []
     last_look = -LOOP_EVERY
