@@ -136,7 +136,7 @@ def _as_cov(cov: float | np.ndarray, name: str, dim: int = 3) -> np.ndarray:
 def dead_reckoning(
     increments: np.ndarray,
     increment_covs: np.ndarray | None = None,
-    start: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
+    start: np.ndarray | None = None,
     start_cov: float | np.ndarray = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Compose odometry increments, propagating covariance to first order.
@@ -170,9 +170,7 @@ def dead_reckoning(
             raise InputError(
                 f"dead_reckoning: expected increment_covs [{k}, {dim}, {dim}], got {q.shape}"
             )
-    start = np.asarray(start, dtype=float)
-    if dim == 6 and start.shape == (3,) and not np.any(start):
-        start = np.zeros(6)  # the default origin
+    start = np.zeros(dim) if start is None else np.asarray(start, dtype=float)
     if start.shape != (dim,):
         raise InputError(f"dead_reckoning: expected start [{dim}], got {start.shape}")
     if dim == 3:

@@ -40,7 +40,13 @@ from scipy.spatial import cKDTree
 from gpom.core.geometry import compose, inverse, wrap_angle
 from gpom.errors import InputError
 from gpom.io.log import Edge, PoseGraph
-from gpom.poses import compose_jacobians, conditional_covariances, optimize_pose_graph
+from gpom.poses import (
+    body_to_world_cov,
+    chain_conditional_covariances,
+    compose_jacobians,
+    conditional_covariances,
+    optimize_pose_graph,
+)
 
 __all__ = ["CHI2_3_999", "Match", "ScanGraph", "match_scan", "to_frame"]
 
@@ -76,6 +82,12 @@ class Match:
     rmse: float
     min_eigenvalue: float
     iterations: int
+
+
+def _turned(cov: np.ndarray, theta: float) -> np.ndarray:
+    """A pose covariance ``[3, 3]`` in a frame turned by ``theta``:
+    ``blockdiag(R(theta), 1) cov blockdiag(R(theta), 1)^T``."""
+    return body_to_world_cov(np.array([0.0, 0.0, theta]), cov)
 
 
 def to_frame(frame: np.ndarray, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -273,12 +285,9 @@ class ScanGraph:
 
     def _chain(self, i: int, j: int) -> np.ndarray:
         """Covariance of pose ``j`` given pose ``i`` where only odometry joins them (``j``
-        later, no loop touching the poses between): ``C_j - F C_i F^T``."""
-        f = np.eye(3)
-        f[0, 2] = -(self.poses_[j, 1] - self.poses_[i, 1])
-        f[1, 2] = self.poses_[j, 0] - self.poses_[i, 0]
-        out = self.covs_[j] - f @ self.covs_[i] @ f.T
-        return 0.5 * (out + out.T)
+        later, no loop touching the poses between)."""
+        pair = [i, j]
+        return chain_conditional_covariances(self.poses_[pair], self.covs_[pair], np.zeros(2))[1]
 
     def relative_covariance(self, i: int, j: int) -> np.ndarray:
         """Covariance of pose ``j`` given pose ``i`` (``i < j``) along the graph (world frame):
@@ -346,9 +355,7 @@ class ScanGraph:
             return match, False, np.inf
         # the chain's relative covariance, in j's frame (the match's)
         rel = self.relative_covariance(j, k)
-        c, s = np.cos(self.poses_[j, 2]), np.sin(self.poses_[j, 2])
-        rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        rel_j = rot @ rel @ rot.T
+        rel_j = _turned(rel, -self.poses_[j, 2])
         e = match.pose - guess
         e[2] = float(wrap_angle(e[2]))
         try:
@@ -368,9 +375,7 @@ class ScanGraph:
         z = np.asarray(match.pose, dtype=float)
         # the match's covariance is in j's frame (an increment's); the edge's error is in the
         # measured pose's frame
-        c, s = np.cos(z[2]), np.sin(z[2])
-        rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        info = np.linalg.inv(rot @ match.covariance @ rot.T)
+        info = np.linalg.inv(_turned(match.covariance, -z[2]))
         self.loops_.append(Edge(int(j), int(k), z, 0.5 * (info + info.T)))
         poses, covs = optimize_pose_graph(
             self.graph(), odometry_covs=self.odometry_covs(), initial=self.poses_
