@@ -137,6 +137,27 @@ def test_fitting_finds_a_likelihood_maximum_no_search_beats():
     assert max(lml(t) for t in draws) < after
 
 
+def test_starts_on_threads_find_what_they_find_one_after_another():
+    kernel = NeuralNetworkKernel(1.0, 1.0, 3.0)
+    quad = GaussHermite(2)
+    found = [
+        optimize_hyperparameters(
+            kernel,
+            0.8,
+            (0.05, 1.0),
+            [(MU, S, Y)],
+            quadrature=quad,
+            n_restarts=4,
+            rng=np.random.default_rng(5),
+            n_jobs=n_jobs,
+        )
+        for n_jobs in (1, 2, 5)
+    ]
+    for fitted, noise, lml in found[1:]:  # the same optimum, bit for bit
+        np.testing.assert_array_equal(fitted.theta, found[0][0].theta)
+        assert (noise, lml) == found[0][1:]
+
+
 def test_fixed_noise_is_not_optimised():
     kernel = SquaredExponentialKernel(1.0, 1.0, variance_bounds="fixed")
     fitted, noise, _ = optimize_hyperparameters(kernel, 0.3, "fixed", [(MU, S, Y)], n_restarts=0)

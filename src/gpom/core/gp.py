@@ -15,12 +15,14 @@ import contextlib
 import logging
 import threading
 from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 
 from gpom.errors import GpomError
 from gpom.kernels import GaussHermite, Kernel
+from gpom.utils.processes import single_blas_thread
 
 __all__ = [
     "JitterRecord",
@@ -187,6 +189,7 @@ def optimize_hyperparameters(
     quadrature: GaussHermite | None = None,
     n_restarts: int = 2,
     rng: np.random.Generator | None = None,
+    n_jobs: int = 1,
 ) -> tuple[Kernel, float, float]:
     """Maximise the log marginal likelihood over the free hyperparameters, in log space.
 
@@ -194,7 +197,9 @@ def optimize_hyperparameters(
     a few sub-regions of a map, each in its own local frame) that share the hyperparameters:
     their log marginal likelihoods add up. L-BFGS-B with analytic gradients from the given
     values, then from ``n_restarts`` points drawn log-uniformly within the bounds; the best
-    optimum wins. Returns ``(kernel, noise, lml)``.
+    optimum wins (the first of equals). The starts run on ``n_jobs`` threads (one BLAS thread
+    each; the compiled kernels and LAPACK release the GIL), with the result of one thread.
+    Returns ``(kernel, noise, lml)``.
     """
     from scipy.optimize import minimize  # here: tile workers never fit, nor import it
 
@@ -230,9 +235,20 @@ def optimize_hyperparameters(
     starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]
     starts += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
     best = None
-    with jitter_reported("hyperparameter search"):
-        for start in starts:
-            res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+    with jitter_reported("hyperparameter search") as jitter:
+
+        def search(start: np.ndarray):
+            with jitter_collected(jitter):
+                return minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+
+        threads = min(int(n_jobs or 1), len(starts))
+        with single_blas_thread():  # each start's search its own: the same bits on any threads
+            if threads > 1:
+                with ThreadPoolExecutor(threads) as pool:
+                    found = list(pool.map(search, starts))
+            else:
+                found = [search(start) for start in starts]
+        for start, res in zip(starts, found, strict=True):
             log.debug("hyperparameter start %s -> lml %.3f", np.exp(start), -res.fun)
             if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
                 best = res

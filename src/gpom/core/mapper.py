@@ -558,6 +558,7 @@ class GPOccupancyMap:
                 quadrature=GaussHermite(self.quadrature_points).for_kernel(kernel),
                 n_restarts=self.n_restarts if n_restarts is None else n_restarts,
                 rng=rng,
+                n_jobs=int(self.n_jobs or 1),
             )
         else:
             noise, lml = float(noise), None
