@@ -61,7 +61,8 @@ def save_drift_figure(path: Path, slices: dict, extent, paths: dict, title: str)
     """Both maps' P(occupied) on the slice and the drifted map's latent standard deviation,
     its unsure cells outlined, with the paths."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), sharex=True, sharey=True)
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    fig, axes = plt.subplots(1, 3, figsize=(16, 1.4 + 4.6 * aspect), sharex=True, sharey=True)
     (p_exact, _), (p_cov, var_cov) = slices["told exact"], slices["with covariances"]
     panels = (
         (p_exact, "told the poses are exact: P(occupied)", dict(cmap="RdBu_r", vmin=0, vmax=1)),
