@@ -98,7 +98,9 @@ if COMPILED:
         for j in range(m):
             b0, b1, r = b[j, 0], b[j, 1], rb[j]
             row = Kt[j]
-            for i in range(j if symmetric else 0, n):
+            start = j if symmetric else 0
+            for t in range(n - start):  # from 0: a loop from `start` did not vectorise
+                i = start + t
                 u = (bias2 + a0[i] * b0 + a1[i] * b1) * (ra[i] * r)
                 row[i] = scale * _asin(min(1.0, max(-1.0, u)))
         if symmetric:  # the rest mirrors what was evaluated
@@ -115,7 +117,9 @@ if COMPILED:
         for j in range(m):
             b0, b1, b2, r = b[j, 0], b[j, 1], b[j, 2], rb[j]
             row = Kt[j]
-            for i in range(j if symmetric else 0, n):
+            start = j if symmetric else 0
+            for t in range(n - start):
+                i = start + t
                 u = (bias2 + a0[i] * b0 + a1[i] * b1 + a2[i] * b2) * (ra[i] * r)
                 row[i] = scale * _asin(min(1.0, max(-1.0, u)))
         if symmetric:
@@ -137,7 +141,9 @@ if COMPILED:
         sa, sb = np.sqrt(ia), np.sqrt(ib)
         for i in range(n):
             a0, a1 = a[i, 0], a[i, 1]
-            for j in range(i if symmetric else 0, m):
+            start = i if symmetric else 0
+            for t in range(m - start):
+                j = start + t
                 cross = a0 * b[j, 0] + a1 * b[j, 1]
                 isd = sa[i] * sb[j]  # 1 / sqrt((1 + 2 xt P xt)(1 + 2 yt P yt))
                 u = min(1.0, max(-1.0, 2.0 * (bias2 + cross) * isd))
@@ -177,6 +183,7 @@ if COMPILED:
         acc = np.empty(a.shape[1])
         a0, a1 = a[0], a[1]
         a2 = a[2] if dim == 3 else a[1]
+        single = offa[n] == n
         for j in range(m):
             i_end = j if symmetric else n  # inputs of a paired with input j
             end = offa[i_end]
@@ -195,10 +202,18 @@ if COMPILED:
                         u = (bias2 + a0[k] * b0 + a1[k] * b1) * (ra[k] * r)
                         acc[k] += w * _asin(min(1.0, max(-1.0, u)))
             row = Kt[j]
+            if single:  # every input of a one node: a loop that vectorises
+                for i in range(i_end):
+                    row[i] = scale * (wa[i] * acc[i])
+                continue
             for i in range(i_end):
+                lo, count = offa[i], offa[i + 1] - offa[i]
+                if count == 1:  # the same bits as the loop below
+                    row[i] = scale * (wa[lo] * acc[lo])
+                    continue
                 t = 0.0
-                for k in range(offa[i], offa[i + 1]):
-                    t += wa[k] * acc[k]
+                for c in range(count):
+                    t += wa[lo + c] * acc[lo + c]
                 row[i] = scale * t
         if symmetric:
             for j in range(m):
