@@ -7,8 +7,10 @@ the hyperparameter fit.
 per-input normalisers. numpy's ``arcsin`` calls the C library once per entry (~20 ns here); with
 the optional ``numba`` (``pip install 'gpom[fast]'``) each entry is one pass of a compiled,
 vectorised loop with a branch-free arcsine (the FreeBSD msun / musl rational approximation,
-within 2.3e-16 of the C library's): a 300 x 900 Gram took 7.2 ms in numpy and 1.25 ms compiled
-on the development machine. The loops are compiled on first use (~2.5 s) and cached beside this
+within 2.3e-16 of the C library's): a 300 x 900 Gram took 0.53 ms in numpy and 0.18 ms compiled
+on a 2-core AMD EPYC machine (7.2 and 1.25 ms on an older one). Each inner loop counts from 0:
+one that started at a row-dependent index (the triangle of a symmetric Gram) did not vectorise
+and ran 2.7 times slower. The loops are compiled on first use (~2.5 s) and cached beside this
 module (or in ``NUMBA_CACHE_DIR``); a cached load takes ~0.3 s a process. Without numba the
 numpy code runs; tests hold the two to each other. The expected Gram
 (:func:`arcsine_expected`) sums each pair of inputs' nodes as it evaluates them, with no array
