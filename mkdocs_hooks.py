@@ -1,5 +1,5 @@
-"""MkDocs hook: the docstrings' Sphinx roles (:func:`name`, :class:`~gpom.core.scan.Scan`...) shown as
-the code they name, as Sphinx would (``~`` keeps the last part of the name)."""
+"""MkDocs hook: the docstrings' Sphinx roles (:func:`name`, :class:`~gpom.core.scan.Scan`...)
+shown as the code they name, as Sphinx would (``~`` keeps the last part of the name)."""
 
 from __future__ import annotations
 
