@@ -142,6 +142,19 @@ while True:  # keeps its two worker processes busy until killed
 """
 
 
+def _tile_workers(parent) -> list:
+    """The worker processes under ``parent`` (spawned ones are its children; forked ones, the
+    fork server's): those busy computing, not the fork server or the resource tracker."""
+    found = []
+    for c in parent.children(recursive=True):
+        line = " ".join(c.cmdline())
+        if "spawn_main" in line or (
+            "forkserver" in line and c.ppid() != parent.pid  # forked by the server
+        ):
+            found.append(c)
+    return found
+
+
 def test_workers_end_with_a_killed_parent(tmp_path):
     import subprocess
     from pathlib import Path
@@ -155,17 +168,15 @@ def test_workers_end_with_a_killed_parent(tmp_path):
         workers = []
         while time.monotonic() < deadline and len(workers) < 2:
             time.sleep(0.2)
-            workers = [
-                c
-                for c in psutil.Process(parent.pid).children()
-                if "spawn_main" in " ".join(c.cmdline())
-            ]
+            workers = _tile_workers(psutil.Process(parent.pid))
         assert len(workers) >= 2, "the tile workers never started"
+        everyone = psutil.Process(parent.pid).children(recursive=True)
         parent.kill()  # kill -9: no clean-up in the parent
         parent.wait(10)
-        # orphans would go on computing their batch and more; these end within a poll or two
-        _, alive = psutil.wait_procs(workers, timeout=3 * PARENT_POLL + 5)
-        assert not alive, f"workers outlived their parent: {[p.pid for p in alive]}"
+        # orphans would go on computing their batch and more; these end within a poll or two,
+        # and so does every other process the parent started (the fork server among them)
+        _, alive = psutil.wait_procs(everyone, timeout=3 * PARENT_POLL + 5)
+        assert not alive, f"processes outlived their parent: {[p.pid for p in alive]}"
     finally:
         if parent.poll() is None:
             parent.kill()

@@ -141,11 +141,11 @@ def run_explore_bench(
 
     budget_m = cfg.budget_m
     if int(workers) > 1 and len(todo) > 1:
-        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(int(workers), len(todo)), mp_context=context) as pool:
+        from gpom.utils.processes import worker_context
+
+        with ProcessPoolExecutor(min(int(workers), len(todo)), mp_context=worker_context()) as pool:
             jobs = {
                 pool.submit(run_world, seed, names, budget_m, every): seed for seed, names in todo
             }

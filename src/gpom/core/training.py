@@ -421,15 +421,13 @@ def training_point_sets(
     if progress is not None:
         progress(0, len(scans))
     if workers > 1 and len(chunks) > 1:
-        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        context = multiprocessing.get_context("spawn")
-        from gpom.utils.processes import exit_with_parent
+        from gpom.utils.processes import exit_with_parent, worker_context
 
         with ProcessPoolExecutor(
             min(workers, len(chunks)),
-            mp_context=context,
+            mp_context=worker_context(),
             initializer=exit_with_parent,
             initargs=(os.getpid(),),
         ) as pool:

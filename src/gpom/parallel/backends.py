@@ -7,8 +7,9 @@ workers), so a tile's bits do not depend on the backend or the number of workers
 Backends (:data:`BACKENDS`), chosen by ``executor``:
 
 * ``serial``: tiles one after another in this process;
-* ``process``: ``workers`` processes (``concurrent.futures``, spawned, BLAS pinned to one
-  thread each; the model reaches them through a private file), tiles in batches
+* ``process``: ``workers`` processes (``concurrent.futures``, forked from gpom's fork server,
+  :func:`~gpom.utils.processes.worker_context`; BLAS pinned to one thread each; the model
+  reaches them through a private file), tiles in batches
   (:data:`PROCESS_BATCH`), a bounded number in flight;
 * ``dask``: a Dask cluster (the optional extra ``gpom[dask]``): the one at ``scheduler``
   (``tcp://host:8786``), or else a local cluster of ``workers`` processes of one thread each,
@@ -29,7 +30,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import multiprocessing
 import os
 import pickle
 import tempfile
@@ -43,7 +43,12 @@ from typing import Any
 import numpy as np
 
 from gpom.errors import GpomError, InputError
-from gpom.utils.processes import exit_with_parent, single_blas_thread
+from gpom.utils.processes import (
+    blas_env_one,
+    exit_with_parent,
+    single_blas_thread,
+    worker_context,
+)
 
 __all__ = [
     "BACKENDS",
@@ -51,25 +56,6 @@ __all__ = [
 ]
 
 Task = tuple[np.ndarray, np.ndarray]  # (tile index [2], query points [M, 2])
-
-_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
-
-
-@contextmanager
-def _child_env() -> Iterator[None]:
-    """Set the BLAS thread variables to 1 for the processes spawned inside (this process's BLAS
-    is already loaded and keeps its threads)."""
-    saved = {k: os.environ.get(k) for k in _BLAS_ENV}
-    os.environ.update({k: "1" for k in _BLAS_ENV})
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
 
 # -- backends --------------------------------------------------------------------------------------
 Results = Iterator[tuple[int, np.ndarray, np.ndarray]]
@@ -157,8 +143,8 @@ def _ready() -> None:
 
 @contextmanager
 def _processes(model, workers: int, model_file, scheduler=None) -> Iterator[Runner]:
-    """``workers`` spawned processes, started on entry: they import gpom and load the model
-    (about a second) while the caller makes its tile groups."""
+    """``workers`` processes (:func:`~gpom.utils.processes.worker_context`), started on entry:
+    they load the model while the caller makes its tile groups."""
     with ExitStack() as stack:
         if model_file is not None:
             initargs = ("file", str(model_file), os.getpid())
@@ -169,13 +155,12 @@ def _processes(model, workers: int, model_file, scheduler=None) -> Iterator[Runn
             with open(folder / "model.pkl", "wb") as fh:
                 pickle.dump(model, fh, protocol=pickle.HIGHEST_PROTOCOL)
             initargs = ("pickle", str(folder / "model.pkl"), os.getpid())
-        context = multiprocessing.get_context("spawn")
-        with _child_env():
+        with blas_env_one():
             pool = ProcessPoolExecutor(
-                workers, mp_context=context, initializer=_init_worker, initargs=initargs
+                workers, mp_context=worker_context(), initializer=_init_worker, initargs=initargs
             )
             stack.callback(pool.shutdown, wait=True, cancel_futures=True)
-            for _ in range(workers):  # workers are spawned as tasks arrive
+            for _ in range(workers):  # workers start as tasks arrive
                 pool.submit(_ready)
         yield lambda tasks, n_tasks: _run_pool(pool, tasks, n_tasks, workers)
 
@@ -193,7 +178,7 @@ def _run_pool(pool, tasks: Iterable[Task], n_tasks: int, workers: int) -> Result
             taken += len(batch)
 
     try:
-        with _child_env():
+        with blas_env_one():
             for _ in range(2 * workers):
                 submit()
         while pending:
@@ -257,7 +242,7 @@ def _dask_client(distributed, scheduler: str | None, workers: int):
         "distributed.worker.profile.enabled": False,
         "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     }
-    with _child_env(), dask.config.set(quiet_workers):
+    with blas_env_one(), dask.config.set(quiet_workers):
         cluster = distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
