@@ -336,7 +336,8 @@ def test_a_pickle_is_never_unpickled_without_the_flag(tmp_path):
 def test_a_pickle_of_the_flat_layout_loads_where_its_classes_live_now():
     """``data/model-0.1.0.pkl`` was pickled by gpom 0.1.0 before its layers: it names
     ``gpom.mapper.GPOccupancyMap``, ``gpom.map_state.MapState``, ``gpom.tiling.Tiling`` and
-    so on. Read with ``allow_pickle``, it predicts what it predicted then (saved beside it)."""
+    so on. Read with ``allow_pickle``, it predicts what it predicted then (saved beside it),
+    to rounding."""
     from gpom.io.legacy import MOVED_MODULES
 
     data = Path(__file__).parent / "data"
@@ -346,8 +347,12 @@ def test_a_pickle_of_the_flat_layout_loads_where_its_classes_live_now():
     saved = model_io.load_model(path, allow_pickle=True)
     assert saved.pickled and type(saved.model) is GPOccupancyMap
     X = np.array([[0.3, -0.4], [1.0, 1.2], [-2.0, 0.5]])
-    np.testing.assert_array_equal(
-        np.stack(saved.model.predict(X)), np.load(data / "model-0.1.0-predictions.npy")
+    # to rounding: another numpy / BLAS build sums the same products in another order
+    np.testing.assert_allclose(
+        np.stack(saved.model.predict(X)),
+        np.load(data / "model-0.1.0-predictions.npy"),
+        rtol=1e-12,
+        atol=0,
     )
 
 
