@@ -149,6 +149,16 @@ def child_weights(X: np.ndarray, size: float) -> np.ndarray:
     return w
 
 
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array, bit for bit, without its overhead (a split's
+    test runs at every node)."""
+    k = len(a) // 2
+    if len(a) % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 def window_half(distance: np.ndarray, half: float, widest: float, split_points: int) -> float:
     """Half-side of a child's window: ``half`` (half its side plus half its parent's margin),
     grown towards ``widest`` (its parent's window, which holds every point at these L-inf
@@ -222,7 +232,7 @@ def build_tile_tree(
             # a split helps only where the cap would thin the window's points
             splits = split_points is not None and len(rows) > max(split_points, max_points)
             # no finer than the inputs resolve: a child is SPLIT_SPREAD of their spreads at least
-            resolved = splits and 0.5 * side >= SPLIT_SPREAD * float(np.median(sd[rows]))
+            resolved = splits and 0.5 * side >= SPLIT_SPREAD * _median(sd[rows])
             split = resolved and 0.5 * side >= min_size * (1.0 - 1e-9)
         if split:
             children = []

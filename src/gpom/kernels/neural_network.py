@@ -8,6 +8,8 @@ closed-form expectation over Gaussian inputs, so :meth:`expected` uses Gauss-Her
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from gpom.kernels import _arcsine
@@ -68,7 +70,9 @@ class NeuralNetworkKernel(Kernel):
     def quadrature_scale(self) -> float:
         """``min(l) sqrt(1 + 2 bias^2)``: near its frame's origin the kernel's correlation between
         ``x`` and ``x + d`` falls with ``|d|^2 / (l^2 (1 + 2 bias^2))``."""
-        return float(np.min(self.lengthscale) * np.sqrt(1.0 + 2.0 * self.bias**2))
+        scale = self.lengthscale
+        shortest = float(scale) if np.ndim(scale) == 0 else float(np.min(scale))
+        return shortest * math.sqrt(1.0 + 2.0 * self.bias**2)
 
     def _gram(self, X: np.ndarray, Y: np.ndarray, eval_gradient: bool):
         p = self._p(X.shape[1])

@@ -240,7 +240,10 @@ class GaussHermite:
         sorting."""
         if not len(S) or scale is None:
             return False
-        top = float(np.max(np.trace(S, axis1=-2, axis2=-1)))
+        trace = S[:, 0, 0] + S[:, 1, 1]  # as np.trace sums the diagonal, without its overhead
+        for k in range(2, S.shape[-1]):
+            trace = trace + S[:, k, k]
+        top = float(np.max(trace))
         return top <= (POINT_SPREAD * scale) ** 2 * (1.0 - 1e-9)
 
     def groups(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> list[NodeGroup]:
@@ -251,6 +254,10 @@ class GaussHermite:
             return [NodeGroup(np.arange(len(mu)), mu.copy(), np.ones(1))]
         sd, V = principal_axes(S)
         return _groups(mu, sd, V, self._counts(sd, scale))
+
+    def _scale(self, kernel: Kernel) -> float | None:
+        """The length the inputs' spreads are measured against: the rule's, else the kernel's."""
+        return kernel.quadrature_scale() if self.scale is None else self.scale
 
     def node_set(self, mu: np.ndarray, S: np.ndarray, scale: float | None) -> NodeSet:
         """The quadrature nodes of Gaussians ``mu [N, d]``, ``S [N, d, d]`` in input order (as
@@ -287,20 +294,20 @@ class GaussHermite:
     ):
         """See :meth:`gpom.kernels.base.Kernel.expected`; ``nodes``: the first set's, from
         :meth:`node_set` with this rule and scale (used where the kernel sums nodes itself)."""
-        scale = kernel.quadrature_scale() if self.scale is None else self.scale
         symmetric = mu2 is None
         if not eval_gradient and FUSED and getattr(kernel, "fuses_nodes", False):
-            A = self.node_set(mu1, S1, scale) if nodes is None else nodes
+            A = self.node_set(mu1, S1, self._scale(kernel)) if nodes is None else nodes
             if symmetric:
                 B = A
             elif S2 is None:  # deterministic points: one node each
                 mu2 = np.asarray(mu2, dtype=float)
                 B = NodeSet(mu2, np.ones(len(mu2)), np.arange(len(mu2) + 1))
             else:
-                B = self.node_set(mu2, S2, scale)
+                B = self.node_set(mu2, S2, self._scale(kernel))
             K = _fused(kernel, A, B, symmetric)
             if K is not None:
                 return K
+        scale = self._scale(kernel)
         a = self.groups(mu1, S1, scale)
         n_a = len(mu1)
         if mu2 is None:
@@ -375,7 +382,10 @@ def _fused(kernel: Kernel, A: NodeSet, B: NodeSet, symmetric: bool) -> np.ndarra
             return None
     if symmetric:
         idx = np.arange(A.n)
-        K[idx, idx] = np.add.reduceat(A.w * kernel.diag(A.X), A.offsets[:-1]) if A.n else 0.0
+        if len(A.X) == A.n:  # points: one node of weight 1 each
+            K[idx, idx] = kernel.diag(A.X)
+        else:
+            K[idx, idx] = np.add.reduceat(A.w * kernel.diag(A.X), A.offsets[:-1]) if A.n else 0.0
     return K
 
 
