@@ -59,3 +59,24 @@ def test_near_points_are_those_within_reach_cells_of_a_training_point(monkeypatc
         assert 0 < want.mean() < 0.98
     m.update(scans[2:])
     np.testing.assert_array_equal(m.state_.near_points(X, 0.5, 1), brute(m.training_.mean, 0.5, 1))
+
+
+def test_near_grid_is_near_points_at_every_point_of_the_grid(monkeypatch):
+    """A raster's band asks on its axes: the same answer as point by point, on the box's
+    lattice and through the KD-tree, with the grid's last axis slowest."""
+    from gpom import GPOccupancyMap
+    from scenes import cube_room_scans
+
+    m = GPOccupancyMap(optimize=False, max_points=60, n_restarts=0).fit(
+        cube_room_scans(n_poses=2, n_azimuth=12, n_elevation=4)
+    )
+    axes = [np.linspace(-6.0, 6.0, 41), np.linspace(-5.0, 4.0, 23), np.linspace(-2.0, 3.0, 11)]
+    gz, gy, gx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    X = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+    for cell, reach in ((0.5, 1), (0.3, 0), (0.2, 4)):
+        want = m.state_.near_points(X, cell, reach).reshape(11, 23, 41)
+        assert 0 < want.mean() < 0.98
+        np.testing.assert_array_equal(m.state_.near_grid(axes, cell, reach), want)
+        with monkeypatch.context() as patch:
+            patch.setattr(map_state, "NEAR_LATTICE_CELLS", 10)
+            np.testing.assert_array_equal(m.state_.near_grid(axes, cell, reach), want)

@@ -94,14 +94,22 @@ def test_a_3d_raster_computes_only_where_tiles_have_data(monkeypatch):
     )
     bounds = (-3.0, -3.0, -1.0, 15.0, 3.0, 3.0)  # the room, and 12 m of nothing beside it
     asked = []
-    informed = m.informed
-    monkeypatch.setattr(m, "informed", lambda X: asked.append(len(X)) or informed(X))
+    on_axes = m.informed_grid
+
+    def informed_grid(axes):
+        asked.append(int(np.prod([len(a) for a in axes])))
+        return on_axes(axes)
+
+    monkeypatch.setattr(m, "informed_grid", informed_grid)
     g = predict_grid(m, bounds, 0.25)
     full = m.grid(bounds, 0.25)
     centres = full.cell_centres()
-    near = informed(centres).reshape(full.shape)
+    near = m.informed(centres).reshape(full.shape)  # point by point: the same answer
     assert 0.1 < near.mean() < 0.7 and g.info["computed_cells"] == int(near.sum())
-    assert sum(asked) >= g.probability.size  # every voxel asked (twice: counted, then run)
+    assert sum(asked) == g.probability.size  # every voxel asked once, on its band's axes
+    shape = full.shape
+    z, y, x = (full.origin[k] + (np.arange(shape[2 - k]) + 0.5) * 0.25 for k in (2, 1, 0))
+    np.testing.assert_array_equal(on_axes([x, y, z]), near)
     for name in ("mean", "variance", "probability"):  # bands of other sizes: BLAS's last bits
         np.testing.assert_allclose(getattr(g, name)[near], getattr(full, name)[near], atol=1e-12)
     np.testing.assert_array_equal(g.classes[near], full.classes[near])

@@ -388,6 +388,7 @@ class MapState:
         self._sorted, self._sorted_keys = fresh._sorted, fresh.sorted_keys
         self._buckets, self.counts = fresh._buckets, dict(fresh.counts)
         self._tree = self._view = None
+        self._reach = None  # the cells that hold a point: of the old points
         return self._invalidate(changed)
 
     def _fold(self, rows: np.ndarray, new: TrainingSet) -> None:
@@ -401,6 +402,7 @@ class MapState:
         self._scan[rows] = np.minimum(self._scan[rows], new.scan)
         self._weight[rows] = w
         self._priority[rows] = self._e[rows] / w
+        self._reach = None  # means moved: the cells that hold a point may have too
         tiles = self.tiling.index_of(old)
         now = self.tiling.index_of(self._mean[rows])
         for k in np.flatnonzero(np.any(tiles != now, axis=1)):  # a mean moved across a border
@@ -491,28 +493,64 @@ class MapState:
         points' cells and the box, not by their dilation."""
         X = np.asarray(X, dtype=float)
         reach = int(reach)
+        held = self._held_cells(cell)
+        if len(held) == 0 or len(X) == 0:
+            return np.zeros(len(X), dtype=bool)
+        q = np.floor(X / cell).astype(np.int64)
+        lo, hi = q.min(axis=0) - reach, q.max(axis=0) + reach + 1
+        box = self._near_box(held, lo, hi, reach)
+        if box is not None:
+            return box[tuple((q - lo).T)].astype(bool)
+        found = self._reach
+        if found[2] is None:
+            found = self._reach = (found[0], held, cKDTree(held))
+        gap, _ = found[2].query(q, k=1, p=np.inf, distance_upper_bound=reach + 0.5)
+        return np.isfinite(gap)
+
+    def near_grid(self, axes: list[np.ndarray], cell: float, reach: int = 1) -> np.ndarray:
+        """:meth:`near_points` of every point of the grid with coordinates ``axes`` (``[x, y]``
+        or ``[x, y, z]``), as ``bool [len(axes[-1]), ..., len(axes[0])]`` (the last axis
+        slowest, the first fastest: a raster's row-major order): the same answer, computed on
+        the axes (a cell index per coordinate) rather than on every point."""
+        reach = int(reach)
+        held = self._held_cells(cell)
+        shape = tuple(len(a) for a in axes[::-1])
+        if len(held) == 0 or 0 in shape:
+            return np.zeros(shape, dtype=bool)
+        q = [np.floor(np.asarray(a, dtype=float) / cell).astype(np.int64) for a in axes]
+        lo = np.array([k.min() for k in q]) - reach
+        hi = np.array([k.max() for k in q]) + reach + 1
+        box = self._near_box(held, lo, hi, reach)
+        if box is None:  # too wide a box: the KD-tree, point by point
+            grid = np.meshgrid(*axes[::-1], indexing="ij")
+            X = np.column_stack([g.ravel() for g in grid[::-1]])
+            return self.near_points(X, cell, reach).reshape(shape)
+        near = box[np.ix_(*(k - lo[i] for i, k in enumerate(q)))].astype(bool)  # [x, y, (z)]
+        return near.transpose(tuple(range(len(axes) - 1, -1, -1)))
+
+    def _held_cells(self, cell: float) -> np.ndarray:
+        """The cells (of side ``cell``, on a lattice from the origin) that hold a point
+        ``[K, d]``, kept until points are added."""
         key = (self.n, float(cell))
         found = getattr(self, "_reach", None)
         if found is None or found[0] != key:
             dim = self._mean.shape[1]
             held = np.floor(self._mean[: self.n] / cell).astype(np.int64).reshape(-1, dim)
             found = self._reach = (key, unique_rows(held), None)
-        held = found[1]
-        if len(held) == 0 or len(X) == 0:
-            return np.zeros(len(X), dtype=bool)
-        q = np.floor(X / cell).astype(np.int64)
-        lo, hi = q.min(axis=0) - reach, q.max(axis=0) + reach + 1
-        if float(np.prod((hi - lo).astype(float))) <= NEAR_LATTICE_CELLS:
-            inside = held[np.all((held >= lo) & (held < hi), axis=1)] - lo
-            box = np.zeros(tuple(hi - lo), dtype=np.uint8)
-            box[tuple(inside.T)] = 1
-            if reach > 0:
-                box = ndimage.maximum_filter(box, size=2 * reach + 1, mode="constant")
-            return box[tuple((q - lo).T)].astype(bool)
-        if found[2] is None:
-            found = self._reach = (key, held, cKDTree(held))
-        gap, _ = found[2].query(q, k=1, p=np.inf, distance_upper_bound=reach + 0.5)
-        return np.isfinite(gap)
+        return found[1]
+
+    @staticmethod
+    def _near_box(held: np.ndarray, lo: np.ndarray, hi: np.ndarray, reach: int):
+        """Cells from ``lo`` to ``hi`` (exclusive) within ``reach`` of a held cell, on that box's
+        lattice (``uint8``), or None when the box has more than :data:`NEAR_LATTICE_CELLS`."""
+        if float(np.prod((hi - lo).astype(float))) > NEAR_LATTICE_CELLS:
+            return None
+        inside = held[np.all((held >= lo) & (held < hi), axis=1)] - lo
+        box = np.zeros(tuple(hi - lo), dtype=np.uint8)
+        box[tuple(inside.T)] = 1
+        if reach > 0:
+            box = ndimage.maximum_filter(box, size=2 * reach + 1, mode="constant")
+        return box
 
     def inside(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Rows of the points inside the box from corner ``lo [d]`` to ``hi [d]`` (borders

@@ -668,6 +668,30 @@ class GPOccupancyMap:
             near[near] = self.state_.near_points(X[near], cell, REACH_STEPS)
         return near
 
+    def informed_grid(self, axes: list[np.ndarray]) -> np.ndarray:
+        """:meth:`informed` at every point of the grid with coordinates ``axes`` (``[x, y]``
+        or ``[x, y, z]``), as ``bool [len(axes[-1]), ..., len(axes[0])]`` (row-major, the first
+        axis fastest): the same answer, found per axis (the tiles of each coordinate, the
+        reach's cells) instead of per point, as a raster's bands ask it."""
+        self._check_fitted()
+        axes = [np.asarray(a, dtype=float) for a in axes]
+        if len(axes) != self.dim_:
+            raise InputError(f"axes: expected {self.dim_} for a {self.dim_}-D map, got {len(axes)}")
+        for a in axes:
+            self._check_points(np.repeat(a[:, None], self.dim_, axis=1))
+        origin, size = self.tiling_.origin, self.tiling_.size
+        # each coordinate's tile index, as index_of computes it column by column
+        index = [np.floor((a - origin[k]) / size).astype(np.int64) for k, a in enumerate(axes)]
+        found = [np.unique(k, return_inverse=True) for k in index]
+        tiles = np.stack(np.meshgrid(*(f[0] for f in found), indexing="ij"), axis=-1)
+        near = self.state_.near_data(tiles.reshape(-1, self.dim_)).reshape(tiles.shape[:-1])
+        near = near[np.ix_(*(f[1].ravel() for f in found))]  # [x, y, (z)]
+        near = near.transpose(tuple(range(self.dim_ - 1, -1, -1)))
+        cell = self.reach_cell()
+        if cell is not None and near.any():
+            near &= self.state_.near_grid(axes, cell, REACH_STEPS)
+        return near
+
     def reach_cell(self) -> float | None:
         """The side [m] of the lattice on which a 3-D raster's reach is measured
         (:data:`REACH_LENGTHS` / :data:`REACH_STEPS` of the kernel's smallest length scale), or

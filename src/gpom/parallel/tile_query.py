@@ -222,8 +222,9 @@ def predict_grid(
     :data:`BAND_CELLS_3D`), so memory beyond the grid's own arrays is bounded by a band.
 
     In 3-D only the voxels a tile with data takes part of are computed
-    (:meth:`~gpom.core.mapper.GPOccupancyMap.informed`); the others are the prior (latent mean
-    0, :func:`~gpom.core.calibration.prior_variance`), unsure in the classes. The map is kept
+    (:meth:`~gpom.core.mapper.GPOccupancyMap.informed_grid`, asked on each band's axes); the
+    others are the prior (latent mean 0, :func:`~gpom.core.calibration.prior_variance`),
+    unsure in the classes. The map is kept
     as the blocks (one tile a side) that hold a computed voxel, a :class:`BlockGrid`, and
     returned as such when the grid has more than ``dense_cells`` voxels; a smaller one is
     returned dense (:meth:`BlockGrid.to_dense`, the same values). The parameters not listed
@@ -244,7 +245,7 @@ def predict_grid(
     # a 3-D raster computes only the voxels a tile with data takes part of: the rest is the
     # prior (most of a LiDAR sequence's box lies beyond its long returns' few rays)
     tile = float(getattr(model, "tile_size", 0.0) or 0.0)
-    skip = len(shape) == 3 and hasattr(model, "informed") and tile > 0
+    skip = len(shape) == 3 and hasattr(model, "informed_grid") and tile > 0
     computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed (bits)
     counted = 0
 
@@ -255,20 +256,21 @@ def predict_grid(
             if len(axes) == 2:
                 gx, gy = np.meshgrid(axes[0][box[1]], axes[1][box[0]])
                 return np.column_stack([gx.ravel(), gy.ravel()])
-            gz, gy, gx = np.meshgrid(
-                axes[2][box[0]], axes[1][box[1]], axes[0][box[2]], indexing="ij"
-            )
-            pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+            x, y, z = axes[0][box[2]], axes[1][box[1]], axes[2][box[0]]
             if not skip:
-                return pts
-            if b not in computed:  # a band's points are made twice: counted, then run
-                mask = model.informed(pts)
+                gz, gy, gx = np.meshgrid(z, y, x, indexing="ij")
+                return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+            if b not in computed:  # a band's voxels are asked for twice: counted, then run
+                mask = model.informed_grid([x, y, z]).ravel()
                 computed[b] = np.packbits(mask)  # a bit a voxel until the band is in
                 nonlocal counted
                 counted += int(mask.sum())
                 wanted.update(_box_blocks(box, mask, shape, side))
-                return pts[mask]
-            return pts[np.unpackbits(computed[b], count=len(pts)).astype(bool)]
+            else:
+                mask = np.unpackbits(computed[b], count=len(x) * len(y) * len(z)).astype(bool)
+            # the computed voxels' centres, in the band's row-major order
+            iz, iy, ix = np.unravel_index(np.flatnonzero(mask), (len(z), len(y), len(x)))
+            return np.column_stack([x[ix], y[iy], z[iz]])
 
         return points
 
