@@ -76,3 +76,26 @@ def test_unique_rows_match_numpy():
         wide[0, 0] = 1 << 22  # a wide span
         assert np.array_equal(unique_rows(wide), np.unique(wide, axis=0))
     assert unique_rows(np.zeros((0, 3), dtype=np.int64)).shape == (0, 3)
+
+
+def test_blend_groups_on_a_grid_are_those_of_its_points():
+    """A raster's band finds its tiles on its axes: the same tiles, in the same order, with
+    the same rows as point by point, for any origin, tile size, resolution and mask."""
+    rng = np.random.default_rng(0)
+    for dim in (2, 3):
+        for _ in range(15):
+            tiling = Tiling(rng.uniform(-3, 3, dim), float(rng.choice([1.0, 1.7, 2.0])))
+            res = float(rng.choice([0.1, 0.25, 0.37]))
+            axes = [
+                rng.uniform(-5, 5) + (np.arange(rng.integers(1, 30)) + 0.5) * res
+                for _ in range(dim)
+            ]
+            mask = rng.random(tuple(len(a) for a in axes[::-1])) < rng.choice([0.0, 0.1, 1.0])
+            grid = np.meshgrid(*axes[::-1], indexing="ij")
+            X = np.column_stack([g.ravel() for g in grid[::-1]])[mask.ravel()]
+            want = tiling.blend_groups(X) if len(X) else []
+            got = tiling.blend_groups_grid(axes, mask)
+            assert len(got) == len(want)
+            for (t1, r1), (t2, r2) in zip(got, want, strict=True):
+                np.testing.assert_array_equal(t1, t2)
+                np.testing.assert_array_equal(r1, r2)

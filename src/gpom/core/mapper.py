@@ -655,6 +655,13 @@ class GPOccupancyMap:
         X = self._check_points(X)
         return self.tiling_.blend_groups(X)
 
+    def tiles_grid(self, axes: list[np.ndarray], mask: np.ndarray) -> list:
+        """:meth:`tiles` of the points of a grid that ``mask`` keeps (``axes`` and ``mask`` as
+        :meth:`informed_grid` gives them; the points its true cells in row-major order), found
+        on the axes (:meth:`gpom.core.tiling.Tiling.blend_groups_grid`): the same groups."""
+        self._check_fitted()
+        return self.tiling_.blend_groups_grid(axes, mask)
+
     def informed(self, X: np.ndarray) -> np.ndarray:
         """Whether each of points ``X`` lies where a tile with data takes part of its prediction
         and, in 3-D, within :data:`REACH_LENGTHS` of the kernel's length scales of a training

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import product
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -99,6 +100,38 @@ class Tiling:
         bounds = np.r_[starts, len(key)]
         tiles = _unkey(key[starts], lo, span)
         return [(tiles[t], rows[bounds[t] : bounds[t + 1]]) for t in range(len(starts))]
+
+    def blend_groups_grid(
+        self, axes: list[np.ndarray], mask: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`blend_groups` of the points of a grid that ``mask`` keeps: the grid's
+        coordinates ``axes`` (``[x, y]`` or ``[x, y, z]``), ``mask`` bool
+        ``[len(axes[-1]), ..., len(axes[0])]`` (row-major: the first axis fastest), the points
+        its true cells in that order. The same groups, found on the axes (a tile takes a point
+        where it takes each of its coordinates) instead of point by point."""
+        dim = len(axes)
+        mask = np.asarray(mask, dtype=bool)
+        rank = np.cumsum(mask.ravel()) - 1  # each kept cell's row among the points
+        rank = rank.reshape(mask.shape)
+        reach = []  # per axis: tile index -> the coordinates' indices it takes
+        for k, a in enumerate(axes):
+            a = np.asarray(a, dtype=float)
+            base = np.floor((a - self.origin[k]) / self.size - 0.5).astype(np.int64)
+            found: dict[int, list[np.ndarray]] = {}
+            for d in (0, 1):  # as blend_groups does it, one coordinate at a time
+                t = base + d
+                centre = self.origin[k] + (t + 0.5) * self.size
+                keep = np.flatnonzero(np.abs(a - centre) / self.size < 0.5 + BLEND)
+                for tile in np.unique(t[keep]):
+                    found.setdefault(int(tile), []).append(keep[t[keep] == tile])
+            reach.append({t: np.sort(np.concatenate(v)) for t, v in sorted(found.items())})
+        out = []
+        for tile in product(*(list(r) for r in reach)):  # raster order: the first axis slowest
+            box = np.ix_(*(reach[k][tile[k]] for k in range(dim - 1, -1, -1)))
+            rows = rank[box][mask[box]]
+            if rows.size:
+                out.append((np.array(tile, dtype=np.int64), rows))
+        return out
 
     def neighbours(self, tree: cKDTree, index: np.ndarray, margin: float) -> np.ndarray:
         """Indices of the tree's points in the tile ``index`` grown by ``margin`` on each side."""

@@ -68,9 +68,10 @@ def _query(
     scheduler: str | None,
     progress: Progress | None,
 ) -> dict:
-    """Predict the query points of each band (``bands[b]()`` makes them) tile by tile on one
-    backend; ``finish(b, mean, var)`` receives each band's blended latent mean and variance as
-    soon as its last tile is in. Returns the run's counts (see :func:`predict_tiles`)."""
+    """Predict the query points of each band (``bands[b]()`` makes them, or them and their
+    tiles) tile by tile on one backend; ``finish(b, mean, var)`` receives each band's blended
+    latent mean and variance as soon as its last tile is in. Returns the run's counts (see
+    :func:`predict_tiles`)."""
     start = time.perf_counter()
     name, backend = choose_backend(executor, workers, scheduler)
     model_file = None if model_file is None else Path(model_file)
@@ -84,7 +85,7 @@ def _query(
         first: list | None = None
         total = todo = 0
         for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
-            groups = model.tiles(make())
+            _, groups = _made(model, make())
             total += len(groups)
             todo += sum(
                 1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
@@ -109,8 +110,7 @@ def _query(
         def tasks() -> Iterator[Task]:
             k = 0
             for b, make in enumerate(bands):
-                points = make()
-                groups = first if first is not None else model.tiles(points)
+                points, groups = _made(model, make(), first)
                 band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
                 band["left"] = len(groups)
                 for g, (tile, rows) in enumerate(groups):
@@ -149,6 +149,15 @@ def _query(
         workers=int(workers) if name != "serial" else 1,
         seconds=time.perf_counter() - start,
     )
+
+
+def _made(model: Any, made, groups: list | None = None) -> tuple[np.ndarray, list]:
+    """A band's points and their tiles: a band makes its points, or its points and their
+    tiles (a 3-D raster's, found on its axes); ``groups`` given: those, made before."""
+    points, found = made if isinstance(made, tuple) else (made, None)
+    if groups is not None:
+        return points, groups
+    return points, found if found is not None else model.tiles(points)
 
 
 def predict_tiles(
@@ -268,9 +277,10 @@ def predict_grid(
                 wanted.update(_box_blocks(box, mask, shape, side))
             else:
                 mask = np.unpackbits(computed[b], count=len(x) * len(y) * len(z)).astype(bool)
-            # the computed voxels' centres, in the band's row-major order
-            iz, iy, ix = np.unravel_index(np.flatnonzero(mask), (len(z), len(y), len(x)))
-            return np.column_stack([x[ix], y[iy], z[iz]])
+            # the computed voxels' centres, in the band's row-major order, and their tiles
+            mask = mask.reshape(len(z), len(y), len(x))
+            iz, iy, ix = np.nonzero(mask)
+            return np.column_stack([x[ix], y[iy], z[iz]]), model.tiles_grid([x, y, z], mask)
 
         return points
 
