@@ -7,6 +7,13 @@ The free and occupied voxels go in (their probabilities as log-odds, clamped to 
 ``CLAMP`` of 0 and 1); unsure voxels are left out, which OctoMap reads as unknown, as it reads
 a voxel no ray reached. Voxels lie on OctoMap's own lattice when the grid's origin is a whole
 number of voxels (``gpom map``'s default bounds are).
+
+The files are the bytes OctoMap itself writes for those voxels (:func:`octree_bytes`: the tree
+built level by level in numpy, inner nodes the largest log-odds of their children, the binary
+form at maximum likelihood and pruned, as ``OcTree.write`` and ``writeBinary`` do; tested byte
+for byte against octomap-python), millions of voxels in seconds where one ``updateNode`` call a
+voxel took minutes. Where two voxels fall in one OctoMap voxel (a grid off OctoMap's lattice),
+OctoMap's own insertion sums them, and writes the files.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from gpom.core.grid import BlockGrid, OccupancyGrid
 from gpom.errors import InputError
 from gpom.utils.files import atomic_path
 
-__all__ = ["CLAMP", "write_octree"]
+__all__ = ["CLAMP", "octree_bytes", "write_octree"]
 
 #: Probabilities are clamped to ``[CLAMP, 1 - CLAMP]`` before they become log-odds.
 CLAMP = 1e-4
@@ -32,21 +39,131 @@ def write_octree(out: str | Path, grid: OccupancyGrid | BlockGrid) -> list[Path]
     octomap = import_octomap()
     if grid.dim != 3:
         raise InputError("octomap output: a 3-D map's (this one is planar)")
-    tree = octomap.OcTree(float(grid.resolution))
+    chunks = [(c, _log_odds(p)) for c, p, _ in grid.voxel_chunks((0, 1))]
+    centres = np.concatenate([c for c, _ in chunks]) if chunks else np.zeros((0, 3))
+    log_odds = np.concatenate([v for _, v in chunks]) if chunks else np.zeros(0)
+    del chunks
+    files = octree_bytes(centres, log_odds, float(grid.resolution), CLAMP)
+    paths = [Path(out) / "map.ot", Path(out) / "map.bt"]
+    if files is not None:
+        for path, data in zip(paths, files, strict=True):
+            with atomic_path(path) as tmp:
+                Path(tmp).write_bytes(data)
+        return paths
+    tree = octomap.OcTree(float(grid.resolution))  # OctoMap's insertion decides
     tree.setClampingThresMin(CLAMP)
     tree.setClampingThresMax(1.0 - CLAMP)
-    for centres, p, _ in grid.voxel_chunks((0, 1)):  # a piece at a time: bounded memory
-        p = np.clip(p, CLAMP, 1.0 - CLAMP)
-        log_odds = np.log(p / (1.0 - p))
-        for c, v in zip(centres.tolist(), log_odds.tolist(), strict=True):
-            tree.updateNode(c, float(v), True)
+    for c, v in zip(centres.tolist(), log_odds.tolist(), strict=True):
+        tree.updateNode(c, float(v), True)
     tree.updateInnerOccupancy()
-    paths = []
-    for name, write in (("map.ot", tree.write), ("map.bt", tree.writeBinary)):
-        path = Path(out) / name
+    for path, write in zip(paths, (tree.write, tree.writeBinary), strict=True):
         with atomic_path(path) as tmp:
             ok = write(str(tmp).encode())
             if ok is False:
                 raise OSError(f"{path}: octomap could not write it")
-        paths.append(path)
     return paths
+
+
+def _log_odds(p: np.ndarray) -> np.ndarray:
+    """Clamped log-odds, in the probabilities' own precision (a block map's are float32)."""
+    p = np.clip(p, CLAMP, 1.0 - CLAMP)
+    return np.log(p / (1.0 - p))
+
+
+#: OctoMap's tree: 16 levels below the root, keys counted from -2^15 voxels.
+TREE_DEPTH, TREE_MAX_VAL = 16, 32768
+_COMMENT = b"# (feel free to add / change comments, but leave the first line as it is!)\n#\n"
+
+
+def octree_bytes(
+    centres: np.ndarray, log_odds: np.ndarray, resolution: float, clamp: float
+) -> tuple[bytes, bytes] | None:
+    """The ``.ot`` and ``.bt`` files OctoMap writes for voxels at ``centres [N, 3]`` with
+    ``log_odds [N]`` (each inserted once into an empty ``OcTree(resolution)`` with clamping
+    thresholds ``clamp`` and ``1 - clamp``, then ``updateInnerOccupancy``), or None where
+    OctoMap's insertion must decide: two voxels in one OctoMap voxel, a key out of its range,
+    no voxel.
+
+    The leaves are the voxels' keys in OctoMap's child order (x, then y, then z, from the top
+    bit down), an inner node the largest log-odds of its children; ``.ot`` is every node in
+    depth-first order, its float32 log-odds and a byte of which children exist; ``.bt`` is the
+    tree at maximum likelihood (log-odds >= 0 occupied, set to the clamping bounds), pruned
+    from the deepest level up where eight equal leaf children merge into their parent, then two
+    bits a child (free, occupied, inner; none) for every inner node in depth-first order.
+    """
+    c = np.asarray(centres, dtype=np.float32).astype(np.float64)  # OctoMap's points are float
+    if len(c) == 0:
+        return None
+    keys = np.floor((1.0 / resolution) * c).astype(np.int64) + TREE_MAX_VAL
+    if np.any((keys < 0) | (keys >= 2 * TREE_MAX_VAL)):
+        return None
+    code = np.zeros(len(keys), dtype=np.int64)  # the path from the root: 3 bits a level
+    for bit in range(TREE_DEPTH):
+        for axis in range(3):
+            code |= ((keys[:, axis] >> bit) & 1) << (3 * bit + axis)
+    order = np.argsort(code, kind="stable")
+    code = code[order]
+    if np.any(code[1:] == code[:-1]):
+        return None
+    low = np.float32(np.log(clamp / (1.0 - clamp)))  # as OctoMap's logodds() rounds them
+    high = np.float32(np.log((1.0 - clamp) / clamp))
+    value = np.asarray(log_odds, dtype=np.float32)[order]
+    value = np.where(value < low, low, np.where(value > high, high, value)).astype(np.float32)
+    # each level's nodes (their paths, sorted), values and children, from the leaves up
+    paths, values, kids = [code], [value], [np.zeros(len(code), dtype=np.uint8)]
+    groups = []  # per level above the leaves: where each node's children start among theirs
+    for _ in range(TREE_DEPTH):
+        parent = paths[-1] >> 3
+        starts = np.flatnonzero(np.r_[True, parent[1:] != parent[:-1]])
+        bit = (np.left_shift(1, paths[-1] & 7)).astype(np.uint8)
+        groups.append(starts)
+        paths.append(parent[starts])
+        values.append(np.maximum.reduceat(values[-1], starts))
+        kids.append(np.bitwise_or.reduceat(bit, starts).astype(np.uint8))
+    # root first: level 0 the root, TREE_DEPTH the leaves
+    paths, values, kids, groups = paths[::-1], values[::-1], kids[::-1], groups[::-1]
+    depth_first = np.lexsort(
+        (
+            np.concatenate([np.full(len(p), lv, dtype=np.int8) for lv, p in enumerate(paths)]),
+            np.concatenate([p << (3 * (TREE_DEPTH - lv)) for lv, p in enumerate(paths)]),
+        )
+    )
+    nodes = np.empty(len(depth_first), dtype=[("value", "<f4"), ("children", "u1")])
+    nodes["value"] = np.concatenate(values)[depth_first]
+    nodes["children"] = np.concatenate(kids)[depth_first]
+    res = f"{resolution:g}".encode()
+    ot = b"# Octomap OcTree file\n" + _COMMENT
+    ot += b"id OcTree\nsize %d\nres %s\ndata\n" % (len(nodes), res) + nodes.tobytes()
+    # .bt: maximum likelihood, then pruned from level TREE_DEPTH - 1 up to level 1
+    occupied = [v >= np.float32(0.0) for v in values]
+    alive = [np.ones(len(p), dtype=bool) for p in paths]
+    leaf = [np.zeros(len(p), dtype=bool) for p in paths]
+    leaf[TREE_DEPTH][:] = True
+    for lv in range(TREE_DEPTH - 1, 0, -1):
+        starts, below = groups[lv], lv + 1
+        count = np.diff(np.r_[starts, len(paths[below])])
+        merge = (
+            (count == 8)
+            & np.logical_and.reduceat(leaf[below], starts)
+            & (
+                np.logical_and.reduceat(occupied[below], starts)
+                | ~np.logical_or.reduceat(occupied[below], starts)
+            )
+        )
+        leaf[lv] = merge
+        alive[below] &= ~np.repeat(merge, count)
+    pairs = []
+    for lv in range(TREE_DEPTH):
+        below = lv + 1
+        state = np.where(~leaf[below], 3, np.where(occupied[below], 2, 1))
+        state = np.where(alive[below], state, 0).astype(np.int64)
+        slot = (paths[below] & 7).astype(np.int64)
+        shifted = state << (2 * (slot & 3) + 8 * (slot >> 2))  # two bytes: children 0-3, 4-7
+        pairs.append(np.bitwise_or.reduceat(shifted, groups[lv]))
+    pairs.append(np.zeros(len(paths[TREE_DEPTH]), dtype=np.int64))
+    inner = np.concatenate([a & ~lf for a, lf in zip(alive, leaf, strict=True)])[depth_first]
+    data = np.concatenate(pairs)[depth_first][inner].astype("<u2")
+    size = int(sum(int(a.sum()) for a in alive))
+    bt = b"# Octomap OcTree binary file\n" + _COMMENT
+    bt += b"id OcTree\nsize %d\nres %s\ndata\n" % (size, res) + data.tobytes()
+    return ot, bt
