@@ -72,6 +72,10 @@ def _log_odds(p: np.ndarray) -> np.ndarray:
 
 #: OctoMap's tree: 16 levels below the root, keys counted from -2^15 voxels.
 TREE_DEPTH, TREE_MAX_VAL = 16, 32768
+#: Each byte's bits three places apart (bit b at bit 3 b).
+_SPREAD = np.array(
+    [sum(((v >> b) & 1) << (3 * b) for b in range(8)) for v in range(256)], dtype=np.int64
+)
 _COMMENT = b"# (feel free to add / change comments, but leave the first line as it is!)\n#\n"
 
 
@@ -98,9 +102,9 @@ def octree_bytes(
     if np.any((keys < 0) | (keys >= 2 * TREE_MAX_VAL)):
         return None
     code = np.zeros(len(keys), dtype=np.int64)  # the path from the root: 3 bits a level
-    for bit in range(TREE_DEPTH):
-        for axis in range(3):
-            code |= ((keys[:, axis] >> bit) & 1) << (3 * bit + axis)
+    for axis in range(3):  # key bit b at code bit 3 b + axis, a byte at a time
+        k = keys[:, axis]
+        code |= (_SPREAD[k & 255] | (_SPREAD[k >> 8] << 24)) << axis
     order = np.argsort(code, kind="stable")
     code = code[order]
     if np.any(code[1:] == code[:-1]):
