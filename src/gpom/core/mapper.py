@@ -684,7 +684,7 @@ class GPOccupancyMap:
         axes = [np.asarray(a, dtype=float) for a in axes]
         if len(axes) != self.dim_:
             raise InputError(f"axes: expected {self.dim_} for a {self.dim_}-D map, got {len(axes)}")
-        for a in axes:
+        for a in axes:  # each coordinate checked as a point's would be (finite, not absurd)
             self._check_points(np.repeat(a[:, None], self.dim_, axis=1))
         origin, size = self.tiling_.origin, self.tiling_.size
         # each coordinate's tile index, as index_of computes it column by column
