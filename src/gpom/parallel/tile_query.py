@@ -58,7 +58,7 @@ float32)."""
 
 def _query(
     model: Any,
-    bands: Sequence[Callable[[], np.ndarray]],
+    bands: Sequence[Callable[[], tuple[np.ndarray, list | None]]],
     finish: Callable[[int, np.ndarray, np.ndarray], None],
     *,
     workers: int,
@@ -68,9 +68,10 @@ def _query(
     scheduler: str | None,
     progress: Progress | None,
 ) -> dict:
-    """Predict the query points of each band (``bands[b]()`` makes them, or them and their
-    tiles) tile by tile on one backend; ``finish(b, mean, var)`` receives each band's blended
-    latent mean and variance as soon as its last tile is in. Returns the run's counts (see
+    """Predict the query points of each band (``bands[b]()`` makes them and their tiles, None
+    where the model's ``tiles`` is to find them) tile by tile on one backend;
+    ``finish(b, mean, var)`` receives each band's blended latent mean and variance as soon as
+    its last tile is in. Returns the run's counts (see
     :func:`predict_tiles`)."""
     start = time.perf_counter()
     name, backend = choose_backend(executor, workers, scheduler)
@@ -85,7 +86,7 @@ def _query(
         first: list | None = None
         total = todo = 0
         for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
-            _, groups = _made(model, make())
+            _, groups = _band(model, make)
             total += len(groups)
             todo += sum(
                 1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
@@ -110,7 +111,9 @@ def _query(
         def tasks() -> Iterator[Task]:
             k = 0
             for b, make in enumerate(bands):
-                points, groups = _made(model, make(), first)
+                points, groups = make()
+                if groups is None:  # found when counted (a single band), else now
+                    groups = first if first is not None else model.tiles(points)
                 band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
                 band["left"] = len(groups)
                 for g, (tile, rows) in enumerate(groups):
@@ -151,13 +154,10 @@ def _query(
     )
 
 
-def _made(model: Any, made, groups: list | None = None) -> tuple[np.ndarray, list]:
-    """A band's points and their tiles: a band makes its points, or its points and their
-    tiles (a 3-D raster's, found on its axes); ``groups`` given: those, made before."""
-    points, found = made if isinstance(made, tuple) else (made, None)
-    if groups is not None:
-        return points, groups
-    return points, found if found is not None else model.tiles(points)
+def _band(model: Any, make: Callable) -> tuple[np.ndarray, list]:
+    """A band's points and their tiles (the model's ``tiles`` where the band has none)."""
+    points, groups = make()
+    return points, groups if groups is not None else model.tiles(points)
 
 
 def predict_tiles(
@@ -195,7 +195,7 @@ def predict_tiles(
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     info = _query(
         model,
-        [lambda: points],
+        [lambda: (points, None)],
         lambda b, m, v: out.__setitem__(b, (m, v)),
         workers=workers,
         executor=executor,
@@ -258,17 +258,17 @@ def predict_grid(
     computed: dict[int, np.ndarray] = {}  # band -> which of its cells were computed (bits)
     counted = 0
 
-    def band(b: int) -> Callable[[], np.ndarray]:
+    def band(b: int) -> Callable[[], tuple[np.ndarray, list | None]]:
         box = boxes[b]
 
-        def points() -> np.ndarray:
+        def points() -> tuple[np.ndarray, list | None]:
             if len(axes) == 2:
                 gx, gy = np.meshgrid(axes[0][box[1]], axes[1][box[0]])
-                return np.column_stack([gx.ravel(), gy.ravel()])
+                return np.column_stack([gx.ravel(), gy.ravel()]), None
             x, y, z = axes[0][box[2]], axes[1][box[1]], axes[2][box[0]]
             if not skip:
                 gz, gy, gx = np.meshgrid(z, y, x, indexing="ij")
-                return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+                return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()]), None
             if b not in computed:  # a band's voxels are asked for twice: counted, then run
                 mask = model.informed_grid([x, y, z]).ravel()
                 computed[b] = np.packbits(mask)  # a bit a voxel until the band is in
