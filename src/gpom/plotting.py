@@ -512,7 +512,9 @@ def save_voxel_figures(
     ny, nx = grid.shape[1:]
     w = 4.2
     h = float(np.clip(w * ny / max(nx, 1), 2.0, 6.0))
-    fig, axes = plt.subplots(len(layers), 3, figsize=(3 * w + 1.5, len(layers) * h + 0.8))
+    fig, axes = plt.subplots(
+        len(layers), 3, figsize=(3 * w + 1.5, len(layers) * h + 0.8), layout="constrained"
+    )
     axes = np.atleast_2d(axes)
     head = f"{title}: " if title else ""
     for row, k in enumerate(layers):
