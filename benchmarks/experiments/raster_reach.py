@@ -83,6 +83,15 @@ def rooms() -> None:
             )
 
 
+def densest_box(model) -> tuple[float, ...]:
+    """The 10 m x 10 m x 6 m box around a fitted map's densest 10 m square of hits (from 2 m
+    below their median height to 4 m above)."""
+    hits = model.training_.mean[model.training_.y > 0]
+    cell, counts = np.unique(np.floor(hits[:, :2] / 10).astype(int), axis=0, return_counts=True)
+    centre = np.r_[cell[np.argmax(counts)] * 10 + 5, np.median(hits[:, 2])]
+    return tuple(float(v) for v in np.r_[centre - [5, 5, 2], centre + [5, 5, 4]])
+
+
 def sequence(folder: str, stride: int, box: str | None = None) -> None:
     from gpom.config import MapConfig
     from gpom.pipeline import prepared_log
@@ -90,10 +99,7 @@ def sequence(folder: str, stride: int, box: str | None = None) -> None:
     config = MapConfig(log=folder, stride=stride)
     log = prepared_log(config, None, {})
     model = GPOccupancyMap(**config.model.mapper_kwargs(), n_jobs=2).fit(log.scans)
-    hits = model.training_.mean[model.training_.y > 0]
-    cell, counts = np.unique(np.floor(hits[:, :2] / 10).astype(int), axis=0, return_counts=True)
-    centre = np.r_[cell[np.argmax(counts)] * 10 + 5, np.median(hits[:, 2])]
-    bounds = tuple(np.r_[centre - [5, 5, 2], centre + [5, 5, 4]])
+    bounds = densest_box(model)
     if box is not None:
         bounds = tuple(float(v) for v in box.split(","))
     print(f"{folder} every {stride}th: {model.kernel_}, box {bounds}", flush=True)

@@ -552,7 +552,7 @@ def save_voxel_figures(
             occupied = occupied[np.random.default_rng(0).choice(len(occupied), 200_000, False)]
         pts = occupied
         sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=pts[:, 2], s=1.0, cmap="viridis")
-        fig.colorbar(sc, ax=ax, shrink=0.6, label="z [m]")
+        fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12, label="height z [m]")  # clear of the z axis
     if trajectory is not None and len(trajectory) and np.shape(trajectory)[1] >= 3:
         t = np.asarray(trajectory, dtype=float)
         ax.plot(t[:, 0], t[:, 1], t[:, 2], color="tab:red", lw=1.5)
