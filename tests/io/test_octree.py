@@ -39,6 +39,26 @@ def test_the_bytes_are_octomaps_for_scattered_voxels_and_pruned_blocks(tmp_path)
         )
 
 
+def test_the_tree_built_a_few_subtrees_at_a_time_is_octomaps(tmp_path, monkeypatch):
+    """Subtrees rooted deep (4 voxels a side) in batches of a few voxels: many batches, levels
+    above the subtrees that prune across their roots, and a grid's voxels in chunks; the bytes
+    are still octomap's."""
+    rng = np.random.default_rng(2)
+    cube = np.stack(np.meshgrid(*[np.arange(-16, 16)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    halves = np.where(cube[:, 0] > 5, 12.0, -12.0)
+    cells = np.unique(rng.integers(-30, 30, (3000, 3)), axis=0)
+    cases = [((cube + 0.5) * 0.1, halves), ((cells + 0.5) * 0.1, rng.normal(0, 4, len(cells)))]
+    monkeypatch.setattr(octree, "SUBTREE_LEVEL", 14)
+    monkeypatch.setattr(octree, "BATCH_VOXELS", 50)
+    for centres, log_odds in cases:
+        want = _octomaps(tmp_path, centres, log_odds, 0.1)
+        assert octree_bytes(centres, log_odds, 0.1, CLAMP) == want
+        keys = octree._keys(centres, 0.1)
+        chunks = [(keys[i : i + 700], log_odds[i : i + 700]) for i in range(0, len(keys), 700)]
+        files = octree._octree_files(chunks[::-1], 0.1, CLAMP)  # any order of chunks
+        assert tuple(b"".join(bytes(memoryview(p)) for p in parts) for parts in files) == want
+
+
 def test_write_octree_writes_octomaps_files_on_any_origin(tmp_path, monkeypatch):
     """A grid on OctoMap's lattice or off it (its voxels still one each in OctoMap's) is
     written from numpy; where two voxels would share one of OctoMap's, OctoMap's own insertion
@@ -63,7 +83,7 @@ def test_write_octree_writes_octomaps_files_on_any_origin(tmp_path, monkeypatch)
         for numpy_writer in (True, False):
             with monkeypatch.context() as patch:
                 if not numpy_writer:  # as where two voxels share one of OctoMap's
-                    patch.setattr(octree, "octree_bytes", lambda *args: None)
+                    patch.setattr(octree, "_octree_files", lambda *args: None)
                 out = tmp_path / f"grid{k}{numpy_writer}"
                 out.mkdir()
                 assert [path.read_bytes() for path in write_octree(out, grid)] == list(want)
