@@ -22,3 +22,17 @@ def test_measure_sees_memory_without_slowing_down():
 def test_machine_names_the_cores_and_the_kernel_code():
     text = machine()
     assert "cores" in text and ("kernel: numba" in text or "kernel: numpy" in text)
+
+
+def test_measure_sees_a_peak_within_one_call_the_thread_cannot_sample():
+    """A large array made and dropped within one call, sampled once a minute: only the
+    process's high-water mark sees it (Linux)."""
+    import sys
+
+    def spike():
+        return float(np.ones(50_000_000).sum())  # 400 MB, gone when the call returns
+
+    _, _, base = measure(lambda: None, every=60.0)
+    _, _, peak = measure(spike, every=60.0)
+    if sys.platform.startswith("linux"):
+        assert peak > base + 300  # MB

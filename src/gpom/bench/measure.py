@@ -21,8 +21,11 @@ def measure(
     """``fn()``, its wall seconds and the process's peak resident memory while it ran [MB]
     (sampled every ``every`` seconds by a thread: unlike ``tracemalloc`` it does not slow ``fn``
     down); ``workers``: of the process and the worker processes it starts, together
-    (:func:`~gpom.utils.processes.tree_rss_mb`)."""
+    (:func:`~gpom.utils.processes.tree_rss_mb`). On Linux the process's own high-water mark
+    (reset as the call starts) counts too: a peak within one long numpy call, which the thread
+    cannot sample, is not missed."""
     rss = tree_rss_mb if workers else rss_mb
+    own = _reset_high_water()
     peak = [rss()]
     done = threading.Event()
 
@@ -39,7 +42,30 @@ def measure(
     finally:
         done.set()
         thread.join()
-    return out, seconds, max(peak[0], rss())
+    high = _high_water_mb() if own else 0.0
+    return out, seconds, max(peak[0], rss(), high)
+
+
+def _reset_high_water() -> bool:
+    """Reset this process's resident high-water mark (Linux ``/proc/self/clear_refs``)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _high_water_mb() -> float:
+    """This process's resident high-water mark [MB] (``VmHWM``; 0 where it is not known)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024  # kB
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0.0
 
 
 def machine() -> str:
