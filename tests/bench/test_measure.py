@@ -1,6 +1,9 @@
 """The benchmarks' measuring helpers: peak memory seen without slowing the call down."""
 
+import sys
+
 import numpy as np
+import pytest
 
 from gpom.bench.measure import machine, measure
 
@@ -24,15 +27,14 @@ def test_machine_names_the_cores_and_the_kernel_code():
     assert "cores" in text and ("kernel: numba" in text or "kernel: numpy" in text)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the high-water mark is Linux's")
 def test_measure_sees_a_peak_within_one_call_the_thread_cannot_sample():
     """A large array made and dropped within one call, sampled once a minute: only the
-    process's high-water mark sees it (Linux)."""
-    import sys
+    process's high-water mark sees it."""
 
     def spike():
         return float(np.ones(50_000_000).sum())  # 400 MB, gone when the call returns
 
     _, _, base = measure(lambda: None, every=60.0)
     _, _, peak = measure(spike, every=60.0)
-    if sys.platform.startswith("linux"):
-        assert peak > base + 300  # MB
+    assert peak > base + 300  # MB

@@ -83,15 +83,16 @@ def _query(
 
         # a fresh query starts its workers first: they boot while the tiles are counted
         run = launch(int(workers)) if store is None or len(store) == 0 else None
-        first: list | None = None
+        first: tuple | None = None  # a single band's points and tiles, made once
         total = todo = 0
         for b, make in enumerate(bands):  # counts first: the progress bar's total, the backend's
-            _, groups = _band(model, make)
+            made = _band(model, make)
+            groups = made[1]
             total += len(groups)
             todo += sum(
                 1 for tile, rows in groups if store is None or not store.has(tile, len(rows), b)
             )
-            first = groups if len(bands) == 1 else None
+            first = made if len(bands) == 1 else None
         done = total - todo
         if done:
             logger.info("%d of %d tiles found in %s", done, total, store.folder)
@@ -111,9 +112,7 @@ def _query(
         def tasks() -> Iterator[Task]:
             k = 0
             for b, make in enumerate(bands):
-                points, groups = make()
-                if groups is None:  # found when counted (a single band), else now
-                    groups = first if first is not None else model.tiles(points)
+                points, groups = first if first is not None else _band(model, make)
                 band = live[b] = dict(points=points, groups=groups, results=[None] * len(groups))
                 band["left"] = len(groups)
                 for g, (tile, rows) in enumerate(groups):
